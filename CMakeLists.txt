@@ -1,0 +1,68 @@
+cmake_minimum_required(VERSION 3.18)
+project(skyreg VERSION 0.1.0 LANGUAGES CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
+option(SKYREG_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(SKYREG_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(GDAL CONFIG REQUIRED)
+find_package(PROJ CONFIG REQUIRED)
+# Debian's libzip CMake config insists on the zipcmp/zipmerge tools; pkg-config needs only the library.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
+find_package(GeographicLib REQUIRED)
+
+add_library(skyreg_warnings INTERFACE)
+target_compile_options(skyreg_warnings INTERFACE -Wall -Wextra -Wpedantic)
+
+# One library target per module (DESIGN.md). Dependencies point downwards only:
+# core <- geo <- camera <- io <- eval <- apps.
+function(skyreg_module name)
+  cmake_parse_arguments(M "" "" "SOURCES;DEPS" ${ARGN})
+  add_library(skyreg_${name} ${M_SOURCES})
+  target_include_directories(skyreg_${name} PUBLIC ${PROJECT_SOURCE_DIR}/include)
+  target_link_libraries(skyreg_${name} PUBLIC ${M_DEPS} PRIVATE skyreg_warnings)
+endfunction()
+
+skyreg_module(core SOURCES src/core/error.cpp src/core/fs.cpp src/core/progress.cpp
+              DEPS Threads::Threads)
+skyreg_module(geo SOURCES src/geo/earth_model.cpp src/geo/distance.cpp src/geo/enu.cpp src/geo/crs.cpp
+              DEPS skyreg_core Eigen3::Eigen PROJ::proj)
+target_include_directories(skyreg_geo PRIVATE ${GeographicLib_INCLUDE_DIRS})
+target_link_libraries(skyreg_geo PRIVATE ${GeographicLib_LIBRARIES})
+skyreg_module(camera SOURCES src/camera/rotation.cpp src/camera/pinhole.cpp
+              DEPS skyreg_geo Eigen3::Eigen)
+skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io/safetensors.cpp
+                         src/io/image.cpp src/io/geotiff.cpp src/io/json.cpp src/io/skyreg_formats.cpp
+                         src/io/skyreg_folder.cpp
+              DEPS skyreg_camera nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP GDAL::GDAL)
+skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
+              DEPS skyreg_io)
+
+add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
+               apps/skyreg/cmd_info.cpp)
+target_link_libraries(skyreg PRIVATE skyreg_eval CLI11::CLI11 skyreg_warnings)
+set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+if(SKYREG_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(SKYREG_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

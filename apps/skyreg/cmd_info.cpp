@@ -1,0 +1,181 @@
+// skyreg info: says what a file is (format, shapes, camera, footprint) or why it is not usable.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+
+#include "commands.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+#include "skyreg/geo/crs.hpp"
+#include "skyreg/io/geotiff.hpp"
+#include "skyreg/io/image.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/io/safetensors.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+
+namespace skyreg::app {
+
+namespace {
+std::string lower_ext(const std::string& path) {
+  std::string e = std::filesystem::path(path).extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), ::tolower);
+  return e;
+}
+
+void print_geodetic(const char* label, const geo::Geodetic& g) {
+  std::printf("%s: lat %.7f, lon %.7f, alt %.2f m\n", label, g.lat_deg, g.lon_deg, g.alt_m);
+}
+
+void print_footprint(const io::LatLonMap& m) {
+  size_t valid = 0;
+  double la0 = INFINITY, la1 = -INFINITY, lo0 = INFINITY, lo1 = -INFINITY;
+  for (size_t i = 0; i < m.valid.size(); ++i) {
+    if (!m.valid.data[i] || !std::isfinite(m.lat.data[i]) || !std::isfinite(m.lon.data[i])) continue;
+    ++valid;
+    la0 = std::min(la0, m.lat.data[i]);
+    la1 = std::max(la1, m.lat.data[i]);
+    lo0 = std::min(lo0, m.lon.data[i]);
+    lo1 = std::max(lo1, m.lon.data[i]);
+  }
+  std::printf("valid pixels: %zu of %zu (%.1f%%)\n", valid, m.valid.size(),
+              100.0 * double(valid) / double(std::max<size_t>(1, m.valid.size())));
+  if (valid)
+    std::printf("footprint: lat %.7f .. %.7f, lon %.7f .. %.7f (%.0f m x %.0f m)\n", la0, la1, lo0, lo1,
+                (lo1 - lo0) * M_PI / 180 * geo::kSkyRegEarthRadiusM * std::cos((la0 + la1) / 2 * M_PI / 180),
+                (la1 - la0) * M_PI / 180 * geo::kSkyRegEarthRadiusM);
+}
+
+void print_camera(const camera::PinholeCamera& cam, const geo::EarthModel& earth) {
+  std::printf("intrinsics: fx %.3f fy %.3f cx %.3f cy %.3f\n", cam.K(0, 0), cam.K(1, 1), cam.K(0, 2), cam.K(1, 2));
+  const std::string problem = cam.problem();
+  if (!problem.empty()) {
+    std::printf("camera: UNUSABLE: %s\n", problem.c_str());
+    return;
+  }
+  print_geodetic(("camera centre (" + earth.name() + ")").c_str(), earth.to_geodetic(cam.center()));
+  const Eigen::Vector3d c = cam.center(), up = c.normalized(), axis = cam.optical_axis_world();
+  std::printf("optical axis: %.1f deg below the horizon\n", std::asin(-axis.dot(up)) * 180 / M_PI);
+}
+
+int info_npz(const std::string& path) {
+  io::NpzReader z(path);
+  const io::NpzKind kind = io::classify_npz(z);
+  std::printf("%s: %s\n", path.c_str(), io::npz_kind_name(kind).c_str());
+  for (const auto& k : z.keys()) {
+    const io::NpyHeader h = z.header(k);
+    std::string shape = "(";
+    for (size_t i = 0; i < h.shape.size(); ++i) shape += (i ? ", " : "") + std::to_string(h.shape[i]);
+    std::printf("  %-20s %-8s %s)\n", k.c_str(), io::dtype_name(h.dtype).c_str(), shape.c_str());
+  }
+  if (kind == io::NpzKind::Frame) {
+    const io::FrameNpz f = io::read_frame_npz(path);
+    const geo::EarthModel earth = geo::EarthModel::sphere();
+    std::printf("size: %dx%d, vertical FOV %.3f deg\n", f.width(), f.height(), f.fov_vertical_deg);
+    print_camera(f.camera(), earth);
+    const io::LatLonMap m = io::gps_from_frame(f, earth);
+    print_footprint(m);
+  } else if (kind == io::NpzKind::Eval) {
+    const io::EvalNpz e = io::read_eval_npz(path);
+    const geo::EarthModel sphere = geo::EarthModel::sphere(e.mean_earth_radius_m);
+    std::printf("size: %dx%d, mean_earth_radius_m %.1f\n", e.gps.cols(), e.gps.rows(), e.mean_earth_radius_m);
+    print_camera(e.camera(), sphere);
+    print_footprint(e.gps);
+    if (!e.gps.alt.empty() && e.camera().problem().empty()) {
+      std::printf("earth-model check (lat/lon/alt -> ECEF -> pixel, every 4th pixel):\n");
+      bool sphere_ok = false;
+      for (const auto& model : {sphere, geo::EarthModel::wgs84()}) {
+        const auto c = io::check_reprojection(e.gps, e.camera(), model, 4);
+        const bool ok = c.checked > 0 && c.median_px < 5.0 && c.behind * 100 < c.checked;
+        if (model.is_sphere()) sphere_ok = ok;
+        std::printf("  %-8s median %.2f px, p95 %.2f px, %zu of %zu behind the camera: %s\n", model.name().c_str(),
+                    c.median_px, c.p95_px, c.behind, c.checked, ok ? "consistent" : "INCONSISTENT");
+      }
+      std::printf("  -> %s\n", sphere_ok ? "use --earth sphere for this file (WGS84 would misplace every pixel)"
+                                         : "no Earth model reproduces this file's camera: check the data");
+    }
+  } else if (kind == io::NpzKind::Prediction) {
+    const io::LatLonMap m = io::read_prediction_npz(path);
+    std::printf("size: %dx%d\n", m.cols(), m.rows());
+    print_footprint(m);
+  }
+  return 0;
+}
+
+int info_safetensors(const std::string& path) {
+  io::SafetensorsReader r(path);
+  size_t bytes = 0, params = 0;
+  std::map<std::string, size_t> per_dtype;
+  for (const auto& k : r.keys()) {
+    const auto& t = r.info(k);
+    bytes += size_t(t.end - t.begin);
+    params += io::checked_numel(t.shape, 0);
+    per_dtype[io::safetensors_dtype_name(t.dtype)] += 1;
+  }
+  std::printf("%s: safetensors, %zu tensors, %zu elements, %.2f MB\n", path.c_str(), r.keys().size(), params,
+              double(bytes) / 1e6);
+  for (const auto& [d, n] : per_dtype) std::printf("  %s: %zu tensors\n", d.c_str(), n);
+  for (const auto& [k, v] : r.metadata())
+    std::printf("  metadata %s = %s\n", k.c_str(), v.size() > 120 ? (v.substr(0, 117) + "...").c_str() : v.c_str());
+  return 0;
+}
+
+int info_raster(const std::string& path) {
+  const io::GeoRaster g = io::read_georaster(path);
+  std::printf("%s: raster %dx%d, %zu band(s)\n", path.c_str(), g.width, g.height, g.bands.size());
+  if (!g.has_geotransform || g.crs_wkt.empty()) {
+    std::printf("georeferencing: none (%s)\n", g.has_geotransform ? "no CRS" : "no geotransform");
+    return 0;
+  }
+  const geo::CrsTransform t(g.crs_wkt);
+  std::printf("CRS: %s\n", t.source_name().c_str());
+  std::printf("pixel size: %.6g x %.6g (CRS units)\n", g.geotransform[1], g.geotransform[5]);
+  const double corners[4][2] = {{-0.5, -0.5}, {g.width - 0.5, -0.5}, {g.width - 0.5, g.height - 0.5},
+                                {-0.5, g.height - 0.5}};
+  const char* names[4] = {"top-left", "top-right", "bottom-right", "bottom-left"};
+  for (int i = 0; i < 4; ++i) {
+    const auto p = g.pixel_center_to_crs(corners[i][0], corners[i][1]);
+    const geo::Geodetic q = t.to_geodetic(p.x, p.y);
+    std::printf("  %-12s lat %.7f, lon %.7f\n", names[i], q.lat_deg, q.lon_deg);
+  }
+  return 0;
+}
+
+int run_info(const std::string& path) {
+  if (!path_exists(path)) fail(path, "no such file");
+  if (path_is_directory(path)) fail(path, "is a folder; give a file");
+  const std::string ext = lower_ext(path);
+  if (ext == ".npz") return info_npz(path);
+  if (ext == ".npy") {
+    const io::NdArray a = io::read_npy(path);
+    std::printf("%s: .npy array, %s %s\n", path.c_str(), io::dtype_name(a.dtype).c_str(), a.shape_string().c_str());
+    return 0;
+  }
+  if (ext == ".safetensors") return info_safetensors(path);
+  if (ext == ".json") {
+    const auto j = io::read_json(path);
+    if (j.is_object() && j.value("tool", "") == "skyreg eval") {
+      std::printf("%s: skyreg eval results, %zu images\n", path.c_str(), j["per_image"].size());
+      return 0;
+    }
+    std::printf("%s: JSON document\n", path.c_str());
+    return 0;
+  }
+  if (ext == ".png" || ext == ".jpg" || ext == ".jpeg") {
+    const cv::Mat m = io::read_image_bgr(path);
+    std::printf("%s: image %dx%d\n", path.c_str(), m.cols, m.rows);
+    return 0;
+  }
+  return info_raster(path);  // GeoTIFF and every other format GDAL opens
+}
+}  // namespace
+
+void add_info_command(CLI::App& app, Runner& run) {
+  auto path = std::make_shared<std::string>();
+  CLI::App* s = app.add_subcommand("info", "Say what a file is (format, shapes, camera, footprint) or why not");
+  s->add_option("file", *path, "NPZ, NPY, safetensors, GeoTIFF, image or JSON file")->required();
+  s->callback([path, &run] { run = [path] { return run_info(*path); }; });
+}
+
+}  // namespace skyreg::app

@@ -1,0 +1,17 @@
+#pragma once
+// Each subcommand registers its options on the CLI11 app and, when selected, stores the function
+// that runs it in `run` (so errors are handled in one place, main.cpp).
+#include <functional>
+
+#include <CLI/CLI.hpp>
+
+namespace skyreg::app {
+
+using Runner = std::function<int()>;
+
+void add_gps_command(CLI::App& app, Runner& run);
+void add_eval_command(CLI::App& app, Runner& run);
+void add_eval_merge_command(CLI::App& app, Runner& run);
+void add_info_command(CLI::App& app, Runner& run);
+
+}  // namespace skyreg::app

@@ -1,0 +1,32 @@
+// skyreg: pixel-wise geo-registration of drone images. One binary, one subcommand per task.
+#include <cstdio>
+#include <exception>
+
+#include "commands.hpp"
+#include "skyreg/core/error.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"skyreg: pixel-wise geo-registration of drone images against satellite references"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", "skyreg 0.1.0");
+  skyreg::app::Runner run;
+  skyreg::app::add_gps_command(app, run);
+  skyreg::app::add_eval_command(app, run);
+  skyreg::app::add_eval_merge_command(app, run);
+  skyreg::app::add_info_command(app, run);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    return run ? run() : 0;
+  } catch (const skyreg::Error& e) {
+    std::fprintf(stderr, "skyreg: error: %s\n", e.what());
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "skyreg: error: out of memory\n");
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "skyreg: error: %s\n", e.what());
+  }
+  return 1;
+}

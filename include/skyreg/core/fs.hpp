@@ -1,0 +1,23 @@
+#pragma once
+// File-system helpers shared by every module: crash-safe writes and reference-style listing.
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace skyreg {
+
+// Writes through `writer(tmp_path)` to a temporary sibling, then renames onto `path`: a reader never
+// sees a half-written file, and a killed run leaves at most a stale *.tmp-* file behind.
+void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& writer);
+void write_text_atomically(const std::string& path, const std::string& text);
+
+std::string read_text_file(const std::string& path);
+
+// Every regular file under `root` whose name ends in `suffix`, as paths relative to root, sorted like
+// Python's sorted(Path.rglob(...)): component by component, so "a/b.npz" comes before "a-c.npz".
+std::vector<std::string> list_files_recursive(const std::string& root, const std::string& suffix);
+
+bool path_is_directory(const std::string& path);
+bool path_exists(const std::string& path);
+
+}  // namespace skyreg

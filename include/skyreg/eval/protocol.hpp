@@ -1,0 +1,44 @@
+#pragma once
+// The SkyReg benchmark protocol for one image, numerically identical to the public reference
+// evaluator (evaluate_georegistration.py / evaluate_geolocalization.py):
+//  - dense: Haversine distance over pixels valid in both maps; GE = median (also mean, p95, max);
+//    a prediction of another size is first resized to the GT size like the reference (OpenCV, float32).
+//  - median-GPS: median lat and median lon of each map over its own valid pixels (no resizing);
+//    GE = Haversine distance between the two points.
+#include <cstdint>
+#include <vector>
+
+#include "skyreg/geo/earth_model.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+
+namespace skyreg::eval {
+
+struct DenseResult {
+  int64_t num_valid = 0;
+  double median_m = 0, mean_m = 0, p95_m = 0, max_m = 0;
+  double bias_north_m = 0, bias_east_m = 0;  // mean signed error, local metric approximation
+  int gt_rows = 0, gt_cols = 0, pred_rows = 0, pred_cols = 0;
+};
+
+struct MedianGpsResult {
+  double gt_lat = 0, gt_lon = 0, pred_lat = 0, pred_lon = 0;
+  int64_t gt_num_valid = 0, pred_num_valid = 0;
+  double dist_m = 0;
+};
+
+// Throws skyreg::Error("no overlapping valid pixels ...") when nothing overlaps.
+DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred,
+                           double radius_m = geo::kSkyRegEarthRadiusM, int threads = 1);
+// Throws when either map has no valid pixel.
+MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap& pred,
+                                    double radius_m = geo::kSkyRegEarthRadiusM);
+
+// The reference's resize of a prediction to (rows, cols): lat bilinear in float32, lon through
+// bilinear sin/cos (dateline-safe), mask nearest-neighbour (OpenCV INTER_LINEAR / INTER_NEAREST).
+io::LatLonMap resize_prediction(const io::LatLonMap& pred, int rows, int cols);
+
+// NumPy-exact order statistics (these reorder `v`): np.median and np.percentile(v, q) ('linear').
+double numpy_median(std::vector<double>& v);
+double numpy_percentile(std::vector<double>& v, double q);
+
+}  // namespace skyreg::eval

@@ -1,0 +1,35 @@
+#pragma once
+// Georeferenced rasters (GeoTIFF and anything else GDAL reads): bands, geotransform and CRS.
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace skyreg::io {
+
+struct GeoRaster {
+  int width = 0, height = 0;
+  std::vector<cv::Mat> bands;  // one single-channel Mat per band (CV_8U, CV_16U, CV_32F, CV_64F, ...)
+  std::vector<std::string> band_names;
+  // GDAL affine geotransform: x = g0 + col*g1 + row*g2, y = g3 + col*g4 + row*g5, for the pixel corner.
+  std::array<double, 6> geotransform{0, 1, 0, 0, 0, 1};
+  bool has_geotransform = false;
+  std::string crs_wkt;  // empty when the file has no CRS
+  std::optional<double> nodata;
+
+  // CRS coordinates (x, y) of the centre of pixel (col u, row v), per the project's pixel convention.
+  cv::Point2d pixel_center_to_crs(double u, double v) const;
+  // Inverse of the above (fractional pixel coordinates, centre convention).
+  cv::Point2d crs_to_pixel_center(double x, double y) const;
+};
+
+// Reads all bands as stored. Throws a clear error for a missing or unreadable file.
+GeoRaster read_georaster(const std::string& path);
+// Requires a geotransform and a CRS; throws "<path>: has no georeferencing" otherwise.
+GeoRaster read_georeferenced(const std::string& path);
+// Writes a (compressed, tiled) GeoTIFF atomically. All bands must share size and depth.
+void write_geotiff(const std::string& path, const GeoRaster& raster);
+
+}  // namespace skyreg::io

@@ -1,0 +1,14 @@
+#pragma once
+// Image files through OpenCV, with errors that name the file.
+#include <string>
+
+#include <opencv2/core.hpp>
+
+namespace skyreg::io {
+
+// 8-bit BGR (OpenCV order) image; throws skyreg::Error for a missing or undecodable file.
+cv::Mat read_image_bgr(const std::string& path);
+// Writes any image OpenCV can encode for the extension (PNG, JPEG, TIFF), atomically.
+void write_image(const std::string& path, const cv::Mat& image);
+
+}  // namespace skyreg::io

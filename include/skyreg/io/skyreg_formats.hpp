@@ -1,0 +1,74 @@
+#pragma once
+// The SkyReg file formats (DESIGN.md): frame NPZ (depth + vertical FOV + ECEF pose), eval NPZ
+// (per-pixel lat/lon/alt + K + cam2world) and prediction NPZ (the layouts the evaluator accepts).
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "skyreg/camera/pinhole.hpp"
+#include "skyreg/core/raster.hpp"
+#include "skyreg/geo/earth_model.hpp"
+#include "skyreg/io/npz.hpp"
+
+namespace skyreg::io {
+
+enum class NpzKind { Frame, Eval, Prediction, Unknown };
+std::string npz_kind_name(NpzKind k);
+NpzKind classify_npz(const NpzReader& npz);
+
+// Per-pixel geodetic map: the prediction format and the ground truth the evaluator compares.
+struct LatLonMap {
+  Raster<double> lat, lon;
+  Raster<uint8_t> valid;
+  Raster<double> alt;  // empty when unknown
+  int rows() const { return lat.rows; }
+  int cols() const { return lat.cols; }
+};
+
+struct FrameNpz {  // Landmark/Suburban GT_NPZ and GT_Sat_NPZ
+  Raster<double> depth;  // metres along the optical axis; invalid where not finite or <= 0
+  double fov_vertical_deg = 0;
+  Eigen::Vector3d pos_ecef = Eigen::Vector3d::Zero();
+  Eigen::Vector3d rot_euler_xyz_deg = Eigen::Vector3d::Zero();
+  int width() const { return depth.cols; }
+  int height() const { return depth.rows; }
+  camera::PinholeCamera camera() const;
+};
+
+struct EvalNpz {  // Urban Eval_NPZ
+  LatLonMap gps;  // lat_deg, lon_deg, alt_m, valid_mask
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  Eigen::Matrix4d cam2world = Eigen::Matrix4d::Identity();
+  double mean_earth_radius_m = geo::kSkyRegEarthRadiusM;
+  camera::PinholeCamera camera() const;
+};
+
+FrameNpz read_frame_npz(const std::string& path);
+void write_frame_npz(const std::string& path, const FrameNpz& f, bool compress = true);
+EvalNpz read_eval_npz(const std::string& path, bool with_alt = true);
+void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress = true);
+
+// Per-pixel lat/lon/alt of a frame: X_ecef = R X_cam + pos, then ECEF -> geodetic on `earth`.
+LatLonMap gps_from_frame(const FrameNpz& f, const geo::EarthModel& earth, int threads = 0);
+
+// Prediction layouts, in the reference evaluator's order: lat+lon | lat_deg+lon_deg | gps (H,W,>=2) |
+// arr_0 (H,W,>=2); mask from valid_mask | valid | finite lat & lon.
+LatLonMap read_prediction_npz(const std::string& path);
+// Ground truth for the evaluator: frame NPZ (lat/lon computed on `earth`; valid where depth is finite
+// and > 0 and lat/lon finite) or eval NPZ (valid_mask & finite lat/lon). alt is left empty.
+LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth);
+
+// How well per-pixel lat/lon/alt agree with the file's own camera under an Earth model: convert to
+// ECEF, project with K and inverse(cam2world), compare with the pixel grid (every `stride`-th pixel).
+struct ReprojectionCheck {
+  size_t checked = 0, behind = 0;  // points used, points behind the camera
+  double median_px = 0, p95_px = 0;
+};
+ReprojectionCheck check_reprojection(const LatLonMap& gps, const camera::PinholeCamera& cam,
+                                     const geo::EarthModel& earth, int stride = 4);
+
+// Writes lat_deg, lon_deg, alt_m (when present) and valid_mask: a valid prediction file.
+void write_latlon_npz(const std::string& path, const LatLonMap& m, bool compress = true);
+
+}  // namespace skyreg::io

@@ -1,0 +1,84 @@
+#include "skyreg/core/fs.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "skyreg/core/error.hpp"
+
+namespace fs = std::filesystem;
+
+namespace skyreg {
+
+void write_atomically(const std::string& path, const std::function<void(const std::string&)>& writer) {
+  const fs::path target(path);
+  if (target.has_parent_path() && !fs::is_directory(target.parent_path()))
+    fail(path, "output folder does not exist");
+  // The suffix keeps the real extension last so format-sniffing writers (GDAL, OpenCV) still work.
+  const std::string tmp = (target.parent_path() / (".tmp-" + std::to_string(::getpid()) + "-" +
+                                                   target.filename().string()))
+                              .string();
+  try {
+    writer(tmp);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove(tmp, ec);
+    throw;
+  }
+  std::error_code ec;
+  fs::rename(tmp, target, ec);
+  if (ec) {
+    fs::remove(tmp, ec);
+    fail(path, "cannot write: " + ec.message());
+  }
+}
+
+void write_text_atomically(const std::string& path, const std::string& text) {
+  write_atomically(path, [&](const std::string& tmp) {
+    std::ofstream out(tmp, std::ios::binary);
+    if (!out) fail(path, "cannot open for writing");
+    out << text;
+    out.flush();
+    if (!out) fail(path, "write failed (disk full?)");
+  });
+}
+
+std::string read_text_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, fs::exists(path) ? "cannot open for reading" : "no such file");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::vector<std::string> list_files_recursive(const std::string& root, const std::string& suffix) {
+  if (!fs::is_directory(root)) fail(root, "not a folder");
+  std::vector<fs::path> found;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(root, fs::directory_options::skip_permission_denied, ec);
+       it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (ec) break;
+    const auto& p = it->path();
+    const std::string name = p.filename().string();
+    if (name.size() >= suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0 &&
+        it->is_regular_file(ec))
+      found.push_back(fs::relative(p, root));
+  }
+  if (ec) fail(root, "cannot list folder: " + ec.message());
+  std::sort(found.begin(), found.end(), [](const fs::path& a, const fs::path& b) {
+    return std::lexicographical_compare(a.begin(), a.end(), b.begin(), b.end(),
+                                        [](const fs::path& x, const fs::path& y) { return x.string() < y.string(); });
+  });
+  std::vector<std::string> out;
+  out.reserve(found.size());
+  for (auto& p : found) out.push_back(p.string());
+  return out;
+}
+
+bool path_is_directory(const std::string& path) { return fs::is_directory(path); }
+bool path_exists(const std::string& path) { return fs::exists(path); }
+
+}  // namespace skyreg

@@ -1,0 +1,120 @@
+#include "skyreg/eval/dataset_eval.hpp"
+
+#include <filesystem>
+#include <mutex>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+#include "skyreg/core/parallel.hpp"
+#include "skyreg/core/progress.hpp"
+
+namespace fs = std::filesystem;
+
+namespace skyreg::eval {
+
+void parse_shard(const std::string& s, int& index, int& count) {
+  const auto slash = s.find('/');
+  try {
+    if (slash == std::string::npos) throw std::invalid_argument("");
+    size_t a = 0, b = 0;
+    index = std::stoi(s.substr(0, slash), &a);
+    count = std::stoi(s.substr(slash + 1), &b);
+    if (a != slash || b != s.size() - slash - 1) throw std::invalid_argument("");
+  } catch (const std::exception&) {
+    fail("--shard must look like i/n (e.g. 0/4), got '" + s + "'");
+  }
+  if (count < 1 || index < 0 || index >= count)
+    fail("--shard i/n needs 0 <= i < n, got '" + s + "'");
+}
+
+namespace {
+std::string find_prediction(const fs::path& gt_rel, const fs::path& pred_root) {
+  const fs::path candidates[] = {pred_root / gt_rel, pred_root / gt_rel.filename(),
+                                 pred_root / fs::path(gt_rel.filename()).replace_extension(".npz"),
+                                 pred_root / (gt_rel.stem().string() + ".npz")};
+  for (const auto& c : candidates)
+    if (fs::is_regular_file(c)) return c.string();
+  return "";
+}
+}  // namespace
+
+void evaluate_pair(const std::string& gt_path, const std::string& pred_path, const EvalOptions& opt, int threads,
+                   ImageRow& row) {
+  io::LatLonMap gt, pred;
+  try {
+    gt = io::read_ground_truth_npz(gt_path, opt.earth);
+    pred = io::read_prediction_npz(pred_path);
+  } catch (const Error& e) {
+    row.dense_error = row.median_gps_error = e.what();
+    return;
+  }
+  try {
+    row.dense = evaluate_dense(gt, pred, opt.radius_m, threads);
+  } catch (const Error& e) {
+    row.dense_error = e.what();
+  }
+  try {
+    row.median_gps = evaluate_median_gps(gt, pred, opt.radius_m);
+  } catch (const Error& e) {
+    row.median_gps_error = e.what();
+  }
+}
+
+EvalReport run_eval(const EvalOptions& opt) {
+  if (!path_exists(opt.gt)) fail(opt.gt, "no such file or folder (--gt)");
+  if (!path_exists(opt.pred)) fail(opt.pred, "no such file or folder (--pred)");
+  const bool gt_dir = path_is_directory(opt.gt), pred_dir = path_is_directory(opt.pred);
+  if (gt_dir && !pred_dir) fail(opt.pred, "--gt is a folder, so --pred must be a folder too");
+
+  struct Job { size_t index; std::string name, gt, pred; };
+  std::vector<Job> jobs;
+  size_t all = 0;
+  if (gt_dir) {
+    std::vector<std::string> rel = list_files_recursive(opt.gt, ".npz");
+    if (opt.limit >= 0 && size_t(opt.limit) < rel.size()) rel.resize(size_t(opt.limit));
+    all = rel.size();
+    for (size_t i = 0; i < rel.size(); ++i) {
+      if (int(i % size_t(opt.shard_count)) != opt.shard_index) continue;
+      jobs.push_back({i, rel[i], (fs::path(opt.gt) / rel[i]).string(), find_prediction(rel[i], opt.pred)});
+    }
+    if (all == 0) fail(opt.gt, "no .npz files in the ground-truth folder");
+  } else {
+    const fs::path g(opt.gt);
+    all = 1;
+    jobs.push_back({0, g.filename().string(), opt.gt,
+                    pred_dir ? find_prediction(g.filename(), opt.pred) : opt.pred});
+  }
+
+  EvalReport report;
+  report.radius_m = opt.radius_m;
+  report.gt = opt.gt;
+  report.pred = opt.pred;
+  report.shard = std::to_string(opt.shard_index) + "/" + std::to_string(opt.shard_count);
+  report.total = jobs.size();
+  report.rows.resize(jobs.size());
+
+  const int T = opt.threads > 0 ? opt.threads : default_thread_count();
+  const int workers = std::max(1, std::min<int>(T, int(jobs.size())));
+  const int inner = std::max(1, T / workers);  // a single big image still uses every core
+  Progress progress("eval", jobs.size(), opt.progress && jobs.size() > 1);
+  std::mutex cb_mutex;
+  parallel_for_each_index(jobs.size(), workers, [&](size_t k) {
+    const Job& job = jobs[k];
+    ImageRow& row = report.rows[k];
+    row.index = job.index;
+    row.name = job.name;
+    row.pred = job.pred;
+    if (job.pred.empty()) row.missing = true;
+    else evaluate_pair(job.gt, job.pred, opt, inner, row);
+    if (opt.on_row) {
+      std::lock_guard<std::mutex> lock(cb_mutex);
+      opt.on_row(row);
+    }
+    progress.advance(1, row.name);
+  });
+  progress.finish();
+  report.summarise();
+  return report;
+}
+
+}  // namespace skyreg::eval

@@ -1,0 +1,248 @@
+#include "skyreg/eval/report.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <set>
+#include <sstream>
+
+#include "skyreg/core/error.hpp"
+
+namespace skyreg::eval {
+
+using nlohmann::json;
+
+std::string ImageRow::status() const {
+  if (missing) return "missing";
+  if (dense && median_gps) return "ok";
+  if (!dense && !median_gps) return "failed";
+  return "partial";
+}
+
+namespace {
+ProtocolSummary summarise_protocol(const std::vector<ImageRow>& rows, size_t total, bool dense) {
+  ProtocolSummary s;
+  s.total = total;
+  std::vector<double> ge;
+  for (const auto& r : rows) {
+    if (r.missing) { ++s.missing; continue; }
+    if (dense ? bool(r.dense) : bool(r.median_gps)) ge.push_back(dense ? r.dense->median_m : r.median_gps->dist_m);
+    else ++s.failed;
+  }
+  s.evaluated = ge.size();
+  double sum = 0;
+  for (double g : ge) sum += g;
+  s.mean_ge_m = ge.empty() ? std::nan("") : sum / double(ge.size());
+  for (int tau : recall_thresholds_m()) {
+    const double hits = double(std::count_if(ge.begin(), ge.end(), [&](double g) { return g <= tau; }));
+    s.recall.push_back(total ? hits / double(total) : std::nan(""));
+    s.recall_evaluated.push_back(ge.empty() ? std::nan("") : hits / double(ge.size()));
+  }
+  return s;
+}
+
+json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+double get_num(const json& j, const char* k) {
+  return j.contains(k) && j.at(k).is_number() ? j.at(k).get<double>() : std::nan("");
+}
+
+json protocol_json(const ProtocolSummary& s) {
+  json rec = json::object(), rec_e = json::object();
+  for (size_t i = 0; i < recall_thresholds_m().size(); ++i) {
+    const std::string k = std::to_string(recall_thresholds_m()[i]);
+    rec[k] = num(s.recall[i]);
+    rec_e[k] = num(s.recall_evaluated[i]);
+  }
+  return {{"total", s.total},       {"evaluated", s.evaluated}, {"missing", s.missing}, {"failed", s.failed},
+          {"mean_ge_m", num(s.mean_ge_m)}, {"recall", rec},    {"recall_evaluated", rec_e}};
+}
+}  // namespace
+
+void EvalReport::summarise() {
+  std::sort(rows.begin(), rows.end(), [](const ImageRow& a, const ImageRow& b) { return a.index < b.index; });
+  dense = summarise_protocol(rows, total, true);
+  median_gps = summarise_protocol(rows, total, false);
+}
+
+json to_json(const EvalReport& r) {
+  json rows = json::array();
+  for (const auto& row : r.rows) {
+    json j = {{"index", row.index}, {"name", row.name}, {"status", row.status()}, {"pred", row.pred}};
+    if (row.dense) {
+      const auto& d = *row.dense;
+      j["dense_median_m"] = num(d.median_m);
+      j["dense_mean_m"] = num(d.mean_m);
+      j["dense_p95_m"] = num(d.p95_m);
+      j["dense_max_m"] = num(d.max_m);
+      j["bias_north_m"] = num(d.bias_north_m);
+      j["bias_east_m"] = num(d.bias_east_m);
+      j["num_valid"] = d.num_valid;
+      j["gt_shape"] = {d.gt_rows, d.gt_cols};
+      j["pred_shape"] = {d.pred_rows, d.pred_cols};
+    } else {
+      j["dense_median_m"] = nullptr;
+      j["dense_mean_m"] = nullptr;
+      j["dense_p95_m"] = nullptr;
+      j["num_valid"] = 0;
+    }
+    if (row.median_gps) {
+      const auto& m = *row.median_gps;
+      j["median_gps_m"] = num(m.dist_m);
+      j["gt_median_lat_deg"] = m.gt_lat;
+      j["gt_median_lon_deg"] = m.gt_lon;
+      j["pred_median_lat_deg"] = m.pred_lat;
+      j["pred_median_lon_deg"] = m.pred_lon;
+      j["gt_num_valid"] = m.gt_num_valid;
+      j["pred_num_valid"] = m.pred_num_valid;
+    } else {
+      j["median_gps_m"] = nullptr;
+    }
+    if (!row.dense_error.empty()) j["dense_error"] = row.dense_error;
+    if (!row.median_gps_error.empty()) j["median_gps_error"] = row.median_gps_error;
+    rows.push_back(std::move(j));
+  }
+  return {{"tool", "skyreg eval"},
+          {"radius_m", r.radius_m},
+          {"gt", r.gt},
+          {"pred", r.pred},
+          {"shard", r.shard},
+          {"total", r.total},
+          {"recall_thresholds_m", recall_thresholds_m()},
+          {"dense", protocol_json(r.dense)},
+          {"median_gps", protocol_json(r.median_gps)},
+          {"per_image", rows}};
+}
+
+EvalReport report_from_json(const json& j, const std::string& source) {
+  EvalReport r;
+  try {
+    if (!j.is_object() || !j.contains("per_image") || !j.contains("total"))
+      fail(source, "not a skyreg eval JSON (no per_image/total)");
+    r.radius_m = j.at("radius_m").get<double>();
+    r.gt = j.value("gt", "");
+    r.pred = j.value("pred", "");
+    r.shard = j.value("shard", "0/1");
+    r.total = j.at("total").get<size_t>();
+    for (const auto& row : j.at("per_image")) {
+      ImageRow x;
+      x.index = row.at("index").get<size_t>();
+      x.name = row.at("name").get<std::string>();
+      x.pred = row.value("pred", "");
+      const std::string status = row.at("status").get<std::string>();
+      x.missing = status == "missing";
+      x.dense_error = row.value("dense_error", "");
+      x.median_gps_error = row.value("median_gps_error", "");
+      if (row.contains("dense_median_m") && row.at("dense_median_m").is_number()) {
+        DenseResult d;
+        d.median_m = get_num(row, "dense_median_m");
+        d.mean_m = get_num(row, "dense_mean_m");
+        d.p95_m = get_num(row, "dense_p95_m");
+        d.max_m = get_num(row, "dense_max_m");
+        d.bias_north_m = get_num(row, "bias_north_m");
+        d.bias_east_m = get_num(row, "bias_east_m");
+        d.num_valid = row.value("num_valid", int64_t(0));
+        if (row.contains("gt_shape")) { d.gt_rows = row["gt_shape"][0]; d.gt_cols = row["gt_shape"][1]; }
+        if (row.contains("pred_shape")) { d.pred_rows = row["pred_shape"][0]; d.pred_cols = row["pred_shape"][1]; }
+        x.dense = d;
+      }
+      if (row.contains("median_gps_m") && row.at("median_gps_m").is_number()) {
+        MedianGpsResult m;
+        m.dist_m = get_num(row, "median_gps_m");
+        m.gt_lat = get_num(row, "gt_median_lat_deg");
+        m.gt_lon = get_num(row, "gt_median_lon_deg");
+        m.pred_lat = get_num(row, "pred_median_lat_deg");
+        m.pred_lon = get_num(row, "pred_median_lon_deg");
+        m.gt_num_valid = row.value("gt_num_valid", int64_t(0));
+        m.pred_num_valid = row.value("pred_num_valid", int64_t(0));
+        x.median_gps = m;
+      }
+      r.rows.push_back(std::move(x));
+    }
+  } catch (const Error&) {
+    throw;
+  } catch (const std::exception& e) {
+    fail(source, std::string("malformed skyreg eval JSON: ") + e.what());
+  }
+  r.summarise();
+  return r;
+}
+
+EvalReport merge_reports(const std::vector<EvalReport>& parts) {
+  if (parts.empty()) fail("nothing to merge");
+  EvalReport out;
+  out.radius_m = parts[0].radius_m;
+  out.gt = parts[0].gt;
+  out.pred = parts[0].pred;
+  out.shard = "merged(" + std::to_string(parts.size()) + ")";
+  std::set<size_t> seen;
+  for (const auto& p : parts) {
+    if (p.radius_m != out.radius_m) fail("cannot merge results computed with different --radius-m");
+    out.total += p.total;
+    for (const auto& row : p.rows) {
+      if (!seen.insert(row.index).second)
+        fail("image '" + row.name + "' (index " + std::to_string(row.index) + ") appears in more than one input");
+      out.rows.push_back(row);
+    }
+  }
+  out.summarise();
+  return out;
+}
+
+std::string format_table(const EvalReport& r) {
+  std::ostringstream s;
+  char line[256];
+  auto pct = [](double v) {
+    char b[16];
+    if (std::isfinite(v)) std::snprintf(b, sizeof b, "%6.2f", 100.0 * v);
+    else std::snprintf(b, sizeof b, "%6s", "-");
+    return std::string(b);
+  };
+  auto ge = [](double v) {
+    char b[16];
+    if (std::isfinite(v)) std::snprintf(b, sizeof b, "%9.2f", v);
+    else std::snprintf(b, sizeof b, "%9s", "-");
+    return std::string(b);
+  };
+  s << "Protocol      images  eval  miss  fail     GE (m)   R@20   R@30   R@40   R@50\n";
+  s << "------------  ------  ----  ----  ----  ---------  -----  -----  -----  -----\n";
+  for (const auto& [label, p] : {std::pair<const char*, const ProtocolSummary*>{"pixel-wise", &r.dense},
+                                 {"median-GPS", &r.median_gps}}) {
+    std::snprintf(line, sizeof line, "%-12s  %6zu  %4zu  %4zu  %4zu  %s %s %s %s %s\n", label, p->total, p->evaluated,
+                  p->missing, p->failed, ge(p->mean_ge_m).c_str(), pct(p->recall[0]).c_str(),
+                  pct(p->recall[1]).c_str(), pct(p->recall[2]).c_str(), pct(p->recall[3]).c_str());
+    s << line;
+  }
+  s << "GE: mean over evaluated images of the per-image error; R@tau: % of all GT images with error <= tau m";
+  if (r.dense.missing + r.dense.failed + r.median_gps.failed > 0) {
+    s << "\n(over evaluated images only, as the reference tool counts: pixel-wise";
+    for (size_t i = 0; i < 4; ++i) s << " " << pct(r.dense.recall_evaluated[i]);
+    s << "; median-GPS";
+    for (size_t i = 0; i < 4; ++i) s << " " << pct(r.median_gps.recall_evaluated[i]);
+    s << ")";
+  }
+  s << "\n";
+  return s.str();
+}
+
+std::string to_csv(const EvalReport& r) {
+  std::ostringstream s;
+  s.precision(17);
+  s << "index,name,status,num_valid,dense_median_m,dense_mean_m,dense_p95_m,median_gps_m,error\n";
+  for (const auto& row : r.rows) {
+    std::string name = row.name, err = row.dense_error.empty() ? row.median_gps_error : row.dense_error;
+    for (auto* f : {&name, &err}) {  // RFC 4180 quoting
+      std::string q = "\"";
+      for (char c : *f) q += (c == '"') ? std::string("\"\"") : std::string(1, c);
+      *f = q + "\"";
+    }
+    s << row.index << "," << name << "," << row.status() << "," << (row.dense ? row.dense->num_valid : 0) << ",";
+    if (row.dense) s << row.dense->median_m << "," << row.dense->mean_m << "," << row.dense->p95_m;
+    else s << ",,";
+    s << ",";
+    if (row.median_gps) s << row.median_gps->dist_m;
+    s << "," << err << "\n";
+  }
+  return s.str();
+}
+
+}  // namespace skyreg::eval

@@ -1,0 +1,22 @@
+#include "skyreg/io/json.hpp"
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+
+namespace skyreg::io {
+
+nlohmann::json read_json(const std::string& path) {
+  const std::string text = read_text_file(path);
+  try {
+    return nlohmann::json::parse(text);
+  } catch (const nlohmann::json::parse_error& e) {
+    fail(path, std::string("not valid JSON: ") + e.what());
+  }
+}
+
+void write_json(const std::string& path, const nlohmann::json& j) {
+  // nlohmann already writes non-finite floats as null.
+  write_text_atomically(path, j.dump(2) + "\n");
+}
+
+}  // namespace skyreg::io

@@ -1,0 +1,143 @@
+#include "skyreg/io/safetensors.hpp"
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+
+namespace skyreg::io {
+
+namespace {
+const std::pair<const char*, DType> kDTypes[] = {
+    {"BOOL", DType::Bool}, {"I8", DType::I8},   {"I16", DType::I16}, {"I32", DType::I32}, {"I64", DType::I64},
+    {"U8", DType::U8},     {"U16", DType::U16}, {"U32", DType::U32}, {"U64", DType::U64}, {"F16", DType::F16},
+    {"BF16", DType::BF16}, {"F32", DType::F32}, {"F64", DType::F64}};
+
+DType parse_dtype(const std::string& s) {
+  for (const auto& [n, t] : kDTypes)
+    if (s == n) return t;
+  throw Error("unsupported tensor dtype '" + s + "'");
+}
+
+// Largest header we accept: real checkpoints with thousands of tensors stay far below this.
+constexpr uint64_t kMaxHeaderBytes = 100u << 20;
+}  // namespace
+
+std::string safetensors_dtype_name(DType t) {
+  for (const auto& [n, d] : kDTypes)
+    if (d == t) return n;
+  return "?";
+}
+
+SafetensorsReader::SafetensorsReader(const std::string& path) : path_(path) {
+  if (!path_exists(path)) fail(path, "no such file");
+  std::error_code ec;
+  const uint64_t file_size = std::filesystem::file_size(path, ec);
+  if (ec) fail(path, "cannot read: " + ec.message());
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, "cannot open for reading");
+  uint8_t len_bytes[8];
+  if (file_size < 8 || !in.read(reinterpret_cast<char*>(len_bytes), 8)) fail(path, "not a safetensors file (too short)");
+  uint64_t header_len = 0;
+  for (int i = 7; i >= 0; --i) header_len = header_len << 8 | len_bytes[i];
+  if (header_len > kMaxHeaderBytes || header_len > file_size - 8)
+    fail(path, "not a safetensors file (header length " + std::to_string(header_len) + " exceeds the file)");
+  std::string header(header_len, '\0');
+  if (!in.read(header.data(), std::streamsize(header_len))) fail(path, "truncated safetensors header");
+  data_offset_ = 8 + header_len;
+  const uint64_t data_size = file_size - data_offset_;
+
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(header);
+  } catch (const std::exception& e) {
+    fail(path, std::string("safetensors header is not valid JSON: ") + e.what());
+  }
+  if (!j.is_object()) fail(path, "safetensors header is not a JSON object");
+  try {
+    for (auto it = j.begin(); it != j.end(); ++it) {
+      if (it.key() == "__metadata__") {
+        if (!it.value().is_object()) throw Error("__metadata__ is not an object");
+        for (auto m = it.value().begin(); m != it.value().end(); ++m)
+          metadata_[m.key()] = m.value().is_string() ? m.value().get<std::string>() : m.value().dump();
+        continue;
+      }
+      const auto& t = it.value();
+      if (!t.is_object() || !t.contains("dtype") || !t.contains("shape") || !t.contains("data_offsets"))
+        throw Error("tensor '" + it.key() + "' lacks dtype, shape or data_offsets");
+      TensorInfo info;
+      info.dtype = parse_dtype(t.at("dtype").get<std::string>());
+      for (const auto& d : t.at("shape")) {
+        const int64_t v = d.get<int64_t>();
+        if (v < 0) throw Error("tensor '" + it.key() + "' has a negative dimension");
+        info.shape.push_back(v);
+      }
+      const auto& off = t.at("data_offsets");
+      if (!off.is_array() || off.size() != 2) throw Error("tensor '" + it.key() + "': data_offsets must be [begin, end]");
+      info.begin = off[0].get<uint64_t>();
+      info.end = off[1].get<uint64_t>();
+      const size_t bytes = checked_numel(info.shape, dtype_size(info.dtype)) * dtype_size(info.dtype);
+      if (info.begin > info.end || info.end > data_size)
+        throw Error("tensor '" + it.key() + "' data_offsets [" + std::to_string(info.begin) + ", " +
+                    std::to_string(info.end) + "] lie past the end of the file (data section " +
+                    std::to_string(data_size) + " bytes)");
+      if (info.end - info.begin != bytes)
+        throw Error("tensor '" + it.key() + "' needs " + std::to_string(bytes) + " bytes but data_offsets span " +
+                    std::to_string(info.end - info.begin));
+      keys_.push_back(it.key());
+      tensors_.emplace(it.key(), std::move(info));
+    }
+  } catch (const Error& e) {
+    fail(path, e.what());
+  } catch (const std::exception& e) {
+    fail(path, std::string("malformed safetensors header: ") + e.what());
+  }
+  // nlohmann::json sorts object keys; restore file order by data offset, which writers follow.
+  std::stable_sort(keys_.begin(), keys_.end(),
+                   [&](const std::string& a, const std::string& b) { return tensors_[a].begin < tensors_[b].begin; });
+}
+
+const TensorInfo& SafetensorsReader::info(const std::string& key) const {
+  auto it = tensors_.find(key);
+  if (it == tensors_.end()) fail(path_, "missing tensor '" + key + "'");
+  return it->second;
+}
+
+NdArray SafetensorsReader::read(const std::string& key) const {
+  const TensorInfo& t = info(key);
+  NdArray a;
+  a.dtype = t.dtype;
+  a.shape = t.shape;
+  a.bytes.resize(size_t(t.end - t.begin));
+  std::ifstream in(path_, std::ios::binary);
+  in.seekg(std::streamoff(data_offset_ + t.begin));
+  if (!in.read(reinterpret_cast<char*>(a.bytes.data()), std::streamsize(a.bytes.size())))
+    fail(path_, "tensor '" + key + "' is truncated");
+  return a;
+}
+
+void write_safetensors(const std::string& path, const std::vector<std::pair<std::string, NdArray>>& tensors,
+                       const std::map<std::string, std::string>& metadata) {
+  nlohmann::ordered_json header = nlohmann::ordered_json::object();
+  if (!metadata.empty()) header["__metadata__"] = metadata;
+  uint64_t offset = 0;
+  for (const auto& [name, a] : tensors) {
+    if (name == "__metadata__") fail(path, "'__metadata__' is not a valid tensor name");
+    header[name] = {{"dtype", safetensors_dtype_name(a.dtype)},
+                    {"shape", a.shape},
+                    {"data_offsets", {offset, offset + a.bytes.size()}}};
+    offset += a.bytes.size();
+  }
+  std::string h = header.dump();
+  h.append((8 - h.size() % 8) % 8, ' ');  // align the data section to 8 bytes, as the reference writer does
+  std::string out(8, '\0');
+  const uint64_t n = h.size();
+  for (int i = 0; i < 8; ++i) out[i] = char((n >> (8 * i)) & 0xff);
+  out += h;
+  for (const auto& [name, a] : tensors) out.append(reinterpret_cast<const char*>(a.bytes.data()), a.bytes.size());
+  write_text_atomically(path, out);
+}
+
+}  // namespace skyreg::io

@@ -1,0 +1,334 @@
+#include "skyreg/io/skyreg_formats.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "skyreg/camera/rotation.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/parallel.hpp"
+
+namespace skyreg::io {
+
+namespace {
+bool has_all(const NpzReader& z, std::initializer_list<const char*> keys) {
+  for (const char* k : keys)
+    if (!z.has(k)) return false;
+  return true;
+}
+
+template <int R, int C>
+Eigen::Matrix<double, R, C> read_matrix(const NpzReader& z, const std::string& key) {
+  const NdArray a = z.read(key);
+  if (a.ndim() != 2 || a.shape[0] != R || a.shape[1] != C)
+    fail(z.path(), "'" + key + "' must have shape (" + std::to_string(R) + ", " + std::to_string(C) + "), got " +
+                       a.shape_string());
+  Eigen::Matrix<double, R, C> m;
+  for (int r = 0; r < R; ++r)
+    for (int c = 0; c < C; ++c) m(r, c) = a.at_f64(size_t(r) * C + c);
+  return m;
+}
+
+Eigen::Vector3d read_vec3(const NpzReader& z, const std::string& key) {
+  const NdArray a = z.read(key);
+  if (a.numel() != 3) fail(z.path(), "'" + key + "' must hold 3 numbers, got shape " + a.shape_string());
+  return {a.at_f64(0), a.at_f64(1), a.at_f64(2)};
+}
+
+double read_scalar(const NpzReader& z, const std::string& key) {
+  const NdArray a = z.read(key);
+  if (a.numel() != 1) fail(z.path(), "'" + key + "' must be a scalar, got shape " + a.shape_string());
+  return a.at_f64(0);
+}
+
+Raster<double> read_raster(const NpzReader& z, const std::string& key) {
+  try {
+    return z.read_raster_f64(key);
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    if (m.rfind(z.path(), 0) == 0) throw;
+    fail(z.path(), m);
+  }
+}
+
+Raster<uint8_t> read_mask(const NpzReader& z, const std::string& key) {
+  try {
+    return to_mask(z.read(key), key);
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    if (m.rfind(z.path(), 0) == 0) throw;
+    fail(z.path(), m);
+  }
+}
+
+// (H, W, C>=2) array -> channels 0 and 1 as lat and lon.
+void split_gps(const NpzReader& z, const std::string& key, LatLonMap& m) {
+  const NdArray a = z.read(key);
+  if (a.ndim() != 3 || a.shape[2] < 2)
+    fail(z.path(), "'" + key + "' must have shape (H, W, >=2) with lat, lon first, got " + a.shape_string());
+  const int rows = int(a.shape[0]), cols = int(a.shape[1]);
+  const size_t ch = size_t(a.shape[2]);
+  m.lat = Raster<double>(rows, cols);
+  m.lon = Raster<double>(rows, cols);
+  for (size_t i = 0; i < m.lat.size(); ++i) {
+    m.lat.data[i] = a.at_f64(i * ch);
+    m.lon.data[i] = a.at_f64(i * ch + 1);
+  }
+}
+
+void check_same_shape(const std::string& path, const Raster<double>& a, const char* an, int rows, int cols,
+                      const char* bn) {
+  if (!a.same_shape(rows, cols))
+    fail(path, std::string("shape mismatch: '") + an + "' is (" + std::to_string(a.rows) + ", " +
+                   std::to_string(a.cols) + ") but '" + bn + "' is (" + std::to_string(rows) + ", " +
+                   std::to_string(cols) + ")");
+}
+
+NdArray mask_array(const Raster<uint8_t>& m) {
+  NdArray a(DType::Bool, {m.rows, m.cols});
+  for (size_t i = 0; i < m.size(); ++i) a.bytes[i] = m.data[i] ? 1 : 0;
+  return a;
+}
+
+template <class M>
+NdArray matrix_array(const M& m) {
+  std::vector<float> v;  // SkyReg stores K and cam2world as float32
+  for (int r = 0; r < m.rows(); ++r)
+    for (int c = 0; c < m.cols(); ++c) v.push_back(float(m(r, c)));
+  return NdArray::from_vector(v, {m.rows(), m.cols()});
+}
+}  // namespace
+
+std::string npz_kind_name(NpzKind k) {
+  switch (k) {
+    case NpzKind::Frame: return "SkyReg frame NPZ (depth + camera)";
+    case NpzKind::Eval: return "SkyReg eval NPZ (per-pixel lat/lon/alt + camera)";
+    case NpzKind::Prediction: return "lat/lon prediction NPZ";
+    case NpzKind::Unknown: break;
+  }
+  return "NPZ of unknown layout";
+}
+
+NpzKind classify_npz(const NpzReader& z) {
+  if (has_all(z, {"depth", "fov_vertical", "pos_ecef", "rot_euler_xyz_deg"})) return NpzKind::Frame;
+  if (has_all(z, {"lat_deg", "lon_deg", "intrinsics", "cam2world"})) return NpzKind::Eval;
+  if (has_all(z, {"lat", "lon"}) || has_all(z, {"lat_deg", "lon_deg"}) || z.has("gps")) return NpzKind::Prediction;
+  if (z.has("arr_0") && z.header("arr_0").shape.size() == 3 && z.header("arr_0").shape[2] >= 2)
+    return NpzKind::Prediction;
+  return NpzKind::Unknown;
+}
+
+camera::PinholeCamera FrameNpz::camera() const {
+  return camera::PinholeCamera::from_vertical_fov(width(), height(), fov_vertical_deg,
+                                                  camera::rotation_from_euler_xyz_intrinsic_deg(rot_euler_xyz_deg),
+                                                  pos_ecef);
+}
+
+camera::PinholeCamera EvalNpz::camera() const {
+  camera::PinholeCamera c;
+  c.width = gps.cols();
+  c.height = gps.rows();
+  c.K = K;
+  c.cam2world = cam2world;
+  return c;
+}
+
+FrameNpz read_frame_npz(const std::string& path) {
+  NpzReader z(path);
+  for (const char* k : {"depth", "fov_vertical", "pos_ecef", "rot_euler_xyz_deg"})
+    if (!z.has(k)) fail(path, std::string("not a SkyReg frame NPZ: missing array '") + k + "'");
+  FrameNpz f;
+  f.depth = read_raster(z, "depth");
+  f.fov_vertical_deg = read_scalar(z, "fov_vertical");
+  f.pos_ecef = read_vec3(z, "pos_ecef");
+  f.rot_euler_xyz_deg = read_vec3(z, "rot_euler_xyz_deg");
+  if (z.has("width") && z.has("height")) {
+    const double w = read_scalar(z, "width"), h = read_scalar(z, "height");
+    if (w != f.width() || h != f.height())
+      fail(path, "depth shape (" + std::to_string(f.height()) + ", " + std::to_string(f.width()) +
+                     ") does not match height/width (" + std::to_string(int64_t(h)) + ", " +
+                     std::to_string(int64_t(w)) + ")");
+  }
+  if (f.depth.empty()) fail(path, "depth map is empty");
+  if (!(std::isfinite(f.fov_vertical_deg) && f.fov_vertical_deg > 0 && f.fov_vertical_deg < 180))
+    fail(path, "fov_vertical must be in (0, 180) degrees, got " + std::to_string(f.fov_vertical_deg));
+  if (!f.pos_ecef.allFinite()) fail(path, "pos_ecef contains NaN or infinity");
+  if (!f.rot_euler_xyz_deg.allFinite()) fail(path, "rot_euler_xyz_deg contains NaN or infinity");
+  return f;
+}
+
+void write_frame_npz(const std::string& path, const FrameNpz& f, bool compress) {
+  NpzWriter w(path, compress);
+  std::vector<float> depth(f.depth.data.begin(), f.depth.data.end());
+  w.add("depth", NdArray::from_vector(depth, {f.height(), f.width()}));
+  w.add("width", NdArray::from_vector(std::vector<int64_t>{f.width()}, {}));
+  w.add("height", NdArray::from_vector(std::vector<int64_t>{f.height()}, {}));
+  w.add("fov_vertical", NdArray::scalar(f.fov_vertical_deg));
+  w.add("pos_ecef", NdArray::from_vector(std::vector<double>{f.pos_ecef.x(), f.pos_ecef.y(), f.pos_ecef.z()}, {3}));
+  w.add("rot_euler_xyz_deg", NdArray::from_vector(std::vector<double>{f.rot_euler_xyz_deg.x(), f.rot_euler_xyz_deg.y(),
+                                                                       f.rot_euler_xyz_deg.z()},
+                                                   {3}));
+  w.close();
+}
+
+EvalNpz read_eval_npz(const std::string& path, bool with_alt) {
+  NpzReader z(path);
+  for (const char* k : {"lat_deg", "lon_deg", "intrinsics", "cam2world"})
+    if (!z.has(k)) fail(path, std::string("not a SkyReg eval NPZ: missing array '") + k + "'");
+  EvalNpz e;
+  e.gps.lat = read_raster(z, "lat_deg");
+  e.gps.lon = read_raster(z, "lon_deg");
+  check_same_shape(path, e.gps.lon, "lon_deg", e.gps.rows(), e.gps.cols(), "lat_deg");
+  if (with_alt && z.has("alt_m")) {
+    e.gps.alt = read_raster(z, "alt_m");
+    check_same_shape(path, e.gps.alt, "alt_m", e.gps.rows(), e.gps.cols(), "lat_deg");
+  }
+  if (z.has("valid_mask")) {
+    e.gps.valid = read_mask(z, "valid_mask");
+    if (!e.gps.valid.same_shape(e.gps.lat))
+      fail(path, "shape mismatch: 'valid_mask' does not match 'lat_deg' " + std::to_string(e.gps.rows()) + "x" +
+                     std::to_string(e.gps.cols()));
+  } else {
+    e.gps.valid = Raster<uint8_t>(e.gps.rows(), e.gps.cols(), 1);
+  }
+  e.K = read_matrix<3, 3>(z, "intrinsics");
+  e.cam2world = read_matrix<4, 4>(z, "cam2world");
+  if (z.has("mean_earth_radius_m")) e.mean_earth_radius_m = read_scalar(z, "mean_earth_radius_m");
+  return e;
+}
+
+void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress) {
+  NpzWriter w(path, compress);
+  w.add("lat_deg", NdArray::from_raster(e.gps.lat));
+  w.add("lon_deg", NdArray::from_raster(e.gps.lon));
+  if (!e.gps.alt.empty()) w.add("alt_m", NdArray::from_raster(e.gps.alt));
+  w.add("valid_mask", mask_array(e.gps.valid));
+  w.add("intrinsics", matrix_array(e.K));
+  w.add("cam2world", matrix_array(e.cam2world));
+  w.add("mean_earth_radius_m", NdArray::scalar(e.mean_earth_radius_m));
+  w.close();
+}
+
+LatLonMap gps_from_frame(const FrameNpz& f, const geo::EarthModel& earth, int threads) {
+  const camera::PinholeCamera cam = f.camera();
+  const int W = f.width(), H = f.height();
+  const Eigen::Matrix3d R = cam.rotation();
+  const Eigen::Vector3d t = cam.center();
+  const double fx = cam.K(0, 0), fy = cam.K(1, 1), cx = cam.K(0, 2), cy = cam.K(1, 2);
+  LatLonMap m;
+  m.lat = Raster<double>(H, W);
+  m.lon = Raster<double>(H, W);
+  m.alt = Raster<double>(H, W);
+  m.valid = Raster<uint8_t>(H, W);
+  const size_t n = size_t(H) * W;
+  std::vector<double> xyz(3 * n);
+  parallel_for_chunks(n, threads > 0 ? threads : default_thread_count(), [&](size_t b, size_t e) {
+    for (size_t i = b; i < e; ++i) {
+      const double z = f.depth.data[i];
+      double* p = &xyz[3 * i];
+      if (!(std::isfinite(z) && z > 0)) { p[0] = p[1] = p[2] = std::nan(""); continue; }
+      const double u = double(i % W), v = double(i / W);
+      const Eigen::Vector3d X = R * Eigen::Vector3d((u - cx) * z / fx, (v - cy) * z / fy, z) + t;
+      p[0] = X.x(); p[1] = X.y(); p[2] = X.z();
+    }
+  });
+  earth.to_geodetic(n, xyz.data(), m.lat.ptr(), m.lon.ptr(), m.alt.ptr(), threads);
+  for (size_t i = 0; i < n; ++i)
+    m.valid.data[i] = std::isfinite(f.depth.data[i]) && f.depth.data[i] > 0 && std::isfinite(m.lat.data[i]) &&
+                      std::isfinite(m.lon.data[i]);
+  return m;
+}
+
+LatLonMap read_prediction_npz(const std::string& path) {
+  NpzReader z(path);
+  LatLonMap m;
+  if (z.has("lat") && z.has("lon")) {
+    m.lat = read_raster(z, "lat");
+    m.lon = read_raster(z, "lon");
+  } else if (z.has("lat_deg") && z.has("lon_deg")) {
+    m.lat = read_raster(z, "lat_deg");
+    m.lon = read_raster(z, "lon_deg");
+  } else if (z.has("gps")) {
+    split_gps(z, "gps", m);
+  } else if (z.has("arr_0") && z.header("arr_0").shape.size() == 3 && z.header("arr_0").shape[2] >= 2) {
+    split_gps(z, "arr_0", m);
+  } else {
+    std::string keys;
+    for (const auto& k : z.keys()) keys += (keys.empty() ? "" : ", ") + k;
+    fail(path, "no lat/lon: expected lat+lon, lat_deg+lon_deg, gps or arr_0 (H,W,>=2); found [" + keys + "]");
+  }
+  if (!m.lon.same_shape(m.lat))
+    fail(path, "prediction lat/lon shapes differ: (" + std::to_string(m.lat.rows) + ", " + std::to_string(m.lat.cols) +
+                   ") vs (" + std::to_string(m.lon.rows) + ", " + std::to_string(m.lon.cols) + ")");
+  const char* mask_key = z.has("valid_mask") ? "valid_mask" : z.has("valid") ? "valid" : nullptr;
+  if (mask_key) {
+    m.valid = read_mask(z, mask_key);
+    if (!m.valid.same_shape(m.lat))
+      fail(path, std::string("prediction valid mask '") + mask_key + "' shape (" + std::to_string(m.valid.rows) + ", " +
+                     std::to_string(m.valid.cols) + ") does not match lat/lon (" + std::to_string(m.lat.rows) + ", " +
+                     std::to_string(m.lat.cols) + ")");
+  } else {
+    m.valid = Raster<uint8_t>(m.lat.rows, m.lat.cols);
+    for (size_t i = 0; i < m.valid.size(); ++i)
+      m.valid.data[i] = std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
+  }
+  return m;
+}
+
+LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth) {
+  NpzKind kind;
+  {
+    NpzReader z(path);
+    kind = classify_npz(z);
+  }
+  LatLonMap m;
+  if (kind == NpzKind::Frame) {
+    m = gps_from_frame(read_frame_npz(path), earth, 1);
+    m.alt = Raster<double>();
+  } else if (kind == NpzKind::Eval) {
+    m = read_eval_npz(path, /*with_alt=*/false).gps;
+    for (size_t i = 0; i < m.valid.size(); ++i)
+      m.valid.data[i] = m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
+  } else {
+    fail(path, "not a SkyReg ground-truth file (need a frame NPZ with depth/fov_vertical/pos_ecef/rot_euler_xyz_deg "
+               "or an eval NPZ with lat_deg/lon_deg/intrinsics/cam2world)");
+  }
+  return m;
+}
+
+ReprojectionCheck check_reprojection(const LatLonMap& gps, const camera::PinholeCamera& cam,
+                                     const geo::EarthModel& earth, int stride) {
+  if (gps.alt.empty()) fail("reprojection check needs per-pixel altitude");
+  ReprojectionCheck c;
+  std::vector<double> err;
+  stride = std::max(1, stride);
+  for (int v = 0; v < gps.rows(); v += stride)
+    for (int u = 0; u < gps.cols(); u += stride) {
+      if (!gps.valid(v, u)) continue;
+      const geo::Geodetic g{gps.lat(v, u), gps.lon(v, u), gps.alt(v, u)};
+      if (!(std::isfinite(g.lat_deg) && std::isfinite(g.lon_deg) && std::isfinite(g.alt_m))) continue;
+      ++c.checked;
+      const auto px = cam.project(earth.to_ecef(g));
+      if (!px) { ++c.behind; continue; }
+      err.push_back(std::hypot(px->x() - u, px->y() - v));
+    }
+  if (!err.empty()) {
+    std::sort(err.begin(), err.end());
+    c.median_px = err[err.size() / 2];
+    c.p95_px = err[std::min(err.size() - 1, size_t(0.95 * double(err.size())))];
+  } else {
+    c.median_px = c.p95_px = std::numeric_limits<double>::infinity();
+  }
+  return c;
+}
+
+void write_latlon_npz(const std::string& path, const LatLonMap& m, bool compress) {
+  NpzWriter w(path, compress);
+  w.add("lat_deg", NdArray::from_raster(m.lat));
+  w.add("lon_deg", NdArray::from_raster(m.lon));
+  if (!m.alt.empty()) w.add("alt_m", NdArray::from_raster(m.alt));
+  w.add("valid_mask", mask_array(m.valid));
+  w.close();
+}
+
+}  // namespace skyreg::io

@@ -1,0 +1,22 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+set(SKYREG_TEST_DATA ${CMAKE_CURRENT_SOURCE_DIR}/data)
+
+function(skyreg_test name)
+  cmake_parse_arguments(T "" "" "SOURCES;DEPS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_DEPS} GTest::gtest GTest::gtest_main skyreg_warnings)
+  target_compile_definitions(${name} PRIVATE SKYREG_TEST_DATA="${SKYREG_TEST_DATA}"
+                                             SKYREG_BINARY="$<TARGET_FILE:skyreg>"
+                                             SKYREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+skyreg_test(test_geo SOURCES geo/test_earth_model.cpp geo/test_distance.cpp geo/test_crs.cpp DEPS skyreg_geo)
+skyreg_test(test_camera SOURCES camera/test_camera.cpp DEPS skyreg_camera)
+skyreg_test(test_io SOURCES io/test_npy.cpp io/test_npz.cpp io/test_safetensors.cpp io/test_geotiff.cpp
+                            io/test_skyreg_formats.cpp DEPS skyreg_io)
+skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp DEPS skyreg_eval)
+skyreg_test(test_cli SOURCES cli/test_cli.cpp DEPS skyreg_eval)
+add_dependencies(test_cli skyreg)
