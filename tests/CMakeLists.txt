@@ -20,3 +20,8 @@ skyreg_test(test_io SOURCES io/test_npy.cpp io/test_npz.cpp io/test_safetensors.
 skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp DEPS skyreg_eval)
 skyreg_test(test_cli SOURCES cli/test_cli.cpp DEPS skyreg_eval)
 add_dependencies(test_cli skyreg)
+
+# Fresh random cases against the independent NumPy implementation of the protocol.
+add_test(NAME parity_numpy_fresh_cases
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/reference/check_parity.sh $<TARGET_FILE:skyreg>)
+set_tests_properties(parity_numpy_fresh_cases PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)

@@ -135,7 +135,7 @@ void write_geotiff(const std::string& path, const GeoRaster& r) {
     }
     if (!r.crs_wkt.empty()) {
       OGRSpatialReference srs;
-      if (srs.importFromWkt(r.crs_wkt.c_str()) != OGRERR_NONE) fail(path, "invalid CRS WKT");
+      if (srs.SetFromUserInput(r.crs_wkt.c_str()) != OGRERR_NONE) fail(path, "CRS not understood: " + r.crs_wkt.substr(0, 60));
       srs.SetAxisMappingStrategy(OAMS_TRADITIONAL_GIS_ORDER);
       ds->SetSpatialRef(&srs);
     }

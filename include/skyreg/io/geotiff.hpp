@@ -16,7 +16,7 @@ struct GeoRaster {
   // GDAL affine geotransform: x = g0 + col*g1 + row*g2, y = g3 + col*g4 + row*g5, for the pixel corner.
   std::array<double, 6> geotransform{0, 1, 0, 0, 0, 1};
   bool has_geotransform = false;
-  std::string crs_wkt;  // empty when the file has no CRS
+  std::string crs_wkt;  // WKT as read (empty when the file has no CRS); writing also takes "EPSG:n" or PROJ strings
   std::optional<double> nodata;
 
   // CRS coordinates (x, y) of the centre of pixel (col u, row v), per the project's pixel convention.

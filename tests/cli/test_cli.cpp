@@ -1,0 +1,175 @@
+// The skyreg binary end to end: real fixture, folder mode, and one clear error line for bad input.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "skyreg/io/json.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+
+namespace fs = std::filesystem;
+using namespace skyreg;
+
+namespace {
+struct Result {
+  int code;
+  std::string out, err;
+};
+
+const std::string kData = SKYREG_TEST_DATA;
+const std::string kReal = kData + "/skyreg_real/chicago_frame_000496.npz";
+
+fs::path scratch() {
+  const fs::path d = fs::temp_directory_path() / ("skyreg_test_cli_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+Result run(const std::string& args) {
+  const std::string err_file = (scratch() / "stderr.txt").string();
+  const std::string cmd = std::string(SKYREG_BINARY) + " " + args + " 2>" + err_file;
+  FILE* p = popen(cmd.c_str(), "r");
+  Result r{-1, "", ""};
+  char buf[4096];
+  for (size_t n; (n = fread(buf, 1, sizeof buf, p)) > 0;) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream e(err_file);
+  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  return r;
+}
+
+// Exactly one line on stderr, starting "skyreg: error:" and naming `needle`.
+void expect_one_error_line(const Result& r, const std::string& needle) {
+  EXPECT_EQ(r.code, 1) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_EQ(r.err.rfind("skyreg: error:", 0), 0u) << r.err;
+  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+}
+}  // namespace
+
+TEST(Cli, GpsOfTheRealFrameEvaluatesToZero) {
+  const std::string out = (scratch() / "gps.npz").string();
+  Result r = run("gps --frame " + kReal + " --out " + out);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const io::LatLonMap m = io::read_prediction_npz(out);
+  EXPECT_EQ(m.rows(), 1080);
+  const std::string json = (scratch() / "self.json").string();
+  r = run("eval -q --gt " + kReal + " --pred " + out + " --json " + json);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto j = io::read_json(json);
+  EXPECT_EQ(j["dense"]["mean_ge_m"].get<double>(), 0.0);
+  EXPECT_EQ(j["median_gps"]["mean_ge_m"].get<double>(), 0.0);
+  EXPECT_EQ(j["per_image"][0]["num_valid"].get<int>(), 1080 * 1920);
+  EXPECT_NE(r.out.find("pixel-wise"), std::string::npos);
+  // An explicit WGS84 request on a sphere-based eval NPZ is refused, not silently mixed.
+  r = run("gps --frame " + kReal + " --out " + out + " --earth wgs84");
+  expect_one_error_line(r, "silently mix");
+}
+
+TEST(Cli, InfoFlagsWgs84AsInconsistentForTheRealFrame) {
+  const Result r = run("info " + kReal);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("eval NPZ"), std::string::npos);
+  EXPECT_NE(r.out.find("camera centre (sphere): lat 41.85"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("sphere   median"), std::string::npos);
+  EXPECT_NE(r.out.find("consistent"), std::string::npos);
+  EXPECT_NE(r.out.find("INCONSISTENT"), std::string::npos);
+  EXPECT_NE(r.out.find("use --earth sphere"), std::string::npos);
+}
+
+TEST(Cli, InfoUnderstandsOtherFormats) {
+  EXPECT_NE(run("info " + kData + "/focal/focal_weiszfeld.safetensors").out.find("safetensors"), std::string::npos);
+  EXPECT_NE(run("info " + kData + "/numpy/f8_c.npy").out.find("float64 (3, 4)"), std::string::npos);
+  EXPECT_NE(run("info " + kData + "/eval_cases/pred/pittsburgh/d_resize_small.npz").out.find("prediction"),
+            std::string::npos);
+  EXPECT_NE(run("info " + kData + "/eval_cases/gt/landmark/h_frame.npz").out.find("frame NPZ"), std::string::npos);
+}
+
+TEST(Cli, BadInputGivesOneClearErrorLine) {
+  const fs::path d = scratch();
+  const std::string missing = (d / "missing.npz").string();
+  expect_one_error_line(run("info " + missing), "missing.npz: no such file");
+  expect_one_error_line(run("eval --gt " + missing + " --pred " + kReal), "missing.npz");
+  // Truncated NPZ.
+  {
+    std::ifstream in(kReal, std::ios::binary);
+    std::string bytes(std::istreambuf_iterator<char>(in), {});
+    std::ofstream((d / "truncated.npz").string(), std::ios::binary) << bytes.substr(0, bytes.size() / 3);
+  }
+  expect_one_error_line(run("info " + (d / "truncated.npz").string()), "truncated.npz: not a valid .npz");
+  expect_one_error_line(run("gps --frame " + (d / "truncated.npz").string() + " --out " + (d / "x.npz").string()),
+                        "truncated.npz");
+  // Missing keys, shape mismatch.
+  const std::string pred = kData + "/eval_cases/pred/chicago/a_noise.npz";
+  expect_one_error_line(run("gps --frame " + pred + " --out " + (d / "x.npz").string()), "not a SkyReg frame");
+  expect_one_error_line(run("eval --gt " + pred + " --pred " + pred), "not a SkyReg ground-truth file");
+  {
+    io::NpzWriter w((d / "shape.npz").string());
+    w.add("lat_deg", io::NdArray(io::DType::F64, {4, 5}));
+    w.add("lon_deg", io::NdArray(io::DType::F64, {5, 4}));
+    w.close();
+  }
+  expect_one_error_line(run("eval --gt " + kData + "/eval_cases/gt/chicago/a_noise.npz --pred " +
+                            (d / "shape.npz").string()),
+                        "shapes differ");
+  // Non-finite camera in a frame NPZ.
+  {
+    io::FrameNpz f;
+    f.depth = Raster<double>(4, 4, 50.0);
+    f.fov_vertical_deg = 40;
+    f.pos_ecef = {6.4e6, 0, std::nan("")};
+    io::write_frame_npz((d / "nan_cam.npz").string(), f);
+  }
+  expect_one_error_line(run("gps --frame " + (d / "nan_cam.npz").string() + " --out " + (d / "x.npz").string()),
+                        "nan_cam.npz: pos_ecef contains NaN");
+  // Empty overlap in single-file mode.
+  expect_one_error_line(run("eval -q --gt " + kData + "/eval_cases/gt/chicago/i_no_overlap.npz --pred " + kData +
+                            "/eval_cases/pred/chicago/i_no_overlap.npz"),
+                        "empty overlap");
+  expect_one_error_line(run("eval --gt " + kData + "/eval_cases/gt --pred " + pred), "must be a folder");
+  expect_one_error_line(run("eval --gt " + kData + "/eval_cases/gt --pred " + kData + "/eval_cases/pred --shard 3/3"),
+                        "--shard");
+  EXPECT_FALSE(fs::exists(d / "x.npz"));  // nothing half-written was left behind
+}
+
+TEST(Cli, FolderModeCountsBadFilesAndGoesOn) {
+  const fs::path d = scratch() / "folder";
+  fs::remove_all(d);
+  fs::copy(kData + "/eval_cases", d, fs::copy_options::recursive);
+  std::ofstream(d / "pred" / "chicago" / "k_far.npz") << "corrupt";  // one unreadable prediction
+  const std::string json = (d / "r.json").string(), csv = (d / "r.csv").string();
+  const Result r = run("eval --gt " + (d / "gt").string() + " --pred " + (d / "pred").string() + " --json " + json +
+                       " --csv " + csv);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("failed: chicago/k_far.npz"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("missing prediction: chicago/j_missing.npz"), std::string::npos);
+  const auto j = io::read_json(json);
+  EXPECT_EQ(j["dense"]["failed"].get<int>(), 2);
+  EXPECT_EQ(j["dense"]["missing"].get<int>(), 1);
+  EXPECT_EQ(j["dense"]["evaluated"].get<int>(), 8);
+  EXPECT_EQ(j["per_image"].size(), 11u);
+  EXPECT_TRUE(fs::exists(csv));
+}
+
+TEST(Cli, ShardsThenEvalMergeEqualTheFullRun) {
+  const fs::path d = scratch();
+  const std::string gt = kData + "/eval_cases/gt", pred = kData + "/eval_cases/pred";
+  ASSERT_EQ(run("eval -q --gt " + gt + " --pred " + pred + " --json " + (d / "full.json").string()).code, 0);
+  for (int i = 0; i < 2; ++i)
+    ASSERT_EQ(run("eval -q --gt " + gt + " --pred " + pred + " --shard " + std::to_string(i) + "/2 --json " +
+                  (d / ("s" + std::to_string(i) + ".json")).string())
+                  .code,
+              0);
+  const Result m = run("eval-merge " + (d / "s1.json").string() + " " + (d / "s0.json").string() + " --json " +
+                       (d / "merged.json").string());
+  ASSERT_EQ(m.code, 0) << m.err;
+  auto a = io::read_json((d / "full.json").string()), b = io::read_json((d / "merged.json").string());
+  EXPECT_EQ(a["dense"].dump(), b["dense"].dump());
+  EXPECT_EQ(a["median_gps"].dump(), b["median_gps"].dump());
+  EXPECT_EQ(a["per_image"].dump(), b["per_image"].dump());
+  expect_one_error_line(run("eval-merge " + (d / "s0.json").string() + " " + (d / "s0.json").string()),
+                        "more than one input");
+}

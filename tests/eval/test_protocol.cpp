@@ -1,0 +1,160 @@
+// The benchmark protocol: NumPy-exact statistics, the reference's resize, and known-answer cases
+// whose expected values come from the independent NumPy implementation (tests/reference).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <map>
+#include <nlohmann/json.hpp>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/eval/dataset_eval.hpp"
+#include "skyreg/eval/protocol.hpp"
+#include "skyreg/geo/distance.hpp"
+#include "skyreg/io/json.hpp"
+
+using namespace skyreg;
+using namespace skyreg::eval;
+
+namespace {
+const std::string kCases = std::string(SKYREG_TEST_DATA) + "/eval_cases";
+
+io::LatLonMap grid(int rows, int cols, double lat0, double lon0, double step_deg) {
+  io::LatLonMap m;
+  m.lat = Raster<double>(rows, cols);
+  m.lon = Raster<double>(rows, cols);
+  m.valid = Raster<uint8_t>(rows, cols, 1);
+  for (int v = 0; v < rows; ++v)
+    for (int u = 0; u < cols; ++u) {
+      m.lat(v, u) = lat0 + v * step_deg;
+      m.lon(v, u) = lon0 + u * step_deg;
+    }
+  return m;
+}
+}  // namespace
+
+TEST(NumpyStatistics, MedianAndPercentileMatchNumpy) {
+  // Values printed by numpy 1.24: np.median(a), np.percentile(a, 95)
+  struct Case { std::vector<double> a; double median, p95; };
+  std::vector<double> pow15;
+  for (int i = 0; i < 37; ++i) pow15.push_back(std::pow(double(i), 1.5) / 7);
+  const Case cases[] = {{{3.0}, 3.0, 3.0},
+                        {{2.0, 1.0}, 1.5, 1.95},
+                        {{5, 1, 4, 2, 3}, 3.0, 4.8},
+                        {{21, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20}, 11.0, 20.0},
+                        {pow15, 10.909647481163875, 28.573492860212774}};
+  for (const auto& c : cases) {
+    std::vector<double> a = c.a, b = c.a;
+    EXPECT_DOUBLE_EQ(numpy_median(a), c.median);
+    EXPECT_DOUBLE_EQ(numpy_percentile(b, 95), c.p95);
+    std::vector<double> lo = c.a, hi = c.a;
+    EXPECT_EQ(numpy_percentile(lo, 0), *std::min_element(c.a.begin(), c.a.end()));
+    EXPECT_EQ(numpy_percentile(hi, 100), *std::max_element(c.a.begin(), c.a.end()));
+  }
+  std::vector<double> empty;
+  EXPECT_THROW(numpy_median(empty), Error);
+}
+
+TEST(Dense, ExactPredictionGivesZeroAndKnownOffsetGivesItsDistance) {
+  const io::LatLonMap gt = grid(30, 40, 41.85, -87.66, 1e-5);
+  DenseResult r = evaluate_dense(gt, gt);
+  EXPECT_EQ(r.median_m, 0.0);
+  EXPECT_EQ(r.num_valid, 1200);
+  io::LatLonMap shifted = gt;
+  const double dlat = 25.0 / geo::kSkyRegEarthRadiusM * 180 / M_PI;  // 25 m north
+  for (auto& x : shifted.lat.data) x += dlat;
+  r = evaluate_dense(gt, shifted, geo::kSkyRegEarthRadiusM, 2);
+  EXPECT_NEAR(r.median_m, 25.0, 1e-6);
+  EXPECT_NEAR(r.p95_m, 25.0, 1e-6);
+  EXPECT_NEAR(r.bias_north_m, 25.0, 1e-6);
+  EXPECT_NEAR(r.bias_east_m, 0.0, 1e-6);
+  // Threads change nothing.
+  const DenseResult r1 = evaluate_dense(gt, shifted, geo::kSkyRegEarthRadiusM, 1);
+  EXPECT_EQ(r1.median_m, r.median_m);
+  EXPECT_EQ(r1.mean_m, r.mean_m);
+}
+
+TEST(Dense, MasksNaNAndEmptyOverlap) {
+  io::LatLonMap gt = grid(10, 10, 10, 20, 1e-4), pred = gt;
+  for (int u = 0; u < 10; ++u) pred.lat(0, u) = NAN;  // 10 NaN pixels
+  pred.valid(1, 1) = 0;
+  gt.valid(2, 2) = 0;
+  gt.lon(3, 3) = INFINITY;
+  EXPECT_EQ(evaluate_dense(gt, pred).num_valid, 100 - 10 - 3);
+  for (auto& v : pred.valid.data) v = 0;
+  try {
+    evaluate_dense(gt, pred);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("empty overlap"), std::string::npos);
+  }
+  EXPECT_THROW(evaluate_median_gps(gt, pred), Error);
+}
+
+TEST(Dense, DatelineDifferencesTakeTheShortWay) {
+  io::LatLonMap gt = grid(8, 8, -16.5, 179.9999, 0), pred = gt;
+  for (auto& x : pred.lon.data) x = -179.9999;  // 0.0002 deg east across the antimeridian
+  const double expected = geo::haversine_m(-16.5, 179.9999, -16.5, -179.9999);
+  EXPECT_LT(expected, 30.0);
+  EXPECT_NEAR(evaluate_dense(gt, pred).median_m, expected, 1e-9);
+  // The resize path averages longitude through sin/cos, so it stays on the dateline too.
+  io::LatLonMap small = grid(4, 4, -16.5, 0, 0);
+  for (int i = 0; i < 16; ++i) small.lon.data[i] = (i % 2) ? 179.9999 : -179.9999;
+  const io::LatLonMap big = resize_prediction(small, 8, 8);
+  for (double lon : big.lon.data) EXPECT_GT(std::abs(lon), 179.99);
+}
+
+TEST(Resize, FollowsOpenCvFloat32AndNearestMask) {
+  io::LatLonMap p = grid(4, 6, 40.0, -80.0, 1e-3);
+  p.valid(0, 0) = 0;
+  const io::LatLonMap r = resize_prediction(p, 8, 12);
+  EXPECT_EQ(r.rows(), 8);
+  EXPECT_EQ(r.cols(), 12);
+  EXPECT_EQ(r.valid(0, 0), 0);  // nearest neighbour keeps the hole, 2x2 pixels of it
+  EXPECT_EQ(r.valid(1, 1), 0);
+  EXPECT_EQ(r.valid(2, 2), 1);
+  // Values are float32-rounded like the reference.
+  EXPECT_EQ(r.lat(0, 0), double(float(40.0)));
+  EXPECT_NEAR(r.lat(7, 11), 40.003, 1e-5);
+}
+
+TEST(KnownAnswers, EveryCaseMatchesTheNumpyReference) {
+  const auto expected = io::read_json(kCases + "/expected_numpy.json");
+  EvalOptions o;
+  o.gt = kCases + "/gt";
+  o.pred = kCases + "/pred";
+  o.progress = false;
+  const EvalReport r = run_eval(o);
+  ASSERT_EQ(r.total, expected["total"].get<size_t>());
+  std::map<std::string, const ImageRow*> rows;
+  for (const auto& row : r.rows) rows[row.name] = &row;
+  int compared = 0;
+  for (const auto& e : expected["per_image"]) {
+    const ImageRow& row = *rows.at(e["name"].get<std::string>());
+    EXPECT_EQ(row.status(), e["status"].get<std::string>()) << row.name;
+    if (e.contains("dense_median_m")) {
+      ASSERT_TRUE(row.dense) << row.name;
+      EXPECT_NEAR(row.dense->median_m, e["dense_median_m"].get<double>(), 1e-3) << row.name;
+      EXPECT_NEAR(row.dense->mean_m, e["dense_mean_m"].get<double>(), 1e-3) << row.name;
+      EXPECT_NEAR(row.dense->p95_m, e["dense_p95_m"].get<double>(), 1e-3) << row.name;
+      EXPECT_EQ(row.dense->num_valid, e["num_valid"].get<int64_t>()) << row.name;
+      ++compared;
+    } else {
+      EXPECT_FALSE(row.dense) << row.name;
+    }
+    if (e.contains("median_gps_m")) {
+      ASSERT_TRUE(row.median_gps) << row.name;
+      EXPECT_NEAR(row.median_gps->dist_m, e["median_gps_m"].get<double>(), 1e-3) << row.name;
+    }
+  }
+  EXPECT_EQ(compared, 9);
+  EXPECT_NEAR(r.dense.mean_ge_m, expected["dense"]["mean_ge_m"].get<double>(), 1e-3);
+  EXPECT_NEAR(r.median_gps.mean_ge_m, expected["median_gps"]["mean_ge_m"].get<double>(), 1e-3);
+  for (size_t i = 0; i < 4; ++i) {
+    const std::string k = std::to_string(recall_thresholds_m()[i]);
+    EXPECT_DOUBLE_EQ(r.dense.recall[i], expected["dense"]["recall"][k].get<double>());
+    EXPECT_DOUBLE_EQ(r.median_gps.recall[i], expected["median_gps"]["recall"][k].get<double>());
+  }
+  EXPECT_EQ(r.dense.missing, 1u);
+  EXPECT_EQ(r.dense.failed, 1u);
+  EXPECT_EQ(r.median_gps.failed, 0u);
+}

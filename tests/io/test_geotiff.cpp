@@ -1,0 +1,99 @@
+// GeoTIFF through GDAL: round trip of bands, geotransform and CRS; pixel-centre convention; errors.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/geo/crs.hpp"
+#include "skyreg/io/geotiff.hpp"
+#include "skyreg/io/image.hpp"
+
+using namespace skyreg::io;
+namespace fs = std::filesystem;
+
+namespace {
+std::string tmp(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / ("skyreg_test_tif_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return (d / name).string();
+}
+GeoRaster sample(int depth) {
+  GeoRaster r;
+  r.width = 50;
+  r.height = 40;
+  r.geotransform = {445000.0, 0.5, 0.0, 4634000.0, 0.0, -0.5};
+  r.has_geotransform = true;
+  r.crs_wkt = "EPSG:32616";
+  for (int b = 0; b < 3; ++b) {
+    cv::Mat m(r.height, r.width, CV_64F);
+    for (int y = 0; y < r.height; ++y)
+      for (int x = 0; x < r.width; ++x) m.at<double>(y, x) = b * 50 + y * 0.25 + x;
+    cv::Mat c;
+    m.convertTo(c, depth);
+    r.bands.push_back(c);
+  }
+  r.band_names = {"lat", "lon", "valid"};
+  return r;
+}
+}  // namespace
+
+TEST(GeoTiff, RoundTripBandsGeotransformCrs) {
+  for (int depth : {CV_8U, CV_32F, CV_64F}) {
+    const GeoRaster r = sample(depth);
+    const std::string p = tmp("rt.tif");
+    write_geotiff(p, r);
+    const GeoRaster g = read_georeferenced(p);
+    EXPECT_EQ(g.width, 50);
+    EXPECT_EQ(g.height, 40);
+    ASSERT_EQ(g.bands.size(), 3u);
+    EXPECT_EQ(g.bands[0].depth(), depth);
+    for (int b = 0; b < 3; ++b) EXPECT_EQ(cv::norm(g.bands[b], r.bands[b], cv::NORM_INF), 0.0);
+    EXPECT_EQ(g.band_names[1], "lon");
+    for (int i = 0; i < 6; ++i) EXPECT_EQ(g.geotransform[i], r.geotransform[i]);
+    // The CRS survives: PROJ reads the written WKT as UTM 16N.
+    const skyreg::geo::CrsTransform t(g.crs_wkt);
+    EXPECT_NE(t.source_name().find("UTM zone 16N"), std::string::npos);
+  }
+}
+
+TEST(GeoTiff, PixelCentreConvention) {
+  const GeoRaster r = sample(CV_8U);
+  const cv::Point2d c00 = r.pixel_center_to_crs(0, 0);
+  EXPECT_DOUBLE_EQ(c00.x, 445000.25);  // the centre of pixel (0, 0) is half a pixel in from the corner
+  EXPECT_DOUBLE_EQ(c00.y, 4633999.75);
+  const cv::Point2d back = r.crs_to_pixel_center(c00.x, c00.y);
+  EXPECT_NEAR(back.x, 0, 1e-9);
+  EXPECT_NEAR(back.y, 0, 1e-9);
+  const cv::Point2d q = r.crs_to_pixel_center(445010.0, 4633990.0);
+  EXPECT_NEAR(q.x, 19.5, 1e-9);
+  EXPECT_NEAR(q.y, 19.5, 1e-9);
+}
+
+TEST(GeoTiff, MissingGeoreferencingAndCorruptFilesAreClearErrors) {
+  GeoRaster plain = sample(CV_8U);
+  plain.crs_wkt.clear();
+  plain.has_geotransform = false;
+  const std::string p = tmp("plain.tif");
+  write_geotiff(p, plain);
+  EXPECT_TRUE(read_georaster(p).crs_wkt.empty());
+  try {
+    read_georeferenced(p);
+    FAIL();
+  } catch (const skyreg::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("has no georeferencing"), std::string::npos);
+  }
+  const std::string bad = tmp("corrupt.tif");
+  std::ofstream(bad, std::ios::binary) << "II*\0garbage that is not a tiff";
+  EXPECT_THROW(read_georaster(bad), skyreg::Error);
+  EXPECT_THROW(read_georaster(tmp("nope.tif")), skyreg::Error);
+  EXPECT_THROW(read_image_bgr(bad), skyreg::Error);
+}
+
+TEST(Image, WriteReadPng) {
+  cv::Mat img(20, 30, CV_8UC3, cv::Scalar(10, 200, 30));
+  const std::string p = tmp("x.png");
+  write_image(p, img);
+  const cv::Mat back = read_image_bgr(p);
+  EXPECT_EQ(cv::norm(back, img, cv::NORM_INF), 0.0);
+}
