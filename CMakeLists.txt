@@ -21,6 +21,7 @@ find_package(PROJ CONFIG REQUIRED)
 # Debian's libzip CMake config insists on the zipcmp/zipmerge tools; pkg-config needs only the library.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
+pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
@@ -50,8 +51,8 @@ skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io
                          src/io/image.cpp src/io/geotiff.cpp src/io/json.cpp src/io/skyreg_formats.cpp
                          src/io/skyreg_folder.cpp
               DEPS skyreg_camera nlohmann_json::nlohmann_json ${OpenCV_LIBS})
-target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP GDAL::GDAL)
-skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
+target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE GDAL::GDAL)
+skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
               DEPS skyreg_io)
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
@@ -66,3 +67,8 @@ endif()
 if(SKYREG_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
+
+# The batched Haversine kernel is written to vectorise: -O3 turns the vectoriser fully on and
+# -fno-math-errno lets sqrt become one instruction (nothing in skyreg reads errno); no FMA contraction,
+# so equal inputs give exactly 0 as in the reference (a*k - b*k fused keeps a rounding residue).
+set_source_files_properties(src/geo/distance.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-ffp-contract=off")

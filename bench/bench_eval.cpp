@@ -28,17 +28,20 @@ const io::LatLonMap& pred_half() { static const auto m = frame(540, 960, 20, 3);
 }  // namespace
 
 static void BM_DenseSameSize(benchmark::State& s) {
+  gt(), pred();  // build the frames outside the timed loop
   for (auto _ : s) benchmark::DoNotOptimize(eval::evaluate_dense(gt(), pred(), geo::kSkyRegEarthRadiusM, int(s.range(0))));
   s.SetItemsProcessed(int64_t(s.iterations()) * 1080 * 1920);
 }
 BENCHMARK(BM_DenseSameSize)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 static void BM_DenseResizePath(benchmark::State& s) {
+  gt(), pred_half();
   for (auto _ : s) benchmark::DoNotOptimize(eval::evaluate_dense(gt(), pred_half(), geo::kSkyRegEarthRadiusM, 1));
 }
 BENCHMARK(BM_DenseResizePath)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 static void BM_MedianGps(benchmark::State& s) {
+  gt(), pred();
   for (auto _ : s) benchmark::DoNotOptimize(eval::evaluate_median_gps(gt(), pred()));
 }
 BENCHMARK(BM_MedianGps)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -8,7 +8,7 @@ PACKAGES=(
   build-essential cmake pkg-config
   # libraries named in DESIGN.md
   libopencv-dev libgdal-dev libproj-dev libgeographiclib-dev libeigen3-dev
-  libcli11-dev nlohmann-json3-dev libzip-dev zlib1g-dev
+  libcli11-dev nlohmann-json3-dev libzip-dev zlib1g-dev libdeflate-dev
   libembree-dev libcgal-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   # Without this Debian's libblas.so.3 is the reference BLAS (19x slower matmul in OpenCV/libtorch).

@@ -17,7 +17,8 @@ skyreg_test(test_geo SOURCES geo/test_earth_model.cpp geo/test_distance.cpp geo/
 skyreg_test(test_camera SOURCES camera/test_camera.cpp DEPS skyreg_camera)
 skyreg_test(test_io SOURCES io/test_npy.cpp io/test_npz.cpp io/test_safetensors.cpp io/test_geotiff.cpp
                             io/test_skyreg_formats.cpp DEPS skyreg_io)
-skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp DEPS skyreg_eval)
+skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp eval/test_order_statistics.cpp
+                              DEPS skyreg_eval)
 skyreg_test(test_cli SOURCES cli/test_cli.cpp DEPS skyreg_eval)
 add_dependencies(test_cli skyreg)
 

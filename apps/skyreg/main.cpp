@@ -1,4 +1,6 @@
 // skyreg: pixel-wise geo-registration of drone images. One binary, one subcommand per task.
+#include <malloc.h>
+
 #include <cstdio>
 #include <exception>
 
@@ -6,6 +8,11 @@
 #include "skyreg/core/error.hpp"
 
 int main(int argc, char** argv) {
+  // Keep freed memory in the heap for the next image instead of returning it to the kernel: on VMs
+  // first-touch page faults cost ~15 us per page, i.e. ~60 ms per 16 MB array (measured here), which
+  // was more than the whole protocol. Folder jobs reuse the same few buffers image after image.
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   CLI::App app{"skyreg: pixel-wise geo-registration of drone images against satellite references"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "skyreg 0.1.0");

@@ -29,7 +29,8 @@ void Progress::advance(size_t n, const std::string& note) {
   if (!enabled_ || finished_) return;
   const auto now = std::chrono::steady_clock::now();
   const double since = std::chrono::duration<double>(now - last_draw_).count();
-  if ((tty_ && since > 0.1) || (!tty_ && since > log_every_s_) || done_ >= total_) {
+  // The final state is drawn by finish(), once.
+  if (done_ < total_ && ((tty_ && since > 0.1) || (!tty_ && since > log_every_s_))) {
     last_draw_ = now;
     draw(false);
   }

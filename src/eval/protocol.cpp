@@ -6,6 +6,7 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
+#include "skyreg/eval/order_statistics.hpp"
 #include "skyreg/geo/distance.hpp"
 
 namespace skyreg::eval {
@@ -48,33 +49,75 @@ double mean_of(const std::vector<double>& v) {
 }
 }  // namespace
 
+namespace {
+// Ranks NumPy reads for np.median (one or two middle values) ...
+void median_ranks(size_t n, std::vector<size_t>& ranks) {
+  if (n % 2 == 0) ranks.push_back(n / 2 - 1);
+  ranks.push_back(n / 2);
+}
+double median_from(size_t n, const double* vals) { return n % 2 ? vals[0] : (vals[0] + vals[1]) / 2.0; }
+
+// ... and for np.percentile(v, q), method 'linear': virtual index (n - 1) * (q / 100) in that order;
+// at or past the last index the answer is the last value (numpy's _get_indexes).
+struct PercentilePlan {
+  size_t prev = 0;
+  bool single = true;
+  double gamma = 0;
+};
+PercentilePlan percentile_plan(size_t n, double q) {
+  PercentilePlan p;
+  const double virt = double(n - 1) * (q / 100.0);
+  if (virt >= double(n - 1)) { p.prev = n - 1; return p; }
+  if (virt < 0) return p;
+  const double prev_f = std::floor(virt);
+  p.prev = size_t(prev_f);
+  p.gamma = virt - prev_f;
+  p.single = false;
+  return p;
+}
+double percentile_from(const PercentilePlan& p, const double* vals) {
+  if (p.single) return vals[0];
+  const double a = vals[0], b = vals[1], diff = b - a;
+  return p.gamma >= 0.5 ? b - diff * (1.0 - p.gamma) : a + diff * p.gamma;  // numpy's _lerp
+}
+void percentile_ranks(const PercentilePlan& p, std::vector<size_t>& ranks) {
+  ranks.push_back(p.prev);
+  if (!p.single) ranks.push_back(p.prev + 1);
+}
+
+struct MedianP95 {
+  double median, p95;
+};
+MedianP95 median_and_p95(const std::vector<double>& d) {
+  const size_t n = d.size();
+  std::vector<size_t> ranks;
+  median_ranks(n, ranks);
+  const size_t nm = ranks.size();
+  const PercentilePlan p = percentile_plan(n, 95.0);
+  percentile_ranks(p, ranks);
+  const std::vector<double> v = order_statistics(d.data(), nullptr, n, ranks);
+  return {median_from(n, v.data()), percentile_from(p, v.data() + nm)};
+}
+
+double masked_median(const double* v, const uint8_t* mask, size_t n, size_t count) {
+  std::vector<size_t> ranks;
+  median_ranks(count, ranks);
+  const std::vector<double> vals = order_statistics(v, mask, n, ranks);
+  return median_from(count, vals.data());
+}
+}  // namespace
+
 double numpy_median(std::vector<double>& v) {
   if (v.empty()) fail("median of an empty set");
-  const size_t n = v.size(), k = n / 2;
-  std::nth_element(v.begin(), v.begin() + k, v.end());
-  const double hi = v[k];
-  if (n % 2) return hi;
-  const double lo = *std::max_element(v.begin(), v.begin() + k);
-  return (lo + hi) / 2.0;  // np.mean of the two middle values
+  return masked_median(v.data(), nullptr, v.size(), v.size());
 }
 
 double numpy_percentile(std::vector<double>& v, double q) {
   if (v.empty()) fail("percentile of an empty set");
-  const size_t n = v.size();
-  // numpy's 'linear' method: virtual index (n - 1) * (q / 100), computed in that order.
-  const double virt = double(n - 1) * (q / 100.0);
-  // numpy's _get_indexes: at or past the last index (or below the first) the answer is that element.
-  if (virt >= double(n - 1)) return *std::max_element(v.begin(), v.end());
-  if (virt < 0) return *std::min_element(v.begin(), v.end());
-  const double prev_f = std::floor(virt);
-  const size_t prev = size_t(prev_f);
-  const double gamma = virt - prev_f;
-  std::nth_element(v.begin(), v.begin() + prev, v.end());
-  const double a = v[prev];
-  const double b = *std::min_element(v.begin() + prev + 1, v.end());
-  // numpy's _lerp, including its switch to the upper formula for t >= 0.5.
-  const double diff = b - a;
-  return gamma >= 0.5 ? b - diff * (1.0 - gamma) : a + diff * gamma;
+  const PercentilePlan p = percentile_plan(v.size(), q);
+  std::vector<size_t> ranks;
+  percentile_ranks(p, ranks);
+  return percentile_from(p, order_statistics(v.data(), nullptr, v.size(), ranks).data());
 }
 
 io::LatLonMap resize_prediction(const io::LatLonMap& pred, int rows, int cols) {
@@ -121,68 +164,80 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
            std::isfinite(plon[i]);
   };
 
-  // Per chunk: distances of valid pixels in pixel order, and the signed lat/lon sums for the bias.
+  // Pass 1: valid pixels per chunk, so every chunk writes its distances straight into one array
+  // (pixel order, no reallocation). Pass 2: compact each block of valid pixels, then the batched
+  // Haversine kernel.
   const int T = std::max(1, threads);
-  std::vector<std::vector<double>> parts(static_cast<size_t>(T));
-  std::vector<double> sum_dlat(static_cast<size_t>(T), 0.0), sum_dlon(sum_dlat), sum_lat(sum_dlat);
-  const size_t chunk = (n + T - 1) / T;
+  const size_t chunk = (n + size_t(T) - 1) / size_t(T);
+  std::vector<size_t> counts(static_cast<size_t>(T), 0);
   parallel_for_each_index(size_t(T), T, [&](size_t t) {
-    {
-      const size_t b = t * chunk, e = std::min(n, b + chunk);
-      auto& d = parts[t];
-      double sdlat = 0, sdlon = 0, slat = 0;
-      for (size_t i = b; i < e; ++i) {
-        if (!ok(i)) continue;
-        d.push_back(geo::haversine_m(glat[i], glon[i], plat[i], plon[i], radius_m));
-        sdlat += plat[i] - glat[i];
-        sdlon += geo::wrap_lon_diff_deg(plon[i] - glon[i]);
-        slat += glat[i] * kDeg2Rad;
-      }
-      sum_dlat[t] = sdlat;
-      sum_dlon[t] = sdlon;
-      sum_lat[t] = slat;
-    }
+    size_t c = 0;
+    for (size_t i = t * chunk, e = std::min(n, (t + 1) * chunk); i < e; ++i) c += ok(i);
+    counts[t] = c;
   });
-  std::vector<double> dist;
   size_t total = 0;
-  for (auto& p : parts) total += p.size();
-  if (total == 0)
-    fail("no overlapping valid pixels between ground truth and prediction (empty overlap)");
-  if (T == 1) dist = std::move(parts[0]);
-  else {
-    dist.reserve(total);
-    for (auto& p : parts) { dist.insert(dist.end(), p.begin(), p.end()); std::vector<double>().swap(p); }
-  }
+  std::vector<size_t> offset(static_cast<size_t>(T), 0);
+  for (int t = 0; t < T; ++t) { offset[t] = total; total += counts[t]; }
+  if (total == 0) fail("no overlapping valid pixels between ground truth and prediction (empty overlap)");
+  std::vector<double> dist(total);
+  std::vector<double> sum_dlat(static_cast<size_t>(T), 0.0), sum_dlon(sum_dlat), sum_lat(sum_dlat);
+  parallel_for_each_index(size_t(T), T, [&](size_t t) {
+    constexpr size_t kBlock = 1024;
+    double a[kBlock], b[kBlock], c[kBlock], d[kBlock];
+    double* out = dist.data() + offset[t];
+    double sdlat = 0, sdlon = 0, slat = 0;
+    size_t k = 0;
+    auto flush = [&] {
+      if (!k) return;
+      geo::haversine_many_m(k, a, b, c, d, out, a[0], radius_m);
+      out += k;
+      k = 0;
+    };
+    for (size_t i = t * chunk, e = std::min(n, (t + 1) * chunk); i < e; ++i) {
+      if (!ok(i)) continue;
+      a[k] = glat[i]; b[k] = glon[i]; c[k] = plat[i]; d[k] = plon[i];
+      double dl = plon[i] - glon[i];
+      if (dl >= 180.0 || dl < -180.0) dl = geo::wrap_lon_diff_deg(dl);
+      sdlat += plat[i] - glat[i];
+      sdlon += dl;
+      slat += glat[i];
+      if (++k == kBlock) flush();
+    }
+    flush();
+    sum_dlat[t] = sdlat;
+    sum_dlon[t] = sdlon;
+    sum_lat[t] = slat;
+  });
   r.num_valid = int64_t(total);
   r.mean_m = mean_of(dist);
   r.max_m = *std::max_element(dist.begin(), dist.end());
-  r.p95_m = numpy_percentile(dist, 95.0);
-  r.median_m = numpy_median(dist);
+  const MedianP95 mp = median_and_p95(dist);
+  r.median_m = mp.median;
+  r.p95_m = mp.p95;
   double sdlat = 0, sdlon = 0, slat = 0;
   for (int t = 0; t < T; ++t) { sdlat += sum_dlat[t]; sdlon += sum_dlon[t]; slat += sum_lat[t]; }
   const double m_per_deg = M_PI / 180.0 * radius_m;
   r.bias_north_m = sdlat / double(total) * m_per_deg;
-  r.bias_east_m = sdlon / double(total) * m_per_deg * std::cos(slat / double(total));
+  r.bias_east_m = sdlon / double(total) * m_per_deg * std::cos(slat / double(total) * kDeg2Rad);
   return r;
 }
 
 MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap& pred, double radius_m) {
   MedianGpsResult r;
-  std::vector<double> buf;
+  std::vector<uint8_t> mask;
   auto median_point = [&](const io::LatLonMap& m, const char* what, double& lat, double& lon) -> int64_t {
     if (!m.valid.same_shape(m.lat) || !m.lon.same_shape(m.lat)) fail(std::string(what) + " maps differ in shape");
-    buf.clear();
     const size_t n = m.lat.size();
-    for (size_t i = 0; i < n; ++i)
-      if (m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i])) buf.push_back(m.lat.data[i]);
-    if (buf.empty()) fail(std::string("no valid pixels for median GPS in the ") + what);
-    const int64_t count = int64_t(buf.size());
-    lat = numpy_median(buf);
-    buf.clear();
-    for (size_t i = 0; i < n; ++i)
-      if (m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i])) buf.push_back(m.lon.data[i]);
-    lon = numpy_median(buf);
-    return count;
+    mask.resize(n);
+    size_t count = 0;
+    for (size_t i = 0; i < n; ++i) {
+      mask[i] = m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
+      count += mask[i];
+    }
+    if (!count) fail(std::string("no valid pixels for median GPS in the ") + what);
+    lat = masked_median(m.lat.ptr(), mask.data(), n, count);
+    lon = masked_median(m.lon.ptr(), mask.data(), n, count);
+    return int64_t(count);
   };
   r.gt_num_valid = median_point(gt, "ground truth", r.gt_lat, r.gt_lon);
   r.pred_num_valid = median_point(pred, "prediction", r.pred_lat, r.pred_lon);

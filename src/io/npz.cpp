@@ -1,8 +1,11 @@
 #include "skyreg/io/npz.hpp"
 
+#include <libdeflate.h>
 #include <zip.h>
 
 #include <algorithm>
+#include <cstring>
+#include <memory>
 #include <filesystem>
 
 #include "skyreg/core/error.hpp"
@@ -96,31 +99,72 @@ NpyHeader NpzReader::header(const std::string& key) const {
   }
 }
 
-NdArray NpzReader::read(const std::string& key) const {
+// Reads one whole member into an 8-byte-aligned buffer. Stored and deflated members (all NumPy
+// writes) are read raw and inflated with libdeflate, which is 2-3x faster than zlib's streaming
+// inflate and checks the CRC at ~10 GB/s; anything else goes through libzip's own decoder.
+NpzReader::Member NpzReader::read_member(const std::string& key) const {
   const int64_t idx = member_index(key);
   zip_stat_t st;
   if (zip_stat_index(Z(zip_), zip_uint64_t(idx), 0, &st) != 0) fail(path_, "cannot stat '" + key + "'");
-  if ((st.valid & ZIP_STAT_COMP_SIZE) && (st.valid & ZIP_STAT_SIZE) &&
-      st.size > kMaxDeflateRatio * st.comp_size + 4096)
-    fail(path_, "array '" + key + "' claims " + std::to_string(st.size) + " bytes from " +
-                    std::to_string(st.comp_size) + " compressed: refused as a zip bomb");
-  const NpyHeader h = header(key);
-  const size_t need = h.data_bytes();
-  if (h.header_bytes + need > st.size)
-    fail(path_, "array '" + key + "': truncated .npy data (header claims " + std::to_string(need) + " bytes, member holds " +
-                    std::to_string(st.size - std::min<uint64_t>(st.size, h.header_bytes)) + ")");
-  ZipFile f{zip_fopen_index(Z(zip_), zip_uint64_t(idx), 0)};
-  if (!f.f) fail(path_, "cannot open member '" + key + "': " + zip_strerror(Z(zip_)));
+  const uint64_t need = (st.valid & ZIP_STAT_SIZE) ? st.size : 0;
+  const uint64_t comp = (st.valid & ZIP_STAT_COMP_SIZE) ? st.comp_size : 0;
+  if (need > kMaxDeflateRatio * comp + 4096)
+    fail(path_, "array '" + key + "' claims " + std::to_string(need) + " bytes from " + std::to_string(comp) +
+                    " compressed: refused as a zip bomb");
+  if ((st.valid & ZIP_STAT_ENCRYPTION_METHOD) && st.encryption_method != ZIP_EM_NONE)
+    fail(path_, "array '" + key + "' is encrypted");
+  Member m;
+  m.size = size_t(need);
+  m.storage.resize((m.size + 7) / 8 + 1);
+  uint8_t* out = m.bytes();
+  const bool raw = (st.valid & ZIP_STAT_COMP_METHOD) &&
+                   (st.comp_method == ZIP_CM_STORE || st.comp_method == ZIP_CM_DEFLATE);
   try {
-    std::vector<uint8_t> skip(h.header_bytes);
-    read_exact(f.f, skip.data(), skip.size(), key);
-    std::vector<uint8_t> data(need);
-    read_exact(f.f, data.data(), need, key);
-    // Drain to the end so libzip verifies the member's CRC (corrupt data is refused, not returned).
-    uint8_t tail[4096];
-    for (zip_int64_t r; (r = zip_fread(f.f, tail, sizeof tail)) != 0;)
-      if (r < 0) throw Error(zip_file_strerror(f.f));
-    return npy_array_from_data(h, std::move(data));
+    if (raw) {
+      ZipFile f{zip_fopen_index(Z(zip_), zip_uint64_t(idx), ZIP_FL_COMPRESSED)};
+      if (!f.f) throw Error(std::string("cannot open member: ") + zip_strerror(Z(zip_)));
+      if (st.comp_method == ZIP_CM_STORE) {
+        if (comp != need) throw Error("stored member sizes disagree");
+        read_exact(f.f, out, m.size, key);
+      } else {
+        std::vector<uint8_t> packed(static_cast<size_t>(comp));
+        read_exact(f.f, packed.data(), packed.size(), key);
+        struct Free { void operator()(libdeflate_decompressor* d) const { libdeflate_free_decompressor(d); } };
+        std::unique_ptr<libdeflate_decompressor, Free> d(libdeflate_alloc_decompressor());
+        size_t got = 0;
+        const auto rc = libdeflate_deflate_decompress(d.get(), packed.data(), packed.size(), out, m.size, &got);
+        if (rc != LIBDEFLATE_SUCCESS || got != m.size)
+          throw Error(rc == LIBDEFLATE_SHORT_OUTPUT ? "member is truncated" : "corrupt deflate data");
+      }
+      if ((st.valid & ZIP_STAT_CRC) && libdeflate_crc32(0, out, m.size) != st.crc)
+        throw Error("CRC mismatch: the member is corrupt");
+    } else {
+      ZipFile f{zip_fopen_index(Z(zip_), zip_uint64_t(idx), 0)};
+      if (!f.f) throw Error(std::string("cannot open member: ") + zip_strerror(Z(zip_)));
+      read_exact(f.f, out, m.size, key);
+      uint8_t tail[4096];  // drain so libzip verifies the CRC
+      for (zip_int64_t r; (r = zip_fread(f.f, tail, sizeof tail)) != 0;)
+        if (r < 0) throw Error(zip_file_strerror(f.f));
+    }
+  } catch (const Error& e) {
+    fail(path_, "array '" + key + "': " + e.what());
+  }
+  try {
+    m.header = parse_npy_header(out, m.size);
+  } catch (const Error& e) {
+    fail(path_, "array '" + key + "': " + e.what());
+  }
+  if (m.header.data_bytes() > m.size - m.header.header_bytes)
+    fail(path_, "array '" + key + "': truncated .npy data (header claims " + std::to_string(m.header.data_bytes()) +
+                    " bytes, member holds " + std::to_string(m.size - m.header.header_bytes) + ")");
+  return m;
+}
+
+NdArray NpzReader::read(const std::string& key) const {
+  Member m = read_member(key);
+  const uint8_t* p = m.bytes() + m.header.header_bytes;
+  try {
+    return npy_array_from_data(m.header, std::vector<uint8_t>(p, p + m.header.data_bytes()));
   } catch (const Error& e) {
     fail(path_, "array '" + key + "': " + e.what());
   }
@@ -130,49 +174,46 @@ Raster<double> NpzReader::read_raster_f64(const std::string& key) const {
   const NpyHeader h = header(key);
   if (h.shape.size() != 2 || h.fortran_order || h.big_endian || h.shape[0] > (1 << 30) || h.shape[1] > (1 << 30))
     return to_raster_f64(read(key), key);  // rare layouts: take the general path
-  const int64_t idx = member_index(key);
-  zip_stat_t st;
-  if (zip_stat_index(Z(zip_), zip_uint64_t(idx), 0, &st) != 0) fail(path_, "cannot stat '" + key + "'");
-  if ((st.valid & ZIP_STAT_COMP_SIZE) && st.size > kMaxDeflateRatio * st.comp_size + 4096)
-    fail(path_, "array '" + key + "' claims " + std::to_string(st.size) + " bytes from " +
-                    std::to_string(st.comp_size) + " compressed: refused as a zip bomb");
-  const size_t need = h.data_bytes();
-  if (h.header_bytes + need > st.size) fail(path_, "array '" + key + "': truncated .npy data");
+  Member m = read_member(key);
   Raster<double> r;
   r.rows = int(h.shape[0]);
   r.cols = int(h.shape[1]);
-  r.data.resize(size_t(r.rows) * r.cols);
-  ZipFile f{zip_fopen_index(Z(zip_), zip_uint64_t(idx), 0)};
-  if (!f.f) fail(path_, "cannot open member '" + key + "': " + zip_strerror(Z(zip_)));
-  try {
-    std::vector<uint8_t> skip(h.header_bytes);
-    read_exact(f.f, skip.data(), skip.size(), key);
-    if (h.dtype == DType::F64) {
-      read_exact(f.f, reinterpret_cast<uint8_t*>(r.data.data()), need, key);
-    } else {
-      const size_t item = dtype_size(h.dtype), per_chunk = 1 << 16;
-      NdArray chunk;
-      chunk.dtype = h.dtype;
-      for (size_t done = 0; done < r.data.size();) {
-        const size_t k = std::min(per_chunk, r.data.size() - done);
-        chunk.shape = {int64_t(k)};
-        chunk.bytes.resize(k * item);
-        read_exact(f.f, chunk.bytes.data(), k * item, key);
-        if (h.dtype == DType::F32) {
-          const float* src = reinterpret_cast<const float*>(chunk.bytes.data());
-          for (size_t i = 0; i < k; ++i) r.data[done + i] = src[i];
-        } else {
-          for (size_t i = 0; i < k; ++i) r.data[done + i] = chunk.at_f64(i);
-        }
-        done += k;
-      }
+  const size_t n = size_t(r.rows) * size_t(r.cols);
+  const uint8_t* src = m.bytes() + m.header.header_bytes;
+  if (h.dtype == DType::F64) {
+    // Slide the data to the front of the member buffer and keep it: no second full-size copy.
+    std::memmove(m.storage.data(), src, n * 8);
+    m.storage.resize(n);
+    r.data = std::move(m.storage);
+  } else if (h.dtype == DType::F32) {
+    r.data.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      float f;
+      std::memcpy(&f, src + 4 * i, 4);
+      r.data[i] = f;
     }
-    uint8_t tail[4096];
-    for (zip_int64_t n; (n = zip_fread(f.f, tail, sizeof tail)) != 0;)
-      if (n < 0) throw Error(zip_file_strerror(f.f));
-  } catch (const Error& e) {
-    fail(path_, "array '" + key + "': " + e.what());
+  } else {
+    NdArray view;
+    view.dtype = h.dtype;
+    view.shape = {int64_t(n)};
+    view.bytes.assign(src, src + n * dtype_size(h.dtype));
+    r.data = view.to_f64();
   }
+  return r;
+}
+
+Raster<uint8_t> NpzReader::read_mask(const std::string& key) const {
+  const NpyHeader h = header(key);
+  if (h.shape.size() != 2 || h.fortran_order || dtype_size(h.dtype) != 1 || h.shape[0] > (1 << 30) ||
+      h.shape[1] > (1 << 30))
+    return to_mask(read(key), key);
+  Member m = read_member(key);
+  Raster<uint8_t> r;
+  r.rows = int(h.shape[0]);
+  r.cols = int(h.shape[1]);
+  const uint8_t* src = m.bytes() + m.header.header_bytes;
+  r.data.resize(size_t(r.rows) * size_t(r.cols));
+  for (size_t i = 0; i < r.data.size(); ++i) r.data[i] = src[i] != 0;
   return r;
 }
 

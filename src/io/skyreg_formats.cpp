@@ -53,7 +53,7 @@ Raster<double> read_raster(const NpzReader& z, const std::string& key) {
 
 Raster<uint8_t> read_mask(const NpzReader& z, const std::string& key) {
   try {
-    return to_mask(z.read(key), key);
+    return z.read_mask(key);
   } catch (const Error& e) {
     const std::string m = e.what();
     if (m.rfind(z.path(), 0) == 0) throw;

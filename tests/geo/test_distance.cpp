@@ -1,6 +1,8 @@
 // Haversine (the benchmark's definition) and Karney geodesics against published and tool values.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "skyreg/geo/distance.hpp"
@@ -61,4 +63,31 @@ TEST(WrapLon, MatchesPythonModulo) {
   EXPECT_DOUBLE_EQ(wrap_lon_diff_deg(180.0), -180.0);
   EXPECT_DOUBLE_EQ(wrap_lon_diff_deg(-180.0), -180.0);
   EXPECT_DOUBLE_EQ(wrap_lon_diff_deg(10.5), 10.5);
+}
+
+TEST(Haversine, BatchedKernelEqualsTheFormula) {
+  // Small offsets (series path), large ones and antimeridian crossings (exact path), equal points.
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> lat(-89.9, 89.9), lon(-180, 180), u(0, 1);
+  const size_t n = 20000;
+  std::vector<double> a(n), b(n), c(n), d(n), out(n);
+  for (size_t i = 0; i < n; ++i) {
+    a[i] = lat(rng);
+    b[i] = lon(rng);
+    const double scale = std::pow(10.0, -8 + 9 * u(rng));  // 1e-8 .. 10 degrees
+    c[i] = std::clamp(a[i] + scale * (u(rng) - 0.5), -90.0, 90.0);
+    d[i] = b[i] + scale * (u(rng) - 0.5);
+    if (i % 97 == 0) { c[i] = a[i]; d[i] = b[i]; }
+    if (i % 101 == 0) d[i] = b[i] > 0 ? b[i] - 359.99 : b[i] + 359.99;
+  }
+  // Chunks with a reference latitude near and far from the data.
+  for (size_t s = 0; s < n; s += 1000) haversine_many_m(1000, &a[s], &b[s], &c[s], &d[s], &out[s], a[s]);
+  double worst_rel = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double ref = haversine_m(a[i], b[i], c[i], d[i]);
+    if (ref == 0) EXPECT_EQ(out[i], 0.0);
+    else worst_rel = std::max(worst_rel, std::abs(out[i] - ref) / ref);
+    EXPECT_NEAR(out[i], ref, 1e-9);
+  }
+  EXPECT_LT(worst_rel, 1e-12);
 }

@@ -15,6 +15,14 @@ double haversine_m(double lat1_deg, double lon1_deg, double lat2_deg, double lon
 void haversine_m(size_t n, const double* lat1, const double* lon1, const double* lat2, const double* lon2,
                  double* out, double radius_m = kSkyRegEarthRadiusM);
 
+// The same Haversine distance for many pairs, as the benchmark evaluates millions per image. Pairs
+// whose differences are small (under ~2 km, the usual case) take short Taylor series around a
+// per-call reference latitude instead of five libm calls each; the series are truncated far below
+// double rounding, so results agree with haversine_m() to ~1e-15 relative (tested). Other pairs use
+// the exact formula. `ref_lat_deg` should be near the latitudes (e.g. the first one).
+void haversine_many_m(size_t n, const double* lat1, const double* lon1, const double* lat2, const double* lon2,
+                      double* out, double ref_lat_deg, double radius_m = kSkyRegEarthRadiusM);
+
 struct GeodesicResult {
   double distance_m = 0, azimuth1_deg = 0, azimuth2_deg = 0;
 };

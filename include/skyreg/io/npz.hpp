@@ -27,10 +27,20 @@ class NpzReader {
   // A 2-D numeric member straight into doubles: float64 data is read in place, other dtypes are
   // converted in small chunks, so the peak memory is one copy of the result.
   Raster<double> read_raster_f64(const std::string& key) const;
+  // A 2-D mask (any 1-byte dtype, or others through read()) as 0/1.
+  Raster<uint8_t> read_mask(const std::string& key) const;
   // Claimed uncompressed size of a member (for memory planning).
   size_t member_size(const std::string& key) const;
 
  private:
+  struct Member {  // a whole decompressed member, 8-byte aligned
+    std::vector<double> storage;
+    size_t size = 0;
+    NpyHeader header;
+    uint8_t* bytes() { return reinterpret_cast<uint8_t*>(storage.data()); }
+  };
+  Member read_member(const std::string& key) const;
+
   std::string path_;
   void* zip_ = nullptr;  // zip_t*
   std::vector<std::string> keys_;

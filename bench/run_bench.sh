@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# `make bench`: every benchmark, with the machine's reference figures printed first.
+set -euo pipefail
+build=${1:-build}
+here=$(cd "$(dirname "$0")" && pwd)
+echo "== machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)"
+echo "== protocol pieces (Google Benchmark)"
+"$build/bench/bench_eval" --benchmark_min_time=0.5
+echo "== skyreg eval against the NumPy protocol"
+bash "$here/eval_vs_numpy.sh" "$build/skyreg" "${BENCH_FRAMES:-8}"

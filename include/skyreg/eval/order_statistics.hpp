@@ -1,0 +1,19 @@
+#pragma once
+// Exact order statistics of large arrays, the protocol's hot spot (six selections per image).
+// A bucket select: one histogram pass over [min, max], then std::nth_element on the few values in
+// the bucket holding each wanted rank (recursing when a bucket is crowded). Results equal
+// std::nth_element's, i.e. the values of the sorted array; typically 3x faster on a few million values.
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace skyreg::eval {
+
+// Values of rank ks[j] (0-based, ascending) among the n values v[i] with mask[i] != 0 (mask may be
+// null: all). The values must be finite. Returns them in the order of ks; throws when a rank >= count.
+std::vector<double> order_statistics(const double* v, const uint8_t* mask, size_t n, const std::vector<size_t>& ks);
+
+// Number of i with mask[i] != 0 (or n when mask is null).
+size_t count_selected(const uint8_t* mask, size_t n);
+
+}  // namespace skyreg::eval
