@@ -65,7 +65,7 @@ std::vector<std::string> list_files_recursive(const std::string& root, const std
     const std::string name = p.filename().string();
     if (name.size() >= suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0 &&
         it->is_regular_file(ec))
-      found.push_back(fs::relative(p, root));
+      found.push_back(p.lexically_relative(root));  // not fs::relative: it resolves symlinks
   }
   if (ec) fail(root, "cannot list folder: " + ec.message());
   std::sort(found.begin(), found.end(), [](const fs::path& a, const fs::path& b) {

@@ -1,6 +1,7 @@
 #include "skyreg/eval/order_statistics.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "skyreg/core/error.hpp"
@@ -10,16 +11,10 @@ namespace skyreg::eval {
 namespace {
 constexpr size_t kBuckets = 8192;
 constexpr size_t kSmall = 4096;  // below this, nth_element directly
+constexpr int kMaxDepth = 8;
 
-// Selects ranks (sorted ascending, each < n) from candidates that pass `take(i)`; `value(i)` reads them.
-template <class Take, class Value>
-void select_into(size_t n, size_t count, Take take, Value value, const std::vector<size_t>& ranks,
-                 std::vector<double>& out, int depth);
-
-void select_dense(std::vector<double>& c, const std::vector<size_t>& ranks, std::vector<double>& out, int depth);
-
+// Ranks must be ascending: each nth_element then works on the part above the previous rank.
 void select_small(std::vector<double>& c, const std::vector<size_t>& ranks, std::vector<double>& out) {
-  // Ascending ranks: each nth_element works on the part above the previous rank.
   size_t lo = 0;
   for (size_t r : ranks) {
     std::nth_element(c.begin() + std::ptrdiff_t(lo), c.begin() + std::ptrdiff_t(r), c.end());
@@ -28,46 +23,50 @@ void select_small(std::vector<double>& c, const std::vector<size_t>& ranks, std:
   }
 }
 
-template <class Take, class Value>
-void select_into(size_t n, size_t count, Take take, Value value, const std::vector<size_t>& ranks,
-                 std::vector<double>& out, int depth) {
-  if (count <= kSmall || depth > 6) {
+// Values of the ascending `ranks` among the selected v[i] (mask[i] != 0, or all when Masked is false),
+// all within [lo, hi]. The input is only read, never reordered or copied: a full-size raster needs
+// no second buffer, and only the few values of the wanted buckets are gathered.
+template <bool Masked>
+void select_bucketed(const double* v, const uint8_t* mask, size_t n, size_t count, double lo, double hi,
+                     const std::vector<size_t>& ranks, std::vector<double>& out, int depth) {
+  auto selected = [&](size_t i) { return !Masked || mask[i] != 0; };
+  if (count <= kSmall || depth > kMaxDepth) {
     std::vector<double> c;
     c.reserve(count);
     for (size_t i = 0; i < n; ++i)
-      if (take(i)) c.push_back(value(i));
+      if (selected(i)) c.push_back(v[i]);
     select_small(c, ranks, out);
     return;
   }
-  double lo = INFINITY, hi = -INFINITY;
-  for (size_t i = 0; i < n; ++i)
-    if (take(i)) { const double x = value(i); lo = std::min(lo, x); hi = std::max(hi, x); }
-  if (!(hi > lo)) {  // all equal
-    for (size_t k = 0; k < ranks.size(); ++k) out.push_back(lo);
+  if (!(hi > lo)) {  // all values equal
+    out.insert(out.end(), ranks.size(), lo);
     return;
   }
   const double scale = double(kBuckets) / (hi - lo);
-  auto bucket = [&](double x) { return std::min(kBuckets - 1, size_t((x - lo) * scale)); };
-  std::vector<size_t> hist(kBuckets, 0);
+  auto bucket = [&](double x) { return std::min<int64_t>(int64_t(kBuckets) - 1, int64_t((x - lo) * scale)); };
+  std::array<uint32_t, kBuckets> hist{};
   for (size_t i = 0; i < n; ++i)
-    if (take(i)) ++hist[bucket(value(i))];
-  // Group the ranks by the bucket that holds them.
+    if (selected(i)) ++hist[size_t(bucket(v[i]))];
   size_t cum = 0, b = 0, r = 0;
+  std::vector<double> members;
   while (r < ranks.size()) {
     while (cum + hist[b] <= ranks[r]) cum += hist[b++];
     std::vector<size_t> local;
     while (r < ranks.size() && ranks[r] < cum + hist[b]) local.push_back(ranks[r++] - cum);
-    std::vector<double> members;
+    members.clear();
     members.reserve(hist[b]);
+    double mlo = INFINITY, mhi = -INFINITY;
     for (size_t i = 0; i < n; ++i)
-      if (take(i)) { const double x = value(i); if (bucket(x) == b) members.push_back(x); }
-    if (members.size() <= kSmall || members.size() * 2 > count) select_small(members, local, out);
-    else select_dense(members, local, out, depth + 1);  // a crowded bucket: bucket it again
+      if (selected(i) && bucket(v[i]) == int64_t(b)) {
+        members.push_back(v[i]);
+        mlo = std::min(mlo, v[i]);
+        mhi = std::max(mhi, v[i]);
+      }
+    // A crowded bucket (heavy tails squeeze most values into one) is bucketed again over its own range;
+    // one that did not shrink at all goes to nth_element.
+    if (members.size() <= kSmall || members.size() == count) select_small(members, local, out);
+    else select_bucketed<false>(members.data(), nullptr, members.size(), members.size(), mlo, mhi, local, out, depth + 1);
   }
-}
-
-void select_dense(std::vector<double>& c, const std::vector<size_t>& ranks, std::vector<double>& out, int depth) {
-  select_into(c.size(), c.size(), [](size_t) { return true; }, [&c](size_t i) { return c[i]; }, ranks, out, depth);
 }
 }  // namespace
 
@@ -89,18 +88,14 @@ std::vector<double> order_statistics(const double* v, const uint8_t* mask, size_
   std::vector<size_t> ranks;
   for (size_t j : order) ranks.push_back(ks[j]);
   std::vector<double> sorted_out;
-  if (mask) {
-    // Masked input is a coordinate raster (lat or lon), nearly sorted along rows or columns:
-    // introselect's median-of-3 pivots are near perfect there and beat bucketing (measured 3 ms
-    // against 10 ms on 1080x1920), so gather and select directly.
-    std::vector<double> c;
-    c.reserve(count);
-    for (size_t i = 0; i < n; ++i)
-      if (mask[i]) c.push_back(v[i]);
-    select_small(c, ranks, sorted_out);
-  } else {
-    select_into(n, count, [](size_t) { return true; }, [&](size_t i) { return v[i]; }, ranks, sorted_out, 0);
-  }
+  double lo = INFINITY, hi = -INFINITY;
+  for (size_t i = 0; i < n; ++i)
+    if (!mask || mask[i]) {
+      lo = std::min(lo, v[i]);
+      hi = std::max(hi, v[i]);
+    }
+  if (mask) select_bucketed<true>(v, mask, n, count, lo, hi, ranks, sorted_out, 0);
+  else select_bucketed<false>(v, nullptr, n, count, lo, hi, ranks, sorted_out, 0);
   std::vector<double> out(ks.size());
   for (size_t j = 0; j < order.size(); ++j) out[order[j]] = sorted_out[j];
   return out;

@@ -173,3 +173,18 @@ TEST(Cli, ShardsThenEvalMergeEqualTheFullRun) {
   expect_one_error_line(run("eval-merge " + (d / "s0.json").string() + " " + (d / "s0.json").string()),
                         "more than one input");
 }
+
+TEST(Cli, SymlinkedFilesAreMatchedByTheirOwnNames) {
+  // Datasets on clusters are often folders of symlinks; matching must not resolve them.
+  const fs::path d = scratch() / "links";
+  fs::remove_all(d);
+  for (const char* side : {"gt", "pred"}) {
+    fs::create_directories(d / side);
+    fs::create_symlink(fs::absolute(kData + "/eval_cases/" + side + "/chicago/a_noise.npz"), d / side / "x.npz");
+  }
+  const std::string json = (d / "r.json").string();
+  ASSERT_EQ(run("eval -q --gt " + (d / "gt").string() + " --pred " + (d / "pred").string() + " --json " + json).code, 0);
+  const auto j = io::read_json(json);
+  EXPECT_EQ(j["per_image"][0]["name"].get<std::string>(), "x.npz");
+  EXPECT_GT(j["dense"]["mean_ge_m"].get<double>(), 1.0);  // the prediction, not the GT against itself
+}

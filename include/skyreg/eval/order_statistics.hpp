@@ -1,8 +1,10 @@
 #pragma once
 // Exact order statistics of large arrays, the protocol's hot spot (six selections per image).
 // A bucket select: one histogram pass over [min, max], then std::nth_element on the few values in
-// the bucket holding each wanted rank (recursing when a bucket is crowded). Results equal
-// std::nth_element's, i.e. the values of the sorted array; typically 3x faster on a few million values.
+// the bucket holding each wanted rank (recursing when a bucket is crowded). The input is only read
+// (no full-size copy), and results are exactly the values of the sorted array. 2.3x faster than
+// nth_element on 1.8M unordered per-pixel errors (bench/); on nearly sorted coordinate rasters it
+// costs about as much as gathering them would.
 #include <cstddef>
 #include <cstdint>
 #include <vector>
