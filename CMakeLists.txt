@@ -39,7 +39,7 @@ function(skyreg_module name)
   target_link_libraries(skyreg_${name} PUBLIC ${M_DEPS} PRIVATE skyreg_warnings)
 endfunction()
 
-skyreg_module(core SOURCES src/core/error.cpp src/core/fs.cpp src/core/progress.cpp
+skyreg_module(core SOURCES src/core/error.cpp src/core/fs.cpp src/core/progress.cpp src/core/memory.cpp
               DEPS Threads::Threads)
 skyreg_module(geo SOURCES src/geo/earth_model.cpp src/geo/distance.cpp src/geo/enu.cpp src/geo/crs.cpp
               DEPS skyreg_core Eigen3::Eigen PROJ::proj)

@@ -1,21 +1,16 @@
 // skyreg: pixel-wise geo-registration of drone images. One binary, one subcommand per task.
-#include <malloc.h>
-
+#include <algorithm>
 #include <cstdio>
 #include <exception>
+#include <thread>
 
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/memory.hpp"
 
 int main(int argc, char** argv) {
-  // Keep freed memory in the heap for the next image instead of returning it to the kernel: on VMs
-  // first-touch page faults cost ~15 us per page, i.e. ~60 ms per 16 MB array (measured here), which
-  // was more than the whole protocol. So: arrays up to 32 MB (glibc's maximum) come from the heap,
-  // the heap is never trimmed, and one arena serves all threads (per-thread arenas are unmapped when
-  // they empty, which put the faults back for every image). Folder jobs then reuse the same buffers.
-  mallopt(M_MMAP_THRESHOLD, 32 << 20);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-  mallopt(M_ARENA_MAX, 1);
+  // Folder jobs allocate the same large arrays for every image: keep them mapped (core/memory.hpp).
+  skyreg::tune_heap_for_large_arrays(std::min<size_t>(4096, 192 * std::max(1u, std::thread::hardware_concurrency())));
   CLI::App app{"skyreg: pixel-wise geo-registration of drone images against satellite references"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "skyreg 0.1.0");

@@ -8,6 +8,8 @@
 
 namespace skyreg::eval {
 
+size_t count_selected(const uint8_t* mask, size_t n);
+
 namespace {
 constexpr size_t kBuckets = 8192;
 constexpr size_t kSmall = 4096;  // below this, nth_element directly
@@ -68,6 +70,7 @@ void select_bucketed(const double* v, const uint8_t* mask, size_t n, size_t coun
     else select_bucketed<false>(members.data(), nullptr, members.size(), members.size(), mlo, mhi, local, out, depth + 1);
   }
 }
+
 }  // namespace
 
 size_t count_selected(const uint8_t* mask, size_t n) {
@@ -77,8 +80,9 @@ size_t count_selected(const uint8_t* mask, size_t n) {
   return c;
 }
 
-std::vector<double> order_statistics(const double* v, const uint8_t* mask, size_t n, const std::vector<size_t>& ks) {
-  const size_t count = count_selected(mask, n);
+std::vector<double> order_statistics(const double* v, const uint8_t* mask, size_t n, const std::vector<size_t>& ks,
+                                     const double* range, size_t count) {
+  if (!count) count = count_selected(mask, n);
   std::vector<size_t> order(ks.size());
   for (size_t j = 0; j < ks.size(); ++j) {
     if (ks[j] >= count) fail("order statistic rank out of range");
@@ -89,11 +93,16 @@ std::vector<double> order_statistics(const double* v, const uint8_t* mask, size_
   for (size_t j : order) ranks.push_back(ks[j]);
   std::vector<double> sorted_out;
   double lo = INFINITY, hi = -INFINITY;
-  for (size_t i = 0; i < n; ++i)
-    if (!mask || mask[i]) {
-      lo = std::min(lo, v[i]);
-      hi = std::max(hi, v[i]);
-    }
+  if (range) {
+    lo = range[0];
+    hi = range[1];
+  } else {
+    for (size_t i = 0; i < n; ++i)
+      if (!mask || mask[i]) {
+        lo = std::min(lo, v[i]);
+        hi = std::max(hi, v[i]);
+      }
+  }
   if (mask) select_bucketed<true>(v, mask, n, count, lo, hi, ranks, sorted_out, 0);
   else select_bucketed<false>(v, nullptr, n, count, lo, hi, ranks, sorted_out, 0);
   std::vector<double> out(ks.size());

@@ -36,17 +36,6 @@ cv::Mat resize_linear(const cv::Mat& m, int rows, int cols) {
   return out;
 }
 
-double mean_of(const std::vector<double>& v) {
-  // Pairwise summation like NumPy's add.reduce, so means agree to the last digits on large arrays.
-  struct P {
-    static double sum(const double* a, size_t n) {
-      if (n <= 128) { double s = 0; for (size_t i = 0; i < n; ++i) s += a[i]; return s; }
-      const size_t h = n / 2;
-      return sum(a, h) + sum(a + h, n - h);
-    }
-  };
-  return v.empty() ? std::nan("") : P::sum(v.data(), v.size()) / double(v.size());
-}
 }  // namespace
 
 namespace {
@@ -88,21 +77,21 @@ void percentile_ranks(const PercentilePlan& p, std::vector<size_t>& ranks) {
 struct MedianP95 {
   double median, p95;
 };
-MedianP95 median_and_p95(const std::vector<double>& d) {
+MedianP95 median_and_p95(const std::vector<double>& d, const double* range) {
   const size_t n = d.size();
   std::vector<size_t> ranks;
   median_ranks(n, ranks);
   const size_t nm = ranks.size();
   const PercentilePlan p = percentile_plan(n, 95.0);
   percentile_ranks(p, ranks);
-  const std::vector<double> v = order_statistics(d.data(), nullptr, n, ranks);
+  const std::vector<double> v = order_statistics(d.data(), nullptr, n, ranks, range, n);
   return {median_from(n, v.data()), percentile_from(p, v.data() + nm)};
 }
 
-double masked_median(const double* v, const uint8_t* mask, size_t n, size_t count) {
+double masked_median(const double* v, const uint8_t* mask, size_t n, size_t count, const double* range = nullptr) {
   std::vector<size_t> ranks;
   median_ranks(count, ranks);
-  const std::vector<double> vals = order_statistics(v, mask, n, ranks);
+  const std::vector<double> vals = order_statistics(v, mask, n, ranks, range, count);
   return median_from(count, vals.data());
 }
 }  // namespace
@@ -164,36 +153,37 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
            std::isfinite(plon[i]);
   };
 
-  // Pass 1: valid pixels per chunk, so every chunk writes its distances straight into one array
-  // (pixel order, no reallocation). Pass 2: compact each block of valid pixels, then the batched
-  // Haversine kernel.
+  // Each chunk compacts its valid pixels block by block and runs the batched Haversine kernel on
+  // them, writing distances in pixel order into its own part (sized for the worst case: one memset
+  // is cheaper than a counting pass over four arrays).
   const int T = std::max(1, threads);
   const size_t chunk = (n + size_t(T) - 1) / size_t(T);
-  std::vector<size_t> counts(static_cast<size_t>(T), 0);
-  parallel_for_each_index(size_t(T), T, [&](size_t t) {
-    size_t c = 0;
-    for (size_t i = t * chunk, e = std::min(n, (t + 1) * chunk); i < e; ++i) c += ok(i);
-    counts[t] = c;
-  });
-  size_t total = 0;
-  std::vector<size_t> offset(static_cast<size_t>(T), 0);
-  for (int t = 0; t < T; ++t) { offset[t] = total; total += counts[t]; }
-  if (total == 0) fail("no overlapping valid pixels between ground truth and prediction (empty overlap)");
-  std::vector<double> dist(total);
-  std::vector<double> sum_dlat(static_cast<size_t>(T), 0.0), sum_dlon(sum_dlat), sum_lat(sum_dlat);
+  std::vector<std::vector<double>> parts(static_cast<size_t>(T));
+  std::vector<double> sum_dlat(static_cast<size_t>(T), 0.0), sum_dlon(sum_dlat), sum_lat(sum_dlat), sum_dist(sum_dlat);
+  std::vector<double> range_lo(static_cast<size_t>(T), INFINITY), range_hi(static_cast<size_t>(T), -INFINITY);
   parallel_for_each_index(size_t(T), T, [&](size_t t) {
     constexpr size_t kBlock = 1024;
     double a[kBlock], b[kBlock], c[kBlock], d[kBlock];
-    double* out = dist.data() + offset[t];
-    double sdlat = 0, sdlon = 0, slat = 0;
-    size_t k = 0;
+    const size_t begin = std::min(n, t * chunk), end = std::min(n, (t + 1) * chunk);
+    std::vector<double>& part = parts[t];
+    part.resize(end - begin);
+    size_t used = 0, k = 0;
+    double sdlat = 0, sdlon = 0, slat = 0, lo = INFINITY, hi = -INFINITY, sum = 0;
     auto flush = [&] {
       if (!k) return;
+      double* out = part.data() + used;
       geo::haversine_many_m(k, a, b, c, d, out, a[0], radius_m);
-      out += k;
+      double block_sum = 0;  // per-block sums keep the mean accurate to ~1e-15 like pairwise summation
+      for (size_t j = 0; j < k; ++j) {
+        block_sum += out[j];
+        lo = std::min(lo, out[j]);
+        hi = std::max(hi, out[j]);
+      }
+      sum += block_sum;
+      used += k;
       k = 0;
     };
-    for (size_t i = t * chunk, e = std::min(n, (t + 1) * chunk); i < e; ++i) {
+    for (size_t i = begin; i < end; ++i) {
       if (!ok(i)) continue;
       a[k] = glat[i]; b[k] = glon[i]; c[k] = plat[i]; d[k] = plon[i];
       double dl = plon[i] - glon[i];
@@ -204,14 +194,35 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
       if (++k == kBlock) flush();
     }
     flush();
+    part.resize(used);
+    range_lo[t] = lo;
+    range_hi[t] = hi;
+    sum_dist[t] = sum;
     sum_dlat[t] = sdlat;
     sum_dlon[t] = sdlon;
     sum_lat[t] = slat;
   });
+  size_t total = 0;
+  for (const auto& p : parts) total += p.size();
+  if (total == 0) fail("no overlapping valid pixels between ground truth and prediction (empty overlap)");
+  std::vector<double> dist;
+  if (T == 1) {
+    dist = std::move(parts[0]);
+  } else {
+    dist.reserve(total);
+    for (auto& p : parts) {
+      dist.insert(dist.end(), p.begin(), p.end());
+      std::vector<double>().swap(p);
+    }
+  }
   r.num_valid = int64_t(total);
-  r.mean_m = mean_of(dist);
-  r.max_m = *std::max_element(dist.begin(), dist.end());
-  const MedianP95 mp = median_and_p95(dist);
+  double range[2] = {*std::min_element(range_lo.begin(), range_lo.end()),
+                     *std::max_element(range_hi.begin(), range_hi.end())};
+  double dist_sum = 0;
+  for (double x : sum_dist) dist_sum += x;
+  r.mean_m = dist_sum / double(total);
+  r.max_m = range[1];
+  const MedianP95 mp = median_and_p95(dist, range);
   r.median_m = mp.median;
   r.p95_m = mp.p95;
   double sdlat = 0, sdlon = 0, slat = 0;
@@ -230,13 +241,20 @@ MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap
     const size_t n = m.lat.size();
     mask.resize(n);
     size_t count = 0;
+    double lat_range[2] = {INFINITY, -INFINITY}, lon_range[2] = {INFINITY, -INFINITY};
     for (size_t i = 0; i < n; ++i) {
-      mask[i] = m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
-      count += mask[i];
+      const double la = m.lat.data[i], lo = m.lon.data[i];
+      mask[i] = m.valid.data[i] && std::isfinite(la) && std::isfinite(lo);
+      if (!mask[i]) continue;
+      ++count;
+      lat_range[0] = std::min(lat_range[0], la);
+      lat_range[1] = std::max(lat_range[1], la);
+      lon_range[0] = std::min(lon_range[0], lo);
+      lon_range[1] = std::max(lon_range[1], lo);
     }
     if (!count) fail(std::string("no valid pixels for median GPS in the ") + what);
-    lat = masked_median(m.lat.ptr(), mask.data(), n, count);
-    lon = masked_median(m.lon.ptr(), mask.data(), n, count);
+    lat = masked_median(m.lat.ptr(), mask.data(), n, count, lat_range);
+    lon = masked_median(m.lon.ptr(), mask.data(), n, count, lon_range);
     return int64_t(count);
   };
   r.gt_num_valid = median_point(gt, "ground truth", r.gt_lat, r.gt_lon);

@@ -67,10 +67,11 @@ TEST(Dense, ExactPredictionGivesZeroAndKnownOffsetGivesItsDistance) {
   EXPECT_NEAR(r.p95_m, 25.0, 1e-6);
   EXPECT_NEAR(r.bias_north_m, 25.0, 1e-6);
   EXPECT_NEAR(r.bias_east_m, 0.0, 1e-6);
-  // Threads change nothing.
+  // Threads change no order statistic, and the mean only in its last bits (summation order).
   const DenseResult r1 = evaluate_dense(gt, shifted, geo::kSkyRegEarthRadiusM, 1);
   EXPECT_EQ(r1.median_m, r.median_m);
-  EXPECT_EQ(r1.mean_m, r.mean_m);
+  EXPECT_EQ(r1.p95_m, r.p95_m);
+  EXPECT_NEAR(r1.mean_m, r.mean_m, 1e-12 * r.mean_m);
 }
 
 TEST(Dense, MasksNaNAndEmptyOverlap) {

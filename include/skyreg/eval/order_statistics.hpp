@@ -13,7 +13,10 @@ namespace skyreg::eval {
 
 // Values of rank ks[j] (0-based, ascending) among the n values v[i] with mask[i] != 0 (mask may be
 // null: all). The values must be finite. Returns them in the order of ks; throws when a rank >= count.
-std::vector<double> order_statistics(const double* v, const uint8_t* mask, size_t n, const std::vector<size_t>& ks);
+// `range`, when given, is {min, max} of the selected values (callers that already made a pass over
+// the data pass it to save one); `count`, when nonzero, the number of selected values.
+std::vector<double> order_statistics(const double* v, const uint8_t* mask, size_t n, const std::vector<size_t>& ks,
+                                     const double* range = nullptr, size_t count = 0);
 
 // Number of i with mask[i] != 0 (or n when mask is null).
 size_t count_selected(const uint8_t* mask, size_t n);
