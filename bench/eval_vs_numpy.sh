@@ -26,6 +26,7 @@ for mode in compressed stored; do
     measure skyreg_1_thread "$bin" eval -q --threads 1 --gt "$work/data/gt" --pred "$work/data/pred" --json "$work/a.json"
     measure skyreg_2_threads "$bin" eval -q --threads 2 --gt "$work/data/gt" --pred "$work/data/pred" --json "$work/b.json"
     measure skyreg_1_image "$bin" eval -q --threads 1 --gt "$work/data/gt/frame_000000.npz" --pred "$work/data/pred/frame_000000.npz"
+    measure skyreg_base "$bin" --version
   } > "$work/results.txt"
   "$py" - "$work/results.txt" "$n" "$mode" "$frame_mb" "$work/ref.json" "$work/b.json" <<'PY'
 import json, sys
@@ -37,13 +38,12 @@ base = rows["numpy"][0] / n
 print(f"\n{n} frames of 1080x1920, {mode} NPZ (GT frame arrays: {frame_mb} MB); per-image medians agree to {worst:.2g} m")
 print(f"{'run':18s} {'s/image':>8s} {'speed-up':>9s} {'peak RSS MB':>12s}")
 for k, (t, rss) in rows.items():
-    if k == "skyreg_1_image":
+    if k in ("skyreg_1_image", "skyreg_base"):
         continue
     print(f"{k:18s} {t / n:8.3f} {base / (t / n):8.1f}x {rss:12.0f}")
-one = rows["skyreg_1_image"][1]
-two = rows["skyreg_2_threads"][1]
-print(f"memory: one worker {one:.0f} MB peak RSS for one image; two workers {two:.0f} MB "
-      f"-> about {(two - (one - 0) / 2) / 2:.0f} MB per worker beyond the process base "
-      f"(frame arrays {frame_mb} MB, limit 2x = {2 * frame_mb:.0f} MB)")
+base, one, two = rows["skyreg_base"][1], rows["skyreg_1_image"][1], rows["skyreg_2_threads"][1]
+print(f"memory beyond the process base ({base:.0f} MB: libraries): one worker {one - base:.0f} MB, "
+      f"two workers {(two - base) / 2:.0f} MB each; one frame's GT arrays are {frame_mb} MB "
+      f"(limit: twice that, {2 * frame_mb:.0f} MB)")
 PY
 done

@@ -89,8 +89,11 @@ int info_npz(const std::string& path) {
         const auto c = io::check_reprojection(e.gps, e.camera(), model, 4);
         const bool ok = c.checked > 0 && c.median_px < 5.0 && c.behind * 100 < c.checked;
         if (model.is_sphere()) sphere_ok = ok;
-        std::printf("  %-8s median %.2f px, p95 %.2f px, %zu of %zu behind the camera: %s\n", model.name().c_str(),
-                    c.median_px, c.p95_px, c.behind, c.checked, ok ? "consistent" : "INCONSISTENT");
+        if (c.behind == c.checked)
+          std::printf("  %-8s every point lands behind the camera: INCONSISTENT\n", model.name().c_str());
+        else
+          std::printf("  %-8s median %.2f px, p95 %.2f px, %zu of %zu behind the camera: %s\n", model.name().c_str(),
+                      c.median_px, c.p95_px, c.behind, c.checked, ok ? "consistent" : "INCONSISTENT");
       }
       std::printf("  -> %s\n", sphere_ok ? "use --earth sphere for this file (WGS84 would misplace every pixel)"
                                          : "no Earth model reproduces this file's camera: check the data");

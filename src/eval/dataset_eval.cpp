@@ -48,13 +48,14 @@ void evaluate_pair(const std::string& gt_path, const std::string& pred_path, con
     row.dense_error = row.median_gps_error = e.what();
     return;
   }
+  PixelSelection gt_sel, pred_sel;  // made by the dense pass, reused by median-GPS
   try {
-    row.dense = evaluate_dense(gt, pred, opt.radius_m, threads);
+    row.dense = evaluate_dense(gt, pred, opt.radius_m, threads, &gt_sel, &pred_sel);
   } catch (const Error& e) {
     row.dense_error = e.what();
   }
   try {
-    row.median_gps = evaluate_median_gps(gt, pred, opt.radius_m);
+    row.median_gps = evaluate_median_gps(gt, pred, opt.radius_m, &gt_sel, &pred_sel);
   } catch (const Error& e) {
     row.median_gps_error = e.what();
   }

@@ -44,8 +44,12 @@ void select_bucketed(const double* v, const uint8_t* mask, size_t n, size_t coun
     out.insert(out.end(), ranks.size(), lo);
     return;
   }
-  const double scale = double(kBuckets) / (hi - lo);
-  auto bucket = [&](double x) { return std::min<int64_t>(int64_t(kBuckets) - 1, int64_t((x - lo) * scale)); };
+  const double scale = double(kBuckets) / (hi - lo), top = double(kBuckets - 1);
+  // Clamped in floating point before the conversion, which is then always defined.
+  auto bucket = [&](double x) {
+    const double f = (x - lo) * scale;
+    return int64_t(f >= 0 ? (f < top ? f : top) : 0.0);
+  };
   std::array<uint32_t, kBuckets> hist{};
   for (size_t i = 0; i < n; ++i)
     if (selected(i)) ++hist[size_t(bucket(v[i]))];

@@ -77,7 +77,7 @@ void percentile_ranks(const PercentilePlan& p, std::vector<size_t>& ranks) {
 struct MedianP95 {
   double median, p95;
 };
-MedianP95 median_and_p95(const std::vector<double>& d, const double* range) {
+MedianP95 median_and_p95(const Buffer<double>& d, const double* range) {
   const size_t n = d.size();
   std::vector<size_t> ranks;
   median_ranks(n, ranks);
@@ -130,7 +130,50 @@ io::LatLonMap resize_prediction(const io::LatLonMap& pred, int rows, int cols) {
   return out;
 }
 
-DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in, double radius_m, int threads) {
+namespace {
+struct RangeAcc {  // count and lat/lon ranges of one map's selected pixels
+  size_t count = 0;
+  double lat[2] = {INFINITY, -INFINITY}, lon[2] = {INFINITY, -INFINITY};
+  void add(double la, double lo) {
+    ++count;
+    lat[0] = std::min(lat[0], la);
+    lat[1] = std::max(lat[1], la);
+    lon[0] = std::min(lon[0], lo);
+    lon[1] = std::max(lon[1], lo);
+  }
+  void merge(const RangeAcc& o) {
+    count += o.count;
+    lat[0] = std::min(lat[0], o.lat[0]);
+    lat[1] = std::max(lat[1], o.lat[1]);
+    lon[0] = std::min(lon[0], o.lon[0]);
+    lon[1] = std::max(lon[1], o.lon[1]);
+  }
+  void store(PixelSelection& s) const {
+    s.count = count;
+    std::copy(lat, lat + 2, s.lat_range);
+    std::copy(lon, lon + 2, s.lon_range);
+    s.ready = true;
+  }
+};
+}  // namespace
+
+PixelSelection select_valid_pixels(const io::LatLonMap& m) {
+  if (!m.valid.same_shape(m.lat) || !m.lon.same_shape(m.lat)) fail("map layers differ in shape");
+  PixelSelection s;
+  const size_t n = m.lat.size();
+  s.mask.resize(n);
+  RangeAcc acc;
+  for (size_t i = 0; i < n; ++i) {
+    const double la = m.lat.data[i], lo = m.lon.data[i];
+    s.mask[i] = m.valid.data[i] && std::isfinite(la) && std::isfinite(lo);
+    if (s.mask[i]) acc.add(la, lo);
+  }
+  acc.store(s);
+  return s;
+}
+
+DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in, double radius_m, int threads,
+                           PixelSelection* gt_sel, PixelSelection* pred_sel) {
   if (!gt.valid.same_shape(gt.lat) || !gt.lon.same_shape(gt.lat)) fail("ground truth maps differ in shape");
   if (!pred_in.valid.same_shape(pred_in.lat) || !pred_in.lon.same_shape(pred_in.lat))
     fail("prediction maps differ in shape");
@@ -148,24 +191,25 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
   const size_t n = gt.lat.size();
   const double *glat = gt.lat.ptr(), *glon = gt.lon.ptr(), *plat = pred.lat.ptr(), *plon = pred.lon.ptr();
   const uint8_t *gv = gt.valid.ptr(), *pv = pred.valid.ptr();
-  auto ok = [&](size_t i) {
-    return gv[i] && pv[i] && std::isfinite(glat[i]) && std::isfinite(glon[i]) && std::isfinite(plat[i]) &&
-           std::isfinite(plon[i]);
-  };
+  uint8_t* gmask = nullptr;
+  uint8_t* pmask = nullptr;
+  if (gt_sel) { gt_sel->mask.resize(n); gmask = gt_sel->mask.data(); }
+  if (pred_sel && same) { pred_sel->mask.resize(n); pmask = pred_sel->mask.data(); }
 
   // Each chunk compacts its valid pixels block by block and runs the batched Haversine kernel on
   // them, writing distances in pixel order into its own part (sized for the worst case: one memset
   // is cheaper than a counting pass over four arrays).
   const int T = std::max(1, threads);
   const size_t chunk = (n + size_t(T) - 1) / size_t(T);
-  std::vector<std::vector<double>> parts(static_cast<size_t>(T));
+  std::vector<Buffer<double>> parts(static_cast<size_t>(T));
   std::vector<double> sum_dlat(static_cast<size_t>(T), 0.0), sum_dlon(sum_dlat), sum_lat(sum_dlat), sum_dist(sum_dlat);
   std::vector<double> range_lo(static_cast<size_t>(T), INFINITY), range_hi(static_cast<size_t>(T), -INFINITY);
+  std::vector<RangeAcc> gt_acc(static_cast<size_t>(T)), pred_acc(static_cast<size_t>(T));
   parallel_for_each_index(size_t(T), T, [&](size_t t) {
     constexpr size_t kBlock = 1024;
     double a[kBlock], b[kBlock], c[kBlock], d[kBlock];
     const size_t begin = std::min(n, t * chunk), end = std::min(n, (t + 1) * chunk);
-    std::vector<double>& part = parts[t];
+    Buffer<double>& part = parts[t];
     part.resize(end - begin);
     size_t used = 0, k = 0;
     double sdlat = 0, sdlon = 0, slat = 0, lo = INFINITY, hi = -INFINITY, sum = 0;
@@ -183,8 +227,14 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
       used += k;
       k = 0;
     };
+    RangeAcc& ga = gt_acc[t];
+    RangeAcc& pa = pred_acc[t];
     for (size_t i = begin; i < end; ++i) {
-      if (!ok(i)) continue;
+      const bool gok = gv[i] && std::isfinite(glat[i]) && std::isfinite(glon[i]);
+      const bool pok = pv[i] && std::isfinite(plat[i]) && std::isfinite(plon[i]);
+      if (gmask) { gmask[i] = gok; if (gok) ga.add(glat[i], glon[i]); }
+      if (pmask) { pmask[i] = pok; if (pok) pa.add(plat[i], plon[i]); }
+      if (!(gok && pok)) continue;
       a[k] = glat[i]; b[k] = glon[i]; c[k] = plat[i]; d[k] = plon[i];
       double dl = plon[i] - glon[i];
       if (dl >= 180.0 || dl < -180.0) dl = geo::wrap_lon_diff_deg(dl);
@@ -202,17 +252,21 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
     sum_dlon[t] = sdlon;
     sum_lat[t] = slat;
   });
+  RangeAcc g_all, p_all;
+  for (int t = 0; t < T; ++t) { g_all.merge(gt_acc[t]); p_all.merge(pred_acc[t]); }
+  if (gmask) g_all.store(*gt_sel);
+  if (pmask) p_all.store(*pred_sel);
   size_t total = 0;
   for (const auto& p : parts) total += p.size();
   if (total == 0) fail("no overlapping valid pixels between ground truth and prediction (empty overlap)");
-  std::vector<double> dist;
+  Buffer<double> dist;
   if (T == 1) {
     dist = std::move(parts[0]);
   } else {
     dist.reserve(total);
     for (auto& p : parts) {
       dist.insert(dist.end(), p.begin(), p.end());
-      std::vector<double>().swap(p);
+      Buffer<double>().swap(p);
     }
   }
   r.num_valid = int64_t(total);
@@ -233,32 +287,25 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
   return r;
 }
 
-MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap& pred, double radius_m) {
+MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap& pred, double radius_m,
+                                    const PixelSelection* gt_sel, const PixelSelection* pred_sel) {
   MedianGpsResult r;
-  std::vector<uint8_t> mask;
-  auto median_point = [&](const io::LatLonMap& m, const char* what, double& lat, double& lon) -> int64_t {
-    if (!m.valid.same_shape(m.lat) || !m.lon.same_shape(m.lat)) fail(std::string(what) + " maps differ in shape");
-    const size_t n = m.lat.size();
-    mask.resize(n);
-    size_t count = 0;
-    double lat_range[2] = {INFINITY, -INFINITY}, lon_range[2] = {INFINITY, -INFINITY};
-    for (size_t i = 0; i < n; ++i) {
-      const double la = m.lat.data[i], lo = m.lon.data[i];
-      mask[i] = m.valid.data[i] && std::isfinite(la) && std::isfinite(lo);
-      if (!mask[i]) continue;
-      ++count;
-      lat_range[0] = std::min(lat_range[0], la);
-      lat_range[1] = std::max(lat_range[1], la);
-      lon_range[0] = std::min(lon_range[0], lo);
-      lon_range[1] = std::max(lon_range[1], lo);
+  auto median_point = [&](const io::LatLonMap& m, const PixelSelection* given, const char* what, double& lat,
+                          double& lon) -> int64_t {
+    PixelSelection own;
+    if (!given || !given->ready || given->mask.size() != m.lat.size()) {
+      own = select_valid_pixels(m);
+      given = &own;
     }
-    if (!count) fail(std::string("no valid pixels for median GPS in the ") + what);
-    lat = masked_median(m.lat.ptr(), mask.data(), n, count, lat_range);
-    lon = masked_median(m.lon.ptr(), mask.data(), n, count, lon_range);
-    return int64_t(count);
+    const PixelSelection& s = *given;
+    if (!s.count) fail(std::string("no valid pixels for median GPS in the ") + what);
+    const size_t n = m.lat.size();
+    lat = masked_median(m.lat.ptr(), s.mask.data(), n, s.count, s.lat_range);
+    lon = masked_median(m.lon.ptr(), s.mask.data(), n, s.count, s.lon_range);
+    return int64_t(s.count);
   };
-  r.gt_num_valid = median_point(gt, "ground truth", r.gt_lat, r.gt_lon);
-  r.pred_num_valid = median_point(pred, "prediction", r.pred_lat, r.pred_lon);
+  r.gt_num_valid = median_point(gt, gt_sel, "ground truth", r.gt_lat, r.gt_lon);
+  r.pred_num_valid = median_point(pred, pred_sel, "prediction", r.pred_lat, r.pred_lon);
   r.dist_m = geo::haversine_m(r.gt_lat, r.gt_lon, r.pred_lat, r.pred_lon, radius_m);
   return r;
 }

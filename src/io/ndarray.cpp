@@ -155,7 +155,7 @@ NdArray NdArray::from_vector(const std::vector<T>& v, std::vector<int64_t> s) {
 
 template <class T>
 NdArray NdArray::from_raster(const Raster<T>& r) {
-  return from_vector(r.data, {r.rows, r.cols});
+  return from_vector(std::vector<T>(r.data.begin(), r.data.end()), {r.rows, r.cols});
 }
 
 NdArray NdArray::scalar(double v) { return from_vector(std::vector<double>{v}, {}); }
@@ -192,7 +192,8 @@ Raster<double> to_raster_f64(const NdArray& a, const std::string& what) {
   Raster<double> r;
   r.rows = int(a.shape[0]);
   r.cols = int(a.shape[1]);
-  r.data = a.to_f64();
+  r.data.resize(a.numel());
+  for (size_t i = 0; i < r.data.size(); ++i) r.data[i] = a.at_f64(i);
   return r;
 }
 

@@ -197,7 +197,8 @@ Raster<double> NpzReader::read_raster_f64(const std::string& key) const {
     view.dtype = h.dtype;
     view.shape = {int64_t(n)};
     view.bytes.assign(src, src + n * dtype_size(h.dtype));
-    r.data = view.to_f64();
+    const std::vector<double> v = view.to_f64();
+    r.data.assign(v.begin(), v.end());
   }
   return r;
 }

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
 
@@ -86,6 +87,29 @@ TEST(Cli, InfoUnderstandsOtherFormats) {
   EXPECT_NE(run("info " + kData + "/eval_cases/pred/pittsburgh/d_resize_small.npz").out.find("prediction"),
             std::string::npos);
   EXPECT_NE(run("info " + kData + "/eval_cases/gt/landmark/h_frame.npz").out.find("frame NPZ"), std::string::npos);
+}
+
+TEST(Cli, InfoReadsGeoTiffFootprints) {
+  io::GeoRaster r;
+  r.width = 40;
+  r.height = 30;
+  r.geotransform = {445000.0, 10.0, 0.0, 4634000.0, 0.0, -10.0};
+  r.has_geotransform = true;
+  r.crs_wkt = "EPSG:32616";
+  r.bands.push_back(cv::Mat(30, 40, CV_8U, cv::Scalar(7)));
+  const std::string p = (scratch() / "tile.tif").string();
+  io::write_geotiff(p, r);
+  const Result res = run("info " + p);
+  ASSERT_EQ(res.code, 0) << res.err;
+  EXPECT_NE(res.out.find("UTM zone 16N"), std::string::npos) << res.out;
+  // Top-left corner (445000, 4634000) in UTM 16N: cs2cs gives 41.853... N, -87.662... W.
+  EXPECT_NE(res.out.find("top-left     lat 41.85"), std::string::npos) << res.out;
+  r.crs_wkt.clear();
+  r.has_geotransform = false;
+  io::write_geotiff(p, r);
+  EXPECT_NE(run("info " + p).out.find("georeferencing: none"), std::string::npos);
+  std::ofstream(p, std::ios::binary) << "not a tiff";
+  expect_one_error_line(run("info " + p), "tile.tif: not a readable raster");
 }
 
 TEST(Cli, BadInputGivesOneClearErrorLine) {

@@ -159,3 +159,25 @@ TEST(KnownAnswers, EveryCaseMatchesTheNumpyReference) {
   EXPECT_EQ(r.dense.failed, 1u);
   EXPECT_EQ(r.median_gps.failed, 0u);
 }
+
+TEST(MedianGps, SelectionsFromTheDensePassGiveTheSameAnswer) {
+  io::LatLonMap gt = grid(40, 50, 41.85, -87.66, 1e-5), pred = grid(40, 50, 41.8501, -87.6602, 1.1e-5);
+  gt.valid(3, 3) = 0;
+  pred.lat(5, 5) = NAN;
+  PixelSelection gs, ps;
+  evaluate_dense(gt, pred, geo::kSkyRegEarthRadiusM, 2, &gs, &ps);
+  ASSERT_TRUE(gs.ready && ps.ready);
+  EXPECT_EQ(gs.count, 1999u);
+  EXPECT_EQ(ps.count, 1999u);
+  const MedianGpsResult a = evaluate_median_gps(gt, pred), b = evaluate_median_gps(gt, pred, geo::kSkyRegEarthRadiusM, &gs, &ps);
+  EXPECT_EQ(a.gt_lat, b.gt_lat);
+  EXPECT_EQ(a.pred_lon, b.pred_lon);
+  EXPECT_EQ(a.dist_m, b.dist_m);
+  // A resized prediction hands back no selection of its own (median-GPS uses it at its own size).
+  const io::LatLonMap small = grid(20, 25, 41.85, -87.66, 2e-5);
+  PixelSelection gs2, ps2;
+  evaluate_dense(gt, small, geo::kSkyRegEarthRadiusM, 1, &gs2, &ps2);
+  EXPECT_TRUE(gs2.ready);
+  EXPECT_FALSE(ps2.ready);
+  EXPECT_EQ(evaluate_median_gps(gt, small, geo::kSkyRegEarthRadiusM, &gs2, &ps2).pred_num_valid, 500);
+}

@@ -119,7 +119,7 @@ TEST(Prediction, EveryLayoutAndMaskRule) {
     w.add("lon", NdArray::from_raster(lon));
     w.close();
     const LatLonMap m = read_prediction_npz(tmp("p_latlon.npz"));
-    EXPECT_EQ(m.valid.data, (std::vector<uint8_t>{1, 0, 1, 1, 1, 1}));  // finite lat & lon
+    EXPECT_EQ(m.valid.data, (Buffer<uint8_t>{1, 0, 1, 1, 1, 1}));  // finite lat & lon
   }
   {
     NpzWriter w(tmp("p_gps.npz"));
@@ -133,7 +133,7 @@ TEST(Prediction, EveryLayoutAndMaskRule) {
     const LatLonMap m = read_prediction_npz(tmp("p_gps.npz"));
     EXPECT_EQ(m.lat(1, 2), 15.0);
     EXPECT_EQ(m.lon(0, 1), 21.0);
-    EXPECT_EQ(m.valid.data, (std::vector<uint8_t>{1, 1, 0, 0, 1, 1}));
+    EXPECT_EQ(m.valid.data, (Buffer<uint8_t>{1, 1, 0, 0, 1, 1}));
   }
   {
     NpzWriter w(tmp("p_bad.npz"));

@@ -26,12 +26,25 @@ struct MedianGpsResult {
   double dist_m = 0;
 };
 
-// Throws skyreg::Error("no overlapping valid pixels ...") when nothing overlaps.
+// The pixels a map contributes to the median-GPS protocol (valid, finite lat and lon) and their ranges.
+struct PixelSelection {
+  Buffer<uint8_t> mask;
+  size_t count = 0;
+  double lat_range[2] = {0, 0}, lon_range[2] = {0, 0};
+  bool ready = false;
+};
+PixelSelection select_valid_pixels(const io::LatLonMap& m);
+
+// Throws skyreg::Error("no overlapping valid pixels ...") when nothing overlaps. The dense pass can
+// hand back both maps' selections for evaluate_median_gps, saving it a pass over each map (the
+// prediction's only when it did not need resizing; `pred_sel->ready` says).
 DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred,
-                           double radius_m = geo::kSkyRegEarthRadiusM, int threads = 1);
-// Throws when either map has no valid pixel.
+                           double radius_m = geo::kSkyRegEarthRadiusM, int threads = 1,
+                           PixelSelection* gt_sel = nullptr, PixelSelection* pred_sel = nullptr);
+// Throws when either map has no valid pixel. Selections that are not ready are computed here.
 MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap& pred,
-                                    double radius_m = geo::kSkyRegEarthRadiusM);
+                                    double radius_m = geo::kSkyRegEarthRadiusM, const PixelSelection* gt_sel = nullptr,
+                                    const PixelSelection* pred_sel = nullptr);
 
 // The reference's resize of a prediction to (rows, cols): lat bilinear in float32, lon through
 // bilinear sin/cos (dateline-safe), mask nearest-neighbour (OpenCV INTER_LINEAR / INTER_NEAREST).

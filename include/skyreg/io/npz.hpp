@@ -34,7 +34,7 @@ class NpzReader {
 
  private:
   struct Member {  // a whole decompressed member, 8-byte aligned
-    std::vector<double> storage;
+    Buffer<double> storage;
     size_t size = 0;
     NpyHeader header;
     uint8_t* bytes() { return reinterpret_cast<uint8_t*>(storage.data()); }
