@@ -15,7 +15,7 @@ option(SKYREG_BUILD_BENCH "Build the Google Benchmark programs" ON)
 
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc)
 find_package(GDAL CONFIG REQUIRED)
 find_package(PROJ CONFIG REQUIRED)
 # Debian's libzip CMake config insists on the zipcmp/zipmerge tools; pkg-config needs only the library.
@@ -49,9 +49,12 @@ skyreg_module(camera SOURCES src/camera/rotation.cpp src/camera/pinhole.cpp
               DEPS skyreg_geo Eigen3::Eigen)
 skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io/safetensors.cpp
                          src/io/image.cpp src/io/geotiff.cpp src/io/json.cpp src/io/skyreg_formats.cpp
-                         src/io/skyreg_folder.cpp
-              DEPS skyreg_camera nlohmann_json::nlohmann_json ${OpenCV_LIBS})
-target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE GDAL::GDAL)
+                         src/io/skyreg_folder.cpp src/io/gdal_api.cpp
+              DEPS skyreg_camera nlohmann_json::nlohmann_json opencv_core opencv_imgproc)
+# GDAL is opened with dlopen on first use (src/io/gdal_api.hpp): headers only at build time.
+target_include_directories(skyreg_io PRIVATE $<TARGET_PROPERTY:GDAL::GDAL,INTERFACE_INCLUDE_DIRECTORIES>)
+target_compile_definitions(skyreg_io PRIVATE SKYREG_GDAL_LIBRARY="$<TARGET_FILE:GDAL::GDAL>")
+target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE ${CMAKE_DL_LIBS})
 skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
               DEPS skyreg_io)
 

@@ -1,31 +1,17 @@
 #include "skyreg/io/geotiff.hpp"
 
-#include <cpl_conv.h>
-#include <cpl_error.h>
-#include <gdal_priv.h>
-
 #include <memory>
-#include <mutex>
 
+#include "gdal_api.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
 
 namespace skyreg::io {
 
+using detail::gdal;
+using detail::gdal_error;
+
 namespace {
-void init_gdal() {
-  static std::once_flag once;
-  std::call_once(once, [] {
-    GDALAllRegister();
-    CPLSetErrorHandler(CPLQuietErrorHandler);  // errors reach the user through our exceptions
-  });
-}
-
-std::string last_gdal_error() {
-  const char* m = CPLGetLastErrorMsg();
-  return (m && *m) ? m : "unknown GDAL error";
-}
-
 GDALDataType gdal_type(int depth) {
   switch (depth) {
     case CV_8U: return GDT_Byte;
@@ -49,8 +35,11 @@ int cv_depth(GDALDataType t) {
   }
 }
 
-struct DatasetCloser {
-  void operator()(GDALDataset* d) const { GDALClose(d); }
+struct Dataset {  // closes on scope exit
+  GDALDatasetH h = nullptr;
+  ~Dataset() {
+    if (h) gdal().GDALClose(h);
+  }
 };
 }  // namespace
 
@@ -69,34 +58,34 @@ cv::Point2d GeoRaster::crs_to_pixel_center(double x, double y) const {
 }
 
 GeoRaster read_georaster(const std::string& path) {
-  init_gdal();
   if (!path_exists(path)) fail(path, "no such file");
-  CPLErrorReset();
-  std::unique_ptr<GDALDataset, DatasetCloser> ds(
-      static_cast<GDALDataset*>(GDALOpenEx(path.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)));
-  if (!ds) fail(path, "not a readable raster: " + last_gdal_error());
+  const auto& g = gdal();
+  g.CPLErrorReset();
+  Dataset ds{g.GDALOpenEx(path.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)};
+  if (!ds.h) fail(path, "not a readable raster: " + gdal_error(g));
   GeoRaster r;
-  r.width = ds->GetRasterXSize();
-  r.height = ds->GetRasterYSize();
-  if (r.width <= 0 || r.height <= 0 || ds->GetRasterCount() <= 0) fail(path, "raster has no pixels or no bands");
-  r.has_geotransform = ds->GetGeoTransform(r.geotransform.data()) == CE_None;
-  if (const OGRSpatialReference* srs = ds->GetSpatialRef()) {
+  r.width = g.GDALGetRasterXSize(ds.h);
+  r.height = g.GDALGetRasterYSize(ds.h);
+  const int count = g.GDALGetRasterCount(ds.h);
+  if (r.width <= 0 || r.height <= 0 || count <= 0) fail(path, "raster has no pixels or no bands");
+  r.has_geotransform = g.GDALGetGeoTransform(ds.h, r.geotransform.data()) == CE_None;
+  if (OGRSpatialReferenceH srs = g.GDALGetSpatialRef(ds.h)) {
     char* wkt = nullptr;
-    if (srs->exportToWkt(&wkt) == OGRERR_NONE && wkt) r.crs_wkt = wkt;
-    CPLFree(wkt);
+    if (g.OSRExportToWkt(srs, &wkt) == OGRERR_NONE && wkt) r.crs_wkt = wkt;
+    g.VSIFree(wkt);
   }
-  for (int b = 1; b <= ds->GetRasterCount(); ++b) {
-    GDALRasterBand* band = ds->GetRasterBand(b);
-    const int depth = cv_depth(band->GetRasterDataType());
+  for (int b = 1; b <= count; ++b) {
+    GDALRasterBandH band = g.GDALGetRasterBand(ds.h, b);
+    const int depth = cv_depth(g.GDALGetRasterDataType(band));
     cv::Mat m(r.height, r.width, CV_MAKETYPE(depth, 1));
-    const GDALDataType t = depth == CV_64F ? GDT_Float64 : band->GetRasterDataType();
-    if (band->RasterIO(GF_Read, 0, 0, r.width, r.height, m.data, r.width, r.height, t, 0, 0) != CE_None)
-      fail(path, "cannot read band " + std::to_string(b) + ": " + last_gdal_error());
+    if (g.GDALRasterIO(band, GF_Read, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(depth), 0, 0) !=
+        CE_None)
+      fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
     r.bands.push_back(m);
-    const char* desc = band->GetDescription();
+    const char* desc = g.GDALGetDescription(band);
     r.band_names.emplace_back(desc ? desc : "");
     int has_nodata = 0;
-    const double nd = band->GetNoDataValue(&has_nodata);
+    const double nd = g.GDALGetRasterNoDataValue(band, &has_nodata);
     if (has_nodata && b == 1) r.nodata = nd;
   }
   return r;
@@ -109,48 +98,71 @@ GeoRaster read_georeferenced(const std::string& path) {
   return r;
 }
 
+namespace detail {
+// Writes `r` with the named GDAL driver: directly for drivers that create files (GTiff), through an
+// in-memory copy for those that only copy (PNG, JPEG).
+void write_with_driver(const std::string& path, const std::string& tmp, const GeoRaster& r, const char* driver,
+                       char** options) {
+  const auto& g = gdal();
+  GDALDriverH drv = g.GDALGetDriverByName(driver);
+  if (!drv) fail(path, std::string("GDAL has no ") + driver + " driver");
+  const bool direct = std::string(driver) == "GTiff";
+  GDALDriverH create_drv = direct ? drv : g.GDALGetDriverByName("MEM");
+  g.CPLErrorReset();
+  Dataset ds{g.GDALCreate(create_drv, direct ? tmp.c_str() : "", r.width, r.height, int(r.bands.size()),
+                          gdal_type(r.bands[0].depth()), direct ? options : nullptr)};
+  if (!ds.h) fail(path, std::string("cannot create ") + driver + " file: " + gdal_error(g));
+  if (r.has_geotransform) {
+    auto gt = r.geotransform;
+    g.GDALSetGeoTransform(ds.h, gt.data());
+  }
+  if (!r.crs_wkt.empty()) {
+    OGRSpatialReferenceH srs = g.OSRNewSpatialReference(nullptr);
+    const bool ok = g.OSRSetFromUserInput(srs, r.crs_wkt.c_str()) == OGRERR_NONE;
+    if (ok) {
+      g.OSRSetAxisMappingStrategy(srs, OAMS_TRADITIONAL_GIS_ORDER);
+      g.GDALSetSpatialRef(ds.h, srs);
+    }
+    g.OSRDestroySpatialReference(srs);
+    if (!ok) fail(path, "CRS not understood: " + r.crs_wkt.substr(0, 60));
+  }
+  for (size_t b = 0; b < r.bands.size(); ++b) {
+    GDALRasterBandH band = g.GDALGetRasterBand(ds.h, int(b) + 1);
+    cv::Mat m = r.bands[b].isContinuous() ? r.bands[b] : r.bands[b].clone();
+    if (g.GDALRasterIO(band, GF_Write, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(m.depth()), 0,
+                       0) != CE_None)
+      fail(path, "cannot write band: " + gdal_error(g));
+    if (b < r.band_names.size() && !r.band_names[b].empty()) g.GDALSetDescription(band, r.band_names[b].c_str());
+    if (r.nodata) g.GDALSetRasterNoDataValue(band, *r.nodata);
+  }
+  if (!direct) {
+    Dataset copy{g.GDALCreateCopy(drv, tmp.c_str(), ds.h, FALSE, options, nullptr, nullptr)};
+    if (!copy.h) fail(path, std::string("cannot write ") + driver + " file: " + gdal_error(g));
+  } else {
+    g.GDALFlushCache(ds.h);
+  }
+  if (g.CPLGetLastErrorType() == CE_Failure) fail(path, std::string(driver) + " write failed: " + gdal_error(g));
+}
+}  // namespace detail
+
 void write_geotiff(const std::string& path, const GeoRaster& r) {
-  init_gdal();
   if (r.bands.empty()) fail(path, "refusing to write a raster without bands");
   for (const auto& b : r.bands)
     if (b.rows != r.height || b.cols != r.width || b.channels() != 1 || b.depth() != r.bands[0].depth())
       fail(path, "all bands must be single-channel, of one depth and of the raster's size");
-  write_atomically(path, [&](const std::string& tmp) {
-    GDALDriver* drv = GetGDALDriverManager()->GetDriverByName("GTiff");
-    if (!drv) fail(path, "GDAL has no GTiff driver");
-    char** opts = nullptr;
-    opts = CSLSetNameValue(opts, "COMPRESS", "DEFLATE");
-    opts = CSLSetNameValue(opts, "TILED", "YES");
-    if (r.bands.size() > 1 && r.bands[0].depth() == CV_8U) opts = CSLSetNameValue(opts, "PHOTOMETRIC",
-                                                                                  r.bands.size() == 3 ? "RGB" : "MINISBLACK");
-    opts = CSLSetNameValue(opts, "BIGTIFF", "IF_SAFER");
-    CPLErrorReset();
-    std::unique_ptr<GDALDataset, DatasetCloser> ds(drv->Create(tmp.c_str(), r.width, r.height, int(r.bands.size()),
-                                                               gdal_type(r.bands[0].depth()), opts));
-    CSLDestroy(opts);
-    if (!ds) fail(path, "cannot create GeoTIFF: " + last_gdal_error());
-    if (r.has_geotransform) {
-      auto g = r.geotransform;
-      ds->SetGeoTransform(g.data());
-    }
-    if (!r.crs_wkt.empty()) {
-      OGRSpatialReference srs;
-      if (srs.SetFromUserInput(r.crs_wkt.c_str()) != OGRERR_NONE) fail(path, "CRS not understood: " + r.crs_wkt.substr(0, 60));
-      srs.SetAxisMappingStrategy(OAMS_TRADITIONAL_GIS_ORDER);
-      ds->SetSpatialRef(&srs);
-    }
-    for (size_t b = 0; b < r.bands.size(); ++b) {
-      GDALRasterBand* band = ds->GetRasterBand(int(b) + 1);
-      cv::Mat m = r.bands[b].isContinuous() ? r.bands[b] : r.bands[b].clone();
-      if (band->RasterIO(GF_Write, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(m.depth()), 0, 0) !=
-          CE_None)
-        fail(path, "cannot write band: " + last_gdal_error());
-      if (b < r.band_names.size() && !r.band_names[b].empty()) band->SetDescription(r.band_names[b].c_str());
-      if (r.nodata) band->SetNoDataValue(*r.nodata);
-    }
-    ds.reset();  // flush and close before the rename
-    if (CPLGetLastErrorType() == CE_Failure) fail(path, "GeoTIFF write failed: " + last_gdal_error());
-  });
+  const auto& g = gdal();
+  char** opts = nullptr;
+  opts = g.CSLSetNameValue(opts, "COMPRESS", "DEFLATE");
+  opts = g.CSLSetNameValue(opts, "TILED", "YES");
+  opts = g.CSLSetNameValue(opts, "BIGTIFF", "IF_SAFER");
+  if (r.bands.size() == 3 && r.bands[0].depth() == CV_8U) opts = g.CSLSetNameValue(opts, "PHOTOMETRIC", "RGB");
+  try {
+    write_atomically(path, [&](const std::string& tmp) { detail::write_with_driver(path, tmp, r, "GTiff", opts); });
+  } catch (...) {
+    g.CSLDestroy(opts);
+    throw;
+  }
+  g.CSLDestroy(opts);
 }
 
 }  // namespace skyreg::io

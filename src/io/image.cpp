@@ -1,30 +1,64 @@
 #include "skyreg/io/image.hpp"
 
-#include <opencv2/imgcodecs.hpp>
+#include <algorithm>
+#include <filesystem>
+#include <opencv2/core.hpp>
 
+#include "gdal_api.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
+#include "skyreg/io/geotiff.hpp"
 
 namespace skyreg::io {
 
+namespace detail {
+void write_with_driver(const std::string& path, const std::string& tmp, const GeoRaster& r, const char* driver,
+                       char** options);
+}
+
+// Images go through GDAL too (its PNG/JPEG/TIFF drivers), so OpenCV's imgcodecs, which would pull
+// GDAL in at start-up anyway, is not linked at all.
 cv::Mat read_image_bgr(const std::string& path) {
   if (!path_exists(path)) fail(path, "no such file");
-  cv::Mat img = cv::imread(path, cv::IMREAD_COLOR);
-  if (img.empty()) fail(path, "not a readable image (corrupt or unsupported format)");
-  return img;
+  GeoRaster r;
+  try {
+    r = read_georaster(path);
+  } catch (const Error&) {
+    fail(path, "not a readable image (corrupt or unsupported format)");
+  }
+  std::vector<cv::Mat> bands;
+  for (const cv::Mat& b : r.bands) {
+    cv::Mat m;
+    if (b.depth() == CV_8U) m = b;
+    else if (b.depth() == CV_16U) b.convertTo(m, CV_8U, 1.0 / 257.0);
+    else fail(path, "not an 8- or 16-bit image");
+    bands.push_back(m);
+  }
+  cv::Mat out;
+  if (bands.size() < 3) cv::merge(std::vector<cv::Mat>{bands[0], bands[0], bands[0]}, out);  // grey (+alpha)
+  else cv::merge(std::vector<cv::Mat>{bands[2], bands[1], bands[0]}, out);                   // RGB(A) -> BGR
+  return out;
 }
 
 void write_image(const std::string& path, const cv::Mat& image) {
   if (image.empty()) fail(path, "refusing to write an empty image");
-  write_atomically(path, [&](const std::string& tmp) {
-    bool ok = false;
-    try {
-      ok = cv::imwrite(tmp, image);
-    } catch (const cv::Exception& e) {
-      fail(path, std::string("cannot encode image: ") + e.what());
-    }
-    if (!ok) fail(path, "cannot encode image (unsupported extension or folder not writable)");
-  });
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+  const char* driver = ext == ".png" ? "PNG" : (ext == ".jpg" || ext == ".jpeg") ? "JPEG"
+                                                : (ext == ".tif" || ext == ".tiff") ? "GTiff" : nullptr;
+  if (!driver) fail(path, "unsupported image extension (use .png, .jpg or .tif)");
+  if (image.depth() != CV_8U && !(image.depth() == CV_16U && std::string(driver) != "JPEG"))
+    fail(path, "images must be 8-bit (or 16-bit for PNG/TIFF)");
+  std::vector<cv::Mat> ch;
+  cv::split(image, ch);
+  GeoRaster r;
+  r.width = image.cols;
+  r.height = image.rows;
+  if (ch.size() == 1) r.bands = ch;
+  else if (ch.size() == 3) r.bands = {ch[2], ch[1], ch[0]};  // BGR -> RGB
+  else if (ch.size() == 4) r.bands = {ch[2], ch[1], ch[0], ch[3]};
+  else fail(path, "images must have 1, 3 or 4 channels");
+  write_atomically(path, [&](const std::string& tmp) { detail::write_with_driver(path, tmp, r, driver, nullptr); });
 }
 
 }  // namespace skyreg::io
