@@ -7,6 +7,7 @@ function(skyreg_test name)
   cmake_parse_arguments(T "" "" "SOURCES;DEPS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_DEPS} GTest::gtest GTest::gtest_main skyreg_warnings)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE SKYREG_TEST_DATA="${SKYREG_TEST_DATA}"
                                              SKYREG_BINARY="$<TARGET_FILE:skyreg>"
                                              SKYREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -5,6 +5,7 @@
 #include <fstream>
 
 #include "skyreg/core/error.hpp"
+#include "test_util.hpp"
 #include "skyreg/geo/crs.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
@@ -13,11 +14,7 @@ using namespace skyreg::io;
 namespace fs = std::filesystem;
 
 namespace {
-std::string tmp(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_test_tif_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return (d / name).string();
-}
+std::string tmp(const std::string& name) { return skyreg::test::temp_path("tif", name); }
 GeoRaster sample(int depth) {
   GeoRaster r;
   r.width = 50;

@@ -7,31 +7,22 @@
 #include <functional>
 
 #include "skyreg/core/error.hpp"
+#include "test_util.hpp"
 #include "skyreg/io/npz.hpp"
 
 using namespace skyreg::io;
 namespace fs = std::filesystem;
 
+using skyreg::test::error_of;
+
 namespace {
 std::string data(const std::string& name) { return std::string(SKYREG_TEST_DATA) + "/numpy/" + name; }
-std::string tmp(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_test_npz_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return (d / name).string();
-}
+std::string tmp(const std::string& name) { return skyreg::test::temp_path("npz", name); }
 std::string slurp(const std::string& p) {
   std::ifstream in(p, std::ios::binary);
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
 void spit(const std::string& p, const std::string& s) { std::ofstream(p, std::ios::binary) << s; }
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const skyreg::Error& e) {
-    return e.what();
-  }
-  return "";
-}
 }  // namespace
 
 TEST(Npz, ReadsNumpySavezAndSavezCompressed) {

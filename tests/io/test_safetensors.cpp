@@ -9,26 +9,21 @@
 #include <nlohmann/json.hpp>
 
 #include "skyreg/core/error.hpp"
+#include "test_util.hpp"
 #include "skyreg/io/safetensors.hpp"
 
 using namespace skyreg::io;
 namespace fs = std::filesystem;
 
+using skyreg::test::error_of;
+
 namespace {
-std::string tmp(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_test_st_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return (d / name).string();
-}
+std::string tmp(const std::string& name) { return skyreg::test::temp_path("st", name); }
 void write_raw(const std::string& p, const std::string& header, const std::string& payload) {
   std::string out(8, '\0');
   const uint64_t n = header.size();
   for (int i = 0; i < 8; ++i) out[i] = char((n >> (8 * i)) & 0xff);
   std::ofstream(p, std::ios::binary) << out << header << payload;
-}
-std::string error_of(const std::function<void()>& f) {
-  try { f(); } catch (const skyreg::Error& e) { return e.what(); }
-  return "";
 }
 }  // namespace
 

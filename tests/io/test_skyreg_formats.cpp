@@ -7,6 +7,7 @@
 
 #include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
+#include "test_util.hpp"
 #include "skyreg/io/skyreg_folder.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
 
@@ -14,17 +15,11 @@ using namespace skyreg;
 using namespace skyreg::io;
 namespace fs = std::filesystem;
 
+using skyreg::test::error_of;
+
 namespace {
 const std::string kReal = std::string(SKYREG_TEST_DATA) + "/skyreg_real/chicago_frame_000496.npz";
-std::string tmp(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_test_fmt_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return (d / name).string();
-}
-std::string error_of(const std::function<void()>& f) {
-  try { f(); } catch (const skyreg::Error& e) { return e.what(); }
-  return "";
-}
+std::string tmp(const std::string& name) { return skyreg::test::temp_path("fmt", name); }
 FrameNpz sample_frame() {
   FrameNpz f;
   f.depth = Raster<double>(24, 32, 120.0);
