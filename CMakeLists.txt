@@ -31,7 +31,7 @@ add_library(skyreg_warnings INTERFACE)
 target_compile_options(skyreg_warnings INTERFACE -Wall -Wextra -Wpedantic)
 
 # One library target per module (DESIGN.md). Dependencies point downwards only:
-# core <- geo <- camera <- io <- eval <- apps.
+# core <- geo <- camera <- io <- eval <- apps; core <- raycast; io + raycast <- synth.
 function(skyreg_module name)
   cmake_parse_arguments(M "" "" "SOURCES;DEPS" ${ARGN})
   add_library(skyreg_${name} ${M_SOURCES})
@@ -58,9 +58,16 @@ target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE 
 skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
               DEPS skyreg_io)
 
+find_package(embree 3 REQUIRED)
+skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eigen)
+target_link_libraries(skyreg_raycast PRIVATE embree)
+skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/render.cpp src/synth/cameras.cpp
+                            src/synth/generator.cpp
+              DEPS skyreg_raycast skyreg_io)
+
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
-               apps/skyreg/cmd_info.cpp)
-target_link_libraries(skyreg PRIVATE skyreg_eval CLI11::CLI11 skyreg_warnings)
+               apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp)
+target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth CLI11::CLI11 skyreg_warnings)
 set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 
 if(SKYREG_BUILD_TESTS)

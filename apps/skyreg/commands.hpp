@@ -13,5 +13,6 @@ void add_gps_command(CLI::App& app, Runner& run);
 void add_eval_command(CLI::App& app, Runner& run);
 void add_eval_merge_command(CLI::App& app, Runner& run);
 void add_info_command(CLI::App& app, Runner& run);
+void add_synth_command(CLI::App& app, Runner& run);
 
 }  // namespace skyreg::app

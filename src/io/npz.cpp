@@ -248,6 +248,8 @@ void NpzWriter::close() {
         fail(path_, "cannot add '" + name + "': " + msg);
       }
       zip_set_file_compression(z, zip_uint64_t(i), compress_ ? ZIP_CM_DEFLATE : ZIP_CM_STORE, compress_ ? 6 : 0);
+      // A fixed timestamp (1980-01-01, the zip epoch) makes the same arrays give the same bytes.
+      zip_file_set_mtime(z, zip_uint64_t(i), 315532800, 0);
     }
     if (zip_close(z) != 0) {
       const std::string msg = zip_strerror(z);

@@ -92,9 +92,9 @@ NdArray mask_array(const Raster<uint8_t>& m) {
 
 template <class M>
 NdArray matrix_array(const M& m) {
-  std::vector<float> v;  // SkyReg stores K and cam2world as float32
+  std::vector<double> v;  // float64: SkyReg's float32 cam2world alone costs ~3 px (ECEF metres need 8 digits)
   for (int r = 0; r < m.rows(); ++r)
-    for (int c = 0; c < m.cols(); ++c) v.push_back(float(m(r, c)));
+    for (int c = 0; c < m.cols(); ++c) v.push_back(m(r, c));
   return NdArray::from_vector(v, {m.rows(), m.cols()});
 }
 }  // namespace
@@ -197,7 +197,7 @@ EvalNpz read_eval_npz(const std::string& path, bool with_alt) {
   return e;
 }
 
-void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress) {
+void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress, const Raster<double>* depth) {
   NpzWriter w(path, compress);
   w.add("lat_deg", NdArray::from_raster(e.gps.lat));
   w.add("lon_deg", NdArray::from_raster(e.gps.lon));
@@ -206,6 +206,10 @@ void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress) {
   w.add("intrinsics", matrix_array(e.K));
   w.add("cam2world", matrix_array(e.cam2world));
   w.add("mean_earth_radius_m", NdArray::scalar(e.mean_earth_radius_m));
+  if (depth) {
+    std::vector<float> d(depth->data.begin(), depth->data.end());
+    w.add("depth", NdArray::from_vector(d, {depth->rows, depth->cols}));
+  }
   w.close();
 }
 

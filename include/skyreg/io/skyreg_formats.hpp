@@ -47,7 +47,9 @@ struct EvalNpz {  // Urban Eval_NPZ
 FrameNpz read_frame_npz(const std::string& path);
 void write_frame_npz(const std::string& path, const FrameNpz& f, bool compress = true);
 EvalNpz read_eval_npz(const std::string& path, bool with_alt = true);
-void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress = true);
+// `depth` (metres along the optical axis), when given, is stored too as float32 'depth'.
+void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress = true,
+                    const Raster<double>* depth = nullptr);
 
 // Per-pixel lat/lon/alt of a frame: X_ecef = R X_cam + pos, then ECEF -> geodetic on `earth`.
 LatLonMap gps_from_frame(const FrameNpz& f, const geo::EarthModel& earth, int threads = 0);

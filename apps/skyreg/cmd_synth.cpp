@@ -1,0 +1,53 @@
+// skyreg synth: synthetic drone/satellite benchmarks with exact ground truth.
+#include <cstdio>
+
+#include "commands.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/synth/generator.hpp"
+
+namespace skyreg::app {
+
+namespace {
+struct SynthCli {
+  synth::SynthOptions o;
+  std::string size = "512x384", earth = "sphere";
+  bool no_shadows = false, quiet = false;
+};
+
+int run_synth_cli(SynthCli c) {
+  int w = 0, h = 0;
+  char x = 0, extra = 0;
+  if (std::sscanf(c.size.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || (x != 'x' && x != 'X'))
+    fail("--size must look like WIDTHxHEIGHT (e.g. 512x384), got '" + c.size + "'");
+  c.o.width = w;
+  c.o.height = h;
+  c.o.earth = geo::EarthModel::parse(c.earth);
+  c.o.shadows = !c.no_shadows;
+  c.o.progress = !c.quiet;
+  const synth::SynthSummary s = synth::run_synth(c.o);
+  std::printf("synth %s: %d scene(s), %d view(s) in %.1f s, %.2f M rays (%.2f M rays/s) -> %s/manifest.json\n",
+              c.o.preset.c_str(), s.scenes, s.views, s.seconds, double(s.rays) / 1e6,
+              double(s.rays) / 1e6 / std::max(1e-9, s.seconds), c.o.out.c_str());
+  return 0;
+}
+}  // namespace
+
+void add_synth_command(CLI::App& app, Runner& run) {
+  auto c = std::make_shared<SynthCli>();
+  CLI::App* s = app.add_subcommand("synth", "Synthetic drone/satellite scenes with exact per-pixel ground truth");
+  s->add_option("--preset", c->o.preset, "urban, suburban, flat or demo")->capture_default_str();
+  s->add_option("--scenes", c->o.scenes, "number of scenes")->capture_default_str();
+  s->add_option("--views", c->o.views, "drone views per scene")->capture_default_str();
+  s->add_option("--seed", c->o.seed, "random seed (same seed, same bytes)")->capture_default_str();
+  s->add_option("--size", c->size, "drone view size WIDTHxHEIGHT")->capture_default_str();
+  s->add_option("--tile-px", c->o.tile_px, "reference tile size in pixels (default: about 1 m per pixel)");
+  s->add_option("--spp", c->o.spp_side, "antialiasing: N x N samples per pixel")->capture_default_str();
+  s->add_option("--earth", c->earth, "earth model for lat/lon: sphere (SkyReg) or wgs84")->capture_default_str();
+  s->add_option("--threads", c->o.threads, "render threads (default: all cores)");
+  s->add_option("--out", c->o.out, "output folder")->required();
+  s->add_flag("--no-shadows", c->no_shadows, "no shadow rays (faster)");
+  s->add_flag("-q,--quiet", c->quiet, "no progress bar");
+  s->callback([c, &run] { run = [c] { return run_synth_cli(*c); }; });
+}
+
+}  // namespace skyreg::app

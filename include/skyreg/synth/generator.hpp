@@ -1,0 +1,36 @@
+#pragma once
+// `skyreg synth`: whole synthetic benchmarks in the SkyReg formats, with exact ground truth.
+//  urban / flat / demo:  scene_NNN/reference/{tile.tif, dsm.tif, tile_gps.npz, tile.png}
+//                        scene_NNN/queries/query_NNN.{png,npz}   (eval NPZ + depth)
+//  suburban:             scene_NNN/{GT_Images, GT_NPZ, GT_Sat_Images, GT_Sat_NPZ}   (frame NPZ)
+//  and manifest.json listing every query -> reference pair and its split.
+#include <cstdint>
+#include <string>
+
+#include "skyreg/geo/earth_model.hpp"
+
+namespace skyreg::synth {
+
+struct SynthOptions {
+  std::string preset = "demo";
+  int scenes = 1, views = 3;
+  uint64_t seed = 0;
+  int width = 512, height = 384;
+  int tile_px = 0;      // 0: about 1 m per pixel
+  int spp_side = 2;     // 2x2 samples per pixel
+  bool shadows = true;
+  std::string out;
+  geo::EarthModel earth = geo::EarthModel::sphere();
+  int threads = 0;
+  bool progress = true;
+};
+
+struct SynthSummary {
+  int scenes = 0, views = 0;
+  double seconds = 0;
+  uint64_t rays = 0;
+};
+
+SynthSummary run_synth(const SynthOptions& o);
+
+}  // namespace skyreg::synth

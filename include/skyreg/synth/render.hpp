@@ -1,0 +1,76 @@
+#pragma once
+// Rendering of a World with exact ground truth: perspective views (drone, satellite) and a true-ortho
+// reference tile on a regular lat/lon grid. Every pixel's ground truth comes from the ray through its
+// centre; its colour averages a stratified grid of sub-pixel rays (antialiasing).
+#include <atomic>
+#include <cstdint>
+
+#include <opencv2/core.hpp>
+
+#include "skyreg/camera/pinhole.hpp"
+#include "skyreg/geo/enu.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/synth/world.hpp"
+
+namespace skyreg::synth {
+
+struct Lighting {
+  Eigen::Vector3d sun = Eigen::Vector3d(0.3, -0.4, 0.85).normalized();  // ENU direction towards the sun
+  double ambient = 0.35;
+  Eigen::Vector3d gain = Eigen::Vector3d::Ones();     // colour balance (RGB)
+  Eigen::Vector3d haze = Eigen::Vector3d(0.7, 0.75, 0.8);
+  double haze_m = 3000;                               // distance at which haze covers 63%
+  bool shadows = true;
+  uint32_t texture_seed = 1;
+};
+// The modality gap: the drone and the satellite see the same world under different light and haze.
+Lighting drone_lighting(uint64_t seed);
+Lighting satellite_lighting(uint64_t seed);
+
+struct RenderedView {
+  cv::Mat bgr;             // 8-bit colour
+  Raster<double> depth;    // metres along the optical axis; NaN where the ray hits nothing
+  io::LatLonMap gps;       // lat/lon/alt of the centre ray's hit; valid where it hits
+  camera::PinholeCamera camera;  // cam2world in ECEF
+};
+
+struct OrthoTile {
+  cv::Mat bgr;
+  io::LatLonMap gps;       // the grid's lat/lon; alt = surface altitude (the DSM)
+  double lat_top = 0, lon_left = 0, dlat = 0, dlon = 0;  // pixel (0,0)'s corner and pixel size, degrees
+  int width = 0, height = 0;
+};
+
+class Renderer {
+ public:
+  Renderer(const World& world, const geo::EarthModel& earth, int threads = 0);
+
+  const geo::EnuFrame& frame() const { return frame_; }
+  const raycast::Scene& scene() const { return scene_; }
+  const geo::EarthModel& earth() const { return earth_; }
+
+  // A pinhole camera with its pose given in the world's ENU frame, expressed in ECEF.
+  camera::PinholeCamera camera_from_enu(const Eigen::Vector3d& center_enu, const Eigen::Matrix3d& cam_to_enu,
+                                        const Eigen::Matrix3d& K, int width, int height) const;
+
+  // spp_side x spp_side colour samples per pixel.
+  RenderedView render(const camera::PinholeCamera& cam, const Lighting& light, int spp_side = 2) const;
+  OrthoTile render_tile(int size_px, const Lighting& light, int spp_side = 2) const;
+
+  uint64_t rays_cast() const { return rays_.load(); }
+
+ private:
+  Eigen::Vector3d shade(const raycast::Hit& h, const Eigen::Vector3d& dir, const Lighting& l) const;
+
+  const World& world_;
+  geo::EarthModel earth_;
+  geo::EnuFrame frame_;
+  raycast::Scene scene_;
+  int threads_;
+  mutable std::atomic<uint64_t> rays_{0};
+};
+
+// 8-bit sRGB-ish encoding of linear colour.
+cv::Vec3b encode_colour(const Eigen::Vector3d& linear);
+
+}  // namespace skyreg::synth

@@ -1,0 +1,188 @@
+#include "skyreg/synth/generator.hpp"
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <random>
+
+#include "skyreg/camera/rotation.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+#include "skyreg/core/progress.hpp"
+#include "skyreg/io/geotiff.hpp"
+#include "skyreg/io/image.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/synth/cameras.hpp"
+#include "skyreg/synth/render.hpp"
+
+namespace fs = std::filesystem;
+
+namespace skyreg::synth {
+
+namespace {
+std::string numbered(const char* prefix, int i) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%s_%03d", prefix, i);
+  return b;
+}
+
+void make_dir(const fs::path& p) {
+  std::error_code ec;
+  fs::create_directories(p, ec);
+  if (ec || !fs::is_directory(p)) fail(p.string(), "cannot create folder: " + (ec ? ec.message() : "not a folder"));
+}
+
+void write_tile(const OrthoTile& t, const fs::path& dir) {
+  io::GeoRaster rgb;
+  rgb.width = t.width;
+  rgb.height = t.height;
+  rgb.geotransform = {t.lon_left, t.dlon, 0, t.lat_top, 0, -t.dlat};
+  rgb.has_geotransform = true;
+  // The grid's lat/lon are those of the data's Earth model (the SkyReg sphere by default), labelled
+  // with the usual geographic CRS so GIS tools place the tile.
+  rgb.crs_wkt = "EPSG:4326";
+  std::vector<cv::Mat> ch;
+  cv::split(t.bgr, ch);
+  rgb.bands = {ch[2], ch[1], ch[0]};
+  rgb.band_names = {"red", "green", "blue"};
+  io::write_geotiff((dir / "tile.tif").string(), rgb);
+  io::GeoRaster dsm = rgb;
+  cv::Mat alt(t.height, t.width, CV_32F);
+  for (int v = 0; v < t.height; ++v)
+    for (int u = 0; u < t.width; ++u) alt.at<float>(v, u) = float(t.gps.alt(v, u));
+  dsm.bands = {alt};
+  dsm.band_names = {"surface altitude (m)"};
+  dsm.nodata = std::nan("");
+  io::write_geotiff((dir / "dsm.tif").string(), dsm);
+  io::write_latlon_npz((dir / "tile_gps.npz").string(), t.gps);
+  io::write_image((dir / "tile.png").string(), t.bgr);
+}
+
+Eigen::Matrix3d intrinsics(int w, int h, double f, bool centre_half_pixel) {
+  Eigen::Matrix3d K;
+  const double cx = centre_half_pixel ? (w - 1) / 2.0 : w / 2.0, cy = centre_half_pixel ? (h - 1) / 2.0 : h / 2.0;
+  K << f, 0, cx, 0, f, cy, 0, 0, 1;
+  return K;
+}
+
+nlohmann::json camera_json(const camera::PinholeCamera& c, const geo::EarthModel& e) {
+  const geo::Geodetic g = e.to_geodetic(c.center());
+  std::vector<double> k(c.K.data(), c.K.data() + 9), m(c.cam2world.data(), c.cam2world.data() + 16);
+  return {{"center_lat_deg", g.lat_deg}, {"center_lon_deg", g.lon_deg}, {"center_alt_m", g.alt_m},
+          {"K_colmajor", k}, {"cam2world_colmajor", m}};
+}
+}  // namespace
+
+SynthSummary run_synth(const SynthOptions& o) {
+  const Preset preset = preset_by_name(o.preset);
+  if (o.scenes < 1 || o.views < 1) fail("--scenes and --views must be at least 1");
+  if (o.width < 16 || o.height < 16 || o.width > 8192 || o.height > 8192)
+    fail("--size must be between 16x16 and 8192x8192, got " + std::to_string(o.width) + "x" + std::to_string(o.height));
+  if (o.out.empty()) fail("--out is required");
+  make_dir(o.out);
+  const auto t0 = std::chrono::steady_clock::now();
+  const bool suburban = preset.houses;
+  const int tile_px = o.tile_px > 0 ? o.tile_px : int(std::lround(preset.tile_m / 1.0));
+  SynthSummary summary;
+  nlohmann::json manifest = {{"tool", "skyreg synth"}, {"preset", o.preset},     {"seed", o.seed},
+                             {"earth", o.earth.name()}, {"size", {o.width, o.height}},
+                             {"samples_per_pixel", o.spp_side * o.spp_side}};
+  nlohmann::json scenes = nlohmann::json::array(), pairs = nlohmann::json::array();
+  Progress progress("synth", size_t(o.scenes) * size_t(o.views + 1), o.progress);
+  uint64_t rays = 0;
+  for (int s = 0; s < o.scenes; ++s) {
+    const uint64_t scene_seed = o.seed * 1000003ull + uint64_t(s);
+    const Location& where = locations()[size_t(scene_seed % locations().size())];
+    const World world(preset, scene_seed, where);
+    const Renderer r(world, o.earth, o.threads);
+    const std::string name = numbered("scene", s);
+    const fs::path dir = fs::path(o.out) / name;
+    // Hold out the last scene of every five as the test split (all when there is only one).
+    const std::string split = (o.scenes == 1 || s % 5 == 4) ? "test" : "train";
+    std::mt19937_64 rng(scene_seed * 7919 + 1);
+    nlohmann::json sj = {{"name", name}, {"location", where.name}, {"split", split},
+                         {"origin", {where.lat_deg, where.lon_deg, where.ground_alt_m}},
+                         {"triangles", world.mesh().triangle_count()}};
+    nlohmann::json refs = nlohmann::json::array();
+    if (!suburban) {
+      make_dir(dir / "reference");
+      make_dir(dir / "queries");
+      write_tile(r.render_tile(tile_px, satellite_lighting(scene_seed), o.spp_side), dir / "reference");
+      refs.push_back(name + "/reference/tile.tif");
+    } else {
+      for (const char* d : {"GT_Images", "GT_NPZ", "GT_Sat_Images", "GT_Sat_NPZ"}) make_dir(dir / d);
+      double alt = 0;
+      const Pose p = satellite_pose(world, rng, alt);
+      std::uniform_real_distribution<double> fov(10, 45);
+      const double fov_v = fov(rng), f = (o.height / 2.0) / std::tan(fov_v * M_PI / 360);
+      const camera::PinholeCamera cam =
+          r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, false), o.width, o.height);
+      const RenderedView v = r.render(cam, satellite_lighting(scene_seed), o.spp_side);
+      io::FrameNpz fr;
+      fr.depth = v.depth;
+      fr.fov_vertical_deg = fov_v;
+      fr.pos_ecef = cam.center();
+      fr.rot_euler_xyz_deg = camera::euler_xyz_intrinsic_deg_from_rotation(cam.rotation());
+      io::write_frame_npz((dir / "GT_Sat_NPZ" / "sat_000.npz").string(), fr);
+      io::write_image((dir / "GT_Sat_Images" / "sat_000.png").string(), v.bgr);
+      refs.push_back(name + "/GT_Sat_NPZ/sat_000.npz");
+    }
+    progress.advance(1, name + " reference");
+    nlohmann::json queries = nlohmann::json::array();
+    for (int q = 0; q < o.views; ++q) {
+      const Pose p = suburban ? suburban_drone_pose(world, r.scene(), rng) : urban_drone_pose(world, r.scene(), rng);
+      const std::string qn = numbered(suburban ? "drone" : "query", q);
+      std::string npz_rel, png_rel;
+      if (!suburban) {
+        // A 1920-px-wide SkyReg frame has f = 1286.6 (73.5 deg horizontal FOV); keep that FOV at any size.
+        const double f = o.width * 1286.56 / 1920.0;
+        const camera::PinholeCamera cam =
+            r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, true), o.width, o.height);
+        const RenderedView v = r.render(cam, drone_lighting(scene_seed * 31 + uint64_t(q)), o.spp_side);
+        io::EvalNpz e;
+        e.gps = v.gps;
+        e.K = cam.K;
+        e.cam2world = cam.cam2world;
+        e.mean_earth_radius_m = o.earth.equatorial_radius_m();
+        npz_rel = name + "/queries/" + qn + ".npz";
+        png_rel = name + "/queries/" + qn + ".png";
+        io::write_eval_npz((fs::path(o.out) / npz_rel).string(), e, true, &v.depth);
+        io::write_image((fs::path(o.out) / png_rel).string(), v.bgr);
+        queries.push_back({{"name", qn}, {"image", png_rel}, {"npz", npz_rel}, {"camera", camera_json(cam, o.earth)}});
+      } else {
+        std::uniform_real_distribution<double> fov(40, 70);
+        const double fov_v = fov(rng), f = (o.height / 2.0) / std::tan(fov_v * M_PI / 360);
+        const camera::PinholeCamera cam =
+            r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, false), o.width, o.height);
+        const RenderedView v = r.render(cam, drone_lighting(scene_seed * 31 + uint64_t(q)), o.spp_side);
+        io::FrameNpz fr;
+        fr.depth = v.depth;
+        fr.fov_vertical_deg = fov_v;
+        fr.pos_ecef = cam.center();
+        fr.rot_euler_xyz_deg = camera::euler_xyz_intrinsic_deg_from_rotation(cam.rotation());
+        npz_rel = name + "/GT_NPZ/" + qn + ".npz";
+        png_rel = name + "/GT_Images/" + qn + ".png";
+        io::write_frame_npz((fs::path(o.out) / npz_rel).string(), fr);
+        io::write_image((fs::path(o.out) / png_rel).string(), v.bgr);
+        queries.push_back({{"name", qn}, {"image", png_rel}, {"npz", npz_rel}, {"camera", camera_json(cam, o.earth)}});
+      }
+      pairs.push_back({{"query", npz_rel}, {"query_image", png_rel}, {"reference", refs[0]}, {"split", split}});
+      ++summary.views;
+      progress.advance(1, name + " " + qn);
+    }
+    sj["references"] = refs;
+    sj["queries"] = queries;
+    scenes.push_back(sj);
+    rays += r.rays_cast();
+    ++summary.scenes;
+  }
+  progress.finish();
+  manifest["scenes"] = scenes;
+  manifest["pairs"] = pairs;
+  io::write_json((fs::path(o.out) / "manifest.json").string(), manifest);
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  summary.rays = rays;
+  return summary;
+}
+
+}  // namespace skyreg::synth

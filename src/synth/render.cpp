@@ -1,0 +1,181 @@
+#include "skyreg/synth/render.hpp"
+
+#include <Eigen/Geometry>
+#include <Eigen/LU>
+#include <cmath>
+#include <random>
+
+#include "skyreg/core/parallel.hpp"
+#include "skyreg/synth/texture.hpp"
+
+namespace skyreg::synth {
+
+Lighting drone_lighting(uint64_t seed) {
+  std::mt19937_64 rng(seed * 31 + 7);
+  std::uniform_real_distribution<double> u(0, 1);
+  Lighting l;
+  const double az = u(rng) * 2 * M_PI, el = (35 + 40 * u(rng)) * M_PI / 180;
+  l.sun = Eigen::Vector3d(std::cos(el) * std::sin(az), std::cos(el) * std::cos(az), std::sin(el));
+  l.ambient = 0.3 + 0.15 * u(rng);
+  l.gain = Eigen::Vector3d(1.0 + 0.1 * (u(rng) - 0.5), 1.0, 0.95 + 0.1 * (u(rng) - 0.5));
+  l.haze = Eigen::Vector3d(0.72, 0.76, 0.82);
+  l.haze_m = 2500 + 3000 * u(rng);
+  return l;
+}
+
+Lighting satellite_lighting(uint64_t seed) {
+  std::mt19937_64 rng(seed * 131 + 3);
+  std::uniform_real_distribution<double> u(0, 1);
+  Lighting l;
+  const double az = u(rng) * 2 * M_PI, el = (45 + 30 * u(rng)) * M_PI / 180;
+  l.sun = Eigen::Vector3d(std::cos(el) * std::sin(az), std::cos(el) * std::cos(az), std::sin(el));
+  l.ambient = 0.45;
+  l.gain = Eigen::Vector3d(0.9, 0.97, 1.08);  // cooler, flatter satellite colours
+  l.haze = Eigen::Vector3d(0.62, 0.68, 0.78);
+  l.haze_m = 9000;  // seen through the whole atmosphere: a constant veil, see render_tile
+  return l;
+}
+
+cv::Vec3b encode_colour(const Eigen::Vector3d& c) {
+  auto enc = [](double x) { return uint8_t(std::lround(255.0 * std::pow(std::clamp(x, 0.0, 1.0), 1 / 2.2))); };
+  return cv::Vec3b(enc(c.z()), enc(c.y()), enc(c.x()));  // BGR
+}
+
+Renderer::Renderer(const World& world, const geo::EarthModel& earth, int threads)
+    : world_(world),
+      earth_(earth),
+      frame_({world.location().lat_deg, world.location().lon_deg, world.location().ground_alt_m}, earth),
+      scene_(world.mesh()),
+      threads_(threads > 0 ? threads : default_thread_count()) {}
+
+camera::PinholeCamera Renderer::camera_from_enu(const Eigen::Vector3d& c, const Eigen::Matrix3d& R,
+                                                const Eigen::Matrix3d& K, int width, int height) const {
+  camera::PinholeCamera cam;
+  cam.width = width;
+  cam.height = height;
+  cam.K = K;
+  cam.cam2world.setIdentity();
+  cam.cam2world.topLeftCorner<3, 3>() = frame_.enu_to_ecef_rotation() * R;
+  cam.cam2world.topRightCorner<3, 1>() = frame_.enu_to_ecef(c);
+  return cam;
+}
+
+Eigen::Vector3d Renderer::shade(const raycast::Hit& h, const Eigen::Vector3d& dir, const Lighting& l) const {
+  const Eigen::Vector3d albedo = surface_albedo(world_, h, l.texture_seed);
+  const Eigen::Vector3d n = h.normal.cast<double>();
+  double diffuse = std::max(0.0, n.dot(l.sun));
+  if (diffuse > 0 && l.shadows) {
+    rays_.fetch_add(1, std::memory_order_relaxed);
+    if (scene_.occluded(h.point + n * 0.05, l.sun)) diffuse = 0;
+  }
+  Eigen::Vector3d c = albedo * (l.ambient + (1 - l.ambient) * 1.15 * diffuse);
+  c = c.cwiseProduct(l.gain);
+  const double f = 1 - std::exp(-h.t / l.haze_m);
+  (void)dir;
+  return c * (1 - f) + l.haze * f;
+}
+
+RenderedView Renderer::render(const camera::PinholeCamera& cam, const Lighting& light, int spp_side) const {
+  RenderedView out;
+  out.camera = cam;
+  const int W = cam.width, H = cam.height;
+  out.bgr = cv::Mat(H, W, CV_8UC3);
+  out.depth = Raster<double>(H, W, std::nan(""));
+  out.gps.lat = Raster<double>(H, W, std::nan(""));
+  out.gps.lon = Raster<double>(H, W, std::nan(""));
+  out.gps.alt = Raster<double>(H, W, std::nan(""));
+  out.gps.valid = Raster<uint8_t>(H, W, 0);
+  const Eigen::Matrix3d R = frame_.enu_to_ecef_rotation().transpose() * cam.rotation();  // camera -> ENU
+  const Eigen::Vector3d c = frame_.ecef_to_enu(cam.center());
+  const Eigen::Matrix3d Kinv = cam.K.inverse();
+  const Eigen::Vector3d axis = R.col(2);
+  spp_side = std::max(1, spp_side);
+  parallel_for_each_index(size_t(H), threads_, [&](size_t row) {
+    const int v = int(row);
+    uint64_t rays = 0;
+    for (int u = 0; u < W; ++u) {
+      // Ground truth: the ray through the pixel centre.
+      const Eigen::Vector3d d0 = (R * (Kinv * Eigen::Vector3d(u, v, 1))).normalized();
+      const raycast::Hit h0 = scene_.intersect(c, d0);
+      ++rays;
+      if (h0.hit) {
+        const geo::Geodetic g = earth_.to_geodetic(frame_.enu_to_ecef(h0.point));
+        out.gps.lat(v, u) = g.lat_deg;
+        out.gps.lon(v, u) = g.lon_deg;
+        out.gps.alt(v, u) = g.alt_m;
+        out.gps.valid(v, u) = 1;
+        out.depth(v, u) = (h0.point - c).dot(axis);
+      }
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      for (int sy = 0; sy < spp_side; ++sy)
+        for (int sx = 0; sx < spp_side; ++sx) {
+          const double du = (sx + 0.5) / spp_side - 0.5, dv = (sy + 0.5) / spp_side - 0.5;
+          const Eigen::Vector3d d = (R * (Kinv * Eigen::Vector3d(u + du, v + dv, 1))).normalized();
+          const raycast::Hit h = scene_.intersect(c, d);
+          ++rays;
+          sum += h.hit ? shade(h, d, light) : Eigen::Vector3d(0.62, 0.72, 0.88);  // sky
+        }
+      out.bgr.at<cv::Vec3b>(v, u) = encode_colour(sum / double(spp_side * spp_side));
+    }
+    rays_.fetch_add(rays, std::memory_order_relaxed);
+  });
+  return out;
+}
+
+OrthoTile Renderer::render_tile(int size_px, const Lighting& light, int spp_side) const {
+  OrthoTile t;
+  t.width = t.height = size_px;
+  const double side = world_.preset().tile_m, R = geo::kSkyRegEarthRadiusM;
+  const double lat0 = world_.location().lat_deg, lon0 = world_.location().lon_deg;
+  t.dlat = side / (R * M_PI / 180) / size_px;
+  t.dlon = t.dlat / std::cos(lat0 * M_PI / 180);
+  t.lat_top = lat0 + t.dlat * size_px / 2;
+  t.lon_left = lon0 - t.dlon * size_px / 2;
+  t.bgr = cv::Mat(size_px, size_px, CV_8UC3);
+  t.gps.lat = Raster<double>(size_px, size_px);
+  t.gps.lon = Raster<double>(size_px, size_px);
+  t.gps.alt = Raster<double>(size_px, size_px, std::nan(""));
+  t.gps.valid = Raster<uint8_t>(size_px, size_px, 0);
+  const double top = world_.location().ground_alt_m + world_.max_height_m() + 50;
+  const Eigen::Matrix3d to_enu = frame_.enu_to_ecef_rotation().transpose();
+  // A vertical ray at (lat, lon): from high above, down the ellipsoid normal, so every point on it
+  // has that latitude and longitude (true ortho).
+  auto vertical_hit = [&](double lat, double lon) {
+    const Eigen::Vector3d o = frame_.ecef_to_enu(earth_.to_ecef({lat, lon, top}));
+    const double p = lat * M_PI / 180, l = lon * M_PI / 180;
+    const Eigen::Vector3d down = -(to_enu * Eigen::Vector3d(std::cos(p) * std::cos(l), std::cos(p) * std::sin(l),
+                                                            std::sin(p)));
+    return std::make_pair(scene_.intersect(o, down), down);
+  };
+  spp_side = std::max(1, spp_side);
+  parallel_for_each_index(size_t(size_px), threads_, [&](size_t row) {
+    const int v = int(row);
+    uint64_t rays = 0;
+    for (int u = 0; u < size_px; ++u) {
+      const double lat = t.lat_top - (v + 0.5) * t.dlat, lon = t.lon_left + (u + 0.5) * t.dlon;
+      t.gps.lat(v, u) = lat;
+      t.gps.lon(v, u) = lon;
+      const auto [h0, d0] = vertical_hit(lat, lon);
+      ++rays;
+      if (h0.hit) {
+        t.gps.alt(v, u) = earth_.to_geodetic(frame_.enu_to_ecef(h0.point)).alt_m;
+        t.gps.valid(v, u) = 1;
+      }
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      for (int sy = 0; sy < spp_side; ++sy)
+        for (int sx = 0; sx < spp_side; ++sx) {
+          const double du = (sx + 0.5) / spp_side - 0.5, dv = (sy + 0.5) / spp_side - 0.5;
+          const auto [h, d] = vertical_hit(lat - dv * t.dlat, lon + du * t.dlon);
+          ++rays;
+          raycast::Hit hh = h;
+          hh.t = 600;  // the satellite looks through the atmosphere: uniform veil, not per-pixel distance
+          sum += h.hit ? shade(hh, d, light) : light.haze;
+        }
+      t.bgr.at<cv::Vec3b>(v, u) = encode_colour(sum / double(spp_side * spp_side));
+    }
+    rays_.fetch_add(rays, std::memory_order_relaxed);
+  });
+  return t;
+}
+
+}  // namespace skyreg::synth
