@@ -27,3 +27,7 @@ add_dependencies(test_cli skyreg)
 add_test(NAME parity_numpy_fresh_cases
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/reference/check_parity.sh $<TARGET_FILE:skyreg>)
 set_tests_properties(parity_numpy_fresh_cases PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+
+skyreg_test(test_raycast SOURCES raycast/test_scene.cpp DEPS skyreg_raycast)
+find_package(OpenCV REQUIRED COMPONENTS calib3d)
+skyreg_test(test_synth SOURCES synth/test_synth.cpp DEPS skyreg_synth skyreg_eval opencv_calib3d)

@@ -71,7 +71,7 @@ struct MergeCli {
 int run_merge(const MergeCli& c) {
   std::vector<eval::EvalReport> parts;
   for (const auto& p : c.inputs) parts.push_back(eval::report_from_json(io::read_json(p), p));
-  const eval::EvalReport r = eval::merge_reports(parts);
+  const eval::EvalReport r = eval::merge_reports(parts, c.inputs);
   write_outputs(r, c.json, c.csv);
   std::printf("%s", eval::format_table(r).c_str());
   return 0;

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <memory>
 
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
@@ -131,7 +132,13 @@ int info_raster(const std::string& path) {
     std::printf("georeferencing: none (%s)\n", g.has_geotransform ? "no CRS" : "no geotransform");
     return 0;
   }
-  const geo::CrsTransform t(g.crs_wkt);
+  std::unique_ptr<geo::CrsTransform> tp;
+  try {
+    tp = std::make_unique<geo::CrsTransform>(g.crs_wkt);
+  } catch (const Error& e) {
+    fail(path, e.what());
+  }
+  const geo::CrsTransform& t = *tp;
   std::printf("CRS: %s\n", t.source_name().c_str());
   std::printf("pixel size: %.6g x %.6g (CRS units)\n", g.geotransform[1], g.geotransform[5]);
   const double corners[4][2] = {{-0.5, -0.5}, {g.width - 0.5, -0.5}, {g.width - 0.5, g.height - 0.5},
@@ -158,8 +165,8 @@ int run_info(const std::string& path) {
   if (ext == ".safetensors") return info_safetensors(path);
   if (ext == ".json") {
     const auto j = io::read_json(path);
-    if (j.is_object() && j.value("tool", "") == "skyreg eval") {
-      std::printf("%s: skyreg eval results, %zu images\n", path.c_str(), j["per_image"].size());
+    if (j.is_object() && j.value("tool", "") == "skyreg eval" && j.contains("per_image") && j.at("per_image").is_array()) {
+      std::printf("%s: skyreg eval results, %zu images\n", path.c_str(), j.at("per_image").size());
       return 0;
     }
     std::printf("%s: JSON document\n", path.c_str());

@@ -1,6 +1,8 @@
 #include "skyreg/eval/dataset_eval.hpp"
 
+#include <exception>
 #include <filesystem>
+#include <new>
 #include <mutex>
 
 #include "skyreg/core/error.hpp"
@@ -38,27 +40,43 @@ std::string find_prediction(const fs::path& gt_rel, const fs::path& pred_root) {
 }
 }  // namespace
 
+namespace {
+// Runs f; any failure (ours, OpenCV's, out of memory) becomes a message that names `what`, so one
+// bad file is counted as failed instead of ending the run.
+template <class F>
+std::string failure_of(const std::string& what, const std::vector<std::string>& paths, F&& f) {
+  try {
+    f();
+    return "";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    for (const auto& p : paths)
+      if (m.rfind(p, 0) == 0) return m;  // readers' messages already start with their file
+    return what + ": " + m;
+  } catch (const std::bad_alloc&) {
+    return what + ": out of memory";
+  } catch (const std::exception& e) {
+    return what + ": " + e.what();
+  }
+}
+}  // namespace
+
 void evaluate_pair(const std::string& gt_path, const std::string& pred_path, const EvalOptions& opt, int threads,
                    ImageRow& row) {
   io::LatLonMap gt, pred;
-  try {
+  const std::vector<std::string> paths{gt_path, pred_path};
+  const std::string load_error = failure_of(gt_path, paths, [&] {
     gt = io::read_ground_truth_npz(gt_path, opt.earth);
     pred = io::read_prediction_npz(pred_path);
-  } catch (const Error& e) {
-    row.dense_error = row.median_gps_error = e.what();
+  });
+  if (!load_error.empty()) {
+    row.dense_error = row.median_gps_error = load_error;
     return;
   }
+  const std::string pair = pred_path + " vs " + gt_path;
   PixelSelection gt_sel, pred_sel;  // made by the dense pass, reused by median-GPS
-  try {
-    row.dense = evaluate_dense(gt, pred, opt.radius_m, threads, &gt_sel, &pred_sel);
-  } catch (const Error& e) {
-    row.dense_error = e.what();
-  }
-  try {
-    row.median_gps = evaluate_median_gps(gt, pred, opt.radius_m, &gt_sel, &pred_sel);
-  } catch (const Error& e) {
-    row.median_gps_error = e.what();
-  }
+  row.dense_error = failure_of(pair, paths, [&] { row.dense = evaluate_dense(gt, pred, opt.radius_m, threads, &gt_sel, &pred_sel); });
+  row.median_gps_error = failure_of(pair, paths, [&] { row.median_gps = evaluate_median_gps(gt, pred, opt.radius_m, &gt_sel, &pred_sel); });
 }
 
 EvalReport run_eval(const EvalOptions& opt) {

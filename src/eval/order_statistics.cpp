@@ -32,7 +32,7 @@ template <bool Masked>
 void select_bucketed(const double* v, const uint8_t* mask, size_t n, size_t count, double lo, double hi,
                      const std::vector<size_t>& ranks, std::vector<double>& out, int depth) {
   auto selected = [&](size_t i) { return !Masked || mask[i] != 0; };
-  if (count <= kSmall || depth > kMaxDepth) {
+  if (count <= kSmall || depth > kMaxDepth || count >= (size_t(1) << 32)) {  // 32-bit bucket counts
     std::vector<double> c;
     c.reserve(count);
     for (size_t i = 0; i < n; ++i)

@@ -178,6 +178,7 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
   if (!pred_in.valid.same_shape(pred_in.lat) || !pred_in.lon.same_shape(pred_in.lat))
     fail("prediction maps differ in shape");
   if (pred_in.lat.empty()) fail("prediction is empty");
+  if (gt.lat.empty()) fail("ground truth is empty");
   DenseResult r;
   r.gt_rows = gt.rows();
   r.gt_cols = gt.cols();

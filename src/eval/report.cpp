@@ -141,8 +141,15 @@ EvalReport report_from_json(const json& j, const std::string& source) {
         d.bias_north_m = get_num(row, "bias_north_m");
         d.bias_east_m = get_num(row, "bias_east_m");
         d.num_valid = row.value("num_valid", int64_t(0));
-        if (row.contains("gt_shape")) { d.gt_rows = row["gt_shape"][0]; d.gt_cols = row["gt_shape"][1]; }
-        if (row.contains("pred_shape")) { d.pred_rows = row["pred_shape"][0]; d.pred_cols = row["pred_shape"][1]; }
+        auto shape = [&](const char* k, int& r, int& c) {
+          if (!row.contains(k)) return;
+          const auto& s = row.at(k);
+          if (!s.is_array() || s.size() != 2) throw Error(std::string("'") + k + "' must be [rows, cols]");
+          r = s.at(0).get<int>();
+          c = s.at(1).get<int>();
+        };
+        shape("gt_shape", d.gt_rows, d.gt_cols);
+        shape("pred_shape", d.pred_rows, d.pred_cols);
         x.dense = d;
       }
       if (row.contains("median_gps_m") && row.at("median_gps_m").is_number()) {
@@ -158,8 +165,10 @@ EvalReport report_from_json(const json& j, const std::string& source) {
       }
       r.rows.push_back(std::move(x));
     }
-  } catch (const Error&) {
-    throw;
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    if (m.rfind(source, 0) == 0) throw;
+    fail(source, "malformed skyreg eval JSON: " + m);
   } catch (const std::exception& e) {
     fail(source, std::string("malformed skyreg eval JSON: ") + e.what());
   }
@@ -167,7 +176,8 @@ EvalReport report_from_json(const json& j, const std::string& source) {
   return r;
 }
 
-EvalReport merge_reports(const std::vector<EvalReport>& parts) {
+EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector<std::string>& sources) {
+  auto src = [&](size_t i) { return i < sources.size() ? sources[i] + ": " : std::string(); };
   if (parts.empty()) fail("nothing to merge");
   EvalReport out;
   out.radius_m = parts[0].radius_m;
@@ -175,12 +185,14 @@ EvalReport merge_reports(const std::vector<EvalReport>& parts) {
   out.pred = parts[0].pred;
   out.shard = "merged(" + std::to_string(parts.size()) + ")";
   std::set<size_t> seen;
-  for (const auto& p : parts) {
-    if (p.radius_m != out.radius_m) fail("cannot merge results computed with different --radius-m");
+  for (size_t k = 0; k < parts.size(); ++k) {
+    const EvalReport& p = parts[k];
+    if (p.radius_m != out.radius_m) fail(src(k) + "computed with another --radius-m than the first input");
     out.total += p.total;
     for (const auto& row : p.rows) {
       if (!seen.insert(row.index).second)
-        fail("image '" + row.name + "' (index " + std::to_string(row.index) + ") appears in more than one input");
+        fail(src(k) + "image '" + row.name + "' (index " + std::to_string(row.index) +
+             ") appears in more than one input");
       out.rows.push_back(row);
     }
   }

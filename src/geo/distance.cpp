@@ -30,6 +30,7 @@ void haversine_m(size_t n, const double* lat1, const double* lon1, const double*
 namespace {
 // |x| < kSeriesLimit keeps every truncated term below 1e-19 relative.
 constexpr double kSeriesLimit = 0.02;
+constexpr double kNearPole = M_PI / 2 - 1e-3;
 // Horner forms with constant coefficients (no divisions: they would dominate the kernel).
 inline double sin_series(double x) {
   const double x2 = x * x;
@@ -68,8 +69,9 @@ void haversine_many_m(size_t n, const double* __restrict lat1, const double* __r
   for (size_t i = 0; i < n; ++i) {
     const double p1 = lat1[i] * kDegToRad, p2 = lat2[i] * kDegToRad;
     const double h = (p2 - p1) / 2, l = (lon2[i] * kDegToRad - lon1[i] * kDegToRad) / 2, d = p1 - ref;
+    // Within ~0.06 deg of a pole cos(lat) cancels in the angle-sum form: exact formula there too.
     if (!(std::abs(h) < kSeriesLimit && std::abs(l) < kSeriesLimit && std::abs(d) < kSeriesLimit &&
-          out[i] < max_series_m))
+          out[i] < max_series_m && std::abs(p1) < kNearPole))
       out[i] = haversine_m(lat1[i], lon1[i], lat2[i], lon2[i], radius_m);
   }
 }

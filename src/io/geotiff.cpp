@@ -136,11 +136,13 @@ void write_with_driver(const std::string& path, const std::string& tmp, const Ge
     if (r.nodata) g.GDALSetRasterNoDataValue(band, *r.nodata);
   }
   if (!direct) {
-    Dataset copy{g.GDALCreateCopy(drv, tmp.c_str(), ds.h, FALSE, options, nullptr, nullptr)};
-    if (!copy.h) fail(path, std::string("cannot write ") + driver + " file: " + gdal_error(g));
-  } else {
-    g.GDALFlushCache(ds.h);
+    GDALDatasetH copy = g.GDALCreateCopy(drv, tmp.c_str(), ds.h, FALSE, options, nullptr, nullptr);
+    if (!copy) fail(path, std::string("cannot write ") + driver + " file: " + gdal_error(g));
+    g.GDALClose(copy);
   }
+  // Close before checking: the last tiles and the directory are written at close (disk full shows here).
+  g.GDALClose(ds.h);
+  ds.h = nullptr;
   if (g.CPLGetLastErrorType() == CE_Failure) fail(path, std::string(driver) + " write failed: " + gdal_error(g));
 }
 }  // namespace detail

@@ -20,6 +20,7 @@ void write_with_driver(const std::string& path, const std::string& tmp, const Ge
 // GDAL in at start-up anyway, is not linked at all.
 cv::Mat read_image_bgr(const std::string& path) {
   if (!path_exists(path)) fail(path, "no such file");
+  detail::gdal();  // a missing GDAL is reported as such, not as a corrupt image
   GeoRaster r;
   try {
     r = read_georaster(path);

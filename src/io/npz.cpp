@@ -39,6 +39,9 @@ void read_exact(zip_file_t* f, uint8_t* dst, size_t n, const std::string& what) 
 NpzReader::NpzReader(const std::string& path) : path_(path) {
   if (!path_exists(path)) fail(path, "no such file");
   if (path_is_directory(path)) fail(path, "is a folder, not an .npz file");
+  std::error_code ec;
+  file_size_ = std::filesystem::file_size(path, ec);
+  if (ec) fail(path, "cannot read: " + ec.message());
   int err = 0;
   zip_ = zip_open(path.c_str(), ZIP_RDONLY, &err);
   if (!zip_) {
@@ -85,7 +88,7 @@ NpyHeader NpzReader::header(const std::string& key) const {
   try {
     std::vector<uint8_t> head(std::min<uint64_t>(st.size, 12));
     read_exact(f.f, head.data(), head.size(), key);
-    if (head.size() < 10) throw Error("not a .npy array (member too short)");
+    if (head.size() < 10 || (head[6] != 1 && head.size() < 12)) throw Error("not a .npy array (member too short)");
     const size_t len = head[6] == 1 ? (size_t(head[8]) | size_t(head[9]) << 8) + 10
                                     : (size_t(head[8]) | size_t(head[9]) << 8 | size_t(head[10]) << 16 |
                                        size_t(head[11]) << 24) + 12;
@@ -108,7 +111,10 @@ NpzReader::Member NpzReader::read_member(const std::string& key) const {
   if (zip_stat_index(Z(zip_), zip_uint64_t(idx), 0, &st) != 0) fail(path_, "cannot stat '" + key + "'");
   const uint64_t need = (st.valid & ZIP_STAT_SIZE) ? st.size : 0;
   const uint64_t comp = (st.valid & ZIP_STAT_COMP_SIZE) ? st.comp_size : 0;
-  if (need > kMaxDeflateRatio * comp + 4096)
+  if (comp > file_size_)
+    fail(path_, "array '" + key + "' claims " + std::to_string(comp) + " compressed bytes in a " +
+                    std::to_string(file_size_) + "-byte file: the archive is corrupt");
+  if ((need > 4096 && (need - 4096) / kMaxDeflateRatio > comp))
     fail(path_, "array '" + key + "' claims " + std::to_string(need) + " bytes from " + std::to_string(comp) +
                     " compressed: refused as a zip bomb");
   if ((st.valid & ZIP_STAT_ENCRYPTION_METHOD) && st.encryption_method != ZIP_EM_NONE)
@@ -229,6 +235,11 @@ NpzWriter::NpzWriter(std::string path, bool compress) : path_(std::move(path)), 
 
 void NpzWriter::add(const std::string& key, NdArray array, bool fortran_order) {
   members_.emplace_back(key + ".npy", serialize_npy(array, fortran_order));
+}
+
+void NpzWriter::close_with_raw_member_for_tests(const std::string& name, const std::string& bytes) {
+  members_.emplace_back(name, std::vector<uint8_t>(bytes.begin(), bytes.end()));
+  close();
 }
 
 void NpzWriter::close() {

@@ -64,7 +64,7 @@ Raster<uint8_t> read_mask(const NpzReader& z, const std::string& key) {
 // (H, W, C>=2) array -> channels 0 and 1 as lat and lon.
 void split_gps(const NpzReader& z, const std::string& key, LatLonMap& m) {
   const NdArray a = z.read(key);
-  if (a.ndim() != 3 || a.shape[2] < 2)
+  if (a.ndim() != 3 || a.shape[2] < 2 || a.shape[0] > (1 << 30) || a.shape[1] > (1 << 30))
     fail(z.path(), "'" + key + "' must have shape (H, W, >=2) with lat, lon first, got " + a.shape_string());
   const int rows = int(a.shape[0]), cols = int(a.shape[1]);
   const size_t ch = size_t(a.shape[2]);
@@ -289,13 +289,26 @@ LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& 
   if (kind == NpzKind::Frame) {
     m = gps_from_frame(read_frame_npz(path), earth, 1);
     m.alt = Raster<double>();
-  } else if (kind == NpzKind::Eval) {
-    m = read_eval_npz(path, /*with_alt=*/false).gps;
+  } else if (kind == NpzKind::Eval || (kind == NpzKind::Prediction && NpzReader(path).has("lat_deg"))) {
+    // Only what the protocol needs, like the reference: lat_deg, lon_deg and an optional valid_mask
+    // (a camera, if present, is not read, so a damaged camera does not fail the evaluation).
+    NpzReader z(path);
+    if (!z.has("lon_deg")) fail(path, "missing array 'lon_deg'");
+    m.lat = read_raster(z, "lat_deg");
+    m.lon = read_raster(z, "lon_deg");
+    check_same_shape(path, m.lon, "lon_deg", m.rows(), m.cols(), "lat_deg");
+    if (z.has("valid_mask")) {
+      m.valid = read_mask(z, "valid_mask");
+      if (!m.valid.same_shape(m.lat)) fail(path, "shape mismatch: 'valid_mask' does not match 'lat_deg'");
+    } else {
+      m.valid = Raster<uint8_t>(m.rows(), m.cols(), 1);
+    }
+    if (m.lat.empty()) fail(path, "ground truth is empty (shape 0)");
     for (size_t i = 0; i < m.valid.size(); ++i)
       m.valid.data[i] = m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
   } else {
     fail(path, "not a SkyReg ground-truth file (need a frame NPZ with depth/fov_vertical/pos_ecef/rot_euler_xyz_deg "
-               "or an eval NPZ with lat_deg/lon_deg/intrinsics/cam2world)");
+               "or lat_deg/lon_deg maps)");
   }
   return m;
 }

@@ -129,7 +129,9 @@ TEST(Cli, BadInputGivesOneClearErrorLine) {
   // Missing keys, shape mismatch.
   const std::string pred = kData + "/eval_cases/pred/chicago/a_noise.npz";
   expect_one_error_line(run("gps --frame " + pred + " --out " + (d / "x.npz").string()), "not a SkyReg frame");
-  expect_one_error_line(run("eval --gt " + pred + " --pred " + pred), "not a SkyReg ground-truth file");
+  // A lat/lon-only prediction is no ground truth (lat_deg/lon_deg maps are, as for the reference).
+  const std::string latlon_pred = kData + "/eval_cases/pred/b_holes.npz";
+  expect_one_error_line(run("eval --gt " + latlon_pred + " --pred " + pred), "not a SkyReg ground-truth file");
   {
     io::NpzWriter w((d / "shape.npz").string());
     w.add("lat_deg", io::NdArray(io::DType::F64, {4, 5}));
@@ -211,4 +213,12 @@ TEST(Cli, SymlinkedFilesAreMatchedByTheirOwnNames) {
   const auto j = io::read_json(json);
   EXPECT_EQ(j["per_image"][0]["name"].get<std::string>(), "x.npz");
   EXPECT_GT(j["dense"]["mean_ge_m"].get<double>(), 1.0);  // the prediction, not the GT against itself
+}
+
+TEST(Cli, MalformedShardJsonIsAClearErrorNamingTheFile) {
+  const fs::path d = scratch();
+  std::ofstream(d / "bad_shard.json")
+      << R"({"tool":"skyreg eval","radius_m":6371008.8,"total":1,"per_image":[{"index":0,"name":"a","status":"ok",)"
+      << R"("dense_median_m":1.0,"gt_shape":[]}]})";
+  expect_one_error_line(run("eval-merge " + (d / "bad_shard.json").string()), "bad_shard.json");
 }

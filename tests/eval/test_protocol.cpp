@@ -181,3 +181,13 @@ TEST(MedianGps, SelectionsFromTheDensePassGiveTheSameAnswer) {
   EXPECT_FALSE(ps2.ready);
   EXPECT_EQ(evaluate_median_gps(gt, small, geo::kSkyRegEarthRadiusM, &gs2, &ps2).pred_num_valid, 500);
 }
+
+TEST(Dense, EmptyGroundTruthIsAnErrorNotACrash) {
+  io::LatLonMap empty;
+  empty.lat = Raster<double>(0, 4);
+  empty.lon = Raster<double>(0, 4);
+  empty.valid = Raster<uint8_t>(0, 4);
+  const io::LatLonMap pred = grid(4, 4, 10, 10, 1e-4);
+  EXPECT_THROW(evaluate_dense(empty, pred), Error);
+  EXPECT_THROW(evaluate_median_gps(empty, pred), Error);
+}

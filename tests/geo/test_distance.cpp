@@ -91,3 +91,21 @@ TEST(Haversine, BatchedKernelEqualsTheFormula) {
   }
   EXPECT_LT(worst_rel, 1e-12);
 }
+
+TEST(Haversine, BatchedKernelNearThePoles) {
+  // Near a pole cos(lat) cancels in the kernel's angle-sum form; it must fall back to the formula.
+  std::vector<double> a, b, c, d;
+  for (double lat : {89.5, 89.99, 89.9999, 89.99999, 90.0, -89.99999})
+    for (double dlon : {1e-6, 0.01, 0.5}) {
+      a.push_back(lat);
+      b.push_back(10);
+      c.push_back(lat > 0 ? lat - 1e-7 : lat + 1e-7);
+      d.push_back(10 + dlon);
+    }
+  std::vector<double> out(a.size());
+  haversine_many_m(a.size(), a.data(), b.data(), c.data(), d.data(), out.data(), 89.5);
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double ref = haversine_m(a[i], b[i], c[i], d[i]);
+    EXPECT_NEAR(out[i], ref, 1e-12 * ref + 1e-12) << a[i] << " " << d[i];
+  }
+}

@@ -101,3 +101,29 @@ TEST(Npz, MemberClaimingMoreThanDeflateCanHoldIsRefused) {
   EXPECT_NE(error_of([&] { z.read("x"); }).find("zip bomb"), std::string::npos);
   EXPECT_NE(error_of([&] { z.read_raster_f64("x"); }).find("zip bomb"), std::string::npos);
 }
+
+TEST(Npz, StoredMemberClaimingMoreThanTheFileIsRefused) {
+  // Stored members have equal compressed and uncompressed sizes, so the deflate-ratio bound cannot
+  // catch them: the claimed size must also fit in the file.
+  const std::string p = tmp("stored_claim.npz");
+  NpzWriter w(p, false);
+  w.add("x", NdArray(DType::F64, {100}));
+  w.close();
+  std::string bytes = slurp(p);
+  const size_t cd = bytes.rfind(std::string("PK\x01\x02", 4));
+  ASSERT_NE(cd, std::string::npos);
+  const uint32_t huge = 0x7F000000u;
+  std::memcpy(&bytes[cd + 20], &huge, 4);  // compressed size
+  std::memcpy(&bytes[cd + 24], &huge, 4);  // uncompressed size
+  spit(p, bytes);
+  NpzReader z(p);
+  EXPECT_NE(error_of([&] { z.read("x"); }).find("the archive is corrupt"), std::string::npos);
+}
+
+TEST(Npz, ShortVersion2HeaderIsRefused) {
+  const std::string p = tmp("short_v2.npz");
+  NpzWriter w(p, false);
+  w.close_with_raw_member_for_tests("x.npy", std::string("\x93NUMPY\x02\x00\x00\x00", 10));
+  NpzReader z(p);
+  EXPECT_NE(error_of([&] { z.header("x"); }).find("too short"), std::string::npos);
+}

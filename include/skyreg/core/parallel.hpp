@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <exception>
 #include <mutex>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -25,9 +26,14 @@ void parallel_for_chunks(size_t n, int threads, Fn&& fn) {
   for (int t = 0; t < threads; ++t) {
     const size_t b = t * chunk, e = std::min(n, b + chunk);
     if (b >= e) break;
-    pool.emplace_back([&, b, e] {
+    auto run = [&, b, e] {
       try { fn(b, e); } catch (...) { std::lock_guard<std::mutex> l(error_mutex); if (!error) error = std::current_exception(); }
-    });
+    };
+    try {
+      pool.emplace_back(run);
+    } catch (const std::system_error&) {
+      run();  // could not start a thread: do this chunk here
+    }
   }
   for (auto& th : pool) th.join();
   if (error) std::rethrow_exception(error);
@@ -46,7 +52,13 @@ void parallel_for_each_index(size_t n, int threads, Fn&& fn) {
     }
   };
   std::vector<std::thread> pool;
-  for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
+  for (int t = 1; t < threads; ++t) {
+    try {
+      pool.emplace_back(worker);
+    } catch (const std::system_error&) {
+      break;  // no more threads to be had: the ones started (and this one) share the work
+    }
+  }
   worker();
   for (auto& th : pool) th.join();
   if (error) std::rethrow_exception(error);

@@ -47,7 +47,8 @@ struct EvalReport {
 nlohmann::json to_json(const EvalReport& r);
 EvalReport report_from_json(const nlohmann::json& j, const std::string& source);
 // Concatenates shard reports: rows sorted by index (duplicates refused), totals recomputed.
-EvalReport merge_reports(const std::vector<EvalReport>& parts);
+// `sources` (the inputs' file names) only label error messages.
+EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector<std::string>& sources = {});
 
 std::string format_table(const EvalReport& r);  // paper-style table
 std::string to_csv(const EvalReport& r);         // one line per image

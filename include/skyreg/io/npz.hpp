@@ -1,6 +1,7 @@
 #pragma once
 // NumPy .npz archives (zip, stored or deflated members, zip64) through libzip. Members are read
 // one at a time, so a reader touches only the arrays it needs.
+#include <cstdint>
 #include <map>
 #include <memory>
 #include <string>
@@ -42,6 +43,7 @@ class NpzReader {
   Member read_member(const std::string& key) const;
 
   std::string path_;
+  uint64_t file_size_ = 0;
   void* zip_ = nullptr;  // zip_t*
   std::vector<std::string> keys_;
   std::map<std::string, int64_t> index_;
@@ -58,6 +60,8 @@ class NpzWriter {
   void add(const std::string& key, NdArray array, bool fortran_order = false);
   // Writes the archive atomically (temporary file, then rename).
   void close();
+  // Test hook: adds a member with arbitrary bytes (to build malformed archives), then closes.
+  void close_with_raw_member_for_tests(const std::string& name, const std::string& bytes);
 
  private:
   std::string path_;

@@ -1,0 +1,180 @@
+// Synthetic benchmark: exact, self-consistent ground truth, real parallax, determinism, bad input.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/calib3d.hpp>
+#include <random>
+
+#include "skyreg/camera/rotation.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/eval/protocol.hpp"
+#include "skyreg/geo/distance.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/synth/cameras.hpp"
+#include "skyreg/synth/generator.hpp"
+#include "skyreg/synth/render.hpp"
+#include "test_util.hpp"
+
+using namespace skyreg;
+using namespace skyreg::synth;
+namespace fs = std::filesystem;
+
+namespace {
+struct Fixture {
+  World world;
+  Renderer renderer;
+  RenderedView view;
+  OrthoTile tile;
+  Fixture(const std::string& preset, uint64_t seed, int w = 160, int h = 120)
+      : world(preset_by_name(preset), seed, locations()[seed % locations().size()]),
+        renderer(world, geo::EarthModel::sphere()) {
+    std::mt19937_64 rng(seed);
+    const Pose p = urban_drone_pose(world, renderer.scene(), rng);
+    Eigen::Matrix3d K;
+    K << w * 0.67, 0, (w - 1) / 2.0, 0, w * 0.67, (h - 1) / 2.0, 0, 0, 1;
+    view = renderer.render(renderer.camera_from_enu(p.center, p.cam_to_enu, K, w, h), drone_lighting(seed), 1);
+    tile = renderer.render_tile(int(world.preset().tile_m / 2), satellite_lighting(seed), 1);
+  }
+};
+
+double median(std::vector<double> v) {
+  std::nth_element(v.begin(), v.begin() + long(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+// Tile pixel coordinates (centre convention) of a lat/lon.
+cv::Point2d tile_pixel(const OrthoTile& t, double lat, double lon) {
+  return {(lon - t.lon_left) / t.dlon - 0.5, (t.lat_top - lat) / t.dlat - 0.5};
+}
+
+// Median geodetic error of the best homography fitted to the GT query->tile correspondences.
+double homography_error_m(const Fixture& f) {
+  std::vector<cv::Point2f> q, r;
+  std::vector<std::pair<int, int>> px;
+  for (int v = 0; v < f.view.gps.rows(); v += 2)
+    for (int u = 0; u < f.view.gps.cols(); u += 2) {
+      if (!f.view.gps.valid(v, u)) continue;
+      const cv::Point2d t = tile_pixel(f.tile, f.view.gps.lat(v, u), f.view.gps.lon(v, u));
+      q.emplace_back(float(u), float(v));
+      r.emplace_back(float(t.x), float(t.y));
+      px.emplace_back(u, v);
+    }
+  const cv::Mat H = cv::findHomography(q, r, cv::RANSAC, 2.0, cv::noArray(), 5000, 0.999);
+  EXPECT_FALSE(H.empty());
+  std::vector<cv::Point2f> mapped;
+  cv::perspectiveTransform(q, mapped, H);
+  std::vector<double> err;
+  for (size_t i = 0; i < q.size(); ++i) {
+    const double lat = f.tile.lat_top - (mapped[i].y + 0.5) * f.tile.dlat;
+    const double lon = f.tile.lon_left + (mapped[i].x + 0.5) * f.tile.dlon;
+    err.push_back(geo::haversine_m(f.view.gps.lat(px[i].second, px[i].first), f.view.gps.lon(px[i].second, px[i].first),
+                                   lat, lon));
+  }
+  return median(err);
+}
+}  // namespace
+
+TEST(Synth, ViewGroundTruthProjectsOntoThePixelGrid) {
+  const Fixture f("demo", 3);
+  const std::string p = test::temp_path("synth", "view.npz");
+  io::EvalNpz e;
+  e.gps = f.view.gps;
+  e.K = f.view.camera.K;
+  e.cam2world = f.view.camera.cam2world;
+  io::write_eval_npz(p, e, true, &f.view.depth);
+  const io::EvalNpz back = io::read_eval_npz(p);
+  const auto c = io::check_reprojection(back.gps, back.camera(), geo::EarthModel::sphere(), 1);
+  EXPECT_GT(c.checked, 15000u);
+  EXPECT_EQ(c.behind, 0u);
+  EXPECT_LT(c.median_px, 0.1);  // in fact ~1e-6 px: the points lie on their pixels' rays
+  EXPECT_LT(c.p95_px, 0.1);
+}
+
+TEST(Synth, FrameNpzConventionReproducesTheRenderedGroundTruth) {
+  // A frame NPZ keeps only depth, vertical FOV and the pose; SkyReg_Lib's reconstruction of lat/lon
+  // from them must give back the renderer's own hits.
+  World w(preset_by_name("suburban"), 4, locations()[0]);
+  Renderer r(w, geo::EarthModel::sphere());
+  std::mt19937_64 rng(4);
+  const Pose p = suburban_drone_pose(w, r.scene(), rng);
+  const int W = 120, H = 90;
+  const double fov = 55, fy = (H / 2.0) / std::tan(fov * M_PI / 360);
+  Eigen::Matrix3d K;
+  K << fy, 0, W / 2.0, 0, fy, H / 2.0, 0, 0, 1;
+  const RenderedView v = r.render(r.camera_from_enu(p.center, p.cam_to_enu, K, W, H), drone_lighting(4), 1);
+  io::FrameNpz fr;
+  fr.depth = v.depth;
+  fr.fov_vertical_deg = fov;
+  fr.pos_ecef = v.camera.center();
+  fr.rot_euler_xyz_deg = camera::euler_xyz_intrinsic_deg_from_rotation(v.camera.rotation());
+  const io::LatLonMap g = io::gps_from_frame(fr, geo::EarthModel::sphere());
+  std::vector<double> err;
+  for (size_t i = 0; i < g.lat.size(); ++i)
+    if (v.gps.valid.data[i]) err.push_back(geo::haversine_m(g.lat.data[i], g.lon.data[i], v.gps.lat.data[i], v.gps.lon.data[i]));
+  ASSERT_GT(err.size(), 5000u);
+  EXPECT_LT(median(err), 1e-3);
+  EXPECT_LT(*std::max_element(err.begin(), err.end()), 0.01);
+}
+
+TEST(Synth, TheTileSeesTheSamePointsAtTheSameLatLon) {
+  // A drone pixel's ground-truth point, looked up at its lat/lon in the tile's surface model, has the
+  // same altitude wherever the tile sees the same surface (everywhere but near walls).
+  const Fixture f("demo", 5);
+  std::vector<double> dz;
+  for (size_t i = 0; i < f.view.gps.lat.size(); i += 3) {
+    if (!f.view.gps.valid.data[i]) continue;
+    const cv::Point2d t = tile_pixel(f.tile, f.view.gps.lat.data[i], f.view.gps.lon.data[i]);
+    const int u = int(std::lround(t.x)), v = int(std::lround(t.y));
+    if (u < 0 || v < 0 || u >= f.tile.width || v >= f.tile.height || !f.tile.gps.valid(v, u)) continue;
+    dz.push_back(std::abs(f.tile.gps.alt(v, u) - f.view.gps.alt.data[i]));
+  }
+  ASSERT_GT(dz.size(), 2000u);
+  EXPECT_LT(median(dz), 0.2);
+}
+
+TEST(Synth, UrbanParallaxDefeatsAHomographyAndFlatDoesNot) {
+  const double urban = homography_error_m(Fixture("urban", 11, 200, 150));
+  const double flat = homography_error_m(Fixture("flat", 12, 200, 150));
+  EXPECT_GT(urban, 10.0);
+  EXPECT_LT(flat, 0.5);
+  std::printf("best-homography median error: urban %.2f m, flat %.3f m\n", urban, flat);
+}
+
+TEST(Synth, SameSeedSameImagesOtherSeedOtherImages) {
+  const Fixture a("demo", 21, 96, 72), b("demo", 21, 96, 72), c("demo", 22, 96, 72);
+  EXPECT_EQ(cv::norm(a.view.bgr, b.view.bgr, cv::NORM_INF), 0.0);
+  EXPECT_EQ(a.view.gps.lat.data, b.view.gps.lat.data);
+  EXPECT_GT(cv::norm(a.view.bgr, c.view.bgr, cv::NORM_L1), 0.0);
+}
+
+TEST(Synth, GeneratorWritesConsistentFilesAndRefusesBadOptions) {
+  SynthOptions o;
+  o.preset = "demo";
+  o.views = 2;
+  o.width = 96;
+  o.height = 72;
+  o.tile_px = 100;
+  o.progress = false;
+  o.out = test::temp_path("synth", "gen");
+  fs::remove_all(o.out);
+  const SynthSummary s = run_synth(o);
+  EXPECT_EQ(s.views, 2);
+  EXPECT_GT(s.rays, 96u * 72u * 2u);
+  const auto m = io::read_json(o.out + "/manifest.json");
+  ASSERT_EQ(m["pairs"].size(), 2u);
+  for (const auto& pair : m["pairs"]) {
+    const io::LatLonMap gt = io::read_ground_truth_npz(o.out + "/" + pair["query"].get<std::string>(),
+                                                       geo::EarthModel::sphere());
+    EXPECT_EQ(eval::evaluate_dense(gt, gt).median_m, 0.0);
+    EXPECT_TRUE(fs::exists(o.out + "/" + pair["reference"].get<std::string>()));
+  }
+  SynthOptions bad = o;
+  bad.preset = "moon";
+  EXPECT_NE(test::error_of([&] { run_synth(bad); }).find("unknown preset 'moon'"), std::string::npos);
+  bad = o;
+  bad.width = 0;
+  EXPECT_NE(test::error_of([&] { run_synth(bad); }).find("--size"), std::string::npos);
+  bad = o;
+  bad.out = "/proc/no_such_place/out";
+  EXPECT_NE(test::error_of([&] { run_synth(bad); }).find("cannot create folder"), std::string::npos);
+}
