@@ -1,3 +1,5 @@
 find_package(benchmark REQUIRED)
 add_executable(bench_eval bench_eval.cpp)
 target_link_libraries(bench_eval PRIVATE skyreg_eval benchmark::benchmark)
+add_executable(bench_synth bench_synth.cpp)
+target_link_libraries(bench_synth PRIVATE skyreg_synth benchmark::benchmark)

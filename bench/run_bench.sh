@@ -6,5 +6,9 @@ here=$(cd "$(dirname "$0")" && pwd)
 echo "== machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)"
 echo "== protocol pieces (Google Benchmark)"
 "$build/bench/bench_eval" --benchmark_min_time=0.5
+echo "== synthetic renderer (Google Benchmark)"
+"$build/bench/bench_synth" --benchmark_min_time=0.5
+echo "== skyreg synth --preset demo, end to end"
+/usr/bin/time -f "demo preset: %e s wall" "$build/skyreg" synth -q --preset demo --out "$(mktemp -d)/demo"
 echo "== skyreg eval against the NumPy protocol"
 bash "$here/eval_vs_numpy.sh" "$build/skyreg" "${BENCH_FRAMES:-8}"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `make demo`: what skyreg does today, on the files shipped in tests/data (no download, < 1 minute).
+# `make demo`: what skyreg does today, on data it makes itself and the files shipped in tests/data.
 set -euo pipefail
 build=${1:-build}
 bin="$build/skyreg"
@@ -7,13 +7,17 @@ out=out/demo
 mkdir -p "$out"
 step() { printf '\n\033[1m== %s\033[0m\n$ %s\n' "$1" "${*:2}"; "${@:2}"; }
 
-step "What is this file? (a real SkyReg-Bench Urban frame, Chicago)" \
+step "A synthetic benchmark scene with exact ground truth (reference tile + drone views)" \
+  "$bin" synth --preset demo --scenes 1 --views 3 --seed 1 --out "$out/synth"
+step "What is a drone view's annotation?" \
+  "$bin" info "$out/synth/scene_000/queries/query_000.npz"
+step "What is the reference tile?" \
+  "$bin" info "$out/synth/scene_000/reference/tile.tif"
+step "The benchmark protocol on ground truth against itself (must be 0 m)" \
+  "$bin" eval -q --gt "$out/synth/scene_000/queries" --pred "$out/synth/scene_000/queries"
+step "A real SkyReg-Bench Urban frame (Chicago): which Earth model do its annotations use?" \
   "$bin" info tests/data/skyreg_real/chicago_frame_000496.npz
-step "Per-pixel lat/lon/alt as a prediction file" \
-  "$bin" gps --frame tests/data/skyreg_real/chicago_frame_000496.npz --out "$out/chicago_gps.npz"
-step "The benchmark protocol on the ground truth itself (must be 0 m)" \
-  "$bin" eval -q --gt tests/data/skyreg_real/chicago_frame_000496.npz --pred "$out/chicago_gps.npz"
 step "The benchmark protocol on a folder of predictions (noise, holes, other resolutions, a missing and a failed file)" \
   "$bin" eval --gt tests/data/eval_cases/gt --pred tests/data/eval_cases/pred \
   --json "$out/eval.json" --csv "$out/eval_per_image.csv"
-printf '\nWrote %s/eval.json and %s/eval_per_image.csv\n' "$out" "$out"
+printf '\nLook at %s/synth/scene_000/preview.png (reference tile | drone view); results in %s/eval.json\n' "$out" "$out"

@@ -45,7 +45,7 @@ int run_gps(const GpsOptions& o) {
     earth_name = earth.name();
   } else if (kind == io::NpzKind::Eval) {
     const io::EvalNpz e = io::read_eval_npz(o.frame);
-    const geo::EarthModel file_earth = geo::EarthModel::sphere(e.mean_earth_radius_m);
+    const geo::EarthModel file_earth = e.earth();
     if (!o.earth.empty() && geo::EarthModel::parse(o.earth).name() != file_earth.name())
       fail(o.frame, "eval NPZ stores lat/lon on " + file_earth.name() + "; --earth " + o.earth +
                         " would silently mix Earth models (leave --earth out)");

@@ -79,25 +79,27 @@ int info_npz(const std::string& path) {
     print_footprint(m);
   } else if (kind == io::NpzKind::Eval) {
     const io::EvalNpz e = io::read_eval_npz(path);
-    const geo::EarthModel sphere = geo::EarthModel::sphere(e.mean_earth_radius_m);
-    std::printf("size: %dx%d, mean_earth_radius_m %.1f\n", e.gps.cols(), e.gps.rows(), e.mean_earth_radius_m);
-    print_camera(e.camera(), sphere);
+    const geo::EarthModel sphere = geo::EarthModel::sphere(e.wgs84 ? geo::kSkyRegEarthRadiusM : e.mean_earth_radius_m);
+    if (e.wgs84) std::printf("size: %dx%d, earth model declared: wgs84\n", e.gps.cols(), e.gps.rows());
+    else std::printf("size: %dx%d, mean_earth_radius_m %.1f\n", e.gps.cols(), e.gps.rows(), e.mean_earth_radius_m);
+    print_camera(e.camera(), e.earth());
     print_footprint(e.gps);
     if (!e.gps.alt.empty() && e.camera().problem().empty()) {
       std::printf("earth-model check (lat/lon/alt -> ECEF -> pixel, every 4th pixel):\n");
-      bool sphere_ok = false;
+      bool sphere_ok = false, wgs84_ok = false;
       for (const auto& model : {sphere, geo::EarthModel::wgs84()}) {
         const auto c = io::check_reprojection(e.gps, e.camera(), model, 4);
         const bool ok = c.checked > 0 && c.median_px < 5.0 && c.behind * 100 < c.checked;
-        if (model.is_sphere()) sphere_ok = ok;
+        (model.is_sphere() ? sphere_ok : wgs84_ok) = ok;
         if (c.behind == c.checked)
           std::printf("  %-8s every point lands behind the camera: INCONSISTENT\n", model.name().c_str());
         else
           std::printf("  %-8s median %.2f px, p95 %.2f px, %zu of %zu behind the camera: %s\n", model.name().c_str(),
                       c.median_px, c.p95_px, c.behind, c.checked, ok ? "consistent" : "INCONSISTENT");
       }
-      std::printf("  -> %s\n", sphere_ok ? "use --earth sphere for this file (WGS84 would misplace every pixel)"
-                                         : "no Earth model reproduces this file's camera: check the data");
+      std::printf("  -> %s\n", sphere_ok   ? "use --earth sphere for this file (WGS84 would misplace every pixel)"
+                                : wgs84_ok ? "use --earth wgs84 for this file (the sphere would misplace every pixel)"
+                                           : "no Earth model reproduces this file's camera: check the data");
     }
   } else if (kind == io::NpzKind::Prediction) {
     const io::LatLonMap m = io::read_prediction_npz(path);

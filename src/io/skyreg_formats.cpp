@@ -194,6 +194,9 @@ EvalNpz read_eval_npz(const std::string& path, bool with_alt) {
   e.K = read_matrix<3, 3>(z, "intrinsics");
   e.cam2world = read_matrix<4, 4>(z, "cam2world");
   if (z.has("mean_earth_radius_m")) e.mean_earth_radius_m = read_scalar(z, "mean_earth_radius_m");
+  if (!(std::isfinite(e.mean_earth_radius_m) && e.mean_earth_radius_m > 0))
+    fail(path, "mean_earth_radius_m must be a positive number");
+  e.wgs84 = z.has("earth_wgs84") && read_scalar(z, "earth_wgs84") != 0;
   return e;
 }
 
@@ -205,7 +208,13 @@ void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress, co
   w.add("valid_mask", mask_array(e.gps.valid));
   w.add("intrinsics", matrix_array(e.K));
   w.add("cam2world", matrix_array(e.cam2world));
-  w.add("mean_earth_radius_m", NdArray::scalar(e.mean_earth_radius_m));
+  if (e.wgs84) {
+    NdArray flag(DType::Bool, {});
+    flag.bytes[0] = 1;
+    w.add("earth_wgs84", flag);
+  } else {
+    w.add("mean_earth_radius_m", NdArray::scalar(e.mean_earth_radius_m));
+  }
   if (depth) {
     std::vector<float> d(depth->data.begin(), depth->data.end());
     w.add("depth", NdArray::from_vector(d, {depth->rows, depth->cols}));

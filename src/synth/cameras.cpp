@@ -1,6 +1,7 @@
 #include "skyreg/synth/cameras.hpp"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 
 #include "skyreg/core/error.hpp"
@@ -49,9 +50,10 @@ Pose urban_drone_pose(const World& w, const raycast::Scene& s, std::mt19937_64& 
   fail("could not place a drone camera over open ground (the scene is too built-up)");
 }
 
-Pose suburban_drone_pose(const World& w, const raycast::Scene& s, std::mt19937_64& rng) {
+Pose suburban_drone_pose(const World& w, const raycast::Scene& s, std::mt19937_64& rng, double min_pitch_deg) {
   std::uniform_real_distribution<double> u(0, 1);
-  return urban_drone_pose(w, s, rng, 40 + 110 * u(rng), 30 + 40 * u(rng), 60);
+  const double lo = std::clamp(min_pitch_deg, 30.0, 70.0);
+  return urban_drone_pose(w, s, rng, 40 + 110 * u(rng), lo + (70 - lo) * u(rng), 60);
 }
 
 Pose satellite_pose(const World& w, std::mt19937_64& rng, double& altitude_m) {

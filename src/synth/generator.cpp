@@ -5,6 +5,8 @@
 #include <filesystem>
 #include <random>
 
+#include <opencv2/imgproc.hpp>
+
 #include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
@@ -65,6 +67,17 @@ Eigen::Matrix3d intrinsics(int w, int h, double f, bool centre_half_pixel) {
   return K;
 }
 
+// The reference and the first drone view side by side, at the view's height (for a quick look).
+void write_preview(const cv::Mat& reference, const cv::Mat& view, const fs::path& path) {
+  cv::Mat ref;
+  const double s = double(view.rows) / reference.rows;
+  cv::resize(reference, ref, cv::Size(int(std::lround(reference.cols * s)), view.rows), 0, 0, cv::INTER_AREA);
+  cv::Mat both(view.rows, ref.cols + 8 + view.cols, CV_8UC3, cv::Scalar(255, 255, 255));
+  ref.copyTo(both(cv::Rect(0, 0, ref.cols, ref.rows)));
+  view.copyTo(both(cv::Rect(ref.cols + 8, 0, view.cols, view.rows)));
+  io::write_image(path.string(), both);
+}
+
 nlohmann::json camera_json(const camera::PinholeCamera& c, const geo::EarthModel& e) {
   const geo::Geodetic g = e.to_geodetic(c.center());
   std::vector<double> k(c.K.data(), c.K.data() + 9), m(c.cam2world.data(), c.cam2world.data() + 16);
@@ -104,10 +117,13 @@ SynthSummary run_synth(const SynthOptions& o) {
                          {"origin", {where.lat_deg, where.lon_deg, where.ground_alt_m}},
                          {"triangles", world.mesh().triangle_count()}};
     nlohmann::json refs = nlohmann::json::array();
+    cv::Mat reference_image;
     if (!suburban) {
       make_dir(dir / "reference");
       make_dir(dir / "queries");
-      write_tile(r.render_tile(tile_px, satellite_lighting(scene_seed), o.spp_side), dir / "reference");
+      const OrthoTile tile = r.render_tile(tile_px, satellite_lighting(scene_seed), o.spp_side);
+      write_tile(tile, dir / "reference");
+      reference_image = tile.bgr;
       refs.push_back(name + "/reference/tile.tif");
     } else {
       for (const char* d : {"GT_Images", "GT_NPZ", "GT_Sat_Images", "GT_Sat_NPZ"}) make_dir(dir / d);
@@ -125,12 +141,16 @@ SynthSummary run_synth(const SynthOptions& o) {
       fr.rot_euler_xyz_deg = camera::euler_xyz_intrinsic_deg_from_rotation(cam.rotation());
       io::write_frame_npz((dir / "GT_Sat_NPZ" / "sat_000.npz").string(), fr);
       io::write_image((dir / "GT_Sat_Images" / "sat_000.png").string(), v.bgr);
+      reference_image = v.bgr;
       refs.push_back(name + "/GT_Sat_NPZ/sat_000.npz");
     }
     progress.advance(1, name + " reference");
     nlohmann::json queries = nlohmann::json::array();
     for (int q = 0; q < o.views; ++q) {
-      const Pose p = suburban ? suburban_drone_pose(world, r.scene(), rng) : urban_drone_pose(world, r.scene(), rng);
+      std::uniform_real_distribution<double> fov_dist(40, 70);
+      const double fov_v = fov_dist(rng);  // suburban only: the vertical field of view
+      const Pose p = suburban ? suburban_drone_pose(world, r.scene(), rng, fov_v / 2 + 8)
+                              : urban_drone_pose(world, r.scene(), rng);
       const std::string qn = numbered(suburban ? "drone" : "query", q);
       std::string npz_rel, png_rel;
       if (!suburban) {
@@ -143,15 +163,16 @@ SynthSummary run_synth(const SynthOptions& o) {
         e.gps = v.gps;
         e.K = cam.K;
         e.cam2world = cam.cam2world;
-        e.mean_earth_radius_m = o.earth.equatorial_radius_m();
+        e.wgs84 = !o.earth.is_sphere();
+        if (o.earth.is_sphere()) e.mean_earth_radius_m = o.earth.equatorial_radius_m();
         npz_rel = name + "/queries/" + qn + ".npz";
         png_rel = name + "/queries/" + qn + ".png";
         io::write_eval_npz((fs::path(o.out) / npz_rel).string(), e, true, &v.depth);
         io::write_image((fs::path(o.out) / png_rel).string(), v.bgr);
+        if (q == 0) write_preview(reference_image, v.bgr, dir / "preview.png");
         queries.push_back({{"name", qn}, {"image", png_rel}, {"npz", npz_rel}, {"camera", camera_json(cam, o.earth)}});
       } else {
-        std::uniform_real_distribution<double> fov(40, 70);
-        const double fov_v = fov(rng), f = (o.height / 2.0) / std::tan(fov_v * M_PI / 360);
+        const double f = (o.height / 2.0) / std::tan(fov_v * M_PI / 360);
         const camera::PinholeCamera cam =
             r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, false), o.width, o.height);
         const RenderedView v = r.render(cam, drone_lighting(scene_seed * 31 + uint64_t(q)), o.spp_side);
@@ -164,6 +185,7 @@ SynthSummary run_synth(const SynthOptions& o) {
         png_rel = name + "/GT_Images/" + qn + ".png";
         io::write_frame_npz((fs::path(o.out) / npz_rel).string(), fr);
         io::write_image((fs::path(o.out) / png_rel).string(), v.bgr);
+        if (q == 0) write_preview(reference_image, v.bgr, dir / "preview.png");
         queries.push_back({{"name", qn}, {"image", png_rel}, {"npz", npz_rel}, {"camera", camera_json(cam, o.earth)}});
       }
       pairs.push_back({{"query", npz_rel}, {"query_image", png_rel}, {"reference", refs[0]}, {"split", split}});

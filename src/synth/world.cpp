@@ -222,7 +222,7 @@ void World::build_buildings_and_trees(uint64_t seed) {
         }
       }
       if (b.kind != Block::Buildings) continue;
-      const int nx = 1 + int(u01(rng) * (preset_.houses ? 3 : 3)), ny = 1 + int(u01(rng) * (preset_.houses ? 4 : 3));
+      const int nx = (preset_.houses ? 3 : 1) + int(u01(rng) * 3), ny = (preset_.houses ? 3 : 1) + int(u01(rng) * 3);
       const double lx = (P - 2 * w) / nx, ly = (P - 2 * w) / ny;
       for (int i = 0; i < nx; ++i)
         for (int j = 0; j < ny; ++j) {
@@ -233,6 +233,9 @@ void World::build_buildings_and_trees(uint64_t seed) {
           if (g1x - g0x < 4 || g1y - g0y < 4) continue;
           std::vector<Eigen::Vector2d> f = {world_pt(g0x, g0y), world_pt(g1x, g0y), world_pt(g1x, g1y),
                                             world_pt(g0x, g1y)};
+          bool inside = true;  // nothing may stand beyond the terrain's edge
+          for (const auto& p : f) inside = inside && std::abs(p.x()) < H - 2 && std::abs(p.y()) < H - 2;
+          if (!inside) continue;
           double zmin = 1e9;
           for (const auto& p : f) zmin = std::min(zmin, terrain_height(p.x(), p.y()));
           const Eigen::Vector2d c = (f[0] + f[2]) / 2;
@@ -244,6 +247,17 @@ void World::build_buildings_and_trees(uint64_t seed) {
             const double rise = 1.5 + 2.5 * u01(rng);
             add_house(mesh_, f, zmin - 1, ground + h, rise, var);
             max_height_ = std::max(max_height_, ground + h + rise);
+            if (u01(rng) < 0.3) {  // damage-like clutter: a few rubble blocks beside the house
+              const int pieces = 2 + int(u01(rng) * 5);
+              for (int k = 0; k < pieces; ++k) {
+                const Eigen::Vector2d q = world_pt(g1x + 0.5 + 2 * u01(rng), g0y + (g1y - g0y) * u01(rng));
+                const double s = 0.4 + 1.2 * u01(rng), a = u01(rng) * M_PI;
+                const Eigen::Vector2d e1(std::cos(a) * s, std::sin(a) * s), e2(-std::sin(a) * s, std::cos(a) * s);
+                const double gz = terrain_height(q.x(), q.y());
+                add_box(mesh_, {q - e1 - e2, q + e1 - e2, q + e1 + e2, q - e1 + e2}, gz - 0.3, gz + 0.3 + s * u01(rng),
+                        object++);
+              }
+            }
             for (int t = 0; t < 2; ++t)  // garden trees in the lot's margin
               if (u01(rng) < preset_.tree_density) {
                 const Eigen::Vector2d p = world_pt(bi * P + w + (i + (t ? 0.08 : 0.92)) * lx,

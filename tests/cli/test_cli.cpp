@@ -222,3 +222,40 @@ TEST(Cli, MalformedShardJsonIsAClearErrorNamingTheFile) {
       << R"("dense_median_m":1.0,"gt_shape":[]}]})";
   expect_one_error_line(run("eval-merge " + (d / "bad_shard.json").string()), "bad_shard.json");
 }
+
+TEST(Cli, SynthWritesFilesEveryToolUnderstandsAndTheSameBytesTwice) {
+  const fs::path d = scratch() / "synth";
+  fs::remove_all(d);
+  const std::string common = "synth -q --preset demo --views 2 --size 96x72 --tile-px 100 --seed 7 --out ";
+  Result r = run(common + (d / "a").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("rays/s"), std::string::npos);
+  ASSERT_EQ(run(common + (d / "b").string()).code, 0);
+  size_t files = 0;
+  for (const auto& e : fs::recursive_directory_iterator(d / "a")) {
+    if (!e.is_regular_file()) continue;
+    ++files;
+    const fs::path twin = d / "b" / fs::relative(e.path(), d / "a");
+    std::ifstream x(e.path(), std::ios::binary), y(twin, std::ios::binary);
+    const std::string bx(std::istreambuf_iterator<char>(x), {}), by(std::istreambuf_iterator<char>(y), {});
+    EXPECT_TRUE(bx == by) << e.path() << " differs between two runs with the same seed";
+    if (e.path().extension() != ".json") {
+      const Result info = run("info " + e.path().string());
+      EXPECT_EQ(info.code, 0) << e.path() << ": " << info.err;
+    }
+  }
+  EXPECT_EQ(files, 10u);  // manifest, preview, 4 reference files, 2 x (png + npz)
+  r = run("eval -q --gt " + (d / "a/scene_000/queries").string() + " --pred " + (d / "a/scene_000/queries").string() +
+          " --json " + (d / "self.json").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(io::read_json((d / "self.json").string())["dense"]["mean_ge_m"].get<double>(), 0.0);
+}
+
+TEST(Cli, SynthBadInputIsAClearError) {
+  const fs::path d = scratch();
+  expect_one_error_line(run("synth --preset moon --out " + (d / "x").string()), "unknown preset 'moon'");
+  expect_one_error_line(run("synth --preset demo --size 0x0 --out " + (d / "x").string()), "--size");
+  expect_one_error_line(run("synth --preset demo --size big --out " + (d / "x").string()), "--size");
+  std::ofstream(d / "a_file") << "x";
+  expect_one_error_line(run("synth --preset demo --out " + (d / "a_file" / "sub").string()), "cannot create folder");
+}

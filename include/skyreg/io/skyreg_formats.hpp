@@ -41,6 +41,10 @@ struct EvalNpz {  // Urban Eval_NPZ
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   Eigen::Matrix4d cam2world = Eigen::Matrix4d::Identity();
   double mean_earth_radius_m = geo::kSkyRegEarthRadiusM;
+  bool wgs84 = false;  // skyreg's own files made with --earth wgs84 say so (key 'earth_wgs84')
+  geo::EarthModel earth() const {
+    return wgs84 ? geo::EarthModel::wgs84() : geo::EarthModel::sphere(mean_earth_radius_m);
+  }
   camera::PinholeCamera camera() const;
 };
 

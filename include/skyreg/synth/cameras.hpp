@@ -22,8 +22,9 @@ Eigen::Matrix3d look_along(const Eigen::Vector3d& forward);
 // horizon, with a random heading. Retries until the principal ray reaches the ground unobstructed.
 Pose urban_drone_pose(const World& w, const raycast::Scene& s, std::mt19937_64& rng, double agl_m = 100,
                       double pitch_deg = 45, double margin_m = 80);
-// Suburban drone views: altitude 40-150 m, pitch 30-70 deg, random heading.
-Pose suburban_drone_pose(const World& w, const raycast::Scene& s, std::mt19937_64& rng);
+// Suburban drone views: altitude 40-150 m, pitch 30-70 deg (at least `min_pitch_deg`, so a view
+// with a wide vertical field stays below the horizon), random heading.
+Pose suburban_drone_pose(const World& w, const raycast::Scene& s, std::mt19937_64& rng, double min_pitch_deg = 30);
 // Perspective satellite views: 800-2500 m above an anchor near the scene centre, 50-85 deg elevation.
 Pose satellite_pose(const World& w, std::mt19937_64& rng, double& altitude_m);
 
