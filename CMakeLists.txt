@@ -58,6 +58,8 @@ target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE 
 skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
               DEPS skyreg_io)
 
+skyreg_module(recon SOURCES src/recon/focal.cpp src/recon/procrustes.cpp DEPS skyreg_core Eigen3::Eigen)
+
 find_package(embree 3 REQUIRED)
 skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eigen)
 target_link_libraries(skyreg_raycast PRIVATE embree)
@@ -66,8 +68,8 @@ skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/
               DEPS skyreg_raycast skyreg_io)
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
-               apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp)
-target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth CLI11::CLI11 skyreg_warnings)
+               apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp apps/skyreg/cmd_intrinsics.cpp)
+target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon CLI11::CLI11 skyreg_warnings)
 set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 
 if(SKYREG_BUILD_TESTS)

@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   skyreg::app::add_eval_merge_command(app, run);
   skyreg::app::add_info_command(app, run);
   skyreg::app::add_synth_command(app, run);
+  skyreg::app::add_intrinsics_command(app, run);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

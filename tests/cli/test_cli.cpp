@@ -259,3 +259,14 @@ TEST(Cli, SynthBadInputIsAClearError) {
   std::ofstream(d / "a_file") << "x";
   expect_one_error_line(run("synth --preset demo --out " + (d / "a_file" / "sub").string()), "cannot create folder");
 }
+
+TEST(Cli, IntrinsicsPrintsTheFocalOfAPointMap) {
+  const std::string f = kData + "/focal/focal_weiszfeld.safetensors";
+  Result r = run("intrinsics --pointmap " + f + " --key case3.pts3d --mode weiszfeld");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("focal 899.91"), std::string::npos) << r.out;
+  r = run("intrinsics --pointmap " + f + " --key case2.pts3d");
+  EXPECT_NE(r.out.find("focal 418."), std::string::npos) << r.out;  // true 420; the reference says 22.2
+  expect_one_error_line(run("intrinsics --pointmap " + f + " --key nope"), "no array 'nope'");
+  expect_one_error_line(run("intrinsics --pointmap " + f + " --key case2.pts3d --mode best"), "--mode");
+}

@@ -1,0 +1,91 @@
+// skyreg intrinsics: the focal length a camera-frame point map implies.
+#include <cstdio>
+#include <algorithm>
+#include <filesystem>
+#include <functional>
+#include <memory>
+
+#include "commands.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/io/npz.hpp"
+#include "skyreg/io/safetensors.hpp"
+#include "skyreg/recon/focal.hpp"
+
+namespace skyreg::app {
+
+namespace {
+struct IntrinsicsCli {
+  std::string pointmap, key, mode = "robust";
+  std::vector<double> pp;
+};
+
+// The point map: the named array, else 'pts3d', else the first (H, W, 3) or (1, H, W, 3) array.
+io::NdArray load_pointmap(const std::string& path, const std::string& key, std::string& used) {
+  std::vector<std::string> keys;
+  std::function<io::NdArray(const std::string&)> read;
+  std::function<std::vector<int64_t>(const std::string&)> shape;
+  std::unique_ptr<io::NpzReader> npz;
+  std::unique_ptr<io::SafetensorsReader> st;
+  if (std::filesystem::path(path).extension() == ".safetensors") {
+    st = std::make_unique<io::SafetensorsReader>(path);
+    keys = st->keys();
+    read = [&](const std::string& k) { return st->read(k); };
+    shape = [&](const std::string& k) { return st->info(k).shape; };
+  } else {
+    npz = std::make_unique<io::NpzReader>(path);
+    keys = npz->keys();
+    read = [&](const std::string& k) { return npz->read(k); };
+    shape = [&](const std::string& k) { return npz->header(k).shape; };
+  }
+  auto is_map = [&](const std::string& k) {
+    const auto s = shape(k);
+    return (s.size() == 3 && s[2] == 3) || (s.size() == 4 && s[0] == 1 && s[3] == 3);
+  };
+  if (!key.empty()) {
+    if (std::find(keys.begin(), keys.end(), key) == keys.end()) fail(path, "no array '" + key + "'");
+    if (!is_map(key)) fail(path, "'" + key + "' is not an (H, W, 3) point map");
+    used = key;
+  } else {
+    for (const auto& k : keys)
+      if ((k == "pts3d" || used.empty()) && is_map(k)) used = k;
+    if (used.empty()) fail(path, "no (H, W, 3) point map inside (give --key)");
+  }
+  return read(used);
+}
+
+int run_intrinsics(const IntrinsicsCli& c) {
+  std::string used;
+  const io::NdArray a = load_pointmap(c.pointmap, c.key, used);
+  const int H = int(a.shape[a.ndim() - 3]), W = int(a.shape[a.ndim() - 2]);
+  const std::vector<float> pts = a.to_f32();
+  const recon::PointMapView p{W, H, pts.data(), nullptr};
+  if (!c.pp.empty() && c.pp.size() != 2) fail("--pp takes two numbers: cx cy");
+  const Eigen::Vector2d pp = c.pp.size() == 2 ? Eigen::Vector2d(c.pp[0], c.pp[1]) : Eigen::Vector2d(W / 2.0, H / 2.0);
+  if (c.mode == "weiszfeld") {
+    std::printf("%s[%s] %dx%d: focal %.4f px (weiszfeld, the reference estimator)\n", c.pointmap.c_str(), used.c_str(),
+                W, H, recon::focal_weiszfeld(p, pp));
+  } else if (c.mode == "median") {
+    std::printf("%s[%s] %dx%d: focal %.4f px (median of votes)\n", c.pointmap.c_str(), used.c_str(), W, H,
+                recon::focal_median(p, pp));
+  } else if (c.mode == "robust") {
+    const recon::FocalEstimate e = recon::focal_robust(p, pp);
+    std::printf("%s[%s] %dx%d: focal %.4f px (robust: %zu of %zu pixels inliers, median residual %.3f px)\n",
+                c.pointmap.c_str(), used.c_str(), W, H, e.focal, e.inliers, e.used, e.residual_px);
+  } else {
+    fail("--mode must be weiszfeld, median or robust, got '" + c.mode + "'");
+  }
+  return 0;
+}
+}  // namespace
+
+void add_intrinsics_command(CLI::App& app, Runner& run) {
+  auto c = std::make_shared<IntrinsicsCli>();
+  CLI::App* s = app.add_subcommand("intrinsics", "Focal length implied by a camera-frame point map");
+  s->add_option("--pointmap", c->pointmap, "NPZ or safetensors holding an (H, W, 3) point map")->required();
+  s->add_option("--key", c->key, "array name (default: pts3d, else the first (H, W, 3) array)");
+  s->add_option("--mode", c->mode, "robust (default), weiszfeld (the reference) or median");
+  s->add_option("--pp", c->pp, "principal point cx cy (default: W/2 H/2)")->expected(2);
+  s->callback([c, &run] { run = [c] { return run_intrinsics(*c); }; });
+}
+
+}  // namespace skyreg::app
