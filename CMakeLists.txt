@@ -58,7 +58,8 @@ target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE 
 skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
               DEPS skyreg_io)
 
-skyreg_module(recon SOURCES src/recon/focal.cpp src/recon/procrustes.cpp DEPS skyreg_core Eigen3::Eigen)
+skyreg_module(recon SOURCES src/recon/focal.cpp src/recon/procrustes.cpp src/recon/reference.cpp src/recon/pointmaps.cpp
+              DEPS skyreg_io Eigen3::Eigen)
 
 find_package(embree 3 REQUIRED)
 skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eigen)

@@ -31,4 +31,4 @@ set_tests_properties(parity_numpy_fresh_cases PROPERTIES SKIP_RETURN_CODE 77 TIM
 skyreg_test(test_raycast SOURCES raycast/test_scene.cpp DEPS skyreg_raycast)
 find_package(OpenCV REQUIRED COMPONENTS calib3d)
 skyreg_test(test_synth SOURCES synth/test_synth.cpp DEPS skyreg_synth skyreg_eval opencv_calib3d)
-skyreg_test(test_recon SOURCES recon/test_recon.cpp DEPS skyreg_recon skyreg_io)
+skyreg_test(test_recon SOURCES recon/test_recon.cpp recon/test_transfer.cpp DEPS skyreg_recon skyreg_io skyreg_synth skyreg_eval)

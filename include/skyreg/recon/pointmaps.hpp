@@ -1,0 +1,61 @@
+#pragma once
+// Point maps as a MASt3R-style backbone predicts them, and what the paper builds on them:
+// warp x_q' = proj(K_r X^{q,r}(x_q)) and the geodetic transfer from the reference, plus the
+// geo-anchored variant (a similarity from the predicted reference frame to ECEF).
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/recon/procrustes.hpp"
+#include "skyreg/recon/reference.hpp"
+
+namespace skyreg::recon {
+
+struct PointMaps {  // both in the reference view's camera frame; NaN where a pixel has no point
+  int query_width = 0, query_height = 0, ref_width = 0, ref_height = 0;
+  std::vector<Eigen::Vector3f> query_points;  // X^{q,r}
+  std::vector<Eigen::Vector3f> ref_points;    // X^{r,r}
+  std::vector<float> query_conf, ref_conf;    // confidences (>= 1 in MASt3R; 0 = unusable)
+};
+
+struct Transfer {
+  io::LatLonMap latlon;  // per query pixel; alt from the reference
+  std::string model;     // "pinhole f=...", "orthographic s=...", "anchored s=..."
+  double focal_px = 0;   // estimated reference focal (pinhole path)
+  Similarity anchor;     // reference frame -> ECEF (anchored path)
+  size_t valid = 0, ref_inliers = 0;
+};
+
+// The paper's path. Perspective reference: K_r from X^{r,r} (robust focal, principal point at the
+// centre); orthographic tile: u = s x + cx, v = s y + cy fitted the same way. Query pixels land at
+// x_q' and take the reference's ECEF there (bilinear), then lat/lon; pixels off the reference, behind
+// it, or below `min_conf` are invalid.
+Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, double min_conf = 0.0);
+// Geo-anchored (ours): a robust similarity from X^{r,r} to the reference's known ECEF points, applied
+// to X^{q,r}. Needs no reference intrinsics, and is exact for orthographic tiles.
+Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, double min_conf = 0.0);
+
+// Where a backbone gets its input; the query's ground truth is only for the oracle backbones.
+struct BackboneInput {
+  cv::Mat query_bgr;
+  const GeoReference* reference = nullptr;
+  const io::LatLonMap* query_truth = nullptr;  // lat/lon/alt per query pixel
+};
+
+class Backbone {
+ public:
+  virtual ~Backbone() = default;
+  virtual std::string name() const = 0;
+  virtual PointMaps predict(const BackboneInput& in) const = 0;
+};
+
+// "oracle": exact point maps from ground truth. "noisy[:key=value,...]": the oracle plus seeded errors,
+// keys scale (global factor), rot_deg (rotation of the query's points about the reference camera),
+// depth (relative per-pixel depth noise), outliers (share of query points replaced), seed.
+std::unique_ptr<Backbone> make_backbone(const std::string& spec);
+
+}  // namespace skyreg::recon

@@ -1,0 +1,316 @@
+#include "skyreg/recon/pointmaps.hpp"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <functional>
+#include <optional>
+#include <sstream>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/geo/enu.hpp"
+#include "skyreg/recon/focal.hpp"
+
+namespace skyreg::recon {
+
+namespace {
+bool finite3(const Eigen::Vector3f& p) { return std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.z()); }
+
+void check_sizes(const PointMaps& p, const GeoReference& ref) {
+  if (p.ref_width != ref.width() || p.ref_height != ref.height())
+    fail("point maps are for a " + std::to_string(p.ref_width) + "x" + std::to_string(p.ref_height) +
+         " reference, but the reference is " + std::to_string(ref.width()) + "x" + std::to_string(ref.height()));
+  if (p.query_points.size() != size_t(p.query_width) * p.query_height ||
+      p.ref_points.size() != size_t(p.ref_width) * p.ref_height)
+    fail("point maps do not match their stated sizes");
+}
+
+float conf_at(const std::vector<float>& c, size_t i) { return c.empty() ? 1.0f : c[i]; }
+
+io::LatLonMap empty_map(int w, int h) {
+  io::LatLonMap m;
+  m.lat = Raster<double>(h, w, std::nan(""));
+  m.lon = Raster<double>(h, w, std::nan(""));
+  m.alt = Raster<double>(h, w, std::nan(""));
+  m.valid = Raster<uint8_t>(h, w, 0);
+  return m;
+}
+
+void set_from_ecef(io::LatLonMap& m, size_t i, const Eigen::Vector3d& x, const geo::EarthModel& e) {
+  const geo::Geodetic g = e.to_geodetic(x);
+  m.lat.data[i] = g.lat_deg;
+  m.lon.data[i] = g.lon_deg;
+  m.alt.data[i] = g.alt_m;
+  m.valid.data[i] = 1;
+}
+
+double median_of(std::vector<double> v) {
+  const size_t k = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + long(k), v.end());
+  return v[k];
+}
+}  // namespace
+
+Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, double min_conf) {
+  check_sizes(p, ref);
+  Transfer t;
+  t.latlon = empty_map(p.query_width, p.query_height);
+  const double cx = ref.width() / 2.0, cy = ref.height() / 2.0;
+  std::function<std::optional<Eigen::Vector2d>(const Eigen::Vector3f&)> project;
+  if (!ref.grid) {
+    std::vector<float> xyz(3 * p.ref_points.size()), conf(p.ref_points.size());
+    for (size_t i = 0; i < p.ref_points.size(); ++i) {
+      for (int k = 0; k < 3; ++k) xyz[3 * i + k] = p.ref_points[i][k];
+      conf[i] = conf_at(p.ref_conf, i) >= min_conf ? 1.0f : 0.0f;
+    }
+    const FocalEstimate f = focal_robust({p.ref_width, p.ref_height, xyz.data(), conf.data()}, {cx, cy});
+    t.focal_px = f.focal;
+    t.ref_inliers = f.inliers;
+    char b[96];
+    std::snprintf(b, sizeof b, "pinhole f=%.2f px", f.focal);
+    t.model = b;
+    project = [&, f = f.focal](const Eigen::Vector3f& X) -> std::optional<Eigen::Vector2d> {
+      if (!(X.z() > 0)) return std::nullopt;
+      return Eigen::Vector2d(f * X.x() / X.z() + cx, f * X.y() / X.z() + cy);
+    };
+  } else {
+    // Orthographic: u - cx = s x + a, v - cy = s y + b; robust scale from per-pixel ratios, then the offsets.
+    std::vector<double> su, sv;
+    for (int v = 0; v < p.ref_height; v += 2)
+      for (int u = 0; u < p.ref_width; u += 2) {
+        const size_t i = size_t(v) * p.ref_width + u;
+        const Eigen::Vector3f& X = p.ref_points[i];
+        if (!finite3(X) || conf_at(p.ref_conf, i) < min_conf) continue;
+        su.push_back(u);
+        sv.push_back(v);
+        (void)X;
+      }
+    if (su.size() < 10) fail("too few reference points to fit the tile's orthographic model");
+    // Linear least squares for (s, a, b) with a robust reweighting round.
+    auto fit = [&](const std::vector<uint8_t>* keep, double& s, double& a, double& b) {
+      Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+      Eigen::Vector3d y = Eigen::Vector3d::Zero();
+      size_t k = 0;
+      for (int v = 0; v < p.ref_height; v += 2)
+        for (int u = 0; u < p.ref_width; u += 2) {
+          const size_t i = size_t(v) * p.ref_width + u;
+          const Eigen::Vector3f& X = p.ref_points[i];
+          if (!finite3(X) || conf_at(p.ref_conf, i) < min_conf) continue;
+          if (keep && !(*keep)[k++]) continue;
+          // rows: [x 1 0] -> u, [y 0 1] -> v
+          const Eigen::Vector3d r1(X.x(), 1, 0), r2(X.y(), 0, 1);
+          A += r1 * r1.transpose() + r2 * r2.transpose();
+          y += r1 * u + r2 * v;
+        }
+      const Eigen::Vector3d sol = A.ldlt().solve(y);
+      s = sol[0];
+      a = sol[1];
+      b = sol[2];
+    };
+    double s, a, b;
+    fit(nullptr, s, a, b);
+    std::vector<double> res;
+    std::vector<uint8_t> keep;
+    for (int v = 0; v < p.ref_height; v += 2)
+      for (int u = 0; u < p.ref_width; u += 2) {
+        const size_t i = size_t(v) * p.ref_width + u;
+        const Eigen::Vector3f& X = p.ref_points[i];
+        if (!finite3(X) || conf_at(p.ref_conf, i) < min_conf) continue;
+        res.push_back(std::hypot(s * X.x() + a - u, s * X.y() + b - v));
+      }
+    const double cut = 3 * 1.4826 * median_of(res) + 0.5;
+    for (double r : res) keep.push_back(r <= cut);
+    fit(&keep, s, a, b);
+    t.ref_inliers = size_t(std::count(keep.begin(), keep.end(), 1));
+    char buf[96];
+    std::snprintf(buf, sizeof buf, "orthographic %.4f px/unit", s);
+    t.model = buf;
+    project = [s, a, b](const Eigen::Vector3f& X) -> std::optional<Eigen::Vector2d> {
+      return Eigen::Vector2d(s * X.x() + a, s * X.y() + b);
+    };
+  }
+  for (size_t i = 0; i < p.query_points.size(); ++i) {
+    const Eigen::Vector3f& X = p.query_points[i];
+    if (!finite3(X) || conf_at(p.query_conf, i) < min_conf) continue;
+    const auto x = project(X);
+    if (!x) continue;
+    const auto e = ref.ecef_at(x->x(), x->y());
+    if (!e) continue;
+    set_from_ecef(t.latlon, i, *e, ref.earth);
+    ++t.valid;
+  }
+  return t;
+}
+
+Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, double min_conf) {
+  check_sizes(p, ref);
+  std::vector<Eigen::Vector3d> src, dst;
+  std::vector<double> w;
+  const int step = std::max(1, int(std::sqrt(double(p.ref_points.size()) / 20000.0)));  // ~20k correspondences
+  for (int v = 0; v < p.ref_height; v += step)
+    for (int u = 0; u < p.ref_width; u += step) {
+      const size_t i = size_t(v) * p.ref_width + u;
+      if (!ref.valid(v, u) || !finite3(p.ref_points[i]) || conf_at(p.ref_conf, i) < min_conf) continue;
+      src.push_back(p.ref_points[i].cast<double>());
+      dst.push_back(ref.ecef(v, u));
+      w.push_back(conf_at(p.ref_conf, i));
+    }
+  if (src.size() < 10) fail("too few reference pixels with both a predicted and a known point to anchor");
+  // Centre the ECEF side first: similarity fits in ~6e6 m coordinates lose digits for nothing.
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& d : dst) c += d;
+  c /= double(dst.size());
+  for (auto& d : dst) d -= c;
+  RobustSimilarity rs = umeyama_robust(src, dst, w);
+  rs.sim.t += c;
+  Transfer t;
+  t.anchor = rs.sim;
+  t.ref_inliers = size_t(std::count(rs.inlier.begin(), rs.inlier.end(), 1));
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "anchored scale=%.5g rms=%.3f m", rs.sim.scale, rs.inlier_rms);
+  t.model = buf;
+  t.latlon = empty_map(p.query_width, p.query_height);
+  for (size_t i = 0; i < p.query_points.size(); ++i) {
+    const Eigen::Vector3f& X = p.query_points[i];
+    if (!finite3(X) || conf_at(p.query_conf, i) < min_conf) continue;
+    set_from_ecef(t.latlon, i, rs.sim.apply(X.cast<double>()), ref.earth);
+    ++t.valid;
+  }
+  return t;
+}
+
+namespace {
+// The frame the oracle expresses both maps in: the reference camera's, or for a tile a nadir frame
+// at the tile centre (x east, y south, z down), in which the tile is an orthographic image.
+struct OracleFrame {
+  Eigen::Matrix3d R;  // frame -> ECEF rotation
+  Eigen::Vector3d o;  // frame origin in ECEF
+  Eigen::Vector3f to_frame(const Eigen::Vector3d& ecef) const { return (R.transpose() * (ecef - o)).cast<float>(); }
+};
+
+OracleFrame oracle_frame(const GeoReference& ref) {
+  OracleFrame f;
+  if (ref.camera) {
+    f.R = ref.camera->rotation();
+    f.o = ref.camera->center();
+    return f;
+  }
+  const int cu = ref.width() / 2, cv = ref.height() / 2;
+  Eigen::Vector3d centre = ref.ecef(cv, cu);
+  if (!ref.valid(cv, cu)) centre = ref.ecef_at(0, 0).value_or(Eigen::Vector3d(ref.earth.equatorial_radius_m(), 0, 0));
+  const geo::Geodetic g = ref.earth.to_geodetic(centre);
+  const geo::EnuFrame enu({g.lat_deg, g.lon_deg, g.alt_m + 1000}, ref.earth);
+  Eigen::Matrix3d nadir;  // columns: east, south, down in ENU
+  nadir << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  f.R = enu.enu_to_ecef_rotation() * nadir;
+  f.o = enu.origin_ecef();
+  return f;
+}
+
+class OracleBackbone : public Backbone {
+ public:
+  std::string name() const override { return "oracle"; }
+  PointMaps predict(const BackboneInput& in) const override {
+    if (!in.reference) fail("the oracle backbone needs a reference");
+    if (!in.query_truth) fail("the oracle backbone needs the query's ground truth (--query-npz)");
+    const GeoReference& ref = *in.reference;
+    const io::LatLonMap& q = *in.query_truth;
+    const OracleFrame f = oracle_frame(ref);
+    PointMaps p;
+    p.query_width = q.cols();
+    p.query_height = q.rows();
+    p.ref_width = ref.width();
+    p.ref_height = ref.height();
+    const Eigen::Vector3f nan3 = Eigen::Vector3f::Constant(std::nanf(""));
+    p.query_points.assign(q.lat.size(), nan3);
+    p.query_conf.assign(q.lat.size(), 0.0f);
+    for (size_t i = 0; i < q.lat.size(); ++i) {
+      if (!q.valid.data[i] || q.alt.empty()) continue;
+      p.query_points[i] = f.to_frame(ref.earth.to_ecef({q.lat.data[i], q.lon.data[i], q.alt.data[i]}));
+      p.query_conf[i] = 1.0f;
+    }
+    p.ref_points.assign(ref.ecef.size(), nan3);
+    p.ref_conf.assign(ref.ecef.size(), 0.0f);
+    for (size_t i = 0; i < ref.ecef.size(); ++i) {
+      if (!ref.valid.data[i]) continue;
+      p.ref_points[i] = f.to_frame(ref.ecef.data[i]);
+      p.ref_conf[i] = 1.0f;
+    }
+    return p;
+  }
+};
+
+struct Noise {
+  double scale = 1, rot_deg = 0, depth = 0, outliers = 0;
+  uint64_t seed = 0;
+};
+
+class NoisyBackbone : public Backbone {
+ public:
+  explicit NoisyBackbone(Noise n) : n_(n) {}
+  std::string name() const override {
+    std::ostringstream s;
+    s << "noisy:scale=" << n_.scale << ",rot_deg=" << n_.rot_deg << ",depth=" << n_.depth << ",outliers=" << n_.outliers
+      << ",seed=" << n_.seed;
+    return s.str();
+  }
+  PointMaps predict(const BackboneInput& in) const override {
+    PointMaps p = OracleBackbone().predict(in);
+    std::mt19937_64 rng(n_.seed);
+    std::normal_distribution<double> g(0, 1);
+    std::uniform_real_distribution<double> u(0, 1);
+    const Eigen::Vector3d axis = Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+    const Eigen::Matrix3f R = Eigen::AngleAxisd(n_.rot_deg * M_PI / 180, axis).toRotationMatrix().cast<float>();
+    Eigen::AlignedBox3f box;
+    for (const auto& x : p.ref_points)
+      if (finite3(x)) box.extend(x);
+    auto perturb = [&](std::vector<Eigen::Vector3f>& pts, bool rotate) {
+      for (auto& x : pts) {
+        if (!finite3(x)) continue;
+        if (rotate) x = R * x;
+        if (n_.depth > 0) x *= float(1 + n_.depth * g(rng));
+        if (rotate && n_.outliers > 0 && u(rng) < n_.outliers)
+          x = box.min() + (box.max() - box.min()).cwiseProduct(Eigen::Vector3f(float(u(rng)), float(u(rng)), float(u(rng))));
+        x *= float(n_.scale);
+      }
+    };
+    perturb(p.ref_points, false);
+    perturb(p.query_points, true);
+    return p;
+  }
+
+ private:
+  Noise n_;
+};
+}  // namespace
+
+std::unique_ptr<Backbone> make_backbone(const std::string& spec) {
+  if (spec == "oracle") return std::make_unique<OracleBackbone>();
+  if (spec == "noisy" || spec.rfind("noisy:", 0) == 0) {
+    Noise n;
+    std::stringstream ss(spec.size() > 6 ? spec.substr(6) : "");
+    for (std::string kv; std::getline(ss, kv, ',');) {
+      const auto eq = kv.find('=');
+      if (eq == std::string::npos) fail("backbone option '" + kv + "' must look like key=value");
+      const std::string k = kv.substr(0, eq);
+      double v = 0;
+      try {
+        v = std::stod(kv.substr(eq + 1));
+      } catch (const std::exception&) {
+        fail("backbone option '" + kv + "' needs a number");
+      }
+      if (k == "scale") n.scale = v;
+      else if (k == "rot_deg") n.rot_deg = v;
+      else if (k == "depth") n.depth = v;
+      else if (k == "outliers") n.outliers = v;
+      else if (k == "seed") n.seed = uint64_t(v);
+      else fail("unknown noisy-backbone option '" + k + "' (scale, rot_deg, depth, outliers, seed)");
+    }
+    if (!(n.scale > 0) || n.depth < 0 || n.outliers < 0 || n.outliers > 1) fail("noisy backbone: options out of range");
+    return std::make_unique<NoisyBackbone>(n);
+  }
+  fail("unknown backbone '" + spec + "' (oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..])");
+}
+
+}  // namespace skyreg::recon

@@ -1,0 +1,87 @@
+#include "skyreg/recon/reference.hpp"
+
+#include <cmath>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/geo/crs.hpp"
+#include "skyreg/io/image.hpp"
+
+namespace skyreg::recon {
+
+std::optional<Eigen::Vector3d> GeoReference::ecef_at(double u, double v) const {
+  if (!(u >= 0 && v >= 0 && u <= width() - 1 && v <= height() - 1)) return std::nullopt;
+  const int u0 = std::min(int(u), width() - 2 < 0 ? 0 : width() - 2), v0 = std::min(int(v), height() - 2 < 0 ? 0 : height() - 2);
+  const int u1 = std::min(u0 + 1, width() - 1), v1 = std::min(v0 + 1, height() - 1);
+  if (!valid(v0, u0) || !valid(v0, u1) || !valid(v1, u0) || !valid(v1, u1)) return std::nullopt;
+  const double a = u - u0, b = v - v0;
+  return (1 - a) * (1 - b) * ecef(v0, u0) + a * (1 - b) * ecef(v0, u1) + (1 - a) * b * ecef(v1, u0) +
+         a * b * ecef(v1, u1);
+}
+
+std::optional<Eigen::Vector2d> GeoReference::tile_pixel(double lat, double lon) const {
+  if (!grid) return std::nullopt;
+  const cv::Point2d p = grid->crs_to_pixel_center(lon, lat);
+  return Eigen::Vector2d(p.x, p.y);
+}
+
+GeoReference load_tile_reference(const std::string& tile_tif, const std::string& dem_tif,
+                                 const geo::EarthModel& earth) {
+  io::GeoRaster tile = io::read_georeferenced(tile_tif);
+  const io::GeoRaster dem = io::read_georeferenced(dem_tif);
+  if (dem.width != tile.width || dem.height != tile.height)
+    fail(dem_tif, "surface model is " + std::to_string(dem.width) + "x" + std::to_string(dem.height) +
+                      " but the tile is " + std::to_string(tile.width) + "x" + std::to_string(tile.height) +
+                      " (they must share one grid)");
+  for (int i = 0; i < 6; ++i)
+    if (std::abs(dem.geotransform[i] - tile.geotransform[i]) > 1e-9 * (1 + std::abs(tile.geotransform[i])))
+      fail(dem_tif, "surface model and tile have different geotransforms (they must share one grid)");
+  const geo::CrsTransform to_geo(tile.crs_wkt);
+  if (to_geo.source_linear_unit_m() != 0.0)
+    fail(tile_tif, "the tile's grid must be geographic (lat/lon); reproject it, e.g. gdalwarp -t_srs EPSG:4326");
+  GeoReference r;
+  r.earth = earth;
+  if (tile.bands.size() >= 3) cv::merge(std::vector<cv::Mat>{tile.bands[2], tile.bands[1], tile.bands[0]}, r.bgr);
+  else cv::merge(std::vector<cv::Mat>{tile.bands[0], tile.bands[0], tile.bands[0]}, r.bgr);
+  if (r.bgr.depth() != CV_8U) r.bgr.convertTo(r.bgr, CV_8U);
+  r.ecef = Raster<Eigen::Vector3d>(tile.height, tile.width);
+  r.valid = Raster<uint8_t>(tile.height, tile.width, 0);
+  cv::Mat alt;
+  dem.bands[0].convertTo(alt, CV_64F);
+  for (int v = 0; v < tile.height; ++v)
+    for (int u = 0; u < tile.width; ++u) {
+      const cv::Point2d ll = tile.pixel_center_to_crs(u, v);  // EPSG:4326 in GIS order: lon, lat
+      const double h = alt.at<double>(v, u);
+      const bool ok = std::isfinite(h) && !(dem.nodata && h == *dem.nodata);
+      r.valid(v, u) = ok;
+      r.ecef(v, u) = ok ? earth.to_ecef({ll.y, ll.x, h}) : Eigen::Vector3d::Constant(std::nan(""));
+    }
+  r.grid = std::move(tile);
+  r.grid->bands.clear();  // keep the grid, not a second copy of the pixels
+  return r;
+}
+
+GeoReference load_frame_reference(const std::string& image, const std::string& frame_npz,
+                                  const geo::EarthModel& earth) {
+  const io::FrameNpz f = io::read_frame_npz(frame_npz);
+  GeoReference r;
+  r.earth = earth;
+  r.bgr = io::read_image_bgr(image);
+  if (r.bgr.cols != f.width() || r.bgr.rows != f.height())
+    fail(image, "image is " + std::to_string(r.bgr.cols) + "x" + std::to_string(r.bgr.rows) + " but " + frame_npz +
+                    " describes " + std::to_string(f.width()) + "x" + std::to_string(f.height()));
+  const camera::PinholeCamera cam = f.camera();
+  if (const std::string p = cam.problem(); !p.empty()) fail(frame_npz, p);
+  r.ecef = Raster<Eigen::Vector3d>(f.height(), f.width());
+  r.valid = Raster<uint8_t>(f.height(), f.width(), 0);
+  for (int v = 0; v < f.height(); ++v)
+    for (int u = 0; u < f.width(); ++u) {
+      const double z = f.depth(v, u);
+      const bool ok = std::isfinite(z) && z > 0;
+      r.valid(v, u) = ok;
+      r.ecef(v, u) = ok ? cam.unproject(u, v, z) : Eigen::Vector3d::Constant(std::nan(""));
+    }
+  r.camera = cam;
+  return r;
+}
+
+}  // namespace skyreg::recon

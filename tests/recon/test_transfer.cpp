@@ -1,0 +1,101 @@
+// Point-map registration on synthetic data with exact ground truth: the oracle backbone through
+// both transfer paths must land within half a metre; the noisy backbone degrades with its noise.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/eval/protocol.hpp"
+#include "skyreg/io/image.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/recon/pointmaps.hpp"
+#include "skyreg/synth/generator.hpp"
+#include "test_util.hpp"
+
+using namespace skyreg;
+using namespace skyreg::recon;
+
+namespace {
+std::string make_data(const std::string& preset) {
+  synth::SynthOptions o;
+  o.preset = preset;
+  o.views = 2;
+  o.width = 128;
+  o.height = 96;
+  o.tile_px = 250;
+  o.seed = 5;
+  o.progress = false;
+  o.out = test::temp_path("transfer", preset);
+  if (!std::filesystem::exists(o.out + "/manifest.json")) synth::run_synth(o);
+  return o.out;
+}
+
+struct Case {
+  GeoReference ref;
+  io::LatLonMap truth;
+  cv::Mat query;
+};
+
+Case load_case(const std::string& preset, int pair) {
+  const std::string d = make_data(preset);
+  const auto m = io::read_json(d + "/manifest.json");
+  const auto& p = m["pairs"][size_t(pair)];
+  Case c;
+  const std::string ref = d + "/" + p["reference"].get<std::string>();
+  if (preset == "suburban") {
+    const std::string img = std::filesystem::path(ref).parent_path().parent_path().string() + "/GT_Sat_Images/" +
+                            std::filesystem::path(ref).stem().string() + ".png";
+    c.ref = load_frame_reference(img, ref, geo::EarthModel::sphere());
+    c.truth = io::gps_from_frame(io::read_frame_npz(d + "/" + p["query"].get<std::string>()), geo::EarthModel::sphere());
+  } else {
+    c.ref = load_tile_reference(ref, std::filesystem::path(ref).parent_path().string() + "/dsm.tif",
+                                geo::EarthModel::sphere());
+    c.truth = io::read_eval_npz(d + "/" + p["query"].get<std::string>()).gps;
+  }
+  c.query = io::read_image_bgr(d + "/" + p["query_image"].get<std::string>());
+  return c;
+}
+
+double ge(const io::LatLonMap& truth, const Transfer& t) { return eval::evaluate_dense(truth, t.latlon).median_m; }
+}  // namespace
+
+TEST(Transfer, OracleOnOrthographicTilesIsExactOnBothPaths) {
+  for (int pair = 0; pair < 2; ++pair) {
+    const Case c = load_case("demo", pair);
+    const auto oracle = make_backbone("oracle");
+    const PointMaps p = oracle->predict({c.query, &c.ref, &c.truth});
+    const Transfer proj = transfer_by_projection(p, c.ref), anch = transfer_geo_anchored(p, c.ref);
+    EXPECT_LT(ge(c.truth, anch), 0.5) << anch.model;
+    EXPECT_LT(ge(c.truth, proj), 0.5) << proj.model;
+    EXPECT_GT(proj.valid, c.truth.lat.size() / 2);
+    EXPECT_NEAR(anch.anchor.scale, 1.0, 1e-6);
+    std::printf("demo pair %d: projection %.3f m (%s), anchored %.3f m\n", pair, ge(c.truth, proj), proj.model.c_str(),
+                ge(c.truth, anch));
+  }
+}
+
+TEST(Transfer, OracleOnPerspectiveReferencesIsExactOnBothPaths) {
+  const Case c = load_case("suburban", 0);
+  const PointMaps p = make_backbone("oracle")->predict({c.query, &c.ref, &c.truth});
+  const Transfer proj = transfer_by_projection(p, c.ref), anch = transfer_geo_anchored(p, c.ref);
+  EXPECT_NEAR(proj.focal_px / c.ref.camera->K(0, 0), 1.0, 1e-3);  // the focal is recovered from X^{r,r}
+  EXPECT_LT(ge(c.truth, proj), 0.5);
+  EXPECT_LT(ge(c.truth, anch), 0.5);
+}
+
+TEST(Transfer, NoisyBackboneDegradesSmoothlyAndScaleDoesNotMatter) {
+  const Case c = load_case("demo", 0);
+  double last = -1;
+  for (double rot : {0.0, 0.5, 2.0}) {
+    const auto b = make_backbone("noisy:scale=3.5,rot_deg=" + std::to_string(rot) + ",depth=0.002,outliers=0.05,seed=1");
+    const PointMaps p = b->predict({c.query, &c.ref, &c.truth});
+    const double e = ge(c.truth, transfer_geo_anchored(p, c.ref));
+    EXPECT_GT(e, last) << rot;
+    last = e;
+  }
+  EXPECT_GT(last, 2.0);
+  const PointMaps scaled = make_backbone("noisy:scale=0.01")->predict({c.query, &c.ref, &c.truth});
+  EXPECT_LT(ge(c.truth, transfer_geo_anchored(scaled, c.ref)), 0.5);  // an unknown metric scale is fitted
+  EXPECT_THROW(make_backbone("noisy:wobble=1"), Error);
+  EXPECT_THROW(make_backbone("mast3r"), Error);
+}
