@@ -15,7 +15,7 @@ option(SKYREG_BUILD_BENCH "Build the Google Benchmark programs" ON)
 
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d calib3d)
 find_package(GDAL CONFIG REQUIRED)
 find_package(PROJ CONFIG REQUIRED)
 # Debian's libzip CMake config insists on the zipcmp/zipmerge tools; pkg-config needs only the library.
@@ -61,6 +61,10 @@ skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp s
 skyreg_module(recon SOURCES src/recon/focal.cpp src/recon/procrustes.cpp src/recon/reference.cpp src/recon/pointmaps.cpp
               DEPS skyreg_io Eigen3::Eigen)
 
+skyreg_module(match SOURCES src/match/homography.cpp DEPS skyreg_recon opencv_features2d opencv_calib3d)
+
+skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)
+
 find_package(embree 3 REQUIRED)
 skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eigen)
 target_link_libraries(skyreg_raycast PRIVATE embree)
@@ -69,8 +73,9 @@ skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/
               DEPS skyreg_raycast skyreg_io)
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
-               apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp apps/skyreg/cmd_intrinsics.cpp)
-target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon CLI11::CLI11 skyreg_warnings)
+               apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp apps/skyreg/cmd_intrinsics.cpp
+               apps/skyreg/cmd_register.cpp)
+target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyreg_pipeline CLI11::CLI11 skyreg_warnings)
 set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 
 if(SKYREG_BUILD_TESTS)

@@ -15,5 +15,7 @@ void add_eval_merge_command(CLI::App& app, Runner& run);
 void add_info_command(CLI::App& app, Runner& run);
 void add_synth_command(CLI::App& app, Runner& run);
 void add_intrinsics_command(CLI::App& app, Runner& run);
+void add_register_command(CLI::App& app, Runner& run);
+void add_bench_command(CLI::App& app, Runner& run);
 
 }  // namespace skyreg::app

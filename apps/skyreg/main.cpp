@@ -21,6 +21,8 @@ int main(int argc, char** argv) {
   skyreg::app::add_info_command(app, run);
   skyreg::app::add_synth_command(app, run);
   skyreg::app::add_intrinsics_command(app, run);
+  skyreg::app::add_register_command(app, run);
+  skyreg::app::add_bench_command(app, run);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

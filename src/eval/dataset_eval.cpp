@@ -89,7 +89,7 @@ EvalReport run_eval(const EvalOptions& opt) {
   std::vector<Job> jobs;
   size_t all = 0;
   if (gt_dir) {
-    std::vector<std::string> rel = list_files_recursive(opt.gt, ".npz");
+    std::vector<std::string> rel = opt.gt_files.empty() ? list_files_recursive(opt.gt, ".npz") : opt.gt_files;
     if (opt.limit >= 0 && size_t(opt.limit) < rel.size()) rel.resize(size_t(opt.limit));
     all = rel.size();
     for (size_t i = 0; i < rel.size(); ++i) {

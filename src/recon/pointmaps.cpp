@@ -2,6 +2,8 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <filesystem>
+#include <map>
 #include <cmath>
 #include <random>
 #include <functional>
@@ -10,6 +12,8 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/geo/enu.hpp"
+#include "skyreg/io/npz.hpp"
+#include "skyreg/io/safetensors.hpp"
 #include "skyreg/recon/focal.hpp"
 
 namespace skyreg::recon {
@@ -178,6 +182,48 @@ Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, doub
     ++t.valid;
   }
   return t;
+}
+
+PointMaps read_pointmaps(const std::string& path) {
+  std::map<std::string, io::NdArray> a;
+  if (std::filesystem::path(path).extension() == ".safetensors") {
+    io::SafetensorsReader r(path);
+    for (const auto& k : r.keys()) a.emplace(k, r.read(k));
+  } else {
+    a = io::read_npz(path);
+  }
+  auto pick = [&](std::initializer_list<const char*> names) -> const io::NdArray* {
+    for (const char* n : names)
+      if (auto it = a.find(n); it != a.end()) return &it->second;
+    return nullptr;
+  };
+  const io::NdArray* rp = pick({"ref_pts3d", "view1.pts3d"});
+  const io::NdArray* qp = pick({"query_pts3d", "view2.pts3d_in_other_view"});
+  if (!rp || !qp)
+    fail(path, "needs ref_pts3d + query_pts3d, or view1.pts3d + view2.pts3d_in_other_view (MASt3R run on reference, query)");
+  PointMaps p;
+  auto points = [&](const io::NdArray& x, const char* what, int& w, int& h) {
+    std::vector<int64_t> s = x.shape;
+    if (s.size() == 4 && s[0] == 1) s.erase(s.begin());
+    if (s.size() != 3 || s[2] != 3) fail(path, std::string(what) + " must be (H, W, 3), got " + x.shape_string());
+    h = int(s[0]);
+    w = int(s[1]);
+    const std::vector<float> v = x.to_f32();
+    std::vector<Eigen::Vector3f> out(v.size() / 3);
+    for (size_t i = 0; i < out.size(); ++i) out[i] = {v[3 * i], v[3 * i + 1], v[3 * i + 2]};
+    return out;
+  };
+  p.ref_points = points(*rp, "reference points", p.ref_width, p.ref_height);
+  p.query_points = points(*qp, "query points", p.query_width, p.query_height);
+  auto conf = [&](std::initializer_list<const char*> names, size_t n, const char* what) {
+    const io::NdArray* c = pick(names);
+    if (!c) return std::vector<float>();
+    if (c->numel() != n) fail(path, std::string(what) + " confidence does not match its points");
+    return c->to_f32();
+  };
+  p.ref_conf = conf({"ref_conf", "view1.conf"}, p.ref_points.size(), "reference");
+  p.query_conf = conf({"query_conf", "view2.conf"}, p.query_points.size(), "query");
+  return p;
 }
 
 namespace {

@@ -32,25 +32,51 @@ double fbm(double x, double y, uint32_t seed) {
          0.2 * value_noise(4.01 * x, 4.01 * y, seed + 2);
 }
 
+namespace {
+// Vehicles painted on paved ground: one candidate per 7 m x 4 m cell, present with probability p, in
+// one of a few car colours. They are what makes every stretch of road look different from the next
+// (repeated markings alone defeat the ratio test of feature matchers).
+bool car_at(double x, double y, uint32_t seed, double p, Eigen::Vector3d& colour) {
+  const int32_t cx = int32_t(std::floor(x / 7.0)), cy = int32_t(std::floor(y / 4.0));
+  const uint32_t h = hash3(cx, cy, seed + 77);
+  if ((h & 0xFFFF) > p * 0xFFFF) return false;
+  const double fx = frac(x / 7.0), fy = frac(y / 4.0);
+  const double ox = 0.15 + 0.2 * ((h >> 16) & 0xF) / 15.0, oy = 0.2 + 0.15 * ((h >> 20) & 0xF) / 15.0;
+  if (fx < ox || fx > ox + 0.6 || fy < oy || fy > oy + 0.45) return false;
+  static const Eigen::Vector3d palette[6] = {{0.75, 0.75, 0.75}, {0.05, 0.05, 0.06}, {0.55, 0.08, 0.06},
+                                             {0.08, 0.15, 0.45}, {0.8, 0.78, 0.7},   {0.35, 0.38, 0.4}};
+  colour = palette[(h >> 24) % 6];
+  if (fy > oy + 0.12 && fy < oy + 0.33 && (fx < ox + 0.15 || fx > ox + 0.45)) colour *= 0.35;  // windscreens
+  return true;
+}
+}  // namespace
+
 Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32_t seed) {
   const double x = h.point.x(), y = h.point.y(), z = h.point.z();
   const uint32_t var = material_variant(h.material);
   switch (material_class(h.material)) {
     case kTerrain: {
       const double n1 = fbm(x / 2.5, y / 2.5, seed), n2 = fbm(x / 30, y / 30, seed + 10);
-      switch (world.ground_at(x, y)) {
-        case Ground::Grass: return rgb(0.20, 0.33, 0.11) * (0.65 + 0.35 * n1 + 0.4 * n2);
-        case Ground::Road: return rgb(0.16, 0.16, 0.17) * (0.8 + 0.3 * n1 + 0.2 * n2);
+      // Patches at 5-15 m (wear, stains, dry grass): structure at the reference tile's resolution.
+      const double patch = 0.55 + 0.9 * fbm(x / 9, y / 9, seed + 60);
+      Eigen::Vector3d car;
+      const Ground g = world.ground_at(x, y);
+      if ((g == Ground::Road && car_at(x, y, seed, 0.18, car)) || (g == Ground::Parking && car_at(x, y, seed + 1, 0.55, car)))
+        return car;
+      switch (g) {
+        case Ground::Grass:
+          return rgb(0.20 + 0.12 * (patch - 1), 0.33, 0.11) * (0.65 + 0.35 * n1 + 0.4 * n2) * patch;
+        case Ground::Road: return rgb(0.16, 0.16, 0.17) * (0.8 + 0.3 * n1 + 0.2 * n2) * (0.75 + 0.25 * patch);
         case Ground::Marking: return rgb(0.75, 0.74, 0.68);
         case Ground::Sidewalk: {
           const double joint = (frac(x / 1.5) < 0.06 || frac(y / 1.5) < 0.06) ? 0.8 : 1.0;
           return rgb(0.45, 0.44, 0.41) * joint * (0.85 + 0.2 * n1);
         }
-        case Ground::Parking: return rgb(0.22, 0.22, 0.23) * (0.8 + 0.3 * n1);
+        case Ground::Parking: return rgb(0.22, 0.22, 0.23) * (0.8 + 0.3 * n1) * (0.75 + 0.25 * patch);
         case Ground::ParkingLine: return rgb(0.8, 0.8, 0.74);
         case Ground::Plaza: {
           const double tile = (int(std::floor(x / 4)) + int(std::floor(y / 4))) % 2 ? 0.92 : 1.05;
-          return rgb(0.50, 0.48, 0.44) * tile * (0.85 + 0.25 * n1);
+          return rgb(0.50, 0.48, 0.44) * tile * (0.85 + 0.25 * n1) * (0.7 + 0.3 * patch);
         }
         case Ground::Water: return rgb(0.05, 0.12, 0.2) * (0.8 + 0.4 * value_noise(x / 1.3 + y / 4, y / 0.9, seed + 3));
       }

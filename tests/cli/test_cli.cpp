@@ -7,6 +7,7 @@
 #include <fstream>
 
 #include "skyreg/io/geotiff.hpp"
+#include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
 
@@ -269,4 +270,107 @@ TEST(Cli, IntrinsicsPrintsTheFocalOfAPointMap) {
   EXPECT_NE(r.out.find("focal 418."), std::string::npos) << r.out;  // true 420; the reference says 22.2
   expect_one_error_line(run("intrinsics --pointmap " + f + " --key nope"), "no array 'nope'");
   expect_one_error_line(run("intrinsics --pointmap " + f + " --key case2.pts3d --mode best"), "--mode");
+}
+
+namespace {
+// A small synthetic benchmark shared by the registration tests.
+fs::path synth_data() {
+  const fs::path d = scratch() / "regdata";
+  if (!fs::exists(d / "manifest.json")) {
+    const Result r = run("synth -q --preset demo --views 2 --size 128x96 --tile-px 200 --seed 9 --out " + d.string());
+    EXPECT_EQ(r.code, 0) << r.err;
+  }
+  return d;
+}
+}  // namespace
+
+TEST(Cli, RegisterWritesEveryOutputAndTheOracleIsExact) {
+  const fs::path d = synth_data(), out = scratch() / "reg_oracle";
+  const std::string q = (d / "scene_000/queries/query_000").string(), ref = (d / "scene_000/reference").string();
+  Result r = run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                 "/dsm.tif --method pointmap-anchored --backbone oracle --query-npz " + q + ".npz --out " + out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (const char* f : {"latlon.npz", "latlon.tif", "summary.json", "overlay.png", "mosaic.tif", "footprint.geojson"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  const auto s = io::read_json((out / "summary.json").string());
+  EXPECT_TRUE(s["ok"].get<bool>());
+  EXPECT_TRUE(s["timings"].contains("recon_transfer_s"));
+  EXPECT_TRUE(s["timings"].contains("outputs_s"));
+  r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.npz").string() + " --json " + (out / "e.json").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_LT(io::read_json((out / "e.json").string())["dense"]["mean_ge_m"].get<double>(), 0.5);
+  const auto geo = io::read_json((out / "footprint.geojson").string());
+  EXPECT_EQ(geo["features"][0]["geometry"]["type"], "Polygon");
+  EXPECT_NE(run("info " + (out / "mosaic.tif").string()).out.find("WGS 84"), std::string::npos);
+}
+
+TEST(Cli, RegisterFromPointMapsComputedElsewhere) {
+  const fs::path d = synth_data(), out = scratch() / "reg_file";
+  const std::string q = (d / "scene_000/queries/query_000").string(), ref = (d / "scene_000/reference").string();
+  // MASt3R-style names, as the official Python code writes them for the pair (reference, query):
+  // here simply a flat plane for the reference and the query, so the result is wrong but well-formed.
+  io::NpzWriter w((out.string() + ".npz"));
+  io::NdArray r3(io::DType::F32, {1, 200, 200, 3}), q3(io::DType::F32, {1, 96, 128, 3});
+  float* rp = r3.data<float>();
+  for (int i = 0; i < 200 * 200; ++i) { rp[3 * i] = float(i % 200); rp[3 * i + 1] = float(i / 200); rp[3 * i + 2] = 10; }
+  float* qp = q3.data<float>();
+  for (int i = 0; i < 96 * 128; ++i) { qp[3 * i] = float(50 + (i % 128) * 0.5); qp[3 * i + 1] = float(60 + (i / 128) * 0.5); qp[3 * i + 2] = 10; }
+  w.add("view1.pts3d", r3);
+  w.add("view2.pts3d_in_other_view", q3);
+  w.close();
+  const Result r = run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                       "/dsm.tif --method pointmap-anchored --pointmaps " + out.string() + ".npz --out " + out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(io::read_json((out / "summary.json").string())["backbone"].get<std::string>().find("file:"), std::string::npos);
+  // A point map of the wrong size is refused with the file named.
+  const Result bad = run("register --query " + ref + "/tile.png --reference " + ref + "/tile.tif --dem " + ref +
+                         "/dsm.tif --method pointmap --pointmaps " + out.string() + ".npz --out " + out.string() + "_bad");
+  EXPECT_EQ(bad.code, 1);
+  EXPECT_NE(bad.err.find("query point map is 128x96"), std::string::npos) << bad.err;
+}
+
+TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
+  const fs::path d = synth_data(), out = scratch() / "reg_bad";
+  const std::string q = (d / "scene_000/queries/query_000").string(), ref = (d / "scene_000/reference").string();
+  expect_one_error_line(run("register --query " + (out / "nope.png").string() + " --reference " + ref + "/tile.tif --dem " +
+                            ref + "/dsm.tif --method center --out " + out.string()),
+                        "nope.png: no such file");
+  // A reference without georeferencing.
+  expect_one_error_line(run("register --query " + q + ".png --reference " + q + ".png --dem " + ref +
+                            "/dsm.tif --method center --out " + out.string()),
+                        "has no georeferencing");
+  // A tile and a surface model of different grids.
+  expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + (out / "x").string() +
+                            " --method center --out " + out.string()),
+                        "no such file");
+  // No matches: a blank query. The failure is reported and summary.json says why.
+  fs::create_directories(out);
+  io::write_image((out / "blank.png").string(), cv::Mat(96, 128, CV_8UC3, cv::Scalar(90, 90, 90)));
+  expect_one_error_line(run("register --query " + (out / "blank.png").string() + " --reference " + ref + "/tile.tif --dem " +
+                            ref + "/dsm.tif --method homography --out " + out.string()),
+                        "registration failed");
+  EXPECT_FALSE(io::read_json((out / "summary.json").string())["ok"].get<bool>());
+  expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                            "/dsm.tif --method magic --out " + out.string()),
+                        "unknown method");
+}
+
+TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {
+  const fs::path d = scratch() / "benchdata";
+  fs::remove_all(d);
+  fs::copy(synth_data(), d, fs::copy_options::recursive);
+  std::ofstream(d / "scene_000/queries/query_001.png") << "broken";  // one unreadable query image
+  const fs::path out = scratch() / "bench_out";
+  const Result r = run("bench -q --data " + d.string() + " --split all --methods pointmap,pointmap-anchored,center --out " +
+                       out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("pixel-wise geo-registration"), std::string::npos);
+  EXPECT_NE(r.out.find("median-GPS geo-registration"), std::string::npos);
+  EXPECT_NE(r.err.find("query_001"), std::string::npos) << r.err;
+  const auto e = io::read_json((out / "pointmap-anchored/eval.json").string());
+  EXPECT_EQ(e["dense"]["total"].get<int>(), 2);
+  EXPECT_EQ(e["dense"]["missing"].get<int>(), 1);  // the failed registration counts as a miss
+  EXPECT_LT(e["dense"]["mean_ge_m"].get<double>(), 0.5);
+  EXPECT_TRUE(fs::exists(out / "error_cdf.png"));
+  EXPECT_TRUE(fs::exists(out / "center/per_image.csv"));
 }

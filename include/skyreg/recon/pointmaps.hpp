@@ -39,6 +39,13 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
 // to X^{q,r}. Needs no reference intrinsics, and is exact for orthographic tiles.
 Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, double min_conf = 0.0);
 
+// Point maps computed elsewhere (e.g. by the official Python MASt3R run on (reference, query)):
+// an NPZ or safetensors file with ref_pts3d (Hr,Wr,3) and query_pts3d (Hq,Wq,3) in the reference
+// camera frame, optional ref_conf / query_conf; or MASt3R's own output names view1.pts3d (the
+// reference) and view2.pts3d_in_other_view (the query), with view1.conf / view2.conf. A leading
+// batch dimension of 1 is accepted.
+PointMaps read_pointmaps(const std::string& path);
+
 // Where a backbone gets its input; the query's ground truth is only for the oracle backbones.
 struct BackboneInput {
   cv::Mat query_bgr;

@@ -1,0 +1,253 @@
+// skyreg register / skyreg bench: one drone image against a reference, or a whole synthetic or
+// SkyReg-format benchmark with several methods and the paper's two tables.
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "commands.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+#include "skyreg/core/progress.hpp"
+#include "skyreg/eval/dataset_eval.hpp"
+#include "skyreg/io/image.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/pipeline/register.hpp"
+
+namespace fs = std::filesystem;
+
+namespace skyreg::app {
+
+namespace {
+struct RegisterCli {
+  std::string query, reference, dem, ref_npz, query_npz, out, earth = "sphere";
+  pipeline::RegisterOptions o;
+};
+
+recon::GeoReference load_reference(const std::string& reference, const std::string& dem, const std::string& ref_npz,
+                                   const geo::EarthModel& earth) {
+  if (!ref_npz.empty()) return recon::load_frame_reference(reference, ref_npz, earth);
+  if (dem.empty()) fail(reference, "an orthographic reference needs its surface model (--dem), or give --ref-npz");
+  return recon::load_tile_reference(reference, dem, earth);
+}
+
+// lat/lon/alt ground truth of a query (eval NPZ, or frame NPZ reconstructed on `earth`).
+io::LatLonMap load_truth(const std::string& npz, const geo::EarthModel& earth) {
+  io::NpzReader z(npz);
+  const io::NpzKind k = io::classify_npz(z);
+  if (k == io::NpzKind::Frame) return io::gps_from_frame(io::read_frame_npz(npz), earth);
+  if (k == io::NpzKind::Eval) return io::read_eval_npz(npz).gps;
+  fail(npz, "not a SkyReg frame or eval NPZ (the query's ground truth)");
+}
+
+int run_register(const RegisterCli& c) {
+  const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
+  const cv::Mat q = io::read_image_bgr(c.query);
+  const recon::GeoReference ref = load_reference(c.reference, c.dem, c.ref_npz, earth);
+  io::LatLonMap truth;
+  if (!c.query_npz.empty()) truth = load_truth(c.query_npz, earth);
+  const pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o);
+  pipeline::write_outputs(r, q, ref, c.out);
+  if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; see " + c.out + "/summary.json");
+  std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
+              size_t(r.summary["valid_pixels"]), double(r.summary["median_gps"]["lat_deg"]),
+              double(r.summary["median_gps"]["lon_deg"]), c.out.c_str());
+  return 0;
+}
+
+struct BenchCli {
+  std::string data, out, methods = "pointmap-anchored,homography,center", split = "test", shard = "0/1",
+                         earth = "sphere";
+  pipeline::RegisterOptions o;
+  bool quiet = false;
+};
+
+std::vector<std::string> split_list(const std::string& s) {
+  std::vector<std::string> v;
+  std::stringstream ss(s);
+  for (std::string x; std::getline(ss, x, ',');)
+    if (!x.empty()) v.push_back(x);
+  return v;
+}
+
+// Error CDFs of every method, as a PNG (OpenCV drawing: no plotting dependency for one figure).
+void write_cdf_png(const std::map<std::string, eval::EvalReport>& reports, const std::string& path) {
+  const int W = 720, H = 480, L = 70, R = 20, T = 30, B = 60;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  const double xmax = 100;  // metres
+  auto px = [&](double e, double f) {
+    return cv::Point(L + int((W - L - R) * std::min(e, xmax) / xmax), H - B - int((H - T - B) * f));
+  };
+  cv::rectangle(img, px(0, 0), px(xmax, 1), cv::Scalar(0, 0, 0));
+  for (int e = 0; e <= 100; e += 20) {
+    cv::line(img, px(e, 0), px(e, 1), cv::Scalar(225, 225, 225));
+    cv::putText(img, std::to_string(e), px(e, 0) + cv::Point(-8, 20), cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0});
+  }
+  for (int f = 0; f <= 100; f += 25)
+    cv::putText(img, std::to_string(f) + "%", px(0, f / 100.0) + cv::Point(-50, 5), cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                {0, 0, 0});
+  cv::putText(img, "pixel-wise geodetic error (m)", {L + 180, H - 15}, cv::FONT_HERSHEY_SIMPLEX, 0.55, {0, 0, 0});
+  const cv::Scalar colours[] = {{200, 60, 20}, {20, 120, 220}, {40, 170, 40}, {160, 40, 160}, {0, 0, 0}};
+  int k = 0;
+  for (const auto& [method, r] : reports) {
+    std::vector<double> ge;
+    for (const auto& row : r.rows) ge.push_back(row.dense ? row.dense->median_m : INFINITY);
+    std::sort(ge.begin(), ge.end());
+    const cv::Scalar c = colours[k % 5];
+    cv::Point prev = px(0, 0);
+    for (size_t i = 0; i < ge.size(); ++i) {
+      if (!std::isfinite(ge[i])) break;
+      const cv::Point a = px(ge[i], double(i) / ge.size()), b = px(ge[i], double(i + 1) / ge.size());
+      cv::line(img, prev, a, c, 2);
+      cv::line(img, a, b, c, 2);
+      prev = b;
+    }
+    cv::line(img, prev, cv::Point(px(xmax, 0).x, prev.y), c, 2);
+    cv::putText(img, method, {L + 10, T + 20 + 20 * k}, cv::FONT_HERSHEY_SIMPLEX, 0.5, c, 1);
+    ++k;
+  }
+  io::write_image(path, img);
+}
+
+std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports) {
+  std::string s;
+  char line[256];
+  for (const char* which : {"pixel-wise", "median-GPS"}) {
+    std::snprintf(line, sizeof line, "\n%s geo-registration\n%-20s %6s %6s %9s %6s %6s %6s %6s\n", which, "method",
+                  "images", "fail", "GE (m)", "R@20", "R@30", "R@40", "R@50");
+    s += line;
+    for (const auto& [m, r] : reports) {
+      const eval::ProtocolSummary& p = std::string(which) == "pixel-wise" ? r.dense : r.median_gps;
+      std::snprintf(line, sizeof line, "%-20s %6zu %6zu %9.2f %6.2f %6.2f %6.2f %6.2f\n", m.c_str(), p.total,
+                    p.missing + p.failed, p.mean_ge_m, 100 * p.recall[0], 100 * p.recall[1], 100 * p.recall[2],
+                    100 * p.recall[3]);
+      s += line;
+    }
+  }
+  return s;
+}
+
+int run_bench(BenchCli c) {
+  const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
+  const auto manifest = io::read_json(c.data + "/manifest.json");
+  int shard_i = 0, shard_n = 1;
+  eval::parse_shard(c.shard, shard_i, shard_n);
+  std::vector<nlohmann::json> pairs;
+  for (const auto& p : manifest.at("pairs"))
+    if (c.split == "all" || p.value("split", "") == c.split) pairs.push_back(p);
+  if (pairs.empty()) fail(c.data, "no query -> reference pairs in split '" + c.split + "'");
+  const std::vector<std::string> methods = split_list(c.methods);
+  for (const auto& m : methods)
+    if (std::find(pipeline::method_names().begin(), pipeline::method_names().end(), m) == pipeline::method_names().end())
+      fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography or center)");
+  fs::create_directories(c.out);
+  std::map<std::string, recon::GeoReference> refs;  // references are shared by many queries
+  std::map<std::string, eval::EvalReport> reports;
+  for (const auto& method : methods) {
+    Progress progress("bench " + method, pairs.size(), !c.quiet);
+    fs::create_directories(fs::path(c.out) / method / "predictions");
+    std::vector<std::string> gt_files;
+    size_t failed = 0;
+    nlohmann::json summaries = nlohmann::json::array();
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      if (int(i % size_t(shard_n)) != shard_i) continue;
+      const auto& p = pairs[i];
+      const std::string qrel = p.at("query").get<std::string>(), rrel = p.at("reference").get<std::string>();
+      gt_files.push_back(qrel);
+      nlohmann::json s = {{"query", qrel}};
+      try {
+        if (!refs.count(rrel)) {
+          const fs::path rp = fs::path(c.data) / rrel;
+          if (rp.extension() == ".npz") {
+            const fs::path img = rp.parent_path().parent_path() / "GT_Sat_Images" / (rp.stem().string() + ".png");
+            refs.emplace(rrel, recon::load_frame_reference(img.string(), rp.string(), earth));
+          } else {
+            refs.emplace(rrel, recon::load_tile_reference(rp.string(), (rp.parent_path() / "dsm.tif").string(), earth));
+          }
+        }
+        const recon::GeoReference& ref = refs.at(rrel);
+        const cv::Mat q = io::read_image_bgr((fs::path(c.data) / p.at("query_image").get<std::string>()).string());
+        const io::LatLonMap truth = load_truth((fs::path(c.data) / qrel).string(), earth);
+        const pipeline::RegisterResult r = pipeline::register_query(q, ref, &truth, [&] {
+          pipeline::RegisterOptions o = c.o;
+          o.method = method;
+          return o;
+        }());
+        s = r.summary;
+        s["query"] = qrel;
+        if (r.ok) {
+          const fs::path pred = fs::path(c.out) / method / "predictions" / qrel;
+          fs::create_directories(pred.parent_path());
+          io::write_latlon_npz(pred.string(), r.latlon);
+        } else {
+          ++failed;
+          std::fprintf(stderr, "failed (%s): %s: %s\n", method.c_str(), qrel.c_str(), r.failure.c_str());
+        }
+      } catch (const Error& e) {  // a bad file: counted, and the benchmark goes on
+        ++failed;
+        s["ok"] = false;
+        s["failure"] = e.what();
+        std::fprintf(stderr, "failed (%s): %s: %s\n", method.c_str(), qrel.c_str(), e.what());
+      }
+      summaries.push_back(s);
+      progress.advance(1, qrel);
+    }
+    progress.finish();
+    io::write_json((fs::path(c.out) / method / "summaries.json").string(), summaries);
+    eval::EvalOptions eo;
+    eo.gt = c.data;
+    eo.pred = (fs::path(c.out) / method / "predictions").string();
+    fs::create_directories(eo.pred);
+    eo.gt_files = gt_files;
+    eo.earth = earth;
+    eo.progress = false;
+    eval::EvalReport rep = eval::run_eval(eo);
+    io::write_json((fs::path(c.out) / method / "eval.json").string(), eval::to_json(rep));
+    write_text_atomically((fs::path(c.out) / method / "per_image.csv").string(), eval::to_csv(rep));
+    reports.emplace(method, std::move(rep));
+  }
+  const std::string tables = bench_tables(reports);
+  write_text_atomically((fs::path(c.out) / "tables.txt").string(), tables);
+  write_cdf_png(reports, (fs::path(c.out) / "error_cdf.png").string());
+  std::printf("%s\n(split %s, %zu pairs; failures count as misses in recall)\n-> %s/{tables.txt,error_cdf.png,<method>/}\n",
+              tables.c_str(), c.split.c_str(), pairs.size(), c.out.c_str());
+  return 0;
+}
+}  // namespace
+
+void add_register_command(CLI::App& app, Runner& run) {
+  auto c = std::make_shared<RegisterCli>();
+  CLI::App* s = app.add_subcommand("register", "Per-pixel lat/lon of a drone image against a geodetic reference");
+  s->add_option("--query", c->query, "drone image (PNG/JPEG/TIFF)")->required();
+  s->add_option("--reference", c->reference, "reference: RGB GeoTIFF on a lat/lon grid, or the image of --ref-npz")
+      ->required();
+  s->add_option("--dem", c->dem, "surface-model GeoTIFF on the tile's grid");
+  s->add_option("--ref-npz", c->ref_npz, "frame NPZ of a perspective reference (depth + ECEF camera)");
+  s->add_option("--method", c->o.method, "pointmap, pointmap-anchored, homography or center")->capture_default_str();
+  s->add_option("--backbone", c->o.backbone, "oracle or noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..]")
+      ->capture_default_str();
+  s->add_option("--pointmaps", c->o.pointmaps, "point maps computed elsewhere (NPZ/safetensors) instead of a backbone");
+  s->add_option("--query-npz", c->query_npz, "the query's ground truth (for the oracle backbones)");
+  s->add_option("--detector", c->o.match.detector, "homography: sift, orb, akaze or asift")->capture_default_str();
+  s->add_option("--earth", c->earth, "earth model: sphere (SkyReg) or wgs84")->capture_default_str();
+  s->add_option("--out", c->out, "output folder")->required();
+  s->callback([c, &run] { run = [c] { return run_register(*c); }; });
+}
+
+void add_bench_command(CLI::App& app, Runner& run) {
+  auto c = std::make_shared<BenchCli>();
+  CLI::App* s = app.add_subcommand("bench", "Register every query of a benchmark with several methods and evaluate");
+  s->add_option("--data", c->data, "folder with manifest.json (skyreg synth output)")->required();
+  s->add_option("--methods", c->methods, "comma-separated methods")->capture_default_str();
+  s->add_option("--split", c->split, "test, train or all")->capture_default_str();
+  s->add_option("--backbone", c->o.backbone, "for the point-map methods")->capture_default_str();
+  s->add_option("--detector", c->o.match.detector, "for homography")->capture_default_str();
+  s->add_option("--shard", c->shard, "pairs i, i+n, ... (0-based i/n)")->capture_default_str();
+  s->add_option("--earth", c->earth, "earth model")->capture_default_str();
+  s->add_option("--out", c->out, "output folder")->required();
+  s->add_flag("-q,--quiet", c->quiet, "no progress bar");
+  s->callback([c, &run] { run = [c] { return run_bench(*c); }; });
+}
+
+}  // namespace skyreg::app

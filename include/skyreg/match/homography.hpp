@@ -1,0 +1,39 @@
+#pragma once
+// The feature-matching baseline family the paper compares against: keypoints and descriptors
+// (SIFT, ORB, AKAZE, or ASIFT through OpenCV's affine wrapper), Lowe's ratio test, and a planar
+// homography from USAC MAGSAC++; query pixels then take the reference's lat/lon through H.
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/recon/reference.hpp"
+
+namespace skyreg::match {
+
+struct MatchOptions {
+  std::string detector = "sift";  // sift | orb | akaze | asift
+  double ratio = 0.8;             // Lowe's ratio test
+  int max_features = 8000;
+  double ransac_px = 4.0;         // MAGSAC++ threshold, reference pixels
+  int min_inliers = 15;           // fewer: the registration failed
+};
+
+struct HomographyResult {
+  bool ok = false;
+  std::string failure;           // why not, when !ok
+  cv::Matx33d H = cv::Matx33d::eye();  // query pixel -> reference pixel
+  int query_keypoints = 0, ref_keypoints = 0, matches = 0, inliers = 0;
+};
+
+// Throws skyreg::Error for an unknown detector; a registration that fails returns ok = false.
+HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
+
+// lat/lon/alt of every query pixel through H (bilinear ECEF of the reference); invalid off the reference.
+io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int query_width, int query_height,
+                                     const recon::GeoReference& ref);
+
+// The retrieval-style floor: every pixel gets the reference centre's lat/lon.
+io::LatLonMap transfer_centre(int query_width, int query_height, const recon::GeoReference& ref);
+
+}  // namespace skyreg::match

@@ -1,0 +1,46 @@
+#pragma once
+// One drone image against one geodetic reference, by any method, with the files users keep:
+// latlon.npz (prediction format), latlon.tif, summary.json, overlay.png, mosaic.tif, footprint.geojson.
+#include <string>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/match/homography.hpp"
+#include "skyreg/recon/reference.hpp"
+
+namespace skyreg::pipeline {
+
+// pointmap: the paper's warp (estimated reference intrinsics); pointmap-anchored: the geo-anchored
+// variant; homography: feature matching + planar homography; center: the reference centre everywhere.
+const std::vector<std::string>& method_names();
+
+struct RegisterOptions {
+  std::string method = "pointmap";
+  std::string backbone = "oracle";  // for the point-map methods
+  match::MatchOptions match;        // for homography
+  double min_conf = 0.0;
+  std::string pointmaps;            // a point-map file computed elsewhere, instead of the backbone
+};
+
+struct RegisterResult {
+  bool ok = false;
+  std::string failure;
+  io::LatLonMap latlon;
+  nlohmann::json summary;  // method, timings per stage, model, inliers, image-level median GPS, ...
+};
+
+// Never throws for a registration that does not work out (ok = false, failure says why); throws
+// skyreg::Error for bad options. `truth` feeds the oracle backbones only.
+RegisterResult register_query(const cv::Mat& query_bgr, const recon::GeoReference& ref, const io::LatLonMap* truth,
+                              const RegisterOptions& o);
+
+// Writes the output files into `dir` (created). The summary is written even for a failed run.
+void write_outputs(const RegisterResult& r, const cv::Mat& query_bgr, const recon::GeoReference& ref,
+                   const std::string& dir);
+
+// Image-level median lat/lon of a map's valid pixels (the median-GPS protocol's point).
+bool median_point(const io::LatLonMap& m, double& lat, double& lon);
+
+}  // namespace skyreg::pipeline

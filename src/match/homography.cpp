@@ -1,0 +1,114 @@
+#include "skyreg/match/homography.hpp"
+
+#include <cmath>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "skyreg/core/error.hpp"
+
+namespace skyreg::match {
+
+namespace {
+cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, bool& binary) {
+  binary = false;
+  if (o.detector == "sift") return cv::SIFT::create(o.max_features);
+  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(o.max_features / 4));
+  if (o.detector == "akaze") {
+    binary = true;
+    return cv::AKAZE::create();
+  }
+  if (o.detector == "orb") {
+    binary = true;
+    return cv::ORB::create(o.max_features);
+  }
+  fail("unknown detector '" + o.detector + "' (use sift, orb, akaze or asift)");
+}
+
+io::LatLonMap empty_map(int w, int h) {
+  io::LatLonMap m;
+  m.lat = Raster<double>(h, w, std::nan(""));
+  m.lon = Raster<double>(h, w, std::nan(""));
+  m.alt = Raster<double>(h, w, std::nan(""));
+  m.valid = Raster<uint8_t>(h, w, 0);
+  return m;
+}
+}  // namespace
+
+HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
+  bool binary = false;
+  const cv::Ptr<cv::Feature2D> det = make_detector(o, binary);
+  HomographyResult r;
+  cv::Mat qg, rg;
+  cv::cvtColor(query_bgr, qg, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(ref_bgr, rg, cv::COLOR_BGR2GRAY);
+  std::vector<cv::KeyPoint> kq, kr;
+  cv::Mat dq, dr;
+  det->detectAndCompute(qg, cv::noArray(), kq, dq);
+  det->detectAndCompute(rg, cv::noArray(), kr, dr);
+  r.query_keypoints = int(kq.size());
+  r.ref_keypoints = int(kr.size());
+  if (kq.size() < 4 || kr.size() < 4) {
+    r.failure = "too few keypoints (" + std::to_string(kq.size()) + " in the query, " + std::to_string(kr.size()) +
+                " in the reference)";
+    return r;
+  }
+  cv::BFMatcher matcher(binary ? cv::NORM_HAMMING : cv::NORM_L2);
+  std::vector<std::vector<cv::DMatch>> knn;
+  matcher.knnMatch(dq, dr, knn, 2);
+  std::vector<cv::Point2f> pq, pr;
+  for (const auto& m : knn)
+    if (m.size() == 2 && m[0].distance < o.ratio * m[1].distance) {
+      pq.push_back(kq[size_t(m[0].queryIdx)].pt);
+      pr.push_back(kr[size_t(m[0].trainIdx)].pt);
+    }
+  r.matches = int(pq.size());
+  if (pq.size() < size_t(std::max(4, o.min_inliers))) {
+    r.failure = "too few matches after the ratio test (" + std::to_string(pq.size()) + ")";
+    return r;
+  }
+  cv::Mat inl;
+  const cv::Mat H = cv::findHomography(pq, pr, cv::USAC_MAGSAC, o.ransac_px, inl, 10000, 0.999);
+  r.inliers = inl.empty() ? 0 : cv::countNonZero(inl);
+  if (H.empty() || r.inliers < o.min_inliers) {
+    r.failure = "no homography with at least " + std::to_string(o.min_inliers) + " inliers (" +
+                std::to_string(r.inliers) + " of " + std::to_string(r.matches) + " matches)";
+    return r;
+  }
+  r.H = cv::Matx33d(H);
+  r.ok = true;
+  return r;
+}
+
+io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int w, int h, const recon::GeoReference& ref) {
+  io::LatLonMap m = empty_map(w, h);
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      const cv::Vec3d x = H * cv::Vec3d(u, v, 1);
+      if (!(x[2] > 0)) continue;
+      const auto e = ref.ecef_at(x[0] / x[2], x[1] / x[2]);
+      if (!e) continue;
+      const geo::Geodetic g = ref.earth.to_geodetic(*e);
+      m.lat(v, u) = g.lat_deg;
+      m.lon(v, u) = g.lon_deg;
+      m.alt(v, u) = g.alt_m;
+      m.valid(v, u) = 1;
+    }
+  return m;
+}
+
+io::LatLonMap transfer_centre(int w, int h, const recon::GeoReference& ref) {
+  io::LatLonMap m = empty_map(w, h);
+  const auto e = ref.ecef_at((ref.width() - 1) / 2.0, (ref.height() - 1) / 2.0);
+  if (!e) return m;
+  const geo::Geodetic g = ref.earth.to_geodetic(*e);
+  for (size_t i = 0; i < m.lat.size(); ++i) {
+    m.lat.data[i] = g.lat_deg;
+    m.lon.data[i] = g.lon_deg;
+    m.alt.data[i] = g.alt_m;
+    m.valid.data[i] = 1;
+  }
+  return m;
+}
+
+}  // namespace skyreg::match

@@ -1,0 +1,220 @@
+#include "skyreg/pipeline/register.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <optional>
+#include <cmath>
+#include <filesystem>
+#include <opencv2/imgproc.hpp>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+#include "skyreg/eval/order_statistics.hpp"
+#include "skyreg/io/geotiff.hpp"
+#include "skyreg/io/image.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/recon/pointmaps.hpp"
+
+namespace skyreg::pipeline {
+
+const std::vector<std::string>& method_names() {
+  static const std::vector<std::string> m{"pointmap", "pointmap-anchored", "homography", "center"};
+  return m;
+}
+
+bool median_point(const io::LatLonMap& m, double& lat, double& lon) {
+  Buffer<uint8_t> mask(m.valid.size());
+  size_t n = 0;
+  for (size_t i = 0; i < mask.size(); ++i) {
+    mask[i] = m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
+    n += mask[i];
+  }
+  if (!n) return false;
+  auto med = [&](const Raster<double>& r) {
+    std::vector<size_t> k{n / 2};
+    if (n % 2 == 0) k.push_back(n / 2 - 1);
+    const auto v = eval::order_statistics(r.ptr(), mask.data(), mask.size(), k);
+    return n % 2 ? v[0] : (v[0] + v[1]) / 2;
+  };
+  lat = med(m.lat);
+  lon = med(m.lon);
+  return true;
+}
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+}  // namespace
+
+RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
+                              const RegisterOptions& o) {
+  if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
+    fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography or center)");
+  if (query.empty()) fail("empty query image");
+  RegisterResult r;
+  nlohmann::json timings = nlohmann::json::object();
+  r.summary = {{"method", o.method}, {"query_size", {query.cols, query.rows}}, {"reference_size", {ref.width(), ref.height()}},
+               {"reference_kind", ref.grid ? "orthographic tile" : "perspective view"}};
+  const auto t0 = Clock::now();
+  try {
+    if (o.method == "center") {
+      r.latlon = match::transfer_centre(query.cols, query.rows, ref);
+      timings["transfer_s"] = since(t0);
+    } else if (o.method == "homography") {
+      const match::HomographyResult h = match::estimate_homography(query, ref.bgr, o.match);
+      timings["matching_s"] = since(t0);
+      r.summary["detector"] = o.match.detector;
+      r.summary["keypoints"] = {h.query_keypoints, h.ref_keypoints};
+      r.summary["matches"] = h.matches;
+      r.summary["inliers"] = h.inliers;
+      if (!h.ok) throw Error(h.failure);
+      std::vector<double> H(9);
+      for (int i = 0; i < 9; ++i) H[size_t(i)] = h.H.val[i];
+      r.summary["homography_rowmajor"] = H;
+      const auto t1 = Clock::now();
+      r.latlon = match::transfer_by_homography(h.H, query.cols, query.rows, ref);
+      timings["transfer_s"] = since(t1);
+    } else {
+      if (truth && (truth->cols() != query.cols || truth->rows() != query.rows))
+        throw Error("the query's ground truth is " + std::to_string(truth->cols()) + "x" + std::to_string(truth->rows()) +
+                    " but the image is " + std::to_string(query.cols) + "x" + std::to_string(query.rows));
+      recon::PointMaps p;
+      if (!o.pointmaps.empty()) {
+        r.summary["backbone"] = "file:" + o.pointmaps;
+        p = recon::read_pointmaps(o.pointmaps);
+        if (p.query_width != query.cols || p.query_height != query.rows)
+          throw Error(o.pointmaps + ": query point map is " + std::to_string(p.query_width) + "x" +
+                      std::to_string(p.query_height) + " but the query image is " + std::to_string(query.cols) + "x" +
+                      std::to_string(query.rows));
+      } else {
+        const auto backbone = recon::make_backbone(o.backbone);
+        r.summary["backbone"] = backbone->name();
+        p = backbone->predict({query, &ref, truth});
+      }
+      timings["backbone_s"] = since(t0);
+      const auto t1 = Clock::now();
+      const recon::Transfer t = o.method == "pointmap" ? recon::transfer_by_projection(p, ref, o.min_conf)
+                                                       : recon::transfer_geo_anchored(p, ref, o.min_conf);
+      timings["recon_transfer_s"] = since(t1);
+      r.summary["model"] = t.model;
+      r.summary["reference_inliers"] = t.ref_inliers;
+      if (o.method == "pointmap" && !ref.grid) r.summary["focal_px"] = t.focal_px;
+      if (o.method == "pointmap-anchored") {
+        std::vector<double> R(t.anchor.R.data(), t.anchor.R.data() + 9);
+        r.summary["anchor"] = {{"scale", t.anchor.scale}, {"R_colmajor", R},
+                               {"t", {t.anchor.t.x(), t.anchor.t.y(), t.anchor.t.z()}}};
+      }
+      r.latlon = t.latlon;
+    }
+    size_t valid = 0;
+    for (uint8_t v : r.latlon.valid.data) valid += v;
+    r.summary["valid_pixels"] = valid;
+    if (!valid) throw Error("no query pixel lands on the reference");
+    double lat = 0, lon = 0;
+    median_point(r.latlon, lat, lon);
+    r.summary["median_gps"] = {{"lat_deg", lat}, {"lon_deg", lon}};
+    r.ok = true;
+  } catch (const Error& e) {
+    r.failure = e.what();
+  } catch (const cv::Exception& e) {
+    r.failure = std::string("OpenCV: ") + e.what();
+  }
+  r.summary["ok"] = r.ok;
+  if (!r.ok) r.summary["failure"] = r.failure;
+  timings["total_s"] = since(t0);
+  r.summary["timings"] = timings;
+  return r;
+}
+
+namespace {
+// Reference pixel of a query pixel's predicted lat/lon/alt.
+std::optional<Eigen::Vector2d> ref_pixel(const recon::GeoReference& ref, double lat, double lon, double alt) {
+  if (ref.grid) return ref.tile_pixel(lat, lon);
+  const auto p = ref.camera->project(ref.earth.to_ecef({lat, lon, std::isfinite(alt) ? alt : 0.0}));
+  if (!p) return std::nullopt;
+  return Eigen::Vector2d(p->x(), p->y());
+}
+
+std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& props) {
+  // The image border, walked clockwise, through its valid pixels.
+  nlohmann::json ring = nlohmann::json::array();
+  const int W = m.cols(), H = m.rows();
+  auto take = [&](int u, int v) {
+    if (m.valid(v, u)) ring.push_back({m.lon(v, u), m.lat(v, u)});
+  };
+  const int step = std::max(1, std::max(W, H) / 64);
+  for (int u = 0; u < W; u += step) take(u, 0);
+  for (int v = 0; v < H; v += step) take(W - 1, v);
+  for (int u = W - 1; u >= 0; u -= step) take(u, H - 1);
+  for (int v = H - 1; v >= 0; v -= step) take(0, v);
+  nlohmann::json f = {{"type", "Feature"}, {"properties", props}};
+  if (ring.size() >= 3) {
+    ring.push_back(ring[0]);
+    f["geometry"] = {{"type", "Polygon"}, {"coordinates", {ring}}};
+  } else {
+    f["geometry"] = nullptr;
+  }
+  return nlohmann::json{{"type", "FeatureCollection"}, {"features", {f}}}.dump(1) + "\n";
+}
+}  // namespace
+
+void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::GeoReference& ref,
+                   const std::string& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (!std::filesystem::is_directory(dir)) fail(dir, "cannot create the output folder");
+  const std::filesystem::path d(dir);
+  nlohmann::json summary = r.summary;
+  if (r.ok) {
+    const auto t0 = Clock::now();
+    io::write_latlon_npz((d / "latlon.npz").string(), r.latlon);
+    io::GeoRaster t;
+    t.width = r.latlon.cols();
+    t.height = r.latlon.rows();
+    cv::Mat lat(t.height, t.width, CV_64F, const_cast<double*>(r.latlon.lat.ptr()));
+    cv::Mat lon(t.height, t.width, CV_64F, const_cast<double*>(r.latlon.lon.ptr()));
+    cv::Mat valid(t.height, t.width, CV_8U, const_cast<uint8_t*>(r.latlon.valid.ptr()));
+    cv::Mat valid64;
+    valid.convertTo(valid64, CV_64F);
+    t.bands = {lat, lon, valid64};
+    t.band_names = {"lat_deg", "lon_deg", "valid"};
+    io::write_geotiff((d / "latlon.tif").string(), t);
+    // Mosaic and overlay: each query pixel splatted at its predicted place in the reference.
+    cv::Mat mosaic(ref.height(), ref.width(), CV_8UC3, cv::Scalar(0, 0, 0));
+    cv::Mat hit(ref.height(), ref.width(), CV_8U, cv::Scalar(0));
+    for (int v = 0; v < query.rows; ++v)
+      for (int u = 0; u < query.cols; ++u) {
+        if (!r.latlon.valid(v, u)) continue;
+        const auto p = ref_pixel(ref, r.latlon.lat(v, u), r.latlon.lon(v, u), r.latlon.alt.empty() ? 0 : r.latlon.alt(v, u));
+        if (!p) continue;
+        const int x = int(std::lround(p->x())), y = int(std::lround(p->y()));
+        if (x < 0 || y < 0 || x >= ref.width() || y >= ref.height()) continue;
+        mosaic.at<cv::Vec3b>(y, x) = query.at<cv::Vec3b>(v, u);
+        hit.at<uint8_t>(y, x) = 255;
+      }
+    cv::Mat overlay = ref.bgr.clone(), green(ref.height(), ref.width(), CV_8UC3, cv::Scalar(40, 255, 40));
+    cv::Mat blend;
+    cv::addWeighted(ref.bgr, 0.5, green, 0.5, 0, blend);
+    blend.copyTo(overlay, hit);
+    io::write_image((d / "overlay.png").string(), overlay);
+    io::GeoRaster m;
+    m.width = ref.width();
+    m.height = ref.height();
+    std::vector<cv::Mat> ch;
+    cv::split(mosaic, ch);
+    m.bands = {ch[2], ch[1], ch[0], hit};
+    m.band_names = {"red", "green", "blue", "covered"};
+    if (ref.grid) {
+      m.geotransform = ref.grid->geotransform;
+      m.has_geotransform = true;
+      m.crs_wkt = ref.grid->crs_wkt;
+    }
+    io::write_geotiff((d / "mosaic.tif").string(), m);
+    write_text_atomically((d / "footprint.geojson").string(),
+                          footprint_geojson(r.latlon, {{"method", r.summary.value("method", "")}}));
+    summary["timings"]["outputs_s"] = since(t0);
+  }
+  io::write_json((d / "summary.json").string(), summary);
+}
+
+}  // namespace skyreg::pipeline
