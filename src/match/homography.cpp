@@ -12,8 +12,9 @@ namespace skyreg::match {
 namespace {
 cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, bool& binary) {
   binary = false;
-  if (o.detector == "sift") return cv::SIFT::create(o.max_features);
-  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(o.max_features / 4));
+  // A low contrast threshold: aerial imagery (and its haze) is low-contrast; the ratio test filters.
+  if (o.detector == "sift") return cv::SIFT::create(o.max_features, 3, 0.01);
+  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(o.max_features / 4, 3, 0.01));
   if (o.detector == "akaze") {
     binary = true;
     return cv::AKAZE::create();
