@@ -61,13 +61,15 @@ skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp s
 skyreg_module(recon SOURCES src/recon/focal.cpp src/recon/procrustes.cpp src/recon/reference.cpp src/recon/pointmaps.cpp
               DEPS skyreg_io Eigen3::Eigen)
 
-skyreg_module(match SOURCES src/match/homography.cpp DEPS skyreg_recon opencv_features2d opencv_calib3d)
-
-skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)
-
 find_package(embree 3 REQUIRED)
 skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eigen)
 target_link_libraries(skyreg_raycast PRIVATE embree)
+
+skyreg_module(match SOURCES src/match/homography.cpp src/match/pnp_dem.cpp
+              DEPS skyreg_recon skyreg_raycast opencv_features2d opencv_calib3d)
+
+skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)
+
 skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/render.cpp src/synth/cameras.cpp
                             src/synth/generator.cpp
               DEPS skyreg_raycast skyreg_io)

@@ -140,7 +140,7 @@ int run_bench(BenchCli c) {
   const std::vector<std::string> methods = split_list(c.methods);
   for (const auto& m : methods)
     if (std::find(pipeline::method_names().begin(), pipeline::method_names().end(), m) == pipeline::method_names().end())
-      fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography or center)");
+      fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
   fs::create_directories(c.out);
   std::map<std::string, recon::GeoReference> refs;  // references are shared by many queries
   std::map<std::string, eval::EvalReport> reports;

@@ -36,10 +36,10 @@ io::LatLonMap empty_map(int w, int h) {
 }
 }  // namespace
 
-HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
+Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
   bool binary = false;
   const cv::Ptr<cv::Feature2D> det = make_detector(o, binary);
-  HomographyResult r;
+  Matches mt;
   cv::Mat qg, rg;
   cv::cvtColor(query_bgr, qg, cv::COLOR_BGR2GRAY);
   cv::cvtColor(ref_bgr, rg, cv::COLOR_BGR2GRAY);
@@ -47,22 +47,32 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& re
   cv::Mat dq, dr;
   det->detectAndCompute(qg, cv::noArray(), kq, dq);
   det->detectAndCompute(rg, cv::noArray(), kr, dr);
-  r.query_keypoints = int(kq.size());
-  r.ref_keypoints = int(kr.size());
-  if (kq.size() < 4 || kr.size() < 4) {
-    r.failure = "too few keypoints (" + std::to_string(kq.size()) + " in the query, " + std::to_string(kr.size()) +
-                " in the reference)";
-    return r;
-  }
+  mt.query_keypoints = int(kq.size());
+  mt.ref_keypoints = int(kr.size());
+  if (kq.size() < 2 || kr.size() < 2) return mt;
   cv::BFMatcher matcher(binary ? cv::NORM_HAMMING : cv::NORM_L2);
   std::vector<std::vector<cv::DMatch>> knn;
   matcher.knnMatch(dq, dr, knn, 2);
-  std::vector<cv::Point2f> pq, pr;
   for (const auto& m : knn)
     if (m.size() == 2 && m[0].distance < o.ratio * m[1].distance) {
-      pq.push_back(kq[size_t(m[0].queryIdx)].pt);
-      pr.push_back(kr[size_t(m[0].trainIdx)].pt);
+      mt.query.push_back(kq[size_t(m[0].queryIdx)].pt);
+      mt.ref.push_back(kr[size_t(m[0].trainIdx)].pt);
     }
+  return mt;
+}
+
+HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
+  HomographyResult r;
+  const Matches mt = match_features(query_bgr, ref_bgr, o);
+  r.query_keypoints = mt.query_keypoints;
+  r.ref_keypoints = mt.ref_keypoints;
+  if (mt.query_keypoints < 4 || mt.ref_keypoints < 4) {
+    r.failure = "too few keypoints (" + std::to_string(mt.query_keypoints) + " in the query, " +
+                std::to_string(mt.ref_keypoints) + " in the reference)";
+    return r;
+  }
+  const std::vector<cv::Point2f>& pq = mt.query;
+  const std::vector<cv::Point2f>& pr = mt.ref;
   r.matches = int(pq.size());
   if (pq.size() < size_t(std::max(4, o.min_inliers))) {
     r.failure = "too few matches after the ratio test (" + std::to_string(pq.size()) + ")";

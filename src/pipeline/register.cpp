@@ -13,12 +13,13 @@
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/match/pnp_dem.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 
 namespace skyreg::pipeline {
 
 const std::vector<std::string>& method_names() {
-  static const std::vector<std::string> m{"pointmap", "pointmap-anchored", "homography", "center"};
+  static const std::vector<std::string> m{"pointmap", "pointmap-anchored", "homography", "pnp-dem", "center"};
   return m;
 }
 
@@ -49,7 +50,7 @@ double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::
 RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
                               const RegisterOptions& o) {
   if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
-    fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography or center)");
+    fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
   if (query.empty()) fail("empty query image");
   RegisterResult r;
   nlohmann::json timings = nlohmann::json::object();
@@ -60,6 +61,22 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
     if (o.method == "center") {
       r.latlon = match::transfer_centre(query.cols, query.rows, ref);
       timings["transfer_s"] = since(t0);
+    } else if (o.method == "pnp-dem") {
+      const match::PnpResult pr = match::estimate_pnp_unknown_focal(query, ref, o.match);
+      timings["matching_pnp_s"] = since(t0);
+      r.summary["detector"] = o.match.detector;
+      r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};
+      r.summary["matches"] = pr.matches;
+      r.summary["lifted"] = pr.lifted;
+      r.summary["inliers"] = pr.inliers;
+      if (!pr.ok) throw Error(pr.failure);
+      r.summary["focal_px"] = pr.camera.K(0, 0);
+      r.summary["reprojection_px"] = pr.reprojection_px;
+      std::vector<double> pose(pr.camera.cam2world.data(), pr.camera.cam2world.data() + 16);
+      r.summary["cam2world_colmajor"] = pose;
+      const auto t1 = Clock::now();
+      r.latlon = match::raycast_onto_reference(pr.camera, ref);
+      timings["raycast_s"] = since(t1);
     } else if (o.method == "homography") {
       const match::HomographyResult h = match::estimate_homography(query, ref.bgr, o.match);
       timings["matching_s"] = since(t0);

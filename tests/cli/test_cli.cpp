@@ -374,3 +374,17 @@ TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {
   EXPECT_TRUE(fs::exists(out / "error_cdf.png"));
   EXPECT_TRUE(fs::exists(out / "center/per_image.csv"));
 }
+
+TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
+  // With no relief a homography is exact and PnP on the flat surface recovers the camera.
+  const fs::path d = scratch() / "flatdata", out = scratch() / "flat_bench";
+  Result r = run("synth -q --preset flat --views 2 --seed 42 --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = run("bench -q --data " + d.string() + " --split all --methods homography,pnp-dem --out " + out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (const char* m : {"homography", "pnp-dem"}) {
+    const auto e = io::read_json((out / m / "eval.json").string());
+    EXPECT_EQ(e["dense"]["evaluated"].get<int>(), 2) << m;
+    EXPECT_LT(e["dense"]["mean_ge_m"].get<double>(), 1.5) << m;
+  }
+}

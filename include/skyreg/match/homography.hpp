@@ -26,6 +26,13 @@ struct HomographyResult {
   int query_keypoints = 0, ref_keypoints = 0, matches = 0, inliers = 0;
 };
 
+// Keypoints matched between query and reference (ratio test): pixel positions, and the counts.
+struct Matches {
+  std::vector<cv::Point2f> query, ref;
+  int query_keypoints = 0, ref_keypoints = 0;
+};
+Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
+
 // Throws skyreg::Error for an unknown detector; a registration that fails returns ok = false.
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
 

@@ -13,7 +13,8 @@
 namespace skyreg::pipeline {
 
 // pointmap: the paper's warp (estimated reference intrinsics); pointmap-anchored: the geo-anchored
-// variant; homography: feature matching + planar homography; center: the reference centre everywhere.
+// variant; homography: feature matching + planar homography; pnp-dem: matches lifted to 3D on the
+// reference surface, PnP with unknown focal, ray casting; center: the reference centre everywhere.
 const std::vector<std::string>& method_names();
 
 struct RegisterOptions {

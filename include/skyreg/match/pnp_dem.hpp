@@ -1,0 +1,28 @@
+#pragma once
+// The classical 3D-aware baseline: feature matches, reference keypoints lifted to 3D from the
+// reference's surface (DEM or depth), PnP with an unknown focal inside RANSAC, refinement, then every
+// query pixel ray-cast onto the reference surface mesh (Embree) for its ECEF point.
+#include <string>
+
+#include "skyreg/camera/pinhole.hpp"
+#include "skyreg/match/homography.hpp"
+
+namespace skyreg::match {
+
+struct PnpResult {
+  bool ok = false;
+  std::string failure;
+  camera::PinholeCamera camera;  // the query camera, cam2world in ECEF
+  int query_keypoints = 0, ref_keypoints = 0, matches = 0, lifted = 0, inliers = 0;
+  double reprojection_px = 0;    // RMS over the inliers after refinement
+};
+
+// Focal search over a log-spaced grid (0.3 to 3 image widths) with RANSAC PnP at each, then a joint
+// refinement of focal and pose on the inliers (OpenCV calibrateCamera, principal point fixed at the
+// image centre, no distortion).
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const recon::GeoReference& ref, const MatchOptions& o);
+
+// lat/lon/alt of every query pixel: its ray from `cam` intersected with the reference's surface.
+io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const recon::GeoReference& ref);
+
+}  // namespace skyreg::match
