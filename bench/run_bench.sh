@@ -6,6 +6,8 @@ here=$(cd "$(dirname "$0")" && pwd)
 echo "== machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)"
 echo "== protocol pieces (Google Benchmark)"
 "$build/bench/bench_eval" --benchmark_min_time=0.5
+echo "== recon post-processing, one thread (Google Benchmark)"
+"$build/bench/bench_recon" --benchmark_min_time=0.5
 echo "== synthetic renderer (Google Benchmark)"
 "$build/bench/bench_synth" --benchmark_min_time=0.5
 echo "== skyreg synth --preset demo, end to end"

@@ -69,7 +69,7 @@ int run_intrinsics(const IntrinsicsCli& c) {
                 recon::focal_median(p, pp));
   } else if (c.mode == "robust") {
     const recon::FocalEstimate e = recon::focal_robust(p, pp);
-    std::printf("%s[%s] %dx%d: focal %.4f px (robust: %zu of %zu pixels inliers, median residual %.3f px)\n",
+    std::printf("%s[%s] %dx%d: focal %.4f px (robust: %zu of %zu sampled pixels inliers, median residual %.3f px)\n",
                 c.pointmap.c_str(), used.c_str(), W, H, e.focal, e.inliers, e.used, e.residual_px);
   } else {
     fail("--mode must be weiszfeld, median or robust, got '" + c.mode + "'");

@@ -93,7 +93,19 @@ double focal_median(const PointMapView& p, const Eigen::Vector2d& pp) {
 }
 
 FocalEstimate focal_robust(const PointMapView& p, const Eigen::Vector2d& pp, int iterations) {
-  const Rays r = rays_of(p, pp);
+  Rays r = rays_of(p, pp);
+  // Beyond ~50k pixels more rays add no accuracy to one scalar: keep a regular subset.
+  const size_t stride = std::max<size_t>(1, r.pu.size() / 50000);
+  if (stride > 1) {
+    size_t k = 0;
+    for (size_t i = 0; i < r.pu.size(); i += stride, ++k) {
+      r.pu[k] = r.pu[i]; r.pv[k] = r.pv[i]; r.qx[k] = r.qx[i]; r.qy[k] = r.qy[i];
+      r.conf[k] = r.conf[i]; r.finite[k] = r.finite[i];
+    }
+    for (auto* v : {&r.pu, &r.pv, &r.qx, &r.qy}) v->resize(k);
+    r.conf.resize(k);
+    r.finite.resize(k);
+  }
   const size_t n = r.pu.size();
   FocalEstimate e;
   // Votes only where the ray is well away from the principal axis (there a vote divides by ~0).

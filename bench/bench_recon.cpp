@@ -1,0 +1,70 @@
+// Google Benchmark: recon post-processing on a 512x384 pair (focal + warp + transfer, and the
+// geo-anchored fit), one thread, from oracle point maps of a synthetic suburban pair.
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <random>
+
+#include "skyreg/recon/focal.hpp"
+#include "skyreg/recon/pointmaps.hpp"
+#include "skyreg/synth/cameras.hpp"
+#include "skyreg/synth/render.hpp"
+
+using namespace skyreg;
+
+namespace {
+struct Pair {
+  recon::GeoReference ref;
+  io::LatLonMap truth;
+  recon::PointMaps maps;
+  Pair() {
+    const synth::World w(synth::preset_by_name("suburban"), 2, synth::locations()[0]);
+    const synth::Renderer r(w, geo::EarthModel::sphere(), 1);
+    std::mt19937_64 rng(2);
+    double alt = 0;
+    const synth::Pose sp = synth::satellite_pose(w, rng, alt);
+    const synth::Pose dp = synth::suburban_drone_pose(w, r.scene(), rng, 40);
+    Eigen::Matrix3d K;
+    K << 400, 0, 256, 0, 400, 192, 0, 0, 1;
+    const auto sat = r.render(r.camera_from_enu(sp.center, sp.cam_to_enu, K, 512, 384), synth::satellite_lighting(1), 1);
+    const auto drone = r.render(r.camera_from_enu(dp.center, dp.cam_to_enu, K, 512, 384), synth::drone_lighting(1), 1);
+    ref.bgr = sat.bgr;
+    ref.camera = sat.camera;
+    ref.ecef = Raster<Eigen::Vector3d>(384, 512);
+    ref.valid = sat.gps.valid;
+    for (size_t i = 0; i < ref.ecef.size(); ++i)
+      ref.ecef.data[i] = sat.gps.valid.data[i]
+                             ? ref.earth.to_ecef({sat.gps.lat.data[i], sat.gps.lon.data[i], sat.gps.alt.data[i]})
+                             : Eigen::Vector3d::Constant(std::nan(""));
+    truth = drone.gps;
+    maps = recon::make_backbone("noisy:depth=0.002,seed=1")->predict({drone.bgr, &ref, &truth});
+  }
+};
+Pair& pair() {
+  static Pair p;
+  return p;
+}
+}  // namespace
+
+static void BM_FocalRobust512x384(benchmark::State& s) {
+  Pair& p = pair();
+  std::vector<float> xyz(3 * p.maps.ref_points.size());
+  for (size_t i = 0; i < p.maps.ref_points.size(); ++i)
+    for (int k = 0; k < 3; ++k) xyz[3 * i + k] = p.maps.ref_points[i][k];
+  for (auto _ : s) benchmark::DoNotOptimize(recon::focal_robust({512, 384, xyz.data(), nullptr}, {256, 192}));
+}
+BENCHMARK(BM_FocalRobust512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+static void BM_ProjectionPath512x384(benchmark::State& s) {  // focal + warp + transfer
+  Pair& p = pair();
+  for (auto _ : s) benchmark::DoNotOptimize(recon::transfer_by_projection(p.maps, p.ref));
+}
+BENCHMARK(BM_ProjectionPath512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+static void BM_AnchoredPath512x384(benchmark::State& s) {  // robust similarity + transfer
+  Pair& p = pair();
+  for (auto _ : s) benchmark::DoNotOptimize(recon::transfer_geo_anchored(p.maps, p.ref));
+}
+BENCHMARK(BM_AnchoredPath512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+BENCHMARK_MAIN();
