@@ -26,14 +26,6 @@ cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, bool& binary) {
   fail("unknown detector '" + o.detector + "' (use sift, orb, akaze or asift)");
 }
 
-io::LatLonMap empty_map(int w, int h) {
-  io::LatLonMap m;
-  m.lat = Raster<double>(h, w, std::nan(""));
-  m.lon = Raster<double>(h, w, std::nan(""));
-  m.alt = Raster<double>(h, w, std::nan(""));
-  m.valid = Raster<uint8_t>(h, w, 0);
-  return m;
-}
 }  // namespace
 
 Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
@@ -92,7 +84,7 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& re
 }
 
 io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int w, int h, const recon::GeoReference& ref) {
-  io::LatLonMap m = empty_map(w, h);
+  io::LatLonMap m = io::LatLonMap::unknown(w, h);
   for (int v = 0; v < h; ++v)
     for (int u = 0; u < w; ++u) {
       const cv::Vec3d x = H * cv::Vec3d(u, v, 1);
@@ -109,7 +101,7 @@ io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int w, int h, const r
 }
 
 io::LatLonMap transfer_centre(int w, int h, const recon::GeoReference& ref) {
-  io::LatLonMap m = empty_map(w, h);
+  io::LatLonMap m = io::LatLonMap::unknown(w, h);
   const auto e = ref.ecef_at((ref.width() - 1) / 2.0, (ref.height() - 1) / 2.0);
   if (!e) return m;
   const geo::Geodetic g = ref.earth.to_geodetic(*e);

@@ -141,11 +141,7 @@ io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const rec
       if (edge_ok(a, c) && edge_ok(c, d) && edge_ok(a, d)) mesh.add_triangle(uint32_t(a), uint32_t(c), uint32_t(d), 0);
     }
   const raycast::Scene scene(mesh);
-  io::LatLonMap m;
-  m.lat = Raster<double>(cam.height, cam.width, std::nan(""));
-  m.lon = Raster<double>(cam.height, cam.width, std::nan(""));
-  m.alt = Raster<double>(cam.height, cam.width, std::nan(""));
-  m.valid = Raster<uint8_t>(cam.height, cam.width, 0);
+  io::LatLonMap m = io::LatLonMap::unknown(cam.width, cam.height);
   const Eigen::Matrix3d R = frame.enu_to_ecef_rotation().transpose() * cam.rotation();
   const Eigen::Vector3d c = frame.ecef_to_enu(cam.center());
   const Eigen::Matrix3d Kinv = cam.K.inverse();

@@ -32,14 +32,6 @@ void check_sizes(const PointMaps& p, const GeoReference& ref) {
 
 float conf_at(const std::vector<float>& c, size_t i) { return c.empty() ? 1.0f : c[i]; }
 
-io::LatLonMap empty_map(int w, int h) {
-  io::LatLonMap m;
-  m.lat = Raster<double>(h, w, std::nan(""));
-  m.lon = Raster<double>(h, w, std::nan(""));
-  m.alt = Raster<double>(h, w, std::nan(""));
-  m.valid = Raster<uint8_t>(h, w, 0);
-  return m;
-}
 
 void set_from_ecef(io::LatLonMap& m, size_t i, const Eigen::Vector3d& x, const geo::EarthModel& e) {
   const geo::Geodetic g = e.to_geodetic(x);
@@ -59,7 +51,7 @@ double median_of(std::vector<double> v) {
 Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, double min_conf) {
   check_sizes(p, ref);
   Transfer t;
-  t.latlon = empty_map(p.query_width, p.query_height);
+  t.latlon = io::LatLonMap::unknown(p.query_width, p.query_height);
   const double cx = ref.width() / 2.0, cy = ref.height() / 2.0;
   std::function<std::optional<Eigen::Vector2d>(const Eigen::Vector3f&)> project;
   if (!ref.grid) {
@@ -174,7 +166,7 @@ Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, doub
   char buf[96];
   std::snprintf(buf, sizeof buf, "anchored scale=%.5g rms=%.3f m", rs.sim.scale, rs.inlier_rms);
   t.model = buf;
-  t.latlon = empty_map(p.query_width, p.query_height);
+  t.latlon = io::LatLonMap::unknown(p.query_width, p.query_height);
   for (size_t i = 0; i < p.query_points.size(); ++i) {
     const Eigen::Vector3f& X = p.query_points[i];
     if (!finite3(X) || conf_at(p.query_conf, i) < min_conf) continue;

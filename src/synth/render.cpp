@@ -81,10 +81,7 @@ RenderedView Renderer::render(const camera::PinholeCamera& cam, const Lighting& 
   const int W = cam.width, H = cam.height;
   out.bgr = cv::Mat(H, W, CV_8UC3);
   out.depth = Raster<double>(H, W, std::nan(""));
-  out.gps.lat = Raster<double>(H, W, std::nan(""));
-  out.gps.lon = Raster<double>(H, W, std::nan(""));
-  out.gps.alt = Raster<double>(H, W, std::nan(""));
-  out.gps.valid = Raster<uint8_t>(H, W, 0);
+  out.gps = io::LatLonMap::unknown(W, H);
   const Eigen::Matrix3d R = frame_.enu_to_ecef_rotation().transpose() * cam.rotation();  // camera -> ENU
   const Eigen::Vector3d c = frame_.ecef_to_enu(cam.center());
   const Eigen::Matrix3d Kinv = cam.K.inverse();

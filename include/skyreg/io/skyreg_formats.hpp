@@ -1,6 +1,7 @@
 #pragma once
 // The SkyReg file formats (DESIGN.md): frame NPZ (depth + vertical FOV + ECEF pose), eval NPZ
 // (per-pixel lat/lon/alt + K + cam2world) and prediction NPZ (the layouts the evaluator accepts).
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -22,6 +23,15 @@ struct LatLonMap {
   Raster<double> lat, lon;
   Raster<uint8_t> valid;
   Raster<double> alt;  // empty when unknown
+  // A map of the given size with every pixel unknown (NaN lat/lon/alt, invalid).
+  static LatLonMap unknown(int cols, int rows) {
+    LatLonMap m;
+    m.lat = Raster<double>(rows, cols, std::numeric_limits<double>::quiet_NaN());
+    m.lon = m.lat;
+    m.alt = m.lat;
+    m.valid = Raster<uint8_t>(rows, cols, 0);
+    return m;
+  }
   int rows() const { return lat.rows; }
   int cols() const { return lat.cols; }
 };
