@@ -36,6 +36,7 @@ struct Pair {
       ref.ecef.data[i] = sat.gps.valid.data[i]
                              ? ref.earth.to_ecef({sat.gps.lat.data[i], sat.gps.lon.data[i], sat.gps.alt.data[i]})
                              : Eigen::Vector3d::Constant(std::nan(""));
+    ref.update_geodetic();
     truth = drone.gps;
     maps = recon::make_backbone("noisy:depth=0.002,seed=1")->predict({drone.bgr, &ref, &truth});
   }

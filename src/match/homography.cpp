@@ -89,13 +89,7 @@ io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int w, int h, const r
     for (int u = 0; u < w; ++u) {
       const cv::Vec3d x = H * cv::Vec3d(u, v, 1);
       if (!(x[2] > 0)) continue;
-      const auto e = ref.ecef_at(x[0] / x[2], x[1] / x[2]);
-      if (!e) continue;
-      const geo::Geodetic g = ref.earth.to_geodetic(*e);
-      m.lat(v, u) = g.lat_deg;
-      m.lon(v, u) = g.lon_deg;
-      m.alt(v, u) = g.alt_m;
-      m.valid(v, u) = 1;
+      if (ref.geodetic_at(x[0] / x[2], x[1] / x[2], m.lat(v, u), m.lon(v, u), m.alt(v, u))) m.valid(v, u) = 1;
     }
   return m;
 }

@@ -94,8 +94,8 @@ double focal_median(const PointMapView& p, const Eigen::Vector2d& pp) {
 
 FocalEstimate focal_robust(const PointMapView& p, const Eigen::Vector2d& pp, int iterations) {
   Rays r = rays_of(p, pp);
-  // Beyond ~50k pixels more rays add no accuracy to one scalar: keep a regular subset.
-  const size_t stride = std::max<size_t>(1, r.pu.size() / 50000);
+  // Beyond ~20k pixels more rays add no accuracy to one scalar: keep a regular subset.
+  const size_t stride = std::max<size_t>(1, r.pu.size() / 20000);
   if (stride > 1) {
     size_t k = 0;
     for (size_t i = 0; i < r.pu.size(); i += stride, ++k) {

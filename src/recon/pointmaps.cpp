@@ -53,7 +53,18 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
   Transfer t;
   t.latlon = io::LatLonMap::unknown(p.query_width, p.query_height);
   const double cx = ref.width() / 2.0, cy = ref.height() / 2.0;
-  std::function<std::optional<Eigen::Vector2d>(const Eigen::Vector3f&)> project;
+  // The per-pixel warp, inlined for each model (a std::function here cost a third of the path).
+  auto warp_all = [&](auto project) {
+    for (size_t i = 0; i < p.query_points.size(); ++i) {
+      const Eigen::Vector3f& X = p.query_points[i];
+      if (!finite3(X) || conf_at(p.query_conf, i) < min_conf) continue;
+      double u, v;
+      if (!project(X, u, v)) continue;
+      if (!ref.geodetic_at(u, v, t.latlon.lat.data[i], t.latlon.lon.data[i], t.latlon.alt.data[i])) continue;
+      t.latlon.valid.data[i] = 1;
+      ++t.valid;
+    }
+  };
   if (!ref.grid) {
     std::vector<float> xyz(3 * p.ref_points.size()), conf(p.ref_points.size());
     for (size_t i = 0; i < p.ref_points.size(); ++i) {
@@ -66,10 +77,12 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
     char b[96];
     std::snprintf(b, sizeof b, "pinhole f=%.2f px", f.focal);
     t.model = b;
-    project = [&, f = f.focal](const Eigen::Vector3f& X) -> std::optional<Eigen::Vector2d> {
-      if (!(X.z() > 0)) return std::nullopt;
-      return Eigen::Vector2d(f * X.x() / X.z() + cx, f * X.y() / X.z() + cy);
-    };
+    warp_all([f = f.focal, cx, cy](const Eigen::Vector3f& X, double& u, double& v) {
+      if (!(X.z() > 0)) return false;
+      u = f * X.x() / X.z() + cx;
+      v = f * X.y() / X.z() + cy;
+      return true;
+    });
   } else {
     // Orthographic: u - cx = s x + a, v - cy = s y + b; robust scale from per-pixel ratios, then the offsets.
     std::vector<double> su, sv;
@@ -122,19 +135,11 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
     char buf[96];
     std::snprintf(buf, sizeof buf, "orthographic %.4f px/unit", s);
     t.model = buf;
-    project = [s, a, b](const Eigen::Vector3f& X) -> std::optional<Eigen::Vector2d> {
-      return Eigen::Vector2d(s * X.x() + a, s * X.y() + b);
-    };
-  }
-  for (size_t i = 0; i < p.query_points.size(); ++i) {
-    const Eigen::Vector3f& X = p.query_points[i];
-    if (!finite3(X) || conf_at(p.query_conf, i) < min_conf) continue;
-    const auto x = project(X);
-    if (!x) continue;
-    const auto e = ref.ecef_at(x->x(), x->y());
-    if (!e) continue;
-    set_from_ecef(t.latlon, i, *e, ref.earth);
-    ++t.valid;
+    warp_all([s, a, b](const Eigen::Vector3f& X, double& u, double& v) {
+      u = s * X.x() + a;
+      v = s * X.y() + b;
+      return true;
+    });
   }
   return t;
 }

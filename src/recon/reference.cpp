@@ -18,6 +18,38 @@ std::optional<Eigen::Vector3d> GeoReference::ecef_at(double u, double v) const {
          a * b * ecef(v1, u1);
 }
 
+void GeoReference::update_geodetic() {
+  geodetic = io::LatLonMap::unknown(width(), height());
+  for (size_t i = 0; i < ecef.size(); ++i) {
+    if (!valid.data[i]) continue;
+    const geo::Geodetic g = earth.to_geodetic(ecef.data[i]);
+    geodetic.lat.data[i] = g.lat_deg;
+    geodetic.lon.data[i] = g.lon_deg;
+    geodetic.alt.data[i] = g.alt_m;
+    geodetic.valid.data[i] = 1;
+  }
+}
+
+bool GeoReference::geodetic_at(double u, double v, double& lat, double& lon, double& alt) const {
+  if (!(u >= 0 && v >= 0 && u <= width() - 1 && v <= height() - 1) || geodetic.lat.empty()) return false;
+  const int u0 = std::max(0, std::min(int(u), width() - 2)), v0 = std::max(0, std::min(int(v), height() - 2));
+  const int u1 = std::min(u0 + 1, width() - 1), v1 = std::min(v0 + 1, height() - 1);
+  if (!valid(v0, u0) || !valid(v0, u1) || !valid(v1, u0) || !valid(v1, u1)) return false;
+  const double a = u - u0, b = v - v0;
+  const double w00 = (1 - a) * (1 - b), w01 = a * (1 - b), w10 = (1 - a) * b, w11 = a * b;
+  const auto& L = geodetic.lat;
+  const auto& O = geodetic.lon;
+  const auto& H = geodetic.alt;
+  lat = w00 * L(v0, u0) + w01 * L(v0, u1) + w10 * L(v1, u0) + w11 * L(v1, u1);
+  alt = w00 * H(v0, u0) + w01 * H(v0, u1) + w10 * H(v1, u0) + w11 * H(v1, u1);
+  const double o0 = O(v0, u0);
+  auto near = [o0](double o) { return o - o0 > 180 ? o - 360 : (o - o0 < -180 ? o + 360 : o); };
+  lon = w00 * o0 + w01 * near(O(v0, u1)) + w10 * near(O(v1, u0)) + w11 * near(O(v1, u1));
+  if (lon >= 180) lon -= 360;
+  if (lon < -180) lon += 360;
+  return true;
+}
+
 std::optional<Eigen::Vector2d> GeoReference::tile_pixel(double lat, double lon) const {
   if (!grid) return std::nullopt;
   const cv::Point2d p = grid->crs_to_pixel_center(lon, lat);
@@ -57,6 +89,7 @@ GeoReference load_tile_reference(const std::string& tile_tif, const std::string&
     }
   r.grid = std::move(tile);
   r.grid->bands.clear();  // keep the grid, not a second copy of the pixels
+  r.update_geodetic();
   return r;
 }
 
@@ -81,6 +114,7 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
       r.ecef(v, u) = ok ? cam.unproject(u, v, z) : Eigen::Vector3d::Constant(std::nan(""));
     }
   r.camera = cam;
+  r.update_geodetic();
   return r;
 }
 

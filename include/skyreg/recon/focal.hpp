@@ -27,7 +27,7 @@ double focal_median(const PointMapView& p, const Eigen::Vector2d& principal_poin
 
 struct FocalEstimate {
   double focal = 0;
-  size_t inliers = 0, used = 0;  // of the (at most ~50k, evenly sampled) pixels: kept in the end / usable
+  size_t inliers = 0, used = 0;  // of the (at most ~20k, evenly sampled) pixels: kept in the end / usable
   double residual_px = 0;        // median reprojection residual of the inliers
 };
 // The robust default: starts from the vote median, then confidence-weighted least squares on the

@@ -19,6 +19,7 @@ struct GeoReference {
   cv::Mat bgr;
   Raster<Eigen::Vector3d> ecef;  // per pixel; NaN where unknown
   Raster<uint8_t> valid;
+  io::LatLonMap geodetic;        // the same points as lat/lon/alt on `earth` (filled by the loaders)
   geo::EarthModel earth = geo::EarthModel::sphere();
   std::optional<camera::PinholeCamera> camera;  // perspective references
   std::optional<io::GeoRaster> grid;            // orthographic tiles: the lat/lon grid (geotransform, CRS)
@@ -28,6 +29,12 @@ struct GeoReference {
   // ECEF at a fractional pixel (centre convention), bilinear over the four neighbours; nullopt
   // off the image or where a neighbour is unknown.
   std::optional<Eigen::Vector3d> ecef_at(double u, double v) const;
+  // lat/lon/alt at a fractional pixel. Bilinear in lat/lon/alt rather than in ECEF plus a conversion:
+  // over one pixel the two differ by ~(pixel size)^2 / R (1e-7 m for a metre), and this is 5x faster,
+  // which matters for the per-pixel transfer. Longitudes are unwrapped across +-180 within the cell.
+  bool geodetic_at(double u, double v, double& lat, double& lon, double& alt) const;
+  // Fills `geodetic` from `ecef` (the loaders call it; call it after changing ecef by hand).
+  void update_geodetic();
   // Pixel of a lat/lon on an orthographic tile's grid (nullopt for perspective references).
   std::optional<Eigen::Vector2d> tile_pixel(double lat_deg, double lon_deg) const;
 };
