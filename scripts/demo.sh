@@ -15,9 +15,16 @@ step "What is the reference tile?" \
   "$bin" info "$out/synth/scene_000/reference/tile.tif"
 step "The benchmark protocol on ground truth against itself (must be 0 m)" \
   "$bin" eval -q --gt "$out/synth/scene_000/queries" --pred "$out/synth/scene_000/queries"
+q="$out/synth/scene_000/queries/query_000"
+ref="$out/synth/scene_000/reference"
+step "Register a drone view: point-map geometry, geo-anchored (oracle point maps until the network lands)" \
+  "$bin" register --query "$q.png" --reference "$ref/tile.tif" --dem "$ref/dsm.tif" --method pointmap-anchored \
+  --backbone oracle --query-npz "$q.npz" --out "$out/register"
+step "Every method on the scene's views, with the paper's two tables" \
+  "$bin" bench -q --data "$out/synth" --methods pointmap-anchored,homography,pnp-dem,center --out "$out/bench"
 step "A real SkyReg-Bench Urban frame (Chicago): which Earth model do its annotations use?" \
   "$bin" info tests/data/skyreg_real/chicago_frame_000496.npz
 step "The benchmark protocol on a folder of predictions (noise, holes, other resolutions, a missing and a failed file)" \
   "$bin" eval --gt tests/data/eval_cases/gt --pred tests/data/eval_cases/pred \
   --json "$out/eval.json" --csv "$out/eval_per_image.csv"
-printf '\nLook at %s/synth/scene_000/preview.png (reference tile | drone view); results in %s/eval.json\n' "$out" "$out"
+printf '\nLook at %s/synth/scene_000/preview.png (reference | drone view), %s/register/overlay.png (the\nregistered view in green on the tile), %s/bench/error_cdf.png; results in %s/eval.json\n' "$out" "$out" "$out" "$out"

@@ -209,10 +209,17 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
         mosaic.at<cv::Vec3b>(y, x) = query.at<cv::Vec3b>(v, u);
         hit.at<uint8_t>(y, x) = 255;
       }
-    cv::Mat overlay = ref.bgr.clone(), green(ref.height(), ref.width(), CV_8UC3, cv::Scalar(40, 255, 40));
-    cv::Mat blend;
-    cv::addWeighted(ref.bgr, 0.5, green, 0.5, 0, blend);
-    blend.copyTo(overlay, hit);
+    // The warped query's brightness in the green channel over a dimmed reference: misalignment shows
+    // as green edges that do not sit on the reference's edges.
+    cv::Mat overlay = ref.bgr.clone(), q_gray, r_gray;
+    cv::cvtColor(mosaic, q_gray, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(ref.bgr, r_gray, cv::COLOR_BGR2GRAY);
+    for (int y = 0; y < ref.height(); ++y)
+      for (int x = 0; x < ref.width(); ++x)
+        if (hit.at<uint8_t>(y, x)) {
+          const uint8_t r = uint8_t(r_gray.at<uint8_t>(y, x) / 2);
+          overlay.at<cv::Vec3b>(y, x) = cv::Vec3b(r, uint8_t(std::min(255, 40 + q_gray.at<uint8_t>(y, x))), r);
+        }
     io::write_image((d / "overlay.png").string(), overlay);
     io::GeoRaster m;
     m.width = ref.width();
