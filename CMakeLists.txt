@@ -12,6 +12,11 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
 option(SKYREG_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SKYREG_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(SKYREG_FUZZ "Build libFuzzer targets (clang; everything instrumented with ASan + UBSan)" OFF)
+if(SKYREG_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -g -O1)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
@@ -87,6 +92,7 @@ endif()
 if(SKYREG_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
+add_subdirectory(fuzz)
 
 # The batched Haversine kernel is written to vectorise: -O3 turns the vectoriser fully on and
 # -fno-math-errno lets sqrt become one instruction (nothing in skyreg reads errno); no FMA contraction,

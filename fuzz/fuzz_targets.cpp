@@ -1,0 +1,93 @@
+#include "fuzz_targets.hpp"
+
+#include <sys/mman.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <nlohmann/json.hpp>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/eval/report.hpp"
+#include "skyreg/io/npy.hpp"
+#include "skyreg/io/npz.hpp"
+#include "skyreg/io/safetensors.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+
+namespace skyreg::fuzz {
+
+std::string bytes_as_file(const uint8_t* data, size_t size, const char* suffix) {
+  // One reusable path per process: a memfd seen through /proc (no disk), else a temp file.
+  static int fd = -1;
+  static std::string path;
+  if (fd < 0) {
+    fd = memfd_create("skyreg-fuzz", 0);
+    if (fd >= 0) path = "/proc/self/fd/" + std::to_string(fd);
+  }
+  if (fd >= 0) {
+    if (ftruncate(fd, 0) != 0 || pwrite(fd, data, size, 0) != ssize_t(size)) return "";
+    return path;
+  }
+  const std::string p = "/tmp/skyreg-fuzz-" + std::to_string(getpid()) + suffix;
+  FILE* f = std::fopen(p.c_str(), "wb");
+  if (!f) return "";
+  std::fwrite(data, 1, size, f);
+  std::fclose(f);
+  return p;
+}
+
+void npy(const uint8_t* data, size_t size) {
+  try {
+    const io::NdArray a = io::parse_npy(data, size);
+    (void)a.to_f64();
+  } catch (const Error&) {
+  }
+}
+
+void npz(const uint8_t* data, size_t size) {
+  const std::string p = bytes_as_file(data, size, ".npz");
+  if (p.empty()) return;
+  try {
+    io::NpzReader z(p);
+    for (const auto& k : z.keys()) {
+      try {
+        (void)z.read(k);
+        (void)z.read_raster_f64(k);
+      } catch (const Error&) {
+      }
+    }
+    (void)io::classify_npz(z);
+  } catch (const Error&) {
+  }
+  for (auto reader : {+[](const std::string& f) { (void)io::read_prediction_npz(f); },
+                      +[](const std::string& f) { (void)io::read_ground_truth_npz(f, geo::EarthModel::sphere()); },
+                      +[](const std::string& f) { (void)io::read_frame_npz(f); },
+                      +[](const std::string& f) { (void)io::read_eval_npz(f); }}) {
+    try {
+      reader(p);
+    } catch (const Error&) {
+    }
+  }
+}
+
+void safetensors(const uint8_t* data, size_t size) {
+  const std::string p = bytes_as_file(data, size, ".safetensors");
+  if (p.empty()) return;
+  try {
+    io::SafetensorsReader r(p);
+    for (const auto& k : r.keys()) (void)r.read(k).to_f64();
+  } catch (const Error&) {
+  }
+}
+
+void eval_json(const uint8_t* data, size_t size) {
+  const auto j = nlohmann::json::parse(data, data + size, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded()) return;
+  try {
+    const eval::EvalReport r = eval::report_from_json(j, "fuzz.json");
+    (void)eval::merge_reports({r}, {"fuzz.json"});
+    (void)eval::to_json(r);
+  } catch (const Error&) {
+  }
+}
+
+}  // namespace skyreg::fuzz
