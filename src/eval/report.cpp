@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <set>
 #include <sstream>
 
@@ -42,6 +43,20 @@ ProtocolSummary summarise_protocol(const std::vector<ImageRow>& rows, size_t tot
 }
 
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+// Integers from a file that may be hostile: a float like 4e128 converted to size_t is undefined
+// behaviour in C++, so only JSON integers in range are accepted.
+int64_t get_int(const json& j, const char* k, int64_t fallback, int64_t lo = 0,
+                int64_t hi = std::numeric_limits<int32_t>::max()) {
+  if (!j.contains(k)) return fallback;
+  const json& v = j.at(k);
+  if (!v.is_number_integer()) throw Error(std::string("'") + k + "' must be an integer");
+  const int64_t x = v.is_number_unsigned() && v.get<uint64_t>() > uint64_t(std::numeric_limits<int64_t>::max())
+                        ? std::numeric_limits<int64_t>::max()
+                        : v.get<int64_t>();
+  if (x < lo || x > hi) throw Error(std::string("'") + k + "' is out of range");
+  return x;
+}
 double get_num(const json& j, const char* k) {
   return j.contains(k) && j.at(k).is_number() ? j.at(k).get<double>() : std::nan("");
 }
@@ -118,14 +133,16 @@ EvalReport report_from_json(const json& j, const std::string& source) {
   try {
     if (!j.is_object() || !j.contains("per_image") || !j.contains("total"))
       fail(source, "not a skyreg eval JSON (no per_image/total)");
+    if (!j.at("radius_m").is_number()) throw Error("'radius_m' must be a number");
     r.radius_m = j.at("radius_m").get<double>();
     r.gt = j.value("gt", "");
     r.pred = j.value("pred", "");
     r.shard = j.value("shard", "0/1");
-    r.total = j.at("total").get<size_t>();
+    r.total = size_t(get_int(j, "total", 0, 0, int64_t(1) << 40));
     for (const auto& row : j.at("per_image")) {
       ImageRow x;
-      x.index = row.at("index").get<size_t>();
+      if (!row.contains("index")) throw Error("a per_image row lacks 'index'");
+      x.index = size_t(get_int(row, "index", 0, 0, int64_t(1) << 40));
       x.name = row.at("name").get<std::string>();
       x.pred = row.value("pred", "");
       const std::string status = row.at("status").get<std::string>();
@@ -140,13 +157,14 @@ EvalReport report_from_json(const json& j, const std::string& source) {
         d.max_m = get_num(row, "dense_max_m");
         d.bias_north_m = get_num(row, "bias_north_m");
         d.bias_east_m = get_num(row, "bias_east_m");
-        d.num_valid = row.value("num_valid", int64_t(0));
+        d.num_valid = get_int(row, "num_valid", 0, 0, int64_t(1) << 40);
         auto shape = [&](const char* k, int& r, int& c) {
           if (!row.contains(k)) return;
           const auto& s = row.at(k);
           if (!s.is_array() || s.size() != 2) throw Error(std::string("'") + k + "' must be [rows, cols]");
-          r = s.at(0).get<int>();
-          c = s.at(1).get<int>();
+          const json pair = {{"r", s.at(0)}, {"c", s.at(1)}};
+          r = int(get_int(pair, "r", 0));
+          c = int(get_int(pair, "c", 0));
         };
         shape("gt_shape", d.gt_rows, d.gt_cols);
         shape("pred_shape", d.pred_rows, d.pred_cols);
@@ -159,8 +177,8 @@ EvalReport report_from_json(const json& j, const std::string& source) {
         m.gt_lon = get_num(row, "gt_median_lon_deg");
         m.pred_lat = get_num(row, "pred_median_lat_deg");
         m.pred_lon = get_num(row, "pred_median_lon_deg");
-        m.gt_num_valid = row.value("gt_num_valid", int64_t(0));
-        m.pred_num_valid = row.value("pred_num_valid", int64_t(0));
+        m.gt_num_valid = get_int(row, "gt_num_valid", 0, 0, int64_t(1) << 40);
+        m.pred_num_valid = get_int(row, "pred_num_valid", 0, 0, int64_t(1) << 40);
         x.median_gps = m;
       }
       r.rows.push_back(std::move(x));

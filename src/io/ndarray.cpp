@@ -119,6 +119,7 @@ double NdArray::at_f64(size_t i) const {
 std::vector<double> NdArray::to_f64() const {
   const size_t n = numel();
   std::vector<double> out(n);
+  if (n == 0) return out;  // (memcpy from an empty vector's null pointer is undefined)
   if (dtype == DType::F64) { std::memcpy(out.data(), bytes.data(), n * 8); return out; }
   if (dtype == DType::F32) {
     const float* f = reinterpret_cast<const float*>(bytes.data());
@@ -132,6 +133,7 @@ std::vector<double> NdArray::to_f64() const {
 std::vector<float> NdArray::to_f32() const {
   const size_t n = numel();
   std::vector<float> out(n);
+  if (n == 0) return out;
   if (dtype == DType::F32) { std::memcpy(out.data(), bytes.data(), n * 4); return out; }
   for (size_t i = 0; i < n; ++i) out[i] = float(at_f64(i));
   return out;
