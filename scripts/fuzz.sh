@@ -33,5 +33,5 @@ for t in "${targets[@]}"; do
   ASAN_OPTIONS=detect_leaks=1:allocator_may_return_null=1 UBSAN_OPTIONS=print_stacktrace=1 \
     $build/fuzz/fuzz_$t -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len=262144 \
     -artifact_prefix=$build/crashes/$t/ -print_final_stats=1 $build/corpus-out/$t $corpus/$t 2>&1 |
-    grep -E "^#[0-9]+ +DONE|stat::number_of_executed_units|ERROR|SUMMARY|crash-|leak-" || true
+    grep -E "DONE|stat::number_of_executed_units|ERROR|SUMMARY|crash-|leak-" || true
 done
