@@ -10,12 +10,19 @@
 
 namespace skyreg::synth {
 
+namespace {
+// ENU unit vector towards the sun at azimuth `az` (from north, clockwise) and elevation `el`, radians.
+Eigen::Vector3d sun_direction(double az, double el) {
+  return {std::cos(el) * std::sin(az), std::cos(el) * std::cos(az), std::sin(el)};
+}
+}  // namespace
+
 Lighting drone_lighting(uint64_t seed) {
   std::mt19937_64 rng(seed * 31 + 7);
   std::uniform_real_distribution<double> u(0, 1);
   Lighting l;
   const double az = u(rng) * 2 * M_PI, el = (35 + 40 * u(rng)) * M_PI / 180;
-  l.sun = Eigen::Vector3d(std::cos(el) * std::sin(az), std::cos(el) * std::cos(az), std::sin(el));
+  l.sun = sun_direction(az, el);
   l.ambient = 0.3 + 0.15 * u(rng);
   l.gain = Eigen::Vector3d(1.0 + 0.1 * (u(rng) - 0.5), 1.0, 0.95 + 0.1 * (u(rng) - 0.5));
   l.haze = Eigen::Vector3d(0.72, 0.76, 0.82);
@@ -28,7 +35,7 @@ Lighting satellite_lighting(uint64_t seed) {
   std::uniform_real_distribution<double> u(0, 1);
   Lighting l;
   const double az = u(rng) * 2 * M_PI, el = (45 + 30 * u(rng)) * M_PI / 180;
-  l.sun = Eigen::Vector3d(std::cos(el) * std::sin(az), std::cos(el) * std::cos(az), std::sin(el));
+  l.sun = sun_direction(az, el);
   l.ambient = 0.45;
   l.gain = Eigen::Vector3d(0.9, 0.97, 1.08);  // cooler, flatter satellite colours
   l.haze = Eigen::Vector3d(0.62, 0.68, 0.78);
