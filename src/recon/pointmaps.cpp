@@ -65,75 +65,79 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
       ++t.valid;
     }
   };
-  if (!ref.grid) {
-    std::vector<float> xyz(3 * p.ref_points.size()), conf(p.ref_points.size());
-    for (size_t i = 0; i < p.ref_points.size(); ++i) {
-      for (int k = 0; k < 3; ++k) xyz[3 * i + k] = p.ref_points[i][k];
-      conf[i] = conf_at(p.ref_conf, i) >= min_conf ? 1.0f : 0.0f;
+  // The reference's own model from X^{r,r}: a pinhole with estimated focal (the paper's K_r), and for
+  // orthographic tiles also u = s x + a, v = s y + b; whichever reproduces the reference's pixel grid
+  // better is used (an exact nadir point map is orthographic, a network's tile reconstruction may not be).
+  std::vector<float> xyz(3 * p.ref_points.size()), conf(p.ref_points.size());
+  for (size_t i = 0; i < p.ref_points.size(); ++i) {
+    for (int k = 0; k < 3; ++k) xyz[3 * i + k] = p.ref_points[i][k];
+    conf[i] = conf_at(p.ref_conf, i) >= min_conf ? 1.0f : 0.0f;
+  }
+  FocalEstimate f;
+  bool have_pinhole = true;
+  try {
+    f = focal_robust({p.ref_width, p.ref_height, xyz.data(), conf.data()}, {cx, cy});
+  } catch (const Error&) {
+    if (!ref.grid) throw;
+    have_pinhole = false;  // e.g. a nadir frame whose points all sit at z < 0 for no pinhole
+  }
+  double s = 0, a = 0, b = 0, ortho_residual = INFINITY;
+  size_t ortho_inliers = 0;
+  if (ref.grid) {
+    std::vector<const Eigen::Vector3f*> pts;
+    std::vector<Eigen::Vector2d> px;
+    for (int v = 0; v < p.ref_height; v += 2)
+      for (int u = 0; u < p.ref_width; u += 2) {
+        const size_t i = size_t(v) * p.ref_width + u;
+        if (!finite3(p.ref_points[i]) || conf_at(p.ref_conf, i) < min_conf) continue;
+        pts.push_back(&p.ref_points[i]);
+        px.emplace_back(u, v);
+      }
+    if (pts.size() >= 10) {
+      // Linear least squares for (s, a, b), then once more on the points within 3 robust sigmas.
+      std::vector<uint8_t> keep(pts.size(), 1);
+      std::vector<double> res(pts.size());
+      for (int round = 0; round < 2; ++round) {
+        Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+        Eigen::Vector3d y = Eigen::Vector3d::Zero();
+        for (size_t k = 0; k < pts.size(); ++k) {
+          if (!keep[k]) continue;
+          const Eigen::Vector3d r1((*pts[k]).x(), 1, 0), r2((*pts[k]).y(), 0, 1);
+          A += r1 * r1.transpose() + r2 * r2.transpose();
+          y += r1 * px[k].x() + r2 * px[k].y();
+        }
+        const Eigen::Vector3d sol = A.ldlt().solve(y);
+        s = sol[0];
+        a = sol[1];
+        b = sol[2];
+        for (size_t k = 0; k < pts.size(); ++k)
+          res[k] = std::hypot(s * (*pts[k]).x() + a - px[k].x(), s * (*pts[k]).y() + b - px[k].y());
+        const double cut = 3 * 1.4826 * median_of(res) + 0.5;
+        for (size_t k = 0; k < pts.size(); ++k) keep[k] = res[k] <= cut;
+      }
+      std::vector<double> kept;
+      for (size_t k = 0; k < pts.size(); ++k)
+        if (keep[k]) kept.push_back(res[k]);
+      ortho_inliers = kept.size();
+      if (!kept.empty()) ortho_residual = median_of(kept);
     }
-    const FocalEstimate f = focal_robust({p.ref_width, p.ref_height, xyz.data(), conf.data()}, {cx, cy});
+  }
+  if (!have_pinhole && !std::isfinite(ortho_residual)) fail("too few reference points to fit the reference's camera");
+  char buf[128];
+  if (have_pinhole && !(ortho_residual < f.residual_px)) {
     t.focal_px = f.focal;
     t.ref_inliers = f.inliers;
-    char b[96];
-    std::snprintf(b, sizeof b, "pinhole f=%.2f px", f.focal);
-    t.model = b;
-    warp_all([f = f.focal, cx, cy](const Eigen::Vector3f& X, double& u, double& v) {
+    std::snprintf(buf, sizeof buf, "pinhole f=%.2f px (median residual %.2f px)", f.focal, f.residual_px);
+    t.model = buf;
+    warp_all([fo = f.focal, cx, cy](const Eigen::Vector3f& X, double& u, double& v) {
       if (!(X.z() > 0)) return false;
-      u = f * X.x() / X.z() + cx;
-      v = f * X.y() / X.z() + cy;
+      u = fo * X.x() / X.z() + cx;
+      v = fo * X.y() / X.z() + cy;
       return true;
     });
   } else {
-    // Orthographic: u - cx = s x + a, v - cy = s y + b; robust scale from per-pixel ratios, then the offsets.
-    std::vector<double> su, sv;
-    for (int v = 0; v < p.ref_height; v += 2)
-      for (int u = 0; u < p.ref_width; u += 2) {
-        const size_t i = size_t(v) * p.ref_width + u;
-        const Eigen::Vector3f& X = p.ref_points[i];
-        if (!finite3(X) || conf_at(p.ref_conf, i) < min_conf) continue;
-        su.push_back(u);
-        sv.push_back(v);
-        (void)X;
-      }
-    if (su.size() < 10) fail("too few reference points to fit the tile's orthographic model");
-    // Linear least squares for (s, a, b) with a robust reweighting round.
-    auto fit = [&](const std::vector<uint8_t>* keep, double& s, double& a, double& b) {
-      Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
-      Eigen::Vector3d y = Eigen::Vector3d::Zero();
-      size_t k = 0;
-      for (int v = 0; v < p.ref_height; v += 2)
-        for (int u = 0; u < p.ref_width; u += 2) {
-          const size_t i = size_t(v) * p.ref_width + u;
-          const Eigen::Vector3f& X = p.ref_points[i];
-          if (!finite3(X) || conf_at(p.ref_conf, i) < min_conf) continue;
-          if (keep && !(*keep)[k++]) continue;
-          // rows: [x 1 0] -> u, [y 0 1] -> v
-          const Eigen::Vector3d r1(X.x(), 1, 0), r2(X.y(), 0, 1);
-          A += r1 * r1.transpose() + r2 * r2.transpose();
-          y += r1 * u + r2 * v;
-        }
-      const Eigen::Vector3d sol = A.ldlt().solve(y);
-      s = sol[0];
-      a = sol[1];
-      b = sol[2];
-    };
-    double s, a, b;
-    fit(nullptr, s, a, b);
-    std::vector<double> res;
-    std::vector<uint8_t> keep;
-    for (int v = 0; v < p.ref_height; v += 2)
-      for (int u = 0; u < p.ref_width; u += 2) {
-        const size_t i = size_t(v) * p.ref_width + u;
-        const Eigen::Vector3f& X = p.ref_points[i];
-        if (!finite3(X) || conf_at(p.ref_conf, i) < min_conf) continue;
-        res.push_back(std::hypot(s * X.x() + a - u, s * X.y() + b - v));
-      }
-    const double cut = 3 * 1.4826 * median_of(res) + 0.5;
-    for (double r : res) keep.push_back(r <= cut);
-    fit(&keep, s, a, b);
-    t.ref_inliers = size_t(std::count(keep.begin(), keep.end(), 1));
-    char buf[96];
-    std::snprintf(buf, sizeof buf, "orthographic %.4f px/unit", s);
+    t.ref_inliers = ortho_inliers;
+    std::snprintf(buf, sizeof buf, "orthographic %.4f px/unit (median residual %.2f px)", s, ortho_residual);
     t.model = buf;
     warp_all([s, a, b](const Eigen::Vector3f& X, double& u, double& v) {
       u = s * X.x() + a;

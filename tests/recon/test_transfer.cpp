@@ -99,3 +99,30 @@ TEST(Transfer, NoisyBackboneDegradesSmoothlyAndScaleDoesNotMatter) {
   EXPECT_THROW(make_backbone("noisy:wobble=1"), Error);
   EXPECT_THROW(make_backbone("mast3r"), Error);
 }
+
+TEST(Transfer, ATileReconstructedInPerspectiveUsesThePinholeModel) {
+  // A network sees a tile as a photograph: its X^{r,r} follows a pinhole. The projection path must
+  // then use the pinhole (not the orthographic) model and send query points to the right pixels.
+  const Case c = load_case("demo", 0);
+  PointMaps p;
+  p.ref_width = c.ref.width();
+  p.ref_height = c.ref.height();
+  const double f = 300, cx = p.ref_width / 2.0, cy = p.ref_height / 2.0;
+  for (int v = 0; v < p.ref_height; ++v)
+    for (int u = 0; u < p.ref_width; ++u) {
+      const double z = 50 + 0.2 * u + 0.1 * v;  // not a constant depth: no orthographic model fits
+      p.ref_points.emplace_back(float((u - cx) * z / f), float((v - cy) * z / f), float(z));
+    }
+  p.query_width = 3;
+  p.query_height = 1;
+  const int pix[3][2] = {{40, 60}, {120, 30}, {200, 180}};
+  for (const auto& q : pix) p.query_points.push_back(p.ref_points[size_t(q[1]) * p.ref_width + q[0]]);
+  const Transfer t = transfer_by_projection(p, c.ref);
+  EXPECT_EQ(t.model.rfind("pinhole", 0), 0u) << t.model;
+  EXPECT_NEAR(t.focal_px, f, 0.5);
+  for (int k = 0; k < 3; ++k) {
+    ASSERT_TRUE(t.latlon.valid.data[size_t(k)]);
+    EXPECT_NEAR(t.latlon.lat.data[size_t(k)], c.ref.geodetic.lat(pix[k][1], pix[k][0]), 1e-7);
+    EXPECT_NEAR(t.latlon.lon.data[size_t(k)], c.ref.geodetic.lon(pix[k][1], pix[k][0]), 1e-7);
+  }
+}

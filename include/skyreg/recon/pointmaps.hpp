@@ -30,8 +30,9 @@ struct Transfer {
   size_t valid = 0, ref_inliers = 0;
 };
 
-// The paper's path. Perspective reference: K_r from X^{r,r} (robust focal, principal point at the
-// centre); orthographic tile: u = s x + cx, v = s y + cy fitted the same way. Query pixels land at
+// The paper's path: K_r from X^{r,r} (robust focal, principal point at the centre); for an
+// orthographic tile also u = s x + a, v = s y + b, and the model that reproduces the reference's own
+// pixel grid better is used. Query pixels land at
 // x_q' and take the reference's ECEF there (bilinear), then lat/lon; pixels off the reference, behind
 // it, or below `min_conf` are invalid.
 Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, double min_conf = 0.0);
