@@ -3,11 +3,14 @@
 
 #include <random>
 
+#include "skyreg/core/memory.hpp"
 #include "skyreg/eval/protocol.hpp"
 
 using namespace skyreg;
 
 namespace {
+// As the CLI does: keep large arrays mapped between iterations (page faults are expensive here).
+const bool kHeapTuned = (tune_heap_for_large_arrays(384), true);
 io::LatLonMap frame(int rows, int cols, double noise_m, unsigned seed) {
   std::mt19937 rng(seed);
   std::normal_distribution<double> n(0, noise_m / 111000.0);
