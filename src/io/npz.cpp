@@ -237,9 +237,8 @@ void NpzWriter::add(const std::string& key, NdArray array, bool fortran_order) {
   members_.emplace_back(key + ".npy", serialize_npy(array, fortran_order));
 }
 
-void NpzWriter::close_with_raw_member_for_tests(const std::string& name, const std::string& bytes) {
+void NpzWriter::add_raw_member_for_tests(const std::string& name, const std::string& bytes) {
   members_.emplace_back(name, std::vector<uint8_t>(bytes.begin(), bytes.end()));
-  close();
 }
 
 void NpzWriter::close() {

@@ -388,3 +388,47 @@ TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
     EXPECT_LT(e["dense"]["mean_ge_m"].get<double>(), 1.5) << m;
   }
 }
+
+TEST(Cli, HostileSizesAreRefusedBeforeAllocatingUnderAMemoryLimit) {
+  // Each file claims far more data than it holds; under `ulimit -v` (1.5 GB of address space) the
+  // readers must answer with an error, not die allocating.
+  const fs::path d = scratch() / "hostile";
+  fs::create_directories(d);
+  {  // an NPY header inside an NPZ claiming 1e6 x 1e6 float64 (8 TB) in a small member
+    io::NpzWriter w((d / "huge_shape.npz").string(), false);
+    std::string npy("\x93NUMPY\x01\x00", 8);
+    std::string dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (1000000, 1000000), }";
+    dict.append(118 - dict.size(), ' ');
+    dict += '\n';
+    npy += char(dict.size() & 0xff);
+    npy += char(dict.size() >> 8);
+    npy += dict + std::string(64, '\0');
+    w.add_raw_member_for_tests("lat_deg.npy", npy);
+    w.add_raw_member_for_tests("lon_deg.npy", npy);
+    w.close();
+  }
+  {  // safetensors whose tensor claims 4 GB at offsets past the end of the file
+    std::string h = R"({"w":{"dtype":"F32","shape":[1073741824],"data_offsets":[0,4294967296]}})";
+    std::string out(8, '\0');
+    for (int i = 0; i < 8; ++i) out[size_t(i)] = char((h.size() >> (8 * i)) & 0xff);
+    std::ofstream((d / "huge.safetensors").string(), std::ios::binary) << out << h << std::string(16, '\0');
+  }
+  auto limited = [&](const std::string& args) {
+    const std::string err = (d / "err.txt").string();
+    const std::string cmd = "bash -c 'ulimit -v 1500000; exec " + std::string(SKYREG_BINARY) + " " + args + "' 2>" + err +
+                            " >/dev/null";
+    const int status = std::system(cmd.c_str());
+    std::ifstream e(err);
+    return std::make_pair(WIFEXITED(status) ? WEXITSTATUS(status) : -1, std::string(std::istreambuf_iterator<char>(e), {}));
+  };
+  auto [code1, err1] = limited("info " + (d / "huge_shape.npz").string());
+  EXPECT_EQ(code1, 1) << err1;  // info reads the prediction's arrays to describe it
+  EXPECT_NE(err1.find("truncated .npy data"), std::string::npos) << err1;
+  auto [code2, err2] = limited("eval --gt " + kData + "/eval_cases/gt/chicago/a_noise.npz --pred " +
+                               (d / "huge_shape.npz").string());
+  EXPECT_EQ(code2, 1) << err2;
+  EXPECT_NE(err2.find("huge_shape.npz"), std::string::npos) << err2;
+  auto [code3, err3] = limited("info " + (d / "huge.safetensors").string());
+  EXPECT_EQ(code3, 1) << err3;
+  EXPECT_NE(err3.find("past the end"), std::string::npos) << err3;
+}

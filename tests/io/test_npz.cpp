@@ -123,7 +123,8 @@ TEST(Npz, StoredMemberClaimingMoreThanTheFileIsRefused) {
 TEST(Npz, ShortVersion2HeaderIsRefused) {
   const std::string p = tmp("short_v2.npz");
   NpzWriter w(p, false);
-  w.close_with_raw_member_for_tests("x.npy", std::string("\x93NUMPY\x02\x00\x00\x00", 10));
+  w.add_raw_member_for_tests("x.npy", std::string("\x93NUMPY\x02\x00\x00\x00", 10));
+  w.close();
   NpzReader z(p);
   EXPECT_NE(error_of([&] { z.header("x"); }).find("too short"), std::string::npos);
 }

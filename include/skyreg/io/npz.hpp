@@ -60,8 +60,8 @@ class NpzWriter {
   void add(const std::string& key, NdArray array, bool fortran_order = false);
   // Writes the archive atomically (temporary file, then rename).
   void close();
-  // Test hook: adds a member with arbitrary bytes (to build malformed archives), then closes.
-  void close_with_raw_member_for_tests(const std::string& name, const std::string& bytes);
+  // Test hook: adds a member with arbitrary bytes (to build malformed archives).
+  void add_raw_member_for_tests(const std::string& name, const std::string& bytes);
 
  private:
   std::string path_;
