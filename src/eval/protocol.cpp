@@ -288,25 +288,26 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
   return r;
 }
 
+size_t median_point(const io::LatLonMap& m, double& lat, double& lon, const PixelSelection* sel) {
+  PixelSelection own;
+  if (!sel || !sel->ready || sel->mask.size() != m.lat.size()) {
+    own = select_valid_pixels(m);
+    sel = &own;
+  }
+  if (!sel->count) return 0;
+  const size_t n = m.lat.size();
+  lat = masked_median(m.lat.ptr(), sel->mask.data(), n, sel->count, sel->lat_range);
+  lon = masked_median(m.lon.ptr(), sel->mask.data(), n, sel->count, sel->lon_range);
+  return sel->count;
+}
+
 MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap& pred, double radius_m,
                                     const PixelSelection* gt_sel, const PixelSelection* pred_sel) {
   MedianGpsResult r;
-  auto median_point = [&](const io::LatLonMap& m, const PixelSelection* given, const char* what, double& lat,
-                          double& lon) -> int64_t {
-    PixelSelection own;
-    if (!given || !given->ready || given->mask.size() != m.lat.size()) {
-      own = select_valid_pixels(m);
-      given = &own;
-    }
-    const PixelSelection& s = *given;
-    if (!s.count) fail(std::string("no valid pixels for median GPS in the ") + what);
-    const size_t n = m.lat.size();
-    lat = masked_median(m.lat.ptr(), s.mask.data(), n, s.count, s.lat_range);
-    lon = masked_median(m.lon.ptr(), s.mask.data(), n, s.count, s.lon_range);
-    return int64_t(s.count);
-  };
-  r.gt_num_valid = median_point(gt, gt_sel, "ground truth", r.gt_lat, r.gt_lon);
-  r.pred_num_valid = median_point(pred, pred_sel, "prediction", r.pred_lat, r.pred_lon);
+  r.gt_num_valid = int64_t(median_point(gt, r.gt_lat, r.gt_lon, gt_sel));
+  if (!r.gt_num_valid) fail("no valid pixels for median GPS in the ground truth");
+  r.pred_num_valid = int64_t(median_point(pred, r.pred_lat, r.pred_lon, pred_sel));
+  if (!r.pred_num_valid) fail("no valid pixels for median GPS in the prediction");
   r.dist_m = geo::haversine_m(r.gt_lat, r.gt_lon, r.pred_lat, r.pred_lon, radius_m);
   return r;
 }

@@ -9,7 +9,7 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
-#include "skyreg/eval/order_statistics.hpp"
+#include "skyreg/eval/protocol.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -21,25 +21,6 @@ namespace skyreg::pipeline {
 const std::vector<std::string>& method_names() {
   static const std::vector<std::string> m{"pointmap", "pointmap-anchored", "homography", "pnp-dem", "center"};
   return m;
-}
-
-bool median_point(const io::LatLonMap& m, double& lat, double& lon) {
-  Buffer<uint8_t> mask(m.valid.size());
-  size_t n = 0;
-  for (size_t i = 0; i < mask.size(); ++i) {
-    mask[i] = m.valid.data[i] && std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
-    n += mask[i];
-  }
-  if (!n) return false;
-  auto med = [&](const Raster<double>& r) {
-    std::vector<size_t> k{n / 2};
-    if (n % 2 == 0) k.push_back(n / 2 - 1);
-    const auto v = eval::order_statistics(r.ptr(), mask.data(), mask.size(), k);
-    return n % 2 ? v[0] : (v[0] + v[1]) / 2;
-  };
-  lat = med(m.lat);
-  lon = med(m.lon);
-  return true;
 }
 
 namespace {
@@ -128,7 +109,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
     r.summary["valid_pixels"] = valid;
     if (!valid) throw Error("no query pixel lands on the reference");
     double lat = 0, lon = 0;
-    median_point(r.latlon, lat, lon);
+    eval::median_point(r.latlon, lat, lon);
     r.summary["median_gps"] = {{"lat_deg", lat}, {"lon_deg", lon}};
     r.ok = true;
   } catch (const Error& e) {

@@ -1,5 +1,6 @@
 #include "skyreg/recon/reference.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "skyreg/core/error.hpp"
@@ -8,14 +9,34 @@
 
 namespace skyreg::recon {
 
+namespace {
+// The 2x2 cell around a fractional pixel and its bilinear weights; false off the image or where a
+// corner is unknown.
+struct Cell {
+  int u0, v0, u1, v1;
+  double w00, w01, w10, w11;
+};
+bool cell_at(const Raster<uint8_t>& valid, double u, double v, Cell& c) {
+  const int W = valid.cols, H = valid.rows;
+  if (!(u >= 0 && v >= 0 && u <= W - 1 && v <= H - 1)) return false;
+  c.u0 = std::max(0, std::min(int(u), W - 2));
+  c.v0 = std::max(0, std::min(int(v), H - 2));
+  c.u1 = std::min(c.u0 + 1, W - 1);
+  c.v1 = std::min(c.v0 + 1, H - 1);
+  if (!valid(c.v0, c.u0) || !valid(c.v0, c.u1) || !valid(c.v1, c.u0) || !valid(c.v1, c.u1)) return false;
+  const double a = u - c.u0, b = v - c.v0;
+  c.w00 = (1 - a) * (1 - b);
+  c.w01 = a * (1 - b);
+  c.w10 = (1 - a) * b;
+  c.w11 = a * b;
+  return true;
+}
+}  // namespace
+
 std::optional<Eigen::Vector3d> GeoReference::ecef_at(double u, double v) const {
-  if (!(u >= 0 && v >= 0 && u <= width() - 1 && v <= height() - 1)) return std::nullopt;
-  const int u0 = std::min(int(u), width() - 2 < 0 ? 0 : width() - 2), v0 = std::min(int(v), height() - 2 < 0 ? 0 : height() - 2);
-  const int u1 = std::min(u0 + 1, width() - 1), v1 = std::min(v0 + 1, height() - 1);
-  if (!valid(v0, u0) || !valid(v0, u1) || !valid(v1, u0) || !valid(v1, u1)) return std::nullopt;
-  const double a = u - u0, b = v - v0;
-  return (1 - a) * (1 - b) * ecef(v0, u0) + a * (1 - b) * ecef(v0, u1) + (1 - a) * b * ecef(v1, u0) +
-         a * b * ecef(v1, u1);
+  Cell c;
+  if (!cell_at(valid, u, v, c)) return std::nullopt;
+  return c.w00 * ecef(c.v0, c.u0) + c.w01 * ecef(c.v0, c.u1) + c.w10 * ecef(c.v1, c.u0) + c.w11 * ecef(c.v1, c.u1);
 }
 
 void GeoReference::update_geodetic() {
@@ -31,12 +52,10 @@ void GeoReference::update_geodetic() {
 }
 
 bool GeoReference::geodetic_at(double u, double v, double& lat, double& lon, double& alt) const {
-  if (!(u >= 0 && v >= 0 && u <= width() - 1 && v <= height() - 1) || geodetic.lat.empty()) return false;
-  const int u0 = std::max(0, std::min(int(u), width() - 2)), v0 = std::max(0, std::min(int(v), height() - 2));
-  const int u1 = std::min(u0 + 1, width() - 1), v1 = std::min(v0 + 1, height() - 1);
-  if (!valid(v0, u0) || !valid(v0, u1) || !valid(v1, u0) || !valid(v1, u1)) return false;
-  const double a = u - u0, b = v - v0;
-  const double w00 = (1 - a) * (1 - b), w01 = a * (1 - b), w10 = (1 - a) * b, w11 = a * b;
+  Cell c;
+  if (geodetic.lat.empty() || !cell_at(valid, u, v, c)) return false;
+  const int u0 = c.u0, v0 = c.v0, u1 = c.u1, v1 = c.v1;
+  const double w00 = c.w00, w01 = c.w01, w10 = c.w10, w11 = c.w11;
   const auto& L = geodetic.lat;
   const auto& O = geodetic.lon;
   const auto& H = geodetic.alt;
@@ -85,7 +104,8 @@ GeoReference load_tile_reference(const std::string& tile_tif, const std::string&
       const double h = alt.at<double>(v, u);
       const bool ok = std::isfinite(h) && !(dem.nodata && h == *dem.nodata);
       r.valid(v, u) = ok;
-      r.ecef(v, u) = ok ? earth.to_ecef({ll.y, ll.x, h}) : Eigen::Vector3d::Constant(std::nan(""));
+      if (ok) r.ecef(v, u) = earth.to_ecef({ll.y, ll.x, h});
+      else r.ecef(v, u).setConstant(std::nan(""));
     }
   r.grid = std::move(tile);
   r.grid->bands.clear();  // keep the grid, not a second copy of the pixels
@@ -111,7 +131,8 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
       const double z = f.depth(v, u);
       const bool ok = std::isfinite(z) && z > 0;
       r.valid(v, u) = ok;
-      r.ecef(v, u) = ok ? cam.unproject(u, v, z) : Eigen::Vector3d::Constant(std::nan(""));
+      if (ok) r.ecef(v, u) = cam.unproject(u, v, z);
+      else r.ecef(v, u).setConstant(std::nan(""));
     }
   r.camera = cam;
   r.update_geodetic();

@@ -41,6 +41,10 @@ PixelSelection select_valid_pixels(const io::LatLonMap& m);
 DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred,
                            double radius_m = geo::kSkyRegEarthRadiusM, int threads = 1,
                            PixelSelection* gt_sel = nullptr, PixelSelection* pred_sel = nullptr);
+// The median-GPS point of one map: median lat and median lon over `sel` (computed when null or not
+// ready). Returns the number of pixels used; 0 (lat/lon untouched) when the map has none.
+size_t median_point(const io::LatLonMap& m, double& lat, double& lon, const PixelSelection* sel = nullptr);
+
 // Throws when either map has no valid pixel. Selections that are not ready are computed here.
 MedianGpsResult evaluate_median_gps(const io::LatLonMap& gt, const io::LatLonMap& pred,
                                     double radius_m = geo::kSkyRegEarthRadiusM, const PixelSelection* gt_sel = nullptr,

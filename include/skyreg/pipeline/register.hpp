@@ -41,7 +41,4 @@ RegisterResult register_query(const cv::Mat& query_bgr, const recon::GeoReferenc
 void write_outputs(const RegisterResult& r, const cv::Mat& query_bgr, const recon::GeoReference& ref,
                    const std::string& dir);
 
-// Image-level median lat/lon of a map's valid pixels (the median-GPS protocol's point).
-bool median_point(const io::LatLonMap& m, double& lat, double& lon);
-
 }  // namespace skyreg::pipeline
