@@ -30,7 +30,7 @@ struct Pair {
     const auto drone = r.render(r.camera_from_enu(dp.center, dp.cam_to_enu, K, 512, 384), synth::drone_lighting(1), 1);
     ref.bgr = sat.bgr;
     ref.camera = sat.camera;
-    ref.ecef = Raster<Eigen::Vector3d>(384, 512);
+    ref.ecef = Raster<Eigen::Vector3d>(384, 512, Eigen::Vector3d::Constant(std::nan("")));
     ref.valid = sat.gps.valid;
     for (size_t i = 0; i < ref.ecef.size(); ++i)
       ref.ecef.data[i] = sat.gps.valid.data[i]

@@ -94,7 +94,7 @@ GeoReference load_tile_reference(const std::string& tile_tif, const std::string&
   if (tile.bands.size() >= 3) cv::merge(std::vector<cv::Mat>{tile.bands[2], tile.bands[1], tile.bands[0]}, r.bgr);
   else cv::merge(std::vector<cv::Mat>{tile.bands[0], tile.bands[0], tile.bands[0]}, r.bgr);
   if (r.bgr.depth() != CV_8U) r.bgr.convertTo(r.bgr, CV_8U);
-  r.ecef = Raster<Eigen::Vector3d>(tile.height, tile.width);
+  r.ecef = Raster<Eigen::Vector3d>(tile.height, tile.width, Eigen::Vector3d::Constant(std::nan("")));
   r.valid = Raster<uint8_t>(tile.height, tile.width, 0);
   cv::Mat alt;
   dem.bands[0].convertTo(alt, CV_64F);
@@ -124,7 +124,7 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
                     " describes " + std::to_string(f.width()) + "x" + std::to_string(f.height()));
   const camera::PinholeCamera cam = f.camera();
   if (const std::string p = cam.problem(); !p.empty()) fail(frame_npz, p);
-  r.ecef = Raster<Eigen::Vector3d>(f.height(), f.width());
+  r.ecef = Raster<Eigen::Vector3d>(f.height(), f.width(), Eigen::Vector3d::Constant(std::nan("")));
   r.valid = Raster<uint8_t>(f.height(), f.width(), 0);
   for (int v = 0; v < f.height(); ++v)
     for (int u = 0; u < f.width(); ++u) {
