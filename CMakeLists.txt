@@ -79,6 +79,12 @@ skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/
                             src/synth/generator.cpp
               DEPS skyreg_raycast skyreg_io)
 
+# LAS reading/writing and LiDAR surface meshes. CGAL (header-only, with its -frounding-math) stays
+# private to this module: only src/dataset/surface.cpp includes it.
+find_package(CGAL REQUIRED)
+skyreg_module(dataset SOURCES src/dataset/las.cpp src/dataset/surface.cpp DEPS skyreg_raycast skyreg_geo)
+target_link_libraries(skyreg_dataset PRIVATE CGAL::CGAL PROJ::proj)
+
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
                apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp apps/skyreg/cmd_intrinsics.cpp
                apps/skyreg/cmd_register.cpp)

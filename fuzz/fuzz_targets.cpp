@@ -3,10 +3,12 @@
 #include <sys/mman.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <nlohmann/json.hpp>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/dataset/las.hpp"
 #include "skyreg/eval/report.hpp"
 #include "skyreg/io/npy.hpp"
 #include "skyreg/io/npz.hpp"
@@ -86,6 +88,42 @@ void eval_json(const uint8_t* data, size_t size) {
     const eval::EvalReport r = eval::report_from_json(j, "fuzz.json");
     (void)eval::merge_reports({r}, {"fuzz.json"});
     (void)eval::to_json(r);
+  } catch (const Error&) {
+  }
+}
+
+void las(const uint8_t* data, size_t size) {
+  std::vector<dataset::LasPoint> points;
+  dataset::LasHeader header;
+  dataset::LasCrs crs;
+  try {
+    dataset::LasReader r(data, size, "fuzz.las");
+    header = r.header();
+    crs = r.crs();
+    std::vector<dataset::LasPoint> chunk;
+    while (r.read(chunk, 4096)) points.insert(points.end(), chunk.begin(), chunk.end());
+  } catch (const Error&) {
+    return;
+  }
+  if (!crs.horizontal.empty()) {
+    try {
+      const dataset::LasGeodeticConverter conv(crs, "fuzz.las");
+      const std::vector<dataset::LasPoint> few(points.begin(), points.begin() + std::min<size_t>(points.size(), 16));
+      (void)conv.to_geodetic(few);
+    } catch (const Error&) {
+    }
+  }
+  // The writer on whatever the reader accepted, and the reader on the writer's output.
+  try {
+    dataset::LasWriteOptions o;
+    o.version_minor = std::clamp(int(header.version_minor), 2, 4);
+    o.point_format = header.point_format;
+    o.scale = header.scale;
+    o.auto_offset = false;
+    o.offset = header.offset;
+    o.crs = crs.horizontal;
+    const std::string bytes = dataset::las_bytes(points, o, "fuzz-out.las");
+    (void)dataset::read_las(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), "fuzz-out.las");
   } catch (const Error&) {
   }
 }

@@ -12,6 +12,7 @@ void npy(const uint8_t* data, size_t size);
 void npz(const uint8_t* data, size_t size);          // archive + every array + the SkyReg readers
 void safetensors(const uint8_t* data, size_t size);  // header + every tensor
 void eval_json(const uint8_t* data, size_t size);    // `skyreg eval` JSON as eval-merge reads it
+void las(const uint8_t* data, size_t size);          // LAS header, (E)VLRs + CRS, every point, a rewrite
 
 // The bytes as a file (in memory where the system allows), for readers that take paths.
 std::string bytes_as_file(const uint8_t* data, size_t size, const char* suffix);
