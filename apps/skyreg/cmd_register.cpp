@@ -230,6 +230,7 @@ void add_register_command(CLI::App& app, Runner& run) {
   s->add_option("--pointmaps", c->o.pointmaps, "point maps computed elsewhere (NPZ/safetensors) instead of a backbone");
   s->add_option("--query-npz", c->query_npz, "the query's ground truth (for the oracle backbones)");
   s->add_option("--detector", c->o.match.detector, "homography: sift, orb, akaze or asift")->capture_default_str();
+  s->add_option("--ratio", c->o.match.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model: sphere (SkyReg) or wgs84")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();
   s->callback([c, &run] { run = [c] { return run_register(*c); }; });
@@ -242,7 +243,8 @@ void add_bench_command(CLI::App& app, Runner& run) {
   s->add_option("--methods", c->methods, "comma-separated methods")->capture_default_str();
   s->add_option("--split", c->split, "test, train or all")->capture_default_str();
   s->add_option("--backbone", c->o.backbone, "for the point-map methods")->capture_default_str();
-  s->add_option("--detector", c->o.match.detector, "for homography")->capture_default_str();
+  s->add_option("--detector", c->o.match.detector, "for homography and pnp-dem")->capture_default_str();
+  s->add_option("--ratio", c->o.match.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--shard", c->shard, "pairs i, i+n, ... (0-based i/n)")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();

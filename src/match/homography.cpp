@@ -28,29 +28,39 @@ cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, bool& binary) {
 
 }  // namespace
 
-Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
-  bool binary = false;
-  const cv::Ptr<cv::Feature2D> det = make_detector(o, binary);
+Features detect_features(const cv::Mat& bgr, const MatchOptions& o) {
+  Features f;
+  const cv::Ptr<cv::Feature2D> det = make_detector(o, f.binary);
+  cv::Mat gray;
+  cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
+  det->detectAndCompute(gray, cv::noArray(), f.keypoints, f.descriptors);
+  return f;
+}
+
+double Features::distance(int i, const Features& other, int j) const {
+  return cv::norm(descriptors.row(i), other.descriptors.row(j), binary ? cv::NORM_HAMMING : cv::NORM_L2);
+}
+
+Matches match_features(const Features& q, const Features& r, double ratio) {
   Matches mt;
-  cv::Mat qg, rg;
-  cv::cvtColor(query_bgr, qg, cv::COLOR_BGR2GRAY);
-  cv::cvtColor(ref_bgr, rg, cv::COLOR_BGR2GRAY);
-  std::vector<cv::KeyPoint> kq, kr;
-  cv::Mat dq, dr;
-  det->detectAndCompute(qg, cv::noArray(), kq, dq);
-  det->detectAndCompute(rg, cv::noArray(), kr, dr);
-  mt.query_keypoints = int(kq.size());
-  mt.ref_keypoints = int(kr.size());
-  if (kq.size() < 2 || kr.size() < 2) return mt;
-  cv::BFMatcher matcher(binary ? cv::NORM_HAMMING : cv::NORM_L2);
+  mt.query_keypoints = int(q.keypoints.size());
+  mt.ref_keypoints = int(r.keypoints.size());
+  if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return mt;
+  cv::BFMatcher matcher(q.binary ? cv::NORM_HAMMING : cv::NORM_L2);
   std::vector<std::vector<cv::DMatch>> knn;
-  matcher.knnMatch(dq, dr, knn, 2);
+  matcher.knnMatch(q.descriptors, r.descriptors, knn, 2);
   for (const auto& m : knn)
-    if (m.size() == 2 && m[0].distance < o.ratio * m[1].distance) {
-      mt.query.push_back(kq[size_t(m[0].queryIdx)].pt);
-      mt.ref.push_back(kr[size_t(m[0].trainIdx)].pt);
+    if (m.size() == 2 && m[0].distance < ratio * m[1].distance) {
+      mt.query.push_back(q.keypoints[size_t(m[0].queryIdx)].pt);
+      mt.ref.push_back(r.keypoints[size_t(m[0].trainIdx)].pt);
+      mt.query_index.push_back(m[0].queryIdx);
+      mt.ref_index.push_back(m[0].trainIdx);
     }
   return mt;
+}
+
+Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
+  return match_features(detect_features(query_bgr, o), detect_features(ref_bgr, o), o.ratio);
 }
 
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {

@@ -1,7 +1,9 @@
 #include "skyreg/match/pnp_dem.hpp"
 
 #include <Eigen/LU>
+#include <algorithm>
 #include <cmath>
+#include <optional>
 #include <opencv2/calib3d.hpp>
 
 #include "skyreg/core/error.hpp"
@@ -23,116 +25,253 @@ geo::EnuFrame local_frame(const recon::GeoReference& ref) {
 }
 
 cv::Matx33d intrinsics(double f, int w, int h) { return {f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}; }
+
+// 3D reference points (local ENU) with their query pixels, and which keypoints they came from.
+struct Correspondences {
+  std::vector<cv::Point3d> obj;
+  std::vector<cv::Point2d> img;
+  size_t size() const { return obj.size(); }
+  void add(const Eigen::Vector3d& X, const cv::Point2f& x) {
+    obj.emplace_back(X.x(), X.y(), X.z());
+    img.emplace_back(x.x, x.y);
+  }
+};
+
+struct CameraGuess {
+  double f = 0;
+  cv::Mat rvec, tvec;
+  std::vector<int> inliers;  // indices into the correspondences it was fitted to
+  double rms_px = 0;
+  bool valid() const { return !rvec.empty(); }
+};
+
+cv::Point3d to_camera(const CameraGuess& g, const cv::Point3d& X) {
+  cv::Mat R;
+  cv::Rodrigues(g.rvec, R);
+  const cv::Mat Xc = R * (cv::Mat_<double>(3, 1) << X.x, X.y, X.z) + g.tvec;
+  return {Xc.at<double>(0), Xc.at<double>(1), Xc.at<double>(2)};
+}
+
+// Correspondences that `g` projects within `px` of their query pixel, in front of the camera.
+// Their RMS reprojection error goes to *rms_px.
+std::vector<int> inliers_of(const CameraGuess& g, const Correspondences& c, int W, int H, double px,
+                            double* rms_px = nullptr) {
+  std::vector<int> in;
+  double sum2 = 0;
+  const cv::Matx33d K = intrinsics(g.f, W, H);
+  for (size_t i = 0; i < c.size(); ++i) {
+    const cv::Point3d Xc = to_camera(g, c.obj[i]);
+    if (!(Xc.z > 0)) continue;
+    const double u = K(0, 0) * Xc.x / Xc.z + K(0, 2), v = K(1, 1) * Xc.y / Xc.z + K(1, 2);
+    const double e = std::hypot(u - c.img[i].x, v - c.img[i].y);
+    if (e > px) continue;
+    in.push_back(int(i));
+    sum2 += e * e;
+  }
+  if (rms_px) *rms_px = in.empty() ? 0 : std::sqrt(sum2 / double(in.size()));
+  return in;
+}
+
+// RANSAC PnP at each focal of `focals`: every camera that sees its inliers in front, most inliers first.
+std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<double>& focals, int W, int H,
+                                    double px) {
+  std::vector<CameraGuess> all;
+  if (c.size() < 4) return all;
+  for (const double f : focals) {
+    CameraGuess g;
+    g.f = f;
+    cv::Mat inl;
+    // Minimal 3-point samples: with ~80% wrong matches (the modality gap) a 4-point solver rarely
+    // draws a clean sample.
+    if (!cv::solvePnPRansac(c.obj, c.img, intrinsics(f, W, H), cv::noArray(), g.rvec, g.tvec, false, 3000, float(px),
+                            0.9999, inl, cv::SOLVEPNP_AP3P))
+      continue;
+    // Reprojection ignores the sign of depth: keep only cameras that see their inliers in front.
+    int in_front = 0;
+    for (int j = 0; j < inl.rows; ++j) {
+      g.inliers.push_back(inl.at<int>(j));
+      in_front += to_camera(g, c.obj[size_t(g.inliers.back())]).z > 0;
+    }
+    if (in_front < inl.rows * 9 / 10) continue;
+    g.inliers = inliers_of(g, c, W, H, px, &g.rms_px);
+    all.push_back(g);
+  }
+  std::stable_sort(all.begin(), all.end(),
+                   [](const CameraGuess& a, const CameraGuess& b) { return a.inliers.size() > b.inliers.size(); });
+  return all;
+}
+
+// Joint focal + pose refinement on the inliers (principal point fixed at the centre, no distortion).
+// Least squares can run away on a weak inlier set (a focal of a few pixels): the refined camera is
+// kept only when its focal stays in the search range and it explains at least as many points.
+CameraGuess refine(const CameraGuess& g, const Correspondences& c, int W, int H, double px) {
+  std::vector<cv::Point3f> oi;
+  std::vector<cv::Point2f> ii;
+  for (const int i : g.inliers) {
+    oi.emplace_back(float(c.obj[size_t(i)].x), float(c.obj[size_t(i)].y), float(c.obj[size_t(i)].z));
+    ii.emplace_back(float(c.img[size_t(i)].x), float(c.img[size_t(i)].y));
+  }
+  cv::Mat K(intrinsics(g.f, W, H)), dist = cv::Mat::zeros(5, 1, CV_64F);
+  std::vector<cv::Mat> rv{g.rvec.clone()}, tv{g.tvec.clone()};
+  const int flags = cv::CALIB_USE_INTRINSIC_GUESS | cv::CALIB_FIX_PRINCIPAL_POINT | cv::CALIB_FIX_ASPECT_RATIO |
+                    cv::CALIB_ZERO_TANGENT_DIST | cv::CALIB_FIX_K1 | cv::CALIB_FIX_K2 | cv::CALIB_FIX_K3 |
+                    cv::CALIB_USE_EXTRINSIC_GUESS;
+  CameraGuess out = g;
+  try {
+    out.rms_px = cv::calibrateCamera(std::vector<std::vector<cv::Point3f>>{oi}, std::vector<std::vector<cv::Point2f>>{ii},
+                                     cv::Size(W, H), K, dist, rv, tv, flags);
+  } catch (const cv::Exception&) {
+    return g;
+  }
+  out.f = K.at<double>(0, 0);
+  out.rvec = rv[0];
+  out.tvec = tv[0];
+  if (!std::isfinite(out.rms_px) || !(out.f >= 0.25 * W && out.f <= 4.0 * W)) return g;
+  out.inliers = inliers_of(out, c, W, H, px, &out.rms_px);
+  return out.inliers.size() >= g.inliers.size() ? out : g;
+}
+
+// Guided matching (Hartley & Zisserman, Sec. 4.7.2): every lifted reference keypoint is projected
+// into the query with the current camera and matched to the nearest (in descriptor space) of its
+// `top_k` global nearest neighbours that lies within `radius_px` of that projection. Across the
+// modality gap the right partner is often in the top few without passing a ratio test; requiring
+// the top-k rank keeps chance pairs rare (k * pi r^2 / image area per keypoint), so a wrong camera
+// cannot confirm itself with random neighbours in its windows.
+Correspondences guided_matches(const CameraGuess& g, const Features& fq,
+                               const std::vector<std::vector<cv::DMatch>>& ref_to_query_knn,
+                               const std::vector<std::optional<Eigen::Vector3d>>& lifted, int W, int H,
+                               double radius_px) {
+  std::vector<int> best_ref(fq.keypoints.size(), -1);
+  std::vector<float> best_dist(fq.keypoints.size(), 1e30f);
+  const cv::Matx33d K = intrinsics(g.f, W, H);
+  for (size_t j = 0; j < ref_to_query_knn.size(); ++j) {
+    if (!lifted[j]) continue;
+    const cv::Point3d Xc = to_camera(g, {lifted[j]->x(), lifted[j]->y(), lifted[j]->z()});
+    if (!(Xc.z > 0)) continue;
+    const double u = K(0, 0) * Xc.x / Xc.z + K(0, 2), v = K(1, 1) * Xc.y / Xc.z + K(1, 2);
+    for (const cv::DMatch& m : ref_to_query_knn[j]) {  // sorted by distance: the first in the window wins
+      const cv::Point2f& p = fq.keypoints[size_t(m.trainIdx)].pt;
+      if (std::hypot(p.x - u, p.y - v) > radius_px) continue;
+      if (m.distance < best_dist[size_t(m.trainIdx)]) {  // one reference keypoint per query keypoint
+        best_dist[size_t(m.trainIdx)] = m.distance;
+        best_ref[size_t(m.trainIdx)] = int(j);
+      }
+      break;
+    }
+  }
+  Correspondences c;
+  for (size_t i = 0; i < best_ref.size(); ++i)
+    if (best_ref[i] >= 0) c.add(*lifted[size_t(best_ref[i])], fq.keypoints[i].pt);
+  return c;
+}
 }  // namespace
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
   PnpResult r;
-  const Matches mt = match_features(query, ref.bgr, o);
+  const Features fq = detect_features(query, o), fr = detect_features(ref.bgr, o);
+  const Matches mt = match_features(fq, fr, o.ratio);
   r.query_keypoints = mt.query_keypoints;
   r.ref_keypoints = mt.ref_keypoints;
   r.matches = int(mt.query.size());
   const geo::EnuFrame frame = local_frame(ref);
-  std::vector<cv::Point3d> obj;
-  std::vector<cv::Point2d> img;
-  for (size_t i = 0; i < mt.query.size(); ++i) {
-    const auto e = ref.ecef_at(mt.ref[i].x, mt.ref[i].y);
-    if (!e) continue;
-    const Eigen::Vector3d p = frame.ecef_to_enu(*e);
-    obj.emplace_back(p.x(), p.y(), p.z());
-    img.emplace_back(mt.query[i].x, mt.query[i].y);
-  }
-  r.lifted = int(obj.size());
-  if (obj.size() < size_t(std::max(6, o.min_inliers))) {
-    r.failure = "too few matches with a known 3D point (" + std::to_string(obj.size()) + " of " +
+  std::vector<std::optional<Eigen::Vector3d>> lifted(fr.keypoints.size());
+  for (size_t j = 0; j < fr.keypoints.size(); ++j)
+    if (const auto e = ref.ecef_at(fr.keypoints[j].pt.x, fr.keypoints[j].pt.y)) lifted[j] = frame.ecef_to_enu(*e);
+  Correspondences global;
+  for (size_t i = 0; i < mt.query.size(); ++i)
+    if (lifted[size_t(mt.ref_index[i])]) global.add(*lifted[size_t(mt.ref_index[i])], mt.query[i]);
+  r.lifted = int(global.size());
+  constexpr int kMinSeedInliers = 6;  // a seed camera for guided matching, not yet an answer
+  if (global.size() < size_t(kMinSeedInliers)) {
+    r.failure = "too few matches with a known 3D point (" + std::to_string(global.size()) + " of " +
                 std::to_string(r.matches) + ")";
     return r;
   }
   const int W = query.cols, H = query.rows;
-  int best_inliers = -1;
-  double best_f = 0;
-  cv::Mat best_r, best_t, best_inl;
-  for (int k = 0; k < 24; ++k) {
-    const double f = W * 0.3 * std::pow(10.0, k / 23.0);  // 0.3 W .. 3 W
-    cv::Mat rvec, tvec, inl;
-    // Minimal 3-point samples: with ~80% wrong matches (the modality gap) a 4-point solver rarely
-    // draws a clean sample.
-    if (!cv::solvePnPRansac(obj, img, intrinsics(f, W, H), cv::noArray(), rvec, tvec, false, 3000, float(o.ransac_px),
-                            0.9999, inl, cv::SOLVEPNP_AP3P))
-      continue;
-    // Reprojection ignores the sign of depth: keep only cameras that see their inliers in front.
-    cv::Mat Rm;
-    cv::Rodrigues(rvec, Rm);
-    int in_front = 0;
-    for (int j = 0; j < inl.rows; ++j) {
-      const cv::Point3d& X = obj[size_t(inl.at<int>(j))];
-      const cv::Mat Xc = Rm * (cv::Mat_<double>(3, 1) << X.x, X.y, X.z) + tvec;
-      in_front += Xc.at<double>(2) > 0;
-    }
-    if (in_front < inl.rows * 9 / 10) continue;
-    if (inl.rows > best_inliers) {
-      best_inliers = inl.rows;
-      best_f = f;
-      best_r = rvec;
-      best_t = tvec;
-      best_inl = inl;
-    }
-  }
-  if (best_inliers < o.min_inliers) {
+  std::vector<double> grid;
+  for (int k = 0; k < 24; ++k) grid.push_back(W * 0.3 * std::pow(10.0, k / 23.0));  // 0.3 W .. 3 W
+  const std::vector<CameraGuess> hypotheses = ransac_pnp(global, grid, W, H, o.ransac_px);
+  const int seed_inliers = hypotheses.empty() ? 0 : int(hypotheses.front().inliers.size());
+  if (seed_inliers < kMinSeedInliers) {
     r.failure = "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
-                std::to_string(std::max(0, best_inliers)) + ")";
+                std::to_string(seed_inliers) + ")";
     return r;
   }
-  std::vector<cv::Point3f> oi;
-  std::vector<cv::Point2f> ii;
-  for (int j = 0; j < best_inl.rows; ++j) {
-    const int i = best_inl.at<int>(j);
-    oi.emplace_back(float(obj[size_t(i)].x), float(obj[size_t(i)].y), float(obj[size_t(i)].z));
-    ii.emplace_back(float(img[size_t(i)].x), float(img[size_t(i)].y));
+  // Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong
+  // when chance matches happen to agree). Each seeds guided matching, first with a wide window
+  // (the seed may be rough), then a narrow one. A wrong seed gathers only chance candidates, which
+  // no camera explains, so a guided camera must explain half of its guided matches to be trusted.
+  std::vector<std::vector<cv::DMatch>> knn;
+  if (fq.keypoints.size() >= 5)
+    cv::BFMatcher(fq.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr.descriptors, fq.descriptors, knn, 5);
+  CameraGuess cam;
+  std::vector<CameraGuess> seeds;
+  for (const CameraGuess& h : hypotheses) {
+    if (int(h.inliers.size()) < kMinSeedInliers || seeds.size() == 3) break;
+    bool distinct = true;
+    for (const CameraGuess& s : seeds) distinct &= std::abs(std::log(h.f / s.f)) > std::log(1.15);
+    if (distinct) seeds.push_back(h);
   }
-  cv::Mat K(intrinsics(best_f, W, H)), dist = cv::Mat::zeros(5, 1, CV_64F);
-  std::vector<cv::Mat> rv{best_r}, tv{best_t};
-  const int flags = cv::CALIB_USE_INTRINSIC_GUESS | cv::CALIB_FIX_PRINCIPAL_POINT | cv::CALIB_FIX_ASPECT_RATIO |
-                    cv::CALIB_ZERO_TANGENT_DIST | cv::CALIB_FIX_K1 | cv::CALIB_FIX_K2 | cv::CALIB_FIX_K3 |
-                    cv::CALIB_USE_EXTRINSIC_GUESS;
-  try {
-    r.reprojection_px = cv::calibrateCamera(std::vector<std::vector<cv::Point3f>>{oi}, std::vector<std::vector<cv::Point2f>>{ii},
-                                            cv::Size(W, H), K, dist, rv, tv, flags);
-  } catch (const cv::Exception&) {
-    K = cv::Mat(intrinsics(best_f, W, H));  // keep the grid estimate when refinement is not possible
-    rv = {best_r};
-    tv = {best_t};
+  int best_seen = seed_inliers;
+  for (const CameraGuess& s : seeds) {
+    CameraGuess g = refine(s, global, W, H, o.ransac_px);
+    if (int(g.inliers.size()) >= o.min_inliers && g.inliers.size() > cam.inliers.size()) cam = g;
+    for (const double radius : {24.0, 8.0}) {
+      const Correspondences c = guided_matches(g, fq, knn, lifted, W, H, radius);
+      const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px);
+      if (fit.empty() || int(fit.front().inliers.size()) < kMinSeedInliers) break;
+      g = refine(fit.front(), c, W, H, o.ransac_px);
+      best_seen = std::max(best_seen, int(g.inliers.size()));
+      if (int(g.inliers.size()) >= o.min_inliers && g.inliers.size() * 2 >= c.size() &&
+          g.inliers.size() > cam.inliers.size()) {
+        cam = g;
+        r.guided_matches = int(c.size());
+      }
+    }
   }
+  if (!cam.valid()) {
+    r.failure = "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
+                std::to_string(best_seen) + ", guided matching included)";
+    return r;
+  }
+  r.reprojection_px = cam.rms_px;
   cv::Mat Rw2c;
-  cv::Rodrigues(rv[0], Rw2c);
+  cv::Rodrigues(cam.rvec, Rw2c);
   Eigen::Matrix3d R;
   Eigen::Vector3d t;
   for (int a = 0; a < 3; ++a) {
-    t[a] = tv[0].at<double>(a);
+    t[a] = cam.tvec.at<double>(a);
     for (int b = 0; b < 3; ++b) R(a, b) = Rw2c.at<double>(a, b);
   }
   const Eigen::Vector3d c_enu = -R.transpose() * t;
   r.camera.width = W;
   r.camera.height = H;
-  for (int a = 0; a < 3; ++a)
-    for (int b = 0; b < 3; ++b) r.camera.K(a, b) = K.at<double>(a, b);
+  r.camera.K = Eigen::Matrix3d::Identity();
+  r.camera.K(0, 0) = r.camera.K(1, 1) = cam.f;
+  r.camera.K(0, 2) = W / 2.0;
+  r.camera.K(1, 2) = H / 2.0;
   r.camera.cam2world.setIdentity();
   r.camera.cam2world.topLeftCorner<3, 3>() = frame.enu_to_ecef_rotation() * R.transpose();
   r.camera.cam2world.topRightCorner<3, 1>() = frame.enu_to_ecef(c_enu);
-  r.inliers = best_inliers;
+  r.inliers = int(cam.inliers.size());
   r.ok = true;
   return r;
 }
 
 io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const recon::GeoReference& ref) {
   const geo::EnuFrame frame = local_frame(ref);
-  // The reference surface as a mesh: two triangles per 2x2 cell of known points; cells spanning a
-  // depth jump (edges over 30 m) are left open rather than bridged.
+  // The reference surface as a mesh: two triangles per 2x2 cell of known points. On a tile's DSM a
+  // long edge is a wall (the surface is 2.5D, so the cells are bridged); on a perspective view's
+  // depth map it is an occlusion boundary, so cells spanning a depth jump over 30 m are left open.
   raycast::TriangleMesh mesh;
   Raster<int64_t> id(ref.height(), ref.width(), -1);
   for (int v = 0; v < ref.height(); ++v)
     for (int u = 0; u < ref.width(); ++u)
       if (ref.valid(v, u)) id(v, u) = mesh.add_vertex(frame.ecef_to_enu(ref.ecef(v, u)).cast<float>());
-  auto edge_ok = [&](int64_t a, int64_t b) { return (mesh.vertices[size_t(a)] - mesh.vertices[size_t(b)]).norm() < 30.0f; };
+  const bool two_and_a_half_d = ref.grid.has_value();
+  auto edge_ok = [&](int64_t a, int64_t b) {
+    return two_and_a_half_d || (mesh.vertices[size_t(a)] - mesh.vertices[size_t(b)]).norm() < 30.0f;
+  };
   for (int v = 0; v + 1 < ref.height(); ++v)
     for (int u = 0; u + 1 < ref.width(); ++u) {
       const int64_t a = id(v, u), b = id(v, u + 1), c = id(v + 1, u + 1), d = id(v + 1, u);

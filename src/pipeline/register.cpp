@@ -49,6 +49,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};
       r.summary["matches"] = pr.matches;
       r.summary["lifted"] = pr.lifted;
+      r.summary["guided_matches"] = pr.guided_matches;
       r.summary["inliers"] = pr.inliers;
       if (!pr.ok) throw Error(pr.failure);
       r.summary["focal_px"] = pr.camera.K(0, 0);

@@ -26,11 +26,23 @@ struct HomographyResult {
   int query_keypoints = 0, ref_keypoints = 0, matches = 0, inliers = 0;
 };
 
-// Keypoints matched between query and reference (ratio test): pixel positions, and the counts.
+// Keypoints and their descriptors (one row each); `binary` descriptors compare by Hamming distance.
+struct Features {
+  std::vector<cv::KeyPoint> keypoints;
+  cv::Mat descriptors;
+  bool binary = false;
+  double distance(int i, const Features& other, int j) const;
+};
+// Throws skyreg::Error for an unknown detector.
+Features detect_features(const cv::Mat& bgr, const MatchOptions& o);
+
+// Keypoints matched between query and reference (ratio test): pixel positions, keypoint indices, counts.
 struct Matches {
   std::vector<cv::Point2f> query, ref;
+  std::vector<int> query_index, ref_index;
   int query_keypoints = 0, ref_keypoints = 0;
 };
+Matches match_features(const Features& query, const Features& ref, double ratio);
 Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
 
 // Throws skyreg::Error for an unknown detector; a registration that fails returns ok = false.

@@ -14,6 +14,7 @@ struct PnpResult {
   std::string failure;
   camera::PinholeCamera camera;  // the query camera, cam2world in ECEF
   int query_keypoints = 0, ref_keypoints = 0, matches = 0, lifted = 0, inliers = 0;
+  int guided_matches = 0;        // candidates from guided matching around the seed camera
   double reprojection_px = 0;    // RMS over the inliers after refinement
 };
 

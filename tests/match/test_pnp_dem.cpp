@@ -1,0 +1,71 @@
+// The classical 3D-aware baseline on synthetic urban views with exact cameras: PnP with an unknown
+// focal, seeded by global matches and grown by guided matching, must recover the camera.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/eval/protocol.hpp"
+#include "skyreg/io/image.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/match/pnp_dem.hpp"
+#include "skyreg/synth/generator.hpp"
+
+using namespace skyreg;
+namespace fs = std::filesystem;
+
+namespace {
+struct UrbanScene {
+  fs::path dir = fs::temp_directory_path() / ("skyreg_test_pnp_" + std::to_string(::getpid()));
+  UrbanScene() {
+    synth::SynthOptions o;
+    o.preset = "urban";
+    o.scenes = 1;
+    o.views = 5;
+    o.seed = 42;
+    o.out = dir.string();
+    o.progress = false;
+    synth::run_synth(o);
+  }
+  ~UrbanScene() { fs::remove_all(dir); }
+};
+}  // namespace
+
+TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
+  const UrbanScene s;
+  const fs::path ref_dir = s.dir / "scene_000" / "reference";
+  const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
+                                                              (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
+  int recovered = 0, wrong = 0, guided_grew = 0;
+  for (int v = 0; v < 5; ++v) {
+    const std::string q = (s.dir / "scene_000" / "queries" / ("query_00" + std::to_string(v))).string();
+    const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
+    const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
+    if (!r.ok) {
+      std::printf("view %d: %s\n", v, r.failure.c_str());
+      continue;
+    }
+    const double centre_err = (r.camera.center() - gt.cam2world.topRightCorner<3, 1>()).norm();
+    const double focal_err = std::abs(r.camera.K(0, 0) / gt.K(0, 0) - 1);
+    const double ge = eval::evaluate_dense(gt.gps, match::raycast_onto_reference(r.camera, ref)).median_m;
+    std::printf("view %d: %d matches, %d guided, %d inliers; centre off by %.2f m, focal by %.2f%%, GE %.2f m\n", v,
+                r.matches, r.guided_matches, r.inliers, centre_err, 100 * focal_err, ge);
+    if (centre_err < 3.0 && focal_err < 0.03 && ge < 2.0) ++recovered;
+    if (ge > 20.0) ++wrong;
+    guided_grew += r.inliers > r.matches;
+  }
+  // Seed 42, scene 0 (measured: 3 of 5 recovered to ~1 m and 2%, two refused, none wrong). Guided
+  // matching finds more inliers than the global ratio test had matches at all.
+  EXPECT_GE(recovered, 3);
+  EXPECT_EQ(wrong, 0);
+  EXPECT_GE(guided_grew, 2);
+}
+
+TEST(PnpDem, AReferenceWithoutKnownSurfaceIsRefused) {
+  recon::GeoReference ref;
+  ref.bgr = cv::Mat(64, 64, CV_8UC3, cv::Scalar(90, 90, 90));
+  ref.ecef = Raster<Eigen::Vector3d>(64, 64, Eigen::Vector3d::Constant(NAN));
+  ref.valid = Raster<uint8_t>(64, 64, 0);
+  const cv::Mat q(48, 64, CV_8UC3, cv::Scalar(90, 90, 90));
+  EXPECT_THROW(match::estimate_pnp_unknown_focal(q, ref, match::MatchOptions{}), Error);
+}
