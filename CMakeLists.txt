@@ -82,13 +82,30 @@ skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/
 # LAS reading/writing and LiDAR surface meshes. CGAL (header-only, with its -frounding-math) stays
 # private to this module: only src/dataset/surface.cpp includes it.
 find_package(CGAL REQUIRED)
-skyreg_module(dataset SOURCES src/dataset/las.cpp src/dataset/surface.cpp DEPS skyreg_raycast skyreg_geo)
+skyreg_module(dataset SOURCES src/dataset/las.cpp src/dataset/surface.cpp src/dataset/cameras.cpp src/dataset/builder.cpp
+              DEPS skyreg_raycast skyreg_geo skyreg_io)
 target_link_libraries(skyreg_dataset PRIVATE CGAL::CGAL PROJ::proj)
+
+# The network (libtorch). Only the model (and later train) module includes torch: one such file
+# costs ~15 s to compile here. The configuration parser is torch-free so fuzzers and tools use it alone.
+option(SKYREG_WITH_TORCH "Build the libtorch network module (model)" ON)
+skyreg_module(model_config SOURCES src/model/config.cpp DEPS skyreg_core nlohmann_json::nlohmann_json)
+if(SKYREG_WITH_TORCH)
+  find_package(Torch REQUIRED)
+  skyreg_module(model SOURCES src/model/mast3r.cpp src/model/tensor_io.cpp src/model/preprocess.cpp
+                              src/model/backbones.cpp src/model/runner.cpp src/model/cpu_allocator.cpp
+                DEPS skyreg_model_config skyreg_recon ${TORCH_LIBRARIES})
+endif()
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
                apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp apps/skyreg/cmd_intrinsics.cpp
-               apps/skyreg/cmd_register.cpp)
-target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyreg_pipeline CLI11::CLI11 skyreg_warnings)
+               apps/skyreg/cmd_register.cpp apps/skyreg/cmd_build.cpp)
+target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyreg_pipeline skyreg_dataset CLI11::CLI11 skyreg_warnings)
+if(SKYREG_WITH_TORCH)
+  target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp)
+  target_link_libraries(skyreg PRIVATE skyreg_model)
+  target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH)
+endif()
 set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 
 if(SKYREG_BUILD_TESTS)

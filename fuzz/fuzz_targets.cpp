@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/model/config.hpp"
 #include "skyreg/dataset/las.hpp"
 #include "skyreg/eval/report.hpp"
 #include "skyreg/io/npy.hpp"
@@ -124,6 +125,21 @@ void las(const uint8_t* data, size_t size) {
     o.crs = crs.horizontal;
     const std::string bytes = dataset::las_bytes(points, o, "fuzz-out.las");
     (void)dataset::read_las(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), "fuzz-out.las");
+  } catch (const Error&) {
+  }
+}
+
+void mast3r_config(const uint8_t* data, size_t size) {
+  const std::string text(reinterpret_cast<const char*>(data), size);
+  const size_t nl = text.find('\n');
+  try {
+    const model::Mast3rConfig c =
+        model::parse_mast3r_config(text.substr(0, nl), nl == std::string::npos ? "" : text.substr(nl + 1));
+    // What a parsed configuration drives: the parameter layout (sizes bounded by the parser) and
+    // the printed string, which must parse back to the same configuration.
+    if (model::parameter_count(c) < 0) __builtin_trap();
+    if (model::parse_mast3r_config(c.constructor_string()).constructor_string() != c.constructor_string())
+      __builtin_trap();
   } catch (const Error&) {
   }
 }

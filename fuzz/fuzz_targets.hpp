@@ -13,6 +13,7 @@ void npz(const uint8_t* data, size_t size);          // archive + every array + 
 void safetensors(const uint8_t* data, size_t size);  // header + every tensor
 void eval_json(const uint8_t* data, size_t size);    // `skyreg eval` JSON as eval-merge reads it
 void las(const uint8_t* data, size_t size);          // LAS header, (E)VLRs + CRS, every point, a rewrite
+void mast3r_config(const uint8_t* data, size_t size);  // constructor string [\n overrides] + the layout
 
 // The bytes as a file (in memory where the system allows), for readers that take paths.
 std::string bytes_as_file(const uint8_t* data, size_t size, const char* suffix);

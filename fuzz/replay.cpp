@@ -15,7 +15,8 @@ int main(int argc, char** argv) {
   }
   const std::map<std::string, void (*)(const uint8_t*, size_t)> targets{
       {"npy", skyreg::fuzz::npy}, {"npz", skyreg::fuzz::npz}, {"safetensors", skyreg::fuzz::safetensors},
-      {"eval_json", skyreg::fuzz::eval_json}, {"las", skyreg::fuzz::las}};
+      {"eval_json", skyreg::fuzz::eval_json}, {"las", skyreg::fuzz::las},
+      {"mast3r_config", skyreg::fuzz::mast3r_config}};
   size_t files = 0;
   for (const auto& [name, fn] : targets) {
     const std::filesystem::path dir = std::filesystem::path(argv[1]) / name;
@@ -27,6 +28,6 @@ int main(int argc, char** argv) {
       ++files;
     }
   }
-  std::printf("replayed %zu inputs: 1 passed, 0 failed\n", files);
+  std::printf("replayed %zu inputs, none crashed\n", files);
   return files ? 0 : 1;
 }

@@ -7,12 +7,12 @@ set -euo pipefail
 seconds=${FUZZ_SECONDS:-60}
 build=build-fuzz
 command -v clang++ >/dev/null || { echo "make fuzz needs clang (apt-get install clang libclang-rt-14-dev)" >&2; exit 1; }
-CC=clang CXX=clang++ cmake -S . -B $build -DSKYREG_FUZZ=ON -DSKYREG_BUILD_TESTS=OFF -DSKYREG_BUILD_BENCH=OFF \
+CC=clang CXX=clang++ cmake -S . -B $build -DSKYREG_FUZZ=ON -DSKYREG_WITH_TORCH=OFF -DSKYREG_BUILD_TESTS=OFF -DSKYREG_BUILD_BENCH=OFF \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
-targets=(npy npz safetensors eval_json las)
+targets=(npy npz safetensors eval_json las mast3r_config)
 cmake --build $build -j "$(nproc)" --target "${targets[@]/#/fuzz_}"
 corpus=$build/corpus
-mkdir -p $corpus/{npy,npz,safetensors,eval_json,las}
+mkdir -p $corpus/{npy,npz,safetensors,eval_json,las,mast3r_config}
 cp tests/data/numpy/*.npy $corpus/npy/
 find tests/data/eval_cases tests/data/numpy -name '*.npz' -size -400k -exec cp {} $corpus/npz/ \;
 python3 - "$corpus/safetensors" <<'PY'
@@ -24,6 +24,7 @@ d = sys.argv[1]
 write(f"{d}/f32.safetensors", {"__metadata__": {"model": "Tiny(x=1)"}, "w": {"dtype": "F32", "shape": [2, 2], "data_offsets": [0, 16]}}, bytes(16))
 write(f"{d}/mixed.safetensors", {"a": {"dtype": "F16", "shape": [3], "data_offsets": [0, 6]}, "b": {"dtype": "BF16", "shape": [1], "data_offsets": [6, 8]}}, bytes(8))
 PY
+cp tests/data/fuzz-regressions/mast3r_config/* $corpus/mast3r_config/  # the fixture's and the official strings
 cp tests/data/fuzz-regressions/las/* $corpus/las/  # tiny LAS 1.2/1.4 files from our writer, and a truncated one
 cp tests/data/eval_cases/expected_numpy.json $corpus/eval_json/ 2>/dev/null || true
 printf '{"tool":"skyreg eval","radius_m":6371008.8,"total":2,"per_image":[{"index":0,"name":"a","status":"ok","dense_median_m":1.5,"median_gps_m":2,"gt_shape":[4,5]},{"index":1,"name":"b","status":"missing"}]}' > $corpus/eval_json/small.json

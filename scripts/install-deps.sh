@@ -9,12 +9,15 @@ PACKAGES=(
   # libraries named in DESIGN.md
   libopencv-dev libgdal-dev libproj-dev libgeographiclib-dev libeigen3-dev
   libcli11-dev nlohmann-json3-dev libzip-dev zlib1g-dev libdeflate-dev
+  libtorch-dev
   libembree-dev libcgal-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   # Without this Debian's libblas.so.3 is the reference BLAS (19x slower matmul in OpenCV/libtorch).
   libopenblas0-pthread
   # independent references used by tests and benchmarks: NumPy protocol, GeographicLib and PROJ tools
   python3 python3-numpy python3-opencv geographiclib-tools proj-bin gdal-bin
+  # only to test tools/convert_checkpoint.py on a real PyTorch checkpoint file
+  python3-torch
 )
 
 missing=()

@@ -20,7 +20,7 @@ skyreg_test(test_io SOURCES io/test_npy.cpp io/test_npz.cpp io/test_safetensors.
                             io/test_skyreg_formats.cpp DEPS skyreg_io)
 skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp eval/test_order_statistics.cpp
                               DEPS skyreg_eval)
-skyreg_test(test_cli SOURCES cli/test_cli.cpp DEPS skyreg_eval)
+skyreg_test(test_cli SOURCES cli/test_cli.cpp cli/test_kill_restart.cpp DEPS skyreg_eval)
 add_dependencies(test_cli skyreg)
 
 # Fresh random cases against the independent NumPy implementation of the protocol.
@@ -32,4 +32,20 @@ skyreg_test(test_raycast SOURCES raycast/test_scene.cpp DEPS skyreg_raycast)
 find_package(OpenCV REQUIRED COMPONENTS calib3d)
 skyreg_test(test_synth SOURCES synth/test_synth.cpp DEPS skyreg_synth skyreg_eval opencv_calib3d)
 skyreg_test(test_recon SOURCES recon/test_recon.cpp recon/test_transfer.cpp DEPS skyreg_recon skyreg_io skyreg_synth skyreg_eval)
-skyreg_test(test_dataset SOURCES dataset/test_las.cpp dataset/test_surface.cpp DEPS skyreg_dataset)
+skyreg_test(test_dataset SOURCES dataset/test_las.cpp dataset/test_surface.cpp dataset/test_builder.cpp
+                                 dataset/test_build_cli.cpp DEPS skyreg_dataset skyreg_synth)
+add_dependencies(test_dataset skyreg)
+if(SKYREG_WITH_TORCH)
+  skyreg_test(test_model SOURCES model/test_mast3r.cpp model/test_model_io.cpp DEPS skyreg_model)
+endif()
+skyreg_test(test_match SOURCES match/test_pnp_dem.cpp DEPS skyreg_match skyreg_synth skyreg_eval)
+if(SKYREG_WITH_TORCH)
+  skyreg_test(test_cli_model SOURCES cli/test_cli_model.cpp DEPS skyreg_io)
+  add_dependencies(test_cli_model skyreg)
+endif()
+if(SKYREG_WITH_TORCH)
+  # tools/convert_checkpoint.py on a .pth shaped like the official checkpoints (needs python3-torch).
+  add_test(NAME convert_checkpoint_tool
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/reference/check_convert.sh $<TARGET_FILE:skyreg> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(convert_checkpoint_tool PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+endif()

@@ -21,7 +21,7 @@ namespace skyreg::app {
 
 namespace {
 struct RegisterCli {
-  std::string query, reference, dem, ref_npz, query_npz, out, earth = "sphere";
+  std::string query, reference, dem, ref_npz, query_npz, out, earth = "sphere", weights, device = "cpu";
   pipeline::RegisterOptions o;
 };
 
@@ -41,7 +41,8 @@ io::LatLonMap load_truth(const std::string& npz, const geo::EarthModel& earth) {
   fail(npz, "not a SkyReg frame or eval NPZ (the query's ground truth)");
 }
 
-int run_register(const RegisterCli& c) {
+int run_register(RegisterCli c) {
+  c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
   const recon::GeoReference ref = load_reference(c.reference, c.dem, c.ref_npz, earth);
@@ -58,7 +59,7 @@ int run_register(const RegisterCli& c) {
 
 struct BenchCli {
   std::string data, out, methods = "pointmap-anchored,homography,center", split = "test", shard = "0/1",
-                         earth = "sphere";
+                         earth = "sphere", weights, device = "cpu";
   pipeline::RegisterOptions o;
   bool quiet = false;
 };
@@ -134,10 +135,16 @@ int run_bench(BenchCli c) {
   int shard_i = 0, shard_n = 1;
   eval::parse_shard(c.shard, shard_i, shard_n);
   std::vector<nlohmann::json> pairs;
+  // --split names a split of the manifest (test, train), all, or the data set's preset (urban, ...).
+  const bool whole = c.split == "all" || c.split == manifest.value("preset", std::string());
   for (const auto& p : manifest.at("pairs"))
-    if (c.split == "all" || p.value("split", "") == c.split) pairs.push_back(p);
+    if (whole || p.value("split", "") == c.split) pairs.push_back(p);
   if (pairs.empty()) fail(c.data, "no query -> reference pairs in split '" + c.split + "'");
   const std::vector<std::string> methods = split_list(c.methods);
+  c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
+  for (const auto& m : methods)
+    if ((m == "pointmap" || m == "pointmap-anchored") && c.o.pointmaps.empty() && !c.o.backbone_instance)
+      c.o.backbone_instance = recon::make_backbone(c.o.backbone);  // loaded once for every query
   for (const auto& m : methods)
     if (std::find(pipeline::method_names().begin(), pipeline::method_names().end(), m) == pipeline::method_names().end())
       fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
@@ -225,8 +232,12 @@ void add_register_command(CLI::App& app, Runner& run) {
   s->add_option("--dem", c->dem, "surface-model GeoTIFF on the tile's grid");
   s->add_option("--ref-npz", c->ref_npz, "frame NPZ of a perspective reference (depth + ECEF camera)");
   s->add_option("--method", c->o.method, "pointmap, pointmap-anchored, homography or center")->capture_default_str();
-  s->add_option("--backbone", c->o.backbone, "oracle or noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..]")
+  s->add_option("--backbone", c->o.backbone,
+                "oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..], mast3r (with --weights) or "
+                "torchscript:FILE")
       ->capture_default_str();
+  s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
+  s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   s->add_option("--pointmaps", c->o.pointmaps, "point maps computed elsewhere (NPZ/safetensors) instead of a backbone");
   s->add_option("--query-npz", c->query_npz, "the query's ground truth (for the oracle backbones)");
   s->add_option("--detector", c->o.match.detector, "homography: sift, orb, akaze or asift")->capture_default_str();
@@ -241,8 +252,11 @@ void add_bench_command(CLI::App& app, Runner& run) {
   CLI::App* s = app.add_subcommand("bench", "Register every query of a benchmark with several methods and evaluate");
   s->add_option("--data", c->data, "folder with manifest.json (skyreg synth output)")->required();
   s->add_option("--methods", c->methods, "comma-separated methods")->capture_default_str();
-  s->add_option("--split", c->split, "test, train or all")->capture_default_str();
-  s->add_option("--backbone", c->o.backbone, "for the point-map methods")->capture_default_str();
+  s->add_option("--split", c->split, "test, train, all, or the data set's preset (urban, suburban, ...)")->capture_default_str();
+  s->add_option("--backbone", c->o.backbone, "for the point-map methods (oracle, noisy[:..], mast3r, torchscript:FILE)")
+      ->capture_default_str();
+  s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
+  s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   s->add_option("--detector", c->o.match.detector, "for homography and pnp-dem")->capture_default_str();
   s->add_option("--ratio", c->o.match.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--shard", c->shard, "pairs i, i+n, ... (0-based i/n)")->capture_default_str();

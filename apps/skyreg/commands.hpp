@@ -17,5 +17,7 @@ void add_synth_command(CLI::App& app, Runner& run);
 void add_intrinsics_command(CLI::App& app, Runner& run);
 void add_register_command(CLI::App& app, Runner& run);
 void add_bench_command(CLI::App& app, Runner& run);
+void add_build_command(CLI::App& app, Runner& run);
+void add_model_command(CLI::App& app, Runner& run);  // built with libtorch only
 
 }  // namespace skyreg::app

@@ -7,6 +7,9 @@
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/memory.hpp"
+#ifdef SKYREG_WITH_TORCH
+#include "skyreg/model/runner.hpp"
+#endif
 
 int main(int argc, char** argv) {
   // Folder jobs allocate the same large arrays for every image: keep them mapped (core/memory.hpp).
@@ -23,6 +26,11 @@ int main(int argc, char** argv) {
   skyreg::app::add_intrinsics_command(app, run);
   skyreg::app::add_register_command(app, run);
   skyreg::app::add_bench_command(app, run);
+  skyreg::app::add_build_command(app, run);
+#ifdef SKYREG_WITH_TORCH
+  skyreg::app::add_model_command(app, run);
+  skyreg::model::register_model_backbones();
+#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -18,7 +18,7 @@ void write_atomically(const std::string& path, const std::function<void(const st
   if (target.has_parent_path() && !fs::is_directory(target.parent_path()))
     fail(path, "output folder does not exist");
   // The suffix keeps the real extension last so format-sniffing writers (GDAL, OpenCV) still work.
-  const std::string tmp = (target.parent_path() / (".tmp-" + std::to_string(::getpid()) + "-" +
+  const std::string tmp = (target.parent_path() / (std::string(kTemporaryPrefix) + std::to_string(::getpid()) + "-" +
                                                    target.filename().string()))
                               .string();
   try {
@@ -63,6 +63,7 @@ std::vector<std::string> list_files_recursive(const std::string& root, const std
     if (ec) break;
     const auto& p = it->path();
     const std::string name = p.filename().string();
+    if (is_temporary_name(name)) continue;  // a write cut short (SIGKILL): never an input
     if (name.size() >= suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0 &&
         it->is_regular_file(ec))
       found.push_back(p.lexically_relative(root));  // not fs::relative: it resolves symlinks
@@ -77,6 +78,8 @@ std::vector<std::string> list_files_recursive(const std::string& root, const std
   for (auto& p : found) out.push_back(p.string());
   return out;
 }
+
+bool is_temporary_name(const std::string& file_name) { return file_name.rfind(kTemporaryPrefix, 0) == 0; }
 
 bool path_is_directory(const std::string& path) { return fs::is_directory(path); }
 bool path_exists(const std::string& path) { return fs::exists(path); }

@@ -50,6 +50,7 @@ void check_crs(const PointTile& t) {
 
 bool PointFilter::keeps(const LasPoint& p) const {
   if (drop_withheld && (p.flags & LasPoint::kWithheld)) return false;
+  if (!(p.x >= x_min && p.x <= x_max && p.y >= y_min && p.y <= y_max)) return false;
   return std::find(drop_classes.begin(), drop_classes.end(), p.classification) == drop_classes.end();
 }
 
@@ -89,32 +90,47 @@ PointTile point_tile(const LasFile& las, const std::string& name, const PointFil
 
 PointTile sample_las_file(const std::string& path, size_t max_points, uint64_t seed, const PointFilter& filter,
                           const std::string& crs_override) {
-  LasReader reader(path);
-  PointTile t;
-  t.name = path;
-  t.crs = crs_override.empty() ? reader.crs().horizontal : crs_override;
-  if (t.crs.empty())
-    fail(path, "LAS file has no usable CRS" + (reader.crs().note.empty() ? std::string() : ": " + reader.crs().note));
-  t.vertical_unit_m = reader.crs().vertical_unit_m;
+  return std::move(sample_las_files({{path, filter, crs_override}}, max_points, seed)[0]);
+}
+
+std::vector<PointTile> sample_las_files(const std::vector<LasSource>& sources, size_t max_points, uint64_t seed) {
+  std::vector<PointTile> tiles(sources.size());
   if (max_points == 0) max_points = std::numeric_limits<size_t>::max();
-  t.xyz.reserve(size_t(std::min<uint64_t>(max_points, reader.header().point_count)));
+  struct Kept {
+    uint32_t source;
+    Eigen::Vector3d xyz;
+  };
+  std::vector<Kept> reservoir;
   Rng rng{seed};
-  uint64_t seen = 0;  // points that passed the filter so far
+  uint64_t seen = 0;  // points that passed their filter so far, over all files
   std::vector<LasPoint> chunk;
-  while (reader.read(chunk, 1u << 16)) {
-    for (const auto& p : chunk) {
-      if (!filter.keeps(p)) continue;
-      const Eigen::Vector3d v(p.x, p.y, p.z);
-      if (t.xyz.size() < max_points) {
-        t.xyz.push_back(v);
-      } else {  // reservoir sampling (Algorithm R): each point kept with probability max_points / seen
-        const uint64_t j = rng.below(seen + 1);
-        if (j < max_points) t.xyz[size_t(j)] = v;
+  for (size_t s = 0; s < sources.size(); ++s) {
+    const LasSource& src = sources[s];
+    LasReader reader(src.path);
+    PointTile& t = tiles[s];
+    t.name = src.path;
+    t.crs = src.crs_override.empty() ? reader.crs().horizontal : src.crs_override;
+    if (t.crs.empty())
+      fail(src.path,
+           "LAS file has no usable CRS" + (reader.crs().note.empty() ? std::string() : ": " + reader.crs().note));
+    t.vertical_unit_m = reader.crs().vertical_unit_m;
+    if (s == 0) reservoir.reserve(size_t(std::min<uint64_t>(max_points, reader.header().point_count)));
+    while (reader.read(chunk, 1u << 16)) {
+      for (const auto& p : chunk) {
+        if (!src.filter.keeps(p)) continue;
+        const Kept k{uint32_t(s), Eigen::Vector3d(p.x, p.y, p.z)};
+        if (reservoir.size() < max_points) {
+          reservoir.push_back(k);
+        } else {  // reservoir sampling (Algorithm R): each point kept with probability max_points / seen
+          const uint64_t j = rng.below(seen + 1);
+          if (j < max_points) reservoir[size_t(j)] = k;
+        }
+        ++seen;
       }
-      ++seen;
     }
   }
-  return t;
+  for (const Kept& k : reservoir) tiles[k.source].xyz.push_back(k.xyz);
+  return tiles;
 }
 
 SurfaceMesh build_surface_mesh(const std::vector<PointTile>& tiles, const geo::EarthModel& earth,

@@ -57,7 +57,7 @@ cv::Point2d GeoRaster::crs_to_pixel_center(double x, double y) const {
   return {c - 0.5, r - 0.5};
 }
 
-GeoRaster read_georaster(const std::string& path) {
+GeoRaster read_georaster(const std::string& path, bool read_pixels) {
   if (!path_exists(path)) fail(path, "no such file");
   const auto& g = gdal();
   g.CPLErrorReset();
@@ -77,11 +77,13 @@ GeoRaster read_georaster(const std::string& path) {
   for (int b = 1; b <= count; ++b) {
     GDALRasterBandH band = g.GDALGetRasterBand(ds.h, b);
     const int depth = cv_depth(g.GDALGetRasterDataType(band));
-    cv::Mat m(r.height, r.width, CV_MAKETYPE(depth, 1));
-    if (g.GDALRasterIO(band, GF_Read, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(depth), 0, 0) !=
-        CE_None)
-      fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
-    r.bands.push_back(m);
+    if (read_pixels) {
+      cv::Mat m(r.height, r.width, CV_MAKETYPE(depth, 1));
+      if (g.GDALRasterIO(band, GF_Read, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(depth), 0, 0) !=
+          CE_None)
+        fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
+      r.bands.push_back(m);
+    }
     const char* desc = g.GDALGetDescription(band);
     r.band_names.emplace_back(desc ? desc : "");
     int has_nodata = 0;
@@ -91,8 +93,8 @@ GeoRaster read_georaster(const std::string& path) {
   return r;
 }
 
-GeoRaster read_georeferenced(const std::string& path) {
-  GeoRaster r = read_georaster(path);
+GeoRaster read_georeferenced(const std::string& path, bool read_pixels) {
+  GeoRaster r = read_georaster(path, read_pixels);
   if (!r.has_geotransform || r.crs_wkt.empty())
     fail(path, std::string("has no georeferencing (") + (r.has_geotransform ? "no CRS" : "no geotransform") + ")");
   return r;

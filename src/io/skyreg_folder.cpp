@@ -5,6 +5,7 @@
 #include <map>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
 
 namespace fs = std::filesystem;
 
@@ -18,14 +19,15 @@ std::vector<SkyRegView> pair_views(const fs::path& npz_dir, const std::vector<fs
     for (const auto& e : fs::directory_iterator(dir)) {
       std::string ext = e.path().extension().string();
       std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-      if (e.is_regular_file() && (ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".tif" || ext == ".tiff"))
+      if (e.is_regular_file() && !is_temporary_name(e.path().filename().string()) && (ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".tif" || ext == ".tiff"))
         images.emplace(e.path().stem().string(), e.path().string());
     }
   }
   std::vector<SkyRegView> views;
   if (!fs::is_directory(npz_dir)) return views;
   for (const auto& e : fs::directory_iterator(npz_dir)) {
-    if (!e.is_regular_file() || e.path().extension() != ".npz") continue;
+    if (!e.is_regular_file() || e.path().extension() != ".npz" || is_temporary_name(e.path().filename().string()))
+      continue;  // (a temporary is a write cut short)
     SkyRegView v;
     v.name = e.path().stem().string();
     v.npz_path = e.path().string();

@@ -86,7 +86,8 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
                       std::to_string(p.query_height) + " but the query image is " + std::to_string(query.cols) + "x" +
                       std::to_string(query.rows));
       } else {
-        const auto backbone = recon::make_backbone(o.backbone);
+        const std::shared_ptr<const recon::Backbone> backbone =
+            o.backbone_instance ? o.backbone_instance : std::shared_ptr<const recon::Backbone>(recon::make_backbone(o.backbone));
         r.summary["backbone"] = backbone->name();
         p = backbone->predict({query, &ref, truth});
       }
@@ -221,6 +222,16 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
     summary["timings"]["outputs_s"] = since(t0);
   }
   io::write_json((d / "summary.json").string(), summary);
+}
+
+std::string backbone_spec(const std::string& backbone, const std::string& weights, const std::string& device) {
+  if (backbone != "mast3r") {
+    if (!weights.empty()) fail("--weights is for --backbone mast3r (a TorchScript file goes in --backbone torchscript:FILE)");
+    if (backbone.rfind("torchscript:", 0) == 0 && device != "cpu") return backbone + ",device=" + device;
+    return backbone;
+  }
+  if (weights.empty()) fail("--backbone mast3r needs --weights W.safetensors");
+  return "mast3r:weights=" + weights + ",device=" + device;
 }
 
 }  // namespace skyreg::pipeline

@@ -332,8 +332,20 @@ class NoisyBackbone : public Backbone {
 };
 }  // namespace
 
+namespace {
+std::map<std::string, BackboneFactory>& backbone_registry() {
+  static std::map<std::string, BackboneFactory> r;
+  return r;
+}
+}  // namespace
+
+void register_backbone(const std::string& name, BackboneFactory factory) { backbone_registry()[name] = std::move(factory); }
+
 std::unique_ptr<Backbone> make_backbone(const std::string& spec) {
   if (spec == "oracle") return std::make_unique<OracleBackbone>();
+  const std::string name = spec.substr(0, spec.find(':'));
+  if (const auto it = backbone_registry().find(name); it != backbone_registry().end())
+    return it->second(spec.size() > name.size() ? spec.substr(name.size() + 1) : "");
   if (spec == "noisy" || spec.rfind("noisy:", 0) == 0) {
     Noise n;
     std::stringstream ss(spec.size() > 6 ? spec.substr(6) : "");
@@ -357,7 +369,9 @@ std::unique_ptr<Backbone> make_backbone(const std::string& spec) {
     if (!(n.scale > 0) || n.depth < 0 || n.outliers < 0 || n.outliers > 1) fail("noisy backbone: options out of range");
     return std::make_unique<NoisyBackbone>(n);
   }
-  fail("unknown backbone '" + spec + "' (oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..])");
+  std::string known = "oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..]";
+  for (const auto& [n, f] : backbone_registry()) known += ", " + n;
+  fail("unknown backbone '" + spec + "' (" + known + ")");
 }
 
 }  // namespace skyreg::recon

@@ -7,14 +7,19 @@
 namespace skyreg {
 
 // Writes through `writer(tmp_path)` to a temporary sibling, then renames onto `path`: a reader never
-// sees a half-written file, and a killed run leaves at most a stale *.tmp-* file behind.
+// sees a half-written file, and a killed run leaves at most a stale ".tmp-<pid>-<name>" file behind,
+// which every listing below skips.
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& writer);
 void write_text_atomically(const std::string& path, const std::string& text);
 
 std::string read_text_file(const std::string& path);
 
+constexpr const char* kTemporaryPrefix = ".tmp-";
+bool is_temporary_name(const std::string& file_name);  // a write_atomically temporary (possibly stale)
+
 // Every regular file under `root` whose name ends in `suffix`, as paths relative to root, sorted like
 // Python's sorted(Path.rglob(...)): component by component, so "a/b.npz" comes before "a-c.npz".
+// Temporaries of write_atomically are skipped.
 std::vector<std::string> list_files_recursive(const std::string& root, const std::string& suffix);
 
 bool path_is_directory(const std::string& path);

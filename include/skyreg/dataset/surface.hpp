@@ -7,6 +7,7 @@
 // from a nearby origin stay sub-millimetre over tens of kilometres. To cast a ray given in ECEF,
 // subtract origin_ecef from its origin (directions are unchanged: the axes are ECEF's).
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,9 @@ struct PointTile {
 struct PointFilter {
   bool drop_withheld = true;                   // the LAS "withheld" flag marks points to be ignored
   std::vector<uint8_t> drop_classes{7, 18};    // ASPRS low and high noise
+  // Only points whose x, y (the file's CRS units) lie in this box: a tile and its margin, say.
+  double x_min = -std::numeric_limits<double>::infinity(), x_max = std::numeric_limits<double>::infinity();
+  double y_min = -std::numeric_limits<double>::infinity(), y_max = std::numeric_limits<double>::infinity();
   bool keeps(const LasPoint& p) const;
 };
 
@@ -40,6 +44,15 @@ PointTile point_tile(const LasFile& las, const std::string& name, const PointFil
 // (reservoir sampling, deterministic for a seed): memory stays O(max_points) for tiles of any size.
 PointTile sample_las_file(const std::string& path, size_t max_points, uint64_t seed = 0,
                           const PointFilter& filter = {}, const std::string& crs_override = "");
+// One file of a multi-file sample.
+struct LasSource {
+  std::string path;
+  PointFilter filter;
+  std::string crs_override;
+};
+// The same over several files at once: one reservoir for all their points, so the sample stays
+// uniform across files of different densities. One PointTile per source, in order (maybe empty).
+std::vector<PointTile> sample_las_files(const std::vector<LasSource>& sources, size_t max_points, uint64_t seed = 0);
 
 struct SurfaceOptions {
   size_t max_points = 300000;  // random subsample of all tiles together to at most this many; 0 = all

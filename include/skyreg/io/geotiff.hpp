@@ -25,10 +25,11 @@ struct GeoRaster {
   cv::Point2d crs_to_pixel_center(double x, double y) const;
 };
 
-// Reads all bands as stored. Throws a clear error for a missing or unreadable file.
-GeoRaster read_georaster(const std::string& path);
+// Reads all bands as stored. Throws a clear error for a missing or unreadable file. Without
+// `read_pixels`, only the size, georeferencing and band names (`bands` stays empty).
+GeoRaster read_georaster(const std::string& path, bool read_pixels = true);
 // Requires a geotransform and a CRS; throws "<path>: has no georeferencing" otherwise.
-GeoRaster read_georeferenced(const std::string& path);
+GeoRaster read_georeferenced(const std::string& path, bool read_pixels = true);
 // Writes a (compressed, tiled) GeoTIFF atomically. All bands must share size and depth.
 void write_geotiff(const std::string& path, const GeoRaster& raster);
 

@@ -1,6 +1,7 @@
 #pragma once
 // One drone image against one geodetic reference, by any method, with the files users keep:
 // latlon.npz (prediction format), latlon.tif, summary.json, overlay.png, mosaic.tif, footprint.geojson.
+#include <memory>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -8,6 +9,7 @@
 
 #include "skyreg/io/skyreg_formats.hpp"
 #include "skyreg/match/homography.hpp"
+#include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/recon/reference.hpp"
 
 namespace skyreg::pipeline {
@@ -23,7 +25,12 @@ struct RegisterOptions {
   match::MatchOptions match;        // for homography
   double min_conf = 0.0;
   std::string pointmaps;            // a point-map file computed elsewhere, instead of the backbone
+  std::shared_ptr<const recon::Backbone> backbone_instance;  // made once and reused (bench); else from `backbone`
 };
+
+// The backbone spec of the CLI options: "mast3r" with --weights/--device becomes
+// "mast3r:weights=W,device=D"; any other spec is returned as it is.
+std::string backbone_spec(const std::string& backbone, const std::string& weights, const std::string& device);
 
 struct RegisterResult {
   bool ok = false;

@@ -2,6 +2,7 @@
 // Point maps as a MASt3R-style backbone predicts them, and what the paper builds on them:
 // warp x_q' = proj(K_r X^{q,r}(x_q)) and the geodetic transfer from the reference, plus the
 // geo-anchored variant (a similarity from the predicted reference frame to ECEF).
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -60,6 +61,11 @@ class Backbone {
   virtual std::string name() const = 0;
   virtual PointMaps predict(const BackboneInput& in) const = 0;
 };
+
+// Backbones defined in other modules (the libtorch network of the model module) register a factory
+// under their name; make_backbone("name:options") hands "options" to it. Registering twice replaces.
+using BackboneFactory = std::function<std::unique_ptr<Backbone>(const std::string& options)>;
+void register_backbone(const std::string& name, BackboneFactory factory);
 
 // "oracle": exact point maps from ground truth. "noisy[:key=value,...]": the oracle plus seeded errors,
 // keys scale (global factor), rot_deg (rotation of the query's points about the reference camera),

@@ -1,0 +1,64 @@
+// skyreg model run | info: the native MASt3R network on saved tensors, and what a checkpoint holds.
+#include <cstdio>
+
+#include "commands.hpp"
+#include "skyreg/core/error.hpp"
+#include "skyreg/model/runner.hpp"
+
+namespace skyreg::app {
+
+namespace {
+struct ModelCli {
+  std::string weights, inputs, out, device = "cpu";
+  int threads = 0;
+};
+
+std::string dims(const std::vector<int64_t>& s) {
+  std::string o = "(";
+  for (size_t i = 0; i < s.size(); ++i) o += (i ? ", " : "") + std::to_string(s[i]);
+  return o + ")";
+}
+}  // namespace
+
+void add_model_command(CLI::App& app, Runner& run) {
+  auto c = std::make_shared<ModelCli>();
+  CLI::App* m = app.add_subcommand("model", "the MASt3R network: run it on tensors, or describe a checkpoint");
+  m->require_subcommand(1);
+  CLI::App* r = m->add_subcommand("run", "run a checkpoint on img1/img2 from a safetensors file");
+  r->add_option("--weights", c->weights, "checkpoint (.safetensors with the configuration in its metadata)")->required();
+  r->add_option("--inputs", c->inputs, "safetensors with img1, img2: (B,3,H,W) float in [-1,1]")->required();
+  r->add_option("--out", c->out, "output safetensors (enc1, enc2, view1.*, view2.*)")->required();
+  r->add_option("--device", c->device, "cpu or cuda")->capture_default_str();
+  r->add_option("--threads", c->threads, "torch threads (0: every core)")->capture_default_str();
+  r->callback([c, &run] {
+    run = [c] {
+      model::set_torch_threads(c->threads);
+      const model::RunReport rep = model::run_on_tensors(c->weights, c->inputs, c->out, c->device);
+      std::printf("img1 %s, img2 %s: loaded in %.2f s, forward %.3f s -> %s\n", dims(rep.shape1).c_str(),
+                  dims(rep.shape2).c_str(), rep.load_s, rep.forward_s, c->out.c_str());
+      return 0;
+    };
+  });
+  CLI::App* i = m->add_subcommand("info", "configuration, parameter count and memory of a checkpoint");
+  i->add_option("--weights", c->weights, "checkpoint (.safetensors)")->required();
+  i->callback([c, &run] {
+    run = [c] {
+      const model::WeightsInfo w = model::describe_weights(c->weights);
+      const double mb = 1.0 / (1 << 20);
+      std::printf("checkpoint     %s (%.1f MB, stored as %s)\n", c->weights.c_str(), w.file_bytes * mb,
+                  w.stored_dtypes.c_str());
+      std::printf("configuration  %s\n", w.config.constructor_string().c_str());
+      std::printf("encoder        %d x %d (%d heads)   decoder %d x %d (%d heads)   DPT %d/%d   descriptors %d\n",
+                  w.config.enc_depth, w.config.enc_embed_dim, w.config.enc_num_heads, w.config.dec_depth,
+                  w.config.dec_embed_dim, w.config.dec_num_heads, w.config.dpt_feature_dim, w.config.dpt_last_dim,
+                  w.config.desc_dim);
+      std::printf("parameters     %lld (encoder %lld, decoders %lld, heads %lld)\n", (long long)w.parameters,
+                  (long long)w.encoder_parameters, (long long)w.decoder_parameters, (long long)w.head_parameters);
+      std::printf("memory         %.1f MB of float32 weights\n", 4.0 * double(w.parameters) * mb);
+      std::printf("layout         every tensor present with the expected shape\n");
+      return 0;
+    };
+  });
+}
+
+}  // namespace skyreg::app

@@ -1,0 +1,89 @@
+// The native MASt3R network on this machine's CPU: latency, peak memory and achieved GFLOP/s of the
+// official configuration (ViT-L encoder 24x1024, ViT-B decoder 12x768, random weights) and the tiny
+// one on a 512x384 pair, against a plain large matrix product measured in the same run (the
+// machine's practical limit). Inference mode, no autograd, every core.
+#include <sys/resource.h>
+
+#include <chrono>
+#include <cstdio>
+#include <thread>
+
+#include "skyreg/model/mast3r.hpp"
+#include "skyreg/model/runner.hpp"
+
+using namespace skyreg::model;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+double peak_rss_mb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss / 1024.0;
+}
+double secs(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+double matmul_gflops(int n) {
+  const torch::Tensor a = torch::randn({n, n}), b = torch::randn({n, n});
+  torch::Tensor c = torch::matmul(a, b);  // warm-up
+  double best = 1e30;
+  for (int r = 0; r < 5; ++r) {
+    const auto t = Clock::now();
+    c = torch::matmul(a, b);
+    best = std::min(best, secs(t));
+  }
+  return 2.0 * n * n * double(n) / best / 1e9;
+}
+
+// FLOPs (2 x multiply-adds) of one view at (H, W), counted from the layer shapes.
+double view_gflop(const Mast3rConfig& c, int H, int W) {
+  const double N = double(H / 16) * (W / 16), E = c.enc_embed_dim, D = c.dec_embed_dim, r = c.mlp_ratio;
+  double mac = N * 3 * 256 * E;                                            // patch embedding
+  mac += c.enc_depth * (N * E * E * (4 + 2 * r) + 2 * N * N * E);          // encoder blocks
+  mac += N * E * D + c.dec_depth * (N * D * D * (8 + 2 * r) + 4 * N * N * D);  // decoder (self + cross)
+  const double F = c.dpt_feature_dim, L0 = c.dpt_layer_dims[0], L1 = c.dpt_layer_dims[1], L2 = c.dpt_layer_dims[2],
+               L3 = c.dpt_layer_dims[3], n4 = 16 * N, n8 = 4 * N, n16 = N, n32 = N / 4;
+  mac += N * E * L0 + n4 * L0 * L0 + N * D * L1 + n8 * L1 * L1 + N * D * L2 + N * D * L3 + n32 * 9 * L3 * L3;
+  mac += 9 * F * (n4 * L0 + n8 * L1 + n16 * L2 + n32 * L3);                // layer_rn
+  mac += 9 * F * F * (2 * n32 + 4 * n16 + 4 * n8 + 4 * n4);                // residual conv units
+  mac += F * F * (n16 + n8 + n4 + 4 * n4);                                 // out convs after each upsampling
+  mac += 9 * F * (F / 2) * 4 * n4 + 9 * (F / 2) * c.dpt_last_dim * 16 * n4 + c.dpt_last_dim * 4 * 16 * n4;  // head
+  const double idim = E + D;
+  if (c.desc_dim) mac += N * idim * 4 * idim + N * 4 * idim * c.local_feature_channels() * 256;
+  return 2 * mac / 1e9;
+}
+
+void run(const char* name, const Mast3rConfig& cfg, int H, int W, int repeats, double limit) {
+  const double rss0 = peak_rss_mb();
+  const Mast3rNet net(cfg);
+  const torch::Tensor a = torch::rand({1, 3, H, W}) * 2 - 1, b = torch::rand({1, 3, H, W}) * 2 - 1;
+  torch::InferenceMode guard;
+  net.forward(a, b);  // warm-up (allocator, oneDNN kernels)
+  double best = 1e30;
+  ForwardTimings best_t;
+  for (int r = 0; r < repeats; ++r) {
+    ForwardTimings t;
+    const auto t0 = Clock::now();
+    net.forward(a, b, &t);
+    const double s = secs(t0);
+    if (s < best) best = s, best_t = t;
+  }
+  const double gflop = 2 * view_gflop(cfg, H, W);  // two views
+  std::printf("%-9s %dx%d pair: %8.3f s   %7.1f GFLOP  %6.1f GFLOP/s (%4.0f%% of matmul)   peak RSS +%.0f MB   "
+              "%.1f M params\n", name, W, H, best, gflop, gflop / best, 100 * gflop / best / limit, peak_rss_mb() - rss0,
+              double(net.parameter_count()) / 1e6);
+  std::printf("          stages: encoder %.3f s, decoders %.3f s, DPT heads %.3f s, local-feature heads %.3f s\n",
+              best_t.encoder, best_t.decoder, best_t.dpt, best_t.local_features);
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  set_torch_threads(0);
+  const bool quick = argc > 1 && std::string(argv[1]) == "--quick";
+  std::printf("torch threads: %d\n", torch::get_num_threads());
+  const double limit = matmul_gflops(2048);
+  std::printf("matmul 2048^2 float32: %.1f GFLOP/s (the machine's practical limit in this run)\n", limit);
+  run("tiny", preset_config("tiny"), 384, 512, 5, limit);
+  run("tiny", preset_config("tiny"), 48, 64, 20, limit);
+  if (!quick) run("official", preset_config("official"), 384, 512, 2, limit);
+  return 0;
+}

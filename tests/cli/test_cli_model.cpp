@@ -1,0 +1,98 @@
+// `skyreg model run|info` and the learned backbone through `register` and `bench`, as users run them.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "skyreg/io/json.hpp"
+#include "skyreg/io/safetensors.hpp"
+
+namespace fs = std::filesystem;
+using namespace skyreg;
+
+namespace {
+const std::string kDir = std::string(SKYREG_TEST_DATA) + "/mast3r_tiny/";
+
+struct Result {
+  int code = 0;
+  std::string out, err;
+};
+Result run(const std::string& args) {
+  const fs::path dir = fs::temp_directory_path() / ("skyreg_cli_model_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string o = (dir / "stdout").string(), e = (dir / "stderr").string();
+  const int rc = std::system((std::string(SKYREG_BINARY) + " " + args + " > " + o + " 2> " + e).c_str());
+  auto slurp = [](const std::string& p) {
+    std::FILE* f = std::fopen(p.c_str(), "rb");
+    std::string s;
+    for (int c; f && (c = std::fgetc(f)) != EOF;) s += char(c);
+    if (f) std::fclose(f);
+    return s;
+  };
+  return {WEXITSTATUS(rc), slurp(o), slurp(e)};
+}
+fs::path scratch() {
+  const fs::path d = fs::temp_directory_path() / ("skyreg_cli_model_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+}  // namespace
+
+TEST(CliModel, RunReproducesTheReferenceFixtureAndInfoDescribesIt) {
+  const fs::path out = scratch() / "out.safetensors";
+  Result r = run("model run --weights " + kDir + "weights.safetensors --inputs " + kDir + "io.safetensors --out " +
+                 out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const io::SafetensorsReader got(out.string()), want(kDir + "io.safetensors");
+  for (const std::string& k : want.keys()) {
+    if (k == "img1" || k == "img2") continue;
+    ASSERT_TRUE(got.has(k)) << k;
+    const std::vector<double> a = got.read(k).to_f64(), b = want.read(k).to_f64();
+    ASSERT_EQ(a.size(), b.size()) << k;
+    double worst = 0;
+    for (size_t i = 0; i < a.size(); ++i) worst = std::max(worst, std::abs(a[i] - b[i]) - 1e-4 * std::abs(b[i]));
+    EXPECT_LE(worst, 1e-4) << k;
+  }
+  r = run("model info --weights " + kDir + "weights.safetensors");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("parameters     4499336"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("stored as F16"), std::string::npos) << r.out;
+  // Bad input: one error line, exit 1.
+  r = run("model run --weights " + kDir + "io.safetensors --inputs " + kDir + "io.safetensors --out " + out.string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("no 'model' entry"), std::string::npos) << r.err;
+  r = run("model run --weights " + kDir + "weights.safetensors --inputs " + kDir + "weights.safetensors --out " +
+          out.string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("no tensor 'img1'"), std::string::npos) << r.err;
+  r = run("model run --weights " + kDir + "weights.safetensors --inputs " + kDir + "io.safetensors --device cuda --out " +
+          out.string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("CUDA"), std::string::npos) << r.err;
+}
+
+TEST(CliModel, TheMast3rBackboneRunsInRegisterAndBench) {
+  const fs::path d = scratch() / "demo", out = scratch() / "reg";
+  Result r = run("synth -q --preset demo --views 2 --size 128x96 --tile-px 160 --seed 5 --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string q = (d / "scene_000/queries/query_000.png").string(), ref = (d / "scene_000/reference").string();
+  // Random tiny weights give meaningless points: the registration may fail, but cleanly, and says why.
+  r = run("register --query " + q + " --reference " + ref + "/tile.tif --dem " + ref +
+          "/dsm.tif --method pointmap-anchored --backbone mast3r --weights " + kDir + "weights.safetensors --out " +
+          out.string());
+  EXPECT_TRUE(r.code == 0 || r.code == 1) << r.err;
+  const auto s = io::read_json((out / "summary.json").string());
+  EXPECT_EQ(s["backbone"].get<std::string>(), "mast3r");
+  EXPECT_TRUE(s["timings"].contains("backbone_s"));
+  if (r.code == 1) {
+    EXPECT_NE(r.err.find("registration failed"), std::string::npos) << r.err;
+  }
+  r = run("register --query " + q + " --reference " + ref + "/tile.tif --dem " + ref +
+          "/dsm.tif --method pointmap --backbone mast3r --out " + out.string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("needs --weights"), std::string::npos) << r.err;
+  r = run("bench -q --data " + d.string() + " --split demo --methods pointmap-anchored --backbone mast3r --weights " +
+          kDir + "weights.safetensors --out " + (scratch() / "bench").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(scratch() / "bench/pointmap-anchored/eval.json"));
+}

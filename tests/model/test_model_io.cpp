@@ -1,0 +1,166 @@
+// Loading, saving, batching and the learned backbones around the native network.
+#include <gtest/gtest.h>
+#include <torch/script.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/io/safetensors.hpp"
+#include "skyreg/model/mast3r.hpp"
+#include "skyreg/model/preprocess.hpp"
+#include "skyreg/model/runner.hpp"
+#include "skyreg/model/tensor_io.hpp"
+#include "skyreg/recon/pointmaps.hpp"
+#include "test_util.hpp"
+
+using namespace skyreg;
+using namespace skyreg::model;
+namespace fs = std::filesystem;
+
+namespace {
+const std::string kWeights = std::string(SKYREG_TEST_DATA) + "/mast3r_tiny/weights.safetensors";
+const std::string kIo = std::string(SKYREG_TEST_DATA) + "/mast3r_tiny/io.safetensors";
+
+fs::path scratch() {
+  const fs::path d = fs::temp_directory_path() / ("skyreg_test_model_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+// The fixture's tensors and metadata, changed by `edit`, written to `name`.
+std::string variant(const std::string& name, const std::function<void(std::map<std::string, torch::Tensor>&,
+                                                                       std::map<std::string, std::string>&)>& edit) {
+  SafetensorsTensors st = read_safetensors_tensors(kWeights);
+  edit(st.tensors, st.metadata);
+  std::vector<std::pair<std::string, torch::Tensor>> v(st.tensors.begin(), st.tensors.end());
+  const std::string path = (scratch() / name).string();
+  write_safetensors_tensors(path, v, st.metadata);
+  return path;
+}
+
+double max_diff(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); }
+}  // namespace
+
+TEST(Mast3rWeights, BadCheckpointsGiveClearErrors) {
+  const std::string missing = variant("missing.safetensors", [](auto& t, auto&) { t.erase("enc_norm.weight"); });
+  EXPECT_NE(test::error_of([&] { Mast3rNet::load(missing); }).find("1 missing: enc_norm.weight"), std::string::npos);
+
+  const std::string extra = variant("extra.safetensors", [](auto& t, auto&) { t["head.extra"] = torch::zeros({2}); });
+  EXPECT_NE(test::error_of([&] { Mast3rNet::load(extra); }).find("1 unexpected: head.extra"), std::string::npos);
+
+  const std::string shape = variant("shape.safetensors", [](auto& t, auto&) { t["dec_norm.bias"] = torch::zeros({31}); });
+  EXPECT_NE(test::error_of([&] { Mast3rNet::load(shape); }).find("dec_norm.bias (31) instead of (32)"), std::string::npos);
+
+  const std::string deeper = variant("deeper.safetensors", [](auto&, auto& m) {
+    m["model"].replace(m["model"].find("enc_depth=2"), 11, "enc_depth=3");
+  });
+  const std::string e = test::error_of([&] { Mast3rNet::load(deeper); });
+  EXPECT_NE(e.find("missing: enc_blocks.2."), std::string::npos) << e;
+
+  const std::string unknown = variant("unknown.safetensors", [](auto&, auto& m) { m["model"] = "SuperGlue(depth=3)"; });
+  EXPECT_NE(test::error_of([&] { Mast3rNet::load(unknown); }).find("unknown architecture 'SuperGlue'"), std::string::npos);
+
+  const std::string nometa = variant("nometa.safetensors", [](auto&, auto& m) { m.clear(); });
+  EXPECT_NE(test::error_of([&] { Mast3rNet::load(nometa); }).find("convert_checkpoint.py"), std::string::npos);
+
+  const std::string nan = variant("nan.safetensors", [](auto& t, auto&) { t["enc_norm.weight"][0] = NAN; });
+  EXPECT_NE(test::error_of([&] { Mast3rNet::load(nan); }).find("NaN"), std::string::npos);
+
+  // Truncated: the header promises more bytes than the file holds.
+  const fs::path cut = scratch() / "truncated.safetensors";
+  fs::copy_file(kWeights, cut, fs::copy_options::overwrite_existing);
+  fs::resize_file(cut, fs::file_size(cut) / 2);
+  EXPECT_FALSE(test::error_of([&] { Mast3rNet::load(cut.string()); }).empty());
+  EXPECT_FALSE(test::error_of([&] { describe_weights(cut.string()); }).empty());
+}
+
+TEST(Mast3rConfigParser, RefusesMalformedStrings) {
+  for (const char* bad : {"AsymmetricMASt3R(enc_depth=2", "AsymmetricMASt3R(enc_depth='two')",
+                          "AsymmetricMASt3R(enc_depth=2, enc_depth=3)", "AsymmetricMASt3R(pos_embed='cosine')",
+                          "AsymmetricMASt3R(enc_embed_dim=30, enc_num_heads=4)", "AsymmetricMASt3R(wings=2)",
+                          "AsymmetricMASt3R(depth_mode=('exp', 0))", "AsymmetricMASt3R(output_mode='pts3d+descX')"})
+    EXPECT_THROW(parse_mast3r_config(bad), Error) << bad;
+  const Mast3rConfig official = preset_config("official");
+  EXPECT_EQ(official.enc_depth, 24);
+  EXPECT_EQ(official.dec_embed_dim, 768);
+  EXPECT_EQ(official.dpt_hooks()[3], 12);
+  EXPECT_NEAR(double(parameter_count(official)), 688.6e6, 2e6);  // MASt3R ViT-L/B: ~689 M parameters
+}
+
+TEST(Mast3r, SaveLoadRoundTripAndBatchesAndSizes) {
+  torch::InferenceMode guard;
+  const Mast3rNet net = Mast3rNet::load(kWeights);
+  const SafetensorsTensors io = read_safetensors_tensors(kIo);
+  const torch::Tensor a = io.tensors.at("img1"), b = io.tensors.at("img2");
+  const PairOutput ref = net.forward(a, b);
+
+  const std::string saved = (scratch() / "saved.safetensors").string();
+  net.save(saved);
+  const PairOutput again = Mast3rNet::load(saved).forward(a, b);
+  EXPECT_EQ(max_diff(again.view2.pts3d, ref.view2.pts3d), 0.0);  // F16 values are exact in F32
+
+  // A batch of two pairs equals the pairs one by one.
+  const PairOutput two = net.forward(torch::cat({a, b}), torch::cat({b, a}));
+  const PairOutput swapped = net.forward(b, a);
+  EXPECT_LT(max_diff(two.view1.pts3d[0], ref.view1.pts3d[0]), 1e-5);
+  EXPECT_LT(max_diff(two.view2.desc[1], swapped.view2.desc[0]), 1e-5);
+  EXPECT_LT(max_diff(two.view1.conf[1], swapped.view1.conf[0]), 1e-5);
+
+  // Portrait and larger inputs, each view its own size.
+  const torch::Tensor portrait = a.transpose(2, 3).contiguous();  // (1,3,64,48)
+  const torch::Tensor big = torch::nn::functional::interpolate(
+      b, torch::nn::functional::InterpolateFuncOptions().size(std::vector<int64_t>{96, 128}).mode(torch::kBilinear).align_corners(false));
+  const PairOutput mixed = net.forward(portrait, big);
+  EXPECT_EQ(mixed.view1.pts3d.sizes(), (std::vector<int64_t>{1, 64, 48, 3}));
+  EXPECT_EQ(mixed.view2.desc.sizes(), (std::vector<int64_t>{1, 96, 128, 24}));
+  EXPECT_TRUE(torch::isfinite(mixed.view2.pts3d).all().item<bool>());
+  EXPECT_GE(mixed.view1.conf.min().item<double>(), 1.0);       // conf: 1 + exp(x)
+  EXPECT_NEAR(mixed.view2.desc.norm(2, -1).mean().item<double>(), 1.0, 1e-5);  // unit descriptors
+  EXPECT_THROW(net.forward(a.slice(2, 0, 40), b), Error);  // not a multiple of 16
+}
+
+TEST(Mast3rBackbones, TorchScriptModulesFollowTheDocumentedContract) {
+  // A scripted stand-in: points = the normalised colours, confidence 1 (reference) and 2 (query).
+  torch::jit::Module m("Standin");
+  m.define(R"(
+def forward(self, img1, img2):
+    return (img1.permute(0, 2, 3, 1), img1[:, 0] * 0 + 1, img2.permute(0, 2, 3, 1), img2[:, 0] * 0 + 2)
+)");
+  const std::string file = (scratch() / "standin.pt").string();
+  m.save(file);
+  register_model_backbones();
+  const auto backbone = recon::make_backbone("torchscript:" + file + ",size=64");
+  recon::GeoReference ref;
+  ref.bgr = cv::Mat(48, 64, CV_8UC3);
+  cv::randu(ref.bgr, 0, 255);
+  const cv::Mat query(32, 64, CV_8UC3, cv::Scalar(255, 0, 0));  // BGR blue
+  const recon::PointMaps p = backbone->predict({query, &ref, nullptr});
+  ASSERT_EQ(p.ref_width, 64);
+  ASSERT_EQ(p.ref_height, 48);
+  const cv::Vec3b c = ref.bgr.at<cv::Vec3b>(10, 20);
+  const Eigen::Vector3f& x = p.ref_points[size_t(10 * 64 + 20)];
+  EXPECT_NEAR(x.x(), c[2] * 2.0 / 255 - 1, 1e-5);  // channel 0 is red
+  EXPECT_NEAR(x.z(), c[0] * 2.0 / 255 - 1, 1e-5);
+  EXPECT_EQ(p.ref_conf[5], 1.0f);
+  EXPECT_NEAR(p.query_points[100].z(), 1.0, 1e-5);  // blue
+  EXPECT_EQ(p.query_conf[100], 2.0f);
+  EXPECT_THROW(recon::make_backbone("torchscript:" + (scratch() / "none.pt").string()), Error);
+  EXPECT_NE(test::error_of([] { recon::make_backbone("mast3r"); }).find("--weights"), std::string::npos);
+}
+
+TEST(Mast3rBackbones, PreprocessingCropsLikeTheReference) {
+  // 1920x1080 -> 512x288 (long side 512), crop to 512x288 (multiples of 16: 288 = 18 x 16).
+  const NetworkImage im = prepare_image(cv::Mat(1080, 1920, CV_8UC3, cv::Scalar(0, 128, 255)), 512);
+  EXPECT_EQ(im.tensor.sizes(), (std::vector<int64_t>{1, 3, 288, 512}));
+  // 1000x750 -> 512x384: no crop; 500x333 -> 512x341 -> crop 512x336 (2 rows off the top).
+  const NetworkImage a = prepare_image(cv::Mat(333, 500, CV_8UC3, cv::Scalar::all(0)), 512);
+  EXPECT_EQ(a.tensor.size(2), 336);
+  EXPECT_EQ(a.crop_y, 2);
+  EXPECT_NEAR(im.tensor[0][0][5][5].item<double>(), 1.0, 1e-6);  // red 255 -> +1
+  // Mapping back: a map holding its own network coordinates returns them at the original pixels.
+  const torch::Tensor xs = torch::arange(512).to(torch::kFloat32).view({1, 512, 1}).expand({336, 512, 1});
+  const std::vector<float> back = to_original_pixels(xs.contiguous(), a);
+  const double u = 250, expected = (u + 0.5) * a.scale_x - 0.5 - a.crop_x;
+  EXPECT_NEAR(back[size_t(100 * 500 + 250)], expected, 1e-4);
+}
