@@ -8,7 +8,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/memory.hpp"
 #ifdef SKYREG_WITH_TORCH
-#include "skyreg/model/runner.hpp"
+#include "torch_plugin.hpp"
 #endif
 
 int main(int argc, char** argv) {
@@ -29,7 +29,7 @@ int main(int argc, char** argv) {
   skyreg::app::add_build_command(app, run);
 #ifdef SKYREG_WITH_TORCH
   skyreg::app::add_model_command(app, run);
-  skyreg::model::register_model_backbones();
+  skyreg::app::register_lazy_torch_backbones();  // libtorch opens only when a network is used
 #endif
   try {
     app.parse(argc, argv);

@@ -1,9 +1,6 @@
 #include "skyreg/model/runner.hpp"
 
 #include <chrono>
-#include <filesystem>
-#include <nlohmann/json.hpp>
-#include <set>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/io/safetensors.hpp"
@@ -54,32 +51,6 @@ RunReport run_on_tensors(const std::string& weights, const std::string& inputs, 
   add("view2.desc_conf", o.view2.desc_conf);
   write_safetensors_tensors(out, t, {{"model", net.config().constructor_string()}, {"weights", weights}});
   return r;
-}
-
-WeightsInfo describe_weights(const std::string& path) {
-  const io::SafetensorsReader r(path);
-  WeightsInfo w;
-  w.config = config_from_metadata(r.metadata(), path);
-  std::map<std::string, std::vector<int64_t>> shapes;
-  std::set<std::string> dtypes;
-  for (const std::string& k : r.keys()) {
-    shapes[k] = r.info(k).shape;
-    dtypes.insert(io::safetensors_dtype_name(r.info(k).dtype));
-  }
-  check_weights_layout(w.config, shapes, path);
-  for (const std::string& d : dtypes) w.stored_dtypes += (w.stored_dtypes.empty() ? "" : ", ") + d;
-  w.parameters = parameter_count(w.config);
-  for (const ParameterSpec& p : parameter_specs(w.config)) {
-    if (p.name == "mask_token") continue;
-    int64_t n = 1;
-    for (const int64_t d : p.shape) n *= d;
-    if (p.name.rfind("downstream_head", 0) == 0) w.head_parameters += n;
-    else if (p.name.rfind("dec", 0) == 0) w.decoder_parameters += n;
-    else w.encoder_parameters += n;
-  }
-  w.file_bytes = std::filesystem::file_size(path);
-  w.metadata_json = nlohmann::json(r.metadata()).dump();
-  return w;
 }
 
 }  // namespace skyreg::model

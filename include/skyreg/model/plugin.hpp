@@ -1,0 +1,24 @@
+#pragma once
+// The libtorch half of skyreg as a plugin: libskyreg_torch.so (built from src/model/plugin.cpp)
+// holds the network and is opened with dlopen on the first command that needs it. Linking libtorch
+// into the CLI itself cost 0.6 s at every start (torch's static initialisers), for every command.
+#include <memory>
+#include <string>
+
+#include "skyreg/model/runner.hpp"
+#include "skyreg/recon/pointmaps.hpp"
+
+namespace skyreg::model {
+
+struct TorchPlugin {
+  int version = 1;
+  RunReport (*run_on_tensors)(const std::string& weights, const std::string& inputs, const std::string& out,
+                              const std::string& device);
+  void (*set_threads)(int threads);
+  // "mast3r" or "torchscript" with the options of the backbone spec (after "name:").
+  std::unique_ptr<recon::Backbone> (*make_backbone)(const std::string& name, const std::string& options);
+};
+
+}  // namespace skyreg::model
+
+extern "C" const skyreg::model::TorchPlugin* skyreg_torch_plugin();

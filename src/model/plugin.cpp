@@ -1,0 +1,17 @@
+// The entry point of libskyreg_torch.so (see include/skyreg/model/plugin.hpp).
+#include "skyreg/model/plugin.hpp"
+
+#include "skyreg/model/runner.hpp"
+
+namespace {
+std::unique_ptr<skyreg::recon::Backbone> make(const std::string& name, const std::string& options) {
+  // This plugin has its own copy of recon's registry: register here, build here.
+  skyreg::model::register_model_backbones();
+  return skyreg::recon::make_backbone(options.empty() ? name : name + ":" + options);
+}
+const skyreg::model::TorchPlugin kPlugin{1, &skyreg::model::run_on_tensors, &skyreg::model::set_torch_threads, &make};
+}  // namespace
+
+extern "C" __attribute__((visibility("default"))) const skyreg::model::TorchPlugin* skyreg_torch_plugin() {
+  return &kPlugin;
+}
