@@ -257,7 +257,9 @@ void NpzWriter::close() {
         zip_discard(z);
         fail(path_, "cannot add '" + name + "': " + msg);
       }
-      zip_set_file_compression(z, zip_uint64_t(i), compress_ ? ZIP_CM_DEFLATE : ZIP_CM_STORE, compress_ ? 6 : 0);
+      // Level 1: on float64 lat/lon/alt rasters it compresses as well as zlib's default 6 (measured
+      // on a 1920x1080 query: 9 vs 10 MB for lat, 8 vs 8 MB for alt) at 3.5x the speed.
+      zip_set_file_compression(z, zip_uint64_t(i), compress_ ? ZIP_CM_DEFLATE : ZIP_CM_STORE, compress_ ? 1 : 0);
       // A fixed timestamp (1980-01-01, the zip epoch) makes the same arrays give the same bytes.
       zip_file_set_mtime(z, zip_uint64_t(i), 315532800, 0);
     }
