@@ -107,7 +107,7 @@ endif()
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
                apps/skyreg/cmd_info.cpp apps/skyreg/cmd_synth.cpp apps/skyreg/cmd_intrinsics.cpp
-               apps/skyreg/cmd_register.cpp apps/skyreg/cmd_build.cpp)
+               apps/skyreg/cmd_register.cpp apps/skyreg/cmd_build.cpp apps/skyreg/options.cpp)
 target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyreg_pipeline skyreg_dataset CLI11::CLI11 skyreg_warnings)
 if(SKYREG_WITH_TORCH)
   target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp apps/skyreg/torch_plugin.cpp)

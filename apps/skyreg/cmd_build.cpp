@@ -17,18 +17,14 @@ struct BuildCli {
 };
 
 int run_build_cli(BuildCli c) {
-  int w = 0, h = 0;
-  char x = 0, extra = 0;
-  if (std::sscanf(c.size.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || (x != 'x' && x != 'X'))
-    fail("--size must look like WIDTHxHEIGHT (e.g. 512x384), got '" + c.size + "'");
-  c.o.width = w;
-  c.o.height = h;
+  parse_size(c.size, c.o.width, c.o.height);
   eval::parse_shard(c.shard, c.o.shard_index, c.o.shard_count);
   c.o.earth = geo::EarthModel::parse(c.earth);
   if (!c.protocol.empty() && !c.o.cameras.empty()) fail("give --cameras or --protocol, not both");
   if (!c.protocol.empty()) c.o.protocol = c.protocol;
   if (!c.crop.empty()) {
     dataset::GeoBox b;
+    char extra = 0;
     if (std::sscanf(c.crop.c_str(), "%lf,%lf,%lf,%lf%c", &b.lat_min, &b.lon_min, &b.lat_max, &b.lon_max, &extra) != 4)
       fail("--crop must look like LAT_MIN,LON_MIN,LAT_MAX,LON_MAX, got '" + c.crop + "'");
     c.o.crop = b;

@@ -15,12 +15,7 @@ struct SynthCli {
 };
 
 int run_synth_cli(SynthCli c) {
-  int w = 0, h = 0;
-  char x = 0, extra = 0;
-  if (std::sscanf(c.size.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || (x != 'x' && x != 'X'))
-    fail("--size must look like WIDTHxHEIGHT (e.g. 512x384), got '" + c.size + "'");
-  c.o.width = w;
-  c.o.height = h;
+  parse_size(c.size, c.o.width, c.o.height);
   c.o.earth = geo::EarthModel::parse(c.earth);
   c.o.shadows = !c.no_shadows;
   c.o.progress = !c.quiet;

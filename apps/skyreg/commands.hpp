@@ -2,12 +2,16 @@
 // Each subcommand registers its options on the CLI11 app and, when selected, stores the function
 // that runs it in `run` (so errors are handled in one place, main.cpp).
 #include <functional>
+#include <string>
 
 #include <CLI/CLI.hpp>
 
 namespace skyreg::app {
 
 using Runner = std::function<int()>;
+
+// "--size WxH" (throws skyreg::Error otherwise).
+void parse_size(const std::string& text, int& width, int& height);
 
 void add_gps_command(CLI::App& app, Runner& run);
 void add_eval_command(CLI::App& app, Runner& run);

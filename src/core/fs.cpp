@@ -1,5 +1,6 @@
 #include "skyreg/core/fs.hpp"
 
+#include <cstdio>
 #include <unistd.h>
 
 #include <algorithm>
@@ -77,6 +78,18 @@ std::vector<std::string> list_files_recursive(const std::string& root, const std
   out.reserve(found.size());
   for (auto& p : found) out.push_back(p.string());
   return out;
+}
+
+void ensure_directory(const std::string& path) {
+  std::error_code ec;
+  fs::create_directories(path, ec);
+  if (ec || !fs::is_directory(path)) fail(path, "cannot create folder: " + (ec ? ec.message() : "not a folder"));
+}
+
+std::string numbered_name(const char* prefix, size_t i) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%s_%03zu", prefix, i);
+  return b;
 }
 
 bool is_temporary_name(const std::string& file_name) { return file_name.rfind(kTemporaryPrefix, 0) == 0; }

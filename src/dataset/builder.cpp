@@ -113,18 +113,6 @@ uint64_t tile_seed(uint64_t seed, const std::string& name) {  // FNV-1a of the n
 
 double uniform01(std::mt19937_64& rng) { return double(rng() >> 11) / 9007199254740992.0; }  // 53 bits, portable
 
-std::string numbered(const char* prefix, size_t i) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%s_%03zu", prefix, i);
-  return b;
-}
-
-void make_dir(const fs::path& p) {
-  std::error_code ec;
-  fs::create_directories(p, ec);
-  if (ec || !fs::is_directory(p)) fail(p.string(), "cannot create folder: " + (ec ? ec.message() : "not a folder"));
-}
-
 std::string lower_extension(const fs::path& p) {
   std::string e = p.extension().string();
   for (char& c : e) c = char(std::tolower(static_cast<unsigned char>(c)));
@@ -556,7 +544,7 @@ std::vector<Slot> Builder::protocol_slots(const TileInput& t, const SurfaceMesh&
     for (size_t k : random_subset(here.size(), size_t(o_.per_tile), tile_seed(o_.seed, t.name))) {
       const geo::Geodetic& p = points_[here[k]];
       Slot slot;
-      slot.query = numbered("query", slots.size());
+      slot.query = numbered_name("query", slots.size());
       slot.cam.name = slot.query;
       for (int attempt = 0; attempt < 12; ++attempt) {  // a few headings before giving the point up
         slot.reason = place(s, scene, top, p.lat_deg, p.lon_deg, 360 * uniform01(rng), slot.cam.camera);
@@ -578,7 +566,7 @@ std::vector<Slot> Builder::protocol_slots(const TileInput& t, const SurfaceMesh&
   const GeoBox inner = t.box.expanded(-std::min(80.0, side_m / 4));
   for (int q = 0; q < o_.per_tile; ++q) {
     Slot slot;
-    slot.query = numbered("query", size_t(q));
+    slot.query = numbered_name("query", size_t(q));
     slot.cam.name = slot.query;
     for (int attempt = 0; attempt < 200; ++attempt) {
       const double lat = inner.lat_min + uniform01(rng) * (inner.lat_max - inner.lat_min);
@@ -747,8 +735,8 @@ void Builder::build_tile(const TileInput& t, const std::vector<QueryCamera>& cam
       return;
     }
   }
-  make_dir(dir / "reference");
-  make_dir(dir / "queries");
+  ensure_directory((dir / "reference").string());
+  ensure_directory((dir / "queries").string());
   nlohmann::json rec = {{"name", t.name}, {"source", t.path}, {"settings", settings_}, {"split", "test"},
                         {"complete", false}, {"references", {t.name + "/reference/tile.tif"}}};
   io::write_json(scene_json, rec);  // states the settings before any other file of the tile exists
@@ -802,7 +790,7 @@ void Builder::build_tile(const TileInput& t, const std::vector<QueryCamera>& cam
   if (o_.cameras.empty()) {
     slots = protocol_slots(t, s, scene);
   } else {
-    for (const auto& c : cams) slots.push_back({numbered("query", slots.size()), c, ""});
+    for (const auto& c : cams) slots.push_back({numbered_name("query", slots.size()), c, ""});
   }
   // Queries in parallel, one thread each when there are enough: compressing an NPZ is single-threaded
   // and costs about as much as casting its rays.
@@ -907,7 +895,7 @@ BuildSummary Builder::run() {
     for (const auto& s : global_skips_)
       summary_.skips.push_back({s.value("tile", ""), s.value("camera_name", ""), s["reason"].get<std::string>()});
 
-  make_dir(o_.out);
+  ensure_directory(o_.out);
   std::vector<size_t> mine;
   size_t units = 0;
   for (size_t i = 0; i < tiles_.size(); ++i)

@@ -207,13 +207,13 @@ std::vector<uint8_t> serialize_npy(const NdArray& a, bool fortran_order) {
   dict.append((64 - total % 64) % 64, ' ');
   dict += '\n';
   if (dict.size() > 65535) throw Error("shape too long for a version 1.0 .npy header");
-  std::vector<uint8_t> out;
-  out.reserve(prefix + dict.size() + a.bytes.size());
-  const uint8_t head[8] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0};
-  out.insert(out.end(), head, head + 8);
-  out.push_back(uint8_t(dict.size() & 0xff));
-  out.push_back(uint8_t(dict.size() >> 8));
-  out.insert(out.end(), dict.begin(), dict.end());
+  // The header is written into a sized buffer: GCC 12 reports a false -Wstringop-overflow for
+  // insert() after reserve() here.
+  std::vector<uint8_t> out(prefix + dict.size());
+  const uint8_t head[10] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, uint8_t(dict.size() & 0xff), uint8_t(dict.size() >> 8)};
+  std::copy(head, head + prefix, out.begin());
+  std::copy(dict.begin(), dict.end(), out.begin() + prefix);
+  out.reserve(out.size() + a.bytes.size());
   if (fortran_order && a.shape.size() > 1) {
     // C -> Fortran is the Fortran -> C walk of the reversed shape.
     std::vector<int64_t> rev(a.shape.rbegin(), a.shape.rend());

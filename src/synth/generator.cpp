@@ -22,18 +22,6 @@ namespace fs = std::filesystem;
 namespace skyreg::synth {
 
 namespace {
-std::string numbered(const char* prefix, int i) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%s_%03d", prefix, i);
-  return b;
-}
-
-void make_dir(const fs::path& p) {
-  std::error_code ec;
-  fs::create_directories(p, ec);
-  if (ec || !fs::is_directory(p)) fail(p.string(), "cannot create folder: " + (ec ? ec.message() : "not a folder"));
-}
-
 void write_tile(const OrthoTile& t, const fs::path& dir) {
   io::GeoRaster rgb;
   rgb.width = t.width;
@@ -92,7 +80,7 @@ SynthSummary run_synth(const SynthOptions& o) {
   if (o.width < 16 || o.height < 16 || o.width > 8192 || o.height > 8192)
     fail("--size must be between 16x16 and 8192x8192, got " + std::to_string(o.width) + "x" + std::to_string(o.height));
   if (o.out.empty()) fail("--out is required");
-  make_dir(o.out);
+  ensure_directory(o.out);
   const auto t0 = std::chrono::steady_clock::now();
   const bool suburban = preset.houses;
   const int tile_px = o.tile_px > 0 ? o.tile_px : int(std::lround(preset.tile_m / 1.0));
@@ -108,7 +96,7 @@ SynthSummary run_synth(const SynthOptions& o) {
     const Location& where = locations()[size_t(scene_seed % locations().size())];
     const World world(preset, scene_seed, where);
     const Renderer r(world, o.earth, o.threads);
-    const std::string name = numbered("scene", s);
+    const std::string name = numbered_name("scene", s);
     const fs::path dir = fs::path(o.out) / name;
     // Hold out the last scene of every five as the test split (all when there is only one).
     const std::string split = (o.scenes == 1 || s % 5 == 4) ? "test" : "train";
@@ -119,14 +107,14 @@ SynthSummary run_synth(const SynthOptions& o) {
     nlohmann::json refs = nlohmann::json::array();
     cv::Mat reference_image;
     if (!suburban) {
-      make_dir(dir / "reference");
-      make_dir(dir / "queries");
+      ensure_directory((dir / "reference").string());
+      ensure_directory((dir / "queries").string());
       const OrthoTile tile = r.render_tile(tile_px, satellite_lighting(scene_seed), o.spp_side);
       write_tile(tile, dir / "reference");
       reference_image = tile.bgr;
       refs.push_back(name + "/reference/tile.tif");
     } else {
-      for (const char* d : {"GT_Images", "GT_NPZ", "GT_Sat_Images", "GT_Sat_NPZ"}) make_dir(dir / d);
+      for (const char* d : {"GT_Images", "GT_NPZ", "GT_Sat_Images", "GT_Sat_NPZ"}) ensure_directory((dir / d).string());
       double alt = 0;
       const Pose p = satellite_pose(world, rng, alt);
       std::uniform_real_distribution<double> fov(10, 45);
@@ -151,7 +139,7 @@ SynthSummary run_synth(const SynthOptions& o) {
       const double fov_v = fov_dist(rng);  // suburban only: the vertical field of view
       const Pose p = suburban ? suburban_drone_pose(world, r.scene(), rng, fov_v / 2 + 8)
                               : urban_drone_pose(world, r.scene(), rng);
-      const std::string qn = numbered(suburban ? "drone" : "query", q);
+      const std::string qn = numbered_name(suburban ? "drone" : "query", q);
       std::string npz_rel, png_rel;
       if (!suburban) {
         // A 1920-px-wide SkyReg frame has f = 1286.6 (73.5 deg horizontal FOV); keep that FOV at any size.

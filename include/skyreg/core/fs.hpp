@@ -22,6 +22,11 @@ bool is_temporary_name(const std::string& file_name);  // a write_atomically tem
 // Temporaries of write_atomically are skipped.
 std::vector<std::string> list_files_recursive(const std::string& root, const std::string& suffix);
 
+// Creates `path` and its parents; a skyreg::Error naming it when that is impossible.
+void ensure_directory(const std::string& path);
+// "prefix_007": the zero-padded names of generated scenes and queries.
+std::string numbered_name(const char* prefix, size_t i);
+
 bool path_is_directory(const std::string& path);
 bool path_exists(const std::string& path);
 
