@@ -160,7 +160,11 @@ NdArray NdArray::from_raster(const Raster<T>& r) {
   return from_vector(std::vector<T>(r.data.begin(), r.data.end()), {r.rows, r.cols});
 }
 
-NdArray NdArray::scalar(double v) { return from_vector(std::vector<double>{v}, {}); }
+NdArray NdArray::scalar(double v) {
+  NdArray a(DType::F64, {});  // 0-d: one element (written directly: through from_vector GCC 12
+  *a.data<double>() = v;      // reports a false -Warray-bounds on the inlined memcpy)
+  return a;
+}
 
 template bool* NdArray::data<bool>();
 template const bool* NdArray::data<bool>() const;
