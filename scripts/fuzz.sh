@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # `make fuzz`: builds the libFuzzer targets with clang (ASan + UBSan) and runs each for FUZZ_SECONDS
-# (default 60) from seed corpora made of tests/data. Crashes land in build-fuzz/crashes/<target>/;
+# (default 60) from seed corpora made of tests/data; FUZZ_TARGETS="las npy" picks targets. Crashes land in build-fuzz/crashes/<target>/;
 # minimise them (`build-fuzz/fuzz/fuzz_<t> -minimize_crash=1 FILE`) and keep them in
 # tests/data/fuzz-regressions/<t>/, which ctest replays on every build.
 set -euo pipefail
@@ -9,7 +9,7 @@ build=build-fuzz
 command -v clang++ >/dev/null || { echo "make fuzz needs clang (apt-get install clang libclang-rt-14-dev)" >&2; exit 1; }
 CC=clang CXX=clang++ cmake -S . -B $build -DSKYREG_FUZZ=ON -DSKYREG_WITH_TORCH=OFF -DSKYREG_BUILD_TESTS=OFF -DSKYREG_BUILD_BENCH=OFF \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
-targets=(npy npz safetensors eval_json las mast3r_config)
+read -r -a targets <<< "${FUZZ_TARGETS:-npy npz safetensors eval_json las mast3r_config}"
 cmake --build $build -j "$(nproc)" --target "${targets[@]/#/fuzz_}"
 corpus=$build/corpus
 mkdir -p $corpus/{npy,npz,safetensors,eval_json,las,mast3r_config}

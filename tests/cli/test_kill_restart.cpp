@@ -1,21 +1,16 @@
 // Long jobs killed with SIGKILL mid-run and started again: no finished output is lost, nothing
 // half-written is left under a real name, and a stale temporary is never read as input.
 #include <gtest/gtest.h>
-#include <signal.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
-#include <fcntl.h>
 
-#include <chrono>
 #include <filesystem>
 #include <fstream>
-#include <thread>
 
 #include "skyreg/core/fs.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/npz.hpp"
+#include "test_util.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
@@ -32,26 +27,8 @@ int run(const std::string& args) {
   return WEXITSTATUS(rc);
 }
 
-// Starts `args`, waits until `ready()` holds (work has been written), then SIGKILLs the process.
-// Returns false when the job finished before it could be killed.
 bool kill_when(const std::string& args, const std::function<bool()>& ready) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int null = ::open("/dev/null", O_WRONLY);
-    dup2(null, 1);
-    dup2(null, 2);
-    execl("/bin/sh", "sh", "-c", ("exec " + std::string(SKYREG_BINARY) + " " + args).c_str(), static_cast<char*>(nullptr));
-    _exit(127);
-  }
-  for (int i = 0; i < 6000 && !ready(); ++i) {
-    int status = 0;
-    if (waitpid(pid, &status, WNOHANG) == pid) return false;
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  }
-  kill(pid, SIGKILL);
-  int status = 0;
-  waitpid(pid, &status, 0);
-  return WIFSIGNALED(status);
+  return test::kill_when(std::string(SKYREG_BINARY) + " " + args, ready);
 }
 
 size_t count(const fs::path& dir, const std::string& ext) {

@@ -97,6 +97,38 @@ TEST(BuildCli, ResumeRebuildsOnlyTheMissingQueryAndBenchReadsTheOutput) {
   EXPECT_LT(e["dense"]["mean_ge_m"].get<double>(), 1.0);
 }
 
+TEST(BuildCli, KilledWithSigkillAndRestartedEqualsAnUninterruptedRun) {
+  const fs::path ref = root() / "kill_ref", out = root() / "kill";
+  fs::remove_all(ref);
+  fs::remove_all(out);
+  auto args = [](const fs::path& o) {
+    return "build -q --las " + (inputs() / "las").string() + " --tiles " + (inputs() / "tiles").string() +
+           " --out " + o.string() + " --per-tile 6 --size 192x128 --seed 3 --threads 1";
+  };
+  ASSERT_EQ(run(args(ref)).code, 0);
+  auto queries = [&] {
+    size_t n = 0;
+    std::error_code ec;
+    for (fs::recursive_directory_iterator it(out, ec), end; !ec && it != end; it.increment(ec))
+      n += it->path().extension() == ".npz" && it->path().filename().string().rfind("query_", 0) == 0;
+    return n;
+  };
+  const bool killed = test::kill_when(std::string(SKYREG_BINARY) + " " + args(out), [&] { return queries() >= 2; });
+  EXPECT_TRUE(killed) << "build finished before it could be killed";
+  const test::CommandResult r = run(args(out));
+  ASSERT_EQ(r.code, 0) << r.err;
+  if (killed) {
+    EXPECT_TRUE(contains(r.out, "existing skipped")) << r.out;
+    EXPECT_FALSE(contains(r.out, " 0 existing skipped")) << "the restart rebuilt finished queries: " << r.out;
+  }
+  auto without_temporaries = [](std::map<std::string, std::string> m) {
+    for (auto it = m.begin(); it != m.end();)
+      it = fs::path(it->first).filename().string().rfind(".tmp-", 0) == 0 ? m.erase(it) : std::next(it);
+    return m;
+  };
+  EXPECT_TRUE(without_temporaries(snapshot(out)) == snapshot(ref)) << "the resumed folder differs from one run";
+}
+
 TEST(BuildCli, TwoShardsTogetherEqualOneRun) {
   const fs::path one = root() / "one", split = root() / "split";
   fs::remove_all(one);
