@@ -10,6 +10,12 @@ echo "== recon post-processing, one thread (Google Benchmark)"
 "$build/bench/bench_recon" --benchmark_min_time=0.5
 echo "== synthetic renderer (Google Benchmark)"
 "$build/bench/bench_synth" --benchmark_min_time=0.5
+echo "== dataset builder: LiDAR surface, depth maps, query files (Google Benchmark)"
+"$build/bench/bench_build" --benchmark_min_time=0.5
+if [ -x "$build/bench/bench_model" ]; then
+  echo "== the MASt3R network on the CPU: tiny and official configurations (about 2 minutes)"
+  "$build/bench/bench_model"
+fi
 echo "== skyreg synth --preset demo, end to end"
 /usr/bin/time -f "demo preset: %e s wall" "$build/skyreg" synth -q --preset demo --out "$(mktemp -d)/demo"
 echo "== skyreg eval against the NumPy protocol"
