@@ -708,14 +708,8 @@ QueryOutcome Builder::build_query(const TileInput& t, const Slot& slot, const Su
   } else {
     bgr = draped_image(view, ref);
   }
-  io::EvalNpz e;
-  e.gps = view.gps;
-  e.K = cam.K;
-  e.cam2world = cam.cam2world;
-  e.wgs84 = !o_.earth.is_sphere();
-  if (o_.earth.is_sphere()) e.mean_earth_radius_m = o_.earth.equatorial_radius_m();
   io::write_image(png, bgr);
-  io::write_eval_npz(npz, e, o_.compress, &view.depth);
+  io::write_eval_npz(npz, io::EvalNpz::of_view(view.gps, cam, o_.earth), o_.compress, &view.depth);
   r.kind = QueryOutcome::Built;
   return r;
 }

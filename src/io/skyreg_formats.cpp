@@ -171,6 +171,16 @@ void write_frame_npz(const std::string& path, const FrameNpz& f, bool compress) 
   w.close();
 }
 
+EvalNpz EvalNpz::of_view(const LatLonMap& gps, const camera::PinholeCamera& cam, const geo::EarthModel& earth) {
+  EvalNpz e;
+  e.gps = gps;
+  e.K = cam.K;
+  e.cam2world = cam.cam2world;
+  e.wgs84 = !earth.is_sphere();
+  if (earth.is_sphere()) e.mean_earth_radius_m = earth.equatorial_radius_m();
+  return e;
+}
+
 EvalNpz read_eval_npz(const std::string& path, bool with_alt) {
   NpzReader z(path);
   for (const char* k : {"lat_deg", "lon_deg", "intrinsics", "cam2world"})

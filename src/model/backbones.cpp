@@ -88,16 +88,23 @@ recon::PointMaps to_pointmaps(const torch::Tensor& ref_pts, const torch::Tensor&
   return p;
 }
 
+// What both learned backbones do first: the reference and query images as the network takes them,
+// with torch's threads set (inference mode is the caller's, held for the whole prediction).
+std::pair<NetworkImage, NetworkImage> prepare_pair(const recon::BackboneInput& in, const BackboneOptions& o,
+                                                   const char* backbone) {
+  if (!in.reference) fail(std::string("the ") + backbone + " backbone needs a reference image");
+  set_torch_threads(o.threads);
+  return {prepare_image(in.reference->bgr, o.size), prepare_image(in.query_bgr, o.size)};
+}
+
 class Mast3rBackbone : public recon::Backbone {
  public:
   explicit Mast3rBackbone(const BackboneOptions& o)
       : o_(o), net_(Mast3rNet::load(o.weights, parse_device(o.device))) {}
   std::string name() const override { return "mast3r"; }
   recon::PointMaps predict(const recon::BackboneInput& in) const override {
-    if (!in.reference) fail("the mast3r backbone needs a reference image");
-    set_torch_threads(o_.threads);
     torch::InferenceMode guard;
-    const NetworkImage ref = prepare_image(in.reference->bgr, o_.size), query = prepare_image(in.query_bgr, o_.size);
+    const auto [ref, query] = prepare_pair(in, o_, "mast3r");
     // view 1 is the reference: both point maps come out in its camera frame (X^{r,r}, X^{q,r}).
     const PairOutput out = net_.forward(ref.tensor, query.tensor);
     if (!out.view1.conf.defined()) fail(o_.weights, "the network has no confidence output (conf_mode=None)");
@@ -122,10 +129,8 @@ class TorchScriptBackbone : public recon::Backbone {
   }
   std::string name() const override { return "torchscript"; }
   recon::PointMaps predict(const recon::BackboneInput& in) const override {
-    if (!in.reference) fail("the torchscript backbone needs a reference image");
-    set_torch_threads(o_.threads);
     torch::InferenceMode guard;
-    const NetworkImage ref = prepare_image(in.reference->bgr, o_.size), query = prepare_image(in.query_bgr, o_.size);
+    const auto [ref, query] = prepare_pair(in, o_, "torchscript");
     c10::IValue r;
     try {
       r = const_cast<torch::jit::Module&>(module_).forward({ref.tensor.to(device_), query.tensor.to(device_)});

@@ -147,15 +147,10 @@ SynthSummary run_synth(const SynthOptions& o) {
         const camera::PinholeCamera cam =
             r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, true), o.width, o.height);
         const RenderedView v = r.render(cam, drone_lighting(scene_seed * 31 + uint64_t(q)), o.spp_side);
-        io::EvalNpz e;
-        e.gps = v.gps;
-        e.K = cam.K;
-        e.cam2world = cam.cam2world;
-        e.wgs84 = !o.earth.is_sphere();
-        if (o.earth.is_sphere()) e.mean_earth_radius_m = o.earth.equatorial_radius_m();
         npz_rel = name + "/queries/" + qn + ".npz";
         png_rel = name + "/queries/" + qn + ".png";
-        io::write_eval_npz((fs::path(o.out) / npz_rel).string(), e, true, &v.depth);
+        io::write_eval_npz((fs::path(o.out) / npz_rel).string(), io::EvalNpz::of_view(v.gps, cam, o.earth), true,
+                           &v.depth);
         io::write_image((fs::path(o.out) / png_rel).string(), v.bgr);
         if (q == 0) write_preview(reference_image, v.bgr, dir / "preview.png");
         queries.push_back({{"name", qn}, {"image", png_rel}, {"npz", npz_rel}, {"camera", camera_json(cam, o.earth)}});

@@ -56,6 +56,9 @@ struct EvalNpz {  // Urban Eval_NPZ
     return wgs84 ? geo::EarthModel::wgs84() : geo::EarthModel::sphere(mean_earth_radius_m);
   }
   camera::PinholeCamera camera() const;
+  // The file of a rendered or ray-cast view: its map, camera and Earth model (the inverse of
+  // camera() and earth()).
+  static EvalNpz of_view(const LatLonMap& gps, const camera::PinholeCamera& cam, const geo::EarthModel& earth);
 };
 
 FrameNpz read_frame_npz(const std::string& path);
