@@ -89,6 +89,8 @@ target_link_libraries(skyreg_dataset PRIVATE CGAL::CGAL PROJ::proj)
 # The network (libtorch). Only the model (and later train) module includes torch: one such file
 # costs ~15 s to compile here. The configuration parser is torch-free so fuzzers and tools use it alone.
 option(SKYREG_WITH_TORCH "Build the libtorch network module (model)" ON)
+# Training pairs and their ground-truth point maps (torch-free; the loop itself is in `train`).
+skyreg_module(train_data SOURCES src/train/data.cpp DEPS skyreg_recon skyreg_io)
 skyreg_module(model_config SOURCES src/model/config.cpp src/model/weights_info.cpp
               DEPS skyreg_io nlohmann_json::nlohmann_json)
 if(SKYREG_WITH_TORCH)
@@ -96,10 +98,13 @@ if(SKYREG_WITH_TORCH)
   skyreg_module(model SOURCES src/model/mast3r.cpp src/model/tensor_io.cpp src/model/preprocess.cpp
                               src/model/backbones.cpp src/model/runner.cpp src/model/cpu_allocator.cpp
                 DEPS skyreg_model_config skyreg_recon ${TORCH_LIBRARIES})
+  # Training: loss, schedule, loop, checkpoints, c10d (Gloo) data parallelism.
+  skyreg_module(train SOURCES src/train/loss.cpp src/train/trainer.cpp src/train/distributed.cpp
+                DEPS skyreg_model skyreg_train_data skyreg_pipeline)
   # The CLI opens the network as a plugin on first use (include/skyreg/model/plugin.hpp): libtorch's
   # start-up cost stays out of every other command.
   add_library(skyreg_torch MODULE src/model/plugin.cpp)
-  target_link_libraries(skyreg_torch PRIVATE skyreg_model skyreg_warnings)
+  target_link_libraries(skyreg_torch PRIVATE skyreg_model skyreg_train skyreg_warnings)
   set_target_properties(skyreg_torch PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}
                                                 CXX_VISIBILITY_PRESET hidden)
   target_link_options(skyreg_torch PRIVATE -Wl,--exclude-libs,ALL)
@@ -110,7 +115,7 @@ add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/c
                apps/skyreg/cmd_register.cpp apps/skyreg/cmd_build.cpp apps/skyreg/options.cpp)
 target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyreg_pipeline skyreg_dataset CLI11::CLI11 skyreg_warnings)
 if(SKYREG_WITH_TORCH)
-  target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp apps/skyreg/torch_plugin.cpp)
+  target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp apps/skyreg/cmd_train.cpp apps/skyreg/torch_plugin.cpp)
   target_link_libraries(skyreg PRIVATE skyreg_model_config ${CMAKE_DL_LIBS})
   target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH SKYREG_TORCH_PLUGIN="$<TARGET_FILE:skyreg_torch>")
   add_dependencies(skyreg skyreg_torch)

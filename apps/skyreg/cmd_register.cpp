@@ -34,11 +34,7 @@ recon::GeoReference load_reference(const std::string& reference, const std::stri
 
 // lat/lon/alt ground truth of a query (eval NPZ, or frame NPZ reconstructed on `earth`).
 io::LatLonMap load_truth(const std::string& npz, const geo::EarthModel& earth) {
-  io::NpzReader z(npz);
-  const io::NpzKind k = io::classify_npz(z);
-  if (k == io::NpzKind::Frame) return io::gps_from_frame(io::read_frame_npz(npz), earth);
-  if (k == io::NpzKind::Eval) return io::read_eval_npz(npz).gps;
-  fail(npz, "not a SkyReg frame or eval NPZ (the query's ground truth)");
+  return io::read_ground_truth_npz(npz, earth, true);
 }
 
 int run_register(RegisterCli c) {

@@ -23,5 +23,6 @@ void add_register_command(CLI::App& app, Runner& run);
 void add_bench_command(CLI::App& app, Runner& run);
 void add_build_command(CLI::App& app, Runner& run);
 void add_model_command(CLI::App& app, Runner& run);  // built with libtorch only
+void add_train_command(CLI::App& app, Runner& run);  // built with libtorch only
 
 }  // namespace skyreg::app

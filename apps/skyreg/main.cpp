@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   skyreg::app::add_build_command(app, run);
 #ifdef SKYREG_WITH_TORCH
   skyreg::app::add_model_command(app, run);
+  skyreg::app::add_train_command(app, run);
   skyreg::app::register_lazy_torch_backbones();  // libtorch opens only when a network is used
 #endif
   try {

@@ -28,7 +28,7 @@ const model::TorchPlugin& torch_plugin() {
       }
       using Entry = const model::TorchPlugin* (*)();
       const auto entry = reinterpret_cast<Entry>(dlsym(h, "skyreg_torch_plugin"));
-      if (entry && entry()->version == 1) {
+      if (entry && entry()->version == 2) {
         plugin = entry();
         return;
       }

@@ -298,7 +298,7 @@ LatLonMap read_prediction_npz(const std::string& path) {
   return m;
 }
 
-LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth) {
+LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt) {
   NpzKind kind;
   {
     NpzReader z(path);
@@ -307,7 +307,9 @@ LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& 
   LatLonMap m;
   if (kind == NpzKind::Frame) {
     m = gps_from_frame(read_frame_npz(path), earth, 1);
-    m.alt = Raster<double>();
+    if (!with_alt) m.alt = Raster<double>();
+  } else if (with_alt && kind == NpzKind::Eval) {
+    m = read_eval_npz(path, true).gps;
   } else if (kind == NpzKind::Eval || (kind == NpzKind::Prediction && NpzReader(path).has("lat_deg"))) {
     // Only what the protocol needs, like the reference: lat_deg, lon_deg and an optional valid_mask
     // (a camera, if present, is not read, so a damaged camera does not fail the evaluation).

@@ -22,7 +22,7 @@ namespace {
 
 struct BackboneOptions {
   std::string weights, device = "cpu";
-  int size = 512, threads = 0;
+  int size = 0, threads = 0;  // size 0: the checkpoint's training size (metadata train_long_side), else 512
 };
 
 // "key=value,..." (mast3r) or "FILE[,key=value...]" (torchscript: the first item is the file).
@@ -51,7 +51,8 @@ BackboneOptions parse_options(const std::string& spec, const std::string& backbo
   if (o.weights.empty())
     fail(backbone == "mast3r" ? "the mast3r backbone needs weights: --backbone mast3r --weights W.safetensors"
                               : "the torchscript backbone needs a file: --backbone torchscript:MODEL.pt");
-  if (o.size < 16 || o.size % 16 || o.size > 4096) fail(backbone + " backbone: size must be a multiple of 16 up to 4096");
+  if (o.size != 0 && (o.size < 16 || o.size % 16 || o.size > 4096))
+    fail(backbone + " backbone: size must be a multiple of 16 up to 4096");
   return o;
 }
 
@@ -94,26 +95,41 @@ std::pair<NetworkImage, NetworkImage> prepare_pair(const recon::BackboneInput& i
                                                    const char* backbone) {
   if (!in.reference) fail(std::string("the ") + backbone + " backbone needs a reference image");
   set_torch_threads(o.threads);
-  return {prepare_image(in.reference->bgr, o.size), prepare_image(in.query_bgr, o.size)};
+  const int size = o.size > 0 ? o.size : 512;
+  return {prepare_image(in.reference->bgr, size), prepare_image(in.query_bgr, size)};
+}
+
+// The checkpoint's training input size when it recorded one (skyreg train does), else 512.
+int default_size(const Mast3rNet& net) {
+  const auto it = net.metadata().find("train_long_side");
+  if (it == net.metadata().end()) return 512;
+  try {
+    const int s = std::stoi(it->second);
+    if (s >= 16 && s % 16 == 0 && s <= 4096) return s;
+  } catch (const std::logic_error&) {
+  }
+  return 512;
 }
 
 class Mast3rBackbone : public recon::Backbone {
  public:
-  explicit Mast3rBackbone(const BackboneOptions& o)
-      : o_(o), net_(Mast3rNet::load(o.weights, parse_device(o.device))) {}
+  Mast3rBackbone(const BackboneOptions& o, std::shared_ptr<const Mast3rNet> net) : o_(o), net_(std::move(net)) {
+    if (o_.size == 0) o_.size = default_size(*net_);
+  }
   std::string name() const override { return "mast3r"; }
   recon::PointMaps predict(const recon::BackboneInput& in) const override {
     torch::InferenceMode guard;
-    const auto [ref, query] = prepare_pair(in, o_, "mast3r");
+    auto [ref, query] = prepare_pair(in, o_, "mast3r");
     // view 1 is the reference: both point maps come out in its camera frame (X^{r,r}, X^{q,r}).
-    const PairOutput out = net_.forward(ref.tensor, query.tensor);
+    const PairOutput out = net_->forward(ref.tensor.to(net_->device()), query.tensor.to(net_->device()));
     if (!out.view1.conf.defined()) fail(o_.weights, "the network has no confidence output (conf_mode=None)");
-    return to_pointmaps(out.view1.pts3d, out.view1.conf, out.view2.pts3d, out.view2.conf, ref, query);
+    return to_pointmaps(out.view1.pts3d.cpu(), out.view1.conf.cpu(), out.view2.pts3d.cpu(), out.view2.conf.cpu(),
+                        ref, query);
   }
 
  private:
   BackboneOptions o_;
-  Mast3rNet net_;
+  std::shared_ptr<const Mast3rNet> net_;
 };
 
 class TorchScriptBackbone : public recon::Backbone {
@@ -167,9 +183,18 @@ class TorchScriptBackbone : public recon::Backbone {
 
 }  // namespace
 
+std::unique_ptr<recon::Backbone> make_mast3r_backbone(std::shared_ptr<const Mast3rNet> net, int size, int threads) {
+  BackboneOptions o;
+  o.weights = "(in memory)";
+  o.size = size;
+  o.threads = threads;
+  return std::make_unique<Mast3rBackbone>(o, std::move(net));
+}
+
 void register_model_backbones() {
   recon::register_backbone("mast3r", [](const std::string& spec) -> std::unique_ptr<recon::Backbone> {
-    return std::make_unique<Mast3rBackbone>(parse_options(spec, "mast3r", false));
+    const BackboneOptions o = parse_options(spec, "mast3r", false);
+    return std::make_unique<Mast3rBackbone>(o, std::make_shared<const Mast3rNet>(Mast3rNet::load(o.weights, parse_device(o.device))));
   });
   recon::register_backbone("torchscript", [](const std::string& spec) -> std::unique_ptr<recon::Backbone> {
     return std::make_unique<TorchScriptBackbone>(parse_options(spec, "torchscript", true));

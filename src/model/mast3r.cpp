@@ -80,6 +80,7 @@ Mast3rNet Mast3rNet::load(const std::string& path, torch::Device device) {
   const SafetensorsTensors st = read_safetensors_tensors(path);
   Mast3rNet net(config_from_metadata(st.metadata, path), device);
   net.assign(st.tensors, path);
+  net.metadata_ = st.metadata;
   return net;
 }
 

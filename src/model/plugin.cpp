@@ -2,6 +2,7 @@
 #include "skyreg/model/plugin.hpp"
 
 #include "skyreg/model/runner.hpp"
+#include "skyreg/train/trainer.hpp"
 
 namespace {
 std::unique_ptr<skyreg::recon::Backbone> make(const std::string& name, const std::string& options) {
@@ -9,7 +10,9 @@ std::unique_ptr<skyreg::recon::Backbone> make(const std::string& name, const std
   skyreg::model::register_model_backbones();
   return skyreg::recon::make_backbone(options.empty() ? name : name + ":" + options);
 }
-const skyreg::model::TorchPlugin kPlugin{1, &skyreg::model::run_on_tensors, &skyreg::model::set_torch_threads, &make};
+skyreg::train::TrainReport train(const skyreg::train::TrainOptions& o) { return skyreg::train::run_training(o); }
+const skyreg::model::TorchPlugin kPlugin{2, &skyreg::model::run_on_tensors, &skyreg::model::set_torch_threads, &make,
+                                         &train};
 }  // namespace
 
 extern "C" __attribute__((visibility("default"))) const skyreg::model::TorchPlugin* skyreg_torch_plugin() {

@@ -227,17 +227,8 @@ PointMaps read_pointmaps(const std::string& path) {
   return p;
 }
 
-namespace {
-// The frame the oracle expresses both maps in: the reference camera's, or for a tile a nadir frame
-// at the tile centre (x east, y south, z down), in which the tile is an orthographic image.
-struct OracleFrame {
-  Eigen::Matrix3d R;  // frame -> ECEF rotation
-  Eigen::Vector3d o;  // frame origin in ECEF
-  Eigen::Vector3f to_frame(const Eigen::Vector3d& ecef) const { return (R.transpose() * (ecef - o)).cast<float>(); }
-};
-
-OracleFrame oracle_frame(const GeoReference& ref) {
-  OracleFrame f;
+ReferenceFrame reference_frame(const GeoReference& ref) {
+  ReferenceFrame f;
   if (ref.camera) {
     f.R = ref.camera->rotation();
     f.o = ref.camera->center();
@@ -255,6 +246,8 @@ OracleFrame oracle_frame(const GeoReference& ref) {
   return f;
 }
 
+namespace {
+
 class OracleBackbone : public Backbone {
  public:
   std::string name() const override { return "oracle"; }
@@ -263,7 +256,7 @@ class OracleBackbone : public Backbone {
     if (!in.query_truth) fail("the oracle backbone needs the query's ground truth (--query-npz)");
     const GeoReference& ref = *in.reference;
     const io::LatLonMap& q = *in.query_truth;
-    const OracleFrame f = oracle_frame(ref);
+    const ReferenceFrame f = reference_frame(ref);
     PointMaps p;
     p.query_width = q.cols();
     p.query_height = q.rows();

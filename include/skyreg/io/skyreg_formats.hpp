@@ -75,8 +75,9 @@ LatLonMap gps_from_frame(const FrameNpz& f, const geo::EarthModel& earth, int th
 // arr_0 (H,W,>=2); mask from valid_mask | valid | finite lat & lon.
 LatLonMap read_prediction_npz(const std::string& path);
 // Ground truth for the evaluator: frame NPZ (lat/lon computed on `earth`; valid where depth is finite
-// and > 0 and lat/lon finite) or eval NPZ (valid_mask & finite lat/lon). alt is left empty.
-LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth);
+// and > 0 and lat/lon finite) or eval NPZ (valid_mask & finite lat/lon). alt is left empty unless
+// `with_alt` (then an eval NPZ is read whole, camera included, and must have alt_m).
+LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt = false);
 
 // How well per-pixel lat/lon/alt agree with the file's own camera under an Earth model: convert to
 // ECEF, project with K and inverse(cam2world), compare with the pixel grid (every `stride`-th pixel).

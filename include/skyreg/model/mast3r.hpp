@@ -6,11 +6,13 @@
 #include <torch/torch.h>
 
 #include <map>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include "skyreg/model/config.hpp"
+#include "skyreg/recon/pointmaps.hpp"
 
 namespace skyreg::model {
 
@@ -40,6 +42,8 @@ class Mast3rNet {
   void save(const std::string& path, const std::map<std::string, std::string>& extra_metadata = {}) const;
 
   const Mast3rConfig& config() const { return config_; }
+  // The metadata of the checkpoint it was loaded from (empty for a fresh network).
+  const std::map<std::string, std::string>& metadata() const { return metadata_; }
   torch::Device device() const { return device_; }
   // Name -> parameter, in state-dict order; the tensors are the ones forward() uses.
   const std::vector<std::pair<std::string, torch::Tensor>>& parameters() const { return params_; }
@@ -58,10 +62,15 @@ class Mast3rNet {
   ViewOutput head(const std::vector<torch::Tensor>& dec, int head, int64_t H, int64_t W, ForwardTimings* t) const;
 
   Mast3rConfig config_;
+  std::map<std::string, std::string> metadata_;
   torch::Device device_;
   std::vector<std::pair<std::string, torch::Tensor>> params_;
   std::map<std::string, size_t> index_;
 };
+
+// A recon::Backbone over a network held in memory (training validates with it): images resized to
+// long side `size` (0: the checkpoint's train_long_side, else 512), reference as view 1.
+std::unique_ptr<recon::Backbone> make_mast3r_backbone(std::shared_ptr<const Mast3rNet> net, int size = 0, int threads = 0);
 
 // "cpu" or "cuda[:N]"; a clear error when this libtorch has no CUDA.
 torch::Device parse_device(const std::string& name);

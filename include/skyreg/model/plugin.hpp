@@ -7,16 +7,18 @@
 
 #include "skyreg/model/runner.hpp"
 #include "skyreg/recon/pointmaps.hpp"
+#include "skyreg/train/options.hpp"
 
 namespace skyreg::model {
 
 struct TorchPlugin {
-  int version = 1;
+  int version = 2;
   RunReport (*run_on_tensors)(const std::string& weights, const std::string& inputs, const std::string& out,
                               const std::string& device);
   void (*set_threads)(int threads);
   // "mast3r" or "torchscript" with the options of the backbone spec (after "name:").
   std::unique_ptr<recon::Backbone> (*make_backbone)(const std::string& name, const std::string& options);
+  train::TrainReport (*train)(const train::TrainOptions& options);  // `skyreg train`
 };
 
 }  // namespace skyreg::model

@@ -31,7 +31,8 @@ struct WeightsInfo {
 WeightsInfo describe_weights(const std::string& path);
 
 // Registers with recon::make_backbone:
-//   "mast3r:weights=W.safetensors[,device=cpu][,size=512][,threads=N]" the native network;
+//   "mast3r:weights=W.safetensors[,device=cpu][,size=N][,threads=N]" the native network (size: the
+//     checkpoint's training size when it recorded one, else 512);
 //   "torchscript:FILE[,device=cpu][,size=512]" a TorchScript module exported from Python, called as
 //     forward(img1, img2) with img1 = reference, img2 = query, each (1,3,H,W) RGB in [-1,1] (H, W
 //     multiples of 16, long side `size`), returning (pts3d_1 (1,H,W,3), conf_1 (1,H,W),

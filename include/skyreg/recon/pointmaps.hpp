@@ -48,6 +48,16 @@ Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, doub
 // batch dimension of 1 is accepted.
 PointMaps read_pointmaps(const std::string& path);
 
+// The frame both point maps are expressed in (the oracle's, and the training targets'): the
+// reference camera's for a perspective reference; for an orthographic tile a nadir frame 1000 m
+// above the tile centre (x east, y south, z down), in which the tile is an orthographic image.
+struct ReferenceFrame {
+  Eigen::Matrix3d R;  // frame -> ECEF rotation
+  Eigen::Vector3d o;  // frame origin in ECEF
+  Eigen::Vector3f to_frame(const Eigen::Vector3d& ecef) const { return (R.transpose() * (ecef - o)).cast<float>(); }
+};
+ReferenceFrame reference_frame(const GeoReference& ref);
+
 // Where a backbone gets its input; the query's ground truth is only for the oracle backbones.
 struct BackboneInput {
   cv::Mat query_bgr;
