@@ -126,7 +126,8 @@ Batch collate(const std::vector<Sample>& s) {
 class BatchQueue {
  public:
   using MakeFn = std::function<Batch(int64_t micro)>;
-  BatchQueue(MakeFn make, int64_t first, int64_t end, int workers) : make_(std::move(make)), next_(first), end_(end) {
+  BatchQueue(MakeFn make, int64_t first, int64_t end, int workers)
+      : make_(std::move(make)), next_(first), end_(end), taken_(first) {
     for (int w = 0; w < std::max(1, workers); ++w) threads_.emplace_back([this] { work(); });
   }
   ~BatchQueue() {
@@ -171,7 +172,7 @@ class BatchQueue {
   }
   static constexpr int64_t kAhead = 3;
   MakeFn make_;
-  int64_t next_, end_, taken_ = 0;
+  int64_t next_, end_, taken_;
   bool stop_ = false;
   std::map<int64_t, Batch> ready_;
   std::map<int64_t, std::string> errors_;

@@ -1,0 +1,187 @@
+// The training loop on a tiny synthetic benchmark: loss falls, exact resume, NaN steps, freezing,
+// bad input.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "skyreg/io/json.hpp"
+#include "skyreg/io/safetensors.hpp"
+#include "skyreg/synth/generator.hpp"
+#include "skyreg/train/trainer.hpp"
+#include "test_util.hpp"
+
+namespace fs = std::filesystem;
+using namespace skyreg;
+
+namespace {
+
+const std::string& data_folder() {
+  static std::string made;
+  if (made.empty()) {
+    synth::SynthOptions o;
+    o.preset = "urban";
+    o.scenes = 2;
+    o.views = 3;
+    o.seed = 11;
+    o.width = 128;
+    o.height = 96;
+    o.tile_px = 128;
+    o.spp_side = 1;
+    o.progress = false;
+    o.out = test::temp_path("trainer", "data");
+    synth::run_synth(o);
+    made = o.out;
+  }
+  return made;
+}
+
+train::TrainOptions small_run(const std::string& out) {
+  train::TrainOptions o;
+  o.data = {{data_folder(), 1.0}};
+  o.split = "all";
+  o.val_split = "test";
+  o.val_max = 1;
+  o.out = test::temp_path("trainer", out);
+  fs::remove_all(o.out);
+  o.steps = 6;
+  o.batch = 2;
+  o.long_side = 64;
+  o.lr = 1e-3;
+  o.warmup = 2;
+  o.checkpoint_every = 3;
+  o.threads = 1;
+  o.seed = 3;
+  o.progress = false;
+  return o;
+}
+
+std::map<std::string, std::vector<double>> weights(const std::string& path) {
+  std::map<std::string, std::vector<double>> w;
+  io::SafetensorsReader r(path);
+  for (const auto& k : r.keys()) w[k] = r.read(k).to_f64();
+  return w;
+}
+
+std::vector<std::vector<std::string>> csv(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::vector<std::string>> rows;
+  for (std::string line; std::getline(in, line);) {
+    std::vector<std::string> r;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) r.push_back(c);
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+}  // namespace
+
+TEST(Trainer, LossFallsWhenOverfittingASmallSet) {
+  train::TrainOptions o = small_run("falls");
+  o.steps = 40;
+  o.val_split = "none";  // no validation
+  o.crop_min = 1;
+  o.jitter = 0;
+  const train::TrainReport r = train::run_training(o);
+  EXPECT_EQ(r.steps_done, 40);
+  const auto rows = csv(o.out + "/train_log.csv");
+  ASSERT_EQ(rows.size(), 41u);
+  ASSERT_EQ(rows[0][3], "loss");
+  double first = 0, last = 0;
+  for (int i = 1; i <= 5; ++i) first += std::stod(rows[size_t(i)][3]), last += std::stod(rows[rows.size() - size_t(i)][3]);
+  EXPECT_LT(last, 0.7 * first) << "first five " << first / 5 << ", last five " << last / 5;
+  EXPECT_TRUE(fs::exists(o.out + "/model.safetensors"));
+  EXPECT_EQ(io::SafetensorsReader(o.out + "/model.safetensors").metadata().at("train_long_side"), "64");
+}
+
+TEST(Trainer, ResumeAfterACrashEqualsAnUninterruptedRun) {
+  train::TrainOptions a = small_run("straight");
+  train::run_training(a);
+  train::TrainOptions b = small_run("crashed");
+  train::TrainHooks crash;
+  crash.before_forward = [](int64_t step, torch::Tensor&, torch::Tensor&) {
+    if (step == 4) throw skyreg::Error("simulated crash");
+  };
+  EXPECT_THROW(train::run_training(b, crash), skyreg::Error);
+  EXPECT_TRUE(fs::exists(b.out + "/checkpoints/step_00000003/optimizer.pt"));
+  EXPECT_FALSE(fs::exists(b.out + "/model.safetensors"));
+  b.resume = true;
+  const train::TrainReport r = train::run_training(b);
+  EXPECT_EQ(r.start_step, 3);
+  EXPECT_EQ(r.steps_done, 3);
+  const auto wa = weights(a.out + "/model.safetensors"), wb = weights(b.out + "/model.safetensors");
+  ASSERT_EQ(wa.size(), wb.size());
+  for (const auto& [k, v] : wa) EXPECT_EQ(v, wb.at(k)) << k;  // bit-exact: same batches, same optimiser state
+  const auto la = csv(a.out + "/train_log.csv"), lb = csv(b.out + "/train_log.csv");
+  ASSERT_EQ(la.size(), lb.size());  // steps 0..5 once each: the crashed run's step 3 row is not repeated
+  for (size_t i = 1; i < la.size(); ++i) EXPECT_EQ(la[i][3], lb[i][3]) << "loss of step " << i - 1;
+  EXPECT_EQ(csv(a.out + "/val_log.csv").size(), csv(b.out + "/val_log.csv").size());
+}
+
+TEST(Trainer, NonFiniteStepIsSkippedAndReported) {
+  train::TrainOptions o = small_run("nan");
+  train::TrainHooks poison;
+  poison.before_forward = [](int64_t step, torch::Tensor& q, torch::Tensor&) {
+    if (step == 2) q.fill_(std::nanf(""));
+  };
+  const train::TrainReport r = train::run_training(o, poison);
+  EXPECT_EQ(r.skipped_steps, 1);
+  for (const auto& [k, v] : weights(o.out + "/model.safetensors"))
+    for (double x : v) ASSERT_TRUE(std::isfinite(x)) << k;
+  const auto rows = csv(o.out + "/train_log.csv");
+  EXPECT_EQ(rows[3][6], "1");  // step 2 marked skipped
+  EXPECT_EQ(rows[4][6], "0");
+}
+
+TEST(Trainer, DivergenceStopsWithAClearError) {
+  train::TrainOptions o = small_run("diverge");
+  o.max_skipped = 3;
+  train::TrainHooks poison;
+  poison.before_forward = [](int64_t, torch::Tensor& q, torch::Tensor&) { q.fill_(std::nanf("")); };
+  const std::string e = test::error_of([&] { train::run_training(o, poison); });
+  EXPECT_NE(e.find("diverged: 3 consecutive steps"), std::string::npos) << e;
+}
+
+TEST(Trainer, FrozenEncoderDoesNotMove) {
+  train::TrainOptions o = small_run("frozen");
+  o.steps = 3;
+  o.freeze = {"encoder"};
+  o.val_split = "none";
+  train::TrainOptions init = small_run("frozen_init");
+  init.steps = 1;
+  init.lr = 1e-12;  // practically the initial weights, saved
+  init.val_split = "none";
+  train::run_training(init);
+  o.init = init.out + "/model.safetensors";
+  train::run_training(o);
+  const auto before = weights(o.init), after = weights(o.out + "/model.safetensors");
+  size_t moved_decoder = 0;
+  for (const auto& [k, v] : before) {
+    if (k.rfind("enc_blocks.", 0) == 0 || k.rfind("patch_embed.", 0) == 0) {
+      EXPECT_EQ(v, after.at(k)) << k;
+    }
+    if (k.rfind("dec_blocks.", 0) == 0 && v != after.at(k)) ++moved_decoder;
+  }
+  EXPECT_GT(moved_decoder, 10u);
+}
+
+TEST(Trainer, BadInputGivesClearErrors) {
+  train::TrainOptions o = small_run("bad");
+  o.split = "nosuchsplit";
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("no training pairs in split 'nosuchsplit'"),
+            std::string::npos);
+  o = small_run("bad2");
+  o.data.clear();
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("at least one --data"), std::string::npos);
+  o = small_run("bad3");
+  o.long_side = 70;
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("multiple of 16"), std::string::npos);
+  o = small_run("bad4");
+  o.config = "nosuchpreset";
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("unknown model preset"), std::string::npos);
+  o = small_run("bad5");
+  o.freeze = {"encoder", "decoder", "heads"};
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("nothing to train"), std::string::npos);
+}
