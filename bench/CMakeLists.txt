@@ -10,4 +10,6 @@ target_link_libraries(bench_build PRIVATE skyreg_dataset skyreg_synth benchmark:
 if(SKYREG_WITH_TORCH)
   add_executable(bench_model bench_model.cpp)
   target_link_libraries(bench_model PRIVATE skyreg_model)
+  add_executable(bench_train bench_train.cpp)
+  target_link_libraries(bench_train PRIVATE skyreg_train)
 endif()

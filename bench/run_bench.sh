@@ -16,6 +16,10 @@ if [ -x "$build/bench/bench_model" ]; then
   echo "== the MASt3R network on the CPU: tiny and official configurations (about 2 minutes)"
   "$build/bench/bench_model"
 fi
+if [ -x "$build/bench/bench_train" ]; then
+  echo "== training steps per second: tiny and official configurations (about 3 minutes)"
+  "$build/bench/bench_train"
+fi
 echo "== skyreg synth --preset demo, end to end"
 /usr/bin/time -f "demo preset: %e s wall" "$build/skyreg" synth -q --preset demo --out "$(mktemp -d)/demo"
 echo "== skyreg eval against the NumPy protocol"

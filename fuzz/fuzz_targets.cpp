@@ -9,12 +9,14 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/model/config.hpp"
+#include "skyreg/dataset/cameras.hpp"
 #include "skyreg/dataset/las.hpp"
 #include "skyreg/eval/report.hpp"
 #include "skyreg/io/npy.hpp"
 #include "skyreg/io/npz.hpp"
 #include "skyreg/io/safetensors.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/train/data.hpp"
 
 namespace skyreg::fuzz {
 
@@ -140,6 +142,29 @@ void mast3r_config(const uint8_t* data, size_t size) {
     if (model::parameter_count(c) < 0) __builtin_trap();
     if (model::parse_mast3r_config(c.constructor_string()).constructor_string() != c.constructor_string())
       __builtin_trap();
+  } catch (const Error&) {
+  }
+}
+
+void json_files(const uint8_t* data, size_t size) {
+  const auto j = nlohmann::json::parse(data, data + size, nullptr, /*allow_exceptions=*/false);
+  if (!j.is_discarded()) {
+    try {
+      for (const char* split : {"train", "all", "urban"}) (void)train::pairs_from_manifest(j, "/fuzz-root", split, "fuzz.json");
+    } catch (const Error&) {
+    }
+  }
+  // The camera reader picks JSON by the name: a .json link to the in-memory file.
+  static std::string link;
+  const std::string path = bytes_as_file(data, size, ".json");
+  if (path.empty()) return;
+  if (link.empty()) {
+    link = "/tmp/skyreg-fuzz-cameras-" + std::to_string(getpid()) + ".json";
+    ::unlink(link.c_str());
+    if (path.rfind("/proc/", 0) != 0 || ::symlink(path.c_str(), link.c_str()) != 0) link = path;
+  }
+  try {
+    (void)dataset::read_camera_file(link, geo::EarthModel::sphere(), 64, 48);
   } catch (const Error&) {
   }
 }

@@ -14,6 +14,7 @@ void safetensors(const uint8_t* data, size_t size);  // header + every tensor
 void eval_json(const uint8_t* data, size_t size);    // `skyreg eval` JSON as eval-merge reads it
 void las(const uint8_t* data, size_t size);          // LAS header, (E)VLRs + CRS, every point, a rewrite
 void mast3r_config(const uint8_t* data, size_t size);  // constructor string [\n overrides] + the layout
+void json_files(const uint8_t* data, size_t size);  // manifest.json (bench/train pairs) and build's camera JSON
 
 // The bytes as a file (in memory where the system allows), for readers that take paths.
 std::string bytes_as_file(const uint8_t* data, size_t size, const char* suffix);

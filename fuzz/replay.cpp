@@ -16,7 +16,7 @@ int main(int argc, char** argv) {
   const std::map<std::string, void (*)(const uint8_t*, size_t)> targets{
       {"npy", skyreg::fuzz::npy}, {"npz", skyreg::fuzz::npz}, {"safetensors", skyreg::fuzz::safetensors},
       {"eval_json", skyreg::fuzz::eval_json}, {"las", skyreg::fuzz::las},
-      {"mast3r_config", skyreg::fuzz::mast3r_config}};
+      {"mast3r_config", skyreg::fuzz::mast3r_config}, {"json_files", skyreg::fuzz::json_files}};
   size_t files = 0;
   for (const auto& [name, fn] : targets) {
     const std::filesystem::path dir = std::filesystem::path(argv[1]) / name;

@@ -17,11 +17,16 @@ step "The benchmark protocol on ground truth against itself (must be 0 m)" \
   "$bin" eval -q --gt "$out/synth/scene_000/queries" --pred "$out/synth/scene_000/queries"
 q="$out/synth/scene_000/queries/query_000"
 ref="$out/synth/scene_000/reference"
-step "Register a drone view: point-map geometry, geo-anchored (oracle point maps until the network lands)" \
+step "Register a drone view: point-map geometry, geo-anchored (oracle point maps: the geometry alone)" \
   "$bin" register --query "$q.png" --reference "$ref/tile.tif" --dem "$ref/dsm.tif" --method pointmap-anchored \
   --backbone oracle --query-npz "$q.npz" --out "$out/register"
 step "Every method on the scene's views, with the paper's two tables" \
   "$bin" bench -q --data "$out/synth" --methods pointmap-anchored,homography,pnp-dem,center --out "$out/bench"
+if [ -f models/skyreg-tiny-synth.safetensors ]; then
+  step "The learned model (models/skyreg-tiny-synth.safetensors, skyreg train on synthetic urban data) next to the baselines" \
+    "$bin" bench -q --data "$out/synth" --methods pointmap-anchored,homography,center --backbone mast3r \
+    --weights models/skyreg-tiny-synth.safetensors --out "$out/bench_learned"
+fi
 step "A real SkyReg-Bench Urban frame (Chicago): which Earth model do its annotations use?" \
   "$bin" info tests/data/skyreg_real/chicago_frame_000496.npz
 step "The benchmark protocol on a folder of predictions (noise, holes, other resolutions, a missing and a failed file)" \

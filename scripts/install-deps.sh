@@ -10,6 +10,8 @@ PACKAGES=(
   libopencv-dev libgdal-dev libproj-dev libgeographiclib-dev libeigen3-dev
   libcli11-dev nlohmann-json3-dev libzip-dev zlib1g-dev libdeflate-dev
   libtorch-dev
+  # headers of the Gloo collectives behind libtorch's c10d process groups (data-parallel training)
+  libgloo-dev
   libembree-dev libcgal-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   # Without this Debian's libblas.so.3 is the reference BLAS (19x slower matmul in OpenCV/libtorch).

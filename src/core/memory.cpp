@@ -2,11 +2,17 @@
 
 #include <malloc.h>
 #include <sys/mman.h>
+#include <sys/resource.h>
 
 #include <algorithm>
 #include <cstdint>
 #include <cstdlib>
+#include <cstdio>
+#include <fstream>
+#include <string>
 #include <vector>
+
+#include "skyreg/core/error.hpp"
 
 namespace skyreg {
 
@@ -33,6 +39,38 @@ void tune_heap_for_large_arrays(size_t reserve_mb) {
   hi &= ~uintptr_t(kHuge - 1);
   if (hi > lo) madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE);  // a no-op where THP is off
   for (void* b : blocks) std::free(b);
+}
+
+namespace {
+// A /proc file's "Key: N kB" line (Linux), in bytes; 0 when absent.
+uint64_t proc_kb(const char* file, const char* key) {
+  std::ifstream in(file);
+  const std::string k = std::string(key) + ":";
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind(k, 0) == 0) return uint64_t(std::strtoull(line.c_str() + k.size(), nullptr, 10)) * 1024;
+  return 0;
+}
+}  // namespace
+
+uint64_t allocation_budget_bytes() {
+  uint64_t budget = proc_kb("/proc/meminfo", "MemAvailable");
+  if (budget == 0) budget = UINT64_MAX;  // not Linux: no figure to go by
+  rlimit r{};
+  if (getrlimit(RLIMIT_AS, &r) == 0 && r.rlim_cur != RLIM_INFINITY) {
+    const uint64_t used = proc_kb("/proc/self/status", "VmSize");
+    budget = std::min<uint64_t>(budget, r.rlim_cur > used ? r.rlim_cur - used : 0);
+  }
+  return budget;
+}
+
+void check_allocation(uint64_t bytes, const std::string& what) {
+  if (bytes < (64u << 20)) return;  // small buffers: not worth two /proc reads
+  const uint64_t budget = allocation_budget_bytes();
+  if (bytes <= budget) return;
+  char msg[160];
+  std::snprintf(msg, sizeof msg, " needs %.2f GB, more than the %.2f GB this process can allocate (memory or ulimit -v)",
+                bytes / 1e9, budget / 1e9);
+  fail(what + msg);
 }
 
 }  // namespace skyreg

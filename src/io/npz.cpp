@@ -9,6 +9,7 @@
 #include <filesystem>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/memory.hpp"
 #include "skyreg/core/fs.hpp"
 
 namespace skyreg::io {
@@ -119,6 +120,7 @@ NpzReader::Member NpzReader::read_member(const std::string& key) const {
                     " compressed: refused as a zip bomb");
   if ((st.valid & ZIP_STAT_ENCRYPTION_METHOD) && st.encryption_method != ZIP_EM_NONE)
     fail(path_, "array '" + key + "' is encrypted");
+  check_allocation(need, path_ + ": array '" + key + "'");
   Member m;
   m.size = size_t(need);
   m.storage.resize((m.size + 7) / 8 + 1);

@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/memory.hpp"
 #include "skyreg/core/fs.hpp"
 
 namespace skyreg::io {
@@ -110,6 +111,7 @@ NdArray SafetensorsReader::read(const std::string& key) const {
   NdArray a;
   a.dtype = t.dtype;
   a.shape = t.shape;
+  check_allocation(t.end - t.begin, path_ + ": tensor '" + key + "'");
   a.bytes.resize(size_t(t.end - t.begin));
   std::ifstream in(path_, std::ios::binary);
   in.seekg(std::streamoff(data_offset_ + t.begin));

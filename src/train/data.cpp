@@ -8,6 +8,7 @@
 #include <mutex>
 #include <random>
 
+#include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
@@ -22,14 +23,19 @@ namespace fs = std::filesystem;
 
 namespace skyreg::train {
 
-std::vector<PairFiles> list_pairs(const std::string& dir, const std::string& split) {
+std::vector<PairFiles> pairs_from_manifest(const nlohmann::json& manifest, const std::string& dir,
+                                           const std::string& split, const std::string& where) {
   std::vector<PairFiles> out;
   const fs::path root(dir);
-  if (fs::exists(root / "manifest.json")) {
-    const auto manifest = io::read_json((root / "manifest.json").string());
-    const bool whole = split == "all" || split == manifest.value("preset", std::string());
-    for (const auto& p : manifest.at("pairs")) {
-      if (!whole && p.value("split", "") != split) continue;
+  try {
+    if (!manifest.is_object() || !manifest.contains("pairs") || !manifest["pairs"].is_array())
+      fail(where, "a manifest needs a 'pairs' array");
+    const auto preset = manifest.find("preset");
+    const bool whole = split == "all" || (preset != manifest.end() && preset->is_string() && *preset == split);
+    for (const auto& p : manifest["pairs"]) {
+      if (!p.is_object()) fail(where, "every entry of 'pairs' must be an object");
+      const auto sp = p.find("split");
+      if (!whole && (sp == p.end() || !sp->is_string() || *sp != split)) continue;
       PairFiles f;
       f.query_npz = (root / p.at("query").get<std::string>()).string();
       f.query_image = (root / p.at("query_image").get<std::string>()).string();
@@ -43,8 +49,18 @@ std::vector<PairFiles> list_pairs(const std::string& dir, const std::string& spl
       f.source = dir;
       out.push_back(f);
     }
-    return out;
+  } catch (const nlohmann::json::exception& e) {  // a missing key or a wrong type
+    fail(where, std::string("malformed manifest: ") + e.what());
   }
+  return out;
+}
+
+std::vector<PairFiles> list_pairs(const std::string& dir, const std::string& split) {
+  const fs::path root(dir);
+  if (fs::exists(root / "manifest.json"))
+    return pairs_from_manifest(io::read_json((root / "manifest.json").string()), dir, split,
+                               (root / "manifest.json").string());
+  std::vector<PairFiles> out;
   if (!fs::is_directory(root)) fail(dir, "no such data folder");
   for (const io::SkyRegScene& s : io::scan_skyreg_dataset(dir)) {
     if (s.references.empty()) continue;

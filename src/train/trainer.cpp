@@ -15,6 +15,7 @@
 #include <thread>
 #include <unistd.h>
 
+#include <ATen/autocast_mode.h>
 #include <nlohmann/json.hpp>
 
 #include "distributed.hpp"
@@ -288,6 +289,7 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   if (o.long_side < 32 || o.long_side % 16) fail("--size must be a multiple of 16, at least 32");
   if (!(o.lr > 0) || !std::isfinite(o.lr)) fail("--lr must be a positive number");
   const torch::Device device = model::parse_device(o.device);
+  if (o.amp && !device.is_cuda()) fail("--amp (bfloat16 autocast) needs a CUDA device (--device cuda)");
   model::set_torch_threads(o.threads);
   const std::unique_ptr<DataParallel> dp = DataParallel::from_environment();
   const int rank = dp ? dp->rank() : 0, world = dp ? dp->world_size() : 1;
@@ -485,7 +487,19 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     for (int a = 0; a < o.accum; ++a) {
       Batch b = queue.take(step * o.accum + a);
       if (hooks.before_forward) hooks.before_forward(step, b.query, b.ref);
-      const model::PairOutput y = net->forward(b.ref.to(device), b.query.to(device));
+      if (o.amp) {  // the forward in bfloat16 where autocast allows it; the loss in float32
+        at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
+        at::autocast::set_enabled(true);
+      }
+      model::PairOutput y = net->forward(b.ref.to(device), b.query.to(device));
+      if (o.amp) {
+        at::autocast::set_enabled(false);
+        at::autocast::clear_cache();
+        for (model::ViewOutput* v : {&y.view1, &y.view2}) {
+          v->pts3d = v->pts3d.to(torch::kFloat32);
+          if (v->conf.defined()) v->conf = v->conf.to(torch::kFloat32);
+        }
+      }
       if (!y.view1.conf.defined()) fail("the network has no confidence output; the confidence loss needs one");
       const LossParts l = confidence_loss(y.view1.pts3d, y.view1.conf, b.ref_pts.to(device), b.ref_valid.to(device),
                                           y.view2.pts3d, y.view2.conf, b.query_pts.to(device),

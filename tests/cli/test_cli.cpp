@@ -389,6 +389,26 @@ TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
   }
 }
 
+// A valid archive whose deflated member really holds 1.6 GB (1000:1, deflate's limit, so the ratio
+// check passes): under a 1.5 GB address-space limit it is refused before the buffer is allocated.
+TEST(Cli, HonestZipBombIsRefusedUnderAMemoryLimit) {
+  if (std::system("/usr/bin/python3 -c 'import zipfile' 2>/dev/null") != 0) GTEST_SKIP() << "needs /usr/bin/python3";
+  const fs::path d = scratch() / "bomb";
+  fs::create_directories(d);
+  const std::string bomb = (d / "bomb.npz").string(), err = (d / "err.txt").string();
+  ASSERT_EQ(std::system(("/usr/bin/python3 " + std::string(SKYREG_SOURCE_DIR) + "/tests/cli/make_zip_bomb.py " + bomb).c_str()), 0);
+  EXPECT_LT(fs::file_size(bomb), 2u << 20);
+  const std::string cmd = "bash -c 'ulimit -v 1500000; exec " + std::string(SKYREG_BINARY) + " eval --gt " + kData +
+                          "/eval_cases/gt/chicago/a_noise.npz --pred " + bomb + "' >/dev/null 2>" + err;
+  const int status = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 1);
+  std::ifstream e(err);
+  const std::string msg((std::istreambuf_iterator<char>(e)), {});
+  EXPECT_NE(msg.find("array 'lat_deg' needs 1.60 GB, more than"), std::string::npos) << msg;
+  EXPECT_EQ(msg.find("out of memory"), std::string::npos) << msg;
+}
+
 TEST(Cli, HostileSizesAreRefusedBeforeAllocatingUnderAMemoryLimit) {
   // Each file claims far more data than it holds; under `ulimit -v` (1.5 GB of address space) the
   // readers must answer with an error, not die allocating.

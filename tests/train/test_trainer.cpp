@@ -181,7 +181,41 @@ TEST(Trainer, BadInputGivesClearErrors) {
   o = small_run("bad4");
   o.config = "nosuchpreset";
   EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("unknown model preset"), std::string::npos);
+  o = small_run("bad_amp");
+  o.amp = true;
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("needs a CUDA device"), std::string::npos);
   o = small_run("bad5");
   o.freeze = {"encoder", "decoder", "heads"};
   EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("nothing to train"), std::string::npos);
+}
+
+// End to end: a network trained on one pair registers that pair through the same path `register`
+// and `bench` use (preprocessing, view order, reference frame, anchored transfer), so training and
+// inference agree on every convention.
+TEST(Trainer, OverfittedPairRegistersThroughTheBenchmarkPath) {
+  synth::SynthOptions s;
+  s.preset = "urban";
+  s.scenes = 1;
+  s.views = 1;
+  s.seed = 77;
+  s.width = 128;
+  s.height = 96;
+  s.tile_px = 128;
+  s.spp_side = 1;
+  s.progress = false;
+  s.out = test::temp_path("trainer", "one_pair");
+  synth::run_synth(s);
+  train::TrainOptions o = small_run("overfit");
+  o.data = {{s.out, 1.0}};
+  o.val_split = "all";
+  o.steps = 250;
+  o.val_every = 250;
+  o.warmup = 20;
+  o.crop_min = 1;
+  o.jitter = 0;
+  o.threads = 0;
+  o.checkpoint_every = 1000;
+  const train::TrainReport r = train::run_training(o);
+  EXPECT_LT(r.val_ge_m, 25.0);  // untrained: ~150 m (the tile centre's error)
+  EXPECT_GT(r.val_r20, 0.0);
 }

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <nlohmann/json_fwd.hpp>
 #include <opencv2/core.hpp>
 
 #include "skyreg/geo/earth_model.hpp"
@@ -26,6 +27,10 @@ struct PairFiles {
 // the SkyReg scene folders below `dir` (each query with the reference of the same file stem, else
 // the scene's first reference). Throws skyreg::Error when `dir` has neither.
 std::vector<PairFiles> list_pairs(const std::string& dir, const std::string& split);
+// The pairs of a parsed manifest.json (paths relative to `dir`); malformed ones throw skyreg::Error
+// naming `where`.
+std::vector<PairFiles> pairs_from_manifest(const nlohmann::json& manifest, const std::string& dir,
+                                           const std::string& split, const std::string& where);
 
 // One pair with its ground truth at a working resolution (long side at most `max_side`; images by
 // area averaging, points by the nearest full-resolution pixel so depth edges stay sharp).
