@@ -8,6 +8,7 @@
 
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
+#include "skyreg/dataset/las.hpp"
 #include "skyreg/core/fs.hpp"
 #include "skyreg/geo/crs.hpp"
 #include "skyreg/io/geotiff.hpp"
@@ -127,6 +128,19 @@ int info_safetensors(const std::string& path) {
   return 0;
 }
 
+int info_las(const std::string& path) {
+  const dataset::LasReader r(path);  // header, (E)VLRs and CRS; the point count is checked against the size
+  const dataset::LasHeader& h = r.header();
+  std::printf("%s: LAS %d.%d, point format %d (%d-byte records), %llu points\n", path.c_str(), h.version_major,
+              h.version_minor, h.point_format, h.record_length, static_cast<unsigned long long>(h.point_count));
+  std::printf("CRS: %s (from %s)%s\n", r.crs().horizontal.empty() ? "none usable" : r.crs().horizontal.c_str(),
+              r.crs().source.empty() ? "no projection records" : r.crs().source.c_str(),
+              r.crs().vertical_epsg ? (", vertical EPSG:" + std::to_string(r.crs().vertical_epsg)).c_str() : "");
+  std::printf("bounds: x %.3f .. %.3f, y %.3f .. %.3f, z %.3f .. %.3f\n", h.min.x(), h.max.x(), h.min.y(), h.max.y(),
+              h.min.z(), h.max.z());
+  return 0;
+}
+
 int info_raster(const std::string& path) {
   const io::GeoRaster g = io::read_georaster(path);
   std::printf("%s: raster %dx%d, %zu band(s)\n", path.c_str(), g.width, g.height, g.bands.size());
@@ -165,6 +179,7 @@ int run_info(const std::string& path) {
     return 0;
   }
   if (ext == ".safetensors") return info_safetensors(path);
+  if (ext == ".las" || ext == ".laz") return info_las(path);
   if (ext == ".json") {
     const auto j = io::read_json(path);
     if (j.is_object() && j.value("tool", "") == "skyreg eval" && j.contains("per_image") && j.at("per_image").is_array()) {

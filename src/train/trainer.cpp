@@ -334,7 +334,7 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   EpochPlan plan(by_source, weights, epoch_len, o.seed);
   const int64_t global_batch = int64_t(o.batch) * world;
   const int64_t samples_per_step = global_batch * o.accum;
-  const int64_t steps_per_epoch = std::max<int64_t>(1, epoch_len / samples_per_step);
+  const int64_t steps_per_epoch = std::max<int64_t>(1, (epoch_len + samples_per_step - 1) / samples_per_step);
   const SampleOptions so{o.long_side, o.crop_min, o.jitter};
 
   // Validation pairs (rank 0 only): full-resolution references and ground truth, kept in memory.
@@ -424,7 +424,8 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     if (!fs::exists(val_path))
       write_text_atomically(val_path.string(), "step,epoch,pairs,registered,ge_mean_m,ge_median_m,r20,r30,r40,r50\n");
   }
-  std::ofstream log(log_path, std::ios::app), vlog(val_path, std::ios::app);
+  std::ofstream log, vlog;  // rank 0 only: another rank opening them could create them header-less
+  if (lead) log.open(log_path, std::ios::app), vlog.open(val_path, std::ios::app);
 
   nlohmann::json meta_options = {
       {"config", o.config},  {"init", o.init},     {"split", o.split},       {"steps", o.steps},

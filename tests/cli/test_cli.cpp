@@ -433,6 +433,13 @@ TEST(Cli, HostileSizesAreRefusedBeforeAllocatingUnderAMemoryLimit) {
     for (int i = 0; i < 8; ++i) out[size_t(i)] = char((h.size() >> (8 * i)) & 0xff);
     std::ofstream((d / "huge.safetensors").string(), std::ios::binary) << out << h << std::string(16, '\0');
   }
+  {  // a LAS 1.2 header claiming 4e9 points (80 GB of records) in a 440 kB file
+    std::ifstream in(kData + "/lidar/Haystack_Rock.las", std::ios::binary);
+    std::string las((std::istreambuf_iterator<char>(in)), {});
+    const uint32_t n = 4000000000u;
+    for (int i = 0; i < 4; ++i) las[size_t(107 + i)] = char((n >> (8 * i)) & 0xff);
+    std::ofstream((d / "huge_count.las").string(), std::ios::binary) << las;
+  }
   auto limited = [&](const std::string& args) {
     const std::string err = (d / "err.txt").string();
     const std::string cmd = "bash -c 'ulimit -v 1500000; exec " + std::string(SKYREG_BINARY) + " " + args + "' 2>" + err +
@@ -451,4 +458,7 @@ TEST(Cli, HostileSizesAreRefusedBeforeAllocatingUnderAMemoryLimit) {
   auto [code3, err3] = limited("info " + (d / "huge.safetensors").string());
   EXPECT_EQ(code3, 1) << err3;
   EXPECT_NE(err3.find("past the end"), std::string::npos) << err3;
+  auto [code4, err4] = limited("info " + (d / "huge_count.las").string());
+  EXPECT_EQ(code4, 1) << err4;
+  EXPECT_NE(err4.find("claims 4000000000 points but the file holds only 21932"), std::string::npos) << err4;
 }

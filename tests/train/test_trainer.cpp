@@ -216,6 +216,6 @@ TEST(Trainer, OverfittedPairRegistersThroughTheBenchmarkPath) {
   o.threads = 0;
   o.checkpoint_every = 1000;
   const train::TrainReport r = train::run_training(o);
-  EXPECT_LT(r.val_ge_m, 25.0);  // untrained: ~150 m (the tile centre's error)
-  EXPECT_GT(r.val_r20, 0.0);
+  EXPECT_LT(r.val_ge_m, 20.0) << "validation GE";  // untrained: ~150 m (the tile centre's error)
+  EXPECT_EQ(r.val_r20, 100.0);
 }
