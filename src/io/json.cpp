@@ -9,7 +9,7 @@ nlohmann::json read_json(const std::string& path) {
   const std::string text = read_text_file(path);
   try {
     return nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // syntax errors, and numbers out of range (1E444)
     fail(path, std::string("not valid JSON: ") + e.what());
   }
 }
