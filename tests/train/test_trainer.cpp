@@ -208,14 +208,15 @@ TEST(Trainer, OverfittedPairRegistersThroughTheBenchmarkPath) {
   train::TrainOptions o = small_run("overfit");
   o.data = {{s.out, 1.0}};
   o.val_split = "all";
-  o.steps = 250;
-  o.val_every = 250;
+  o.steps = 200;
+  o.val_every = 200;
   o.warmup = 20;
   o.crop_min = 1;
   o.jitter = 0;
-  o.threads = 0;
+  o.threads = 1;
   o.checkpoint_every = 1000;
   const train::TrainReport r = train::run_training(o);
-  EXPECT_LT(r.val_ge_m, 20.0) << "validation GE";  // untrained: ~150 m (the tile centre's error)
+  std::printf("one pair after %lld steps: GE %.2f m\n", static_cast<long long>(r.steps_done), r.val_ge_m);
+  EXPECT_LT(r.val_ge_m, 20.0);  // untrained: ~150 m (the tile centre's error)
   EXPECT_EQ(r.val_r20, 100.0);
 }
