@@ -57,9 +57,13 @@ std::vector<std::pair<int, std::string>> data_lines(const std::string& path) {
   return out;
 }
 
-void check_size(const std::string& where, int w, int h) {
-  if (w < 16 || h < 16 || w > 8192 || h > 8192)
-    fail(where, "image size must be between 16x16 and 8192x8192, got " + std::to_string(w) + "x" + std::to_string(h));
+// Checked as doubles before the conversion: a width of 1e30 must be an error, not an int overflow.
+void check_size(const std::string& where, double w, double h) {
+  if (!(w >= 16 && h >= 16 && w <= 8192 && h <= 8192) || w != std::floor(w) || h != std::floor(h)) {
+    char got[64];
+    std::snprintf(got, sizeof got, "%gx%g", w, h);
+    fail(where, std::string("image size must be whole pixels between 16x16 and 8192x8192, got ") + got);
+  }
 }
 
 void check_name(const std::string& where, const std::string& name) {
@@ -123,7 +127,7 @@ std::vector<QueryCamera> read_json_cameras(const std::string& path, const geo::E
     double w = dw, h = dh;
     number("width", w);
     number("height", h);
-    check_size(where, int(w), int(h));
+    check_size(where, w, h);
     if (c.contains("cam2world")) {
       if (!c.contains("K")) fail(where, "'cam2world' needs 'K' too");
       q.camera.width = int(w);
@@ -175,8 +179,9 @@ std::vector<QueryCamera> read_csv_cameras(const std::string& path, const geo::Ea
         v[header[k]] = x;
       }
     }
-    const int w = v.count("width") ? int(v["width"]) : dw, h = v.count("height") ? int(v["height"]) : dh;
-    check_size(where, w, h);
+    const double wd = v.count("width") ? v["width"] : dw, hd = v.count("height") ? v["height"] : dh;
+    check_size(where, wd, hd);
+    const int w = int(wd), h = int(hd);
     q.camera = from_pose_values(where, v, w, h, earth);
     out.push_back(std::move(q));
   }
