@@ -7,34 +7,14 @@
 #include <fstream>
 #include <sstream>
 
-#include "skyreg/io/safetensors.hpp"
-#include "skyreg/synth/generator.hpp"
-#include "test_util.hpp"
+#include "train/train_fixture.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
 
 namespace {
 
-const std::string& data_folder() {
-  static std::string made;
-  if (made.empty()) {
-    synth::SynthOptions o;
-    o.preset = "urban";
-    o.scenes = 2;
-    o.views = 4;
-    o.seed = 21;
-    o.width = 128;
-    o.height = 96;
-    o.tile_px = 128;
-    o.spp_side = 1;
-    o.progress = false;
-    o.out = test::temp_path("cli_train", "data");
-    synth::run_synth(o);
-    made = o.out;
-  }
-  return made;
-}
+const std::string& data_folder() { return test::small_synth("cli_train", "data", "urban", 2, 4, 21); }
 
 std::string train_cmd(const std::string& out, const std::string& extra) {
   return std::string(SKYREG_BINARY) + " train --data " + data_folder() + " --split all --val-split none --size 64 " +
@@ -43,12 +23,7 @@ std::string train_cmd(const std::string& out, const std::string& extra) {
 
 int run(const std::string& cmd) { return std::system((cmd + " >/dev/null 2>&1").c_str()); }
 
-std::map<std::string, std::vector<double>> weights(const std::string& path) {
-  std::map<std::string, std::vector<double>> w;
-  io::SafetensorsReader r(path);
-  for (const auto& k : r.keys()) w[k] = r.read(k).to_f64();
-  return w;
-}
+std::map<std::string, std::vector<double>> weights(const std::string& path) { return test::checkpoint_weights(path); }
 
 std::vector<std::string> log_column(const std::string& path, size_t col) {
   std::ifstream in(path);

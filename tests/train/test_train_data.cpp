@@ -10,9 +10,8 @@
 #include "skyreg/io/skyreg_formats.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/recon/reference.hpp"
-#include "skyreg/synth/generator.hpp"
 #include "skyreg/train/data.hpp"
-#include "test_util.hpp"
+#include "train/train_fixture.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
@@ -21,23 +20,7 @@ namespace {
 
 // One small urban and one small suburban benchmark, made once for the whole suite.
 const std::string& synth_folder(const std::string& preset) {
-  static std::map<std::string, std::string> made;
-  if (!made.count(preset)) {
-    synth::SynthOptions o;
-    o.preset = preset;
-    o.scenes = 2;
-    o.views = 2;
-    o.seed = 5;
-    o.width = 128;
-    o.height = 96;
-    o.tile_px = 128;
-    o.spp_side = 1;
-    o.progress = false;
-    o.out = test::temp_path("train_data", preset);
-    synth::run_synth(o);
-    made[preset] = o.out;
-  }
-  return made[preset];
+  return test::small_synth("train_data", preset, preset, 2, 2, 5);
 }
 
 }  // namespace

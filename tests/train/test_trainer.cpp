@@ -7,35 +7,15 @@
 #include <sstream>
 
 #include "skyreg/io/json.hpp"
-#include "skyreg/io/safetensors.hpp"
-#include "skyreg/synth/generator.hpp"
 #include "skyreg/train/trainer.hpp"
-#include "test_util.hpp"
+#include "train/train_fixture.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
 
 namespace {
 
-const std::string& data_folder() {
-  static std::string made;
-  if (made.empty()) {
-    synth::SynthOptions o;
-    o.preset = "urban";
-    o.scenes = 2;
-    o.views = 3;
-    o.seed = 11;
-    o.width = 128;
-    o.height = 96;
-    o.tile_px = 128;
-    o.spp_side = 1;
-    o.progress = false;
-    o.out = test::temp_path("trainer", "data");
-    synth::run_synth(o);
-    made = o.out;
-  }
-  return made;
-}
+const std::string& data_folder() { return test::small_synth("trainer", "data", "urban", 2, 3, 11); }
 
 train::TrainOptions small_run(const std::string& out) {
   train::TrainOptions o;
@@ -57,12 +37,7 @@ train::TrainOptions small_run(const std::string& out) {
   return o;
 }
 
-std::map<std::string, std::vector<double>> weights(const std::string& path) {
-  std::map<std::string, std::vector<double>> w;
-  io::SafetensorsReader r(path);
-  for (const auto& k : r.keys()) w[k] = r.read(k).to_f64();
-  return w;
-}
+std::map<std::string, std::vector<double>> weights(const std::string& path) { return test::checkpoint_weights(path); }
 
 std::vector<std::vector<std::string>> csv(const std::string& path) {
   std::ifstream in(path);
@@ -193,20 +168,8 @@ TEST(Trainer, BadInputGivesClearErrors) {
 // and `bench` use (preprocessing, view order, reference frame, anchored transfer), so training and
 // inference agree on every convention.
 TEST(Trainer, OverfittedPairRegistersThroughTheBenchmarkPath) {
-  synth::SynthOptions s;
-  s.preset = "urban";
-  s.scenes = 1;
-  s.views = 1;
-  s.seed = 77;
-  s.width = 128;
-  s.height = 96;
-  s.tile_px = 128;
-  s.spp_side = 1;
-  s.progress = false;
-  s.out = test::temp_path("trainer", "one_pair");
-  synth::run_synth(s);
   train::TrainOptions o = small_run("overfit");
-  o.data = {{s.out, 1.0}};
+  o.data = {{test::small_synth("trainer", "one_pair", "urban", 1, 1, 77), 1.0}};
   o.val_split = "all";
   o.steps = 200;
   o.val_every = 200;
