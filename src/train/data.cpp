@@ -77,6 +77,11 @@ std::vector<PairFiles> list_pairs(const std::string& dir, const std::string& spl
   return out;
 }
 
+recon::GeoReference load_reference(const PairFiles& f, const geo::EarthModel& earth) {
+  if (!f.reference_npz.empty()) return recon::load_frame_reference(f.reference, f.reference_npz, earth);
+  return recon::load_tile_reference(f.reference, (fs::path(f.reference).parent_path() / "dsm.tif").string(), earth);
+}
+
 namespace {
 
 // Working size: the long side at most max_side, the aspect kept.
@@ -126,10 +131,7 @@ struct PairLoader::Impl {
       const auto it = refs.find(f.reference);
       if (it != refs.end()) return it->second;
     }
-    const recon::GeoReference g =
-        f.reference_npz.empty()
-            ? recon::load_tile_reference(f.reference, (fs::path(f.reference).parent_path() / "dsm.tif").string(), earth)
-            : recon::load_frame_reference(f.reference, f.reference_npz, earth);
+    const recon::GeoReference g = load_reference(f, earth);
     auto r = std::make_shared<Ref>();
     r->frame = recon::reference_frame(g);
     r->tile = !g.camera.has_value();

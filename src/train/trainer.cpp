@@ -221,10 +221,9 @@ struct Validation {
 };
 
 struct ValPair {
-  recon::GeoReference ref;
+  std::shared_ptr<const recon::GeoReference> ref;  // shared by the queries of one tile
   cv::Mat query;
   io::LatLonMap truth;
-  std::string name;
 };
 
 Validation validate(const std::vector<std::unique_ptr<ValPair>>& pairs, std::shared_ptr<const model::Mast3rNet> net,
@@ -237,7 +236,7 @@ Validation validate(const std::vector<std::unique_ptr<ValPair>>& pairs, std::sha
   const double thresholds[4] = {20, 30, 40, 50};
   for (const auto& p : pairs) {
     ++v.pairs;
-    const pipeline::RegisterResult r = pipeline::register_query(p->query, p->ref, &p->truth, ro);
+    const pipeline::RegisterResult r = pipeline::register_query(p->query, *p->ref, &p->truth, ro);
     if (!r.ok) continue;
     try {
       const double e = eval::evaluate_dense(p->truth, r.latlon).median_m;
@@ -348,15 +347,14 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
       if (!o.val_data.empty()) throw;  // no held-out split in the training data: no validation
     }
     if (o.val_max > 0 && int(vp.size()) > o.val_max) vp.resize(size_t(o.val_max));
-    std::map<std::string, std::shared_ptr<recon::GeoReference>> refs;
+    std::map<std::string, std::shared_ptr<const recon::GeoReference>> refs;
     for (const PairFiles& f : vp) {
       auto v = std::make_unique<ValPair>();
-      v->ref = f.reference_npz.empty()
-                   ? recon::load_tile_reference(f.reference, (fs::path(f.reference).parent_path() / "dsm.tif").string(), earth)
-                   : recon::load_frame_reference(f.reference, f.reference_npz, earth);
+      auto& ref = refs[f.reference];
+      if (!ref) ref = std::make_shared<const recon::GeoReference>(load_reference(f, earth));
+      v->ref = ref;
       v->query = io::read_image_bgr(f.query_image);
       v->truth = io::read_ground_truth_npz(f.query_npz, earth, true);
-      v->name = f.query_npz;
       val.push_back(std::move(v));
     }
   }
@@ -372,14 +370,12 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     net = std::make_shared<model::Mast3rNet>(model::Mast3rNet::load(o.init, device));
   }
   std::vector<Tensor> decay, no_decay, trainable;
-  std::vector<std::string> trainable_names;
   for (const auto& [name, t] : net->parameters()) {
     const bool train_it = !frozen(name, o.freeze) && name != "mask_token";
     t.set_requires_grad(train_it);
     if (!train_it) continue;
     (t.dim() >= 2 ? decay : no_decay).push_back(t);  // no weight decay on biases and norms (as DUSt3R)
     trainable.push_back(t);
-    trainable_names.push_back(name);
   }
   if (trainable.empty()) fail("--freeze leaves nothing to train");
   std::vector<torch::optim::OptimizerParamGroup> groups;

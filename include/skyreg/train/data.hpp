@@ -13,6 +13,7 @@
 #include <opencv2/core.hpp>
 
 #include "skyreg/geo/earth_model.hpp"
+#include "skyreg/recon/reference.hpp"
 
 namespace skyreg::train {
 
@@ -31,6 +32,9 @@ std::vector<PairFiles> list_pairs(const std::string& dir, const std::string& spl
 // naming `where`.
 std::vector<PairFiles> pairs_from_manifest(const nlohmann::json& manifest, const std::string& dir,
                                            const std::string& split, const std::string& where);
+
+// The pair's reference: the tile with the dsm.tif beside it, or the perspective view and its frame NPZ.
+recon::GeoReference load_reference(const PairFiles& f, const geo::EarthModel& earth);
 
 // One pair with its ground truth at a working resolution (long side at most `max_side`; images by
 // area averaging, points by the nearest full-resolution pixel so depth edges stay sharp).
