@@ -32,18 +32,13 @@ recon::GeoReference load_reference(const std::string& reference, const std::stri
   return recon::load_tile_reference(reference, dem, earth);
 }
 
-// lat/lon/alt ground truth of a query (eval NPZ, or frame NPZ reconstructed on `earth`).
-io::LatLonMap load_truth(const std::string& npz, const geo::EarthModel& earth) {
-  return io::read_ground_truth_npz(npz, earth, true);
-}
-
 int run_register(RegisterCli c) {
   c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
   const recon::GeoReference ref = load_reference(c.reference, c.dem, c.ref_npz, earth);
   io::LatLonMap truth;
-  if (!c.query_npz.empty()) truth = load_truth(c.query_npz, earth);
+  if (!c.query_npz.empty()) truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true);
   const pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o);
   pipeline::write_outputs(r, q, ref, c.out);
   if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; see " + c.out + "/summary.json");
@@ -171,7 +166,7 @@ int run_bench(BenchCli c) {
         }
         const recon::GeoReference& ref = refs.at(rrel);
         const cv::Mat q = io::read_image_bgr((fs::path(c.data) / p.at("query_image").get<std::string>()).string());
-        const io::LatLonMap truth = load_truth((fs::path(c.data) / qrel).string(), earth);
+        const io::LatLonMap truth = io::read_ground_truth_npz((fs::path(c.data) / qrel).string(), earth, /*with_alt=*/true);
         const pipeline::RegisterResult r = pipeline::register_query(q, ref, &truth, [&] {
           pipeline::RegisterOptions o = c.o;
           o.method = method;

@@ -59,7 +59,13 @@ void add_train_command(CLI::App& app, Runner& run) {
         if (colon != std::string::npos && colon + 1 < d.size() &&
             d.find_first_not_of("0123456789.", colon + 1) == std::string::npos) {
           src.dir = d.substr(0, colon);
-          src.weight = std::stod(d.substr(colon + 1));
+          const std::string w = d.substr(colon + 1);
+          size_t used = 0;
+          try {
+            src.weight = std::stod(w, &used);
+          } catch (const std::logic_error&) {
+          }
+          if (used != w.size()) fail("--data " + d + ": the weight after ':' must be a number");
         }
         o->data.push_back(src);
       }

@@ -215,12 +215,8 @@ View make_view(const cv::Mat& bgr, const std::vector<Eigen::Vector3f>& pts, cons
                s = 1 + o.jitter * (2 * u01(rng) - 1);
   const size_t n = size_t(v.w) * v.h;
   v.rgb.resize(3 * n);
-  double mean = 0;
-  for (size_t i = 0; i < n; ++i) {
-    const cv::Vec3b px = warped.at<cv::Vec3b>(int(i / v.w), int(i % v.w));
-    mean += (px[0] + px[1] + px[2]) / (3 * 255.0);
-  }
-  mean /= double(n);
+  const cv::Scalar m = cv::mean(warped);
+  const double mean = (m[0] + m[1] + m[2]) / (3 * 255.0);
   for (size_t i = 0; i < n; ++i) {
     const cv::Vec3b px = warped.at<cv::Vec3b>(int(i / v.w), int(i % v.w));
     const double rgb[3] = {px[2] / 255.0, px[1] / 255.0, px[0] / 255.0};

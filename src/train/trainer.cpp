@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <random>
@@ -262,13 +263,8 @@ void truncate_log(const fs::path& path, int64_t step) {
   if (!fs::exists(path)) return;
   std::ifstream in(path);
   std::string line, kept;
-  bool header = true;
+  if (std::getline(in, line)) kept = line + "\n";  // the header
   while (std::getline(in, line)) {
-    if (header) {
-      kept += line + "\n";
-      header = false;
-      continue;
-    }
     const auto comma = line.find(',');
     if (comma == std::string::npos) continue;
     try {
@@ -516,13 +512,12 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
       loss_value = lv[0].item<double>(), regression = lv[1].item<double>();
       dp->average(grads);
     }
-    double norm = 0;
-    for (const Tensor& g : grads) norm += g.pow(2).sum().item<double>();
-    norm = std::sqrt(norm);
+    // The total norm before clipping; with --clip 0 nothing is scaled. A non-finite norm leaves
+    // the gradients non-finite, and the step is skipped below.
+    const double norm =
+        torch::nn::utils::clip_grad_norm_(trainable, o.clip > 0 ? o.clip : std::numeric_limits<double>::infinity());
     const bool finite = std::isfinite(loss_value) && std::isfinite(norm);
     if (finite) {
-      if (o.clip > 0 && norm > o.clip)
-        for (const Tensor& g : grads) g.mul_(o.clip / (norm + 1e-6));
       optimizer.step();
       consecutive_bad = 0;
       loss_sum += loss_value, ++loss_n;
