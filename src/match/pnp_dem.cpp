@@ -3,6 +3,8 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
+#include <functional>
+#include <limits>
 #include <optional>
 #include <opencv2/calib3d.hpp>
 
@@ -52,6 +54,21 @@ cv::Point3d to_camera(const CameraGuess& g, const cv::Point3d& X) {
   return {Xc.at<double>(0), Xc.at<double>(1), Xc.at<double>(2)};
 }
 
+// The camera centre in the local frame.
+Eigen::Vector3d centre_of(const CameraGuess& g) {
+  cv::Mat R;
+  cv::Rodrigues(g.rvec, R);
+  const cv::Mat c = -R.t() * g.tvec;
+  return {c.at<double>(0), c.at<double>(1), c.at<double>(2)};
+}
+
+// Whether a camera can physically be where it was fitted. Reprojection alone cannot tell a camera
+// above the surface from its mirror image below it (seen from underneath, the same points project
+// the same way up to the choice of focal): on urban views with repeated facades, RANSAC sometimes
+// prefers such a camera. A drone is above the surface under it; off a tile's grid, or for a
+// perspective reference, it is at least above the lowest known surface point.
+using Admissible = std::function<bool(const CameraGuess&)>;
+
 // Correspondences that `g` projects within `px` of their query pixel, in front of the camera.
 // Their RMS reprojection error goes to *rms_px.
 std::vector<int> inliers_of(const CameraGuess& g, const Correspondences& c, int W, int H, double px,
@@ -72,9 +89,10 @@ std::vector<int> inliers_of(const CameraGuess& g, const Correspondences& c, int 
   return in;
 }
 
-// RANSAC PnP at each focal of `focals`: every camera that sees its inliers in front, most inliers first.
+// RANSAC PnP at each focal of `focals`: every admissible camera that sees its inliers in front, most
+// inliers first.
 std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<double>& focals, int W, int H,
-                                    double px) {
+                                    double px, const Admissible& admissible) {
   std::vector<CameraGuess> all;
   if (c.size() < 4) return all;
   for (const double f : focals) {
@@ -92,7 +110,7 @@ std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<
       g.inliers.push_back(inl.at<int>(j));
       in_front += to_camera(g, c.obj[size_t(g.inliers.back())]).z > 0;
     }
-    if (in_front < inl.rows * 9 / 10) continue;
+    if (in_front < inl.rows * 9 / 10 || !admissible(g)) continue;
     g.inliers = inliers_of(g, c, W, H, px, &g.rms_px);
     all.push_back(g);
   }
@@ -188,9 +206,18 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
     return r;
   }
   const int W = query.cols, H = query.rows;
+  double lowest_alt = std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i < ref.geodetic.alt.size(); ++i)
+    if (ref.valid.data[i]) lowest_alt = std::min(lowest_alt, ref.geodetic.alt.data[i]);
+  const Admissible admissible = [&](const CameraGuess& g) {
+    const geo::Geodetic c = frame.enu_to_geodetic(centre_of(g));
+    double floor_alt = lowest_alt, lat = 0, lon = 0;
+    if (const auto px = ref.tile_pixel(c.lat_deg, c.lon_deg)) ref.geodetic_at(px->x(), px->y(), lat, lon, floor_alt);
+    return c.alt_m > (std::isfinite(floor_alt) ? floor_alt : lowest_alt);
+  };
   std::vector<double> grid;
   for (int k = 0; k < 24; ++k) grid.push_back(W * 0.3 * std::pow(10.0, k / 23.0));  // 0.3 W .. 3 W
-  const std::vector<CameraGuess> hypotheses = ransac_pnp(global, grid, W, H, o.ransac_px);
+  const std::vector<CameraGuess> hypotheses = ransac_pnp(global, grid, W, H, o.ransac_px, admissible);
   const int seed_inliers = hypotheses.empty() ? 0 : int(hypotheses.front().inliers.size());
   if (seed_inliers < kMinSeedInliers) {
     r.failure = "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
@@ -215,15 +242,15 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
   int best_seen = seed_inliers;
   for (const CameraGuess& s : seeds) {
     CameraGuess g = refine(s, global, W, H, o.ransac_px);
-    if (int(g.inliers.size()) >= o.min_inliers && g.inliers.size() > cam.inliers.size()) cam = g;
+    if (int(g.inliers.size()) >= o.min_inliers && g.inliers.size() > cam.inliers.size() && admissible(g)) cam = g;
     for (const double radius : {24.0, 8.0}) {
       const Correspondences c = guided_matches(g, fq, knn, lifted, W, H, radius);
-      const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px);
+      const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
       if (fit.empty() || int(fit.front().inliers.size()) < kMinSeedInliers) break;
       g = refine(fit.front(), c, W, H, o.ransac_px);
       best_seen = std::max(best_seen, int(g.inliers.size()));
       if (int(g.inliers.size()) >= o.min_inliers && g.inliers.size() * 2 >= c.size() &&
-          g.inliers.size() > cam.inliers.size()) {
+          g.inliers.size() > cam.inliers.size() && admissible(g)) {
         cam = g;
         r.guided_matches = int(c.size());
       }

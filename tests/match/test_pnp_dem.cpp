@@ -16,13 +16,14 @@ namespace fs = std::filesystem;
 
 namespace {
 struct UrbanScene {
-  fs::path dir = fs::temp_directory_path() / ("skyreg_test_pnp_" + std::to_string(::getpid()));
-  UrbanScene() {
+  fs::path dir;
+  explicit UrbanScene(uint64_t seed = 42, int scenes = 1)
+      : dir(fs::temp_directory_path() / ("skyreg_test_pnp_" + std::to_string(::getpid()) + "_" + std::to_string(seed))) {
     synth::SynthOptions o;
     o.preset = "urban";
-    o.scenes = 1;
+    o.scenes = scenes;
     o.views = 5;
-    o.seed = 42;
+    o.seed = seed;
     o.out = dir.string();
     o.progress = false;
     synth::run_synth(o);
@@ -59,6 +60,28 @@ TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
   EXPECT_GE(recovered, 3);
   EXPECT_EQ(wrong, 0);
   EXPECT_GE(guided_grew, 2);
+}
+
+// Seed 7, scene 1, view 3 looks into a street canyon of repeated facades. Reprojection alone
+// preferred a camera 150 m underground looking up through the surface (focal 176 px instead of 343,
+// 27 of 52 guided matches, 181 m off): the fitted camera must be above the surface beneath it.
+TEST(PnpDem, NeverReturnsACameraBelowTheSurface) {
+  const UrbanScene s(7, 2);
+  const fs::path ref_dir = s.dir / "scene_001" / "reference";
+  const geo::EarthModel earth = geo::EarthModel::sphere();
+  const recon::GeoReference ref =
+      recon::load_tile_reference((ref_dir / "tile.tif").string(), (ref_dir / "dsm.tif").string(), earth);
+  const std::string q = (s.dir / "scene_001" / "queries" / "query_003.png").string();
+  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q), ref, match::MatchOptions{});
+  if (!r.ok) GTEST_SKIP() << "refused: " << r.failure;  // refusing is allowed; an impossible camera is not
+  const geo::Geodetic c = earth.to_geodetic(r.camera.center());
+  const auto px = ref.tile_pixel(c.lat_deg, c.lon_deg);
+  double lat = 0, lon = 0, surface_alt = 1e9;
+  if (!px || !ref.geodetic_at(px->x(), px->y(), lat, lon, surface_alt))
+    for (size_t i = 0; i < ref.geodetic.alt.size(); ++i)  // off the tile: at least the lowest surface point
+      if (ref.valid.data[i]) surface_alt = std::min(surface_alt, ref.geodetic.alt.data[i]);
+  std::printf("camera at %.1f m, surface under it at %.1f m, focal %.0f px\n", c.alt_m, surface_alt, r.camera.K(0, 0));
+  EXPECT_GT(c.alt_m, surface_alt);
 }
 
 TEST(PnpDem, AReferenceWithoutKnownSurfaceIsRefused) {
