@@ -154,6 +154,12 @@ int run_bench(BenchCli c) {
       const std::string qrel = p.at("query").get<std::string>(), rrel = p.at("reference").get<std::string>();
       gt_files.push_back(qrel);
       nlohmann::json s = {{"query", qrel}};
+      const fs::path pred = fs::path(c.out) / method / "predictions" / qrel;
+      // A failure leaves no prediction, not the one an earlier run into this folder wrote.
+      const auto drop_stale_prediction = [&] {
+        std::error_code ec;
+        fs::remove(pred, ec);
+      };
       try {
         if (!refs.count(rrel)) {
           const fs::path rp = fs::path(c.data) / rrel;
@@ -175,15 +181,16 @@ int run_bench(BenchCli c) {
         s = r.summary;
         s["query"] = qrel;
         if (r.ok) {
-          const fs::path pred = fs::path(c.out) / method / "predictions" / qrel;
           fs::create_directories(pred.parent_path());
           io::write_latlon_npz(pred.string(), r.latlon);
         } else {
           ++failed;
+          drop_stale_prediction();
           std::fprintf(stderr, "failed (%s): %s: %s\n", method.c_str(), qrel.c_str(), r.failure.c_str());
         }
       } catch (const Error& e) {  // a bad file: counted, and the benchmark goes on
         ++failed;
+        drop_stale_prediction();
         s["ok"] = false;
         s["failure"] = e.what();
         std::fprintf(stderr, "failed (%s): %s: %s\n", method.c_str(), qrel.c_str(), e.what());
@@ -232,6 +239,10 @@ void add_register_command(CLI::App& app, Runner& run) {
   s->add_option("--pointmaps", c->o.pointmaps, "point maps computed elsewhere (NPZ/safetensors) instead of a backbone");
   s->add_option("--query-npz", c->query_npz, "the query's ground truth (for the oracle backbones)");
   s->add_option("--detector", c->o.match.detector, "homography: sift, orb, akaze or asift")->capture_default_str();
+  s->add_option("--query-tilts", c->o.match.query_tilts,
+                "matching: vertical stretches of the query to detect on (1 = the image itself)")
+      ->delimiter(',')
+      ->capture_default_str();
   s->add_option("--ratio", c->o.match.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model: sphere (SkyReg) or wgs84")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();
@@ -249,6 +260,10 @@ void add_bench_command(CLI::App& app, Runner& run) {
   s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   s->add_option("--detector", c->o.match.detector, "for homography and pnp-dem")->capture_default_str();
+  s->add_option("--query-tilts", c->o.match.query_tilts,
+                "matching: vertical stretches of the query to detect on (1 = the image itself)")
+      ->delimiter(',')
+      ->capture_default_str();
   s->add_option("--ratio", c->o.match.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--shard", c->shard, "pairs i, i+n, ... (0-based i/n)")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model")->capture_default_str();

@@ -37,6 +37,27 @@ Features detect_features(const cv::Mat& bgr, const MatchOptions& o) {
   return f;
 }
 
+Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o) {
+  if (o.query_tilts.empty()) fail("no query tilts to detect on");
+  Features all;
+  std::vector<cv::Mat> descriptors;
+  for (const double t : o.query_tilts) {
+    if (!(t >= 1 && t <= 4)) fail("a query tilt must be between 1 and 4, got " + std::to_string(t));
+    cv::Mat stretched = bgr;
+    if (t != 1) cv::resize(bgr, stretched, cv::Size(bgr.cols, int(std::lround(bgr.rows * t))), 0, 0, cv::INTER_CUBIC);
+    const double sy = double(bgr.rows) / stretched.rows;
+    Features f = detect_features(stretched, o);
+    all.binary = f.binary;
+    for (cv::KeyPoint k : f.keypoints) {
+      k.pt.y = float((k.pt.y + 0.5) * sy - 0.5);  // pixel centres map to pixel centres
+      all.keypoints.push_back(k);
+    }
+    if (!f.descriptors.empty()) descriptors.push_back(f.descriptors);
+  }
+  if (!descriptors.empty()) cv::vconcat(descriptors, all.descriptors);
+  return all;
+}
+
 double Features::distance(int i, const Features& other, int j) const {
   return cv::norm(descriptors.row(i), other.descriptors.row(j), binary ? cv::NORM_HAMMING : cv::NORM_L2);
 }
@@ -60,11 +81,12 @@ Matches match_features(const Features& q, const Features& r, double ratio) {
 }
 
 Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
-  return match_features(detect_features(query_bgr, o), detect_features(ref_bgr, o), o.ratio);
+  return match_features(detect_query_features(query_bgr, o), detect_features(ref_bgr, o), o.ratio);
 }
 
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
   HomographyResult r;
+  cv::theRNG().state = 0x5eed5eedull;  // RANSAC's draws must not depend on what ran before on the thread
   const Matches mt = match_features(query_bgr, ref_bgr, o);
   r.query_keypoints = mt.query_keypoints;
   r.ref_keypoints = mt.ref_keypoints;

@@ -7,6 +7,7 @@
 #include <limits>
 #include <optional>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
@@ -149,6 +150,15 @@ CameraGuess refine(const CameraGuess& g, const Correspondences& c, int W, int H,
   return out.inliers.size() >= g.inliers.size() ? out : g;
 }
 
+// The share of the query image inside the convex hull of the inliers' query pixels.
+double hull_fraction(const std::vector<int>& inliers, const Correspondences& c, int W, int H) {
+  std::vector<cv::Point2f> pts, hull;
+  for (const int i : inliers) pts.emplace_back(float(c.img[size_t(i)].x), float(c.img[size_t(i)].y));
+  if (pts.size() < 3) return 0;
+  cv::convexHull(pts, hull);
+  return cv::contourArea(hull) / (double(W) * H);
+}
+
 // Guided matching (Hartley & Zisserman, Sec. 4.7.2): every lifted reference keypoint is projected
 // into the query with the current camera and matched to the nearest (in descriptor space) of its
 // `top_k` global nearest neighbours that lies within `radius_px` of that projection. Across the
@@ -158,7 +168,7 @@ CameraGuess refine(const CameraGuess& g, const Correspondences& c, int W, int H,
 Correspondences guided_matches(const CameraGuess& g, const Features& fq,
                                const std::vector<std::vector<cv::DMatch>>& ref_to_query_knn,
                                const std::vector<std::optional<Eigen::Vector3d>>& lifted, int W, int H,
-                               double radius_px) {
+                               double radius_px, cv::Point2d shift = {0, 0}) {
   std::vector<int> best_ref(fq.keypoints.size(), -1);
   std::vector<float> best_dist(fq.keypoints.size(), 1e30f);
   const cv::Matx33d K = intrinsics(g.f, W, H);
@@ -166,7 +176,7 @@ Correspondences guided_matches(const CameraGuess& g, const Features& fq,
     if (!lifted[j]) continue;
     const cv::Point3d Xc = to_camera(g, {lifted[j]->x(), lifted[j]->y(), lifted[j]->z()});
     if (!(Xc.z > 0)) continue;
-    const double u = K(0, 0) * Xc.x / Xc.z + K(0, 2), v = K(1, 1) * Xc.y / Xc.z + K(1, 2);
+    const double u = K(0, 0) * Xc.x / Xc.z + K(0, 2) + shift.x, v = K(1, 1) * Xc.y / Xc.z + K(1, 2) + shift.y;
     for (const cv::DMatch& m : ref_to_query_knn[j]) {  // sorted by distance: the first in the window wins
       const cv::Point2f& p = fq.keypoints[size_t(m.trainIdx)].pt;
       if (std::hypot(p.x - u, p.y - v) > radius_px) continue;
@@ -186,7 +196,10 @@ Correspondences guided_matches(const CameraGuess& g, const Features& fq,
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
   PnpResult r;
-  const Features fq = detect_features(query, o), fr = detect_features(ref.bgr, o);
+  // solvePnPRansac draws from OpenCV's thread-local RNG: without a fixed state a registration would
+  // depend on whatever ran before it on the thread (bench's worker order).
+  cv::theRNG().state = 0x5eed5eedull;
+  const Features fq = detect_query_features(query, o), fr = detect_features(ref.bgr, o);
   const Matches mt = match_features(fq, fr, o.ratio);
   r.query_keypoints = mt.query_keypoints;
   r.ref_keypoints = mt.ref_keypoints;
@@ -239,26 +252,53 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
     for (const CameraGuess& s : seeds) distinct &= std::abs(std::log(h.f / s.f)) > std::log(1.15);
     if (distinct) seeds.push_back(h);
   }
-  int best_seen = seed_inliers;
+  // Inliers bunched in a corner of the query cannot fix the focal: a longer focal further away
+  // projects a small patch the same way. Such a camera (under 2% of the image; right ones on the
+  // urban seeds cover 10% and more) is refused rather than trusted.
+  constexpr double kMinHullFraction = 0.02;
+  // Chance level of guided matching around a camera: the candidates that windows shifted well off
+  // its projections collect (repeated facades and roof textures find partners anywhere). A camera
+  // is trusted only when it explains several times as many matches as chance brings; wrong cameras
+  // on these views sit near 1x, right ones from 4x up (urban seeds 7, 42 and 2027).
+  constexpr double kOverChance = 3.0;
+  const auto decoy_level = [&](const CameraGuess& g) {
+    double n = 0;
+    for (const cv::Point2d d : {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)})
+      n += double(guided_matches(g, fq, knn, lifted, W, H, 8.0, d).size());
+    return n / 4;
+  };
+  int best_seen = seed_inliers, rejected = 0;
+  const auto consider = [&](const CameraGuess& g, const Correspondences& from, int guided) {
+    if (int(g.inliers.size()) < o.min_inliers || g.inliers.size() <= cam.inliers.size() || !admissible(g)) return;
+    const double hull = hull_fraction(g.inliers, from, W, H), decoy = decoy_level(g);
+    if (hull < kMinHullFraction || double(g.inliers.size()) < kOverChance * decoy) {
+      ++rejected;
+      return;
+    }
+    cam = g;
+    r.guided_matches = guided;
+    r.decoy_matches = decoy;
+    r.inlier_hull_fraction = hull;
+  };
   for (const CameraGuess& s : seeds) {
     CameraGuess g = refine(s, global, W, H, o.ransac_px);
-    if (int(g.inliers.size()) >= o.min_inliers && g.inliers.size() > cam.inliers.size() && admissible(g)) cam = g;
+    consider(g, global, 0);
     for (const double radius : {24.0, 8.0}) {
       const Correspondences c = guided_matches(g, fq, knn, lifted, W, H, radius);
       const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
       if (fit.empty() || int(fit.front().inliers.size()) < kMinSeedInliers) break;
       g = refine(fit.front(), c, W, H, o.ransac_px);
       best_seen = std::max(best_seen, int(g.inliers.size()));
-      if (int(g.inliers.size()) >= o.min_inliers && g.inliers.size() * 2 >= c.size() &&
-          g.inliers.size() > cam.inliers.size() && admissible(g)) {
-        cam = g;
-        r.guided_matches = int(c.size());
-      }
+      if (g.inliers.size() * 2 >= c.size()) consider(g, c, int(c.size()));
     }
   }
   if (!cam.valid()) {
-    r.failure = "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
-                std::to_string(best_seen) + ", guided matching included)";
+    r.failure = rejected > 0
+                    ? "no camera explains " + std::to_string(int(kOverChance)) +
+                          "x more matches than chance with inliers spread over the image (best " +
+                          std::to_string(best_seen) + " inliers)"
+                    : "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
+                          std::to_string(best_seen) + ", guided matching included)";
     return r;
   }
   r.reprojection_px = cam.rms_px;

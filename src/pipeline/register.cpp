@@ -50,6 +50,8 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.summary["matches"] = pr.matches;
       r.summary["lifted"] = pr.lifted;
       r.summary["guided_matches"] = pr.guided_matches;
+      r.summary["decoy_matches"] = pr.decoy_matches;
+      r.summary["inlier_hull_fraction"] = pr.inlier_hull_fraction;
       r.summary["inliers"] = pr.inliers;
       if (!pr.ok) throw Error(pr.failure);
       r.summary["focal_px"] = pr.camera.K(0, 0);
@@ -220,6 +222,10 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
     write_text_atomically((d / "footprint.geojson").string(),
                           footprint_geojson(r.latlon, {{"method", r.summary.value("method", "")}}));
     summary["timings"]["outputs_s"] = since(t0);
+  } else {
+    // A failed registration leaves its summary only, not the maps of an earlier run into this folder.
+    for (const char* f : {"latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson"})
+      std::filesystem::remove(d / f, ec);
   }
   io::write_json((d / "summary.json").string(), summary);
 }

@@ -343,13 +343,20 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + (out / "x").string() +
                             " --method center --out " + out.string()),
                         "no such file");
-  // No matches: a blank query. The failure is reported and summary.json says why.
-  fs::create_directories(out);
+  // No matches: a blank query. The failure is reported and summary.json says why; the maps of an
+  // earlier, successful run into the same folder are gone with it.
+  ASSERT_EQ(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                "/dsm.tif --method center --out " + out.string())
+                .code,
+            0);
+  ASSERT_TRUE(fs::exists(out / "latlon.npz"));
   io::write_image((out / "blank.png").string(), cv::Mat(96, 128, CV_8UC3, cv::Scalar(90, 90, 90)));
   expect_one_error_line(run("register --query " + (out / "blank.png").string() + " --reference " + ref + "/tile.tif --dem " +
                             ref + "/dsm.tif --method homography --out " + out.string()),
                         "registration failed");
   EXPECT_FALSE(io::read_json((out / "summary.json").string())["ok"].get<bool>());
+  for (const char* f : {"latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson"})
+    EXPECT_FALSE(fs::exists(out / f)) << f;
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method magic --out " + out.string()),
                         "unknown method");
@@ -359,8 +366,13 @@ TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {
   const fs::path d = scratch() / "benchdata";
   fs::remove_all(d);
   fs::copy(synth_data(), d, fs::copy_options::recursive);
-  std::ofstream(d / "scene_000/queries/query_001.png") << "broken";  // one unreadable query image
   const fs::path out = scratch() / "bench_out";
+  fs::remove_all(out);
+  // A first run where every query registers, then one where a query fails, into the same folder:
+  // the failed query's prediction from the first run must not be evaluated as if it were new.
+  ASSERT_EQ(run("bench -q --data " + d.string() + " --split all --methods pointmap-anchored --out " + out.string()).code, 0);
+  EXPECT_EQ(io::read_json((out / "pointmap-anchored/eval.json").string())["dense"]["evaluated"].get<int>(), 2);
+  std::ofstream(d / "scene_000/queries/query_001.png") << "broken";  // one unreadable query image
   const Result r = run("bench -q --data " + d.string() + " --split all --methods pointmap,pointmap-anchored,center --out " +
                        out.string());
   ASSERT_EQ(r.code, 0) << r.err;

@@ -2,7 +2,9 @@
 // The feature-matching baseline family the paper compares against: keypoints and descriptors
 // (SIFT, ORB, AKAZE, or ASIFT through OpenCV's affine wrapper), Lowe's ratio test, and a planar
 // homography from USAC MAGSAC++; query pixels then take the reference's lat/lon through H.
+#include <cmath>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -17,6 +19,8 @@ struct MatchOptions {
   int max_features = 8000;
   double ransac_px = 4.0;         // MAGSAC++ threshold, reference pixels
   int min_inliers = 15;           // fewer: the registration failed
+  // Vertical stretches of the query to detect on, besides the image itself (see detect_query_features).
+  std::vector<double> query_tilts = {1.0, std::sqrt(2.0), 2.0};
 };
 
 struct HomographyResult {
@@ -35,6 +39,12 @@ struct Features {
 };
 // Throws skyreg::Error for an unknown detector.
 Features detect_features(const cv::Mat& bgr, const MatchOptions& o);
+// The query's features over `o.query_tilts`: a drone camera has next to no roll, so the ground it
+// sees at pitch p is foreshortened along the image's vertical axis by about sin(p). Detecting on the
+// query stretched vertically by t (1 / sin(p)) undoes it for nadir reference keypoints; this is
+// ASIFT's affine simulation restricted to the one tilt direction that occurs, at a fraction of its
+// cost. Keypoints are in the original image's pixels.
+Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o);
 
 // Keypoints matched between query and reference (ratio test): pixel positions, keypoint indices, counts.
 struct Matches {

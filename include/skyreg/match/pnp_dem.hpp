@@ -15,6 +15,8 @@ struct PnpResult {
   camera::PinholeCamera camera;  // the query camera, cam2world in ECEF
   int query_keypoints = 0, ref_keypoints = 0, matches = 0, lifted = 0, inliers = 0;
   int guided_matches = 0;        // candidates from guided matching around the seed camera
+  double decoy_matches = 0;      // guided candidates in windows shifted off the camera's projections
+  double inlier_hull_fraction = 0;  // of the query image, covered by the inliers' convex hull
   double reprojection_px = 0;    // RMS over the inliers after refinement
 };
 

@@ -1,0 +1,70 @@
+// Query features over vertical stretches: a drone's view of the ground is foreshortened along the
+// image's vertical axis, and detecting on the query stretched back recovers matches to a nadir view.
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/match/homography.hpp"
+
+using namespace skyreg;
+
+namespace {
+// A nadir "reference": blurred random blobs, textured at several scales.
+cv::Mat texture(int size, uint64_t seed) {
+  cv::Mat img(size, size, CV_8UC3);
+  cv::RNG rng(seed);
+  rng.fill(img, cv::RNG::UNIFORM, 0, 255);
+  cv::GaussianBlur(img, img, cv::Size(0, 0), 2.0);
+  for (int i = 0; i < 300; ++i)
+    cv::circle(img, {rng.uniform(0, size), rng.uniform(0, size)}, rng.uniform(2, 12),
+               cv::Scalar(rng.uniform(0, 255), rng.uniform(0, 255), rng.uniform(0, 255)), cv::FILLED);
+  return img;
+}
+
+// Matches whose reference pixel is within 2 px of where the query pixel truly comes from.
+int correct_matches(const match::Matches& m, double squeeze) {
+  int n = 0;
+  for (size_t i = 0; i < m.query.size(); ++i) {
+    const double y_ref = (m.query[i].y + 0.5) * squeeze - 0.5;
+    n += std::hypot(m.query[i].x - m.ref[i].x, y_ref - m.ref[i].y) < 2.0;
+  }
+  return n;
+}
+}  // namespace
+
+TEST(QueryFeatures, AStretchedDetectionRecoversAForeshortenedView) {
+  const cv::Mat ref = texture(384, 3);
+  cv::Mat query;  // the reference squeezed 2.5x vertically, as the ground looks at a 24 degree pitch
+  cv::resize(ref, query, cv::Size(384, 384 * 2 / 5), 0, 0, cv::INTER_AREA);
+  const double squeeze = double(ref.rows) / query.rows;
+  match::MatchOptions plain, tilted;
+  plain.query_tilts = {1.0};
+  tilted.query_tilts = {1.0, std::sqrt(2.0), 2.0};
+  const match::Features fr = match::detect_features(ref, plain);
+  const match::Matches mp = match::match_features(match::detect_query_features(query, plain), fr, 0.8);
+  const match::Matches mt = match::match_features(match::detect_query_features(query, tilted), fr, 0.8);
+  const int np = correct_matches(mp, squeeze), nt = correct_matches(mt, squeeze);
+  std::printf("correct matches: %d with the image only, %d with stretches 1, 1.41, 2\n", np, nt);
+  EXPECT_GT(nt, 2 * np + 20);
+  for (const cv::Point2f& p : mt.query) {  // keypoints come back in the query's own pixels
+    EXPECT_GE(p.y, -0.5f);
+    EXPECT_LE(p.y, query.rows - 0.5f);
+  }
+}
+
+TEST(QueryFeatures, TiltOneIsTheImageItselfAndBadTiltsAreRefused) {
+  const cv::Mat img = texture(160, 5);
+  match::MatchOptions o;
+  o.query_tilts = {1.0};
+  const match::Features a = match::detect_features(img, o), b = match::detect_query_features(img, o);
+  ASSERT_EQ(a.keypoints.size(), b.keypoints.size());
+  for (size_t i = 0; i < a.keypoints.size(); ++i) EXPECT_EQ(a.keypoints[i].pt, b.keypoints[i].pt);
+  EXPECT_EQ(cv::norm(a.descriptors, b.descriptors, cv::NORM_INF), 0.0);
+  for (const double bad : {0.5, 9.0, std::nan("")}) {
+    o.query_tilts = {bad};
+    EXPECT_THROW(match::detect_query_features(img, o), Error);
+  }
+  o.query_tilts = {};
+  EXPECT_THROW(match::detect_query_features(img, o), Error);
+}
