@@ -226,7 +226,7 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
     const geo::Geodetic c = frame.enu_to_geodetic(centre_of(g));
     double floor_alt = lowest_alt, lat = 0, lon = 0;
     if (const auto px = ref.tile_pixel(c.lat_deg, c.lon_deg)) ref.geodetic_at(px->x(), px->y(), lat, lon, floor_alt);
-    return c.alt_m > (std::isfinite(floor_alt) ? floor_alt : lowest_alt);
+    return !std::isfinite(floor_alt) || c.alt_m > floor_alt;  // no surface heights known: no constraint
   };
   std::vector<double> grid;
   for (int k = 0; k < 24; ++k) grid.push_back(W * 0.3 * std::pow(10.0, k / 23.0));  // 0.3 W .. 3 W
