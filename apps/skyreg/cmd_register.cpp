@@ -221,6 +221,18 @@ int run_bench(BenchCli c) {
 }
 }  // namespace
 
+namespace {
+// The feature matching of homography and pnp-dem, the same for register and bench.
+void add_matching_options(CLI::App* s, match::MatchOptions& m) {
+  s->add_option("--detector", m.detector, "homography and pnp-dem: sift, orb, akaze or asift")->capture_default_str();
+  s->add_option("--query-tilts", m.query_tilts,
+                "matching: vertical stretches of the query to detect on (1 = the image itself)")
+      ->delimiter(',')
+      ->capture_default_str();
+  s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
+}
+}  // namespace
+
 void add_register_command(CLI::App& app, Runner& run) {
   auto c = std::make_shared<RegisterCli>();
   CLI::App* s = app.add_subcommand("register", "Per-pixel lat/lon of a drone image against a geodetic reference");
@@ -238,12 +250,7 @@ void add_register_command(CLI::App& app, Runner& run) {
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   s->add_option("--pointmaps", c->o.pointmaps, "point maps computed elsewhere (NPZ/safetensors) instead of a backbone");
   s->add_option("--query-npz", c->query_npz, "the query's ground truth (for the oracle backbones)");
-  s->add_option("--detector", c->o.match.detector, "homography: sift, orb, akaze or asift")->capture_default_str();
-  s->add_option("--query-tilts", c->o.match.query_tilts,
-                "matching: vertical stretches of the query to detect on (1 = the image itself)")
-      ->delimiter(',')
-      ->capture_default_str();
-  s->add_option("--ratio", c->o.match.ratio, "matching: Lowe's ratio test")->capture_default_str();
+  add_matching_options(s, c->o.match);
   s->add_option("--earth", c->earth, "earth model: sphere (SkyReg) or wgs84")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();
   s->callback([c, &run] { run = [c] { return run_register(*c); }; });
@@ -259,12 +266,7 @@ void add_bench_command(CLI::App& app, Runner& run) {
       ->capture_default_str();
   s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
-  s->add_option("--detector", c->o.match.detector, "for homography and pnp-dem")->capture_default_str();
-  s->add_option("--query-tilts", c->o.match.query_tilts,
-                "matching: vertical stretches of the query to detect on (1 = the image itself)")
-      ->delimiter(',')
-      ->capture_default_str();
-  s->add_option("--ratio", c->o.match.ratio, "matching: Lowe's ratio test")->capture_default_str();
+  add_matching_options(s, c->o.match);
   s->add_option("--shard", c->shard, "pairs i, i+n, ... (0-based i/n)")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();

@@ -305,12 +305,9 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
   cv::Mat Rw2c;
   cv::Rodrigues(cam.rvec, Rw2c);
   Eigen::Matrix3d R;
-  Eigen::Vector3d t;
-  for (int a = 0; a < 3; ++a) {
-    t[a] = cam.tvec.at<double>(a);
+  for (int a = 0; a < 3; ++a)
     for (int b = 0; b < 3; ++b) R(a, b) = Rw2c.at<double>(a, b);
-  }
-  const Eigen::Vector3d c_enu = -R.transpose() * t;
+  const Eigen::Vector3d c_enu = centre_of(cam);
   r.camera.width = W;
   r.camera.height = H;
   r.camera.K = Eigen::Matrix3d::Identity();
