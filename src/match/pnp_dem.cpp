@@ -270,7 +270,8 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
   int best_seen = seed_inliers, rejected = 0;
   const auto consider = [&](const CameraGuess& g, const Correspondences& from, int guided) {
     if (int(g.inliers.size()) < o.min_inliers || g.inliers.size() <= cam.inliers.size() || !admissible(g)) return;
-    const double hull = hull_fraction(g.inliers, from, W, H), decoy = decoy_level(g);
+    const double hull = hull_fraction(g.inliers, from, W, H);
+    const double decoy = hull < kMinHullFraction ? 0 : decoy_level(g);  // four guided passes: only when needed
     if (hull < kMinHullFraction || double(g.inliers.size()) < kOverChance * decoy) {
       ++rejected;
       return;
