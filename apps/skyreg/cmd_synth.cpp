@@ -11,13 +11,14 @@ namespace {
 struct SynthCli {
   synth::SynthOptions o;
   std::string size = "512x384", earth = "sphere";
-  bool no_shadows = false, quiet = false;
+  bool no_shadows = false, static_world = false, quiet = false;
 };
 
 int run_synth_cli(SynthCli c) {
   parse_size(c.size, c.o.width, c.o.height);
   c.o.earth = geo::EarthModel::parse(c.earth);
   c.o.shadows = !c.no_shadows;
+  c.o.vehicles_move = !c.static_world;
   c.o.progress = !c.quiet;
   const synth::SynthSummary s = synth::run_synth(c.o);
   std::printf("synth %s: %d scene(s), %d view(s) in %.1f s, %.2f M rays (%.2f M rays/s) -> %s/manifest.json\n",
@@ -41,6 +42,8 @@ void add_synth_command(CLI::App& app, Runner& run) {
   s->add_option("--threads", c->o.threads, "render threads (default: all cores)");
   s->add_option("--out", c->o.out, "output folder")->required();
   s->add_flag("--no-shadows", c->no_shadows, "no shadow rays (faster)");
+  s->add_flag("--static-world", c->static_world,
+              "the reference and the drone views show the same vehicles (default: two captures, traffic moved)");
   s->add_flag("-q,--quiet", c->quiet, "no progress bar");
   s->callback([c, &run] { run = [c] { return run_synth_cli(*c); }; });
 }

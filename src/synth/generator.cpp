@@ -87,7 +87,19 @@ SynthSummary run_synth(const SynthOptions& o) {
   SynthSummary summary;
   nlohmann::json manifest = {{"tool", "skyreg synth"}, {"preset", o.preset},     {"seed", o.seed},
                              {"earth", o.earth.name()}, {"size", {o.width, o.height}},
-                             {"samples_per_pixel", o.spp_side * o.spp_side}};
+                             {"samples_per_pixel", o.spp_side * o.spp_side}, {"vehicles_move", o.vehicles_move}};
+  // The reference is capture 0, every drone view of a scene capture 1 (one drone campaign).
+  auto satellite_light = [&](uint64_t seed) {
+    Lighting l = satellite_lighting(seed);
+    l.shadows = o.shadows;
+    return l;
+  };
+  auto drone_light = [&](uint64_t seed) {
+    Lighting l = drone_lighting(seed);
+    l.shadows = o.shadows;
+    l.capture = o.vehicles_move ? 1 : 0;
+    return l;
+  };
   nlohmann::json scenes = nlohmann::json::array(), pairs = nlohmann::json::array();
   Progress progress("synth", size_t(o.scenes) * size_t(o.views + 1), o.progress);
   uint64_t rays = 0;
@@ -109,7 +121,7 @@ SynthSummary run_synth(const SynthOptions& o) {
     if (!suburban) {
       ensure_directory((dir / "reference").string());
       ensure_directory((dir / "queries").string());
-      const OrthoTile tile = r.render_tile(tile_px, satellite_lighting(scene_seed), o.spp_side);
+      const OrthoTile tile = r.render_tile(tile_px, satellite_light(scene_seed), o.spp_side);
       write_tile(tile, dir / "reference");
       reference_image = tile.bgr;
       refs.push_back(name + "/reference/tile.tif");
@@ -121,7 +133,7 @@ SynthSummary run_synth(const SynthOptions& o) {
       const double fov_v = fov(rng), f = (o.height / 2.0) / std::tan(fov_v * M_PI / 360);
       const camera::PinholeCamera cam =
           r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, false), o.width, o.height);
-      const RenderedView v = r.render(cam, satellite_lighting(scene_seed), o.spp_side);
+      const RenderedView v = r.render(cam, satellite_light(scene_seed), o.spp_side);
       io::FrameNpz fr;
       fr.depth = v.depth;
       fr.fov_vertical_deg = fov_v;
@@ -146,7 +158,7 @@ SynthSummary run_synth(const SynthOptions& o) {
         const double f = o.width * 1286.56 / 1920.0;
         const camera::PinholeCamera cam =
             r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, true), o.width, o.height);
-        const RenderedView v = r.render(cam, drone_lighting(scene_seed * 31 + uint64_t(q)), o.spp_side);
+        const RenderedView v = r.render(cam, drone_light(scene_seed * 31 + uint64_t(q)), o.spp_side);
         npz_rel = name + "/queries/" + qn + ".npz";
         png_rel = name + "/queries/" + qn + ".png";
         io::write_eval_npz((fs::path(o.out) / npz_rel).string(), io::EvalNpz::of_view(v.gps, cam, o.earth), true,
@@ -158,7 +170,7 @@ SynthSummary run_synth(const SynthOptions& o) {
         const double f = (o.height / 2.0) / std::tan(fov_v * M_PI / 360);
         const camera::PinholeCamera cam =
             r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, false), o.width, o.height);
-        const RenderedView v = r.render(cam, drone_lighting(scene_seed * 31 + uint64_t(q)), o.spp_side);
+        const RenderedView v = r.render(cam, drone_light(scene_seed * 31 + uint64_t(q)), o.spp_side);
         io::FrameNpz fr;
         fr.depth = v.depth;
         fr.fov_vertical_deg = fov_v;

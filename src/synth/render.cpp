@@ -68,7 +68,7 @@ camera::PinholeCamera Renderer::camera_from_enu(const Eigen::Vector3d& c, const 
 }
 
 Eigen::Vector3d Renderer::shade(const raycast::Hit& h, const Eigen::Vector3d& dir, const Lighting& l) const {
-  const Eigen::Vector3d albedo = surface_albedo(world_, h, l.texture_seed);
+  const Eigen::Vector3d albedo = surface_albedo(world_, h, l.texture_seed, l.capture);
   const Eigen::Vector3d n = h.normal.cast<double>();
   double diffuse = std::max(0.0, n.dot(l.sun));
   if (diffuse > 0 && l.shadows) {

@@ -36,9 +36,12 @@ namespace {
 // Vehicles painted on paved ground: one candidate per 7 m x 4 m cell, present with probability p, in
 // one of a few car colours. They are what makes every stretch of road look different from the next
 // (repeated markings alone defeat the ratio test of feature matchers).
-bool car_at(double x, double y, uint32_t seed, double p, Eigen::Vector3d& colour) {
+// Vehicles move between captures: a cell keeps its vehicle (or its emptiness) across captures with
+// probability `stays`, otherwise each capture draws it afresh. Capture 0 is the fixed world.
+bool car_at(double x, double y, uint32_t seed, double p, double stays, uint32_t capture, Eigen::Vector3d& colour) {
   const int32_t cx = int32_t(std::floor(x / 7.0)), cy = int32_t(std::floor(y / 4.0));
-  const uint32_t h = hash3(cx, cy, seed + 77);
+  const bool moved = capture != 0 && (hash3(cx, cy, seed + 91) & 0xFFFF) >= stays * 0xFFFF;
+  const uint32_t h = hash3(cx, cy, seed + 77 + (moved ? capture * 7919u : 0u));
   if ((h & 0xFFFF) > p * 0xFFFF) return false;
   const double fx = frac(x / 7.0), fy = frac(y / 4.0);
   const double ox = 0.15 + 0.2 * ((h >> 16) & 0xF) / 15.0, oy = 0.2 + 0.15 * ((h >> 20) & 0xF) / 15.0;
@@ -51,7 +54,7 @@ bool car_at(double x, double y, uint32_t seed, double p, Eigen::Vector3d& colour
 }
 }  // namespace
 
-Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32_t seed) {
+Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32_t seed, uint32_t capture) {
   const double x = h.point.x(), y = h.point.y(), z = h.point.z();
   const uint32_t var = material_variant(h.material);
   switch (material_class(h.material)) {
@@ -61,7 +64,10 @@ Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32
       const double patch = 0.55 + 0.9 * fbm(x / 9, y / 9, seed + 60);
       Eigen::Vector3d car;
       const Ground g = world.ground_at(x, y);
-      if ((g == Ground::Road && car_at(x, y, seed, 0.18, car)) || (g == Ground::Parking && car_at(x, y, seed + 1, 0.55, car)))
+      // Traffic is gone by the next capture; half of the parked cars are still there (an assumption:
+      // long-stay parking, captures months apart).
+      if ((g == Ground::Road && car_at(x, y, seed, 0.18, kTrafficStays, capture, car)) ||
+          (g == Ground::Parking && car_at(x, y, seed + 1, 0.55, kParkedStays, capture, car)))
         return car;
       switch (g) {
         case Ground::Grass:

@@ -24,6 +24,7 @@ struct UrbanScene {
     o.scenes = scenes;
     o.views = 5;
     o.seed = seed;
+    o.vehicles_move = false;  // the cases below were found on single-capture scenes
     o.out = dir.string();
     o.progress = false;
     synth::run_synth(o);

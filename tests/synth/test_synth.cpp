@@ -9,10 +9,12 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/eval/protocol.hpp"
 #include "skyreg/geo/distance.hpp"
+#include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/synth/cameras.hpp"
 #include "skyreg/synth/generator.hpp"
 #include "skyreg/synth/render.hpp"
+#include "skyreg/synth/texture.hpp"
 #include "test_util.hpp"
 
 using namespace skyreg;
@@ -138,6 +140,81 @@ TEST(Synth, UrbanParallaxDefeatsAHomographyAndFlatDoesNot) {
   EXPECT_GT(urban, 10.0);
   EXPECT_LT(flat, 0.5);
   std::printf("best-homography median error: urban %.2f m, flat %.3f m\n", urban, flat);
+}
+
+TEST(Synth, VehiclesMoveBetweenCapturesAndNothingElseDoes) {
+  // On a 0.6 m grid over the whole world: how many points carry a vehicle in capture 0 and in capture c, on roads and in
+  // parking lots, and whether anything that is not a vehicle changes colour.
+  const World w(preset_by_name("urban"), 42, locations()[0]);
+  struct Counts { int a = 0, b = 0, both = 0; };
+  auto count = [&](uint32_t capture, Counts& road, Counts& park, int& other_changed) {
+    const Eigen::Vector3d cars[6] = {{0.75, 0.75, 0.75}, {0.05, 0.05, 0.06}, {0.55, 0.08, 0.06},
+                                     {0.08, 0.15, 0.45}, {0.8, 0.78, 0.7},   {0.35, 0.38, 0.4}};
+    auto is_car = [&](const Eigen::Vector3d& c) {
+      for (const auto& k : cars)
+        if ((c - k).norm() < 1e-12 || (c - 0.35 * k).norm() < 1e-12) return true;
+      return false;
+    };
+    for (double x = -500; x < 500; x += 0.6)
+      for (double y = -500; y < 500; y += 0.6) {
+        const Ground g = w.ground_at(x, y);
+        raycast::Hit h;
+        h.hit = true;
+        h.point = Eigen::Vector3d(x, y, w.terrain_height(x, y));
+        h.material = material_code(kTerrain, 0);
+        const Eigen::Vector3d c0 = surface_albedo(w, h, 1, 0), c1 = surface_albedo(w, h, 1, capture);
+        const bool v0 = is_car(c0), v1 = is_car(c1);
+        if (g != Ground::Road && g != Ground::Parking) {
+          other_changed += (c0 - c1).norm() > 0;
+          continue;
+        }
+        Counts& k = g == Ground::Road ? road : park;
+        k.a += v0;
+        k.b += v1;
+        k.both += v0 && v1 && (c0 - c1).norm() == 0;
+      }
+  };
+  Counts road, park, road_same, park_same;
+  int other = 0;
+  count(1, road, park, other);
+  count(0, road_same, park_same, other);
+  std::printf("vehicle points: road %d/%d (%d same), parking %d/%d (%d same)\n", road.a, road.b, road.both, park.a,
+              park.b, park.both);
+  EXPECT_EQ(other, 0);
+  EXPECT_EQ(road_same.both, road_same.a);  // capture 0 against itself: identical
+  ASSERT_GT(road.a, 2000);
+  ASSERT_GT(park.a, 2000);
+  // Similar traffic density in both captures, but independent: overlap near chance (a*b/area would
+  // be ~18% of a for roads); parked cars: about the half that stays.
+  EXPECT_NEAR(double(road.b) / road.a, 1.0, 0.15);
+  EXPECT_LT(double(road.both) / road.a, 0.15);
+  EXPECT_GT(double(park.both) / park.a, 0.4);
+  EXPECT_LT(double(park.both) / park.a, 0.75);
+}
+
+TEST(Synth, GeneratorDrawsVehiclesPerCaptureAndHonoursNoShadows) {
+  SynthOptions o;
+  o.preset = "urban";
+  o.width = 96;
+  o.height = 72;
+  o.tile_px = 100;
+  o.spp_side = 1;
+  o.progress = false;
+  auto image = [&](bool move, bool shadows, const std::string& file) {
+    o.vehicles_move = move;
+    o.shadows = shadows;
+    o.out = test::temp_path("synth", "capture_" + std::to_string(move) + std::to_string(shadows));
+    fs::remove_all(o.out);
+    run_synth(o);
+    return io::read_image_bgr(o.out + "/scene_000/" + file);
+  };
+  const cv::Mat moved = image(true, true, "queries/query_000.png"), fixed = image(false, true, "queries/query_000.png");
+  const cv::Mat tile_moved = image(true, true, "reference/tile.png"), tile_fixed = image(false, true, "reference/tile.png");
+  EXPECT_GT(cv::norm(moved, fixed, cv::NORM_L1), 0.0);       // the drone capture has other vehicles
+  EXPECT_EQ(cv::norm(tile_moved, tile_fixed, cv::NORM_INF), 0.0);  // the reference is capture 0 either way
+  EXPECT_EQ(io::read_json(o.out + "/manifest.json")["vehicles_move"], false);
+  const cv::Mat lit = image(false, false, "queries/query_000.png");
+  EXPECT_GT(cv::norm(lit, fixed, cv::NORM_L1), 0.0);  // --no-shadows reaches the renderer
 }
 
 TEST(Synth, SameSeedSameImagesOtherSeedOtherImages) {

@@ -19,6 +19,9 @@ struct SynthOptions {
   int tile_px = 0;      // 0: about 1 m per pixel
   int spp_side = 2;     // 2x2 samples per pixel
   bool shadows = true;
+  // The reference and the drone views are two captures taken at different times, so their vehicles
+  // differ (traffic moves, some parked cars stay). false: one capture, identical vehicles.
+  bool vehicles_move = true;
   std::string out;
   geo::EarthModel earth = geo::EarthModel::sphere();
   int threads = 0;

@@ -22,6 +22,7 @@ struct Lighting {
   double haze_m = 3000;                               // distance at which haze covers 63%
   bool shadows = true;
   uint32_t texture_seed = 1;
+  uint32_t capture = 0;  // which acquisition: vehicles differ between captures (see surface_albedo)
 };
 // The modality gap: the drone and the satellite see the same world under different light and haze.
 Lighting drone_lighting(uint64_t seed);

@@ -14,7 +14,11 @@ namespace skyreg::synth {
 double value_noise(double x, double y, uint32_t seed);
 double fbm(double x, double y, uint32_t seed);
 
-// Linear RGB albedo in [0, 1] of the surface hit.
-Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& hit, uint32_t seed);
+// Share of vehicle cells unchanged between two captures: on roads, and in parking lots.
+constexpr double kTrafficStays = 0.0, kParkedStays = 0.5;
+
+// Linear RGB albedo in [0, 1] of the surface hit, as seen by capture `capture` (0: the fixed world;
+// other captures differ from it and from each other in their vehicles only).
+Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& hit, uint32_t seed, uint32_t capture = 0);
 
 }  // namespace skyreg::synth
