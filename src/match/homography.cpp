@@ -1,5 +1,6 @@
 #include "skyreg/match/homography.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -28,12 +29,12 @@ cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, bool& binary) {
 
 }  // namespace
 
-Features detect_features(const cv::Mat& bgr, const MatchOptions& o) {
+Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask) {
   Features f;
   const cv::Ptr<cv::Feature2D> det = make_detector(o, f.binary);
   cv::Mat gray;
   cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
-  det->detectAndCompute(gray, cv::noArray(), f.keypoints, f.descriptors);
+  det->detectAndCompute(gray, mask, f.keypoints, f.descriptors);  // an empty mask is no mask
   return f;
 }
 
@@ -76,6 +77,7 @@ Matches match_features(const Features& q, const Features& r, double ratio) {
       mt.ref.push_back(r.keypoints[size_t(m[0].trainIdx)].pt);
       mt.query_index.push_back(m[0].queryIdx);
       mt.ref_index.push_back(m[0].trainIdx);
+      mt.ratio.push_back(m[0].distance / std::max(m[1].distance, 1e-12f));
     }
   return mt;
 }

@@ -12,6 +12,8 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
 #include "skyreg/geo/enu.hpp"
+#include "skyreg/match/reference_surface.hpp"
+#include "skyreg/match/render_matching.hpp"
 #include "skyreg/raycast/scene.hpp"
 
 namespace skyreg::match {
@@ -90,31 +92,36 @@ std::vector<int> inliers_of(const CameraGuess& g, const Correspondences& c, int 
   return in;
 }
 
-// RANSAC PnP at each focal of `focals`: every admissible camera that sees its inliers in front, most
-// inliers first.
+// RANSAC PnP at each focal of `focals` (in parallel, each with its own fixed RNG state, so the
+// result does not depend on scheduling): every admissible camera that sees its inliers in front,
+// most inliers first.
 std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<double>& focals, int W, int H,
-                                    double px, const Admissible& admissible) {
+                                    double px, const Admissible& admissible, int iterations = 3000) {
   std::vector<CameraGuess> all;
   if (c.size() < 4) return all;
-  for (const double f : focals) {
+  std::vector<std::optional<CameraGuess>> per_focal(focals.size());
+  parallel_for_each_index(focals.size(), default_thread_count(), [&](size_t k) {
     CameraGuess g;
-    g.f = f;
+    g.f = focals[k];
     cv::Mat inl;
+    cv::theRNG().state = 0x5eed5eedull + k;
     // Minimal 3-point samples: with ~80% wrong matches (the modality gap) a 4-point solver rarely
     // draws a clean sample.
-    if (!cv::solvePnPRansac(c.obj, c.img, intrinsics(f, W, H), cv::noArray(), g.rvec, g.tvec, false, 3000, float(px),
-                            0.9999, inl, cv::SOLVEPNP_AP3P))
-      continue;
+    if (!cv::solvePnPRansac(c.obj, c.img, intrinsics(g.f, W, H), cv::noArray(), g.rvec, g.tvec, false, iterations,
+                            float(px), 0.9999, inl, cv::SOLVEPNP_AP3P))
+      return;
     // Reprojection ignores the sign of depth: keep only cameras that see their inliers in front.
     int in_front = 0;
     for (int j = 0; j < inl.rows; ++j) {
       g.inliers.push_back(inl.at<int>(j));
       in_front += to_camera(g, c.obj[size_t(g.inliers.back())]).z > 0;
     }
-    if (in_front < inl.rows * 9 / 10 || !admissible(g)) continue;
+    if (in_front < inl.rows * 9 / 10 || !admissible(g)) return;
     g.inliers = inliers_of(g, c, W, H, px, &g.rms_px);
-    all.push_back(g);
-  }
+    per_focal[k] = g;
+  });
+  for (auto& g : per_focal)
+    if (g) all.push_back(std::move(*g));
   std::stable_sort(all.begin(), all.end(),
                    [](const CameraGuess& a, const CameraGuess& b) { return a.inliers.size() > b.inliers.size(); });
   return all;
@@ -192,6 +199,21 @@ Correspondences guided_matches(const CameraGuess& g, const Features& fq,
     if (best_ref[i] >= 0) c.add(*lifted[size_t(best_ref[i])], fq.keypoints[i].pt);
   return c;
 }
+
+// The camera `g` in the local frame, for ReferenceSurface.
+LocalCamera local_camera(const CameraGuess& g, int W, int H) {
+  cv::Mat R;
+  cv::Rodrigues(g.rvec, R);
+  LocalCamera c;
+  c.K << g.f, 0, W / 2.0, 0, g.f, H / 2.0, 0, 0, 1;
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) c.cam_to_local(a, b) = R.at<double>(b, a);
+  c.centre = centre_of(g);
+  c.width = W;
+  c.height = H;
+  return c;
+}
+
 }  // namespace
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
@@ -209,8 +231,12 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
   for (size_t j = 0; j < fr.keypoints.size(); ++j)
     if (const auto e = ref.ecef_at(fr.keypoints[j].pt.x, fr.keypoints[j].pt.y)) lifted[j] = frame.ecef_to_enu(*e);
   Correspondences global;
+  std::vector<float> global_ratio;
   for (size_t i = 0; i < mt.query.size(); ++i)
-    if (lifted[size_t(mt.ref_index[i])]) global.add(*lifted[size_t(mt.ref_index[i])], mt.query[i]);
+    if (lifted[size_t(mt.ref_index[i])]) {
+      global.add(*lifted[size_t(mt.ref_index[i])], mt.query[i]);
+      global_ratio.push_back(mt.ratio[i]);
+    }
   r.lifted = int(global.size());
   constexpr int kMinSeedInliers = 6;  // a seed camera for guided matching, not yet an answer
   if (global.size() < size_t(kMinSeedInliers)) {
@@ -230,28 +256,10 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
   };
   std::vector<double> grid;
   for (int k = 0; k < 24; ++k) grid.push_back(W * 0.3 * std::pow(10.0, k / 23.0));  // 0.3 W .. 3 W
-  const std::vector<CameraGuess> hypotheses = ransac_pnp(global, grid, W, H, o.ransac_px, admissible);
-  const int seed_inliers = hypotheses.empty() ? 0 : int(hypotheses.front().inliers.size());
-  if (seed_inliers < kMinSeedInliers) {
-    r.failure = "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
-                std::to_string(seed_inliers) + ")";
-    return r;
-  }
-  // Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong
-  // when chance matches happen to agree). Each seeds guided matching, first with a wide window
-  // (the seed may be rough), then a narrow one. A wrong seed gathers only chance candidates, which
-  // no camera explains, so a guided camera must explain half of its guided matches to be trusted.
   std::vector<std::vector<cv::DMatch>> knn;
   if (fq.keypoints.size() >= 5)
     cv::BFMatcher(fq.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr.descriptors, fq.descriptors, knn, 5);
   CameraGuess cam;
-  std::vector<CameraGuess> seeds;
-  for (const CameraGuess& h : hypotheses) {
-    if (int(h.inliers.size()) < kMinSeedInliers || seeds.size() == 3) break;
-    bool distinct = true;
-    for (const CameraGuess& s : seeds) distinct &= std::abs(std::log(h.f / s.f)) > std::log(1.15);
-    if (distinct) seeds.push_back(h);
-  }
   // Inliers bunched in a corner of the query cannot fix the focal: a longer focal further away
   // projects a small patch the same way. Such a camera (under 2% of the image; right ones on the
   // urban seeds cover 10% and more) is refused rather than trusted.
@@ -267,41 +275,145 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
       n += double(guided_matches(g, fq, knn, lifted, W, H, 8.0, d).size());
     return n / 4;
   };
-  int best_seen = seed_inliers, rejected = 0;
-  const auto consider = [&](const CameraGuess& g, const Correspondences& from, int guided) {
-    if (int(g.inliers.size()) < o.min_inliers || g.inliers.size() <= cam.inliers.size() || !admissible(g)) return;
+  int best_seen = 0, rejected = 0;
+  const ReferenceSurface surface(ref, frame);
+  const RenderMatcher rendered(query, surface, o);
+  const auto render_support = [&](const CameraGuess& g) { return rendered.support(local_camera(g, W, H)); };
+  // A camera is trusted only when its rendering matches the query: at least `min_inliers` matches
+  // where it puts them. Right cameras on the urban seeds have 27 and more; a wrong one (seed 2027,
+  // 123 m off, 34 inliers against 6.75 by chance) had 4.
+  int cam_support = 0, cam_chain = -1;  // of `cam`, and the seed it grew from
+  // `chain`: the seed `g` grew from; its later cameras refine its earlier ones and replace them.
+  // Cameras of different seeds compete by support. `support` < 0: measure it by a rendering
+  // (matches of a rendering pass are their own support).
+  const auto consider = [&](const CameraGuess& g, const Correspondences& from, int guided,
+                            const std::function<double(const CameraGuess&)>& chance, int chain, int support) {
+    if (int(g.inliers.size()) < o.min_inliers || !admissible(g)) return;
     const double hull = hull_fraction(g.inliers, from, W, H);
-    const double decoy = hull < kMinHullFraction ? 0 : decoy_level(g);  // four guided passes: only when needed
+    const double decoy = hull < kMinHullFraction ? 0 : chance(g);  // four matching passes: only when needed
     if (hull < kMinHullFraction || double(g.inliers.size()) < kOverChance * decoy) {
       ++rejected;
       return;
     }
+    const bool same_chain = cam.valid() && chain == cam_chain;
+    if (support < 0) support = same_chain ? cam_support : render_support(g);
+    if (support < o.min_inliers) {
+      ++rejected;
+      return;
+    }
+    if (cam.valid() && !same_chain && support <= cam_support) return;
     cam = g;
+    cam_support = support;
+    cam_chain = chain;
     r.guided_matches = guided;
     r.decoy_matches = decoy;
     r.inlier_hull_fraction = hull;
   };
-  for (const CameraGuess& s : seeds) {
+  // Each pass re-renders from the camera the previous one refined, with a narrower window.
+  const auto render_refine = [&](CameraGuess g, int chain) {
+    for (const double radius : {32.0, 12.0, RenderMatcher::kSupportPx}) {
+      const RenderMatcher::Pass p = rendered.render(local_camera(g, W, H));
+      std::vector<Eigen::Vector3d> points;
+      std::vector<cv::Point2f> pixels;
+      rendered.correspondences(p, radius, points, pixels);
+      Correspondences c;
+      for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
+      const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
+      if (fit.empty() || int(fit.front().inliers.size()) < kMinSeedInliers) return;
+      g = refine(fit.front(), c, W, H, o.ransac_px);
+      best_seen = std::max(best_seen, int(g.inliers.size()));
+      const auto chance = [&](const CameraGuess&) { return rendered.chance(p, radius); };
+      if (g.inliers.size() * 2 >= c.size()) consider(g, c, int(c.size()), chance, chain, int(g.inliers.size()));
+    }
+  };
+  // Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong
+  // when chance matches happen to agree). Each seeds guided matching, first with a wide window
+  // (the seed may be rough), then a narrow one, then matching against renderings. A wrong seed
+  // gathers only chance candidates, which no camera explains, so a camera must explain half of its
+  // matches (and beat chance, see consider) to be trusted.
+  const auto try_seed = [&](const CameraGuess& s, int chain) {
     CameraGuess g = refine(s, global, W, H, o.ransac_px);
-    consider(g, global, 0);
+    consider(g, global, 0, decoy_level, chain, -1);
     for (const double radius : {24.0, 8.0}) {
       const Correspondences c = guided_matches(g, fq, knn, lifted, W, H, radius);
       const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
       if (fit.empty() || int(fit.front().inliers.size()) < kMinSeedInliers) break;
       g = refine(fit.front(), c, W, H, o.ransac_px);
       best_seen = std::max(best_seen, int(g.inliers.size()));
-      if (g.inliers.size() * 2 >= c.size()) consider(g, c, int(c.size()));
+      if (g.inliers.size() * 2 >= c.size()) consider(g, c, int(c.size()), decoy_level, chain, -1);
     }
+    render_refine(g, chain);
+  };
+  // Two rounds. Most views have enough right matches for a short RANSAC to find their camera among
+  // the top three focals. When none of those is trusted, the right matches can be as few as 1 in 15
+  // (a parking lot whose cars moved: urban seed 42, scene 0), and a 3-sample is then clean once in
+  // ~3400 draws. The second round samples from the 120 most distinctive matches (lowest ratio-test
+  // ratio; the right ones are denser there), 10000 draws per focal, ranks the cameras on all
+  // matches, and tries up to 12 of them without the focal spacing (neighbouring focals often hold
+  // the right pose), until one is well supported by its rendering.
+  struct Round {
+    const Correspondences* sample_from;
+    int iterations;
+    size_t max_seeds;
+    bool spaced_focals;
+  };
+  std::vector<size_t> order(global.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio[a] < global_ratio[b]; });
+  Correspondences distinctive;
+  for (size_t k = 0; k < std::min<size_t>(order.size(), 120); ++k) {
+    distinctive.obj.push_back(global.obj[order[k]]);
+    distinctive.img.push_back(global.img[order[k]]);
+  }
+  std::vector<CameraGuess> tried;
+  const auto seen_before = [&](const CameraGuess& s) {
+    for (const CameraGuess& t : tried)
+      if (std::abs(std::log(s.f / t.f)) < 0.01 && (centre_of(s) - centre_of(t)).norm() < 1.0) return true;
+    return false;
+  };
+  int seed_inliers = 0;
+  for (const Round& round : {Round{&global, 3000, 3, true}, Round{&distinctive, 10000, 12, false}}) {
+    if (cam.valid()) break;
+    std::vector<CameraGuess> hypotheses =
+        ransac_pnp(*round.sample_from, grid, W, H, o.ransac_px, admissible, round.iterations);
+    if (round.sample_from != &global) {  // inliers (indices) on all matches
+      for (CameraGuess& h : hypotheses) h.inliers = inliers_of(h, global, W, H, o.ransac_px, &h.rms_px);
+      std::stable_sort(hypotheses.begin(), hypotheses.end(),
+                       [](const CameraGuess& a, const CameraGuess& b) { return a.inliers.size() > b.inliers.size(); });
+    }
+    if (!hypotheses.empty()) seed_inliers = std::max(seed_inliers, int(hypotheses.front().inliers.size()));
+    std::vector<CameraGuess> seeds;
+    for (const CameraGuess& h : hypotheses) {
+      if (int(h.inliers.size()) < kMinSeedInliers || seeds.size() == round.max_seeds) break;
+      bool distinct = true;
+      if (round.spaced_focals)
+        for (const CameraGuess& s : seeds) distinct &= std::abs(std::log(h.f / s.f)) > std::log(1.15);
+      if (distinct) seeds.push_back(h);
+    }
+    for (const CameraGuess& s : seeds) {
+      if (!round.spaced_focals && cam.valid()) break;  // trusted cameras are well supported
+      if (seen_before(s)) continue;
+      tried.push_back(s);
+      try_seed(s, int(tried.size()));
+    }
+  }
+  best_seen = std::max(best_seen, seed_inliers);
+  if (!cam.valid() && tried.empty()) {
+    r.failure = "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
+                std::to_string(seed_inliers) + ")";
+    return r;
   }
   if (!cam.valid()) {
     r.failure = rejected > 0
                     ? "no camera explains " + std::to_string(int(kOverChance)) +
-                          "x more matches than chance with inliers spread over the image (best " +
+                          "x more matches than chance, with inliers spread over the image and a rendering of the "
+                          "reference that matches the query (best " +
                           std::to_string(best_seen) + " inliers)"
                     : "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
                           std::to_string(best_seen) + ", guided matching included)";
     return r;
   }
+  r.render_support = cam_support;
   r.reprojection_px = cam.rms_px;
   cv::Mat Rw2c;
   cv::Rodrigues(cam.rvec, Rw2c);
@@ -325,26 +437,8 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
 
 io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const recon::GeoReference& ref) {
   const geo::EnuFrame frame = local_frame(ref);
-  // The reference surface as a mesh: two triangles per 2x2 cell of known points. On a tile's DSM a
-  // long edge is a wall (the surface is 2.5D, so the cells are bridged); on a perspective view's
-  // depth map it is an occlusion boundary, so cells spanning a depth jump over 30 m are left open.
-  raycast::TriangleMesh mesh;
-  Raster<int64_t> id(ref.height(), ref.width(), -1);
-  for (int v = 0; v < ref.height(); ++v)
-    for (int u = 0; u < ref.width(); ++u)
-      if (ref.valid(v, u)) id(v, u) = mesh.add_vertex(frame.ecef_to_enu(ref.ecef(v, u)).cast<float>());
-  const bool two_and_a_half_d = ref.grid.has_value();
-  auto edge_ok = [&](int64_t a, int64_t b) {
-    return two_and_a_half_d || (mesh.vertices[size_t(a)] - mesh.vertices[size_t(b)]).norm() < 30.0f;
-  };
-  for (int v = 0; v + 1 < ref.height(); ++v)
-    for (int u = 0; u + 1 < ref.width(); ++u) {
-      const int64_t a = id(v, u), b = id(v, u + 1), c = id(v + 1, u + 1), d = id(v + 1, u);
-      if (a < 0 || b < 0 || c < 0 || d < 0) continue;
-      if (edge_ok(a, b) && edge_ok(b, c) && edge_ok(a, c)) mesh.add_triangle(uint32_t(a), uint32_t(b), uint32_t(c), 0);
-      if (edge_ok(a, c) && edge_ok(c, d) && edge_ok(a, d)) mesh.add_triangle(uint32_t(a), uint32_t(c), uint32_t(d), 0);
-    }
-  const raycast::Scene scene(mesh);
+  const ReferenceSurface surface(ref, frame);
+  const raycast::Scene& scene = surface.scene();
   io::LatLonMap m = io::LatLonMap::unknown(cam.width, cam.height);
   const Eigen::Matrix3d R = frame.enu_to_ecef_rotation().transpose() * cam.rotation();
   const Eigen::Vector3d c = frame.ecef_to_enu(cam.center());

@@ -1,5 +1,6 @@
 // The classical 3D-aware baseline on synthetic urban views with exact cameras: PnP with an unknown
-// focal, seeded by global matches and grown by guided matching, must recover the camera.
+// focal, seeded by global matches and grown by guided matching and matching against renderings of
+// the reference, must recover the camera, and refuse what it cannot.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -17,14 +18,15 @@ namespace fs = std::filesystem;
 namespace {
 struct UrbanScene {
   fs::path dir;
-  explicit UrbanScene(uint64_t seed = 42, int scenes = 1)
-      : dir(fs::temp_directory_path() / ("skyreg_test_pnp_" + std::to_string(::getpid()) + "_" + std::to_string(seed))) {
+  explicit UrbanScene(uint64_t seed = 42, int scenes = 1, bool vehicles_move = false)
+      : dir(fs::temp_directory_path() / ("skyreg_test_pnp_" + std::to_string(::getpid()) + "_" + std::to_string(seed) +
+                                         (vehicles_move ? "_moved" : ""))) {
     synth::SynthOptions o;
     o.preset = "urban";
     o.scenes = scenes;
     o.views = 5;
     o.seed = seed;
-    o.vehicles_move = false;  // the cases below were found on single-capture scenes
+    o.vehicles_move = vehicles_move;  // most cases below were found on single-capture scenes
     o.out = dir.string();
     o.progress = false;
     synth::run_synth(o);
@@ -53,13 +55,14 @@ TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
     std::printf("view %d: %d matches, %d guided, %d inliers; centre off by %.2f m, focal by %.2f%%, GE %.2f m\n", v,
                 r.matches, r.guided_matches, r.inliers, centre_err, 100 * focal_err, ge);
     if (centre_err < 3.0 && focal_err < 0.03 && ge < 2.0) ++recovered;
+    EXPECT_GE(r.render_support, 15);  // every answer's rendering matches the query
     if (ge > 20.0) ++wrong;
     guided += r.guided_matches > 0;
   }
-  // Seed 42, scene 0 (measured: views 0, 1 and 4 recovered to ~1 m and 1%, view 2 to 2.3 m, view 3
-  // refused: its best camera, 228 m off with a focal of 767 px, had its inliers in 0.3% of the image).
-  // Guided matching confirmed the camera of at least two views.
-  EXPECT_GE(recovered, 3);
+  // Seed 42, scene 0 (measured: all five views to under 2 m and 1%; before matching against
+  // renderings, view 3 was refused and view 2 was 2.3 m off). Guided matching confirmed the camera
+  // of at least two views.
+  EXPECT_GE(recovered, 4);
   EXPECT_EQ(wrong, 0);
   EXPECT_GE(guided, 2);
 }
@@ -106,6 +109,27 @@ TEST(PnpDem, RefusesACameraNoBetterThanChance) {
   } else {
     EXPECT_NE(r.failure.find("than chance"), std::string::npos) << r.failure;
   }
+}
+
+// Seed 42, scene 0, view 3 with the drone capture's vehicles moved: the view is mostly parking lots,
+// and 16 of 321 global matches are right. The short RANSAC's best cameras (600-900 px focals,
+// hundreds of metres off) are refused; the second round, sampling the most distinctive matches,
+// finds a rough pose that matching against renderings of the reference turns into the camera.
+TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
+  const UrbanScene s(42, 1, true);
+  const fs::path ref_dir = s.dir / "scene_000" / "reference";
+  const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
+                                                              (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
+  const std::string q = (s.dir / "scene_000" / "queries" / "query_003").string();
+  const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
+  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
+  ASSERT_TRUE(r.ok) << r.failure;
+  const double centre_err = (r.camera.center() - gt.cam2world.topRightCorner<3, 1>()).norm();
+  std::printf("%d matches, %d inliers, rendering support %d; centre off by %.2f m, focal %.1f px (true %.1f)\n",
+              r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0), gt.K(0, 0));
+  EXPECT_LT(centre_err, 3.0);
+  EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.03);
+  EXPECT_GE(r.render_support, 15);
 }
 
 TEST(PnpDem, AReferenceWithoutKnownSurfaceIsRefused) {

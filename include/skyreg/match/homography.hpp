@@ -37,8 +37,8 @@ struct Features {
   bool binary = false;
   double distance(int i, const Features& other, int j) const;
 };
-// Throws skyreg::Error for an unknown detector.
-Features detect_features(const cv::Mat& bgr, const MatchOptions& o);
+// Throws skyreg::Error for an unknown detector. Keypoints only where `mask` (8-bit) is non-zero, if given.
+Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask = cv::Mat());
 // The query's features over `o.query_tilts`: a drone camera has next to no roll, so the ground it
 // sees at pitch p is foreshortened along the image's vertical axis by about sin(p). Detecting on the
 // query stretched vertically by t (1 / sin(p)) undoes it for nadir reference keypoints; this is
@@ -50,6 +50,7 @@ Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o);
 struct Matches {
   std::vector<cv::Point2f> query, ref;
   std::vector<int> query_index, ref_index;
+  std::vector<float> ratio;  // nearest / second-nearest descriptor distance (lower: more distinctive)
   int query_keypoints = 0, ref_keypoints = 0;
 };
 Matches match_features(const Features& query, const Features& ref, double ratio);

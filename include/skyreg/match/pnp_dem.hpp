@@ -17,12 +17,16 @@ struct PnpResult {
   int guided_matches = 0;        // candidates from guided matching around the seed camera
   double decoy_matches = 0;      // guided candidates in windows shifted off the camera's projections
   double inlier_hull_fraction = 0;  // of the query image, covered by the inliers' convex hull
+  int render_support = 0;        // query matches within 6 px of the reference rendered from the camera
   double reprojection_px = 0;    // RMS over the inliers after refinement
 };
 
 // Focal search over a log-spaced grid (0.3 to 3 image widths) with RANSAC PnP at each, then a joint
 // refinement of focal and pose on the inliers (OpenCV calibrateCamera, principal point fixed at the
-// image centre, no distortion).
+// image centre, no distortion), grown by guided matching and by matching against the reference
+// rendered from the camera (RenderMatcher). A camera is returned only when it is above the surface,
+// its inliers spread over the image, it explains 3x more matches than chance and its rendering
+// matches the query; a second, longer search runs when the first finds none.
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const recon::GeoReference& ref, const MatchOptions& o);
 
 // lat/lon/alt of every query pixel: its ray from `cam` intersected with the reference's surface.

@@ -1,0 +1,50 @@
+#pragma once
+// The reference's surface (DEM or depth) as a triangle mesh whose vertices remember their reference
+// pixel: rays from any camera find the surface point they see and the reference colour draped there.
+// pnp-dem uses it to see the reference from a candidate query camera (so matching no longer has to
+// bridge the nadir-to-oblique viewpoint gap) and to ray-cast every query pixel at the end.
+#include <memory>
+#include <optional>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "skyreg/geo/enu.hpp"
+#include "skyreg/raycast/scene.hpp"
+#include "skyreg/recon/reference.hpp"
+
+namespace skyreg::match {
+
+// A pinhole camera in the surface's local ENU frame.
+struct LocalCamera {
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d cam_to_local = Eigen::Matrix3d::Identity();  // columns: camera x, y, z axes
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  int width = 0, height = 0;
+  Eigen::Vector3d ray(double u, double v) const;  // unit direction through pixel (u, v)
+};
+
+struct SurfaceView {
+  cv::Mat bgr;   // the reference's colours seen from the camera; black where nothing is hit
+  cv::Mat mask;  // 255 where a ray hit the surface
+};
+
+class ReferenceSurface {
+ public:
+  // Throws skyreg::Error when the reference has no known surface point.
+  ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame);
+
+  // The surface point (local ENU) seen through pixel (u, v), if any.
+  std::optional<Eigen::Vector3d> point_at(const LocalCamera& cam, double u, double v) const;
+  // The reference image draped on the surface, seen from `cam` (bilinear colours).
+  SurfaceView render(const LocalCamera& cam) const;
+  const raycast::Scene& scene() const { return *scene_; }
+
+ private:
+  const recon::GeoReference& ref_;
+  raycast::TriangleMesh mesh_;
+  std::vector<Eigen::Vector2f> pixel_;  // per vertex: its reference pixel
+  std::unique_ptr<raycast::Scene> scene_;
+};
+
+}  // namespace skyreg::match

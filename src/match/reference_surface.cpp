@@ -1,0 +1,96 @@
+#include "skyreg/match/reference_surface.hpp"
+
+#include <Eigen/Geometry>
+#include <Eigen/LU>
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/parallel.hpp"
+
+namespace skyreg::match {
+
+namespace {
+// Bilinear colour of an 8-bit BGR image at a fractional pixel, clamped to the border (per pixel of
+// a rendering: cv::remap would need the whole map first, and getRectSubPix allocates per call).
+cv::Vec3b bilinear(const cv::Mat& img, float x, float y) {
+  x = std::clamp(x, 0.0f, float(img.cols - 1));
+  y = std::clamp(y, 0.0f, float(img.rows - 1));
+  const int x0 = std::min(int(x), std::max(img.cols - 2, 0)), y0 = std::min(int(y), std::max(img.rows - 2, 0));
+  const int x1 = std::min(x0 + 1, img.cols - 1), y1 = std::min(y0 + 1, img.rows - 1);
+  const float fx = x - float(x0), fy = y - float(y0);
+  const cv::Vec3b &a = img.at<cv::Vec3b>(y0, x0), &b = img.at<cv::Vec3b>(y0, x1), &c = img.at<cv::Vec3b>(y1, x0),
+                  &d = img.at<cv::Vec3b>(y1, x1);
+  cv::Vec3b out;
+  for (int k = 0; k < 3; ++k)
+    out[k] = cv::saturate_cast<uint8_t>((1 - fy) * ((1 - fx) * a[k] + fx * b[k]) + fy * ((1 - fx) * c[k] + fx * d[k]));
+  return out;
+}
+}  // namespace
+
+Eigen::Vector3d LocalCamera::ray(double u, double v) const {
+  return (cam_to_local * (K.inverse() * Eigen::Vector3d(u, v, 1))).normalized();
+}
+
+ReferenceSurface::ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame) : ref_(ref) {
+  // Two triangles per 2x2 cell of known points. On a tile's DSM a long edge is a wall (the surface
+  // is 2.5D, so the cells are bridged); on a perspective view's depth map it is an occlusion
+  // boundary, so cells spanning a depth jump over 30 m are left open.
+  Raster<int64_t> id(ref.height(), ref.width(), -1);
+  for (int v = 0; v < ref.height(); ++v)
+    for (int u = 0; u < ref.width(); ++u)
+      if (ref.valid(v, u)) {
+        id(v, u) = mesh_.add_vertex(frame.ecef_to_enu(ref.ecef(v, u)).cast<float>());
+        pixel_.emplace_back(float(u), float(v));
+      }
+  const bool two_and_a_half_d = ref.grid.has_value();
+  auto edge_ok = [&](int64_t a, int64_t b) {
+    return two_and_a_half_d || (mesh_.vertices[size_t(a)] - mesh_.vertices[size_t(b)]).norm() < 30.0f;
+  };
+  for (int v = 0; v + 1 < ref.height(); ++v)
+    for (int u = 0; u + 1 < ref.width(); ++u) {
+      const int64_t a = id(v, u), b = id(v, u + 1), c = id(v + 1, u + 1), d = id(v + 1, u);
+      if (a < 0 || b < 0 || c < 0 || d < 0) continue;
+      if (edge_ok(a, b) && edge_ok(b, c) && edge_ok(a, c)) mesh_.add_triangle(uint32_t(a), uint32_t(b), uint32_t(c), 0);
+      if (edge_ok(a, c) && edge_ok(c, d) && edge_ok(a, d)) mesh_.add_triangle(uint32_t(a), uint32_t(c), uint32_t(d), 0);
+    }
+  if (mesh_.triangle_count() == 0) fail("the reference has no known surface to ray-cast onto");
+  scene_ = std::make_unique<raycast::Scene>(mesh_);
+}
+
+std::optional<Eigen::Vector3d> ReferenceSurface::point_at(const LocalCamera& cam, double u, double v) const {
+  const raycast::Hit h = scene_->intersect(cam.centre, cam.ray(u, v));
+  if (!h.hit) return std::nullopt;
+  return h.point;
+}
+
+SurfaceView ReferenceSurface::render(const LocalCamera& cam) const {
+  SurfaceView out;
+  out.bgr = cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(0));
+  out.mask = cv::Mat(cam.height, cam.width, CV_8U, cv::Scalar(0));
+  const Eigen::Matrix3d Kinv = cam.K.inverse();
+  parallel_for_each_index(size_t(cam.height), default_thread_count(), [&](size_t row) {
+    const int v = int(row);
+    for (int u = 0; u < cam.width; ++u) {
+      const Eigen::Vector3d d = (cam.cam_to_local * (Kinv * Eigen::Vector3d(u, v, 1))).normalized();
+      const raycast::Hit h = scene_->intersect(cam.centre, d);
+      if (!h.hit) continue;
+      // The hit's reference pixel: barycentric interpolation of its triangle's vertex pixels.
+      const Eigen::Vector3i& t = mesh_.triangles[h.triangle];
+      const Eigen::Vector3d a = mesh_.vertices[size_t(t[0])].cast<double>(), b = mesh_.vertices[size_t(t[1])].cast<double>(),
+                            c = mesh_.vertices[size_t(t[2])].cast<double>();
+      const Eigen::Vector3d n = (b - a).cross(c - a);
+      const double area = n.squaredNorm();
+      if (!(area > 0)) continue;
+      const double wb = (h.point - a).cross(c - a).dot(n) / area, wc = (b - a).cross(h.point - a).dot(n) / area;
+      const Eigen::Vector2f p = pixel_[size_t(t[0])] * float(1 - wb - wc) + pixel_[size_t(t[1])] * float(wb) +
+                                pixel_[size_t(t[2])] * float(wc);
+      out.bgr.at<cv::Vec3b>(v, u) = bilinear(ref_.bgr, p.x(), p.y());
+      out.mask.at<uint8_t>(v, u) = 255;
+    }
+  });
+  return out;
+}
+
+}  // namespace skyreg::match

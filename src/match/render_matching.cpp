@@ -1,0 +1,57 @@
+#include "skyreg/match/render_matching.hpp"
+
+#include <cmath>
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace skyreg::match {
+
+RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
+    : surface_(surface), options_(o), query_(detect_features(query_bgr, o)) {}
+
+RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera) const {
+  Pass p;
+  p.camera = camera;
+  const SurfaceView view = surface_.render(camera);
+  cv::Mat inside;  // no keypoints on the rendering's own border with the void
+  cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
+  p.rendered = detect_features(view.bgr, options_, inside);
+  if (p.rendered.keypoints.size() >= 2 && !query_.keypoints.empty())
+    cv::BFMatcher(p.rendered.binary ? cv::NORM_HAMMING : cv::NORM_L2)
+        .knnMatch(query_.descriptors, p.rendered.descriptors, p.knn, 2);
+  return p;
+}
+
+std::vector<std::pair<int, int>> RenderMatcher::matches(const Pass& p, double radius_px, cv::Point2d shift) const {
+  std::vector<std::pair<int, int>> out;
+  for (const auto& m : p.knn) {
+    if (m.size() < 2 || !(m[0].distance < options_.ratio * m[1].distance)) continue;
+    const cv::Point2f &q = query_.keypoints[size_t(m[0].queryIdx)].pt, &v = p.rendered.keypoints[size_t(m[0].trainIdx)].pt;
+    if (std::hypot(v.x - q.x - shift.x, v.y - q.y - shift.y) <= radius_px) out.emplace_back(m[0].queryIdx, m[0].trainIdx);
+  }
+  return out;
+}
+
+double RenderMatcher::chance(const Pass& p, double radius_px) const {
+  double n = 0;
+  for (const cv::Point2d d : {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)})
+    n += double(matches(p, radius_px, d).size());
+  return n / 4;
+}
+
+void RenderMatcher::correspondences(const Pass& p, double radius_px, std::vector<Eigen::Vector3d>& points,
+                                    std::vector<cv::Point2f>& pixels) const {
+  points.clear();
+  pixels.clear();
+  for (const auto& [i, j] : matches(p, radius_px)) {
+    const cv::Point2f& r = p.rendered.keypoints[size_t(j)].pt;
+    if (const auto X = surface_.point_at(p.camera, r.x, r.y)) {
+      points.push_back(*X);
+      pixels.push_back(query_.keypoints[size_t(i)].pt);
+    }
+  }
+}
+
+int RenderMatcher::support(const LocalCamera& camera) const { return int(matches(render(camera), kSupportPx).size()); }
+
+}  // namespace skyreg::match
