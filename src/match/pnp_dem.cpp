@@ -92,9 +92,9 @@ std::vector<int> inliers_of(const CameraGuess& g, const Correspondences& c, int 
   return in;
 }
 
-// RANSAC PnP at each focal of `focals` (in parallel, each with its own fixed RNG state, so the
-// result does not depend on scheduling): every admissible camera that sees its inliers in front,
-// most inliers first.
+// RANSAC PnP at each focal of `focals`, in parallel: every admissible camera that sees its inliers
+// in front, most inliers first. Each focal fixes OpenCV's thread-local RNG state before it runs, so
+// that nothing can depend on which thread ran what before.
 std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<double>& focals, int W, int H,
                                     double px, const Admissible& admissible, int iterations = 3000) {
   std::vector<CameraGuess> all;
@@ -105,8 +105,8 @@ std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<
     g.f = focals[k];
     cv::Mat inl;
     cv::theRNG().state = 0x5eed5eedull + k;
-    // Minimal 3-point samples: with ~80% wrong matches (the modality gap) a 4-point solver rarely
-    // draws a clean sample.
+    // AP3P: OpenCV draws 4 points per sample (3 for the solver, 1 to choose among its solutions),
+    // against 5 for its EPnP default; with ~80% wrong matches (the modality gap) that matters.
     if (!cv::solvePnPRansac(c.obj, c.img, intrinsics(g.f, W, H), cv::noArray(), g.rvec, g.tvec, false, iterations,
                             float(px), 0.9999, inl, cv::SOLVEPNP_AP3P))
       return;
@@ -218,8 +218,8 @@ LocalCamera local_camera(const CameraGuess& g, int W, int H) {
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
   PnpResult r;
-  // solvePnPRansac draws from OpenCV's thread-local RNG: without a fixed state a registration would
-  // depend on whatever ran before it on the thread (bench's worker order).
+  // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
+  // depend on what ran before on the thread (bench's order).
   cv::theRNG().state = 0x5eed5eedull;
   const Features fq = detect_query_features(query, o), fr = detect_features(ref.bgr, o);
   const Matches mt = match_features(fq, fr, o.ratio);
@@ -278,79 +278,113 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
   int best_seen = 0, rejected = 0;
   const ReferenceSurface surface(ref, frame);
   const RenderMatcher rendered(query, surface, o);
-  const auto render_support = [&](const CameraGuess& g) { return rendered.support(local_camera(g, W, H)); };
-  // A camera is trusted only when its rendering matches the query: at least `min_inliers` matches
-  // where it puts them. Right cameras on the urban seeds have 27 and more; a wrong one (seed 2027,
-  // 123 m off, 34 inliers against 6.75 by chance) had 4.
-  int cam_support = 0, cam_chain = -1;  // of `cam`, and the seed it grew from
-  // `chain`: the seed `g` grew from; its later cameras refine its earlier ones and replace them.
-  // Cameras of different seeds compete by support. `support` < 0: measure it by a rendering
-  // (matches of a rendering pass are their own support).
-  const auto consider = [&](const CameraGuess& g, const Correspondences& from, int guided,
-                            const std::function<double(const CameraGuess&)>& chance, int chain, int support) {
-    if (int(g.inliers.size()) < o.min_inliers || !admissible(g)) return;
-    const double hull = hull_fraction(g.inliers, from, W, H);
-    const double decoy = hull < kMinHullFraction ? 0 : chance(g);  // four matching passes: only when needed
-    if (hull < kMinHullFraction || double(g.inliers.size()) < kOverChance * decoy) {
-      ++rejected;
-      return;
-    }
-    const bool same_chain = cam.valid() && chain == cam_chain;
-    if (support < 0) support = same_chain ? cam_support : render_support(g);
+  // A camera that passed the tests on the matches it was fitted to (enough inliers, above the
+  // surface, inliers spread, 3x more than chance), with what they measured.
+  struct Candidate {
+    CameraGuess camera;
+    double hull = 0, chance = 0;
+    int guided = 0, rendered = 0;  // how many matches it was fitted to, by source (0, 0: the global ones)
+  };
+  // `chance`: the chance level of the matching that produced `from`, called only when needed. A
+  // camera must explain half of the guided or rendered matches it was fitted to (not of the global
+  // ones: most of those are wrong on any view).
+  const auto passes = [&](const CameraGuess& g, const Correspondences& from, bool explain_half,
+                          const std::function<double()>& chance, Candidate& out) {
+    if (int(g.inliers.size()) < o.min_inliers || (explain_half && g.inliers.size() * 2 < from.size()) || !admissible(g))
+      return false;
+    out = Candidate{g, hull_fraction(g.inliers, from, W, H), 0, 0, 0};
+    if (out.hull >= kMinHullFraction) out.chance = chance();
+    if (out.hull >= kMinHullFraction && double(g.inliers.size()) >= kOverChance * out.chance) return true;
+    ++rejected;
+    return false;
+  };
+  // The last rule, and the ranking: a camera is trusted only when the reference rendered from it
+  // matches the query, with at least `min_inliers` matches within 6 px of where it puts them
+  // (RenderMatcher::support). Right cameras on the urban seeds have 25 and more; the one wrong camera
+  // the other rules let through (seed 2027, 123 m off, 34 inliers against 6.75 by chance) had 4.
+  // Of the trusted cameras, the best supported one is the answer.
+  int cam_support = 0;
+  const auto offer = [&](const Candidate& c, int support) {
     if (support < o.min_inliers) {
       ++rejected;
       return;
     }
-    if (cam.valid() && !same_chain && support <= cam_support) return;
-    cam = g;
+    if (cam.valid() && support <= cam_support) return;
+    cam = c.camera;
     cam_support = support;
-    cam_chain = chain;
-    r.guided_matches = guided;
-    r.decoy_matches = decoy;
-    r.inlier_hull_fraction = hull;
+    r.guided_matches = c.guided;
+    r.rendered_matches = c.rendered;
+    r.decoy_matches = c.chance;
+    r.inlier_hull_fraction = c.hull;
   };
-  // Each pass re-renders from the camera the previous one refined, with a narrower window.
-  const auto render_refine = [&](CameraGuess g, int chain) {
-    for (const double radius : {32.0, 12.0, RenderMatcher::kSupportPx}) {
+  // PnP on the matches grown around camera `g`, at its focal: RANSAC's camera, or `g` itself when it
+  // explains more of them. solvePnPRansac re-solves its best sample's inliers with EPnP at the end,
+  // which on a few nearly coplanar points can land far off (urban seed 42, scene 0, view 2: 2
+  // inliers of 33 where the camera the matches came from had 17).
+  const auto refit = [&](const CameraGuess& g, const Correspondences& c) {
+    CameraGuess here = g;
+    here.inliers = inliers_of(g, c, W, H, o.ransac_px, &here.rms_px);
+    const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
+    return !fit.empty() && fit.front().inliers.size() > here.inliers.size() ? fit.front() : here;
+  };
+  // Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong
+  // when chance matches happen to agree). Each seeds guided matching, first with a wide window (the
+  // seed may be rough), then a narrow one, then matching against renderings from the camera with a
+  // window of 64 px (from a seed whose focal is 60% off, a few matches still fall in it), 16 and
+  // 6 px; every step re-fits PnP and refines. A wrong seed gathers only chance candidates, which no
+  // camera explains. Each rendering also measures the support of the camera it was rendered from,
+  // so a candidate costs no rendering of its own.
+  const auto try_seed = [&](const CameraGuess& s) {
+    CameraGuess g = refine(s, global, W, H, o.ransac_px);
+    Candidate pending;  // the last camera of this seed that passed the tests, not yet offered
+    bool has_pending = passes(g, global, false, [&] { return decoy_level(g); }, pending);
+    bool pending_is_g = has_pending;
+    for (const double radius : {24.0, 8.0}) {
+      const Correspondences c = guided_matches(g, fq, knn, lifted, W, H, radius);
+      const CameraGuess fit = refit(g, c);
+      if (int(fit.inliers.size()) < kMinSeedInliers) break;
+      g = refine(fit, c, W, H, o.ransac_px);
+      best_seen = std::max(best_seen, int(g.inliers.size()));
+      Candidate next;
+      pending_is_g = passes(g, c, true, [&] { return decoy_level(g); }, next);
+      if (pending_is_g) {
+        next.guided = int(c.size());
+        pending = next;
+        has_pending = true;
+      }
+    }
+    if (has_pending && !pending_is_g) {  // a later step moved on from it: it needs its own rendering
+      offer(pending, rendered.support(local_camera(pending.camera, W, H)));
+      has_pending = false;
+    }
+    for (const double radius : {64.0, 16.0, RenderMatcher::kSupportPx, 0.0}) {
       const RenderMatcher::Pass p = rendered.render(local_camera(g, W, H));
+      if (has_pending) offer(pending, int(rendered.matches(p, RenderMatcher::kSupportPx).size()));
+      has_pending = false;
+      if (radius == 0) break;  // the last rendering only measures support
       std::vector<Eigen::Vector3d> points;
       std::vector<cv::Point2f> pixels;
       rendered.correspondences(p, radius, points, pixels);
       Correspondences c;
       for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
-      const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
-      if (fit.empty() || int(fit.front().inliers.size()) < kMinSeedInliers) return;
-      g = refine(fit.front(), c, W, H, o.ransac_px);
+      const CameraGuess fit = refit(g, c);
+      if (int(fit.inliers.size()) < kMinSeedInliers) break;
+      g = refine(fit, c, W, H, o.ransac_px);
       best_seen = std::max(best_seen, int(g.inliers.size()));
-      const auto chance = [&](const CameraGuess&) { return rendered.chance(p, radius); };
-      if (g.inliers.size() * 2 >= c.size()) consider(g, c, int(c.size()), chance, chain, int(g.inliers.size()));
+      if (passes(g, c, true, [&] { return rendered.chance(p, radius); }, pending)) {
+        pending.rendered = int(c.size());
+        has_pending = true;
+      }
     }
-  };
-  // Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong
-  // when chance matches happen to agree). Each seeds guided matching, first with a wide window
-  // (the seed may be rough), then a narrow one, then matching against renderings. A wrong seed
-  // gathers only chance candidates, which no camera explains, so a camera must explain half of its
-  // matches (and beat chance, see consider) to be trusted.
-  const auto try_seed = [&](const CameraGuess& s, int chain) {
-    CameraGuess g = refine(s, global, W, H, o.ransac_px);
-    consider(g, global, 0, decoy_level, chain, -1);
-    for (const double radius : {24.0, 8.0}) {
-      const Correspondences c = guided_matches(g, fq, knn, lifted, W, H, radius);
-      const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
-      if (fit.empty() || int(fit.front().inliers.size()) < kMinSeedInliers) break;
-      g = refine(fit.front(), c, W, H, o.ransac_px);
-      best_seen = std::max(best_seen, int(g.inliers.size()));
-      if (g.inliers.size() * 2 >= c.size()) consider(g, c, int(c.size()), decoy_level, chain, -1);
-    }
-    render_refine(g, chain);
   };
   // Two rounds. Most views have enough right matches for a short RANSAC to find their camera among
-  // the top three focals. When none of those is trusted, the right matches can be as few as 1 in 15
-  // (a parking lot whose cars moved: urban seed 42, scene 0), and a 3-sample is then clean once in
-  // ~3400 draws. The second round samples from the 120 most distinctive matches (lowest ratio-test
-  // ratio; the right ones are denser there), 10000 draws per focal, ranks the cameras on all
-  // matches, and tries up to 12 of them without the focal spacing (neighbouring focals often hold
-  // the right pose), until one is well supported by its rendering.
+  // the top three focals. When none of those is trusted, the right matches can be as few as 1 in 20
+  // (a parking lot whose cars moved: urban seed 42, scene 0, view 3, 16 of 321), and a 4-point sample
+  // is then clean once in ~160000 draws. Among the 120 most distinctive matches (lowest ratio-test
+  // ratio) that view has 10 right ones, 1 in ~20000 draws; so the second round samples from those,
+  // 10000 draws per focal (the focals next to the true one each get their chance), ranks the
+  // cameras on all matches, and tries up to 12 of them without the focal spacing, until one is
+  // trusted.
   struct Round {
     const Correspondences* sample_from;
     int iterations;
@@ -394,7 +428,7 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
       if (!round.spaced_focals && cam.valid()) break;  // trusted cameras are well supported
       if (seen_before(s)) continue;
       tried.push_back(s);
-      try_seed(s, int(tried.size()));
+      try_seed(s);
     }
   }
   best_seen = std::max(best_seen, seed_inliers);

@@ -34,6 +34,9 @@ Eigen::Vector3d LocalCamera::ray(double u, double v) const {
 }
 
 ReferenceSurface::ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame) : ref_(ref) {
+  if (ref.bgr.type() != CV_8UC3 || ref.bgr.cols != ref.width() || ref.bgr.rows != ref.height())
+    fail("the reference image must be 8-bit colour of its surface's size (" + std::to_string(ref.width()) + "x" +
+         std::to_string(ref.height()) + ")");
   // Two triangles per 2x2 cell of known points. On a tile's DSM a long edge is a wall (the surface
   // is 2.5D, so the cells are bridged); on a perspective view's depth map it is an occlusion
   // boundary, so cells spanning a depth jump over 30 m are left open.

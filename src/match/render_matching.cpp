@@ -1,5 +1,6 @@
 #include "skyreg/match/render_matching.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -23,18 +24,30 @@ RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera) const {
 }
 
 std::vector<std::pair<int, int>> RenderMatcher::matches(const Pass& p, double radius_px, cv::Point2d shift) const {
-  std::vector<std::pair<int, int>> out;
+  // One query keypoint per rendered one (the nearest in descriptor space): keypoints detected at
+  // several scales on one spot would otherwise all count.
+  std::vector<int> best(p.rendered.keypoints.size(), -1);
+  std::vector<float> best_distance(p.rendered.keypoints.size(), 0);
   for (const auto& m : p.knn) {
     if (m.size() < 2 || !(m[0].distance < options_.ratio * m[1].distance)) continue;
     const cv::Point2f &q = query_.keypoints[size_t(m[0].queryIdx)].pt, &v = p.rendered.keypoints[size_t(m[0].trainIdx)].pt;
-    if (std::hypot(v.x - q.x - shift.x, v.y - q.y - shift.y) <= radius_px) out.emplace_back(m[0].queryIdx, m[0].trainIdx);
+    if (std::hypot(v.x - q.x - shift.x, v.y - q.y - shift.y) > radius_px) continue;
+    const size_t j = size_t(m[0].trainIdx);
+    if (best[j] < 0 || m[0].distance < best_distance[j]) {
+      best[j] = m[0].queryIdx;
+      best_distance[j] = m[0].distance;
+    }
   }
+  std::vector<std::pair<int, int>> out;
+  for (size_t j = 0; j < best.size(); ++j)
+    if (best[j] >= 0) out.emplace_back(best[j], int(j));
   return out;
 }
 
 double RenderMatcher::chance(const Pass& p, double radius_px) const {
+  const double off = std::max(48.0, 2 * radius_px + 16);  // the shifted windows must miss the true ones
   double n = 0;
-  for (const cv::Point2d d : {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)})
+  for (const cv::Point2d d : {cv::Point2d(off, 0), cv::Point2d(-off, 0), cv::Point2d(0, off), cv::Point2d(0, -off)})
     n += double(matches(p, radius_px, d).size());
   return n / 4;
 }

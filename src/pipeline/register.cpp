@@ -50,6 +50,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.summary["matches"] = pr.matches;
       r.summary["lifted"] = pr.lifted;
       r.summary["guided_matches"] = pr.guided_matches;
+      r.summary["rendered_matches"] = pr.rendered_matches;
       r.summary["decoy_matches"] = pr.decoy_matches;
       r.summary["render_support"] = pr.render_support;
       r.summary["inlier_hull_fraction"] = pr.inlier_hull_fraction;

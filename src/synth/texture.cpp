@@ -40,7 +40,7 @@ namespace {
 // probability `stays`, otherwise each capture draws it afresh. Capture 0 is the fixed world.
 bool car_at(double x, double y, uint32_t seed, double p, double stays, uint32_t capture, Eigen::Vector3d& colour) {
   const int32_t cx = int32_t(std::floor(x / 7.0)), cy = int32_t(std::floor(y / 4.0));
-  const bool moved = capture != 0 && (hash3(cx, cy, seed + 91) & 0xFFFF) >= stays * 0xFFFF;
+  const bool moved = capture != 0 && double(hash3(cx, cy, seed + 91) & 0xFFFF) / 65536.0 >= stays;
   const uint32_t h = hash3(cx, cy, seed + 77 + (moved ? capture * 7919u : 0u));
   if ((h & 0xFFFF) > p * 0xFFFF) return false;
   const double fx = frac(x / 7.0), fy = frac(y / 4.0);
@@ -64,8 +64,8 @@ Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32
       const double patch = 0.55 + 0.9 * fbm(x / 9, y / 9, seed + 60);
       Eigen::Vector3d car;
       const Ground g = world.ground_at(x, y);
-      // Traffic is gone by the next capture; half of the parked cars are still there (an assumption:
-      // long-stay parking, captures months apart).
+      // Traffic has moved by the next capture (every road cell is drawn afresh, at the same density);
+      // half of the parked cars are still there (an assumption: long-stay parking).
       if ((g == Ground::Road && car_at(x, y, seed, 0.18, kTrafficStays, capture, car)) ||
           (g == Ground::Parking && car_at(x, y, seed + 1, 0.55, kParkedStays, capture, car)))
         return car;

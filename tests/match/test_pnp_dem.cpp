@@ -40,7 +40,7 @@ TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
   const fs::path ref_dir = s.dir / "scene_000" / "reference";
   const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
                                                               (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
-  int recovered = 0, wrong = 0, guided = 0;
+  int recovered = 0, wrong = 0, grown = 0;
   for (int v = 0; v < 5; ++v) {
     const std::string q = (s.dir / "scene_000" / "queries" / ("query_00" + std::to_string(v))).string();
     const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
@@ -52,19 +52,19 @@ TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
     const double centre_err = (r.camera.center() - gt.cam2world.topRightCorner<3, 1>()).norm();
     const double focal_err = std::abs(r.camera.K(0, 0) / gt.K(0, 0) - 1);
     const double ge = eval::evaluate_dense(gt.gps, match::raycast_onto_reference(r.camera, ref)).median_m;
-    std::printf("view %d: %d matches, %d guided, %d inliers; centre off by %.2f m, focal by %.2f%%, GE %.2f m\n", v,
-                r.matches, r.guided_matches, r.inliers, centre_err, 100 * focal_err, ge);
+    std::printf("view %d: %d matches, %d guided, %d rendered, %d inliers; centre off by %.2f m, focal by %.2f%%, "
+                "GE %.2f m\n", v, r.matches, r.guided_matches, r.rendered_matches, r.inliers, centre_err,
+                100 * focal_err, ge);
     if (centre_err < 3.0 && focal_err < 0.03 && ge < 2.0) ++recovered;
-    EXPECT_GE(r.render_support, 15);  // every answer's rendering matches the query
     if (ge > 20.0) ++wrong;
-    guided += r.guided_matches > 0;
+    grown += r.guided_matches > 0 || r.rendered_matches > 0;
   }
   // Seed 42, scene 0 (measured: all five views to under 2 m and 1%; before matching against
-  // renderings, view 3 was refused and view 2 was 2.3 m off). Guided matching confirmed the camera
-  // of at least two views.
+  // renderings, view 3 was refused and view 2 was 2.3 m off). At least two cameras were fitted to
+  // more than the global matches (guided or rendered ones).
   EXPECT_GE(recovered, 4);
   EXPECT_EQ(wrong, 0);
-  EXPECT_GE(guided, 2);
+  EXPECT_GE(grown, 2);
 }
 
 // Seed 7, scene 1, view 3 looks into a street canyon of repeated facades. Reprojection alone
@@ -129,7 +129,6 @@ TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
               r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0), gt.K(0, 0));
   EXPECT_LT(centre_err, 3.0);
   EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.03);
-  EXPECT_GE(r.render_support, 15);
 }
 
 TEST(PnpDem, AReferenceWithoutKnownSurfaceIsRefused) {

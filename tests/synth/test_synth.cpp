@@ -143,45 +143,46 @@ TEST(Synth, UrbanParallaxDefeatsAHomographyAndFlatDoesNot) {
 }
 
 TEST(Synth, VehiclesMoveBetweenCapturesAndNothingElseDoes) {
-  // On a 0.6 m grid over the whole world: how many points carry a vehicle in capture 0 and in capture c, on roads and in
-  // parking lots, and whether anything that is not a vehicle changes colour.
+  // On a 0.6 m grid over the whole world, captures 0 and 1: how many points carry a vehicle in each
+  // and in both, on roads and in parking lots; and whether anything else changes colour, on the
+  // ground (vehicle-free points included) or on roofs, walls and trees.
   const World w(preset_by_name("urban"), 42, locations()[0]);
+  const Eigen::Vector3d cars[6] = {{0.75, 0.75, 0.75}, {0.05, 0.05, 0.06}, {0.55, 0.08, 0.06},
+                                   {0.08, 0.15, 0.45}, {0.8, 0.78, 0.7},   {0.35, 0.38, 0.4}};
+  auto is_car = [&](const Eigen::Vector3d& c) {
+    for (const auto& k : cars)
+      if ((c - k).norm() < 1e-12 || (c - 0.35 * k).norm() < 1e-12) return true;
+    return false;
+  };
   struct Counts { int a = 0, b = 0, both = 0; };
-  auto count = [&](uint32_t capture, Counts& road, Counts& park, int& other_changed) {
-    const Eigen::Vector3d cars[6] = {{0.75, 0.75, 0.75}, {0.05, 0.05, 0.06}, {0.55, 0.08, 0.06},
-                                     {0.08, 0.15, 0.45}, {0.8, 0.78, 0.7},   {0.35, 0.38, 0.4}};
-    auto is_car = [&](const Eigen::Vector3d& c) {
-      for (const auto& k : cars)
-        if ((c - k).norm() < 1e-12 || (c - 0.35 * k).norm() < 1e-12) return true;
-      return false;
-    };
-    for (double x = -500; x < 500; x += 0.6)
-      for (double y = -500; y < 500; y += 0.6) {
+  Counts road, park;
+  int other_changed = 0, other = 0;
+  for (double x = -500; x < 500; x += 0.6)
+    for (double y = -500; y < 500; y += 0.6) {
+      raycast::Hit h;
+      h.hit = true;
+      h.point = Eigen::Vector3d(x, y, w.terrain_height(x, y));
+      for (const Material m : {kTerrain, kRoof, kFacade, kPitchedRoof, kTree}) {
+        h.material = material_code(m, uint32_t(std::abs(int(x)) % 7));
+        const Eigen::Vector3d c0 = surface_albedo(w, h, 1, 0), c1 = surface_albedo(w, h, 1, 1);
         const Ground g = w.ground_at(x, y);
-        raycast::Hit h;
-        h.hit = true;
-        h.point = Eigen::Vector3d(x, y, w.terrain_height(x, y));
-        h.material = material_code(kTerrain, 0);
-        const Eigen::Vector3d c0 = surface_albedo(w, h, 1, 0), c1 = surface_albedo(w, h, 1, capture);
-        const bool v0 = is_car(c0), v1 = is_car(c1);
-        if (g != Ground::Road && g != Ground::Parking) {
+        const bool vehicles = m == kTerrain && (g == Ground::Road || g == Ground::Parking);
+        const bool v0 = vehicles && is_car(c0), v1 = vehicles && is_car(c1);
+        if (!v0 && !v1) {  // no vehicle in either capture: the same colour
           other_changed += (c0 - c1).norm() > 0;
-          continue;
+          ++other;
         }
+        if (!vehicles) continue;
         Counts& k = g == Ground::Road ? road : park;
         k.a += v0;
         k.b += v1;
         k.both += v0 && v1 && (c0 - c1).norm() == 0;
       }
-  };
-  Counts road, park, road_same, park_same;
-  int other = 0;
-  count(1, road, park, other);
-  count(0, road_same, park_same, other);
-  std::printf("vehicle points: road %d/%d (%d same), parking %d/%d (%d same)\n", road.a, road.b, road.both, park.a,
-              park.b, park.both);
-  EXPECT_EQ(other, 0);
-  EXPECT_EQ(road_same.both, road_same.a);  // capture 0 against itself: identical
+    }
+  std::printf("vehicle points: road %d/%d (%d same), parking %d/%d (%d same); %d other points\n", road.a, road.b,
+              road.both, park.a, park.b, park.both, other);
+  ASSERT_GT(other, 1000000);
+  EXPECT_EQ(other_changed, 0);
   ASSERT_GT(road.a, 2000);
   ASSERT_GT(park.a, 2000);
   // Similar traffic density in both captures, but independent: overlap near chance (a*b/area would

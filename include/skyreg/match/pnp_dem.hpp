@@ -14,8 +14,10 @@ struct PnpResult {
   std::string failure;
   camera::PinholeCamera camera;  // the query camera, cam2world in ECEF
   int query_keypoints = 0, ref_keypoints = 0, matches = 0, lifted = 0, inliers = 0;
-  int guided_matches = 0;        // candidates from guided matching around the seed camera
-  double decoy_matches = 0;      // guided candidates in windows shifted off the camera's projections
+  int guided_matches = 0;        // the guided matches the camera was fitted to (0 if it was not)
+  int rendered_matches = 0;      // the matches against a rendering it was fitted to (0 if it was not)
+  double decoy_matches = 0;      // chance level of those matches: their count in windows shifted off
+                                 // the camera's projections
   double inlier_hull_fraction = 0;  // of the query image, covered by the inliers' convex hull
   int render_support = 0;        // query matches within 6 px of the reference rendered from the camera
   double reprojection_px = 0;    // RMS over the inliers after refinement

@@ -31,8 +31,10 @@ struct SurfaceView {
 
 class ReferenceSurface {
  public:
-  // Throws skyreg::Error when the reference has no known surface point.
+  // Throws skyreg::Error when the reference has no known surface point, or its image is not 8-bit
+  // colour of the raster's size. Keeps a reference to `ref`.
   ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame);
+  ReferenceSurface(recon::GeoReference&&, const geo::EnuFrame&) = delete;
 
   // The surface point (local ENU) seen through pixel (u, v), if any.
   std::optional<Eigen::Vector3d> point_at(const LocalCamera& cam, double u, double v) const;

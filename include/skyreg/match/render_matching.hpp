@@ -29,9 +29,11 @@ class RenderMatcher {
   // (query, rendered) keypoint index pairs that pass Lowe's ratio test over the whole rendering and
   // lie within `radius_px` of each other once the query keypoint is moved by `shift`. The ratio
   // test over the whole image keeps repeated patterns (markings, parking rows) from matching a
-  // neighbour; the window keeps only pairs that the camera explains.
+  // neighbour; the window keeps only pairs that the camera explains. One query keypoint per
+  // rendered keypoint.
   std::vector<std::pair<int, int>> matches(const Pass& p, double radius_px, cv::Point2d shift = {0, 0}) const;
-  // The chance level of `matches`: the mean count in windows moved 48 px off, in four directions.
+  // The chance level of `matches`: the mean count in windows moved off in four directions (by 48 px,
+  // or more for wide windows, so that they do not overlap the true ones).
   double chance(const Pass& p, double radius_px) const;
   // The rendered 3D point (local frame) of each match, with its query pixel.
   void correspondences(const Pass& p, double radius_px, std::vector<Eigen::Vector3d>& points,
