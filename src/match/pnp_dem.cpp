@@ -216,206 +216,239 @@ LocalCamera local_camera(const CameraGuess& g, int W, int H) {
 
 }  // namespace
 
-PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
-  PnpResult r;
-  // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
-  // depend on what ran before on the thread (bench's order).
-  cv::theRNG().state = 0x5eed5eedull;
-  const Features fq = detect_query_features(query, o), fr = detect_features(ref.bgr, o);
-  const Matches mt = match_features(fq, fr, o.ratio);
-  r.query_keypoints = mt.query_keypoints;
-  r.ref_keypoints = mt.ref_keypoints;
-  r.matches = int(mt.query.size());
-  const geo::EnuFrame frame = local_frame(ref);
-  std::vector<std::optional<Eigen::Vector3d>> lifted(fr.keypoints.size());
-  for (size_t j = 0; j < fr.keypoints.size(); ++j)
-    if (const auto e = ref.ecef_at(fr.keypoints[j].pt.x, fr.keypoints[j].pt.y)) lifted[j] = frame.ecef_to_enu(*e);
-  Correspondences global;
-  std::vector<float> global_ratio;
-  for (size_t i = 0; i < mt.query.size(); ++i)
-    if (lifted[size_t(mt.ref_index[i])]) {
-      global.add(*lifted[size_t(mt.ref_index[i])], mt.query[i]);
-      global_ratio.push_back(mt.ratio[i]);
-    }
-  r.lifted = int(global.size());
-  constexpr int kMinSeedInliers = 6;  // a seed camera for guided matching, not yet an answer
-  if (global.size() < size_t(kMinSeedInliers)) {
-    r.failure = "too few matches with a known 3D point (" + std::to_string(global.size()) + " of " +
-                std::to_string(r.matches) + ")";
-    return r;
-  }
-  const int W = query.cols, H = query.rows;
-  double lowest_alt = std::numeric_limits<double>::infinity();
-  for (size_t i = 0; i < ref.geodetic.alt.size(); ++i)
-    if (ref.valid.data[i]) lowest_alt = std::min(lowest_alt, ref.geodetic.alt.data[i]);
-  const Admissible admissible = [&](const CameraGuess& g) {
-    const geo::Geodetic c = frame.enu_to_geodetic(centre_of(g));
-    double floor_alt = lowest_alt, lat = 0, lon = 0;
-    if (const auto px = ref.tile_pixel(c.lat_deg, c.lon_deg)) ref.geodetic_at(px->x(), px->y(), lat, lon, floor_alt);
-    return !std::isfinite(floor_alt) || c.alt_m > floor_alt;  // no surface heights known: no constraint
-  };
-  std::vector<double> grid;
-  for (int k = 0; k < 24; ++k) grid.push_back(W * 0.3 * std::pow(10.0, k / 23.0));  // 0.3 W .. 3 W
-  std::vector<std::vector<cv::DMatch>> knn;
-  if (fq.keypoints.size() >= 5)
-    cv::BFMatcher(fq.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr.descriptors, fq.descriptors, knn, 5);
-  CameraGuess cam;
-  // Inliers bunched in a corner of the query cannot fix the focal: a longer focal further away
-  // projects a small patch the same way. Such a camera (under 2% of the image; right ones on the
-  // urban seeds cover 10% and more) is refused rather than trusted.
-  constexpr double kMinHullFraction = 0.02;
-  // Chance level of guided matching around a camera: the candidates that windows shifted well off
-  // its projections collect (repeated facades and roof textures find partners anywhere). A camera
-  // is trusted only when it explains several times as many matches as chance brings; wrong cameras
-  // on these views sit near 1x, right ones from 4x up (urban seeds 7, 42 and 2027).
-  constexpr double kOverChance = 3.0;
-  const auto decoy_level = [&](const CameraGuess& g) {
-    double n = 0;
-    for (const cv::Point2d d : {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)})
-      n += double(guided_matches(g, fq, knn, lifted, W, H, 8.0, d).size());
-    return n / 4;
-  };
-  int best_seen = 0, rejected = 0;
-  const ReferenceSurface surface(ref, frame);
-  const RenderMatcher rendered(query, surface, o);
+namespace {
+// Inliers bunched in a corner of the query cannot fix the focal: a longer focal further away
+// projects a small patch the same way. Such a camera (under 2% of the image; right ones on the
+// urban seeds cover 10% and more) is refused rather than trusted.
+constexpr double kMinHullFraction = 0.02;
+// Chance level of a matching around a camera: the candidates that windows shifted well off its
+// projections collect (repeated facades and roof textures find partners anywhere). A camera is
+// trusted only when it explains several times as many matches as chance brings; wrong cameras on
+// these views sit near 1x, right ones from 4x up (urban seeds 7, 42 and 2027).
+constexpr double kOverChance = 3.0;
+constexpr int kMinSeedInliers = 6;  // a seed camera for guided matching, not yet an answer
+
+// One registration's search for the query camera: the matches and what is derived from them, the
+// candidate cameras' tests, and the best camera found so far.
+class CameraSearch {
+ public:
+  CameraSearch(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o);
+  PnpResult run();
+
+ private:
   // A camera that passed the tests on the matches it was fitted to (enough inliers, above the
   // surface, inliers spread, 3x more than chance), with what they measured.
   struct Candidate {
-    CameraGuess camera;
+    CameraGuess camera;  // its inliers index the matches it was fitted to (only their count is used)
     double hull = 0, chance = 0;
     int guided = 0, rendered = 0;  // how many matches it was fitted to, by source (0, 0: the global ones)
   };
-  // `chance`: the chance level of the matching that produced `from`, called only when needed. A
-  // camera must explain half of the guided or rendered matches it was fitted to (not of the global
-  // ones: most of those are wrong on any view).
-  const auto passes = [&](const CameraGuess& g, const Correspondences& from, bool explain_half,
+
+  bool admissible(const CameraGuess& g) const;
+  double decoy_level(const CameraGuess& g) const;
+  bool passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
+              const std::function<double()>& chance, Candidate& out);
+  void offer(const Candidate& c, int support);
+  CameraGuess refit(const CameraGuess& g, const Correspondences& c) const;
+  void try_seed(const CameraGuess& s);
+  void search_seeds();
+  PnpResult finish();
+
+  const cv::Mat& query_;
+  const recon::GeoReference& ref_;
+  const MatchOptions& o_;
+  const int W_, H_;
+  const geo::EnuFrame frame_;
+  Features fq_, fr_;
+  std::vector<std::optional<Eigen::Vector3d>> lifted_;  // per reference keypoint: its 3D point
+  Correspondences global_;                              // the ratio-test matches with a 3D point
+  std::vector<float> global_ratio_;
+  std::vector<std::vector<cv::DMatch>> knn_;            // reference keypoint -> 5 nearest query ones
+  double lowest_alt_ = std::numeric_limits<double>::infinity();
+  Admissible admissible_;
+  std::optional<ReferenceSurface> surface_;
+  std::optional<RenderMatcher> rendered_;
+  PnpResult r_;
+  CameraGuess cam_;  // the best trusted camera so far
+  int cam_support_ = 0, best_seen_ = 0, seed_inliers_ = 0, rejected_ = 0;
+  std::vector<CameraGuess> tried_;
+};
+
+CameraSearch::CameraSearch(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o)
+    : query_(query), ref_(ref), o_(o), W_(query.cols), H_(query.rows), frame_(local_frame(ref)) {
+  // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
+  // depend on what ran before on the thread (bench's order).
+  cv::theRNG().state = 0x5eed5eedull;
+  fq_ = detect_query_features(query, o);
+  fr_ = detect_features(ref.bgr, o);
+  const Matches mt = match_features(fq_, fr_, o.ratio);
+  r_.query_keypoints = mt.query_keypoints;
+  r_.ref_keypoints = mt.ref_keypoints;
+  r_.matches = int(mt.query.size());
+  lifted_.resize(fr_.keypoints.size());
+  for (size_t j = 0; j < fr_.keypoints.size(); ++j)
+    if (const auto e = ref.ecef_at(fr_.keypoints[j].pt.x, fr_.keypoints[j].pt.y)) lifted_[j] = frame_.ecef_to_enu(*e);
+  for (size_t i = 0; i < mt.query.size(); ++i)
+    if (lifted_[size_t(mt.ref_index[i])]) {
+      global_.add(*lifted_[size_t(mt.ref_index[i])], mt.query[i]);
+      global_ratio_.push_back(mt.ratio[i]);
+    }
+  r_.lifted = int(global_.size());
+  for (size_t i = 0; i < ref.geodetic.alt.size(); ++i)
+    if (ref.valid.data[i]) lowest_alt_ = std::min(lowest_alt_, ref.geodetic.alt.data[i]);
+  admissible_ = [this](const CameraGuess& g) { return admissible(g); };
+}
+
+bool CameraSearch::admissible(const CameraGuess& g) const {
+  const geo::Geodetic c = frame_.enu_to_geodetic(centre_of(g));
+  double floor_alt = lowest_alt_, lat = 0, lon = 0;
+  if (const auto px = ref_.tile_pixel(c.lat_deg, c.lon_deg)) ref_.geodetic_at(px->x(), px->y(), lat, lon, floor_alt);
+  return !std::isfinite(floor_alt) || c.alt_m > floor_alt;  // no surface heights known: no constraint
+}
+
+double CameraSearch::decoy_level(const CameraGuess& g) const {
+  double n = 0;
+  for (const cv::Point2d d : {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)})
+    n += double(guided_matches(g, fq_, knn_, lifted_, W_, H_, 8.0, d).size());
+  return n / 4;
+}
+
+// `chance`: the chance level of the matching that produced `from`, called only when needed. A
+// camera must explain half of the guided or rendered matches it was fitted to (not of the global
+// ones: most of those are wrong on any view).
+bool CameraSearch::passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
                           const std::function<double()>& chance, Candidate& out) {
-    if (int(g.inliers.size()) < o.min_inliers || (explain_half && g.inliers.size() * 2 < from.size()) || !admissible(g))
-      return false;
-    out = Candidate{g, hull_fraction(g.inliers, from, W, H), 0, 0, 0};
-    if (out.hull >= kMinHullFraction) out.chance = chance();
-    if (out.hull >= kMinHullFraction && double(g.inliers.size()) >= kOverChance * out.chance) return true;
-    ++rejected;
+  if (int(g.inliers.size()) < o_.min_inliers || (explain_half && g.inliers.size() * 2 < from.size()) || !admissible(g))
+    return false;
+  out = Candidate{g, hull_fraction(g.inliers, from, W_, H_), 0, 0, 0};
+  if (out.hull >= kMinHullFraction) out.chance = chance();
+  if (out.hull >= kMinHullFraction && double(g.inliers.size()) >= kOverChance * out.chance) return true;
+  ++rejected_;
+  return false;
+}
+
+// The last rule, and the ranking: a camera is trusted only when the reference rendered from it
+// matches the query, with at least `min_inliers` matches within 6 px of where it puts them
+// (RenderMatcher::support). Right cameras on the urban seeds have 25 and more; the one wrong camera
+// the other rules let through (seed 2027, 123 m off, 34 inliers against 6.75 by chance) had 4.
+// Of the trusted cameras, the best supported one is the answer.
+void CameraSearch::offer(const Candidate& c, int support) {
+  if (support < o_.min_inliers) {
+    ++rejected_;
+    return;
+  }
+  if (cam_.valid() && support <= cam_support_) return;
+  cam_ = c.camera;
+  cam_support_ = support;
+  r_.guided_matches = c.guided;
+  r_.rendered_matches = c.rendered;
+  r_.decoy_matches = c.chance;
+  r_.inlier_hull_fraction = c.hull;
+}
+
+// PnP on the matches grown around camera `g`, at its focal: RANSAC's camera, or `g` itself when it
+// explains more of them. solvePnPRansac re-solves its best sample's inliers with EPnP at the end,
+// which on a few nearly coplanar points can land far off (urban seed 42, scene 0, view 2: 2
+// inliers of 33 where the camera the matches came from had 17).
+CameraGuess CameraSearch::refit(const CameraGuess& g, const Correspondences& c) const {
+  CameraGuess here = g;
+  here.inliers = inliers_of(g, c, W_, H_, o_.ransac_px, &here.rms_px);
+  const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W_, H_, o_.ransac_px, admissible_);
+  return !fit.empty() && fit.front().inliers.size() > here.inliers.size() ? fit.front() : here;
+}
+
+// A seed grows by guided matching, first with a wide window (the seed may be rough), then a narrow
+// one, then by matching against renderings from the camera with a window of 64 px (from a seed
+// whose focal is 60% off, a few matches still fall in it), 16 and 6 px; every step re-fits PnP and
+// refines. A wrong seed gathers only chance candidates, which no camera explains. Each rendering
+// also measures the support of the camera it was rendered from, so a candidate costs no rendering
+// of its own.
+void CameraSearch::try_seed(const CameraGuess& s) {
+  const double px = o_.ransac_px;
+  CameraGuess g = refine(s, global_, W_, H_, px);
+  Candidate pending;  // the last camera of this seed that passed the tests, not yet offered
+  bool has_pending = passes(g, global_, false, [&] { return decoy_level(g); }, pending);
+  bool pending_is_g = has_pending;
+  for (const double radius : {24.0, 8.0}) {
+    const Correspondences c = guided_matches(g, fq_, knn_, lifted_, W_, H_, radius);
+    const CameraGuess fit = refit(g, c);
+    if (int(fit.inliers.size()) < kMinSeedInliers) break;
+    g = refine(fit, c, W_, H_, px);
+    best_seen_ = std::max(best_seen_, int(g.inliers.size()));
+    Candidate next;
+    pending_is_g = passes(g, c, true, [&] { return decoy_level(g); }, next);
+    if (pending_is_g) {
+      next.guided = int(c.size());
+      pending = next;
+      has_pending = true;
+    }
+  }
+  if (has_pending && !pending_is_g) {  // a later step moved on from it: it needs its own rendering
+    offer(pending, rendered_->support(local_camera(pending.camera, W_, H_)));
+    has_pending = false;
+  }
+  for (const double radius : {64.0, 16.0, RenderMatcher::kSupportPx, 0.0}) {
+    const RenderMatcher::Pass p = rendered_->render(local_camera(g, W_, H_));
+    if (has_pending) offer(pending, int(rendered_->matches(p, RenderMatcher::kSupportPx).size()));
+    has_pending = false;
+    if (radius == 0) break;  // the last rendering only measures support
+    std::vector<Eigen::Vector3d> points;
+    std::vector<cv::Point2f> pixels;
+    rendered_->correspondences(p, radius, points, pixels);
+    Correspondences c;
+    for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
+    const CameraGuess fit = refit(g, c);
+    if (int(fit.inliers.size()) < kMinSeedInliers) break;
+    g = refine(fit, c, W_, H_, px);
+    best_seen_ = std::max(best_seen_, int(g.inliers.size()));
+    if (passes(g, c, true, [&] { return rendered_->chance(p, radius); }, pending)) {
+      pending.rendered = int(c.size());
+      has_pending = true;
+    }
+  }
+}
+
+// Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong when
+// chance matches happen to agree), in two rounds. Most views have enough right matches for a short
+// RANSAC to find their camera among the top three focals. When none of those is trusted, the right
+// matches can be as few as 1 in 20 (a parking lot whose cars moved: urban seed 42, scene 0, view 3,
+// 16 of 321), and a 4-point sample is then clean once in ~160000 draws. Among the 120 most
+// distinctive matches (lowest ratio-test ratio) that view has 10 right ones, 1 in ~20000 draws; so
+// the second round samples from those, 10000 draws per focal (the focals next to the true one each
+// get their chance), ranks the cameras on all matches, and tries up to 12 of them without the focal
+// spacing, until one is trusted.
+void CameraSearch::search_seeds() {
+  std::vector<double> grid;
+  for (int k = 0; k < 24; ++k) grid.push_back(W_ * 0.3 * std::pow(10.0, k / 23.0));  // 0.3 W .. 3 W
+  std::vector<size_t> order(global_.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio_[a] < global_ratio_[b]; });
+  Correspondences distinctive;
+  for (size_t k = 0; k < std::min<size_t>(order.size(), 120); ++k) {
+    distinctive.obj.push_back(global_.obj[order[k]]);
+    distinctive.img.push_back(global_.img[order[k]]);
+  }
+  const auto seen_before = [&](const CameraGuess& s) {
+    for (const CameraGuess& t : tried_)
+      if (std::abs(std::log(s.f / t.f)) < 0.01 && (centre_of(s) - centre_of(t)).norm() < 1.0) return true;
     return false;
   };
-  // The last rule, and the ranking: a camera is trusted only when the reference rendered from it
-  // matches the query, with at least `min_inliers` matches within 6 px of where it puts them
-  // (RenderMatcher::support). Right cameras on the urban seeds have 25 and more; the one wrong camera
-  // the other rules let through (seed 2027, 123 m off, 34 inliers against 6.75 by chance) had 4.
-  // Of the trusted cameras, the best supported one is the answer.
-  int cam_support = 0;
-  const auto offer = [&](const Candidate& c, int support) {
-    if (support < o.min_inliers) {
-      ++rejected;
-      return;
-    }
-    if (cam.valid() && support <= cam_support) return;
-    cam = c.camera;
-    cam_support = support;
-    r.guided_matches = c.guided;
-    r.rendered_matches = c.rendered;
-    r.decoy_matches = c.chance;
-    r.inlier_hull_fraction = c.hull;
-  };
-  // PnP on the matches grown around camera `g`, at its focal: RANSAC's camera, or `g` itself when it
-  // explains more of them. solvePnPRansac re-solves its best sample's inliers with EPnP at the end,
-  // which on a few nearly coplanar points can land far off (urban seed 42, scene 0, view 2: 2
-  // inliers of 33 where the camera the matches came from had 17).
-  const auto refit = [&](const CameraGuess& g, const Correspondences& c) {
-    CameraGuess here = g;
-    here.inliers = inliers_of(g, c, W, H, o.ransac_px, &here.rms_px);
-    const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W, H, o.ransac_px, admissible);
-    return !fit.empty() && fit.front().inliers.size() > here.inliers.size() ? fit.front() : here;
-  };
-  // Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong
-  // when chance matches happen to agree). Each seeds guided matching, first with a wide window (the
-  // seed may be rough), then a narrow one, then matching against renderings from the camera with a
-  // window of 64 px (from a seed whose focal is 60% off, a few matches still fall in it), 16 and
-  // 6 px; every step re-fits PnP and refines. A wrong seed gathers only chance candidates, which no
-  // camera explains. Each rendering also measures the support of the camera it was rendered from,
-  // so a candidate costs no rendering of its own.
-  const auto try_seed = [&](const CameraGuess& s) {
-    CameraGuess g = refine(s, global, W, H, o.ransac_px);
-    Candidate pending;  // the last camera of this seed that passed the tests, not yet offered
-    bool has_pending = passes(g, global, false, [&] { return decoy_level(g); }, pending);
-    bool pending_is_g = has_pending;
-    for (const double radius : {24.0, 8.0}) {
-      const Correspondences c = guided_matches(g, fq, knn, lifted, W, H, radius);
-      const CameraGuess fit = refit(g, c);
-      if (int(fit.inliers.size()) < kMinSeedInliers) break;
-      g = refine(fit, c, W, H, o.ransac_px);
-      best_seen = std::max(best_seen, int(g.inliers.size()));
-      Candidate next;
-      pending_is_g = passes(g, c, true, [&] { return decoy_level(g); }, next);
-      if (pending_is_g) {
-        next.guided = int(c.size());
-        pending = next;
-        has_pending = true;
-      }
-    }
-    if (has_pending && !pending_is_g) {  // a later step moved on from it: it needs its own rendering
-      offer(pending, rendered.support(local_camera(pending.camera, W, H)));
-      has_pending = false;
-    }
-    for (const double radius : {64.0, 16.0, RenderMatcher::kSupportPx, 0.0}) {
-      const RenderMatcher::Pass p = rendered.render(local_camera(g, W, H));
-      if (has_pending) offer(pending, int(rendered.matches(p, RenderMatcher::kSupportPx).size()));
-      has_pending = false;
-      if (radius == 0) break;  // the last rendering only measures support
-      std::vector<Eigen::Vector3d> points;
-      std::vector<cv::Point2f> pixels;
-      rendered.correspondences(p, radius, points, pixels);
-      Correspondences c;
-      for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
-      const CameraGuess fit = refit(g, c);
-      if (int(fit.inliers.size()) < kMinSeedInliers) break;
-      g = refine(fit, c, W, H, o.ransac_px);
-      best_seen = std::max(best_seen, int(g.inliers.size()));
-      if (passes(g, c, true, [&] { return rendered.chance(p, radius); }, pending)) {
-        pending.rendered = int(c.size());
-        has_pending = true;
-      }
-    }
-  };
-  // Two rounds. Most views have enough right matches for a short RANSAC to find their camera among
-  // the top three focals. When none of those is trusted, the right matches can be as few as 1 in 20
-  // (a parking lot whose cars moved: urban seed 42, scene 0, view 3, 16 of 321), and a 4-point sample
-  // is then clean once in ~160000 draws. Among the 120 most distinctive matches (lowest ratio-test
-  // ratio) that view has 10 right ones, 1 in ~20000 draws; so the second round samples from those,
-  // 10000 draws per focal (the focals next to the true one each get their chance), ranks the
-  // cameras on all matches, and tries up to 12 of them without the focal spacing, until one is
-  // trusted.
   struct Round {
     const Correspondences* sample_from;
     int iterations;
     size_t max_seeds;
     bool spaced_focals;
   };
-  std::vector<size_t> order(global.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio[a] < global_ratio[b]; });
-  Correspondences distinctive;
-  for (size_t k = 0; k < std::min<size_t>(order.size(), 120); ++k) {
-    distinctive.obj.push_back(global.obj[order[k]]);
-    distinctive.img.push_back(global.img[order[k]]);
-  }
-  std::vector<CameraGuess> tried;
-  const auto seen_before = [&](const CameraGuess& s) {
-    for (const CameraGuess& t : tried)
-      if (std::abs(std::log(s.f / t.f)) < 0.01 && (centre_of(s) - centre_of(t)).norm() < 1.0) return true;
-    return false;
-  };
-  int seed_inliers = 0;
-  for (const Round& round : {Round{&global, 3000, 3, true}, Round{&distinctive, 10000, 12, false}}) {
-    if (cam.valid()) break;
+  for (const Round& round : {Round{&global_, 3000, 3, true}, Round{&distinctive, 10000, 12, false}}) {
+    if (cam_.valid()) break;
     std::vector<CameraGuess> hypotheses =
-        ransac_pnp(*round.sample_from, grid, W, H, o.ransac_px, admissible, round.iterations);
-    if (round.sample_from != &global) {  // inliers (indices) on all matches
-      for (CameraGuess& h : hypotheses) h.inliers = inliers_of(h, global, W, H, o.ransac_px, &h.rms_px);
+        ransac_pnp(*round.sample_from, grid, W_, H_, o_.ransac_px, admissible_, round.iterations);
+    if (round.sample_from != &global_) {  // inliers (indices) on all matches
+      for (CameraGuess& h : hypotheses) h.inliers = inliers_of(h, global_, W_, H_, o_.ransac_px, &h.rms_px);
       std::stable_sort(hypotheses.begin(), hypotheses.end(),
                        [](const CameraGuess& a, const CameraGuess& b) { return a.inliers.size() > b.inliers.size(); });
     }
-    if (!hypotheses.empty()) seed_inliers = std::max(seed_inliers, int(hypotheses.front().inliers.size()));
+    if (!hypotheses.empty()) seed_inliers_ = std::max(seed_inliers_, int(hypotheses.front().inliers.size()));
     std::vector<CameraGuess> seeds;
     for (const CameraGuess& h : hypotheses) {
       if (int(h.inliers.size()) < kMinSeedInliers || seeds.size() == round.max_seeds) break;
@@ -425,48 +458,70 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoRefer
       if (distinct) seeds.push_back(h);
     }
     for (const CameraGuess& s : seeds) {
-      if (!round.spaced_focals && cam.valid()) break;  // trusted cameras are well supported
+      if (!round.spaced_focals && cam_.valid()) break;  // trusted cameras are well supported
       if (seen_before(s)) continue;
-      tried.push_back(s);
+      tried_.push_back(s);
       try_seed(s);
     }
   }
-  best_seen = std::max(best_seen, seed_inliers);
-  if (!cam.valid() && tried.empty()) {
-    r.failure = "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
-                std::to_string(seed_inliers) + ")";
+}
+
+PnpResult CameraSearch::run() {
+  if (global_.size() < size_t(kMinSeedInliers)) {
+    r_.failure = "too few matches with a known 3D point (" + std::to_string(global_.size()) + " of " +
+                 std::to_string(r_.matches) + ")";
+    return r_;
+  }
+  if (fq_.keypoints.size() >= 5)
+    cv::BFMatcher(fq_.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr_.descriptors, fq_.descriptors, knn_, 5);
+  surface_.emplace(ref_, frame_);
+  rendered_.emplace(query_, *surface_, o_);
+  search_seeds();
+  return finish();
+}
+
+PnpResult CameraSearch::finish() {
+  PnpResult& r = r_;
+  best_seen_ = std::max(best_seen_, seed_inliers_);
+  if (!cam_.valid() && tried_.empty()) {
+    r.failure = "no camera with at least " + std::to_string(o_.min_inliers) + " PnP inliers (best " +
+                std::to_string(seed_inliers_) + ")";
     return r;
   }
-  if (!cam.valid()) {
-    r.failure = rejected > 0
+  if (!cam_.valid()) {
+    r.failure = rejected_ > 0
                     ? "no camera explains " + std::to_string(int(kOverChance)) +
                           "x more matches than chance, with inliers spread over the image and a rendering of the "
                           "reference that matches the query (best " +
-                          std::to_string(best_seen) + " inliers)"
-                    : "no camera with at least " + std::to_string(o.min_inliers) + " PnP inliers (best " +
-                          std::to_string(best_seen) + ", guided matching included)";
+                          std::to_string(best_seen_) + " inliers)"
+                    : "no camera with at least " + std::to_string(o_.min_inliers) + " PnP inliers (best " +
+                          std::to_string(best_seen_) + ", guided matching included)";
     return r;
   }
-  r.render_support = cam_support;
-  r.reprojection_px = cam.rms_px;
+  r.render_support = cam_support_;
+  r.reprojection_px = cam_.rms_px;
   cv::Mat Rw2c;
-  cv::Rodrigues(cam.rvec, Rw2c);
+  cv::Rodrigues(cam_.rvec, Rw2c);
   Eigen::Matrix3d R;
   for (int a = 0; a < 3; ++a)
     for (int b = 0; b < 3; ++b) R(a, b) = Rw2c.at<double>(a, b);
-  const Eigen::Vector3d c_enu = centre_of(cam);
-  r.camera.width = W;
-  r.camera.height = H;
+  r.camera.width = W_;
+  r.camera.height = H_;
   r.camera.K = Eigen::Matrix3d::Identity();
-  r.camera.K(0, 0) = r.camera.K(1, 1) = cam.f;
-  r.camera.K(0, 2) = W / 2.0;
-  r.camera.K(1, 2) = H / 2.0;
+  r.camera.K(0, 0) = r.camera.K(1, 1) = cam_.f;
+  r.camera.K(0, 2) = W_ / 2.0;
+  r.camera.K(1, 2) = H_ / 2.0;
   r.camera.cam2world.setIdentity();
-  r.camera.cam2world.topLeftCorner<3, 3>() = frame.enu_to_ecef_rotation() * R.transpose();
-  r.camera.cam2world.topRightCorner<3, 1>() = frame.enu_to_ecef(c_enu);
-  r.inliers = int(cam.inliers.size());
+  r.camera.cam2world.topLeftCorner<3, 3>() = frame_.enu_to_ecef_rotation() * R.transpose();
+  r.camera.cam2world.topRightCorner<3, 1>() = frame_.enu_to_ecef(centre_of(cam_));
+  r.inliers = int(cam_.inliers.size());
   r.ok = true;
   return r;
+}
+}  // namespace
+
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
+  return CameraSearch(query, ref, o).run();
 }
 
 io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const recon::GeoReference& ref) {
