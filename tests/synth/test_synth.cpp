@@ -201,20 +201,23 @@ TEST(Synth, GeneratorDrawsVehiclesPerCaptureAndHonoursNoShadows) {
   o.tile_px = 100;
   o.spp_side = 1;
   o.progress = false;
-  auto image = [&](bool move, bool shadows, const std::string& file) {
+  auto generate = [&](bool move, bool shadows) {  // the folder of one synth run
     o.vehicles_move = move;
     o.shadows = shadows;
     o.out = test::temp_path("synth", "capture_" + std::to_string(move) + std::to_string(shadows));
     fs::remove_all(o.out);
     run_synth(o);
-    return io::read_image_bgr(o.out + "/scene_000/" + file);
+    return o.out + "/scene_000/";
   };
-  const cv::Mat moved = image(true, true, "queries/query_000.png"), fixed = image(false, true, "queries/query_000.png");
-  const cv::Mat tile_moved = image(true, true, "reference/tile.png"), tile_fixed = image(false, true, "reference/tile.png");
-  EXPECT_GT(cv::norm(moved, fixed, cv::NORM_L1), 0.0);       // the drone capture has other vehicles
-  EXPECT_EQ(cv::norm(tile_moved, tile_fixed, cv::NORM_INF), 0.0);  // the reference is capture 0 either way
-  EXPECT_EQ(io::read_json(o.out + "/manifest.json")["vehicles_move"], false);
-  const cv::Mat lit = image(false, false, "queries/query_000.png");
+  const std::string moved_dir = generate(true, true), fixed_dir = generate(false, true);
+  const cv::Mat moved = io::read_image_bgr(moved_dir + "queries/query_000.png"),
+                fixed = io::read_image_bgr(fixed_dir + "queries/query_000.png");
+  EXPECT_GT(cv::norm(moved, fixed, cv::NORM_L1), 0.0);  // the drone capture has other vehicles
+  EXPECT_EQ(cv::norm(io::read_image_bgr(moved_dir + "reference/tile.png"),
+                     io::read_image_bgr(fixed_dir + "reference/tile.png"), cv::NORM_INF),
+            0.0);  // the reference is capture 0 either way
+  EXPECT_EQ(io::read_json(fixed_dir + "../manifest.json")["vehicles_move"], false);
+  const cv::Mat lit = io::read_image_bgr(generate(false, false) + "queries/query_000.png");
   EXPECT_GT(cv::norm(lit, fixed, cv::NORM_L1), 0.0);  // --no-shadows reaches the renderer
 }
 
