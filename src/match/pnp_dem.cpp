@@ -6,6 +6,7 @@
 #include <functional>
 #include <limits>
 #include <optional>
+#include <random>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -30,6 +31,13 @@ geo::EnuFrame local_frame(const recon::GeoReference& ref) {
 }
 
 cv::Matx33d intrinsics(double f, int w, int h) { return {f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}; }
+
+// The focals PnP is tried at: 24 log-spaced, 0.3 to 3 image widths.
+std::vector<double> focal_grid(int w) {
+  std::vector<double> grid;
+  for (int k = 0; k < 24; ++k) grid.push_back(w * 0.3 * std::pow(10.0, k / 23.0));
+  return grid;
+}
 
 // 3D reference points (local ENU) with their query pixels, and which keypoints they came from.
 struct Correspondences {
@@ -228,6 +236,17 @@ constexpr double kMinHullFraction = 0.02;
 constexpr double kOverChance = 3.0;
 constexpr int kMinSeedInliers = 6;  // a seed camera for guided matching, not yet an answer
 
+// The third round's hypotheses: drone cameras hold the horizon level (a gimbal) and look down, so a
+// P3P solution whose x axis tilts more than kMaxRollDeg off the horizontal, or that looks up, is no
+// drone's camera. On the failed urban views this removes ~93% of the solutions.
+constexpr double kMaxRollDeg = 15;
+constexpr int kUprightDraws = 8000;      // per focal and per pool of matches
+constexpr size_t kScreened = 40;         // distinct hypotheses screened by rendering
+constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering to become a seed
+bool upright(const cv::Matx33d& Rw2c) {
+  return std::abs(Rw2c(0, 2)) < std::sin(kMaxRollDeg * M_PI / 180) && Rw2c(2, 2) < -0.05;
+}
+
 // One registration's search for the query camera: the matches and what is derived from them, the
 // candidate cameras' tests, and the best camera found so far.
 class CameraSearch {
@@ -250,8 +269,10 @@ class CameraSearch {
               const std::function<double()>& chance, Candidate& out);
   void offer(const Candidate& c, int support);
   CameraGuess refit(const CameraGuess& g, const Correspondences& c) const;
-  void try_seed(const CameraGuess& s);
-  void search_seeds();
+  void try_seed(const CameraGuess& s, const Correspondences* fitted_to = nullptr);
+  void search_seeds(const Correspondences& distinctive);
+  std::vector<CameraGuess> upright_hypotheses(const Correspondences& distinctive) const;
+  void screen_upright_hypotheses(const Correspondences& distinctive);
   PnpResult finish();
 
   const cv::Mat& query_;
@@ -271,6 +292,7 @@ class CameraSearch {
   PnpResult r_;
   CameraGuess cam_;  // the best trusted camera so far
   int cam_support_ = 0, best_seen_ = 0, seed_inliers_ = 0, rejected_ = 0;
+  int round_ = 0;  // the search round running
   std::vector<CameraGuess> tried_;
 };
 
@@ -340,6 +362,7 @@ void CameraSearch::offer(const Candidate& c, int support) {
   if (cam_.valid() && support <= cam_support_) return;
   cam_ = c.camera;
   cam_support_ = support;
+  r_.search_round = round_;
   r_.guided_matches = c.guided;
   r_.rendered_matches = c.rendered;
   r_.decoy_matches = c.chance;
@@ -363,11 +386,14 @@ CameraGuess CameraSearch::refit(const CameraGuess& g, const Correspondences& c) 
 // refines. A wrong seed gathers only chance candidates, which no camera explains. Each rendering
 // also measures the support of the camera it was rendered from, so a candidate costs no rendering
 // of its own.
-void CameraSearch::try_seed(const CameraGuess& s) {
+//
+// `fitted_to`: the matches a seed from elsewhere than the global matches was fitted to (a screening
+// rendering); it is refined on those and is not itself a candidate.
+void CameraSearch::try_seed(const CameraGuess& s, const Correspondences* fitted_to) {
   const double px = o_.ransac_px;
-  CameraGuess g = refine(s, global_, W_, H_, px);
+  CameraGuess g = refine(s, fitted_to ? *fitted_to : global_, W_, H_, px);
   Candidate pending;  // the last camera of this seed that passed the tests, not yet offered
-  bool has_pending = passes(g, global_, false, [&] { return decoy_level(g); }, pending);
+  bool has_pending = !fitted_to && passes(g, global_, false, [&] { return decoy_level(g); }, pending);
   bool pending_is_g = has_pending;
   for (const double radius : {24.0, 8.0}) {
     const Correspondences c = guided_matches(g, fq_, knn_, lifted_, W_, H_, radius);
@@ -417,17 +443,8 @@ void CameraSearch::try_seed(const CameraGuess& s) {
 // the second round samples from those, 10000 draws per focal (the focals next to the true one each
 // get their chance), ranks the cameras on all matches, and tries up to 12 of them without the focal
 // spacing, until one is trusted.
-void CameraSearch::search_seeds() {
-  std::vector<double> grid;
-  for (int k = 0; k < 24; ++k) grid.push_back(W_ * 0.3 * std::pow(10.0, k / 23.0));  // 0.3 W .. 3 W
-  std::vector<size_t> order(global_.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio_[a] < global_ratio_[b]; });
-  Correspondences distinctive;
-  for (size_t k = 0; k < std::min<size_t>(order.size(), 120); ++k) {
-    distinctive.obj.push_back(global_.obj[order[k]]);
-    distinctive.img.push_back(global_.img[order[k]]);
-  }
+void CameraSearch::search_seeds(const Correspondences& distinctive) {
+  const std::vector<double> grid = focal_grid(W_);
   const auto seen_before = [&](const CameraGuess& s) {
     for (const CameraGuess& t : tried_)
       if (std::abs(std::log(s.f / t.f)) < 0.01 && (centre_of(s) - centre_of(t)).norm() < 1.0) return true;
@@ -441,6 +458,7 @@ void CameraSearch::search_seeds() {
   };
   for (const Round& round : {Round{&global_, 3000, 3, true}, Round{&distinctive, 10000, 12, false}}) {
     if (cam_.valid()) break;
+    ++round_;
     std::vector<CameraGuess> hypotheses =
         ransac_pnp(*round.sample_from, grid, W_, H_, o_.ransac_px, admissible_, round.iterations);
     if (round.sample_from != &global_) {  // inliers (indices) on all matches
@@ -466,6 +484,120 @@ void CameraSearch::search_seeds() {
   }
 }
 
+// Upright P3P solutions (see upright()) at every focal of the grid, from random triples of the
+// global and of the distinctive matches, ranked by their inliers among all global matches: one per
+// cluster (centres within 20 m, headings within 20 degrees), most inliers first. On views whose
+// right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every focal,
+// while a camera near the true one is often among the first few dozen distinct upright solutions.
+std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences& distinctive) const {
+  const std::vector<double> grid = focal_grid(W_);
+  const double px2 = o_.ransac_px * o_.ransac_px;
+  struct Scored {
+    CameraGuess camera;
+    int inliers;
+    Eigen::Vector3d centre;
+    double heading;  // of the optical axis, radians from east
+  };
+  std::vector<std::vector<Scored>> per_focal(grid.size());
+  parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
+    const double f = grid[k];
+    const cv::Matx33d K = intrinsics(f, W_, H_);
+    std::mt19937 rng(uint32_t(0x5eed + k));
+    for (const Correspondences* pool : {&global_, &distinctive}) {
+      if (pool->size() < 4) continue;
+      std::uniform_int_distribution<size_t> pick(0, pool->size() - 1);
+      for (int d = 0; d < kUprightDraws; ++d) {
+        const size_t a = pick(rng), b = pick(rng), c = pick(rng);
+        if (a == b || b == c || a == c) continue;
+        const std::vector<cv::Point3d> obj = {pool->obj[a], pool->obj[b], pool->obj[c]};
+        const std::vector<cv::Point2d> img = {pool->img[a], pool->img[b], pool->img[c]};
+        std::vector<cv::Mat> rvecs, tvecs;
+        int solutions = 0;
+        try {
+          solutions = cv::solveP3P(obj, img, K, cv::noArray(), rvecs, tvecs, cv::SOLVEPNP_AP3P);
+        } catch (const cv::Exception&) {
+          continue;  // a degenerate triple
+        }
+        for (int s = 0; s < solutions; ++s) {
+          cv::Matx33d R;
+          cv::Rodrigues(rvecs[size_t(s)], R);
+          if (!upright(R)) continue;
+          const cv::Vec3d t(tvecs[size_t(s)]);
+          int inliers = 0;
+          for (size_t i = 0; i < global_.size(); ++i) {
+            const cv::Vec3d Xc = R * cv::Vec3d(global_.obj[i].x, global_.obj[i].y, global_.obj[i].z) + t;
+            if (!(Xc[2] > 0)) continue;
+            const double du = f * Xc[0] / Xc[2] + W_ / 2.0 - global_.img[i].x,
+                         dv = f * Xc[1] / Xc[2] + H_ / 2.0 - global_.img[i].y;
+            inliers += du * du + dv * dv <= px2;
+          }
+          if (inliers < kMinSeedInliers) continue;
+          Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, {}, 0};
+          sc.centre = centre_of(sc.camera);
+          sc.heading = std::atan2(R(2, 1), R(2, 0));
+          if (admissible(sc.camera)) per_focal[k].push_back(std::move(sc));
+        }
+      }
+    }
+  });
+  std::vector<Scored> all;
+  for (auto& v : per_focal)
+    for (auto& h : v) all.push_back(std::move(h));
+  std::stable_sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.inliers > b.inliers; });
+  std::vector<const Scored*> kept;
+  for (const Scored& h : all) {
+    if (kept.size() == kScreened) break;
+    bool duplicate = false;
+    for (const Scored* k : kept) {
+      const double dh = std::abs(std::remainder(h.heading - k->heading, 2 * M_PI));
+      if ((h.centre - k->centre).norm() < 20 && dh < 20 * M_PI / 180) {
+        duplicate = true;
+        break;
+      }
+    }
+    if (!duplicate) kept.push_back(&h);
+  }
+  std::vector<CameraGuess> out;
+  for (const Scored* k : kept) out.push_back(k->camera);
+  return out;
+}
+
+// The third round, when the first two found no camera: every upright hypothesis is screened by
+// matching the query against the reference rendered from it, with the ratio test over the whole
+// rendering and no window (the hypothesis may be tens of metres off; rendered from 15-30 m beside
+// the true camera, 7-30 of 50-90 such matches are right on the failed urban views, against 0-8 of
+// 250-400 global ones). PnP on those, at focals from half to twice the hypothesis' own, makes the
+// seed; the usual growth and tests decide. Right hypotheses on those views went from 6-8 inliers to
+// 57-62 in one hop; wrong ones stay at chance (0-6).
+void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive) {
+  const std::vector<CameraGuess> hypotheses = upright_hypotheses(distinctive);
+  // PnP on the matches against the rendering from `h`, over focals from half to twice its own.
+  const auto screen = [&](const CameraGuess& h, Correspondences& c) {
+    const RenderMatcher::Pass p = rendered_->render(local_camera(h, W_, H_));
+    std::vector<Eigen::Vector3d> points;
+    std::vector<cv::Point2f> pixels;
+    rendered_->correspondences(p, std::numeric_limits<double>::infinity(), points, pixels);
+    c = Correspondences{};
+    for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
+    std::vector<double> focals;
+    for (int k = -3; k <= 3; ++k) focals.push_back(h.f * std::pow(2.0, k / 3.0));
+    const std::vector<CameraGuess> fit = ransac_pnp(c, focals, W_, H_, o_.ransac_px, admissible_, 1000);
+    return fit.empty() ? CameraGuess{} : fit.front();
+  };
+  for (const CameraGuess& h : hypotheses) {
+    Correspondences c;
+    CameraGuess fit = screen(h, c);
+    // A hypothesis tens of metres off brings a few right matches; the rendering from the camera
+    // they fit is nearer and brings more (one hop, as the growth of a seed does).
+    if (fit.valid() && int(fit.inliers.size()) >= kMinSeedInliers && int(fit.inliers.size()) < kScreenInliers)
+      fit = screen(fit, c);
+    if (!fit.valid() || int(fit.inliers.size()) < kScreenInliers) continue;
+    tried_.push_back(fit);
+    try_seed(fit, &c);
+    if (cam_.valid()) return;
+  }
+}
+
 PnpResult CameraSearch::run() {
   if (global_.size() < size_t(kMinSeedInliers)) {
     r_.failure = "too few matches with a known 3D point (" + std::to_string(global_.size()) + " of " +
@@ -476,7 +608,19 @@ PnpResult CameraSearch::run() {
     cv::BFMatcher(fq_.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr_.descriptors, fq_.descriptors, knn_, 5);
   surface_.emplace(ref_, frame_);
   rendered_.emplace(query_, *surface_, o_);
-  search_seeds();
+  std::vector<size_t> order(global_.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio_[a] < global_ratio_[b]; });
+  Correspondences distinctive;  // the 120 most distinctive matches (lowest ratio-test ratio)
+  for (size_t k = 0; k < std::min<size_t>(order.size(), 120); ++k) {
+    distinctive.obj.push_back(global_.obj[order[k]]);
+    distinctive.img.push_back(global_.img[order[k]]);
+  }
+  search_seeds(distinctive);
+  if (!cam_.valid()) {
+    round_ = 3;
+    screen_upright_hypotheses(distinctive);
+  }
   return finish();
 }
 

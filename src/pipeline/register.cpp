@@ -55,6 +55,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.summary["render_support"] = pr.render_support;
       r.summary["inlier_hull_fraction"] = pr.inlier_hull_fraction;
       r.summary["inliers"] = pr.inliers;
+      r.summary["search_round"] = pr.search_round;
       if (!pr.ok) throw Error(pr.failure);
       r.summary["focal_px"] = pr.camera.K(0, 0);
       r.summary["reprojection_px"] = pr.reprojection_px;

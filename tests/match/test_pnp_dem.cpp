@@ -127,8 +127,33 @@ TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
   const double centre_err = (r.camera.center() - gt.cam2world.topRightCorner<3, 1>()).norm();
   std::printf("%d matches, %d inliers, rendering support %d; centre off by %.2f m, focal %.1f px (true %.1f)\n",
               r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0), gt.K(0, 0));
+  EXPECT_EQ(r.search_round, 2);  // the second search, on the most distinctive matches
   EXPECT_LT(centre_err, 3.0);
   EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.03);
+}
+
+// Seed 2027, scene 0, view 0 is mostly facades: 8 of its 254 global matches are right, and neither
+// RANSAC search finds its camera. The third round (upright P3P hypotheses, each screened by
+// matching the query against the reference rendered from it) does: the rendering from the true
+// camera matches the query in 32 places within 6 px.
+TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
+  const UrbanScene s(2027, 1, true);
+  const fs::path ref_dir = s.dir / "scene_000" / "reference";
+  const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
+                                                              (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
+  const std::string q = (s.dir / "scene_000" / "queries" / "query_000").string();
+  const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
+  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
+  ASSERT_TRUE(r.ok) << r.failure;
+  const double centre_err = (r.camera.center() - gt.cam2world.topRightCorner<3, 1>()).norm();
+  const double ge = eval::evaluate_dense(gt.gps, match::raycast_onto_reference(r.camera, ref)).median_m;
+  std::printf("round %d: %d matches, %d inliers, rendering support %d; centre off by %.2f m, focal %.1f px (true %.1f), "
+              "GE %.2f m\n", r.search_round, r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0),
+              gt.K(0, 0), ge);
+  EXPECT_EQ(r.search_round, 3);
+  EXPECT_LT(centre_err, 3.0);
+  EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.03);
+  EXPECT_LT(ge, 1.0);
 }
 
 TEST(PnpDem, AReferenceWithoutKnownSurfaceIsRefused) {

@@ -21,6 +21,8 @@ struct PnpResult {
   double inlier_hull_fraction = 0;  // of the query image, covered by the inliers' convex hull
   int render_support = 0;        // query matches within 6 px of the reference rendered from the camera
   double reprojection_px = 0;    // RMS over the inliers after refinement
+  int search_round = 0;          // which search found the camera: 1 (all matches), 2 (the most
+                                 // distinctive ones), 3 (upright hypotheses screened by rendering)
 };
 
 // Focal search over a log-spaced grid (0.3 to 3 image widths) with RANSAC PnP at each, then a joint
@@ -28,7 +30,8 @@ struct PnpResult {
 // image centre, no distortion), grown by guided matching and by matching against the reference
 // rendered from the camera (RenderMatcher). A camera is returned only when it is above the surface,
 // its inliers spread over the image, it explains 3x more matches than chance and its rendering
-// matches the query; a second, longer search runs when the first finds none.
+// matches the query; a second, longer search runs when the first finds none, and a third when that
+// finds none either.
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const recon::GeoReference& ref, const MatchOptions& o);
 
 // lat/lon/alt of every query pixel: its ray from `cam` intersected with the reference's surface.
