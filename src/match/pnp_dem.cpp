@@ -115,9 +115,13 @@ std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<
     cv::theRNG().state = 0x5eed5eedull + k;
     // AP3P: OpenCV draws 4 points per sample (3 for the solver, 1 to choose among its solutions),
     // against 5 for its EPnP default; with ~80% wrong matches (the modality gap) that matters.
-    if (!cv::solvePnPRansac(c.obj, c.img, intrinsics(g.f, W, H), cv::noArray(), g.rvec, g.tvec, false, iterations,
-                            float(px), 0.9999, inl, cv::SOLVEPNP_AP3P))
-      return;
+    try {
+      if (!cv::solvePnPRansac(c.obj, c.img, intrinsics(g.f, W, H), cv::noArray(), g.rvec, g.tvec, false, iterations,
+                              float(px), 0.9999, inl, cv::SOLVEPNP_AP3P))
+        return;
+    } catch (const cv::Exception&) {
+      return;  // degenerate points (all collinear, say): no camera at this focal
+    }
     // Reprojection ignores the sign of depth: keep only cameras that see their inliers in front.
     int in_front = 0;
     for (int j = 0; j < inl.rows; ++j) {
@@ -237,16 +241,12 @@ constexpr double kOverChance = 3.0;
 constexpr int kMinSeedInliers = 6;  // a seed camera for guided matching, not yet an answer
 
 // The third round's hypotheses: drone cameras hold the horizon level (a gimbal) and look down, so a
-// P3P solution whose x axis tilts more than kMaxRollDeg off the horizontal, or that looks up, is no
-// drone's camera. On the failed urban views this removes ~93% of the solutions.
+// P3P solution rolled more than kMaxRollDeg about its optical axis (upside down included), or that
+// looks up, is no drone's camera. On the failed urban views this removes most of the solutions.
 constexpr double kMaxRollDeg = 15;
 constexpr int kUprightDraws = 8000;      // per focal and per pool of matches
 constexpr size_t kScreened = 40;         // distinct hypotheses screened by rendering
 constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering to become a seed
-bool upright(const cv::Matx33d& Rw2c) {
-  return std::abs(Rw2c(0, 2)) < std::sin(kMaxRollDeg * M_PI / 180) && Rw2c(2, 2) < -0.05;
-}
-
 // One registration's search for the query camera: the matches and what is derived from them, the
 // candidate cameras' tests, and the best camera found so far.
 class CameraSearch {
@@ -484,11 +484,12 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
   }
 }
 
-// Upright P3P solutions (see upright()) at every focal of the grid, from random triples of the
-// global and of the distinctive matches, ranked by their inliers among all global matches: one per
-// cluster (centres within 20 m, headings within 20 degrees), most inliers first. On views whose
-// right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every focal,
-// while a camera near the true one is often among the first few dozen distinct upright solutions.
+// Upright P3P solutions (is_upright_drone_camera) at every focal of the grid, from random triples
+// of the global and of the distinctive matches, ranked by their inliers among all global matches:
+// one per cluster (centres within 20 m, headings within 20 degrees), most inliers first. On views
+// whose right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every
+// focal, while a camera near the true one is often among the first few dozen distinct upright
+// solutions.
 std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences& distinctive) const {
   const std::vector<double> grid = focal_grid(W_);
   const double px2 = o_.ransac_px * o_.ransac_px;
@@ -496,7 +497,7 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
     CameraGuess camera;
     int inliers;
     Eigen::Vector3d centre;
-    double heading;  // of the optical axis, radians from east
+    double heading;  // of the camera's x axis (level on an upright camera), radians from east
   };
   std::vector<std::vector<Scored>> per_focal(grid.size());
   parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
@@ -521,7 +522,7 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
         for (int s = 0; s < solutions; ++s) {
           cv::Matx33d R;
           cv::Rodrigues(rvecs[size_t(s)], R);
-          if (!upright(R)) continue;
+          if (!is_upright_drone_camera(R, kMaxRollDeg)) continue;
           const cv::Vec3d t(tvecs[size_t(s)]);
           int inliers = 0;
           for (size_t i = 0; i < global_.size(); ++i) {
@@ -534,7 +535,7 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
           if (inliers < kMinSeedInliers) continue;
           Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, {}, 0};
           sc.centre = centre_of(sc.camera);
-          sc.heading = std::atan2(R(2, 1), R(2, 0));
+          sc.heading = std::atan2(R(0, 1), R(0, 0));
           if (admissible(sc.camera)) per_focal[k].push_back(std::move(sc));
         }
       }
@@ -579,8 +580,9 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
     rendered_->correspondences(p, std::numeric_limits<double>::infinity(), points, pixels);
     c = Correspondences{};
     for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
-    std::vector<double> focals;
-    for (int k = -3; k <= 3; ++k) focals.push_back(h.f * std::pow(2.0, k / 3.0));
+    std::vector<double> focals;  // within the range refine() keeps, so that hops cannot drift out of it
+    for (int k = -3; k <= 3; ++k)
+      if (const double f = h.f * std::pow(2.0, k / 3.0); f >= 0.25 * W_ && f <= 4.0 * W_) focals.push_back(f);
     const std::vector<CameraGuess> fit = ransac_pnp(c, focals, W_, H_, o_.ransac_px, admissible_, 1000);
     return fit.empty() ? CameraGuess{} : fit.front();
   };
@@ -663,6 +665,16 @@ PnpResult CameraSearch::finish() {
   return r;
 }
 }  // namespace
+
+// Rows of a world-to-camera rotation are the camera axes in the local frame. Rolled by r at pitch p
+// below the horizon, x.z = -sin r cos p and y.z = -cos r cos p; looking nearly straight down, roll
+// and heading are the same rotation.
+bool is_upright_drone_camera(const cv::Matx33d& R, double max_roll_deg) {
+  if (!(R(2, 2) < -0.05)) return false;  // the optical axis below the horizon
+  const double cos_pitch = std::sqrt(std::max(0.0, 1 - R(2, 2) * R(2, 2)));
+  if (cos_pitch < 0.1) return true;
+  return std::abs(std::atan2(-R(0, 2), -R(1, 2))) < max_roll_deg * M_PI / 180;
+}
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
   return CameraSearch(query, ref, o).run();

@@ -22,7 +22,8 @@ struct PnpResult {
   int render_support = 0;        // query matches within 6 px of the reference rendered from the camera
   double reprojection_px = 0;    // RMS over the inliers after refinement
   int search_round = 0;          // which search found the camera: 1 (all matches), 2 (the most
-                                 // distinctive ones), 3 (upright hypotheses screened by rendering)
+                                 // distinctive ones), 3 (upright hypotheses screened by rendering);
+                                 // 0 when none did
 };
 
 // Focal search over a log-spaced grid (0.3 to 3 image widths) with RANSAC PnP at each, then a joint
@@ -33,6 +34,11 @@ struct PnpResult {
 // matches the query; a second, longer search runs when the first finds none, and a third when that
 // finds none either.
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const recon::GeoReference& ref, const MatchOptions& o);
+
+// Whether a world-to-camera rotation (local frame, z up) is a drone camera's: looking down (the
+// optical axis at least ~3 degrees below the horizon) and rolled less than `max_roll_deg` about it,
+// upside down excluded; within ~6 degrees of straight down any rotation is (roll is heading there).
+bool is_upright_drone_camera(const cv::Matx33d& world_to_camera, double max_roll_deg);
 
 // lat/lon/alt of every query pixel: its ray from `cam` intersected with the reference's surface.
 io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const recon::GeoReference& ref);
