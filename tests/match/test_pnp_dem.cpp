@@ -33,17 +33,24 @@ struct UrbanScene {
     synth::run_synth(o);
   }
   ~UrbanScene() { fs::remove_all(dir); }
+  fs::path scene_dir(int scene) const { return dir / ("scene_00" + std::to_string(scene)); }
+  recon::GeoReference reference(int scene = 0) const {
+    const fs::path r = scene_dir(scene) / "reference";
+    return recon::load_tile_reference((r / "tile.tif").string(), (r / "dsm.tif").string(), geo::EarthModel::sphere());
+  }
+  // A query's path without its extension (.png: the image, .npz: its ground truth).
+  std::string query(int scene, int view) const {
+    return (scene_dir(scene) / "queries" / ("query_00" + std::to_string(view))).string();
+  }
 };
 }  // namespace
 
 TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
   const UrbanScene s;
-  const fs::path ref_dir = s.dir / "scene_000" / "reference";
-  const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
-                                                              (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
+  const recon::GeoReference ref = s.reference(0);
   int recovered = 0, wrong = 0, grown = 0;
   for (int v = 0; v < 5; ++v) {
-    const std::string q = (s.dir / "scene_000" / "queries" / ("query_00" + std::to_string(v))).string();
+    const std::string q = s.query(0, v);
     const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
     const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
     if (!r.ok) {
@@ -73,12 +80,10 @@ TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
 // 27 of 52 guided matches, 181 m off): the fitted camera must be above the surface beneath it.
 TEST(PnpDem, NeverReturnsACameraBelowTheSurface) {
   const UrbanScene s(7, 2);
-  const fs::path ref_dir = s.dir / "scene_001" / "reference";
   const geo::EarthModel earth = geo::EarthModel::sphere();
-  const recon::GeoReference ref =
-      recon::load_tile_reference((ref_dir / "tile.tif").string(), (ref_dir / "dsm.tif").string(), earth);
-  const std::string q = (s.dir / "scene_001" / "queries" / "query_003.png").string();
-  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q), ref, match::MatchOptions{});
+  const recon::GeoReference ref = s.reference(1);
+  const match::PnpResult r =
+      match::estimate_pnp_unknown_focal(io::read_image_bgr(s.query(1, 3) + ".png"), ref, match::MatchOptions{});
   if (!r.ok) {  // refusing is allowed (it is what happens now); an impossible camera is not
     std::printf("refused: %s\n", r.failure.c_str());
     return;
@@ -98,10 +103,8 @@ TEST(PnpDem, NeverReturnsACameraBelowTheSurface) {
 // average. It must be refused, not returned.
 TEST(PnpDem, RefusesACameraNoBetterThanChance) {
   const UrbanScene s(2027, 3);
-  const fs::path ref_dir = s.dir / "scene_002" / "reference";
-  const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
-                                                              (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
-  const std::string q = (s.dir / "scene_002" / "queries" / "query_000").string();
+  const recon::GeoReference ref = s.reference(2);
+  const std::string q = s.query(2, 0);
   const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
   if (r.ok) {  // a right camera would be welcome
     const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
@@ -118,10 +121,8 @@ TEST(PnpDem, RefusesACameraNoBetterThanChance) {
 // finds a rough pose that matching against renderings of the reference turns into the camera.
 TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
   const UrbanScene s(42, 1, true);
-  const fs::path ref_dir = s.dir / "scene_000" / "reference";
-  const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
-                                                              (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
-  const std::string q = (s.dir / "scene_000" / "queries" / "query_003").string();
+  const recon::GeoReference ref = s.reference(0);
+  const std::string q = s.query(0, 3);
   const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
   const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
   ASSERT_TRUE(r.ok) << r.failure;
@@ -140,10 +141,8 @@ TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
 // along the focal-distance ambiguity (focal 7% long); a chance camera is ~100 m off.
 TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
   const UrbanScene s(2027, 1, true);
-  const fs::path ref_dir = s.dir / "scene_000" / "reference";
-  const recon::GeoReference ref = recon::load_tile_reference((ref_dir / "tile.tif").string(),
-                                                              (ref_dir / "dsm.tif").string(), geo::EarthModel::sphere());
-  const std::string q = (s.dir / "scene_000" / "queries" / "query_000").string();
+  const recon::GeoReference ref = s.reference(0);
+  const std::string q = s.query(0, 0);
   const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
   const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
   ASSERT_TRUE(r.ok) << r.failure;
