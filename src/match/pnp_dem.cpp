@@ -212,6 +212,17 @@ Correspondences guided_matches(const CameraGuess& g, const Features& fq,
   return c;
 }
 
+// The matches against a rendering within `radius_px`, as PnP correspondences (rendered 3D point,
+// query pixel).
+Correspondences rendered_correspondences(const RenderMatcher& m, const RenderMatcher::Pass& p, double radius_px) {
+  std::vector<Eigen::Vector3d> points;
+  std::vector<cv::Point2f> pixels;
+  m.correspondences(p, radius_px, points, pixels);
+  Correspondences c;
+  for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
+  return c;
+}
+
 // The camera `g` in the local frame, for ReferenceSurface.
 LocalCamera local_camera(const CameraGuess& g, int W, int H) {
   cv::Mat R;
@@ -418,11 +429,7 @@ void CameraSearch::try_seed(const CameraGuess& s, const Correspondences* fitted_
     if (has_pending) offer(pending, int(rendered_->matches(p, RenderMatcher::kSupportPx).size()));
     has_pending = false;
     if (radius == 0) break;  // the last rendering only measures support
-    std::vector<Eigen::Vector3d> points;
-    std::vector<cv::Point2f> pixels;
-    rendered_->correspondences(p, radius, points, pixels);
-    Correspondences c;
-    for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
+    const Correspondences c = rendered_correspondences(*rendered_, p, radius);
     const CameraGuess fit = refit(g, c);
     if (int(fit.inliers.size()) < kMinSeedInliers) break;
     g = refine(fit, c, W_, H_, px);
@@ -575,11 +582,7 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
   // PnP on the matches against the rendering from `h`, over focals from half to twice its own.
   const auto screen = [&](const CameraGuess& h, Correspondences& c) {
     const RenderMatcher::Pass p = rendered_->render(local_camera(h, W_, H_));
-    std::vector<Eigen::Vector3d> points;
-    std::vector<cv::Point2f> pixels;
-    rendered_->correspondences(p, std::numeric_limits<double>::infinity(), points, pixels);
-    c = Correspondences{};
-    for (size_t i = 0; i < points.size(); ++i) c.add(points[i], pixels[i]);
+    c = rendered_correspondences(*rendered_, p, std::numeric_limits<double>::infinity());
     std::vector<double> focals;  // within the range refine() keeps, so that hops cannot drift out of it
     for (int k = -3; k <= 3; ++k)
       if (const double f = h.f * std::pow(2.0, k / 3.0); f >= 0.25 * W_ && f <= 4.0 * W_) focals.push_back(f);
