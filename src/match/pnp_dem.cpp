@@ -20,16 +20,6 @@
 namespace skyreg::match {
 
 namespace {
-// A local ENU frame at the reference centre keeps coordinates small for OpenCV and Embree.
-geo::EnuFrame local_frame(const recon::GeoReference& ref) {
-  auto c = ref.ecef_at((ref.width() - 1) / 2.0, (ref.height() - 1) / 2.0);
-  if (!c)
-    for (size_t i = 0; i < ref.ecef.size() && !c; ++i)
-      if (ref.valid.data[i]) c = ref.ecef.data[i];
-  if (!c) fail("the reference has no known surface point");
-  return geo::EnuFrame(ref.earth.to_geodetic(*c), ref.earth);
-}
-
 cv::Matx33d intrinsics(double f, int w, int h) { return {f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}; }
 
 // The focals PnP is tried at: 24 log-spaced, 0.3 to 3 image widths.
@@ -58,12 +48,26 @@ struct CameraGuess {
   bool valid() const { return !rvec.empty(); }
 };
 
-cv::Point3d to_camera(const CameraGuess& g, const cv::Point3d& X) {
-  cv::Mat R;
-  cv::Rodrigues(g.rvec, R);
-  const cv::Mat Xc = R * (cv::Mat_<double>(3, 1) << X.x, X.y, X.z) + g.tvec;
-  return {Xc.at<double>(0), Xc.at<double>(1), Xc.at<double>(2)};
-}
+// A camera's projection with its rotation matrix made once: the loops below project hundreds to
+// thousands of points per camera, and the third round ~10^5 cameras (Rodrigues per point was most
+// of their cost).
+struct Projection {
+  cv::Matx33d R;  // world to camera
+  cv::Vec3d t;
+  double f, cx, cy;
+  Projection(const cv::Matx33d& R, const cv::Vec3d& t, double f, int W, int H)
+      : R(R), t(t), f(f), cx(W / 2.0), cy(H / 2.0) {}
+  Projection(const CameraGuess& g, int W, int H) : t(g.tvec), f(g.f), cx(W / 2.0), cy(H / 2.0) {
+    cv::Rodrigues(g.rvec, R);
+  }
+  cv::Vec3d to_camera(const cv::Point3d& X) const { return R * cv::Vec3d(X.x, X.y, X.z) + t; }
+  // The pixel of a point in front of the camera (z > 0); nullopt behind it.
+  std::optional<cv::Point2d> pixel(const cv::Point3d& X) const {
+    const cv::Vec3d Xc = to_camera(X);
+    if (!(Xc[2] > 0)) return std::nullopt;
+    return cv::Point2d(f * Xc[0] / Xc[2] + cx, f * Xc[1] / Xc[2] + cy);
+  }
+};
 
 // The camera centre in the local frame.
 Eigen::Vector3d centre_of(const CameraGuess& g) {
@@ -80,22 +84,29 @@ Eigen::Vector3d centre_of(const CameraGuess& g) {
 // perspective reference, it is at least above the lowest known surface point.
 using Admissible = std::function<bool(const CameraGuess&)>;
 
+// Calls visit(i, squared error) for every correspondence i that `p` projects within `px` of its
+// query pixel, in front of the camera.
+template <class Visit>
+void for_each_inlier(const Projection& p, const Correspondences& c, double px, Visit&& visit) {
+  const double px2 = px * px;
+  for (size_t i = 0; i < c.size(); ++i) {
+    const std::optional<cv::Point2d> x = p.pixel(c.obj[i]);
+    if (!x) continue;
+    const double du = x->x - c.img[i].x, dv = x->y - c.img[i].y, e2 = du * du + dv * dv;
+    if (e2 <= px2) visit(i, e2);
+  }
+}
+
 // Correspondences that `g` projects within `px` of their query pixel, in front of the camera.
 // Their RMS reprojection error goes to *rms_px.
 std::vector<int> inliers_of(const CameraGuess& g, const Correspondences& c, int W, int H, double px,
                             double* rms_px = nullptr) {
   std::vector<int> in;
   double sum2 = 0;
-  const cv::Matx33d K = intrinsics(g.f, W, H);
-  for (size_t i = 0; i < c.size(); ++i) {
-    const cv::Point3d Xc = to_camera(g, c.obj[i]);
-    if (!(Xc.z > 0)) continue;
-    const double u = K(0, 0) * Xc.x / Xc.z + K(0, 2), v = K(1, 1) * Xc.y / Xc.z + K(1, 2);
-    const double e = std::hypot(u - c.img[i].x, v - c.img[i].y);
-    if (e > px) continue;
+  for_each_inlier(Projection(g, W, H), c, px, [&](size_t i, double e2) {
     in.push_back(int(i));
-    sum2 += e * e;
-  }
+    sum2 += e2;
+  });
   if (rms_px) *rms_px = in.empty() ? 0 : std::sqrt(sum2 / double(in.size()));
   return in;
 }
@@ -123,10 +134,11 @@ std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<
       return;  // degenerate points (all collinear, say): no camera at this focal
     }
     // Reprojection ignores the sign of depth: keep only cameras that see their inliers in front.
+    const Projection p(g, W, H);
     int in_front = 0;
     for (int j = 0; j < inl.rows; ++j) {
       g.inliers.push_back(inl.at<int>(j));
-      in_front += to_camera(g, c.obj[size_t(g.inliers.back())]).z > 0;
+      in_front += p.to_camera(c.obj[size_t(g.inliers.back())])[2] > 0;
     }
     if (in_front < inl.rows * 9 / 10 || !admissible(g)) return;
     g.inliers = inliers_of(g, c, W, H, px, &g.rms_px);
@@ -190,12 +202,12 @@ Correspondences guided_matches(const CameraGuess& g, const Features& fq,
                                double radius_px, cv::Point2d shift = {0, 0}) {
   std::vector<int> best_ref(fq.keypoints.size(), -1);
   std::vector<float> best_dist(fq.keypoints.size(), 1e30f);
-  const cv::Matx33d K = intrinsics(g.f, W, H);
+  const Projection projection(g, W, H);
   for (size_t j = 0; j < ref_to_query_knn.size(); ++j) {
     if (!lifted[j]) continue;
-    const cv::Point3d Xc = to_camera(g, {lifted[j]->x(), lifted[j]->y(), lifted[j]->z()});
-    if (!(Xc.z > 0)) continue;
-    const double u = K(0, 0) * Xc.x / Xc.z + K(0, 2) + shift.x, v = K(1, 1) * Xc.y / Xc.z + K(1, 2) + shift.y;
+    const std::optional<cv::Point2d> x = projection.pixel({lifted[j]->x(), lifted[j]->y(), lifted[j]->z()});
+    if (!x) continue;
+    const double u = x->x + shift.x, v = x->y + shift.y;
     for (const cv::DMatch& m : ref_to_query_knn[j]) {  // sorted by distance: the first in the window wins
       const cv::Point2f& p = fq.keypoints[size_t(m.trainIdx)].pt;
       if (std::hypot(p.x - u, p.y - v) > radius_px) continue;
@@ -237,6 +249,25 @@ LocalCamera local_camera(const CameraGuess& g, int W, int H) {
   return c;
 }
 
+// The camera `g` of the local frame `frame` as an ECEF pinhole camera.
+camera::PinholeCamera to_pinhole(const CameraGuess& g, const geo::EnuFrame& frame, int W, int H) {
+  cv::Mat Rw2c;
+  cv::Rodrigues(g.rvec, Rw2c);
+  Eigen::Matrix3d R;
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) R(a, b) = Rw2c.at<double>(a, b);
+  camera::PinholeCamera cam;
+  cam.width = W;
+  cam.height = H;
+  cam.K = Eigen::Matrix3d::Identity();
+  cam.K(0, 0) = cam.K(1, 1) = g.f;
+  cam.K(0, 2) = W / 2.0;
+  cam.K(1, 2) = H / 2.0;
+  cam.cam2world.setIdentity();
+  cam.cam2world.topLeftCorner<3, 3>() = frame.enu_to_ecef_rotation() * R.transpose();
+  cam.cam2world.topRightCorner<3, 1>() = frame.enu_to_ecef(centre_of(g));
+  return cam;
+}
 }  // namespace
 
 namespace {
@@ -262,7 +293,7 @@ constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering
 // candidate cameras' tests, and the best camera found so far.
 class CameraSearch {
  public:
-  CameraSearch(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o);
+  CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const MatchOptions& o);
   PnpResult run();
 
  private:
@@ -298,8 +329,8 @@ class CameraSearch {
   std::vector<std::vector<cv::DMatch>> knn_;            // reference keypoint -> 5 nearest query ones
   double lowest_alt_ = std::numeric_limits<double>::infinity();
   Admissible admissible_;
-  std::optional<ReferenceSurface> surface_;
-  std::optional<RenderMatcher> rendered_;
+  const ReferenceSurface& surface_;
+  std::optional<RenderMatcher> rendered_;  // the query's untilted features against renderings
   PnpResult r_;
   CameraGuess cam_;  // the best trusted camera so far
   int cam_support_ = 0, best_seen_ = 0, seed_inliers_ = 0, rejected_ = 0;
@@ -307,28 +338,31 @@ class CameraSearch {
   std::vector<CameraGuess> tried_;
 };
 
-CameraSearch::CameraSearch(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o)
-    : query_(query), ref_(ref), o_(o), W_(query.cols), H_(query.rows), frame_(local_frame(ref)) {
+CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const MatchOptions& o)
+    : query_(query), ref_(surface.reference()), o_(o), W_(query.cols), H_(query.rows), frame_(surface.frame()),
+      surface_(surface) {
   // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
   // depend on what ran before on the thread (bench's order).
   cv::theRNG().state = 0x5eed5eedull;
-  fq_ = detect_query_features(query, o);
-  fr_ = detect_features(ref.bgr, o);
+  Features untilted;
+  fq_ = detect_query_features(query, o, &untilted);
+  rendered_.emplace(std::move(untilted), surface_, o);
+  fr_ = detect_features(ref_.bgr, o);
   const Matches mt = match_features(fq_, fr_, o.ratio);
   r_.query_keypoints = mt.query_keypoints;
   r_.ref_keypoints = mt.ref_keypoints;
   r_.matches = int(mt.query.size());
   lifted_.resize(fr_.keypoints.size());
   for (size_t j = 0; j < fr_.keypoints.size(); ++j)
-    if (const auto e = ref.ecef_at(fr_.keypoints[j].pt.x, fr_.keypoints[j].pt.y)) lifted_[j] = frame_.ecef_to_enu(*e);
+    if (const auto e = ref_.ecef_at(fr_.keypoints[j].pt.x, fr_.keypoints[j].pt.y)) lifted_[j] = frame_.ecef_to_enu(*e);
   for (size_t i = 0; i < mt.query.size(); ++i)
     if (lifted_[size_t(mt.ref_index[i])]) {
       global_.add(*lifted_[size_t(mt.ref_index[i])], mt.query[i]);
       global_ratio_.push_back(mt.ratio[i]);
     }
   r_.lifted = int(global_.size());
-  for (size_t i = 0; i < ref.geodetic.alt.size(); ++i)
-    if (ref.valid.data[i]) lowest_alt_ = std::min(lowest_alt_, ref.geodetic.alt.data[i]);
+  for (size_t i = 0; i < ref_.geodetic.alt.size(); ++i)
+    if (ref_.valid.data[i]) lowest_alt_ = std::min(lowest_alt_, ref_.geodetic.alt.data[i]);
   admissible_ = [this](const CameraGuess& g) { return admissible(g); };
 }
 
@@ -499,7 +533,6 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
 // solutions.
 std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences& distinctive) const {
   const std::vector<double> grid = focal_grid(W_);
-  const double px2 = o_.ransac_px * o_.ransac_px;
   struct Scored {
     CameraGuess camera;
     int inliers;
@@ -530,15 +563,9 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
           cv::Matx33d R;
           cv::Rodrigues(rvecs[size_t(s)], R);
           if (!is_upright_drone_camera(R, kMaxRollDeg)) continue;
-          const cv::Vec3d t(tvecs[size_t(s)]);
           int inliers = 0;
-          for (size_t i = 0; i < global_.size(); ++i) {
-            const cv::Vec3d Xc = R * cv::Vec3d(global_.obj[i].x, global_.obj[i].y, global_.obj[i].z) + t;
-            if (!(Xc[2] > 0)) continue;
-            const double du = f * Xc[0] / Xc[2] + W_ / 2.0 - global_.img[i].x,
-                         dv = f * Xc[1] / Xc[2] + H_ / 2.0 - global_.img[i].y;
-            inliers += du * du + dv * dv <= px2;
-          }
+          for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), global_, o_.ransac_px,
+                          [&](size_t, double) { ++inliers; });
           if (inliers < kMinSeedInliers) continue;
           Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, {}, 0};
           sc.centre = centre_of(sc.camera);
@@ -611,8 +638,6 @@ PnpResult CameraSearch::run() {
   }
   if (fq_.keypoints.size() >= 5)
     cv::BFMatcher(fq_.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr_.descriptors, fq_.descriptors, knn_, 5);
-  surface_.emplace(ref_, frame_);
-  rendered_.emplace(query_, *surface_, o_);
   std::vector<size_t> order(global_.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio_[a] < global_ratio_[b]; });
@@ -649,20 +674,7 @@ PnpResult CameraSearch::finish() {
   }
   r.render_support = cam_support_;
   r.reprojection_px = cam_.rms_px;
-  cv::Mat Rw2c;
-  cv::Rodrigues(cam_.rvec, Rw2c);
-  Eigen::Matrix3d R;
-  for (int a = 0; a < 3; ++a)
-    for (int b = 0; b < 3; ++b) R(a, b) = Rw2c.at<double>(a, b);
-  r.camera.width = W_;
-  r.camera.height = H_;
-  r.camera.K = Eigen::Matrix3d::Identity();
-  r.camera.K(0, 0) = r.camera.K(1, 1) = cam_.f;
-  r.camera.K(0, 2) = W_ / 2.0;
-  r.camera.K(1, 2) = H_ / 2.0;
-  r.camera.cam2world.setIdentity();
-  r.camera.cam2world.topLeftCorner<3, 3>() = frame_.enu_to_ecef_rotation() * R.transpose();
-  r.camera.cam2world.topRightCorner<3, 1>() = frame_.enu_to_ecef(centre_of(cam_));
+  r.camera = to_pinhole(cam_, frame_, W_, H_);
   r.inliers = int(cam_.inliers.size());
   r.ok = true;
   return r;
@@ -679,13 +691,42 @@ bool is_upright_drone_camera(const cv::Matx33d& R, double max_roll_deg) {
   return std::abs(std::atan2(-R(0, 2), -R(1, 2))) < max_roll_deg * M_PI / 180;
 }
 
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const ReferenceSurface& surface, const MatchOptions& o) {
+  return CameraSearch(query, surface, o).run();
+}
+
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {
-  return CameraSearch(query, ref, o).run();
+  return estimate_pnp_unknown_focal(query, ReferenceSurface(ref), o);
+}
+
+std::optional<CameraFit> fit_camera_to_points(const std::vector<cv::Point2f>& pixels,
+                                              const std::vector<Eigen::Vector3d>& ecef, int W, int H,
+                                              const geo::EarthModel& earth, int min_inliers, double px) {
+  if (pixels.size() != ecef.size()) fail("fit_camera_to_points: pixels and points differ in number");
+  if (ecef.size() < 6) return std::nullopt;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& X : ecef) mean += X;
+  mean /= double(ecef.size());
+  const geo::EnuFrame frame(earth.to_geodetic(mean), earth);  // small coordinates for OpenCV
+  Correspondences c;
+  for (size_t i = 0; i < ecef.size(); ++i) c.add(frame.ecef_to_enu(ecef[i]), pixels[i]);
+  // The points come from a registration, so most are right: a short RANSAC per focal suffices.
+  const std::vector<CameraGuess> fits =
+      ransac_pnp(c, focal_grid(W), W, H, px, [](const CameraGuess&) { return true; }, 200);
+  if (fits.empty()) return std::nullopt;
+  CameraGuess g = fits.front();
+  for (int round = 0; round < 3; ++round) g = refine(g, c, W, H, px);  // re-selects its inliers each time
+  if (int(g.inliers.size()) < min_inliers) return std::nullopt;
+  return CameraFit{to_pinhole(g, frame, W, H), int(g.inliers.size()), int(c.size()), g.rms_px};
 }
 
 io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const recon::GeoReference& ref) {
-  const geo::EnuFrame frame = local_frame(ref);
-  const ReferenceSurface surface(ref, frame);
+  return raycast_onto_reference(cam, ReferenceSurface(ref));
+}
+
+io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const ReferenceSurface& surface) {
+  const recon::GeoReference& ref = surface.reference();
+  const geo::EnuFrame& frame = surface.frame();
   const raycast::Scene& scene = surface.scene();
   io::LatLonMap m = io::LatLonMap::unknown(cam.width, cam.height);
   const Eigen::Matrix3d R = frame.enu_to_ecef_rotation().transpose() * cam.rotation();

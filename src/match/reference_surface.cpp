@@ -29,11 +29,21 @@ cv::Vec3b bilinear(const cv::Mat& img, float x, float y) {
 }
 }  // namespace
 
+geo::EnuFrame reference_local_frame(const recon::GeoReference& ref) {
+  auto c = ref.ecef_at((ref.width() - 1) / 2.0, (ref.height() - 1) / 2.0);
+  if (!c)
+    for (size_t i = 0; i < ref.ecef.size() && !c; ++i)
+      if (ref.valid.data[i]) c = ref.ecef.data[i];
+  if (!c) fail("the reference has no known surface point");
+  return geo::EnuFrame(ref.earth.to_geodetic(*c), ref.earth);
+}
+
 Eigen::Vector3d LocalCamera::ray(double u, double v) const {
   return (cam_to_local * (K.inverse() * Eigen::Vector3d(u, v, 1))).normalized();
 }
 
-ReferenceSurface::ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame) : ref_(ref) {
+ReferenceSurface::ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame)
+    : ref_(ref), frame_(frame) {
   if (ref.bgr.type() != CV_8UC3 || ref.bgr.cols != ref.width() || ref.bgr.rows != ref.height())
     fail("the reference image must be 8-bit colour of its surface's size (" + std::to_string(ref.width()) + "x" +
          std::to_string(ref.height()) + ")");

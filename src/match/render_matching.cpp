@@ -2,13 +2,17 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
 namespace skyreg::match {
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
-    : surface_(surface), options_(o), query_(detect_features(query_bgr, o)) {}
+    : RenderMatcher(detect_features(query_bgr, o), surface, o) {}
+
+RenderMatcher::RenderMatcher(Features query, const ReferenceSurface& surface, const MatchOptions& o)
+    : surface_(surface), options_(o), query_(std::move(query)) {}
 
 RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera) const {
   Pass p;

@@ -2,10 +2,16 @@
 // The classical 3D-aware baseline: feature matches, reference keypoints lifted to 3D from the
 // reference's surface (DEM or depth), PnP with an unknown focal inside RANSAC, refinement, then every
 // query pixel ray-cast onto the reference surface mesh (Embree) for its ECEF point.
+#include <optional>
 #include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
 
 #include "skyreg/camera/pinhole.hpp"
 #include "skyreg/match/homography.hpp"
+#include "skyreg/match/reference_surface.hpp"
 
 namespace skyreg::match {
 
@@ -34,13 +40,28 @@ struct PnpResult {
 // matches the query; a second, longer search runs when the first finds none, and a third when that
 // finds none either.
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const recon::GeoReference& ref, const MatchOptions& o);
+// The same on a surface already built (one per reference serves the search and the ray cast).
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o);
 
 // Whether a world-to-camera rotation (local frame, z up) is a drone camera's: looking down (the
 // optical axis at least ~3 degrees below the horizon) and rolled less than `max_roll_deg` about it,
 // upside down excluded; within ~6 degrees of straight down any rotation is (roll is heading there).
 bool is_upright_drone_camera(const cv::Matx33d& world_to_camera, double max_roll_deg);
 
+// The query camera implied by a registration: a pinhole camera (principal point at the centre,
+// square pixels) fitted to query pixels and their ECEF points by RANSAC PnP over the focal grid,
+// then a joint focal + pose refinement. nullopt when fewer than `min_inliers` points fit within `px`.
+struct CameraFit {
+  camera::PinholeCamera camera;
+  int inliers = 0, points = 0;
+  double rms_px = 0;  // over the inliers
+};
+std::optional<CameraFit> fit_camera_to_points(const std::vector<cv::Point2f>& pixels,
+                                              const std::vector<Eigen::Vector3d>& ecef, int width, int height,
+                                              const geo::EarthModel& earth, int min_inliers = 15, double px = 4.0);
+
 // lat/lon/alt of every query pixel: its ray from `cam` intersected with the reference's surface.
 io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const recon::GeoReference& ref);
+io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const ReferenceSurface& surface);
 
 }  // namespace skyreg::match

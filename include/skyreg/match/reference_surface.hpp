@@ -29,12 +29,21 @@ struct SurfaceView {
   cv::Mat mask;  // 255 where a ray hit the surface
 };
 
+// A local ENU frame at the reference's centre (or its first known point), which keeps coordinates
+// small for OpenCV and Embree. Throws skyreg::Error when the reference has no known surface point.
+geo::EnuFrame reference_local_frame(const recon::GeoReference& ref);
+
 class ReferenceSurface {
  public:
   // Throws skyreg::Error when the reference has no known surface point, or its image is not 8-bit
   // colour of the raster's size. Keeps a reference to `ref`.
   ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame);
+  explicit ReferenceSurface(const recon::GeoReference& ref) : ReferenceSurface(ref, reference_local_frame(ref)) {}
   ReferenceSurface(recon::GeoReference&&, const geo::EnuFrame&) = delete;
+  explicit ReferenceSurface(recon::GeoReference&&) = delete;
+
+  const recon::GeoReference& reference() const { return ref_; }
+  const geo::EnuFrame& frame() const { return frame_; }  // the local frame its points are in
 
   // The surface point (local ENU) seen through pixel (u, v), if any.
   std::optional<Eigen::Vector3d> point_at(const LocalCamera& cam, double u, double v) const;
@@ -44,6 +53,7 @@ class ReferenceSurface {
 
  private:
   const recon::GeoReference& ref_;
+  geo::EnuFrame frame_;
   raycast::TriangleMesh mesh_;
   std::vector<Eigen::Vector2f> pixel_;  // per vertex: its reference pixel
   std::unique_ptr<raycast::Scene> scene_;

@@ -18,6 +18,8 @@ class RenderMatcher {
  public:
   // The query's own features (no tilts: a rendering from near its camera has its viewpoint).
   RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o);
+  // The same, with the query's untilted features already detected (detect_features with `o`).
+  RenderMatcher(Features query, const ReferenceSurface& surface, const MatchOptions& o);
 
   struct Pass {
     LocalCamera camera;
