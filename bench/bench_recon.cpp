@@ -1,4 +1,5 @@
-// Google Benchmark: recon post-processing on a 512x384 pair (focal + warp + transfer, and the
+// Google Benchmark: recon post-processing on a 512x384 pair (focal + warp + transfer; with the
+// query focal and the Procrustes relative pose, the paper's whole post-processing; and the
 // geo-anchored fit), one thread, from oracle point maps of a synthetic suburban pair.
 #include <benchmark/benchmark.h>
 
@@ -27,7 +28,8 @@ struct Pair {
     Eigen::Matrix3d K;
     K << 400, 0, 256, 0, 400, 192, 0, 0, 1;
     const auto sat = r.render(r.camera_from_enu(sp.center, sp.cam_to_enu, K, 512, 384), synth::satellite_lighting(1), 1);
-    const auto drone = r.render(r.camera_from_enu(dp.center, dp.cam_to_enu, K, 512, 384), synth::drone_lighting(1), 1);
+    const camera::PinholeCamera drone_camera = r.camera_from_enu(dp.center, dp.cam_to_enu, K, 512, 384);
+    const auto drone = r.render(drone_camera, synth::drone_lighting(1), 1);
     ref.bgr = sat.bgr;
     ref.camera = sat.camera;
     ref.ecef = Raster<Eigen::Vector3d>(384, 512, Eigen::Vector3d::Constant(std::nan("")));
@@ -39,6 +41,14 @@ struct Pair {
     ref.update_geodetic();
     truth = drone.gps;
     maps = recon::make_backbone("noisy:depth=0.002,seed=1")->predict({drone.bgr, &ref, &truth});
+    // X^{q,q}, the query in its own camera frame (what the second pass on (query, reference) predicts).
+    const Eigen::Matrix3d Rt = drone_camera.rotation().transpose();
+    maps.query_self_points.assign(truth.lat.size(), Eigen::Vector3f::Constant(std::nanf("")));
+    for (size_t i = 0; i < truth.lat.size(); ++i)
+      if (truth.valid.data[i])
+        maps.query_self_points[i] =
+            (Rt * (ref.earth.to_ecef({truth.lat.data[i], truth.lon.data[i], truth.alt.data[i]}) - drone_camera.center()))
+                .cast<float>();
   }
 };
 Pair& pair() {
@@ -67,5 +77,33 @@ static void BM_AnchoredPath512x384(benchmark::State& s) {  // robust similarity 
   for (auto _ : s) benchmark::DoNotOptimize(recon::transfer_geo_anchored(p.maps, p.ref));
 }
 BENCHMARK(BM_AnchoredPath512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The recon post-processing as the issue lists it: the reference focal from X^{r,r}, the relative
+// pose by Procrustes (X^{q,q} onto X^{q,r}), the warp and the geodetic transfer.
+static void BM_FocalProcrustesWarpTransfer512x384(benchmark::State& s) {
+  Pair& p = pair();
+  for (auto _ : s) {
+    benchmark::DoNotOptimize(recon::relative_pose(p.maps));
+    benchmark::DoNotOptimize(recon::transfer_by_projection(p.maps, p.ref));
+  }
+}
+BENCHMARK(BM_FocalProcrustesWarpTransfer512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The same with the query focal from X^{q,q} too: everything the paper computes (Sec. 3.2-3.3).
+static void BM_PaperPostProcessingWithQueryFocal512x384(benchmark::State& s) {
+  Pair& p = pair();
+  for (auto _ : s) {
+    benchmark::DoNotOptimize(recon::focal_of_query(p.maps));
+    benchmark::DoNotOptimize(recon::relative_pose(p.maps));
+    benchmark::DoNotOptimize(recon::transfer_by_projection(p.maps, p.ref));
+  }
+}
+BENCHMARK(BM_PaperPostProcessingWithQueryFocal512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+static void BM_RelativePose512x384(benchmark::State& s) {  // Procrustes alone
+  Pair& p = pair();
+  for (auto _ : s) benchmark::DoNotOptimize(recon::relative_pose(p.maps));
+}
+BENCHMARK(BM_RelativePose512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -139,20 +139,24 @@ int run_bench(BenchCli c) {
   for (const auto& m : methods)
     if (std::find(pipeline::method_names().begin(), pipeline::method_names().end(), m) == pipeline::method_names().end())
       fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
+  // Shards share --out (their predictions are different files) but each writes its own tables,
+  // summaries and evaluation, which `skyreg eval-merge` joins exactly.
+  const std::string suffix = shard_n > 1 ? ".shard-" + std::to_string(shard_i) + "-of-" + std::to_string(shard_n) : "";
+  size_t in_shard = 0;
+  for (size_t i = 0; i < pairs.size(); ++i) in_shard += int(i % size_t(shard_n)) == shard_i;
+  if (in_shard == 0) fail("shard " + c.shard + " has no pairs (the split has " + std::to_string(pairs.size()) + ")");
   fs::create_directories(c.out);
   std::map<std::string, recon::GeoReference> refs;  // references are shared by many queries
   std::map<std::string, eval::EvalReport> reports;
   for (const auto& method : methods) {
-    Progress progress("bench " + method, pairs.size(), !c.quiet);
+    Progress progress("bench " + method, in_shard, !c.quiet);
     fs::create_directories(fs::path(c.out) / method / "predictions");
-    std::vector<std::string> gt_files;
     size_t failed = 0;
     nlohmann::json summaries = nlohmann::json::array();
     for (size_t i = 0; i < pairs.size(); ++i) {
       if (int(i % size_t(shard_n)) != shard_i) continue;
       const auto& p = pairs[i];
       const std::string qrel = p.at("query").get<std::string>(), rrel = p.at("reference").get<std::string>();
-      gt_files.push_back(qrel);
       nlohmann::json s = {{"query", qrel}};
       const fs::path pred = fs::path(c.out) / method / "predictions" / qrel;
       // A failure leaves no prediction, not the one an earlier run into this folder wrote.
@@ -188,7 +192,7 @@ int run_bench(BenchCli c) {
           drop_stale_prediction();
           std::fprintf(stderr, "failed (%s): %s: %s\n", method.c_str(), qrel.c_str(), r.failure.c_str());
         }
-      } catch (const Error& e) {  // a bad file: counted, and the benchmark goes on
+      } catch (const std::exception& e) {  // a bad file (or a filesystem error): counted, and the benchmark goes on
         ++failed;
         drop_stale_prediction();
         s["ok"] = false;
@@ -199,24 +203,33 @@ int run_bench(BenchCli c) {
       progress.advance(1, qrel);
     }
     progress.finish();
-    io::write_json((fs::path(c.out) / method / "summaries.json").string(), summaries);
+    io::write_json((fs::path(c.out) / method / ("summaries" + suffix + ".json")).string(), summaries);
     eval::EvalOptions eo;
     eo.gt = c.data;
     eo.pred = (fs::path(c.out) / method / "predictions").string();
     fs::create_directories(eo.pred);
-    eo.gt_files = gt_files;
+    for (const auto& p : pairs) eo.gt_files.push_back(p.at("query").get<std::string>());
+    eo.shard_index = shard_i;  // the same pairs as above, indexed in the whole list: shards merge exactly
+    eo.shard_count = shard_n;
     eo.earth = earth;
     eo.progress = false;
     eval::EvalReport rep = eval::run_eval(eo);
-    io::write_json((fs::path(c.out) / method / "eval.json").string(), eval::to_json(rep));
-    write_text_atomically((fs::path(c.out) / method / "per_image.csv").string(), eval::to_csv(rep));
+    io::write_json((fs::path(c.out) / method / ("eval" + suffix + ".json")).string(), eval::to_json(rep));
+    write_text_atomically((fs::path(c.out) / method / ("per_image" + suffix + ".csv")).string(), eval::to_csv(rep));
     reports.emplace(method, std::move(rep));
   }
   const std::string tables = bench_tables(reports);
-  write_text_atomically((fs::path(c.out) / "tables.txt").string(), tables);
-  write_cdf_png(reports, (fs::path(c.out) / "error_cdf.png").string());
-  std::printf("%s\n(split %s, %zu pairs; failures count as misses in recall)\n-> %s/{tables.txt,error_cdf.png,<method>/}\n",
-              tables.c_str(), c.split.c_str(), pairs.size(), c.out.c_str());
+  write_text_atomically((fs::path(c.out) / ("tables" + suffix + ".txt")).string(), tables);
+  write_cdf_png(reports, (fs::path(c.out) / ("error_cdf" + suffix + ".png")).string());
+  if (shard_n > 1)
+    std::printf("%s\n(split %s, shard %s: %zu of %zu pairs; failures count as misses in recall)\n"
+                "-> %s/{tables%s.txt,error_cdf%s.png,<method>/eval%s.json}\n"
+                "all shards together: skyreg eval-merge %s/<method>/eval.shard-*-of-%d.json\n",
+                tables.c_str(), c.split.c_str(), c.shard.c_str(), in_shard, pairs.size(), c.out.c_str(), suffix.c_str(),
+                suffix.c_str(), suffix.c_str(), c.out.c_str(), shard_n);
+  else
+    std::printf("%s\n(split %s, %zu pairs; failures count as misses in recall)\n-> %s/{tables.txt,error_cdf.png,<method>/}\n",
+                tables.c_str(), c.split.c_str(), pairs.size(), c.out.c_str());
   return 0;
 }
 }  // namespace
@@ -231,6 +244,14 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
 }
+// The point-map methods' confidence threshold (MASt3R's confidences are 1 + exp(x), so >= 1).
+void add_min_conf_option(CLI::App* s, double& min_conf) {
+  s->add_option("--min-conf", min_conf,
+                "point-map methods: query and reference pixels whose confidence is below this are invalid (MASt3R's "
+                "are >= 1; the oracle's 1)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+}
 }  // namespace
 
 void add_register_command(CLI::App& app, Runner& run) {
@@ -241,7 +262,7 @@ void add_register_command(CLI::App& app, Runner& run) {
       ->required();
   s->add_option("--dem", c->dem, "surface-model GeoTIFF on the tile's grid");
   s->add_option("--ref-npz", c->ref_npz, "frame NPZ of a perspective reference (depth + ECEF camera)");
-  s->add_option("--method", c->o.method, "pointmap, pointmap-anchored, homography or center")->capture_default_str();
+  s->add_option("--method", c->o.method, "pointmap, pointmap-anchored, homography, pnp-dem or center")->capture_default_str();
   s->add_option("--backbone", c->o.backbone,
                 "oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..], mast3r (with --weights) or "
                 "torchscript:FILE")
@@ -249,6 +270,7 @@ void add_register_command(CLI::App& app, Runner& run) {
   s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   s->add_option("--pointmaps", c->o.pointmaps, "point maps computed elsewhere (NPZ/safetensors) instead of a backbone");
+  add_min_conf_option(s, c->o.min_conf);
   s->add_option("--query-npz", c->query_npz, "the query's ground truth (for the oracle backbones)");
   add_matching_options(s, c->o.match);
   s->add_option("--earth", c->earth, "earth model: sphere (SkyReg) or wgs84")->capture_default_str();
@@ -266,8 +288,12 @@ void add_bench_command(CLI::App& app, Runner& run) {
       ->capture_default_str();
   s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
+  add_min_conf_option(s, c->o.min_conf);
   add_matching_options(s, c->o.match);
-  s->add_option("--shard", c->shard, "pairs i, i+n, ... (0-based i/n)")->capture_default_str();
+  s->add_option("--shard", c->shard,
+                "pairs i, i+n, ... (0-based i/n); each shard's tables and eval.json get a .shard-i-of-n suffix, "
+                "joined by skyreg eval-merge")
+      ->capture_default_str();
   s->add_option("--earth", c->earth, "earth model")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();
   s->add_flag("-q,--quiet", c->quiet, "no progress bar");

@@ -14,6 +14,7 @@
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/match/pnp_dem.hpp"
+#include "skyreg/recon/focal.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 
 namespace skyreg::pipeline {
@@ -26,6 +27,33 @@ const std::vector<std::string>& method_names() {
 namespace {
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+// The query camera a registration implies, for summary.json (its focal and pose, as pnp-dem reports
+// its own): fitted to up to ~1000 of the registered pixels on a regular grid and their ECEF points.
+// A registration without a camera that fits (all pixels on one point, say) is still a registration.
+void add_query_camera(const io::LatLonMap& m, const geo::EarthModel& earth, nlohmann::json& summary) {
+  size_t valid = 0;
+  for (const uint8_t v : m.valid.data) valid += v;
+  if (m.alt.empty() || valid == 0) return;
+  const int step = std::max(1, int(std::ceil(std::sqrt(double(valid) / 1000.0))));
+  std::vector<cv::Point2f> pixels;
+  std::vector<Eigen::Vector3d> points;
+  for (int v = 0; v < m.rows(); v += step)
+    for (int u = 0; u < m.cols(); u += step)
+      if (m.valid(v, u)) {
+        pixels.emplace_back(float(u), float(v));
+        points.push_back(earth.to_ecef({m.lat(v, u), m.lon(v, u), m.alt(v, u)}));
+      }
+  const std::optional<match::CameraFit> fit = match::fit_camera_to_points(pixels, points, m.cols(), m.rows(), earth);
+  if (!fit) {
+    summary["camera_fit"] = {{"points", pixels.size()}, {"failure", "no pinhole camera explains the registered pixels"}};
+    return;
+  }
+  summary["focal_px"] = fit->camera.K(0, 0);
+  std::vector<double> pose(fit->camera.cam2world.data(), fit->camera.cam2world.data() + 16);
+  summary["cam2world_colmajor"] = pose;
+  summary["camera_fit"] = {{"points", fit->points}, {"inliers", fit->inliers}, {"reprojection_px", fit->rms_px}};
+}
 }  // namespace
 
 RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
@@ -43,8 +71,11 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.latlon = match::transfer_centre(query.cols, query.rows, ref);
       timings["transfer_s"] = since(t0);
     } else if (o.method == "pnp-dem") {
-      const match::PnpResult pr = match::estimate_pnp_unknown_focal(query, ref, o.match);
-      timings["matching_pnp_s"] = since(t0);
+      const match::ReferenceSurface surface(ref);  // one mesh for the camera search and the ray cast
+      timings["surface_mesh_s"] = since(t0);
+      const auto t_match = Clock::now();
+      const match::PnpResult pr = match::estimate_pnp_unknown_focal(query, surface, o.match);
+      timings["matching_pnp_s"] = since(t_match);
       r.summary["detector"] = o.match.detector;
       r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};
       r.summary["matches"] = pr.matches;
@@ -62,7 +93,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       std::vector<double> pose(pr.camera.cam2world.data(), pr.camera.cam2world.data() + 16);
       r.summary["cam2world_colmajor"] = pose;
       const auto t1 = Clock::now();
-      r.latlon = match::raycast_onto_reference(pr.camera, ref);
+      r.latlon = match::raycast_onto_reference(pr.camera, surface);
       timings["raycast_s"] = since(t1);
     } else if (o.method == "homography") {
       const match::HomographyResult h = match::estimate_homography(query, ref.bgr, o.match);
@@ -78,6 +109,9 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       const auto t1 = Clock::now();
       r.latlon = match::transfer_by_homography(h.H, query.cols, query.rows, ref);
       timings["transfer_s"] = since(t1);
+      const auto t2 = Clock::now();
+      add_query_camera(r.latlon, ref.earth, r.summary);
+      timings["camera_fit_s"] = since(t2);
     } else {
       if (truth && (truth->cols() != query.cols || truth->rows() != query.rows))
         throw Error("the query's ground truth is " + std::to_string(truth->cols()) + "x" + std::to_string(truth->rows()) +
@@ -103,13 +137,26 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       timings["recon_transfer_s"] = since(t1);
       r.summary["model"] = t.model;
       r.summary["reference_inliers"] = t.ref_inliers;
-      if (o.method == "pointmap" && !ref.grid) r.summary["focal_px"] = t.focal_px;
+      if (o.method == "pointmap" && !ref.grid) r.summary["reference_focal_px"] = t.focal_px;  // K_r from X^{r,r}
       if (o.method == "pointmap-anchored") {
         std::vector<double> R(t.anchor.R.data(), t.anchor.R.data() + 9);
         r.summary["anchor"] = {{"scale", t.anchor.scale}, {"R_colmajor", R},
                                {"t", {t.anchor.t.x(), t.anchor.t.y(), t.anchor.t.z()}}};
       }
       r.latlon = t.latlon;
+      if (!p.query_self_points.empty()) {  // X^{q,q} given: the paper's query focal and relative pose
+        const auto t_pose = Clock::now();
+        const recon::FocalEstimate fq = recon::focal_of_query(p);
+        const recon::Similarity rel = recon::relative_pose(p);
+        std::vector<double> R(rel.R.data(), rel.R.data() + 9);
+        r.summary["pointmap_query_focal_px"] = fq.focal;
+        r.summary["relative_pose"] = {{"scale", rel.scale}, {"R_colmajor", R}, {"t", {rel.t.x(), rel.t.y(), rel.t.z()}},
+                                      {"frames", "query camera -> predicted reference frame"}};
+        timings["focal_relative_pose_s"] = since(t_pose);
+      }
+      const auto t2 = Clock::now();
+      add_query_camera(r.latlon, ref.earth, r.summary);
+      timings["camera_fit_s"] = since(t2);
     }
     size_t valid = 0;
     for (uint8_t v : r.latlon.valid.data) valid += v;

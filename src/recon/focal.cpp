@@ -16,9 +16,10 @@ struct Rays {
   std::vector<uint8_t> finite;  // the point itself was finite with z != 0
 };
 
-Rays rays_of(const PointMapView& p, const Eigen::Vector2d& pp) {
+// Pixels 0, stride, 2 stride, ... of the map (row-major).
+Rays rays_of(const PointMapView& p, const Eigen::Vector2d& pp, size_t stride = 1) {
   if (p.width <= 0 || p.height <= 0 || !p.xyz) fail("focal estimation needs a non-empty point map");
-  const size_t n = size_t(p.width) * size_t(p.height);
+  const size_t n = (size_t(p.width) * size_t(p.height) + stride - 1) / stride;
   Rays r;
   r.pu.resize(n);
   r.pv.resize(n);
@@ -27,14 +28,15 @@ Rays rays_of(const PointMapView& p, const Eigen::Vector2d& pp) {
   r.conf.assign(n, 1.0f);
   r.finite.resize(n);
   auto clean = [](double v) { return std::isfinite(v) ? v : 0.0; };
-  for (size_t i = 0; i < n; ++i) {
+  for (size_t k = 0; k < n; ++k) {
+    const size_t i = k * stride;
     const double x = p.xyz[3 * i], y = p.xyz[3 * i + 1], z = p.xyz[3 * i + 2];
-    r.pu[i] = double(i % size_t(p.width)) - pp.x();
-    r.pv[i] = double(i / size_t(p.width)) - pp.y();
-    r.qx[i] = clean(x / z);
-    r.qy[i] = clean(y / z);
-    r.finite[i] = std::isfinite(x) && std::isfinite(y) && std::isfinite(z) && z != 0;
-    if (p.confidence) r.conf[i] = std::isfinite(p.confidence[i]) ? std::max(0.0f, p.confidence[i]) : 0.0f;
+    r.pu[k] = double(i % size_t(p.width)) - pp.x();
+    r.pv[k] = double(i / size_t(p.width)) - pp.y();
+    r.qx[k] = clean(x / z);
+    r.qy[k] = clean(y / z);
+    r.finite[k] = std::isfinite(x) && std::isfinite(y) && std::isfinite(z) && z != 0;
+    if (p.confidence) r.conf[k] = std::isfinite(p.confidence[i]) ? std::max(0.0f, p.confidence[i]) : 0.0f;
   }
   return r;
 }
@@ -48,6 +50,27 @@ double median_of(std::vector<double> v) {
   if (v.size() % 2) return v[k];
   const double hi = v[k];
   return (*std::max_element(v.begin(), v.begin() + long(k)) + hi) / 2;
+}
+
+// The weighted median of `v` (weights `w` > 0): where the cumulative weight of the sorted values
+// reaches half the total, the mean of the two values there when it lands exactly on half. With
+// equal weights this is median_of, which is used then (nth_element instead of a sort: this runs
+// inside the 5 ms recon budget).
+double weighted_median_of(std::vector<double> v, const std::vector<double>& w) {
+  if (v.empty()) return std::nan("");
+  if (std::all_of(w.begin(), w.end(), [&](double x) { return x == w.front(); })) return median_of(std::move(v));
+  std::vector<size_t> order(v.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return v[a] < v[b]; });
+  double total = 0;
+  for (const double x : w) total += x;
+  double cum = 0;
+  for (size_t k = 0; k < order.size(); ++k) {
+    cum += w[order[k]];
+    if (cum > total / 2) return v[order[k]];
+    if (cum == total / 2) return k + 1 < order.size() ? (v[order[k]] + v[order[k + 1]]) / 2 : v[order[k]];
+  }
+  return v[order.back()];
 }
 }  // namespace
 
@@ -93,40 +116,40 @@ double focal_median(const PointMapView& p, const Eigen::Vector2d& pp) {
 }
 
 FocalEstimate focal_robust(const PointMapView& p, const Eigen::Vector2d& pp, int iterations) {
-  Rays r = rays_of(p, pp);
-  // Beyond ~20k pixels more rays add no accuracy to one scalar: keep a regular subset.
-  const size_t stride = std::max<size_t>(1, r.pu.size() / 20000);
-  if (stride > 1) {
-    size_t k = 0;
-    for (size_t i = 0; i < r.pu.size(); i += stride, ++k) {
-      r.pu[k] = r.pu[i]; r.pv[k] = r.pv[i]; r.qx[k] = r.qx[i]; r.qy[k] = r.qy[i];
-      r.conf[k] = r.conf[i]; r.finite[k] = r.finite[i];
-    }
-    for (auto* v : {&r.pu, &r.pv, &r.qx, &r.qy}) v->resize(k);
-    r.conf.resize(k);
-    r.finite.resize(k);
-  }
+  // Beyond ~20k pixels more rays add no accuracy to one scalar: a regular subset (only its rays are
+  // computed).
+  const size_t stride = std::max<size_t>(1, size_t(std::max(p.width, 0)) * size_t(std::max(p.height, 0)) / 20000);
+  const Rays r = rays_of(p, pp, stride);
   const size_t n = r.pu.size();
   FocalEstimate e;
   // Votes only where the ray is well away from the principal axis (there a vote divides by ~0).
-  std::vector<double> votes;
+  // The start and the residual scale are confidence-weighted medians, so that confident pixels
+  // decide them even where unconfident ones are the majority.
+  std::vector<double> votes, vote_w;
   for (size_t i = 0; i < n; ++i) {
     if (!r.finite[i] || r.conf[i] <= 0) continue;
     ++e.used;
-    if (std::abs(r.pu[i]) > 2 && std::abs(r.qx[i]) > 1e-9 && r.pu[i] / r.qx[i] > 0) votes.push_back(r.pu[i] / r.qx[i]);
-    if (std::abs(r.pv[i]) > 2 && std::abs(r.qy[i]) > 1e-9 && r.pv[i] / r.qy[i] > 0) votes.push_back(r.pv[i] / r.qy[i]);
+    if (std::abs(r.pu[i]) > 2 && std::abs(r.qx[i]) > 1e-9 && r.pu[i] / r.qx[i] > 0) {
+      votes.push_back(r.pu[i] / r.qx[i]);
+      vote_w.push_back(r.conf[i]);
+    }
+    if (std::abs(r.pv[i]) > 2 && std::abs(r.qy[i]) > 1e-9 && r.pv[i] / r.qy[i] > 0) {
+      votes.push_back(r.pv[i] / r.qy[i]);
+      vote_w.push_back(r.conf[i]);
+    }
   }
   if (votes.empty()) fail("focal estimation: no usable point (all non-finite, on the optical axis or behind)");
-  double focal = median_of(votes);
+  double focal = weighted_median_of(votes, vote_w);
   std::vector<double> res(n);
   for (int it = 0; it < iterations; ++it) {
-    std::vector<double> inl;
+    std::vector<double> inl, inl_w;
     for (size_t i = 0; i < n; ++i) {
       if (!r.finite[i] || r.conf[i] <= 0) { res[i] = INFINITY; continue; }
       res[i] = std::hypot(r.pu[i] - focal * r.qx[i], r.pv[i] - focal * r.qy[i]);
       inl.push_back(res[i]);
+      inl_w.push_back(r.conf[i]);
     }
-    const double scale = 1.4826 * median_of(inl);
+    const double scale = 1.4826 * weighted_median_of(inl, inl_w);
     const double cut = 3 * scale + 0.5;  // half a pixel of slack for noise-free maps
     double wa = 0, wb = 0;
     size_t kept = 0;

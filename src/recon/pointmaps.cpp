@@ -41,6 +41,11 @@ void set_from_ecef(io::LatLonMap& m, size_t i, const Eigen::Vector3d& x, const g
   m.valid.data[i] = 1;
 }
 
+// A point map's floats as PointMapView reads them (x, y, z per pixel): Eigen's fixed 3-vectors are
+// three packed floats, so no copy is needed.
+static_assert(sizeof(Eigen::Vector3f) == 3 * sizeof(float), "Eigen::Vector3f must be three packed floats");
+const float* xyz_of(const std::vector<Eigen::Vector3f>& points) { return points.empty() ? nullptr : points[0].data(); }
+
 double median_of(std::vector<double> v) {
   const size_t k = v.size() / 2;
   std::nth_element(v.begin(), v.begin() + long(k), v.end());
@@ -68,15 +73,12 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
   // The reference's own model from X^{r,r}: a pinhole with estimated focal (the paper's K_r), and for
   // orthographic tiles also u = s x + a, v = s y + b; whichever reproduces the reference's pixel grid
   // better is used (an exact nadir point map is orthographic, a network's tile reconstruction may not be).
-  std::vector<float> xyz(3 * p.ref_points.size()), conf(p.ref_points.size());
-  for (size_t i = 0; i < p.ref_points.size(); ++i) {
-    for (int k = 0; k < 3; ++k) xyz[3 * i + k] = p.ref_points[i][k];
-    conf[i] = conf_at(p.ref_conf, i) >= min_conf ? 1.0f : 0.0f;
-  }
+  std::vector<float> conf(p.ref_points.size());
+  for (size_t i = 0; i < p.ref_points.size(); ++i) conf[i] = conf_at(p.ref_conf, i) >= min_conf ? 1.0f : 0.0f;
   FocalEstimate f;
   bool have_pinhole = true;
   try {
-    f = focal_robust({p.ref_width, p.ref_height, xyz.data(), conf.data()}, {cx, cy});
+    f = focal_robust({p.ref_width, p.ref_height, xyz_of(p.ref_points), conf.data()}, {cx, cy});
   } catch (const Error&) {
     if (!ref.grid) throw;
     have_pinhole = false;  // e.g. a nadir frame whose points all sit at z < 0 for no pinhole
@@ -224,7 +226,40 @@ PointMaps read_pointmaps(const std::string& path) {
   };
   p.ref_conf = conf({"ref_conf", "view1.conf"}, p.ref_points.size(), "reference");
   p.query_conf = conf({"query_conf", "view2.conf"}, p.query_points.size(), "query");
+  if (const io::NdArray* sp = pick({"query_self_pts3d"})) {
+    int w = 0, h = 0;
+    p.query_self_points = points(*sp, "query_self_pts3d", w, h);
+    if (w != p.query_width || h != p.query_height)
+      fail(path, "query_self_pts3d is " + std::to_string(w) + "x" + std::to_string(h) + " but query_pts3d is " +
+                     std::to_string(p.query_width) + "x" + std::to_string(p.query_height));
+    p.query_self_conf = conf({"query_self_conf"}, p.query_self_points.size(), "query_self");
+  }
   return p;
+}
+
+FocalEstimate focal_of_query(const PointMaps& p) {
+  if (p.query_self_points.size() != size_t(p.query_width) * size_t(p.query_height))
+    fail("query focal: no X^{q,q} of the query's size");
+  return focal_robust({p.query_width, p.query_height, xyz_of(p.query_self_points),
+                       p.query_self_conf.empty() ? nullptr : p.query_self_conf.data()},
+                      {p.query_width / 2.0, p.query_height / 2.0});
+}
+
+Similarity relative_pose(const PointMaps& p) {
+  if (p.query_self_points.size() != p.query_points.size())
+    fail("relative pose: X^{q,q} and X^{q,r} differ in size");
+  std::vector<Eigen::Vector3d> src, dst;
+  std::vector<double> w;
+  const size_t n = p.query_points.size(), stride = std::max<size_t>(1, n / 20000);  // ~20k, as the focal fit
+  for (size_t i = 0; i < n; i += stride) {
+    const double c = double(conf_at(p.query_self_conf, i)) * conf_at(p.query_conf, i);
+    if (!finite3(p.query_self_points[i]) || !finite3(p.query_points[i]) || !(c > 0)) continue;
+    src.push_back(p.query_self_points[i].cast<double>());
+    dst.push_back(p.query_points[i].cast<double>());
+    w.push_back(c);
+  }
+  if (src.size() < 3) fail("relative pose: fewer than 3 query pixels have a point in both frames");
+  return umeyama(src, dst, w);
 }
 
 ReferenceFrame reference_frame(const GeoReference& ref) {

@@ -2,6 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
+#include <string>
+#include <vector>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/geo/crs.hpp"
@@ -30,6 +33,39 @@ bool cell_at(const Raster<uint8_t>& valid, double u, double v, Cell& c) {
   c.w10 = (1 - a) * b;
   c.w11 = a * b;
   return true;
+}
+
+// An 8-bit image of the tile's bands for matching and display. 8-bit bands are used as they are;
+// deeper ones (16-bit or float imagery, common for satellite products) get the stretch QGIS shows
+// them with by default: their 2nd-98th percentile over all bands (nodata and non-finite values left
+// out) mapped linearly onto 0-255, so that colours keep their balance. A plain convertTo would
+// saturate 16-bit data to white.
+cv::Mat to_8bit(const std::vector<cv::Mat>& bgr_bands, const std::optional<double>& nodata, const std::string& path) {
+  cv::Mat out;
+  cv::merge(bgr_bands, out);
+  if (out.depth() == CV_8U) return out;
+  cv::Mat f;
+  out.convertTo(f, CV_64F);
+  std::vector<double> values;
+  values.reserve(f.total() * size_t(f.channels()));
+  const double* d = f.ptr<double>();  // continuous: convertTo allocated it
+  const size_t n = f.total() * size_t(f.channels());
+  for (size_t i = 0; i < n; ++i)
+    if (std::isfinite(d[i]) && !(nodata && d[i] == *nodata)) values.push_back(d[i]);
+  if (values.empty()) fail(path, "the tile has no finite pixel value");
+  const auto at = [&](double q) {
+    const size_t k = std::min(values.size() - 1, size_t(q * double(values.size() - 1)));
+    std::nth_element(values.begin(), values.begin() + long(k), values.end());
+    return values[k];
+  };
+  const double lo = at(0.02), hi = at(0.98);
+  const double scale = hi > lo ? 255.0 / (hi - lo) : 0.0;
+  cv::Mat clean = f.clone();
+  double* c = clean.ptr<double>();
+  for (size_t i = 0; i < n; ++i)
+    if (!std::isfinite(c[i]) || (nodata && c[i] == *nodata)) c[i] = lo;
+  clean.convertTo(out, CV_8U, scale, -lo * scale);  // saturating
+  return out;
 }
 }  // namespace
 
@@ -91,9 +127,8 @@ GeoReference load_tile_reference(const std::string& tile_tif, const std::string&
     fail(tile_tif, "the tile's grid must be geographic (lat/lon); reproject it, e.g. gdalwarp -t_srs EPSG:4326");
   GeoReference r;
   r.earth = earth;
-  if (tile.bands.size() >= 3) cv::merge(std::vector<cv::Mat>{tile.bands[2], tile.bands[1], tile.bands[0]}, r.bgr);
-  else cv::merge(std::vector<cv::Mat>{tile.bands[0], tile.bands[0], tile.bands[0]}, r.bgr);
-  if (r.bgr.depth() != CV_8U) r.bgr.convertTo(r.bgr, CV_8U);
+  r.bgr = tile.bands.size() >= 3 ? to_8bit({tile.bands[2], tile.bands[1], tile.bands[0]}, tile.nodata, tile_tif)
+                                 : to_8bit({tile.bands[0], tile.bands[0], tile.bands[0]}, tile.nodata, tile_tif);
   r.ecef = Raster<Eigen::Vector3d>(tile.height, tile.width, Eigen::Vector3d::Constant(std::nan("")));
   r.valid = Raster<uint8_t>(tile.height, tile.width, 0);
   cv::Mat alt;

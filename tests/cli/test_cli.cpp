@@ -272,6 +272,40 @@ TEST(Cli, IntrinsicsPrintsTheFocalOfAPointMap) {
   expect_one_error_line(run("intrinsics --pointmap " + f + " --key case2.pts3d --mode best"), "--mode");
 }
 
+// The robust mode weighs by the confidences stored beside the point map (view1.pts3d -> view1.conf),
+// or by the array --conf names; --conf none turns that off. The reference estimator never does.
+TEST(Cli, IntrinsicsUsesTheConfidencesBesideThePointMap) {
+  const int W = 32, H = 24;
+  io::NdArray pts(io::DType::F32, {1, H, W, 3}), conf(io::DType::F32, {1, H, W}), wrong(io::DType::F32, {H, W + 1});
+  for (int i = 0; i < W * H; ++i) {
+    const double z = 10 + (i % 7), u = i % W - W / 2.0, v = i / W - H / 2.0;
+    const bool junk = i % 5 < 3;  // 60% of the pixels: points far off their ray, at confidence 1
+    pts.data<float>()[3 * i] = float(junk ? 3 * u * z / 80 + 2 : u * z / 80);
+    pts.data<float>()[3 * i + 1] = float(v * z / 80);
+    pts.data<float>()[3 * i + 2] = float(z);
+    conf.data<float>()[i] = junk ? 1.0f : 9.0f;
+  }
+  const std::string f = (scratch() / "conf_map.npz").string();
+  {
+    io::NpzWriter w(f);
+    w.add("view1.pts3d", pts);
+    w.add("view1.conf", conf);
+    w.add("other", wrong);
+    w.close();
+  }
+  Result r = run("intrinsics --pointmap " + f);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("focal 80.0"), std::string::npos) << r.out;  // the true focal is 80
+  EXPECT_NE(r.out.find("weighted by 'view1.conf'"), std::string::npos) << r.out;
+  r = run("intrinsics --pointmap " + f + " --conf none");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.out.find("weighted"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("focal 80.0"), std::string::npos) << r.out;
+  EXPECT_EQ(run("intrinsics --pointmap " + f + " --mode weiszfeld").out.find("weighted"), std::string::npos);
+  expect_one_error_line(run("intrinsics --pointmap " + f + " --conf nope"), "no array 'nope'");
+  expect_one_error_line(run("intrinsics --pointmap " + f + " --conf other"), "not an (H, W) confidence map");
+}
+
 namespace {
 // A small synthetic benchmark shared by the registration tests.
 fs::path synth_data() {
@@ -296,6 +330,15 @@ TEST(Cli, RegisterWritesEveryOutputAndTheOracleIsExact) {
   EXPECT_TRUE(s["ok"].get<bool>());
   EXPECT_TRUE(s["timings"].contains("recon_transfer_s"));
   EXPECT_TRUE(s["timings"].contains("outputs_s"));
+  // The query camera the registration implies: the true one, from exact point maps.
+  const auto truth = io::read_json((d / "manifest.json").string())["scenes"][0]["queries"][0]["camera"];
+  ASSERT_TRUE(s.contains("focal_px") && s.contains("cam2world_colmajor")) << s.dump();
+  EXPECT_NEAR(s["focal_px"].get<double>() / truth["K_colmajor"][0].get<double>(), 1.0, 0.01);
+  double centre_error2 = 0;
+  for (int k = 12; k < 15; ++k)
+    centre_error2 += std::pow(s["cam2world_colmajor"][k].get<double>() - truth["cam2world_colmajor"][k].get<double>(), 2);
+  EXPECT_LT(std::sqrt(centre_error2), 2.0) << s["camera_fit"].dump();
+  EXPECT_GT(s["camera_fit"]["inliers"].get<int>(), s["camera_fit"]["points"].get<int>() * 9 / 10);
   r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.npz").string() + " --json " + (out / "e.json").string());
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_LT(io::read_json((out / "e.json").string())["dense"]["mean_ge_m"].get<double>(), 0.5);
@@ -315,13 +358,22 @@ TEST(Cli, RegisterFromPointMapsComputedElsewhere) {
   for (int i = 0; i < 200 * 200; ++i) { rp[3 * i] = float(i % 200); rp[3 * i + 1] = float(i / 200); rp[3 * i + 2] = 10; }
   float* qp = q3.data<float>();
   for (int i = 0; i < 96 * 128; ++i) { qp[3 * i] = float(50 + (i % 128) * 0.5); qp[3 * i + 1] = float(60 + (i / 128) * 0.5); qp[3 * i + 2] = 10; }
+  // X^{q,q} too, with X^{q,r} = 2 X^{q,q} + (1, 2, 3): the relative pose must come out as that.
+  io::NdArray self(io::DType::F32, {96, 128, 3});
+  for (int i = 0; i < 96 * 128 * 3; ++i) self.data<float>()[i] = (qp[i] - float(1 + i % 3)) / 2;
   w.add("view1.pts3d", r3);
   w.add("view2.pts3d_in_other_view", q3);
+  w.add("query_self_pts3d", self);
   w.close();
   const Result r = run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                        "/dsm.tif --method pointmap-anchored --pointmaps " + out.string() + ".npz --out " + out.string());
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(io::read_json((out / "summary.json").string())["backbone"].get<std::string>().find("file:"), std::string::npos);
+  const auto summary = io::read_json((out / "summary.json").string());
+  EXPECT_NE(summary["backbone"].get<std::string>().find("file:"), std::string::npos);
+  ASSERT_TRUE(summary.contains("relative_pose")) << summary.dump();
+  EXPECT_NEAR(summary["relative_pose"]["scale"].get<double>(), 2.0, 1e-4);
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(summary["relative_pose"]["t"][k].get<double>(), k + 1.0, 1e-3);
+  EXPECT_TRUE(summary.contains("pointmap_query_focal_px"));
   // A point map of the wrong size is refused with the file named.
   const Result bad = run("register --query " + ref + "/tile.png --reference " + ref + "/tile.tif --dem " + ref +
                          "/dsm.tif --method pointmap --pointmaps " + out.string() + ".npz --out " + out.string() + "_bad");
@@ -385,6 +437,38 @@ TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {
   EXPECT_LT(e["dense"]["mean_ge_m"].get<double>(), 0.5);
   EXPECT_TRUE(fs::exists(out / "error_cdf.png"));
   EXPECT_TRUE(fs::exists(out / "center/per_image.csv"));
+}
+
+// Shards of a benchmark share --out: each keeps its own tables and evaluation (a .shard-i-of-n
+// suffix), and eval-merge joins them into exactly the unsharded numbers.
+TEST(Cli, BenchShardsKeepTheirOwnResultsAndMergeToTheWholeRun) {
+  const fs::path d = synth_data(), whole = scratch() / "bench_whole", sharded = scratch() / "bench_sharded";
+  fs::remove_all(whole);
+  fs::remove_all(sharded);
+  const std::string bench = "bench -q --data " + d.string() + " --split all --methods center,pointmap-anchored --out ";
+  ASSERT_EQ(run(bench + whole.string()).code, 0);
+  for (const char* shard : {"0/2", "1/2"}) {
+    const Result r = run(bench + sharded.string() + " --shard " + shard);
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("1 of 2 pairs"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("eval-merge"), std::string::npos) << r.out;
+  }
+  for (const char* m : {"center", "pointmap-anchored"}) {
+    EXPECT_FALSE(fs::exists(sharded / m / "eval.json")) << m;
+    const fs::path a = sharded / m / "eval.shard-0-of-2.json", b = sharded / m / "eval.shard-1-of-2.json";
+    ASSERT_TRUE(fs::exists(a) && fs::exists(b)) << m;
+    EXPECT_EQ(io::read_json(a.string())["dense"]["total"].get<int>(), 1);
+    EXPECT_TRUE(fs::exists(sharded / m / "summaries.shard-1-of-2.json"));
+    const fs::path merged = sharded / m / "merged.json";
+    ASSERT_EQ(run("eval-merge " + a.string() + " " + b.string() + " --json " + merged.string()).code, 0);
+    const auto w = io::read_json((whole / m / "eval.json").string()), g = io::read_json(merged.string());
+    for (const char* protocol : {"dense", "median_gps"}) {
+      EXPECT_EQ(g[protocol]["total"], w[protocol]["total"]) << m;
+      EXPECT_DOUBLE_EQ(g[protocol]["mean_ge_m"].get<double>(), w[protocol]["mean_ge_m"].get<double>()) << m;
+    }
+  }
+  EXPECT_TRUE(fs::exists(sharded / "tables.shard-0-of-2.txt"));
+  EXPECT_NE(run(bench + sharded.string() + " --shard 5/9").code, 0);  // a shard beyond the pairs
 }
 
 TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {

@@ -86,6 +86,36 @@ TEST(Focal, ConfidenceZeroPixelsAreIgnoredAndEmptyMapsRefused) {
   EXPECT_THROW(focal_robust({0, 0, nullptr, nullptr}, {0, 0}), Error);
 }
 
+// MASt3R's confidences are >= 1 and low where its points are wrong. With 60% of the pixels wrong
+// (more than any unweighted median can take) but at confidence 1 against 5 for the right ones, the
+// confidence-weighted start and scale find the true focal; unweighted, the estimate is lost.
+TEST(Focal, ConfidentPixelsDecideEvenWhenTheUnconfidentAreTheMajority) {
+  const int W = 64, H = 48;
+  const double f = 300;
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> depth(20, 25), coin(0, 1);
+  std::normal_distribution<double> junk(0, 10);
+  std::vector<float> pts(size_t(W) * H * 3), conf(size_t(W) * H, 5.0f);
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      float* q = &pts[3 * (size_t(v) * W + u)];
+      const double z = depth(rng);
+      q[0] = float((u - W / 2.0) * z / f);
+      q[1] = float((v - H / 2.0) * z / f);
+      q[2] = float(z);
+      if (coin(rng) < 0.6) {
+        q[0] = float(junk(rng));
+        q[1] = float(junk(rng));
+        q[2] = float(25 + junk(rng));
+        conf[size_t(v) * W + u] = 1.0f;
+      }
+    }
+  const FocalEstimate weighted = focal_robust({W, H, pts.data(), conf.data()}, {W / 2.0, H / 2.0});
+  EXPECT_NEAR(weighted.focal / f, 1.0, 0.02) << weighted.focal;
+  const FocalEstimate unweighted = focal_robust({W, H, pts.data(), nullptr}, {W / 2.0, H / 2.0});
+  EXPECT_GT(std::abs(unweighted.focal / f - 1), 0.2) << unweighted.focal;
+}
+
 TEST(Procrustes, RecoversAKnownSimilarityWithWeightsAndOutliers) {
   std::mt19937_64 rng(9);
   std::normal_distribution<double> g(0, 1), noise(0, 0.01);

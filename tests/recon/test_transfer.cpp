@@ -2,10 +2,13 @@
 // both transfer paths must land within half a metre; the noisy backbone degrades with its noise.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <filesystem>
+#include <random>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/eval/protocol.hpp"
+#include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/recon/pointmaps.hpp"
@@ -125,4 +128,86 @@ TEST(Transfer, ATileReconstructedInPerspectiveUsesThePinholeModel) {
     EXPECT_NEAR(t.latlon.lat.data[size_t(k)], c.ref.geodetic.lat(pix[k][1], pix[k][0]), 1e-7);
     EXPECT_NEAR(t.latlon.lon.data[size_t(k)], c.ref.geodetic.lon(pix[k][1], pix[k][0]), 1e-7);
   }
+}
+
+// A 16-bit or float tile (common for satellite products) is stretched to 8 bits as QGIS shows it
+// (2nd-98th percentile over all bands), not saturated to white. Here the deep bands are an affine
+// image of the 8-bit tile, so the stretched image must follow the 8-bit one linearly; a float tile's
+// nodata and NaN pixels must not move the stretch.
+TEST(Reference, DeepTilesAreStretchedToEightBitsNotSaturated) {
+  const std::string d = make_data("urban");
+  const auto m = io::read_json(d + "/manifest.json");
+  const std::string tif = d + "/" + m["pairs"][0]["reference"].get<std::string>();
+  const std::string dsm = std::filesystem::path(tif).parent_path().string() + "/dsm.tif";
+  const GeoReference eight = load_tile_reference(tif, dsm, geo::EarthModel::sphere());
+  io::GeoRaster tile = io::read_georeferenced(tif);
+  ASSERT_EQ(tile.bands[0].depth(), CV_8U);
+  for (const int depth : {CV_16U, CV_32F}) {
+    io::GeoRaster deep = tile;
+    deep.bands.clear();
+    for (const cv::Mat& b : tile.bands) {
+      cv::Mat x;
+      b.convertTo(x, depth, 40.0, 1000.0);  // 1000-11200: any 8-bit conversion without a stretch saturates
+      deep.bands.push_back(x);
+    }
+    if (depth == CV_32F) {  // a corner of nodata and a NaN stripe
+      deep.nodata = -9999.0;
+      for (cv::Mat& b : deep.bands) {
+        b(cv::Rect(0, 0, 20, 20)).setTo(-9999.0);
+        b.row(40).setTo(std::nan(""));
+      }
+    }
+    const std::string path = test::temp_path("transfer", depth == CV_16U ? "tile16.tif" : "tile32f.tif");
+    io::write_geotiff(path, deep);
+    const GeoReference r = load_tile_reference(path, dsm, geo::EarthModel::sphere());
+    ASSERT_EQ(r.bgr.type(), CV_8UC3);
+    cv::Mat a, b, mask(r.bgr.size(), CV_8U, cv::Scalar(255));
+    mask(cv::Rect(0, 0, 20, 20)).setTo(0);
+    mask.row(40).setTo(0);
+    eight.bgr.reshape(1).convertTo(a, CV_64F);
+    r.bgr.reshape(1).convertTo(b, CV_64F);
+    cv::Mat mask3;
+    cv::merge(std::vector<cv::Mat>{mask, mask, mask}, mask3);
+    mask3 = mask3.reshape(1);
+    // Pearson correlation over the kept pixels, and no more saturation than the 2% + 2% clipped.
+    cv::Scalar ma, sa, mb, sb;
+    cv::meanStdDev(a, ma, sa, mask3);
+    cv::meanStdDev(b, mb, sb, mask3);
+    cv::Mat prod = (a - ma[0]).mul(b - mb[0]);
+    const double corr = cv::mean(prod, mask3)[0] / (sa[0] * sb[0]);
+    EXPECT_GT(corr, 0.97) << depth;
+    const double white = double(cv::countNonZero((b == 255) & mask3)) / cv::countNonZero(mask3);
+    EXPECT_LT(white, 0.05) << depth;
+    EXPECT_GT(sb[0], 40.0) << depth;  // the stretch spreads the image over the 8-bit range
+  }
+}
+
+// The paper's relative pose: a known similarity from X^{q,q} to X^{q,r} is recovered, with
+// non-finite pixels and zero-confidence ones (here wrong) left out.
+TEST(Transfer, RelativePoseRecoversAKnownSimilarityFromTheQuerysOwnPointMap) {
+  PointMaps p;
+  p.query_width = 40;
+  p.query_height = 30;
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  const Eigen::Vector3d t(5, -3, 40);
+  std::mt19937_64 rng(4);
+  std::uniform_real_distribution<double> d(-1, 1);
+  for (int i = 0; i < 40 * 30; ++i) {
+    const Eigen::Vector3d self(d(rng), d(rng), 5 + d(rng));
+    Eigen::Vector3d in_ref = 3.0 * (R * self) + t;
+    float conf = 2.0f;
+    if (i % 10 == 0) {
+      in_ref += Eigen::Vector3d(50, 0, 0);  // wrong, and known to be
+      conf = 0.0f;
+    }
+    p.query_self_points.push_back(self.cast<float>());
+    p.query_points.push_back(i % 17 == 0 ? Eigen::Vector3f::Constant(std::nanf("")) : Eigen::Vector3f(in_ref.cast<float>()));
+    p.query_conf.push_back(conf);
+  }
+  const Similarity s = relative_pose(p);
+  EXPECT_NEAR(s.scale, 3.0, 1e-4);
+  EXPECT_LT((s.R - R).norm(), 1e-4);
+  EXPECT_LT((s.t - t).norm(), 1e-3);
+  p.query_self_points.pop_back();
+  EXPECT_THROW(relative_pose(p), Error);
 }

@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/recon/focal.hpp"
 #include "skyreg/recon/procrustes.hpp"
 #include "skyreg/recon/reference.hpp"
 
@@ -21,6 +22,10 @@ struct PointMaps {  // both in the reference view's camera frame; NaN where a pi
   std::vector<Eigen::Vector3f> query_points;  // X^{q,r}
   std::vector<Eigen::Vector3f> ref_points;    // X^{r,r}
   std::vector<float> query_conf, ref_conf;    // confidences (>= 1 in MASt3R; 0 = unusable)
+  // Optional: X^{q,q}, the query in its own camera frame (the pass on (query, reference)), from
+  // which the paper takes the query focal and, by Procrustes onto X^{q,r}, the relative pose.
+  std::vector<Eigen::Vector3f> query_self_points;
+  std::vector<float> query_self_conf;
 };
 
 struct Transfer {
@@ -41,11 +46,20 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
 // to X^{q,r}. Needs no reference intrinsics, and is exact for orthographic tiles.
 Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, double min_conf = 0.0);
 
+// The paper's relative pose P^{q->r} (Sec. 3.2): the similarity taking X^{q,q} onto X^{q,r}, by
+// weighted Umeyama (weights: the product of the two confidences) on up to ~20k pixels of a regular
+// subset; it maps the query camera's frame into the reference's (its translation is the query
+// camera's centre there). Throws with fewer than 3 pixels finite in both.
+Similarity relative_pose(const PointMaps& p);
+// The paper's query focal f_q: the robust focal of X^{q,q} (principal point at the centre, weighted
+// by its confidences). Throws when X^{q,q} is absent or has no usable point.
+FocalEstimate focal_of_query(const PointMaps& p);
+
 // Point maps computed elsewhere (e.g. by the official Python MASt3R run on (reference, query)):
 // an NPZ or safetensors file with ref_pts3d (Hr,Wr,3) and query_pts3d (Hq,Wq,3) in the reference
 // camera frame, optional ref_conf / query_conf; or MASt3R's own output names view1.pts3d (the
 // reference) and view2.pts3d_in_other_view (the query), with view1.conf / view2.conf. A leading
-// batch dimension of 1 is accepted.
+// batch dimension of 1 is accepted. Optional query_self_pts3d (Hq,Wq,3) and query_self_conf: X^{q,q}.
 PointMaps read_pointmaps(const std::string& path);
 
 // The frame both point maps are expressed in (the oracle's, and the training targets'): the
