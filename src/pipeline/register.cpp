@@ -10,6 +10,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
 #include "skyreg/eval/protocol.hpp"
+#include "skyreg/geo/distance.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -187,6 +188,39 @@ std::optional<Eigen::Vector2d> ref_pixel(const recon::GeoReference& ref, double 
   return Eigen::Vector2d(p->x(), p->y());
 }
 
+// The mosaic's grid for a perspective reference, which has no affine grid of its own: north-up
+// lat/lon (EPSG:4326) over the registered pixels' bounding box, at the median ground distance
+// between neighbouring query pixels (so that the splat leaves no holes where the view is sharpest),
+// at most 4096 pixels a side. Empty when no two neighbours are registered.
+std::optional<io::GeoRaster> latlon_grid_over(const io::LatLonMap& m) {
+  double lat0 = 90, lat1 = -90, lon0 = 180, lon1 = -180;
+  std::vector<double> step_m;
+  for (int v = 0; v < m.rows(); ++v)
+    for (int u = 0; u < m.cols(); ++u) {
+      if (!m.valid(v, u)) continue;
+      lat0 = std::min(lat0, m.lat(v, u));
+      lat1 = std::max(lat1, m.lat(v, u));
+      lon0 = std::min(lon0, m.lon(v, u));
+      lon1 = std::max(lon1, m.lon(v, u));
+      if (v % 4 == 0 && u % 4 == 0 && u + 1 < m.cols() && m.valid(v, u + 1))
+        step_m.push_back(geo::haversine_m(m.lat(v, u), m.lon(v, u), m.lat(v, u + 1), m.lon(v, u + 1)));
+    }
+  if (step_m.empty() || lon1 - lon0 > 10 || lat1 - lat0 > 10) return std::nullopt;  // nothing, or not local
+  std::nth_element(step_m.begin(), step_m.begin() + long(step_m.size() / 2), step_m.end());
+  const double metres_per_deg = geo::kSkyRegEarthRadiusM * M_PI / 180;
+  const double cos_lat = std::max(0.01, std::cos((lat0 + lat1) / 2 * M_PI / 180));
+  double d_lat = std::max(step_m[step_m.size() / 2], 0.01) / metres_per_deg;
+  d_lat = std::max({d_lat, (lat1 - lat0) / 4096, (lon1 - lon0) * cos_lat / 4096});
+  const double d_lon = d_lat / cos_lat;
+  io::GeoRaster g;
+  g.width = std::max(1, int(std::ceil((lon1 - lon0) / d_lon)) + 1);
+  g.height = std::max(1, int(std::ceil((lat1 - lat0) / d_lat)) + 1);
+  g.geotransform = {lon0 - d_lon / 2, d_lon, 0, lat1 + d_lat / 2, 0, -d_lat};  // pixel corners, GIS order
+  g.has_geotransform = true;
+  g.crs_wkt = "EPSG:4326";
+  return g;
+}
+
 std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& props) {
   // The image border, walked clockwise, through its valid pixels.
   nlohmann::json ring = nlohmann::json::array();
@@ -231,19 +265,26 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
     t.bands = {lat, lon, valid64};
     t.band_names = {"lat_deg", "lon_deg", "valid"};
     io::write_geotiff((d / "latlon.tif").string(), t);
-    // Mosaic and overlay: each query pixel splatted at its predicted place in the reference.
-    cv::Mat mosaic(ref.height(), ref.width(), CV_8UC3, cv::Scalar(0, 0, 0));
-    cv::Mat hit(ref.height(), ref.width(), CV_8U, cv::Scalar(0));
-    for (int v = 0; v < query.rows; ++v)
-      for (int u = 0; u < query.cols; ++u) {
-        if (!r.latlon.valid(v, u)) continue;
-        const auto p = ref_pixel(ref, r.latlon.lat(v, u), r.latlon.lon(v, u), r.latlon.alt.empty() ? 0 : r.latlon.alt(v, u));
-        if (!p) continue;
-        const int x = int(std::lround(p->x())), y = int(std::lround(p->y()));
-        if (x < 0 || y < 0 || x >= ref.width() || y >= ref.height()) continue;
-        mosaic.at<cv::Vec3b>(y, x) = query.at<cv::Vec3b>(v, u);
-        hit.at<uint8_t>(y, x) = 255;
-      }
+    // Mosaic and overlay: each query pixel splatted at its predicted place in the reference (or, for
+    // the mosaic of a perspective reference, on a lat/lon grid).
+    const auto splat = [&](int W, int H, const auto& pixel_of, cv::Mat& mosaic, cv::Mat& hit) {
+      mosaic = cv::Mat(H, W, CV_8UC3, cv::Scalar(0, 0, 0));
+      hit = cv::Mat(H, W, CV_8U, cv::Scalar(0));
+      for (int v = 0; v < query.rows; ++v)
+        for (int u = 0; u < query.cols; ++u) {
+          if (!r.latlon.valid(v, u)) continue;
+          const std::optional<Eigen::Vector2d> p = pixel_of(v, u);
+          if (!p) continue;
+          const int x = int(std::lround(p->x())), y = int(std::lround(p->y()));
+          if (x < 0 || y < 0 || x >= W || y >= H) continue;
+          mosaic.at<cv::Vec3b>(y, x) = query.at<cv::Vec3b>(v, u);
+          hit.at<uint8_t>(y, x) = 255;
+        }
+    };
+    cv::Mat mosaic, hit;
+    splat(ref.width(), ref.height(), [&](int v, int u) {
+      return ref_pixel(ref, r.latlon.lat(v, u), r.latlon.lon(v, u), r.latlon.alt.empty() ? 0 : r.latlon.alt(v, u));
+    }, mosaic, hit);
     // The warped query's brightness in the green channel over a dimmed reference: misalignment shows
     // as green edges that do not sit on the reference's edges.
     cv::Mat overlay = ref.bgr.clone(), q_gray, r_gray;
@@ -257,17 +298,26 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
         }
     io::write_image((d / "overlay.png").string(), overlay);
     io::GeoRaster m;
-    m.width = ref.width();
-    m.height = ref.height();
+    if (ref.grid) {
+      m.width = ref.width();
+      m.height = ref.height();
+      m.geotransform = ref.grid->geotransform;
+      m.has_geotransform = true;
+      m.crs_wkt = ref.grid->crs_wkt;
+    } else if (const std::optional<io::GeoRaster> g = latlon_grid_over(r.latlon)) {
+      m = *g;
+      splat(m.width, m.height, [&](int v, int u) -> std::optional<Eigen::Vector2d> {
+        const cv::Point2d p = m.crs_to_pixel_center(r.latlon.lon(v, u), r.latlon.lat(v, u));
+        return Eigen::Vector2d(p.x, p.y);
+      }, mosaic, hit);
+    } else {  // no lat/lon extent to grid: the mosaic in the reference's pixels, without georeferencing
+      m.width = ref.width();
+      m.height = ref.height();
+    }
     std::vector<cv::Mat> ch;
     cv::split(mosaic, ch);
     m.bands = {ch[2], ch[1], ch[0], hit};
     m.band_names = {"red", "green", "blue", "covered"};
-    if (ref.grid) {
-      m.geotransform = ref.grid->geotransform;
-      m.has_geotransform = true;
-      m.crs_wkt = ref.grid->crs_wkt;
-    }
     io::write_geotiff((d / "mosaic.tif").string(), m);
     write_text_atomically((d / "footprint.geojson").string(),
                           footprint_geojson(r.latlon, {{"method", r.summary.value("method", "")}}));

@@ -347,6 +347,43 @@ TEST(Cli, RegisterWritesEveryOutputAndTheOracleIsExact) {
   EXPECT_NE(run("info " + (out / "mosaic.tif").string()).out.find("WGS 84"), std::string::npos);
 }
 
+// A perspective reference has no affine grid, so the mosaic goes on a north-up lat/lon grid: a
+// GeoTIFF that opens in place in QGIS. Each query pixel lands where its lat/lon says.
+TEST(Cli, APerspectiveReferencesMosaicIsAGeoTiffOnALatLonGrid) {
+  const fs::path d = scratch() / "subdata", out = scratch() / "reg_perspective";
+  Result r = run("synth -q --preset suburban --views 1 --size 128x96 --tile-px 200 --seed 3 --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const fs::path s = d / "scene_000";
+  r = run("register --query " + (s / "GT_Images/drone_000.png").string() + " --reference " +
+          (s / "GT_Sat_Images/sat_000.png").string() + " --ref-npz " + (s / "GT_Sat_NPZ/sat_000.npz").string() +
+          " --method pointmap-anchored --backbone oracle --query-npz " + (s / "GT_NPZ/drone_000.npz").string() +
+          " --out " + out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const io::GeoRaster m = io::read_georeferenced((out / "mosaic.tif").string());
+  EXPECT_NE(run("info " + (out / "mosaic.tif").string()).out.find("WGS 84"), std::string::npos);
+  ASSERT_EQ(m.bands.size(), 4u);
+  const io::LatLonMap truth = io::read_ground_truth_npz((s / "GT_NPZ/drone_000.npz").string(), geo::EarthModel::sphere());
+  const cv::Mat query = io::read_image_bgr((s / "GT_Images/drone_000.png").string());
+  int checked = 0, right = 0;
+  for (int v = 8; v < query.rows - 8; v += 11)
+    for (int u = 8; u < query.cols - 8; u += 13) {
+      if (!truth.valid(v, u)) continue;
+      const cv::Point2d p = m.crs_to_pixel_center(truth.lon(v, u), truth.lat(v, u));
+      const int x = int(std::lround(p.x)), y = int(std::lround(p.y));
+      ASSERT_TRUE(x >= 0 && y >= 0 && x < m.width && y < m.height) << u << "," << v;
+      ++checked;
+      // Covered there, by a colour of the query within 2 px of the pixel (neighbours share a cell).
+      if (!m.bands[3].at<uint8_t>(y, x)) continue;
+      const cv::Vec3b c(m.bands[2].at<uint8_t>(y, x), m.bands[1].at<uint8_t>(y, x), m.bands[0].at<uint8_t>(y, x));
+      bool found = false;
+      for (int dv = -2; dv <= 2 && !found; ++dv)
+        for (int du = -2; du <= 2 && !found; ++du) found = query.at<cv::Vec3b>(v + dv, u + du) == c;
+      right += found;
+    }
+  ASSERT_GT(checked, 40);
+  EXPECT_GT(right, checked * 9 / 10) << right << " of " << checked;
+}
+
 TEST(Cli, RegisterFromPointMapsComputedElsewhere) {
   const fs::path d = synth_data(), out = scratch() / "reg_file";
   const std::string q = (d / "scene_000/queries/query_000").string(), ref = (d / "scene_000/reference").string();
