@@ -76,6 +76,8 @@ io::NdArray load_pointmap(const std::string& path, const std::string& key, std::
 }
 
 int run_intrinsics(const IntrinsicsCli& c) {
+  if (!c.conf.empty() && c.conf != "none" && c.mode != "robust")
+    fail("--conf is for --mode robust (the " + c.mode + " estimate has no confidences)");
   std::string used, conf_used;
   std::vector<float> conf;
   const io::NdArray a = load_pointmap(c.pointmap, c.key, used, c.conf, conf, conf_used);

@@ -716,7 +716,12 @@ std::optional<CameraFit> fit_camera_to_points(const std::vector<cv::Point2f>& pi
   if (fits.empty()) return std::nullopt;
   CameraGuess g = fits.front();
   for (int round = 0; round < 3; ++round) g = refine(g, c, W, H, px);  // re-selects its inliers each time
-  if (int(g.inliers.size()) < min_inliers) return std::nullopt;
+  // A camera that explains a minority of the points, or whose focal ran to the end of the search
+  // range, is some camera, not the query's (a homography's transfer on an urban view gives such).
+  const std::vector<double> grid = focal_grid(W);
+  if (int(g.inliers.size()) < min_inliers || g.inliers.size() * 2 < c.size() || g.f <= grid.front() * 1.01 ||
+      g.f >= grid.back() * 0.99)
+    return std::nullopt;
   return CameraFit{to_pinhole(g, frame, W, H), int(g.inliers.size()), int(c.size()), g.rms_px};
 }
 

@@ -147,12 +147,16 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.latlon = t.latlon;
       if (!p.query_self_points.empty()) {  // X^{q,q} given: the paper's query focal and relative pose
         const auto t_pose = Clock::now();
-        const recon::FocalEstimate fq = recon::focal_of_query(p);
-        const recon::Similarity rel = recon::relative_pose(p);
-        std::vector<double> R(rel.R.data(), rel.R.data() + 9);
-        r.summary["pointmap_query_focal_px"] = fq.focal;
-        r.summary["relative_pose"] = {{"scale", rel.scale}, {"R_colmajor", R}, {"t", {rel.t.x(), rel.t.y(), rel.t.z()}},
-                                      {"frames", "query camera -> predicted reference frame"}};
+        try {  // extras: a bad X^{q,q} is reported, the registration stands
+          const recon::FocalEstimate fq = recon::focal_of_query(p, o.min_conf);
+          const recon::Similarity rel = recon::relative_pose(p, o.min_conf);
+          std::vector<double> R(rel.R.data(), rel.R.data() + 9);
+          r.summary["pointmap_query_focal_px"] = fq.focal;
+          r.summary["relative_pose"] = {{"scale", rel.scale}, {"R_colmajor", R}, {"t", {rel.t.x(), rel.t.y(), rel.t.z()}},
+                                        {"frames", "query camera -> predicted reference frame"}};
+        } catch (const Error& e) {
+          r.summary["relative_pose_failure"] = std::string("X^{q,q} (query_self_pts3d): ") + e.what();
+        }
         timings["focal_relative_pose_s"] = since(t_pose);
       }
       const auto t2 = Clock::now();

@@ -237,23 +237,28 @@ PointMaps read_pointmaps(const std::string& path) {
   return p;
 }
 
-FocalEstimate focal_of_query(const PointMaps& p) {
+FocalEstimate focal_of_query(const PointMaps& p, double min_conf) {
   if (p.query_self_points.size() != size_t(p.query_width) * size_t(p.query_height))
     fail("query focal: no X^{q,q} of the query's size");
-  return focal_robust({p.query_width, p.query_height, xyz_of(p.query_self_points),
-                       p.query_self_conf.empty() ? nullptr : p.query_self_conf.data()},
+  std::vector<float> conf(p.query_self_points.size());  // 0: not used
+  for (size_t i = 0; i < conf.size(); ++i) {
+    const float c = conf_at(p.query_self_conf, i);
+    conf[i] = c >= min_conf ? c : 0.0f;
+  }
+  return focal_robust({p.query_width, p.query_height, xyz_of(p.query_self_points), conf.data()},
                       {p.query_width / 2.0, p.query_height / 2.0});
 }
 
-Similarity relative_pose(const PointMaps& p) {
+Similarity relative_pose(const PointMaps& p, double min_conf) {
   if (p.query_self_points.size() != p.query_points.size())
     fail("relative pose: X^{q,q} and X^{q,r} differ in size");
   std::vector<Eigen::Vector3d> src, dst;
   std::vector<double> w;
   const size_t n = p.query_points.size(), stride = std::max<size_t>(1, n / 20000);  // ~20k, as the focal fit
   for (size_t i = 0; i < n; i += stride) {
-    const double c = double(conf_at(p.query_self_conf, i)) * conf_at(p.query_conf, i);
-    if (!finite3(p.query_self_points[i]) || !finite3(p.query_points[i]) || !(c > 0)) continue;
+    const double cs = conf_at(p.query_self_conf, i), cr = conf_at(p.query_conf, i), c = cs * cr;
+    if (!finite3(p.query_self_points[i]) || !finite3(p.query_points[i]) || !(c > 0) || cs < min_conf || cr < min_conf)
+      continue;
     src.push_back(p.query_self_points[i].cast<double>());
     dst.push_back(p.query_points[i].cast<double>());
     w.push_back(c);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -38,33 +39,56 @@ bool cell_at(const Raster<uint8_t>& valid, double u, double v, Cell& c) {
 // An 8-bit image of the tile's bands for matching and display. 8-bit bands are used as they are;
 // deeper ones (16-bit or float imagery, common for satellite products) get the stretch QGIS shows
 // them with by default: their 2nd-98th percentile over all bands (nodata and non-finite values left
-// out) mapped linearly onto 0-255, so that colours keep their balance. A plain convertTo would
-// saturate 16-bit data to white.
+// out) mapped linearly onto 0-255, so that colours keep their balance; nodata and non-finite pixels
+// become 0. A plain convertTo would saturate 16-bit data to white. The percentiles come from at most
+// ~1M samples and each band is converted as stored, so a large tile costs a byte per pixel more.
 cv::Mat to_8bit(const std::vector<cv::Mat>& bgr_bands, const std::optional<double>& nodata, const std::string& path) {
   cv::Mat out;
-  cv::merge(bgr_bands, out);
-  if (out.depth() == CV_8U) return out;
-  cv::Mat f;
-  out.convertTo(f, CV_64F);
-  std::vector<double> values;
-  values.reserve(f.total() * size_t(f.channels()));
-  const double* d = f.ptr<double>();  // continuous: convertTo allocated it
-  const size_t n = f.total() * size_t(f.channels());
-  for (size_t i = 0; i < n; ++i)
-    if (std::isfinite(d[i]) && !(nodata && d[i] == *nodata)) values.push_back(d[i]);
-  if (values.empty()) fail(path, "the tile has no finite pixel value");
+  if (bgr_bands.front().depth() == CV_8U) {
+    cv::merge(bgr_bands, out);
+    return out;
+  }
+  const size_t pixels = bgr_bands.front().total(), stride = std::max<size_t>(1, 3 * pixels / 1000000);
+  const auto usable = [&](double x) { return std::isfinite(x) && !(nodata && x == *nodata); };
+  std::vector<double> sample;
+  for (const cv::Mat& band : bgr_bands) {
+    for (size_t i = 0; i < pixels; i += stride) {
+      const int r = int(i / size_t(band.cols)), c = int(i % size_t(band.cols));
+      double x = 0;
+      switch (band.depth()) {
+        case CV_16U: x = band.at<uint16_t>(r, c); break;
+        case CV_16S: x = band.at<int16_t>(r, c); break;
+        case CV_32S: x = band.at<int32_t>(r, c); break;
+        case CV_32F: x = band.at<float>(r, c); break;
+        case CV_64F: x = band.at<double>(r, c); break;
+        default: fail(path, "unsupported pixel type for an image band");
+      }
+      if (usable(x)) sample.push_back(x);
+    }
+  }
+  if (sample.empty()) fail(path, "the tile has no finite pixel value");
   const auto at = [&](double q) {
-    const size_t k = std::min(values.size() - 1, size_t(q * double(values.size() - 1)));
-    std::nth_element(values.begin(), values.begin() + long(k), values.end());
-    return values[k];
+    const size_t k = std::min(sample.size() - 1, size_t(q * double(sample.size() - 1)));
+    std::nth_element(sample.begin(), sample.begin() + long(k), sample.end());
+    return sample[k];
   };
   const double lo = at(0.02), hi = at(0.98);
   const double scale = hi > lo ? 255.0 / (hi - lo) : 0.0;
-  cv::Mat clean = f.clone();
-  double* c = clean.ptr<double>();
-  for (size_t i = 0; i < n; ++i)
-    if (!std::isfinite(c[i]) || (nodata && c[i] == *nodata)) c[i] = lo;
-  clean.convertTo(out, CV_8U, scale, -lo * scale);  // saturating
+  std::vector<cv::Mat> eight(bgr_bands.size());
+  for (size_t k = 0; k < bgr_bands.size(); ++k) {
+    const cv::Mat& band = bgr_bands[k];
+    band.convertTo(eight[k], CV_8U, scale, -lo * scale);  // saturating
+    if (band.depth() == CV_32F || band.depth() == CV_64F || nodata) {
+      cv::Mat bad = band != band;  // NaN
+      if (nodata) bad |= band == *nodata;
+      if (band.depth() == CV_32F || band.depth() == CV_64F) {
+        cv::Mat inf = cv::abs(band) == std::numeric_limits<double>::infinity();
+        bad |= inf;
+      }
+      eight[k].setTo(0, bad);
+    }
+  }
+  cv::merge(eight, out);
   return out;
 }
 }  // namespace

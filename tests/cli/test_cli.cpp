@@ -303,6 +303,7 @@ TEST(Cli, IntrinsicsUsesTheConfidencesBesideThePointMap) {
   EXPECT_EQ(r.out.find("focal 80.0"), std::string::npos) << r.out;
   EXPECT_EQ(run("intrinsics --pointmap " + f + " --mode weiszfeld").out.find("weighted"), std::string::npos);
   expect_one_error_line(run("intrinsics --pointmap " + f + " --conf nope"), "no array 'nope'");
+  expect_one_error_line(run("intrinsics --pointmap " + f + " --mode weiszfeld --conf view1.conf"), "--conf is for --mode robust");
   expect_one_error_line(run("intrinsics --pointmap " + f + " --conf other"), "not an (H, W) confidence map");
 }
 
@@ -411,6 +412,23 @@ TEST(Cli, RegisterFromPointMapsComputedElsewhere) {
   EXPECT_NEAR(summary["relative_pose"]["scale"].get<double>(), 2.0, 1e-4);
   for (int k = 0; k < 3; ++k) EXPECT_NEAR(summary["relative_pose"]["t"][k].get<double>(), k + 1.0, 1e-3);
   EXPECT_TRUE(summary.contains("pointmap_query_focal_px"));
+  // An unusable X^{q,q} is reported; the registration, which does not need it, stands.
+  {
+    io::NpzWriter nan_self((out.string() + "_nan.npz"));
+    io::NdArray nan3(io::DType::F32, {96, 128, 3});
+    for (int i = 0; i < 96 * 128 * 3; ++i) nan3.data<float>()[i] = std::nanf("");
+    nan_self.add("view1.pts3d", r3);
+    nan_self.add("view2.pts3d_in_other_view", q3);
+    nan_self.add("query_self_pts3d", nan3);
+    nan_self.close();
+  }
+  ASSERT_EQ(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                "/dsm.tif --method pointmap-anchored --pointmaps " + out.string() + "_nan.npz --out " + out.string() + "_nan")
+                .code,
+            0);
+  const auto nan_summary = io::read_json((out.string() + "_nan/summary.json"));
+  EXPECT_TRUE(nan_summary["ok"].get<bool>());
+  EXPECT_NE(nan_summary.value("relative_pose_failure", "").find("X^{q,q}"), std::string::npos) << nan_summary.dump();
   // A point map of the wrong size is refused with the file named.
   const Result bad = run("register --query " + ref + "/tile.png --reference " + ref + "/tile.tif --dem " + ref +
                          "/dsm.tif --method pointmap --pointmaps " + out.string() + ".npz --out " + out.string() + "_bad");

@@ -3,11 +3,15 @@
 // the reference, must recover the camera, and refuse what it cannot.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+
 #include <cmath>
 #include <filesystem>
+#include <random>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/eval/protocol.hpp"
+#include "skyreg/geo/enu.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
 #include "skyreg/match/pnp_dem.hpp"
@@ -192,4 +196,36 @@ TEST(PnpDem, AReferenceWithoutKnownSurfaceIsRefused) {
   ref.valid = Raster<uint8_t>(64, 64, 0);
   const cv::Mat q(48, 64, CV_8UC3, cv::Scalar(90, 90, 90));
   EXPECT_THROW(match::estimate_pnp_unknown_focal(q, ref, match::MatchOptions{}), Error);
+}
+
+// The query camera summary.json reports for the point-map methods: fitted to pixels and their ECEF
+// points, it is the true camera when they are exact, and no camera when most of them are wrong.
+TEST(PnpDem, ACameraFittedToRegisteredPixelsIsTheTrueOneOrNone) {
+  const geo::EarthModel earth = geo::EarthModel::sphere();
+  const geo::EnuFrame frame({41.88, -87.63, 180}, earth);
+  const int W = 320, H = 240;
+  const double f = 300;
+  const Eigen::Vector3d C(10, -20, 100), right(1, 0, 0), forward = Eigen::Vector3d(0, 1, -1).normalized();
+  Eigen::Matrix3d R;  // camera axes (x right, y down, z forward) in ENU
+  R << right, forward.cross(right), forward;
+  std::mt19937_64 rng(8);
+  std::uniform_real_distribution<double> pu(0, W - 1), pv(0, H - 1), depth(80, 150), off(-300, 300);
+  std::vector<cv::Point2f> pixels;
+  std::vector<Eigen::Vector3d> points, scrambled;
+  for (int i = 0; i < 800; ++i) {
+    const double u = pu(rng), v = pv(rng), z = depth(rng);
+    const Eigen::Vector3d Xc((u - W / 2.0) / f * z, (v - H / 2.0) / f * z, z);
+    pixels.emplace_back(float(u), float(v));
+    points.push_back(frame.enu_to_ecef(C + R * Xc));
+    // 60% of them moved anywhere: no camera explains most of the points.
+    scrambled.push_back(i % 5 < 3 ? frame.enu_to_ecef(Eigen::Vector3d(off(rng), off(rng), off(rng) / 10)) : points.back());
+  }
+  const std::optional<match::CameraFit> fit = match::fit_camera_to_points(pixels, points, W, H, earth);
+  ASSERT_TRUE(fit.has_value());
+  EXPECT_NEAR(fit->camera.K(0, 0) / f, 1.0, 1e-3);
+  EXPECT_LT((fit->camera.center() - frame.enu_to_ecef(C)).norm(), 0.05);
+  EXPECT_LT((fit->camera.rotation() - frame.enu_to_ecef_rotation() * R).norm(), 1e-3);
+  EXPECT_EQ(fit->inliers, 800);
+  EXPECT_FALSE(match::fit_camera_to_points(pixels, scrambled, W, H, earth).has_value());
+  EXPECT_THROW(match::fit_camera_to_points(pixels, std::vector<Eigen::Vector3d>(3), W, H, earth), Error);
 }

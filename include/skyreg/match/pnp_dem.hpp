@@ -50,7 +50,8 @@ bool is_upright_drone_camera(const cv::Matx33d& world_to_camera, double max_roll
 
 // The query camera implied by a registration: a pinhole camera (principal point at the centre,
 // square pixels) fitted to query pixels and their ECEF points by RANSAC PnP over the focal grid,
-// then a joint focal + pose refinement. nullopt when fewer than `min_inliers` points fit within `px`.
+// then a joint focal + pose refinement. nullopt when fewer than `min_inliers` points, or under half
+// of them, fit within `px`, or when the focal ends at either end of the grid (0.3-3 image widths).
 struct CameraFit {
   camera::PinholeCamera camera;
   int inliers = 0, points = 0;

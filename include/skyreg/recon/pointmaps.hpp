@@ -49,11 +49,13 @@ Transfer transfer_geo_anchored(const PointMaps& p, const GeoReference& ref, doub
 // The paper's relative pose P^{q->r} (Sec. 3.2): the similarity taking X^{q,q} onto X^{q,r}, by
 // weighted Umeyama (weights: the product of the two confidences) on up to ~20k pixels of a regular
 // subset; it maps the query camera's frame into the reference's (its translation is the query
-// camera's centre there). Throws with fewer than 3 pixels finite in both.
-Similarity relative_pose(const PointMaps& p);
+// camera's centre there). Pixels below `min_conf` in either map are left out. Throws with fewer than
+// 3 pixels usable in both.
+Similarity relative_pose(const PointMaps& p, double min_conf = 0.0);
 // The paper's query focal f_q: the robust focal of X^{q,q} (principal point at the centre, weighted
-// by its confidences). Throws when X^{q,q} is absent or has no usable point.
-FocalEstimate focal_of_query(const PointMaps& p);
+// by its confidences, pixels below `min_conf` left out). Throws when X^{q,q} is absent or has no
+// usable point.
+FocalEstimate focal_of_query(const PointMaps& p, double min_conf = 0.0);
 
 // Point maps computed elsewhere (e.g. by the official Python MASt3R run on (reference, query)):
 // an NPZ or safetensors file with ref_pts3d (Hr,Wr,3) and query_pts3d (Hq,Wq,3) in the reference
