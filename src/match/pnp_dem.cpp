@@ -2,6 +2,7 @@
 
 #include <Eigen/LU>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -20,6 +21,10 @@
 namespace skyreg::match {
 
 namespace {
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
 cv::Matx33d intrinsics(double f, int w, int h) { return {f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}; }
 
 // The focals PnP is tried at: 24 log-spaced, 0.3 to 3 image widths.
@@ -341,6 +346,7 @@ class CameraSearch {
 CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const MatchOptions& o)
     : query_(query), ref_(surface.reference()), o_(o), W_(query.cols), H_(query.rows), frame_(surface.frame()),
       surface_(surface) {
+  const auto t0 = std::chrono::steady_clock::now();
   // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
   // depend on what ran before on the thread (bench's order).
   cv::theRNG().state = 0x5eed5eedull;
@@ -364,6 +370,7 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   for (size_t i = 0; i < ref_.geodetic.alt.size(); ++i)
     if (ref_.valid.data[i]) lowest_alt_ = std::min(lowest_alt_, ref_.geodetic.alt.data[i]);
   admissible_ = [this](const CameraGuess& g) { return admissible(g); };
+  r_.stage_seconds.emplace_back("features_matching_s", seconds_since(t0));
 }
 
 bool CameraSearch::admissible(const CameraGuess& g) const {
@@ -500,6 +507,13 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
   for (const Round& round : {Round{&global_, 3000, 3, true}, Round{&distinctive, 10000, 12, false}}) {
     if (cam_.valid()) break;
     ++round_;
+    const auto t0 = std::chrono::steady_clock::now();
+    struct Timed {  // the round's time, however it ends
+      PnpResult& r;
+      int round;
+      std::chrono::steady_clock::time_point t0;
+      ~Timed() { r.stage_seconds.emplace_back("search_round" + std::to_string(round) + "_s", seconds_since(t0)); }
+    } timed{r_, round_, t0};
     std::vector<CameraGuess> hypotheses =
         ransac_pnp(*round.sample_from, grid, W_, H_, o_.ransac_px, admissible_, round.iterations);
     if (round.sample_from != &global_) {  // inliers (indices) on all matches
@@ -649,7 +663,9 @@ PnpResult CameraSearch::run() {
   search_seeds(distinctive);
   if (!cam_.valid()) {
     round_ = 3;
+    const auto t0 = std::chrono::steady_clock::now();
     screen_upright_hypotheses(distinctive);
+    r_.stage_seconds.emplace_back("search_round3_s", seconds_since(t0));
   }
   return finish();
 }

@@ -77,6 +77,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       const auto t_match = Clock::now();
       const match::PnpResult pr = match::estimate_pnp_unknown_focal(query, surface, o.match);
       timings["matching_pnp_s"] = since(t_match);
+      for (const auto& [stage, seconds] : pr.stage_seconds) timings["pnp_" + stage] = seconds;  // its parts
       r.summary["detector"] = o.match.detector;
       r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};
       r.summary["matches"] = pr.matches;

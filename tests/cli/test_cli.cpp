@@ -538,6 +538,12 @@ TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
     EXPECT_EQ(e["dense"]["evaluated"].get<int>(), 2) << m;
     EXPECT_LT(e["dense"]["mean_ge_m"].get<double>(), 1.5) << m;
   }
+  // pnp-dem's per-stage timings name its parts: features and matching, then each search round run.
+  const auto t = io::read_json((out / "pnp-dem/summaries.json").string())[0]["timings"];
+  for (const char* stage : {"surface_mesh_s", "pnp_features_matching_s", "pnp_search_round1_s", "raycast_s"})
+    EXPECT_TRUE(t.contains(stage)) << stage << " in " << t.dump();
+  EXPECT_LE(t["pnp_features_matching_s"].get<double>() + t["pnp_search_round1_s"].get<double>(),
+            t["matching_pnp_s"].get<double>());
 }
 
 // A valid archive whose deflated member really holds 1.6 GB (1000:1, deflate's limit, so the ratio

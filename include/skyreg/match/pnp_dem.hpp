@@ -4,6 +4,7 @@
 // query pixel ray-cast onto the reference surface mesh (Embree) for its ECEF point.
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -30,6 +31,8 @@ struct PnpResult {
   int search_round = 0;          // which search found the camera: 1 (all matches), 2 (the most
                                  // distinctive ones), 3 (upright hypotheses screened by rendering);
                                  // 0 when none did
+  // Seconds per stage, in order: features_matching_s, then search_round1_s ... for the rounds run.
+  std::vector<std::pair<std::string, double>> stage_seconds;
 };
 
 // Focal search over a log-spaced grid (0.3 to 3 image widths) with RANSAC PnP at each, then a joint
