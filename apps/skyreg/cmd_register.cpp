@@ -243,6 +243,11 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
       ->delimiter(',')
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
+  s->add_option("--match-max-side", m.max_side,
+                "homography and pnp-dem match a larger query scaled down to this long side (0: full size); "
+                "the results cover every pixel")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
 }
 // The point-map methods' confidence threshold (MASt3R's confidences are 1 + exp(x), so >= 1).
 void add_min_conf_option(CLI::App* s, double& min_conf) {

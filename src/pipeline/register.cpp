@@ -5,6 +5,7 @@
 #include <optional>
 #include <cmath>
 #include <filesystem>
+#include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
@@ -55,6 +56,32 @@ void add_query_camera(const io::LatLonMap& m, const geo::EarthModel& earth, nloh
   summary["cam2world_colmajor"] = pose;
   summary["camera_fit"] = {{"points", fit->points}, {"inliers", fit->inliers}, {"reprojection_px", fit->rms_px}};
 }
+// The query at the matching methods' working size: scaled down (INTER_AREA) so that its long side
+// is at most `max_side`. A 12 MP drone photo gives SIFT no more useful matches than 2 MP (the
+// features are capped), while pnp-dem's renderings and descriptor matching grow with the pixels.
+// `sx`, `sy` map full-size to working pixels, centre to centre: x_w = (x + 0.5) sx - 0.5.
+struct WorkingQuery {
+  cv::Mat image;
+  double sx = 1, sy = 1;
+  bool scaled() const { return sx != 1 || sy != 1; }
+  // Working to full-size pixels, as a 3x3 homogeneous map.
+  Eigen::Matrix3d full_from_working() const {
+    Eigen::Matrix3d A;
+    A << 1 / sx, 0, 0.5 / sx - 0.5, 0, 1 / sy, 0.5 / sy - 0.5, 0, 0, 1;
+    return A;
+  }
+};
+WorkingQuery working_query(const cv::Mat& query, int max_side) {
+  const int side = std::max(query.cols, query.rows);
+  if (max_side <= 0 || side <= max_side) return {query, 1.0, 1.0};
+  const double s = double(max_side) / side;
+  WorkingQuery w;
+  cv::resize(query, w.image, cv::Size(std::max(1, int(std::lround(query.cols * s))), std::max(1, int(std::lround(query.rows * s)))),
+             0, 0, cv::INTER_AREA);
+  w.sx = double(w.image.cols) / query.cols;  // the scales the rounded size really has
+  w.sy = double(w.image.rows) / query.rows;
+  return w;
+}
 }  // namespace
 
 RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
@@ -75,7 +102,17 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       const match::ReferenceSurface surface(ref);  // one mesh for the camera search and the ray cast
       timings["surface_mesh_s"] = since(t0);
       const auto t_match = Clock::now();
-      const match::PnpResult pr = match::estimate_pnp_unknown_focal(query, surface, o.match);
+      const WorkingQuery w = working_query(query, o.match.max_side);
+      match::PnpResult pr = match::estimate_pnp_unknown_focal(w.image, surface, o.match);
+      if (w.scaled()) {
+        r.summary["matching_size"] = {w.image.cols, w.image.rows};
+        if (pr.ok) {  // the camera of the full-size image: K maps to full-size pixels
+          pr.camera.K = w.full_from_working() * pr.camera.K;
+          pr.camera.width = query.cols;
+          pr.camera.height = query.rows;
+          pr.reprojection_px /= w.sx;
+        }
+      }
       timings["matching_pnp_s"] = since(t_match);
       for (const auto& [stage, seconds] : pr.stage_seconds) timings["pnp_" + stage] = seconds;  // its parts
       r.summary["detector"] = o.match.detector;
@@ -98,8 +135,17 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.latlon = match::raycast_onto_reference(pr.camera, surface);
       timings["raycast_s"] = since(t1);
     } else if (o.method == "homography") {
-      const match::HomographyResult h = match::estimate_homography(query, ref.bgr, o.match);
+      const WorkingQuery w = working_query(query, o.match.max_side);
+      match::HomographyResult h = match::estimate_homography(w.image, ref.bgr, o.match);
       timings["matching_s"] = since(t0);
+      if (w.scaled()) {  // H of the full-size pixels: first to the working pixels
+        r.summary["matching_size"] = {w.image.cols, w.image.rows};
+        const Eigen::Matrix3d to_working = w.full_from_working().inverse();
+        cv::Matx33d S;
+        for (int a = 0; a < 3; ++a)
+          for (int b = 0; b < 3; ++b) S(a, b) = to_working(a, b);
+        h.H = h.H * S;
+      }
       r.summary["detector"] = o.match.detector;
       r.summary["keypoints"] = {h.query_keypoints, h.ref_keypoints};
       r.summary["matches"] = h.matches;

@@ -546,6 +546,35 @@ TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
             t["matching_pnp_s"].get<double>());
 }
 
+// A query larger than --match-max-side is matched scaled down, and the result still covers every
+// full-size pixel: on a flat scene both methods stay near-exact, and pnp-dem's focal is the
+// full-size camera's. A wrong scale in the mapping back would show as metres here.
+TEST(Cli, ALargeQueryIsMatchedScaledDownAndRegisteredAtFullSize) {
+  const fs::path d = scratch() / "flatbig";
+  Result r = run("synth -q --preset flat --views 1 --size 640x480 --seed 11 --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string q = (d / "scene_000/queries/query_000").string(), ref = (d / "scene_000/reference").string();
+  const double true_focal =
+      io::read_json((d / "manifest.json").string())["scenes"][0]["queries"][0]["camera"]["K_colmajor"][0].get<double>();
+  for (const char* m : {"homography", "pnp-dem"}) {
+    const fs::path out = scratch() / (std::string("big_") + m);
+    r = run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref + "/dsm.tif --method " + m +
+            " --match-max-side 320 --out " + out.string());
+    ASSERT_EQ(r.code, 0) << m << ": " << r.err;
+    const auto s = io::read_json((out / "summary.json").string());
+    EXPECT_EQ(s["matching_size"], nlohmann::json::array({320, 240})) << m;
+    EXPECT_EQ(io::read_prediction_npz((out / "latlon.npz").string()).cols(), 640) << m;
+    ASSERT_TRUE(s.contains("focal_px")) << m << s.dump();
+    EXPECT_NEAR(s["focal_px"].get<double>() / true_focal, 1.0, 0.03) << m;
+    r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.npz").string() + " --json " + (out / "e.json").string());
+    ASSERT_EQ(r.code, 0) << r.err;
+    // Measured 0.27 m (homography, 0.29 at full size) and 0.09 m (pnp-dem, 0.07 at full size).
+    EXPECT_LT(io::read_json((out / "e.json").string())["dense"]["mean_ge_m"].get<double>(),
+              std::string(m) == "pnp-dem" ? 0.2 : 0.5)
+        << m;
+  }
+}
+
 // A valid archive whose deflated member really holds 1.6 GB (1000:1, deflate's limit, so the ratio
 // check passes): under a 1.5 GB address-space limit it is refused before the buffer is allocated.
 TEST(Cli, HonestZipBombIsRefusedUnderAMemoryLimit) {

@@ -21,6 +21,9 @@ struct MatchOptions {
   int min_inliers = 15;           // fewer: the registration failed
   // Vertical stretches of the query to detect on, besides the image itself (see detect_query_features).
   std::vector<double> query_tilts = {1.0, std::sqrt(2.0), 2.0};
+  // register: homography and pnp-dem match a query whose long side is over this many pixels scaled
+  // down to it (0: always at full size); their results still cover every full-size pixel.
+  int max_side = 1280;
 };
 
 struct HomographyResult {
