@@ -80,6 +80,7 @@ RobustSimilarity umeyama_robust(const std::vector<Eigen::Vector3d>& src, const s
   RobustSimilarity out;
   out.sim = best_sim;
   out.inlier.assign(n, 0);
+  std::vector<uint8_t> previous;
   for (int round = 0; round < 5; ++round) {
     std::vector<double> res(n);
     for (size_t i = 0; i < n; ++i) res[i] = (out.sim.apply(src[i]) - dst[i]).norm();
@@ -87,6 +88,8 @@ RobustSimilarity umeyama_robust(const std::vector<Eigen::Vector3d>& src, const s
     std::vector<Eigen::Vector3d> s_in, d_in;
     std::vector<double> w_in;
     double ss = 0;
+    previous.swap(out.inlier);
+    out.inlier.assign(n, 0);
     for (size_t i = 0; i < n; ++i) {
       out.inlier[i] = res[i] <= 2.5 * sigma;
       if (!out.inlier[i]) continue;
@@ -97,6 +100,9 @@ RobustSimilarity umeyama_robust(const std::vector<Eigen::Vector3d>& src, const s
     }
     if (s_in.size() < 3) break;
     out.inlier_rms = std::sqrt(ss / double(s_in.size()));
+    // The same inliers as the round before give the same fit again, and every later round repeats
+    // it: stop (the result is the one all five rounds give).
+    if (round > 0 && out.inlier == previous) break;
     out.sim = umeyama(s_in, d_in, w_in, with_scale);
   }
   return out;
