@@ -619,7 +619,9 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
 // seed; the usual growth and tests decide. Right hypotheses on those views went from 6-8 inliers to
 // 57-62 in one hop; wrong ones stay at chance (0-6).
 void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive) {
+  const auto t0 = std::chrono::steady_clock::now();
   const std::vector<CameraGuess> hypotheses = upright_hypotheses(distinctive);
+  r_.stage_seconds.emplace_back("search_round3_hypotheses_s", seconds_since(t0));
   // PnP on the matches against the rendering from `h`, over focals from half to twice its own.
   const auto screen = [&](const CameraGuess& h, Correspondences& c) {
     const RenderMatcher::Pass p = rendered_->render(local_camera(h, W_, H_));
