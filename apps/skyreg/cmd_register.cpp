@@ -1,6 +1,7 @@
 // skyreg register / skyreg bench: one drone image against a reference, or a whole synthetic or
 // SkyReg-format benchmark with several methods and the paper's two tables.
 #include <cstdio>
+#include <unistd.h>
 #include <filesystem>
 #include <map>
 #include <opencv2/imgproc.hpp>
@@ -34,6 +35,8 @@ recon::GeoReference load_reference(const std::string& reference, const std::stri
 
 int run_register(RegisterCli c) {
   c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
+  if (::isatty(2))  // at a terminal: what a long pnp-dem search is doing (logs and pipes stay clean)
+    c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
   const recon::GeoReference ref = load_reference(c.reference, c.dem, c.ref_npz, earth);

@@ -507,6 +507,10 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
   for (const Round& round : {Round{&global_, 3000, 3, true}, Round{&distinctive, 10000, 12, false}}) {
     if (cam_.valid()) break;
     ++round_;
+    if (o_.on_stage)
+      o_.on_stage(round.sample_from == &global_ ? "search round 1: RANSAC PnP on all " + std::to_string(global_.size()) +
+                                                      " matches with a 3D point"
+                                                : "search round 2: the 120 most distinctive matches");
     const auto t0 = std::chrono::steady_clock::now();
     struct Timed {  // the round's time, however it ends
       PnpResult& r;
@@ -665,6 +669,7 @@ PnpResult CameraSearch::run() {
   search_seeds(distinctive);
   if (!cam_.valid()) {
     round_ = 3;
+    if (o_.on_stage) o_.on_stage("search round 3: upright camera hypotheses screened by rendering the reference");
     const auto t0 = std::chrono::steady_clock::now();
     screen_upright_hypotheses(distinctive);
     r_.stage_seconds.emplace_back("search_round3_s", seconds_since(t0));

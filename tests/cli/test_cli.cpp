@@ -575,6 +575,27 @@ TEST(Cli, ALargeQueryIsMatchedScaledDownAndRegisteredAtFullSize) {
   }
 }
 
+// At a terminal, register says which pnp-dem search round is running (a failing view takes ~20 s);
+// in a pipe or a log, stderr stays as it was.
+TEST(Cli, RegisterTellsATerminalWhichPnpDemRoundRuns) {
+  if (std::system("command -v script >/dev/null 2>&1") != 0) GTEST_SKIP() << "needs script(1) for a terminal";
+  const fs::path d = scratch() / "flatsmall";
+  Result r = run("synth -q --preset flat --views 1 --size 320x240 --seed 12 --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string q = (d / "scene_000/queries/query_000").string(), ref = (d / "scene_000/reference").string();
+  const std::string args = "register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                           "/dsm.tif --method pnp-dem --out " + (scratch() / "tty_reg").string();
+  r = run(args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.err.find("search round"), std::string::npos) << r.err;
+  const std::string log = (scratch() / "tty.txt").string();
+  ASSERT_EQ(std::system(("script -qec '" + std::string(SKYREG_BINARY) + " " + args + "' /dev/null > " + log + " 2>&1").c_str()), 0);
+  std::ifstream f(log);
+  const std::string out((std::istreambuf_iterator<char>(f)), {});
+  EXPECT_NE(out.find("pnp-dem: search round 1"), std::string::npos) << out;
+  EXPECT_NE(out.find("pixels registered"), std::string::npos) << out;
+}
+
 // A valid archive whose deflated member really holds 1.6 GB (1000:1, deflate's limit, so the ratio
 // check passes): under a 1.5 GB address-space limit it is refused before the buffer is allocated.
 TEST(Cli, HonestZipBombIsRefusedUnderAMemoryLimit) {

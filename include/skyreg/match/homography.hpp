@@ -3,6 +3,7 @@
 // (SIFT, ORB, AKAZE, or ASIFT through OpenCV's affine wrapper), Lowe's ratio test, and a planar
 // homography from USAC MAGSAC++; query pixels then take the reference's lat/lon through H.
 #include <cmath>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,8 @@ struct MatchOptions {
   // register: homography and pnp-dem match a query whose long side is over this many pixels scaled
   // down to it (0: always at full size); their results still cover every full-size pixel.
   int max_side = 1280;
+  // pnp-dem: told when each search round starts (a failing view takes ~20 s), e.g. to print it.
+  std::function<void(const std::string&)> on_stage;
 };
 
 struct HomographyResult {
