@@ -5,7 +5,6 @@
 #include <optional>
 #include <cmath>
 #include <filesystem>
-#include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
@@ -64,7 +63,8 @@ struct WorkingQuery {
   cv::Mat image;
   double sx = 1, sy = 1;
   bool scaled() const { return sx != 1 || sy != 1; }
-  // Working to full-size pixels, as a 3x3 homogeneous map.
+  // Full-size to working pixels and back, as 3x3 homogeneous maps.
+  cv::Matx33d working_from_full() const { return {sx, 0, 0.5 * sx - 0.5, 0, sy, 0.5 * sy - 0.5, 0, 0, 1}; }
   Eigen::Matrix3d full_from_working() const {
     Eigen::Matrix3d A;
     A << 1 / sx, 0, 0.5 / sx - 0.5, 0, 1 / sy, 0.5 / sy - 0.5, 0, 0, 1;
@@ -140,11 +140,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       timings["matching_s"] = since(t0);
       if (w.scaled()) {  // H of the full-size pixels: first to the working pixels
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
-        const Eigen::Matrix3d to_working = w.full_from_working().inverse();
-        cv::Matx33d S;
-        for (int a = 0; a < 3; ++a)
-          for (int b = 0; b < 3; ++b) S(a, b) = to_working(a, b);
-        h.H = h.H * S;
+        h.H = h.H * w.working_from_full();
       }
       r.summary["detector"] = o.match.detector;
       r.summary["keypoints"] = {h.query_keypoints, h.ref_keypoints};
