@@ -512,12 +512,6 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
                                                       " matches with a 3D point"
                                                 : "search round 2: the 120 most distinctive matches");
     const auto t0 = std::chrono::steady_clock::now();
-    struct Timed {  // the round's time, however it ends
-      PnpResult& r;
-      int round;
-      std::chrono::steady_clock::time_point t0;
-      ~Timed() { r.stage_seconds.emplace_back("search_round" + std::to_string(round) + "_s", seconds_since(t0)); }
-    } timed{r_, round_, t0};
     std::vector<CameraGuess> hypotheses =
         ransac_pnp(*round.sample_from, grid, W_, H_, o_.ransac_px, admissible_, round.iterations);
     if (round.sample_from != &global_) {  // inliers (indices) on all matches
@@ -540,6 +534,7 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
       tried_.push_back(s);
       try_seed(s);
     }
+    r_.stage_seconds.emplace_back("search_round" + std::to_string(round_) + "_s", seconds_since(t0));
   }
 }
 
