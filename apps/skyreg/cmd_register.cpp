@@ -4,6 +4,7 @@
 #include <unistd.h>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
@@ -41,8 +42,13 @@ int run_register(RegisterCli c) {
   const cv::Mat q = io::read_image_bgr(c.query);
   const recon::GeoReference ref = load_reference(c.reference, c.dem, c.ref_npz, earth);
   io::LatLonMap truth;
-  if (!c.query_npz.empty()) truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true);
-  const pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o);
+  std::optional<camera::PinholeCamera> truth_camera;
+  if (!c.query_npz.empty()) {
+    truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true);
+    truth_camera = io::read_ground_truth_camera(c.query_npz);
+  }
+  const pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o,
+                                                              truth_camera ? &*truth_camera : nullptr);
   pipeline::write_outputs(r, q, ref, c.out);
   if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; see " + c.out + "/summary.json");
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
@@ -180,11 +186,15 @@ int run_bench(BenchCli c) {
         const recon::GeoReference& ref = refs.at(rrel);
         const cv::Mat q = io::read_image_bgr((fs::path(c.data) / p.at("query_image").get<std::string>()).string());
         const io::LatLonMap truth = io::read_ground_truth_npz((fs::path(c.data) / qrel).string(), earth, /*with_alt=*/true);
-        const pipeline::RegisterResult r = pipeline::register_query(q, ref, &truth, [&] {
-          pipeline::RegisterOptions o = c.o;
-          o.method = method;
-          return o;
-        }());
+        const std::optional<camera::PinholeCamera> truth_camera = io::read_ground_truth_camera((fs::path(c.data) / qrel).string());
+        const pipeline::RegisterResult r = pipeline::register_query(
+            q, ref, &truth,
+            [&] {
+              pipeline::RegisterOptions o = c.o;
+              o.method = method;
+              return o;
+            }(),
+            truth_camera ? &*truth_camera : nullptr);
         s = r.summary;
         s["query"] = qrel;
         if (r.ok) {

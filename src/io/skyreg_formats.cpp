@@ -298,6 +298,17 @@ LatLonMap read_prediction_npz(const std::string& path) {
   return m;
 }
 
+std::optional<camera::PinholeCamera> read_ground_truth_camera(const std::string& path) {
+  NpzKind kind;
+  {
+    NpzReader z(path);
+    kind = classify_npz(z);
+  }
+  if (kind == NpzKind::Frame) return read_frame_npz(path).camera();
+  if (kind == NpzKind::Eval) return read_eval_npz(path, false).camera();
+  return std::nullopt;
+}
+
 LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt) {
   NpzKind kind;
   {

@@ -85,7 +85,7 @@ WorkingQuery working_query(const cv::Mat& query, int max_side) {
 }  // namespace
 
 RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
-                              const RegisterOptions& o) {
+                              const RegisterOptions& o, const camera::PinholeCamera* truth_camera) {
   if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
     fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
   if (query.empty()) fail("empty query image");
@@ -172,7 +172,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
         const std::shared_ptr<const recon::Backbone> backbone =
             o.backbone_instance ? o.backbone_instance : std::shared_ptr<const recon::Backbone>(recon::make_backbone(o.backbone));
         r.summary["backbone"] = backbone->name();
-        p = backbone->predict({query, &ref, truth});
+        p = backbone->predict({query, &ref, truth, truth_camera});
       }
       timings["backbone_s"] = since(t0);
       const auto t1 = Clock::now();

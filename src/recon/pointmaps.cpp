@@ -310,6 +310,18 @@ class OracleBackbone : public Backbone {
       p.query_points[i] = f.to_frame(ref.earth.to_ecef({q.lat.data[i], q.lon.data[i], q.alt.data[i]}));
       p.query_conf[i] = 1.0f;
     }
+    if (in.query_camera) {  // X^{q,q}: the same points in the true query camera's frame
+      if (in.query_camera->width != p.query_width || in.query_camera->height != p.query_height)
+        fail("the oracle backbone: the query camera is " + std::to_string(in.query_camera->width) + "x" +
+             std::to_string(in.query_camera->height) + " but its ground truth " + std::to_string(p.query_width) + "x" +
+             std::to_string(p.query_height));
+      const Eigen::Matrix3d Rt = in.query_camera->rotation().transpose();
+      const Eigen::Vector3d C = in.query_camera->center();
+      p.query_self_points.assign(q.lat.size(), nan3);
+      for (size_t i = 0; i < q.lat.size(); ++i)
+        if (p.query_conf[i] > 0)
+          p.query_self_points[i] = (Rt * (ref.earth.to_ecef({q.lat.data[i], q.lon.data[i], q.alt.data[i]}) - C)).cast<float>();
+    }
     p.ref_points.assign(ref.ecef.size(), nan3);
     p.ref_conf.assign(ref.ecef.size(), 0.0f);
     for (size_t i = 0; i < ref.ecef.size(); ++i) {

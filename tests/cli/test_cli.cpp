@@ -340,6 +340,12 @@ TEST(Cli, RegisterWritesEveryOutputAndTheOracleIsExact) {
     centre_error2 += std::pow(s["cam2world_colmajor"][k].get<double>() - truth["cam2world_colmajor"][k].get<double>(), 2);
   EXPECT_LT(std::sqrt(centre_error2), 2.0) << s["camera_fit"].dump();
   EXPECT_GT(s["camera_fit"]["inliers"].get<int>(), s["camera_fit"]["points"].get<int>() * 9 / 10);
+  // The query NPZ has the true camera, so the oracle gives X^{q,q} too: the paper's query focal and
+  // relative pose, exact. The tile's frame is 1000 m above its centre, z down; the drone flies ~100 m up.
+  EXPECT_NEAR(s["pointmap_query_focal_px"].get<double>() / truth["K_colmajor"][0].get<double>(), 1.0, 1e-5);
+  EXPECT_NEAR(s["relative_pose"]["scale"].get<double>(), 1.0, 1e-5);
+  EXPECT_GT(s["relative_pose"]["t"][2].get<double>(), 850.0);
+  EXPECT_LT(s["relative_pose"]["t"][2].get<double>(), 950.0);
   r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.npz").string() + " --json " + (out / "e.json").string());
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_LT(io::read_json((out / "e.json").string())["dense"]["mean_ge_m"].get<double>(), 0.5);
@@ -360,6 +366,10 @@ TEST(Cli, APerspectiveReferencesMosaicIsAGeoTiffOnALatLonGrid) {
           " --method pointmap-anchored --backbone oracle --query-npz " + (s / "GT_NPZ/drone_000.npz").string() +
           " --out " + out.string());
   ASSERT_EQ(r.code, 0) << r.err;
+  // A frame NPZ has its camera too: the oracle's X^{q,q} gives the relative pose, exact.
+  const auto summary = io::read_json((out / "summary.json").string());
+  ASSERT_TRUE(summary.contains("relative_pose")) << summary.dump();
+  EXPECT_NEAR(summary["relative_pose"]["scale"].get<double>(), 1.0, 1e-5);
   const io::GeoRaster m = io::read_georeferenced((out / "mosaic.tif").string());
   EXPECT_NE(run("info " + (out / "mosaic.tif").string()).out.find("WGS 84"), std::string::npos);
   ASSERT_EQ(m.bands.size(), 4u);

@@ -2,6 +2,7 @@
 // The SkyReg file formats (DESIGN.md): frame NPZ (depth + vertical FOV + ECEF pose), eval NPZ
 // (per-pixel lat/lon/alt + K + cam2world) and prediction NPZ (the layouts the evaluator accepts).
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -78,6 +79,8 @@ LatLonMap read_prediction_npz(const std::string& path);
 // and > 0 and lat/lon finite) or eval NPZ (valid_mask & finite lat/lon). alt is left empty unless
 // `with_alt` (then an eval NPZ is read whole, camera included, and must have alt_m).
 LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt = false);
+// The camera of a ground-truth file (frame or eval NPZ); nullopt for a file without one.
+std::optional<camera::PinholeCamera> read_ground_truth_camera(const std::string& path);
 
 // How well per-pixel lat/lon/alt agree with the file's own camera under an Earth model: convert to
 // ECEF, project with K and inverse(cam2world), compare with the pixel grid (every `stride`-th pixel).

@@ -40,9 +40,10 @@ struct RegisterResult {
 };
 
 // Never throws for a registration that does not work out (ok = false, failure says why); throws
-// skyreg::Error for bad options. `truth` feeds the oracle backbones only.
+// skyreg::Error for bad options. `truth` (and the true camera, for X^{q,q}) feed the oracle
+// backbones only.
 RegisterResult register_query(const cv::Mat& query_bgr, const recon::GeoReference& ref, const io::LatLonMap* truth,
-                              const RegisterOptions& o);
+                              const RegisterOptions& o, const camera::PinholeCamera* truth_camera = nullptr);
 
 // Writes the output files into `dir` (created). The summary is written even for a failed run.
 void write_outputs(const RegisterResult& r, const cv::Mat& query_bgr, const recon::GeoReference& ref,

@@ -79,6 +79,7 @@ struct BackboneInput {
   cv::Mat query_bgr;
   const GeoReference* reference = nullptr;
   const io::LatLonMap* query_truth = nullptr;  // lat/lon/alt per query pixel
+  const camera::PinholeCamera* query_camera = nullptr;  // the true one, if known: the oracle's X^{q,q}
 };
 
 class Backbone {
