@@ -47,6 +47,20 @@ struct UrbanScene {
     return (scene_dir(scene) / "queries" / ("query_00" + std::to_string(view))).string();
   }
 };
+
+// pnp-dem on one view, with its ground truth and how far the camera it found is from the true one.
+struct PnpOnView {
+  recon::GeoReference ref;
+  io::EvalNpz gt;
+  match::PnpResult r;
+  double centre_err_m = 0;  // when r.ok
+};
+PnpOnView pnp_on_view(const UrbanScene& s, int scene, int view) {
+  PnpOnView v{s.reference(scene), io::read_eval_npz(s.query(scene, view) + ".npz"), {}, 0};
+  v.r = match::estimate_pnp_unknown_focal(io::read_image_bgr(s.query(scene, view) + ".png"), v.ref, match::MatchOptions{});
+  if (v.r.ok) v.centre_err_m = (v.r.camera.center() - v.gt.cam2world.topRightCorner<3, 1>()).norm();
+  return v;
+}
 }  // namespace
 
 TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
@@ -124,13 +138,11 @@ TEST(PnpDem, RefusesACameraNoBetterThanChance) {
 // hundreds of metres off) are refused; the second round, sampling the most distinctive matches,
 // finds a rough pose that matching against renderings of the reference turns into the camera.
 TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
-  const UrbanScene s(42, 1, true);
-  const recon::GeoReference ref = s.reference(0);
-  const std::string q = s.query(0, 3);
-  const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
-  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
+  const PnpOnView v = pnp_on_view(UrbanScene(42, 1, true), 0, 3);
+  const match::PnpResult& r = v.r;
+  const io::EvalNpz& gt = v.gt;
   ASSERT_TRUE(r.ok) << r.failure;
-  const double centre_err = (r.camera.center() - gt.cam2world.topRightCorner<3, 1>()).norm();
+  const double centre_err = v.centre_err_m;
   std::printf("%d matches, %d inliers, rendering support %d; centre off by %.2f m, focal %.1f px (true %.1f)\n",
               r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0), gt.K(0, 0));
   EXPECT_EQ(r.search_round, 2);  // the second search, on the most distinctive matches
@@ -144,14 +156,12 @@ TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
 // camera matches the query in 32 places within 6 px. Measured: GE 1.10 m, the centre 7.2 m off
 // along the focal-distance ambiguity (focal 7% long); a chance camera is ~100 m off.
 TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
-  const UrbanScene s(2027, 1, true);
-  const recon::GeoReference ref = s.reference(0);
-  const std::string q = s.query(0, 0);
-  const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
-  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
+  const PnpOnView v = pnp_on_view(UrbanScene(2027, 1, true), 0, 0);
+  const match::PnpResult& r = v.r;
+  const io::EvalNpz& gt = v.gt;
   ASSERT_TRUE(r.ok) << r.failure;
-  const double centre_err = (r.camera.center() - gt.cam2world.topRightCorner<3, 1>()).norm();
-  const double ge = eval::evaluate_dense(gt.gps, match::raycast_onto_reference(r.camera, ref)).median_m;
+  const double centre_err = v.centre_err_m;
+  const double ge = eval::evaluate_dense(gt.gps, match::raycast_onto_reference(r.camera, v.ref)).median_m;
   std::printf("round %d: %d matches, %d inliers, rendering support %d; centre off by %.2f m, focal %.1f px (true %.1f), "
               "GE %.2f m\n", r.search_round, r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0),
               gt.K(0, 0), ge);
