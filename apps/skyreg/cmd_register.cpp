@@ -3,6 +3,8 @@
 #include <cstdio>
 #include <unistd.h>
 #include <filesystem>
+#include <algorithm>
+#include <cmath>
 #include <map>
 #include <optional>
 #include <opencv2/imgproc.hpp>
@@ -111,6 +113,23 @@ void write_cdf_png(const std::map<std::string, eval::EvalReport>& reports, const
   io::write_image(path, img);
 }
 
+// Seconds per query of each method (summary.json's total_s; registrations that failed count, files
+// that could not be read have no time): median, 90th percentile (nearest rank) and the slowest.
+std::string timing_table(const std::map<std::string, std::vector<double>>& seconds) {
+  std::string s = "\ntime per query (s; failed registrations included)\n";
+  char line[160];
+  std::snprintf(line, sizeof line, "%-20s %8s %8s %8s\n", "method", "median", "p90", "max");
+  s += line;
+  for (auto [m, t] : seconds) {
+    if (t.empty()) continue;
+    std::sort(t.begin(), t.end());
+    const auto at = [&](double q) { return t[std::min(t.size() - 1, size_t(std::ceil(q * double(t.size()))) - 1)]; };
+    std::snprintf(line, sizeof line, "%-20s %8.2f %8.2f %8.2f\n", m.c_str(), at(0.5), at(0.9), t.back());
+    s += line;
+  }
+  return s;
+}
+
 std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports) {
   std::string s;
   char line[256];
@@ -157,6 +176,7 @@ int run_bench(BenchCli c) {
   fs::create_directories(c.out);
   std::map<std::string, recon::GeoReference> refs;  // references are shared by many queries
   std::map<std::string, eval::EvalReport> reports;
+  std::map<std::string, std::vector<double>> seconds;  // per method: each query's total_s
   for (const auto& method : methods) {
     Progress progress("bench " + method, in_shard, !c.quiet);
     fs::create_directories(fs::path(c.out) / method / "predictions");
@@ -212,6 +232,7 @@ int run_bench(BenchCli c) {
         s["failure"] = e.what();
         std::fprintf(stderr, "failed (%s): %s: %s\n", method.c_str(), qrel.c_str(), e.what());
       }
+      if (s.contains("timings") && s["timings"].contains("total_s")) seconds[method].push_back(s["timings"]["total_s"]);
       summaries.push_back(s);
       progress.advance(1, qrel);
     }
@@ -231,7 +252,7 @@ int run_bench(BenchCli c) {
     write_text_atomically((fs::path(c.out) / method / ("per_image" + suffix + ".csv")).string(), eval::to_csv(rep));
     reports.emplace(method, std::move(rep));
   }
-  const std::string tables = bench_tables(reports);
+  const std::string tables = bench_tables(reports) + timing_table(seconds);
   write_text_atomically((fs::path(c.out) / ("tables" + suffix + ".txt")).string(), tables);
   write_cdf_png(reports, (fs::path(c.out) / ("error_cdf" + suffix + ".png")).string());
   if (shard_n > 1)
@@ -276,7 +297,7 @@ void add_register_command(CLI::App& app, Runner& run) {
   auto c = std::make_shared<RegisterCli>();
   CLI::App* s = app.add_subcommand("register", "Per-pixel lat/lon of a drone image against a geodetic reference");
   s->add_option("--query", c->query, "drone image (PNG/JPEG/TIFF)")->required();
-  s->add_option("--reference", c->reference, "reference: RGB GeoTIFF on a lat/lon grid, or the image of --ref-npz")
+  s->add_option("--reference", c->reference, "reference: RGB GeoTIFF (8-bit, 16-bit or float) on a lat/lon grid, or the image of --ref-npz")
       ->required();
   s->add_option("--dem", c->dem, "surface-model GeoTIFF on the tile's grid");
   s->add_option("--ref-npz", c->ref_npz, "frame NPZ of a perspective reference (depth + ECEF camera)");

@@ -495,6 +495,7 @@ TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.out.find("pixel-wise geo-registration"), std::string::npos);
   EXPECT_NE(r.out.find("median-GPS geo-registration"), std::string::npos);
+  EXPECT_NE(r.out.find("time per query"), std::string::npos) << r.out;
   EXPECT_NE(r.err.find("query_001"), std::string::npos) << r.err;
   const auto e = io::read_json((out / "pointmap-anchored/eval.json").string());
   EXPECT_EQ(e["dense"]["total"].get<int>(), 2);
