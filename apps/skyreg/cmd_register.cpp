@@ -297,7 +297,8 @@ void add_register_command(CLI::App& app, Runner& run) {
   auto c = std::make_shared<RegisterCli>();
   CLI::App* s = app.add_subcommand("register", "Per-pixel lat/lon of a drone image against a geodetic reference");
   s->add_option("--query", c->query, "drone image (PNG/JPEG/TIFF)")->required();
-  s->add_option("--reference", c->reference, "reference: RGB GeoTIFF (8-bit, 16-bit or float) on a lat/lon grid, or the image of --ref-npz")
+  s->add_option("--reference", c->reference,
+                "reference: RGB GeoTIFF (8-bit, 16-bit or float) on a lat/lon grid, or the image of --ref-npz")
       ->required();
   s->add_option("--dem", c->dem, "surface-model GeoTIFF on the tile's grid");
   s->add_option("--ref-npz", c->ref_npz, "frame NPZ of a perspective reference (depth + ECEF camera)");
