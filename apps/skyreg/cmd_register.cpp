@@ -46,8 +46,7 @@ int run_register(RegisterCli c) {
   io::LatLonMap truth;
   std::optional<camera::PinholeCamera> truth_camera;
   if (!c.query_npz.empty()) {
-    truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true);
-    truth_camera = io::read_ground_truth_camera(c.query_npz);
+    truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true, &truth_camera);
   }
   const pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o,
                                                               truth_camera ? &*truth_camera : nullptr);
@@ -205,8 +204,9 @@ int run_bench(BenchCli c) {
         }
         const recon::GeoReference& ref = refs.at(rrel);
         const cv::Mat q = io::read_image_bgr((fs::path(c.data) / p.at("query_image").get<std::string>()).string());
-        const io::LatLonMap truth = io::read_ground_truth_npz((fs::path(c.data) / qrel).string(), earth, /*with_alt=*/true);
-        const std::optional<camera::PinholeCamera> truth_camera = io::read_ground_truth_camera((fs::path(c.data) / qrel).string());
+        std::optional<camera::PinholeCamera> truth_camera;
+        const io::LatLonMap truth =
+            io::read_ground_truth_npz((fs::path(c.data) / qrel).string(), earth, /*with_alt=*/true, &truth_camera);
         const pipeline::RegisterResult r = pipeline::register_query(
             q, ref, &truth,
             [&] {

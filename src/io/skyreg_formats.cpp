@@ -298,29 +298,24 @@ LatLonMap read_prediction_npz(const std::string& path) {
   return m;
 }
 
-std::optional<camera::PinholeCamera> read_ground_truth_camera(const std::string& path) {
+LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt,
+                                std::optional<camera::PinholeCamera>* camera) {
   NpzKind kind;
   {
     NpzReader z(path);
     kind = classify_npz(z);
   }
-  if (kind == NpzKind::Frame) return read_frame_npz(path).camera();
-  if (kind == NpzKind::Eval) return read_eval_npz(path, false).camera();
-  return std::nullopt;
-}
-
-LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt) {
-  NpzKind kind;
-  {
-    NpzReader z(path);
-    kind = classify_npz(z);
-  }
+  if (camera) camera->reset();
   LatLonMap m;
   if (kind == NpzKind::Frame) {
-    m = gps_from_frame(read_frame_npz(path), earth, 1);
+    const FrameNpz f = read_frame_npz(path);
+    m = gps_from_frame(f, earth, 1);
     if (!with_alt) m.alt = Raster<double>();
+    if (camera) *camera = f.camera();
   } else if (with_alt && kind == NpzKind::Eval) {
-    m = read_eval_npz(path, true).gps;
+    EvalNpz e = read_eval_npz(path, true);
+    if (camera) *camera = e.camera();
+    m = std::move(e.gps);
   } else if (kind == NpzKind::Eval || (kind == NpzKind::Prediction && NpzReader(path).has("lat_deg"))) {
     // Only what the protocol needs, like the reference: lat_deg, lon_deg and an optional valid_mask
     // (a camera, if present, is not read, so a damaged camera does not fail the evaluation).

@@ -256,21 +256,14 @@ LocalCamera local_camera(const CameraGuess& g, int W, int H) {
 
 // The camera `g` of the local frame `frame` as an ECEF pinhole camera.
 camera::PinholeCamera to_pinhole(const CameraGuess& g, const geo::EnuFrame& frame, int W, int H) {
-  cv::Mat Rw2c;
-  cv::Rodrigues(g.rvec, Rw2c);
-  Eigen::Matrix3d R;
-  for (int a = 0; a < 3; ++a)
-    for (int b = 0; b < 3; ++b) R(a, b) = Rw2c.at<double>(a, b);
+  const LocalCamera local = local_camera(g, W, H);
   camera::PinholeCamera cam;
   cam.width = W;
   cam.height = H;
-  cam.K = Eigen::Matrix3d::Identity();
-  cam.K(0, 0) = cam.K(1, 1) = g.f;
-  cam.K(0, 2) = W / 2.0;
-  cam.K(1, 2) = H / 2.0;
+  cam.K = local.K;
   cam.cam2world.setIdentity();
-  cam.cam2world.topLeftCorner<3, 3>() = frame.enu_to_ecef_rotation() * R.transpose();
-  cam.cam2world.topRightCorner<3, 1>() = frame.enu_to_ecef(centre_of(g));
+  cam.cam2world.topLeftCorner<3, 3>() = frame.enu_to_ecef_rotation() * local.cam_to_local;
+  cam.cam2world.topRightCorner<3, 1>() = frame.enu_to_ecef(local.centre);
   return cam;
 }
 }  // namespace

@@ -78,9 +78,10 @@ LatLonMap read_prediction_npz(const std::string& path);
 // Ground truth for the evaluator: frame NPZ (lat/lon computed on `earth`; valid where depth is finite
 // and > 0 and lat/lon finite) or eval NPZ (valid_mask & finite lat/lon). alt is left empty unless
 // `with_alt` (then an eval NPZ is read whole, camera included, and must have alt_m).
-LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt = false);
-// The camera of a ground-truth file (frame or eval NPZ); nullopt for a file without one.
-std::optional<camera::PinholeCamera> read_ground_truth_camera(const std::string& path);
+// `camera`, if given, receives the file's camera when it has one read with it (a frame NPZ, or an
+// eval NPZ with `with_alt`), else nullopt: the file is read once for both.
+LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt = false,
+                                std::optional<camera::PinholeCamera>* camera = nullptr);
 
 // How well per-pixel lat/lon/alt agree with the file's own camera under an Earth model: convert to
 // ECEF, project with K and inverse(cam2world), compare with the pixel grid (every `stride`-th pixel).
