@@ -88,8 +88,7 @@ RobustSimilarity umeyama_robust(const std::vector<Eigen::Vector3d>& src, const s
     std::vector<Eigen::Vector3d> s_in, d_in;
     std::vector<double> w_in;
     double ss = 0;
-    previous.swap(out.inlier);
-    out.inlier.assign(n, 0);
+    previous = out.inlier;
     for (size_t i = 0; i < n; ++i) {
       out.inlier[i] = res[i] <= 2.5 * sigma;
       if (!out.inlier[i]) continue;
