@@ -277,6 +277,9 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
       ->delimiter(',')
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
+  s->add_option("--max-features", m.max_features, "matching: keypoints kept per image up to 1 Mpx, and per Mpx in larger ones (strongest first)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   s->add_option("--match-max-side", m.max_side,
                 "homography and pnp-dem match a larger query scaled down to this long side (0: full size); "
                 "the results cover every pixel")

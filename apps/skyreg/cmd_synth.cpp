@@ -10,12 +10,13 @@ namespace skyreg::app {
 namespace {
 struct SynthCli {
   synth::SynthOptions o;
-  std::string size = "512x384", earth = "sphere";
+  std::string size = "512x384", sat_size, earth = "sphere";
   bool no_shadows = false, static_world = false, quiet = false;
 };
 
 int run_synth_cli(SynthCli c) {
   parse_size(c.size, c.o.width, c.o.height);
+  if (!c.sat_size.empty()) parse_size(c.sat_size, c.o.sat_width, c.o.sat_height);
   c.o.earth = geo::EarthModel::parse(c.earth);
   c.o.shadows = !c.no_shadows;
   c.o.vehicles_move = !c.static_world;
@@ -36,6 +37,8 @@ void add_synth_command(CLI::App& app, Runner& run) {
   s->add_option("--views", c->o.views, "drone views per scene")->capture_default_str();
   s->add_option("--seed", c->o.seed, "random seed (same seed, same bytes)")->capture_default_str();
   s->add_option("--size", c->size, "drone view size WIDTHxHEIGHT")->capture_default_str();
+  s->add_option("--sat-size", c->sat_size,
+                 "suburban: perspective satellite view size WIDTHxHEIGHT (default: --size; same camera, finer pixels)");
   s->add_option("--tile-px", c->o.tile_px, "reference tile size in pixels (default: about 1 m per pixel)");
   s->add_option("--spp", c->o.spp_side, "antialiasing: N x N samples per pixel")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model for lat/lon: sphere (SkyReg) or wgs84")->capture_default_str();

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -11,27 +12,33 @@
 namespace skyreg::match {
 
 namespace {
-cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, bool& binary) {
+cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, cv::Size image, bool& binary) {
   binary = false;
+  const int cap = feature_cap(o, image);
   // A low contrast threshold: aerial imagery (and its haze) is low-contrast; the ratio test filters.
-  if (o.detector == "sift") return cv::SIFT::create(o.max_features, 3, 0.01);
-  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(o.max_features / 4, 3, 0.01));
+  if (o.detector == "sift") return cv::SIFT::create(cap, 3, 0.01);
+  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(std::max(1, cap / 4), 3, 0.01));
   if (o.detector == "akaze") {
     binary = true;
     return cv::AKAZE::create();
   }
   if (o.detector == "orb") {
     binary = true;
-    return cv::ORB::create(o.max_features);
+    return cv::ORB::create(cap);
   }
   fail("unknown detector '" + o.detector + "' (use sift, orb, akaze or asift)");
 }
 
 }  // namespace
 
+int feature_cap(const MatchOptions& o, cv::Size image) {
+  const double megapixels = double(image.width) * double(image.height) / 1e6;
+  return int(std::min(double(std::numeric_limits<int>::max()), std::ceil(o.max_features * std::max(1.0, megapixels))));
+}
+
 Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask) {
   Features f;
-  const cv::Ptr<cv::Feature2D> det = make_detector(o, f.binary);
+  const cv::Ptr<cv::Feature2D> det = make_detector(o, bgr.size(), f.binary);
   cv::Mat gray;
   cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
   det->detectAndCompute(gray, mask, f.keypoints, f.descriptors);  // an empty mask is no mask

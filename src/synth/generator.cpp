@@ -79,6 +79,9 @@ SynthSummary run_synth(const SynthOptions& o) {
   if (o.scenes < 1 || o.views < 1) fail("--scenes and --views must be at least 1");
   if (o.width < 16 || o.height < 16 || o.width > 8192 || o.height > 8192)
     fail("--size must be between 16x16 and 8192x8192, got " + std::to_string(o.width) + "x" + std::to_string(o.height));
+  const int sat_w = o.sat_width > 0 ? o.sat_width : o.width, sat_h = o.sat_height > 0 ? o.sat_height : o.height;
+  if (sat_w < 16 || sat_h < 16 || sat_w > 8192 || sat_h > 8192)
+    fail("--sat-size must be between 16x16 and 8192x8192, got " + std::to_string(sat_w) + "x" + std::to_string(sat_h));
   if (o.out.empty()) fail("--out is required");
   ensure_directory(o.out);
   const auto t0 = std::chrono::steady_clock::now();
@@ -88,6 +91,7 @@ SynthSummary run_synth(const SynthOptions& o) {
   nlohmann::json manifest = {{"tool", "skyreg synth"}, {"preset", o.preset},     {"seed", o.seed},
                              {"earth", o.earth.name()}, {"size", {o.width, o.height}},
                              {"samples_per_pixel", o.spp_side * o.spp_side}, {"vehicles_move", o.vehicles_move}};
+  if (suburban) manifest["satellite_size"] = {sat_w, sat_h};
   // The reference is capture 0, every drone view of a scene capture 1 (one drone campaign).
   auto satellite_light = [&](uint64_t seed) {
     Lighting l = satellite_lighting(seed);
@@ -130,9 +134,9 @@ SynthSummary run_synth(const SynthOptions& o) {
       double alt = 0;
       const Pose p = satellite_pose(world, rng, alt);
       std::uniform_real_distribution<double> fov(10, 45);
-      const double fov_v = fov(rng), f = (o.height / 2.0) / std::tan(fov_v * M_PI / 360);
+      const double fov_v = fov(rng), f = (sat_h / 2.0) / std::tan(fov_v * M_PI / 360);
       const camera::PinholeCamera cam =
-          r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(o.width, o.height, f, false), o.width, o.height);
+          r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(sat_w, sat_h, f, false), sat_w, sat_h);
       const RenderedView v = r.render(cam, satellite_light(scene_seed), o.spp_side);
       io::FrameNpz fr;
       fr.depth = v.depth;

@@ -92,3 +92,21 @@ TEST(QueryFeatures, TheUntiltedFeaturesHandedOutAreTheImagesOwn) {
     EXPECT_EQ(cv::norm(all.descriptors, alone.descriptors, cv::NORM_INF), 0.0);
   }
 }
+
+// The keypoint cap grows with a large image's area, so a big reference keeps its keypoints as dense
+// as a small one does, instead of spreading a fixed number thinly over the whole scene.
+TEST(Features, TheKeypointCapGrowsWithALargeImagesArea) {
+  match::MatchOptions o;
+  o.max_features = 500;
+  EXPECT_EQ(match::feature_cap(o, cv::Size(512, 384)), 500);
+  EXPECT_EQ(match::feature_cap(o, cv::Size(1000, 1000)), 500);
+  EXPECT_EQ(match::feature_cap(o, cv::Size(2000, 1000)), 1000);
+  const cv::Mat small = texture(1000, 5);  // 1 Mpx: capped at 500
+  cv::Mat large;
+  cv::hconcat(small, texture(1000, 6), large);  // 2 Mpx
+  const size_t n_small = match::detect_features(small, o).keypoints.size(),
+               n_large = match::detect_features(large, o).keypoints.size();
+  EXPECT_EQ(n_small, 500u);  // the texture has many more than 500
+  EXPECT_GT(n_large, 950u);  // twice as many (OpenCV's cap keeps ties at the cut, so about 1000)
+  EXPECT_LE(n_large, 1050u);
+}

@@ -259,3 +259,41 @@ TEST(Synth, GeneratorWritesConsistentFilesAndRefusesBadOptions) {
   bad.out = "/proc/no_such_place/out";
   EXPECT_NE(test::error_of([&] { run_synth(bad); }).find("cannot create folder"), std::string::npos);
 }
+
+TEST(Synth, ALargerSatelliteSizeIsTheSameCameraWithFinerPixels) {
+  SynthOptions o;
+  o.preset = "suburban";
+  o.views = 1;
+  o.width = 64;
+  o.height = 48;
+  o.spp_side = 1;
+  o.progress = false;
+  auto generate = [&](int sat_w, int sat_h) {  // the scene folder of one run
+    o.sat_width = sat_w;
+    o.sat_height = sat_h;
+    o.out = test::temp_path("synth", "sat_" + std::to_string(sat_w));
+    fs::remove_all(o.out);
+    run_synth(o);
+    return o.out + "/scene_000/";
+  };
+  const std::string plain = generate(0, 0), fine = generate(192, 144);
+  const io::FrameNpz a = io::read_frame_npz(plain + "GT_Sat_NPZ/sat_000.npz"),
+                     b = io::read_frame_npz(fine + "GT_Sat_NPZ/sat_000.npz");
+  EXPECT_EQ(a.width(), 64);  // the default is the drone views' size
+  EXPECT_EQ(b.width(), 192);
+  EXPECT_EQ(b.height(), 144);
+  EXPECT_EQ(io::read_image_bgr(fine + "GT_Sat_Images/sat_000.png").cols, 192);
+  EXPECT_EQ(a.fov_vertical_deg, b.fov_vertical_deg);
+  EXPECT_EQ(a.pos_ecef, b.pos_ecef);
+  EXPECT_EQ(a.rot_euler_xyz_deg, b.rot_euler_xyz_deg);
+  EXPECT_NEAR(b.camera().K(0, 0), 3 * a.camera().K(0, 0), 1e-9 * b.camera().K(0, 0));
+  // The principal ray (pixel (W/2, H/2) in this format) sees the same point in both.
+  EXPECT_NEAR(a.depth(24, 32) / b.depth(72, 96), 1.0, 1e-4);
+  // The drone views are untouched.
+  EXPECT_EQ(cv::norm(io::read_image_bgr(plain + "GT_Images/drone_000.png"),
+                     io::read_image_bgr(fine + "GT_Images/drone_000.png"), cv::NORM_INF),
+            0.0);
+  EXPECT_EQ(io::read_json(o.out + "/manifest.json")["satellite_size"], nlohmann::json({192, 144}));
+  o.sat_width = 8;
+  EXPECT_NE(test::error_of([&] { run_synth(o); }).find("--sat-size"), std::string::npos);
+}

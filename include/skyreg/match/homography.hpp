@@ -17,6 +17,10 @@ namespace skyreg::match {
 struct MatchOptions {
   std::string detector = "sift";  // sift | orb | akaze | asift
   double ratio = 0.8;             // Lowe's ratio test
+  // Keypoints kept (strongest first) in an image of up to 1 Mpx, and as many per Mpx in a larger
+  // one: a fixed cap would spread a large reference's keypoints so thin over the whole scene that
+  // the part a drone sees keeps too few (a 2048x1536 suburban satellite view: 7 of 10 views failed at
+  // 8000, none at ~26000).
   int max_features = 8000;
   double ransac_px = 4.0;         // MAGSAC++ threshold, reference pixels
   int min_inliers = 15;           // fewer: the registration failed
@@ -43,6 +47,8 @@ struct Features {
   bool binary = false;
   double distance(int i, const Features& other, int j) const;
 };
+// The keypoint cap of an image of that size (see MatchOptions::max_features).
+int feature_cap(const MatchOptions& o, cv::Size image);
 // Throws skyreg::Error for an unknown detector. Keypoints only where `mask` (8-bit) is non-zero, if given.
 Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask = cv::Mat());
 // The query's features over `o.query_tilts`: a drone camera has next to no roll, so the ground it
