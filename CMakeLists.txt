@@ -71,7 +71,7 @@ skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eig
 target_link_libraries(skyreg_raycast PRIVATE embree)
 
 skyreg_module(match SOURCES src/match/homography.cpp src/match/pnp_dem.cpp src/match/reference_surface.cpp
-              src/match/render_matching.cpp
+              src/match/render_matching.cpp src/match/prepared_reference.cpp
               DEPS skyreg_recon skyreg_raycast opencv_features2d opencv_calib3d)
 
 skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)

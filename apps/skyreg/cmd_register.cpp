@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <memory>
 #include <optional>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
@@ -173,7 +174,13 @@ int run_bench(BenchCli c) {
   for (size_t i = 0; i < pairs.size(); ++i) in_shard += int(i % size_t(shard_n)) == shard_i;
   if (in_shard == 0) fail("shard " + c.shard + " has no pairs (the split has " + std::to_string(pairs.size()) + ")");
   fs::create_directories(c.out);
-  std::map<std::string, recon::GeoReference> refs;  // references are shared by many queries
+  // The reference of the pairs at hand, and what matching derives from it (keypoints, surface mesh),
+  // shared by its queries. Only the last one is kept: a benchmark lists a reference's queries
+  // together, and a real-size tile with its derived data takes hundreds of MB (SkyReg's urban split
+  // has 390 of them).
+  std::string ref_key;
+  std::unique_ptr<recon::GeoReference> ref;
+  std::unique_ptr<match::PreparedReference> prepared;
   std::map<std::string, eval::EvalReport> reports;
   std::map<std::string, std::vector<double>> seconds;  // per method: each query's total_s
   for (const auto& method : methods) {
@@ -193,22 +200,26 @@ int run_bench(BenchCli c) {
         fs::remove(pred, ec);
       };
       try {
-        if (!refs.count(rrel)) {
+        if (!ref || ref_key != rrel) {
+          prepared.reset();
+          ref.reset();
           const fs::path rp = fs::path(c.data) / rrel;
           if (rp.extension() == ".npz") {
             const fs::path img = rp.parent_path().parent_path() / "GT_Sat_Images" / (rp.stem().string() + ".png");
-            refs.emplace(rrel, recon::load_frame_reference(img.string(), rp.string(), earth));
+            ref = std::make_unique<recon::GeoReference>(recon::load_frame_reference(img.string(), rp.string(), earth));
           } else {
-            refs.emplace(rrel, recon::load_tile_reference(rp.string(), (rp.parent_path() / "dsm.tif").string(), earth));
+            ref = std::make_unique<recon::GeoReference>(
+                recon::load_tile_reference(rp.string(), (rp.parent_path() / "dsm.tif").string(), earth));
           }
+          prepared = std::make_unique<match::PreparedReference>(*ref);
+          ref_key = rrel;
         }
-        const recon::GeoReference& ref = refs.at(rrel);
         const cv::Mat q = io::read_image_bgr((fs::path(c.data) / p.at("query_image").get<std::string>()).string());
         std::optional<camera::PinholeCamera> truth_camera;
         const io::LatLonMap truth =
             io::read_ground_truth_npz((fs::path(c.data) / qrel).string(), earth, /*with_alt=*/true, &truth_camera);
         const pipeline::RegisterResult r = pipeline::register_query(
-            q, ref, &truth,
+            q, *prepared, &truth,
             [&] {
               pipeline::RegisterOptions o = c.o;
               o.method = method;

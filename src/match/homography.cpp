@@ -100,9 +100,13 @@ Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const M
 }
 
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
+  return estimate_homography(query_bgr, detect_features(ref_bgr, o), o);
+}
+
+HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o) {
   HomographyResult r;
+  const Matches mt = match_features(detect_query_features(query_bgr, o), ref_features, o.ratio);
   cv::theRNG().state = 0x5eed5eedull;  // RANSAC's draws must not depend on what ran before on the thread
-  const Matches mt = match_features(query_bgr, ref_bgr, o);
   r.query_keypoints = mt.query_keypoints;
   r.ref_keypoints = mt.ref_keypoints;
   if (mt.query_keypoints < 4 || mt.ref_keypoints < 4) {

@@ -14,6 +14,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
 #include "skyreg/geo/enu.hpp"
+#include "skyreg/match/prepared_reference.hpp"
 #include "skyreg/match/reference_surface.hpp"
 #include "skyreg/match/render_matching.hpp"
 #include "skyreg/raycast/scene.hpp"
@@ -291,7 +292,9 @@ constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering
 // candidate cameras' tests, and the best camera found so far.
 class CameraSearch {
  public:
-  CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const MatchOptions& o);
+  // `ref_features`: the reference image's features under `o` (detect_features), or null to detect them.
+  CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const Features* ref_features,
+               const MatchOptions& o);
   PnpResult run();
 
  private:
@@ -336,7 +339,8 @@ class CameraSearch {
   std::vector<CameraGuess> tried_;
 };
 
-CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const MatchOptions& o)
+CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const Features* ref_features,
+                           const MatchOptions& o)
     : query_(query), ref_(surface.reference()), o_(o), W_(query.cols), H_(query.rows), frame_(surface.frame()),
       surface_(surface) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -346,7 +350,7 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   Features untilted;
   fq_ = detect_query_features(query, o, &untilted);
   rendered_.emplace(std::move(untilted), surface_, o);
-  fr_ = detect_features(ref_.bgr, o);
+  fr_ = ref_features ? *ref_features : detect_features(ref_.bgr, o);  // a copy shares the descriptors
   const Matches mt = match_features(fq_, fr_, o.ratio);
   r_.query_keypoints = mt.query_keypoints;
   r_.ref_keypoints = mt.ref_keypoints;
@@ -703,7 +707,11 @@ bool is_upright_drone_camera(const cv::Matx33d& R, double max_roll_deg) {
 }
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const ReferenceSurface& surface, const MatchOptions& o) {
-  return CameraSearch(query, surface, o).run();
+  return CameraSearch(query, surface, nullptr, o).run();
+}
+
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const PreparedReference& ref, const MatchOptions& o) {
+  return CameraSearch(query, ref.surface(), &ref.features(o), o).run();
 }
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {

@@ -86,6 +86,13 @@ WorkingQuery working_query(const cv::Mat& query, int max_side) {
 
 RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
                               const RegisterOptions& o, const camera::PinholeCamera* truth_camera) {
+  return register_query(query, match::PreparedReference(ref), truth, o, truth_camera);
+}
+
+RegisterResult register_query(const cv::Mat& query, const match::PreparedReference& prepared,
+                              const io::LatLonMap* truth, const RegisterOptions& o,
+                              const camera::PinholeCamera* truth_camera) {
+  const recon::GeoReference& ref = prepared.reference();
   if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
     fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
   if (query.empty()) fail("empty query image");
@@ -99,11 +106,11 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       r.latlon = match::transfer_centre(query.cols, query.rows, ref);
       timings["transfer_s"] = since(t0);
     } else if (o.method == "pnp-dem") {
-      const match::ReferenceSurface surface(ref);  // one mesh for the camera search and the ray cast
-      timings["surface_mesh_s"] = since(t0);
+      const match::ReferenceSurface& surface = prepared.surface();  // for the camera search and the ray cast
+      timings["surface_mesh_s"] = since(t0);  // ~0 when an earlier query against the reference built it
       const auto t_match = Clock::now();
       const WorkingQuery w = working_query(query, o.match.max_side);
-      match::PnpResult pr = match::estimate_pnp_unknown_focal(w.image, surface, o.match);
+      match::PnpResult pr = match::estimate_pnp_unknown_focal(w.image, prepared, o.match);
       if (w.scaled()) {
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
         if (pr.ok) {  // the camera of the full-size image: K maps to full-size pixels
@@ -136,7 +143,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
       timings["raycast_s"] = since(t1);
     } else if (o.method == "homography") {
       const WorkingQuery w = working_query(query, o.match.max_side);
-      match::HomographyResult h = match::estimate_homography(w.image, ref.bgr, o.match);
+      match::HomographyResult h = match::estimate_homography(w.image, prepared.features(o.match), o.match);
       timings["matching_s"] = since(t0);
       if (w.scaled()) {  // H of the full-size pixels: first to the working pixels
         r.summary["matching_size"] = {w.image.cols, w.image.rows};

@@ -66,11 +66,13 @@ PnpOnView pnp_on_view(const UrbanScene& s, int scene, int view) {
 TEST(PnpDem, RecoversUrbanCamerasAndNeverAcceptsAFarOffOne) {
   const UrbanScene s;
   const recon::GeoReference ref = s.reference(0);
+  const match::PreparedReference prepared(ref);  // its keypoints and surface serve all five views, as in bench
   int recovered = 0, wrong = 0, grown = 0;
   for (int v = 0; v < 5; ++v) {
     const std::string q = s.query(0, v);
     const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
-    const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
+    const match::PnpResult r =
+        match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), prepared, match::MatchOptions{});
     if (!r.ok) {
       std::printf("view %d: %s\n", v, r.failure.c_str());
       continue;
@@ -238,4 +240,33 @@ TEST(PnpDem, ACameraFittedToRegisteredPixelsIsTheTrueOneOrNone) {
   EXPECT_EQ(fit->inliers, 800);
   EXPECT_FALSE(match::fit_camera_to_points(pixels, scrambled, W, H, earth).has_value());
   EXPECT_THROW(match::fit_camera_to_points(pixels, std::vector<Eigen::Vector3d>(3), W, H, earth), Error);
+}
+
+// A reference's keypoints and surface, made once and shared by its queries (bench), give every query
+// exactly what a fresh reference gives it.
+TEST(PnpDem, APreparedReferenceMakesEachPartOnceAndChangesNoResult) {
+  const UrbanScene s(7);
+  const recon::GeoReference ref = s.reference(0);
+  const match::PreparedReference prepared(ref);
+  match::MatchOptions o, orb;
+  orb.detector = "orb";
+  EXPECT_EQ(&prepared.surface(), &prepared.surface());
+  EXPECT_EQ(&prepared.features(o), &prepared.features(o));
+  EXPECT_NE(&prepared.features(o), &prepared.features(orb));  // per detector
+  EXPECT_TRUE(prepared.features(orb).binary);
+  EXPECT_EQ(prepared.features(o).keypoints.size(), match::detect_features(ref.bgr, o).keypoints.size());
+
+  const cv::Mat q = io::read_image_bgr(s.query(0, 1) + ".png");
+  const match::HomographyResult h_fresh = match::estimate_homography(q, ref.bgr, o),
+                                h_shared = match::estimate_homography(q, prepared.features(o), o);
+  EXPECT_EQ(h_fresh.inliers, h_shared.inliers);
+  EXPECT_EQ(cv::norm(cv::Mat(h_fresh.H), cv::Mat(h_shared.H), cv::NORM_INF), 0.0);
+
+  const match::PnpResult fresh = match::estimate_pnp_unknown_focal(q, ref, o),
+                         shared = match::estimate_pnp_unknown_focal(q, prepared, o);
+  ASSERT_TRUE(fresh.ok) << fresh.failure;
+  ASSERT_TRUE(shared.ok) << shared.failure;
+  EXPECT_EQ(fresh.inliers, shared.inliers);
+  EXPECT_EQ(fresh.camera.K, shared.camera.K);
+  EXPECT_EQ(fresh.camera.cam2world, shared.camera.cam2world);
 }

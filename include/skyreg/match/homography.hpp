@@ -71,6 +71,8 @@ Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const M
 
 // Throws skyreg::Error for an unknown detector; a registration that fails returns ok = false.
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
+// The same against the reference's features already detected (detect_features(ref_bgr, o)).
+HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o);
 
 // lat/lon/alt of every query pixel through H (bilinear ECEF of the reference); invalid off the reference.
 io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int query_width, int query_height,

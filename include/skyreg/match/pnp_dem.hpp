@@ -12,6 +12,7 @@
 
 #include "skyreg/camera/pinhole.hpp"
 #include "skyreg/match/homography.hpp"
+#include "skyreg/match/prepared_reference.hpp"
 #include "skyreg/match/reference_surface.hpp"
 
 namespace skyreg::match {
@@ -45,6 +46,8 @@ struct PnpResult {
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const recon::GeoReference& ref, const MatchOptions& o);
 // The same on a surface already built (one per reference serves the search and the ray cast).
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o);
+// The same with the surface and the reference's features made once for all its queries.
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const PreparedReference& ref, const MatchOptions& o);
 
 // Whether a world-to-camera rotation (local frame, z up) is a drone camera's: looking down (the
 // optical axis at least ~3 degrees below the horizon) and rolled less than `max_roll_deg` about it,

@@ -9,6 +9,7 @@
 
 #include "skyreg/io/skyreg_formats.hpp"
 #include "skyreg/match/homography.hpp"
+#include "skyreg/match/prepared_reference.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/recon/reference.hpp"
 
@@ -44,6 +45,10 @@ struct RegisterResult {
 // backbones only.
 RegisterResult register_query(const cv::Mat& query_bgr, const recon::GeoReference& ref, const io::LatLonMap* truth,
                               const RegisterOptions& o, const camera::PinholeCamera* truth_camera = nullptr);
+// The same against a reference whose features and surface are made once for all its queries (bench).
+RegisterResult register_query(const cv::Mat& query_bgr, const match::PreparedReference& ref,
+                              const io::LatLonMap* truth, const RegisterOptions& o,
+                              const camera::PinholeCamera* truth_camera = nullptr);
 
 // Writes the output files into `dir` (created). The summary is written even for a failed run.
 void write_outputs(const RegisterResult& r, const cv::Mat& query_bgr, const recon::GeoReference& ref,
