@@ -37,7 +37,9 @@ recon::GeoReference load_reference(const std::string& reference, const std::stri
   return recon::load_tile_reference(reference, dem, earth);
 }
 
+// Option values are checked here, not by CLI11, so that a bad one is one `skyreg: error:` line.
 int run_register(RegisterCli c) {
+  pipeline::check_options(c.o);
   c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
   if (::isatty(2))  // at a terminal: what a long pnp-dem search is doing (logs and pipes stay clean)
     c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
@@ -149,6 +151,7 @@ std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports)
 }
 
 int run_bench(BenchCli c) {
+  pipeline::check_options(c.o);
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const auto manifest = io::read_json(c.data + "/manifest.json");
   int shard_i = 0, shard_n = 1;
@@ -288,13 +291,12 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
       ->delimiter(',')
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
-  s->add_option("--max-features", m.max_features, "matching: keypoints kept per image up to 1 Mpx, and per Mpx in larger ones (strongest first)")
-      ->check(CLI::PositiveNumber)
+  s->add_option("--max-features", m.max_features,
+                "matching: keypoints kept per image up to 1 Mpx, and per Mpx in larger ones (strongest first)")
       ->capture_default_str();
   s->add_option("--match-max-side", m.max_side,
                 "homography and pnp-dem match a larger query scaled down to this long side (0: full size); "
                 "the results cover every pixel")
-      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
 }
 // The point-map methods' confidence threshold (MASt3R's confidences are 1 + exp(x), so >= 1).
@@ -302,7 +304,6 @@ void add_min_conf_option(CLI::App* s, double& min_conf) {
   s->add_option("--min-conf", min_conf,
                 "point-map methods: query and reference pixels whose confidence is below this are invalid (MASt3R's "
                 "are >= 1; the oracle's 1)")
-      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
 }
 }  // namespace

@@ -16,7 +16,7 @@ struct SynthCli {
 
 int run_synth_cli(SynthCli c) {
   parse_size(c.size, c.o.width, c.o.height);
-  if (!c.sat_size.empty()) parse_size(c.sat_size, c.o.sat_width, c.o.sat_height);
+  if (!c.sat_size.empty()) parse_size(c.sat_size, c.o.sat_width, c.o.sat_height, "--sat-size");
   c.o.earth = geo::EarthModel::parse(c.earth);
   c.o.shadows = !c.no_shadows;
   c.o.vehicles_move = !c.static_world;

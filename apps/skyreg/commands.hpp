@@ -11,7 +11,8 @@ namespace skyreg::app {
 using Runner = std::function<int()>;
 
 // "--size WxH" (throws skyreg::Error otherwise).
-void parse_size(const std::string& text, int& width, int& height);
+// "WxH" -> width, height; the error names `option`.
+void parse_size(const std::string& text, int& width, int& height, const std::string& option = "--size");
 
 void add_gps_command(CLI::App& app, Runner& run);
 void add_eval_command(CLI::App& app, Runner& run);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <optional>
+#include <sstream>
 #include <cmath>
 #include <filesystem>
 #include <opencv2/imgproc.hpp>
@@ -84,6 +85,18 @@ WorkingQuery working_query(const cv::Mat& query, int max_side) {
 }
 }  // namespace
 
+void check_options(const RegisterOptions& o) {
+  const auto number = [](double x) {
+    std::ostringstream s;
+    s << x;
+    return s.str();
+  };
+  if (!(o.min_conf >= 0)) fail("--min-conf must be at least 0, got " + number(o.min_conf));
+  if (o.match.max_features < 1) fail("--max-features must be at least 1, got " + number(o.match.max_features));
+  if (o.match.max_side < 0) fail("--match-max-side must be at least 0 (0: full size), got " + number(o.match.max_side));
+  if (!(o.match.ratio > 0 && o.match.ratio <= 1)) fail("--ratio must be in (0, 1], got " + number(o.match.ratio));
+}
+
 RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
                               const RegisterOptions& o, const camera::PinholeCamera* truth_camera) {
   return register_query(query, match::PreparedReference(ref), truth, o, truth_camera);
@@ -92,6 +105,7 @@ RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& r
 RegisterResult register_query(const cv::Mat& query, const match::PreparedReference& prepared,
                               const io::LatLonMap* truth, const RegisterOptions& o,
                               const camera::PinholeCamera* truth_camera) {
+  check_options(o);
   const recon::GeoReference& ref = prepared.reference();
   if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
     fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");

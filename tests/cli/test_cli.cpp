@@ -257,6 +257,8 @@ TEST(Cli, SynthBadInputIsAClearError) {
   expect_one_error_line(run("synth --preset moon --out " + (d / "x").string()), "unknown preset 'moon'");
   expect_one_error_line(run("synth --preset demo --size 0x0 --out " + (d / "x").string()), "--size");
   expect_one_error_line(run("synth --preset demo --size big --out " + (d / "x").string()), "--size");
+  expect_one_error_line(run("synth --preset suburban --sat-size big --out " + (d / "x").string()), "--sat-size");
+  expect_one_error_line(run("synth --preset suburban --sat-size 8x8 --out " + (d / "x").string()), "--sat-size");
   std::ofstream(d / "a_file") << "x";
   expect_one_error_line(run("synth --preset demo --out " + (d / "a_file" / "sub").string()), "cannot create folder");
 }
@@ -477,6 +479,14 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method magic --out " + out.string()),
                         "unknown method");
+  expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                            "/dsm.tif --method homography --max-features 0 --out " + out.string()),
+                        "--max-features must be at least 1");
+  expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                            "/dsm.tif --method homography --ratio 1.5 --out " + out.string()),
+                        "--ratio must be in (0, 1]");
+  expect_one_error_line(run("bench --data " + d.string() + " --methods pointmap --min-conf -1 --out " + out.string()),
+                        "--min-conf must be at least 0");
 }
 
 TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {

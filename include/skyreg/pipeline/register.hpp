@@ -40,6 +40,10 @@ struct RegisterResult {
   nlohmann::json summary;  // method, timings per stage, model, inliers, image-level median GPS, ...
 };
 
+// Throws skyreg::Error, naming the CLI option, for a value no registration can use (a negative
+// --min-conf or --match-max-side, --max-features below 1, a --ratio outside (0, 1]).
+void check_options(const RegisterOptions& o);
+
 // Never throws for a registration that does not work out (ok = false, failure says why); throws
 // skyreg::Error for bad options. `truth` (and the true camera, for X^{q,q}) feed the oracle
 // backbones only.
