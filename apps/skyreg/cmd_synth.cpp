@@ -16,7 +16,11 @@ struct SynthCli {
 
 int run_synth_cli(SynthCli c) {
   parse_size(c.size, c.o.width, c.o.height);
-  if (!c.sat_size.empty()) parse_size(c.sat_size, c.o.sat_width, c.o.sat_height, "--sat-size");
+  if (!c.sat_size.empty()) {
+    parse_size(c.sat_size, c.o.sat_width, c.o.sat_height, "--sat-size");
+    if (c.o.sat_width == 0 && c.o.sat_height == 0)  // 0x0 would read as "not given" below
+      fail("--sat-size must be between 16x16 and 8192x8192, got " + c.sat_size);
+  }
   c.o.earth = geo::EarthModel::parse(c.earth);
   c.o.shadows = !c.no_shadows;
   c.o.vehicles_move = !c.static_world;
@@ -38,7 +42,7 @@ void add_synth_command(CLI::App& app, Runner& run) {
   s->add_option("--seed", c->o.seed, "random seed (same seed, same bytes)")->capture_default_str();
   s->add_option("--size", c->size, "drone view size WIDTHxHEIGHT")->capture_default_str();
   s->add_option("--sat-size", c->sat_size,
-                 "suburban: perspective satellite view size WIDTHxHEIGHT (default: --size; same camera, finer pixels)");
+                 "suburban: satellite view size WIDTHxHEIGHT (default: --size; same pose and vertical FOV)");
   s->add_option("--tile-px", c->o.tile_px, "reference tile size in pixels (default: about 1 m per pixel)");
   s->add_option("--spp", c->o.spp_side, "antialiasing: N x N samples per pixel")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model for lat/lon: sphere (SkyReg) or wgs84")->capture_default_str();

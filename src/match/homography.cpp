@@ -12,12 +12,12 @@
 namespace skyreg::match {
 
 namespace {
-cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, cv::Size image, bool& binary) {
+// `cap`: keypoints kept, strongest first (0: all).
+cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, int cap, bool& binary) {
   binary = false;
-  const int cap = feature_cap(o, image);
   // A low contrast threshold: aerial imagery (and its haze) is low-contrast; the ratio test filters.
   if (o.detector == "sift") return cv::SIFT::create(cap, 3, 0.01);
-  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(std::max(1, cap / 4), 3, 0.01));
+  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(cap <= 0 ? 0 : std::max(1, cap / 4), 3, 0.01));
   if (o.detector == "akaze") {
     binary = true;
     return cv::AKAZE::create();
@@ -32,17 +32,28 @@ cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, cv::Size image, bool
 }  // namespace
 
 int feature_cap(const MatchOptions& o, cv::Size image) {
+  if (o.max_features <= 0) return 0;  // no cap
   const double megapixels = double(image.width) * double(image.height) / 1e6;
   return int(std::min(double(std::numeric_limits<int>::max()), std::ceil(o.max_features * std::max(1.0, megapixels))));
 }
 
-Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask) {
+namespace {
+Features detect_with_cap(const cv::Mat& bgr, const MatchOptions& o, int cap, const cv::Mat& mask) {
   Features f;
-  const cv::Ptr<cv::Feature2D> det = make_detector(o, bgr.size(), f.binary);
+  const cv::Ptr<cv::Feature2D> det = make_detector(o, cap, f.binary);
   cv::Mat gray;
   cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
   det->detectAndCompute(gray, mask, f.keypoints, f.descriptors);  // an empty mask is no mask
   return f;
+}
+}  // namespace
+
+Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask) {
+  return detect_with_cap(bgr, o, o.max_features, mask);
+}
+
+Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o) {
+  return detect_with_cap(bgr, o, feature_cap(o, bgr.size()), cv::Mat());
 }
 
 Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Features* untilted) {
@@ -96,11 +107,11 @@ Matches match_features(const Features& q, const Features& r, double ratio) {
 }
 
 Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
-  return match_features(detect_query_features(query_bgr, o), detect_features(ref_bgr, o), o.ratio);
+  return match_features(detect_query_features(query_bgr, o), detect_reference_features(ref_bgr, o), o.ratio);
 }
 
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
-  return estimate_homography(query_bgr, detect_features(ref_bgr, o), o);
+  return estimate_homography(query_bgr, detect_reference_features(ref_bgr, o), o);
 }
 
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o) {

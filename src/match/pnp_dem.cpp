@@ -292,7 +292,8 @@ constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering
 // candidate cameras' tests, and the best camera found so far.
 class CameraSearch {
  public:
-  // `ref_features`: the reference image's features under `o` (detect_features), or null to detect them.
+  // `ref_features`: the reference image's features under `o` (detect_reference_features), or null to
+  // detect them.
   CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const Features* ref_features,
                const MatchOptions& o);
   PnpResult run();
@@ -350,7 +351,7 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   Features untilted;
   fq_ = detect_query_features(query, o, &untilted);
   rendered_.emplace(std::move(untilted), surface_, o);
-  fr_ = ref_features ? *ref_features : detect_features(ref_.bgr, o);  // a copy shares the descriptors
+  fr_ = ref_features ? *ref_features : detect_reference_features(ref_.bgr, o);  // a copy shares the descriptors
   const Matches mt = match_features(fq_, fr_, o.ratio);
   r_.query_keypoints = mt.query_keypoints;
   r_.ref_keypoints = mt.ref_keypoints;

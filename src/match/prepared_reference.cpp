@@ -10,7 +10,7 @@ const ReferenceSurface& PreparedReference::surface() const {
 const Features& PreparedReference::features(const MatchOptions& o) const {
   const auto key = std::make_pair(o.detector, o.max_features);
   auto it = features_.find(key);
-  if (it == features_.end()) it = features_.emplace(key, detect_features(ref_.bgr, o)).first;
+  if (it == features_.end()) it = features_.emplace(key, detect_reference_features(ref_.bgr, o)).first;
   return it->second;
 }
 

@@ -79,7 +79,10 @@ SynthSummary run_synth(const SynthOptions& o) {
   if (o.scenes < 1 || o.views < 1) fail("--scenes and --views must be at least 1");
   if (o.width < 16 || o.height < 16 || o.width > 8192 || o.height > 8192)
     fail("--size must be between 16x16 and 8192x8192, got " + std::to_string(o.width) + "x" + std::to_string(o.height));
-  const int sat_w = o.sat_width > 0 ? o.sat_width : o.width, sat_h = o.sat_height > 0 ? o.sat_height : o.height;
+  const bool sat_given = o.sat_width != 0 || o.sat_height != 0;
+  const int sat_w = sat_given ? o.sat_width : o.width, sat_h = sat_given ? o.sat_height : o.height;
+  if (sat_given && !preset.houses)
+    fail("--sat-size is for the suburban preset's perspective satellite views (a tile's size is --tile-px)");
   if (sat_w < 16 || sat_h < 16 || sat_w > 8192 || sat_h > 8192)
     fail("--sat-size must be between 16x16 and 8192x8192, got " + std::to_string(sat_w) + "x" + std::to_string(sat_h));
   if (o.out.empty()) fail("--out is required");
@@ -91,7 +94,7 @@ SynthSummary run_synth(const SynthOptions& o) {
   nlohmann::json manifest = {{"tool", "skyreg synth"}, {"preset", o.preset},     {"seed", o.seed},
                              {"earth", o.earth.name()}, {"size", {o.width, o.height}},
                              {"samples_per_pixel", o.spp_side * o.spp_side}, {"vehicles_move", o.vehicles_move}};
-  if (suburban) manifest["satellite_size"] = {sat_w, sat_h};
+  if (sat_given) manifest["satellite_size"] = {sat_w, sat_h};  // absent: the drone views' size
   // The reference is capture 0, every drone view of a scene capture 1 (one drone campaign).
   auto satellite_light = [&](uint64_t seed) {
     Lighting l = satellite_lighting(seed);

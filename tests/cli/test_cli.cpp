@@ -259,6 +259,9 @@ TEST(Cli, SynthBadInputIsAClearError) {
   expect_one_error_line(run("synth --preset demo --size big --out " + (d / "x").string()), "--size");
   expect_one_error_line(run("synth --preset suburban --sat-size big --out " + (d / "x").string()), "--sat-size");
   expect_one_error_line(run("synth --preset suburban --sat-size 8x8 --out " + (d / "x").string()), "--sat-size");
+  expect_one_error_line(run("synth --preset suburban --sat-size 0x0 --out " + (d / "x").string()), "--sat-size");
+  expect_one_error_line(run("synth --preset urban --sat-size 1024x768 --out " + (d / "x").string()),
+                        "--sat-size is for the suburban preset");
   std::ofstream(d / "a_file") << "x";
   expect_one_error_line(run("synth --preset demo --out " + (d / "a_file" / "sub").string()), "cannot create folder");
 }
@@ -481,7 +484,7 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
                         "unknown method");
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method homography --max-features 0 --out " + out.string()),
-                        "--max-features must be at least 1");
+                        "--max-features must be between 1 and 1000000");
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method homography --ratio 1.5 --out " + out.string()),
                         "--ratio must be in (0, 1]");

@@ -93,20 +93,29 @@ TEST(QueryFeatures, TheUntiltedFeaturesHandedOutAreTheImagesOwn) {
   }
 }
 
-// The keypoint cap grows with a large image's area, so a big reference keeps its keypoints as dense
-// as a small one does, instead of spreading a fixed number thinly over the whole scene.
-TEST(Features, TheKeypointCapGrowsWithALargeImagesArea) {
+// A large reference's keypoint cap grows with its area, so it keeps its keypoints as dense as a
+// small one does instead of spreading a fixed number thinly over the whole scene. Queries (and
+// their stretched copies) keep the fixed cap.
+TEST(Features, AReferencesKeypointCapGrowsWithItsAreaAQuerysDoesNot) {
   match::MatchOptions o;
   o.max_features = 500;
   EXPECT_EQ(match::feature_cap(o, cv::Size(512, 384)), 500);
   EXPECT_EQ(match::feature_cap(o, cv::Size(1000, 1000)), 500);
   EXPECT_EQ(match::feature_cap(o, cv::Size(2000, 1000)), 1000);
-  const cv::Mat small = texture(1000, 5);  // 1 Mpx: capped at 500
+  const cv::Mat small = texture(1000, 5);  // 1 Mpx, with many more than 500 keypoints
   cv::Mat large;
   cv::hconcat(small, texture(1000, 6), large);  // 2 Mpx
-  const size_t n_small = match::detect_features(small, o).keypoints.size(),
-               n_large = match::detect_features(large, o).keypoints.size();
-  EXPECT_EQ(n_small, 500u);  // the texture has many more than 500
-  EXPECT_GT(n_large, 950u);  // twice as many (OpenCV's cap keeps ties at the cut, so about 1000)
-  EXPECT_LE(n_large, 1050u);
+  // OpenCV's cap keeps the keypoints tied with the last one kept, hence the small margins.
+  const size_t n_small = match::detect_reference_features(small, o).keypoints.size(),
+               n_large = match::detect_reference_features(large, o).keypoints.size(),
+               n_query = match::detect_features(large, o).keypoints.size();
+  EXPECT_GE(n_small, 500u);
+  EXPECT_LE(n_small, 510u);
+  EXPECT_GE(n_large, 1000u);  // twice as many
+  EXPECT_LE(n_large, 1020u);
+  EXPECT_GE(n_query, 500u);   // a query of that size keeps the fixed cap
+  EXPECT_LE(n_query, 510u);
+  o.max_features = 0;  // no cap at all
+  EXPECT_EQ(match::feature_cap(o, large.size()), 0);
+  EXPECT_GT(match::detect_reference_features(large, o).keypoints.size(), 2000u);
 }

@@ -294,6 +294,10 @@ TEST(Synth, ALargerSatelliteSizeIsTheSameCameraWithFinerPixels) {
                      io::read_image_bgr(fine + "GT_Images/drone_000.png"), cv::NORM_INF),
             0.0);
   EXPECT_EQ(io::read_json(o.out + "/manifest.json")["satellite_size"], nlohmann::json({192, 144}));
+  EXPECT_FALSE(io::read_json(plain + "../manifest.json").contains("satellite_size"));  // as before the option
   o.sat_width = 8;
+  EXPECT_NE(test::error_of([&] { run_synth(o); }).find("--sat-size"), std::string::npos);
+  o.sat_width = 192;
+  o.sat_height = 0;  // half given
   EXPECT_NE(test::error_of([&] { run_synth(o); }).find("--sat-size"), std::string::npos);
 }

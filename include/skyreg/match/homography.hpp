@@ -17,10 +17,10 @@ namespace skyreg::match {
 struct MatchOptions {
   std::string detector = "sift";  // sift | orb | akaze | asift
   double ratio = 0.8;             // Lowe's ratio test
-  // Keypoints kept (strongest first) in an image of up to 1 Mpx, and as many per Mpx in a larger
-  // one: a fixed cap would spread a large reference's keypoints so thin over the whole scene that
-  // the part a drone sees keeps too few (a 2048x1536 suburban satellite view: 7 of 10 views failed at
-  // 8000, none at ~26000).
+  // Keypoints kept per image (strongest first; 0: all). A reference over 1 Mpx keeps as many per
+  // Mpx (detect_reference_features): a fixed cap spread a large reference's keypoints so thinly over
+  // the whole scene that the part a drone sees kept too few (2048x1536 suburban satellite views,
+  // seed 2027: pnp-dem failed on 7 of 10 views at 8000, on 1 at 25166).
   int max_features = 8000;
   double ransac_px = 4.0;         // MAGSAC++ threshold, reference pixels
   int min_inliers = 15;           // fewer: the registration failed
@@ -47,10 +47,12 @@ struct Features {
   bool binary = false;
   double distance(int i, const Features& other, int j) const;
 };
-// The keypoint cap of an image of that size (see MatchOptions::max_features).
+// The keypoint cap of a reference of that size: max_features, times its megapixels over 1 (0: none).
 int feature_cap(const MatchOptions& o, cv::Size image);
 // Throws skyreg::Error for an unknown detector. Keypoints only where `mask` (8-bit) is non-zero, if given.
 Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask = cv::Mat());
+// The reference image's features, capped by feature_cap (queries and renderings keep max_features).
+Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o);
 // The query's features over `o.query_tilts`: a drone camera has next to no roll, so the ground it
 // sees at pitch p is foreshortened along the image's vertical axis by about sin(p). Detecting on the
 // query stretched vertically by t (1 / sin(p)) undoes it for nadir reference keypoints; this is
@@ -71,7 +73,7 @@ Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const M
 
 // Throws skyreg::Error for an unknown detector; a registration that fails returns ok = false.
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
-// The same against the reference's features already detected (detect_features(ref_bgr, o)).
+// The same against the reference's features already detected (detect_reference_features(ref_bgr, o)).
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o);
 
 // lat/lon/alt of every query pixel through H (bilinear ECEF of the reference); invalid off the reference.

@@ -41,7 +41,7 @@ struct RegisterResult {
 };
 
 // Throws skyreg::Error, naming the CLI option, for a value no registration can use (a negative
-// --min-conf or --match-max-side, --max-features below 1, a --ratio outside (0, 1]).
+// --min-conf or --match-max-side, --max-features outside 1-1000000, a --ratio outside (0, 1]).
 void check_options(const RegisterOptions& o);
 
 // Never throws for a registration that does not work out (ok = false, failure says why); throws

@@ -16,8 +16,9 @@ struct SynthOptions {
   int scenes = 1, views = 3;
   uint64_t seed = 0;
   int width = 512, height = 384;
-  // Suburban perspective satellite views: their size (0: the drone views' size). Its field of view is
-  // drawn as before, so a larger size gives the same camera at a finer ground sampling distance.
+  // Suburban perspective satellite views: their size (both 0: the drone views' size). Their pose and
+  // vertical field of view are drawn as before, so a larger size of the same aspect is the same
+  // camera at a finer ground sampling distance (another aspect widens or narrows it horizontally).
   int sat_width = 0, sat_height = 0;
   int tile_px = 0;      // 0: about 1 m per pixel
   int spp_side = 2;     // 2x2 samples per pixel
