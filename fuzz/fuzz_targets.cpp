@@ -155,7 +155,14 @@ void json_files(const uint8_t* data, size_t size) {
     }
   }
   // The camera reader picks JSON by the name: a .json link to the in-memory file.
-  static std::string link;
+  struct Link {  // removed when the process exits, so fuzz runs and their ctest leave nothing in /tmp
+    std::string path;
+    ~Link() {
+      if (path.rfind("/tmp/skyreg-fuzz-cameras-", 0) == 0) ::unlink(path.c_str());
+    }
+  };
+  static Link owned;
+  std::string& link = owned.path;
   const std::string path = bytes_as_file(data, size, ".json");
   if (path.empty()) return;
   if (link.empty()) {

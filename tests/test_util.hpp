@@ -6,6 +6,8 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
+#include <set>
 #include <thread>
 
 #include <filesystem>
@@ -16,12 +18,43 @@
 
 namespace skyreg::test {
 
-// A per-process scratch folder under the system temp dir: temp_path("suite", "x.npz").
-inline std::string temp_path(const std::string& suite, const std::string& name) {
-  const std::filesystem::path d =
-      std::filesystem::temp_directory_path() / ("skyreg_test_" + suite + "_" + std::to_string(::getpid()));
+// The scratch folders a test process made, removed when it exits, so that test runs leave nothing
+// in the temp dir (they used to: 62 GB after a few hundred runs on one machine). Set
+// SKYREG_KEEP_TEST_FILES=1 to keep them for a look. Forked children leave with _exit and remove
+// nothing.
+class ScratchFolders {
+ public:
+  ScratchFolders() = default;
+  ScratchFolders(const ScratchFolders&) = delete;
+  ScratchFolders& operator=(const ScratchFolders&) = delete;
+  ~ScratchFolders() {
+    if (std::getenv("SKYREG_KEEP_TEST_FILES")) return;
+    for (const auto& d : dirs_) {
+      std::error_code ec;
+      std::filesystem::remove_all(d, ec);
+    }
+  }
+  void add(const std::filesystem::path& d) { dirs_.insert(d); }
+
+ private:
+  std::set<std::filesystem::path> dirs_;
+};
+inline ScratchFolders& scratch_folders() {
+  static ScratchFolders folders;
+  return folders;
+}
+
+// This process's scratch folder `prefix`_PID under the system temp dir (created; removed at exit).
+inline std::filesystem::path scratch_dir(const std::string& prefix) {
+  const std::filesystem::path d = std::filesystem::temp_directory_path() / (prefix + "_" + std::to_string(::getpid()));
   std::filesystem::create_directories(d);
-  return (d / name).string();
+  scratch_folders().add(d);
+  return d;
+}
+
+// A path in this process's scratch folder of a suite: temp_path("suite", "x.npz").
+inline std::string temp_path(const std::string& suite, const std::string& name) {
+  return (scratch_dir("skyreg_test_" + suite) / name).string();
 }
 
 // The message of the skyreg::Error that f throws, or "" when it throws none.

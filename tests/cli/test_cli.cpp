@@ -10,6 +10,7 @@
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
+#include "test_util.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
@@ -24,9 +25,7 @@ const std::string kData = SKYREG_TEST_DATA;
 const std::string kReal = kData + "/skyreg_real/chicago_frame_000496.npz";
 
 fs::path scratch() {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_test_cli_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return d;
+  return test::scratch_dir("skyreg_test_cli");
 }
 
 Result run(const std::string& args) {

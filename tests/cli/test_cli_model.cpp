@@ -6,6 +6,7 @@
 
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/safetensors.hpp"
+#include "test_util.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
@@ -18,8 +19,7 @@ struct Result {
   std::string out, err;
 };
 Result run(const std::string& args) {
-  const fs::path dir = fs::temp_directory_path() / ("skyreg_cli_model_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
+  const fs::path dir = test::scratch_dir("skyreg_cli_model");
   const std::string o = (dir / "stdout").string(), e = (dir / "stderr").string();
   const int rc = std::system((std::string(SKYREG_BINARY) + " " + args + " > " + o + " 2> " + e).c_str());
   auto slurp = [](const std::string& p) {
@@ -32,9 +32,7 @@ Result run(const std::string& args) {
   return {WEXITSTATUS(rc), slurp(o), slurp(e)};
 }
 fs::path scratch() {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_cli_model_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return d;
+  return test::scratch_dir("skyreg_cli_model");
 }
 }  // namespace
 

@@ -17,9 +17,7 @@ using namespace skyreg;
 
 namespace {
 fs::path scratch() {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_kill_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return d;
+  return test::scratch_dir("skyreg_kill");
 }
 
 int run(const std::string& args) {

@@ -23,9 +23,7 @@ const std::string kWeights = std::string(SKYREG_TEST_DATA) + "/mast3r_tiny/weigh
 const std::string kIo = std::string(SKYREG_TEST_DATA) + "/mast3r_tiny/io.safetensors";
 
 fs::path scratch() {
-  const fs::path d = fs::temp_directory_path() / ("skyreg_test_model_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return d;
+  return test::scratch_dir("skyreg_test_model");
 }
 
 // The fixture's tensors and metadata, changed by `edit`, written to `name`.
