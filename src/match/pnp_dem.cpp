@@ -679,13 +679,17 @@ PnpResult CameraSearch::finish() {
     return r;
   }
   if (!cam_.valid()) {
-    r.failure = rejected_ > 0
-                    ? "no camera explains " + std::to_string(int(kOverChance)) +
-                          "x more matches than chance, with inliers spread over the image and a rendering of the "
-                          "reference that matches the query (best " +
-                          std::to_string(best_seen_) + " inliers)"
-                    : "no camera with at least " + std::to_string(o_.min_inliers) + " PnP inliers (best " +
-                          std::to_string(best_seen_) + ", guided matching included)";
+    const std::string min = std::to_string(o_.min_inliers), best = std::to_string(best_seen_);
+    if (rejected_ > 0)
+      r.failure = "no camera explains " + std::to_string(int(kOverChance)) +
+                  "x more matches than chance, with inliers spread over the image and a rendering of the "
+                  "reference that matches the query (best " + best + " inliers)";
+    else if (best_seen_ >= o_.min_inliers)  // refused before the chance tests (passes)
+      r.failure = "no camera kept " + min +
+                  " PnP inliers above the surface while fitting half of the matches grown around it (best " + best +
+                  " inliers, guided matching included)";
+    else
+      r.failure = "no camera with at least " + min + " PnP inliers (best " + best + ", guided matching included)";
     return r;
   }
   r.render_support = cam_support_;
