@@ -203,9 +203,10 @@ int run_bench(BenchCli c) {
         fs::remove(pred, ec);
       };
       try {
-        if (!ref || ref_key != rrel) {
+        if (!prepared || ref_key != rrel) {  // prepared is the last part made: a failed load leaves none
           prepared.reset();
           ref.reset();
+          ref_key.clear();
           const fs::path rp = fs::path(c.data) / rrel;
           if (rp.extension() == ".npz") {
             const fs::path img = rp.parent_path().parent_path() / "GT_Sat_Images" / (rp.stem().string() + ".png");
@@ -292,7 +293,8 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--max-features", m.max_features,
-                "matching: keypoints kept per image up to 1 Mpx, and per Mpx in larger ones (strongest first)")
+                "matching: keypoints kept per image, strongest first (0: no cap); a reference over 1 Mpx keeps "
+                "as many per Mpx")
       ->capture_default_str();
   s->add_option("--match-max-side", m.max_side,
                 "homography and pnp-dem match a larger query scaled down to this long side (0: full size); "

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -38,12 +39,35 @@ int feature_cap(const MatchOptions& o, cv::Size image) {
 }
 
 namespace {
+// The `cap` strongest keypoints and their descriptor rows, in their order. Those tied with the last
+// one kept stay, as in SIFT's and ORB's own cap (cv::KeyPointsFilter::retainBest, which cannot be
+// used here: it reorders the keypoints and knows nothing of their descriptors, and ASIFT's
+// descriptors can only come from its own detection).
+void keep_strongest(Features& f, int cap) {
+  if (cap <= 0 || f.keypoints.size() <= size_t(cap)) return;
+  std::vector<float> response(f.keypoints.size());
+  for (size_t i = 0; i < response.size(); ++i) response[i] = f.keypoints[i].response;
+  std::nth_element(response.begin(), response.begin() + (cap - 1), response.end(), std::greater<float>());
+  const float weakest_kept = response[size_t(cap - 1)];
+  std::vector<cv::KeyPoint> kept;
+  cv::Mat rows;
+  for (size_t i = 0; i < f.keypoints.size(); ++i)
+    if (f.keypoints[i].response >= weakest_kept) {
+      kept.push_back(f.keypoints[i]);
+      rows.push_back(f.descriptors.row(int(i)));
+    }
+  f.keypoints = std::move(kept);
+  f.descriptors = rows;
+}
+
 Features detect_with_cap(const cv::Mat& bgr, const MatchOptions& o, int cap, const cv::Mat& mask) {
   Features f;
   const cv::Ptr<cv::Feature2D> det = make_detector(o, cap, f.binary);
   cv::Mat gray;
   cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
   det->detectAndCompute(gray, mask, f.keypoints, f.descriptors);  // an empty mask is no mask
+  // AKAZE has no cap of its own, and ASIFT caps each of its affine views, not the image.
+  if (o.detector == "akaze" || o.detector == "asift") keep_strongest(f, cap);
   return f;
 }
 }  // namespace

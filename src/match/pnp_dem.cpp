@@ -292,9 +292,8 @@ constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering
 // candidate cameras' tests, and the best camera found so far.
 class CameraSearch {
  public:
-  // `ref_features`: the reference image's features under `o` (detect_reference_features), or null to
-  // detect them.
-  CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const Features* ref_features,
+  // `prepared`: the reference's features come from it (made there on first use); nullptr: detected here.
+  CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const PreparedReference* prepared,
                const MatchOptions& o);
   PnpResult run();
 
@@ -336,11 +335,14 @@ class CameraSearch {
   PnpResult r_;
   CameraGuess cam_;  // the best trusted camera so far
   int cam_support_ = 0, best_seen_ = 0, seed_inliers_ = 0, rejected_ = 0;
+  // Cameras with enough inliers refused before the chance tests: below the surface, or fitting under
+  // half of the matches grown around them (for the failure message).
+  int refused_below_surface_ = 0, refused_under_half_ = 0;
   int round_ = 0;  // the search round running
   std::vector<CameraGuess> tried_;
 };
 
-CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const Features* ref_features,
+CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const PreparedReference* prepared,
                            const MatchOptions& o)
     : query_(query), ref_(surface.reference()), o_(o), W_(query.cols), H_(query.rows), frame_(surface.frame()),
       surface_(surface) {
@@ -351,7 +353,7 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   Features untilted;
   fq_ = detect_query_features(query, o, &untilted);
   rendered_.emplace(std::move(untilted), surface_, o);
-  fr_ = ref_features ? *ref_features : detect_reference_features(ref_.bgr, o);  // a copy shares the descriptors
+  fr_ = prepared ? prepared->features(o) : detect_reference_features(ref_.bgr, o);  // a copy shares the descriptors
   const Matches mt = match_features(fq_, fr_, o.ratio);
   r_.query_keypoints = mt.query_keypoints;
   r_.ref_keypoints = mt.ref_keypoints;
@@ -390,8 +392,15 @@ double CameraSearch::decoy_level(const CameraGuess& g) const {
 // ones: most of those are wrong on any view).
 bool CameraSearch::passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
                           const std::function<double()>& chance, Candidate& out) {
-  if (int(g.inliers.size()) < o_.min_inliers || (explain_half && g.inliers.size() * 2 < from.size()) || !admissible(g))
+  if (int(g.inliers.size()) < o_.min_inliers) return false;
+  if (explain_half && g.inliers.size() * 2 < from.size()) {
+    ++refused_under_half_;
     return false;
+  }
+  if (!admissible(g)) {
+    ++refused_below_surface_;
+    return false;
+  }
   out = Candidate{g, hull_fraction(g.inliers, from, W_, H_), 0, 0, 0};
   if (out.hull >= kMinHullFraction) out.chance = chance();
   if (out.hull >= kMinHullFraction && double(g.inliers.size()) >= kOverChance * out.chance) return true;
@@ -684,10 +693,10 @@ PnpResult CameraSearch::finish() {
       r.failure = "no camera explains " + std::to_string(int(kOverChance)) +
                   "x more matches than chance, with inliers spread over the image and a rendering of the "
                   "reference that matches the query (best " + best + " inliers)";
-    else if (best_seen_ >= o_.min_inliers)  // refused before the chance tests (passes)
-      r.failure = "no camera kept " + min +
-                  " PnP inliers above the surface while fitting half of the matches grown around it (best " + best +
-                  " inliers, guided matching included)";
+    else if (refused_below_surface_ + refused_under_half_ > 0)  // refused before the chance tests (passes)
+      r.failure = "no camera with at least " + min + " PnP inliers was kept: " + std::to_string(refused_under_half_) +
+                  " fitted under half of the matches grown around them, " + std::to_string(refused_below_surface_) +
+                  " were below the surface (best " + best + " inliers, guided matching included)";
     else
       r.failure = "no camera with at least " + min + " PnP inliers (best " + best + ", guided matching included)";
     return r;
@@ -716,7 +725,7 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const ReferenceSurfac
 }
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const PreparedReference& ref, const MatchOptions& o) {
-  return CameraSearch(query, ref.surface(), &ref.features(o), o).run();
+  return CameraSearch(query, ref.surface(), &ref, o).run();
 }
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {

@@ -92,8 +92,8 @@ void check_options(const RegisterOptions& o) {
     return s.str();
   };
   if (!(o.min_conf >= 0)) fail("--min-conf must be at least 0, got " + number(o.min_conf));
-  if (o.match.max_features < 1 || o.match.max_features > 1000000)
-    fail("--max-features must be between 1 and 1000000, got " + number(o.match.max_features));
+  if (o.match.max_features < 0 || o.match.max_features > 1000000)
+    fail("--max-features must be between 0 (no cap) and 1000000, got " + number(o.match.max_features));
   if (o.match.max_side < 0) fail("--match-max-side must be at least 0 (0: full size), got " + number(o.match.max_side));
   if (!(o.match.ratio > 0 && o.match.ratio <= 1)) fail("--ratio must be in (0, 1], got " + number(o.match.ratio));
 }

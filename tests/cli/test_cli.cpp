@@ -482,8 +482,8 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
                             "/dsm.tif --method magic --out " + out.string()),
                         "unknown method");
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
-                            "/dsm.tif --method homography --max-features 0 --out " + out.string()),
-                        "--max-features must be between 1 and 1000000");
+                            "/dsm.tif --method homography --max-features -1 --out " + out.string()),
+                        "--max-features must be between 0 (no cap) and 1000000");
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method homography --ratio 1.5 --out " + out.string()),
                         "--ratio must be in (0, 1]");

@@ -119,3 +119,37 @@ TEST(Features, AReferencesKeypointCapGrowsWithItsAreaAQuerysDoesNot) {
   EXPECT_EQ(match::feature_cap(o, large.size()), 0);
   EXPECT_GT(match::detect_reference_features(large, o).keypoints.size(), 2000u);
 }
+
+// Every detector the homography baseline offers recovers a known homography between a texture and
+// a rotated, scaled and foreshortened view of it, and keeps at most its keypoint cap (AKAZE has no
+// cap of its own and ASIFT caps each affine view, so the cap is applied to the image's set).
+TEST(Features, EveryDetectorRecoversAKnownHomographyAndKeepsItsCap) {
+  const cv::Mat ref = texture(400, 11);
+  // query pixel -> reference pixel: rotation 20 deg, scale 0.8, a mild perspective.
+  const double c = std::cos(20 * M_PI / 180) * 0.8, s = std::sin(20 * M_PI / 180) * 0.8;
+  const cv::Matx33d H(c, -s, 120, s, c, 20, 2e-4, 1e-4, 1);
+  cv::Mat query;
+  cv::warpPerspective(ref, query, cv::Mat(H), cv::Size(320, 320), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+  for (const char* detector : {"sift", "orb", "akaze", "asift"}) {
+    SCOPED_TRACE(detector);
+    match::MatchOptions o;
+    o.detector = detector;
+    o.query_tilts = {1.0};
+    o.max_features = 1500;
+    const match::HomographyResult r = match::estimate_homography(query, ref, o);
+    ASSERT_TRUE(r.ok) << r.failure;
+    EXPECT_GE(r.inliers, 50);
+    double worst = 0;
+    for (const cv::Point2d q : {cv::Point2d(0, 0), cv::Point2d(319, 0), cv::Point2d(0, 319), cv::Point2d(319, 319),
+                                cv::Point2d(160, 160)}) {
+      const cv::Vec3d a = H * cv::Vec3d(q.x, q.y, 1), b = r.H * cv::Vec3d(q.x, q.y, 1);
+      worst = std::max(worst, std::hypot(a[0] / a[2] - b[0] / b[2], a[1] / a[2] - b[1] / b[2]));
+    }
+    EXPECT_LT(worst, 2.0);
+    o.max_features = 200;  // far fewer than the texture has: the cap decides the count
+    const match::Features f = match::detect_features(ref, o);
+    EXPECT_GE(f.keypoints.size(), 200u);
+    EXPECT_LE(f.keypoints.size(), 205u);
+    EXPECT_EQ(f.descriptors.rows, int(f.keypoints.size()));
+  }
+}

@@ -9,6 +9,8 @@
 #include <filesystem>
 #include <random>
 
+#include <opencv2/imgproc.hpp>
+
 #include "skyreg/core/error.hpp"
 #include "skyreg/eval/protocol.hpp"
 #include "skyreg/geo/enu.hpp"
@@ -254,7 +256,19 @@ TEST(PnpDem, APreparedReferenceMakesEachPartOnceAndChangesNoResult) {
   EXPECT_EQ(&prepared.features(o), &prepared.features(o));
   EXPECT_NE(&prepared.features(o), &prepared.features(orb));  // per detector
   EXPECT_TRUE(prepared.features(orb).binary);
-  EXPECT_EQ(prepared.features(o).keypoints.size(), match::detect_features(ref.bgr, o).keypoints.size());
+  match::MatchOptions fewer = o;
+  fewer.max_features = 300;
+  EXPECT_NE(&prepared.features(o), &prepared.features(fewer));  // per keypoint cap
+  EXPECT_LE(prepared.features(fewer).keypoints.size(), 310u);
+  // A reference's features, cap grown with its area: on a 1.44 Mpx copy, 1.44x the query's cap.
+  recon::GeoReference large = ref;
+  cv::resize(ref.bgr, large.bgr, cv::Size(1200, 1200), 0, 0, cv::INTER_CUBIC);
+  const match::PreparedReference prepared_large(large);
+  const match::Features& fl = prepared_large.features(fewer);
+  const match::Features direct = match::detect_reference_features(large.bgr, fewer);
+  ASSERT_EQ(fl.keypoints.size(), direct.keypoints.size());
+  EXPECT_GE(fl.keypoints.size(), 432u);
+  for (size_t i = 0; i < fl.keypoints.size(); ++i) EXPECT_EQ(fl.keypoints[i].pt, direct.keypoints[i].pt);
 
   const cv::Mat q = io::read_image_bgr(s.query(0, 1) + ".png");
   const match::HomographyResult h_fresh = match::estimate_homography(q, ref.bgr, o),

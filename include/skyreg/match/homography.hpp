@@ -17,7 +17,8 @@ namespace skyreg::match {
 struct MatchOptions {
   std::string detector = "sift";  // sift | orb | akaze | asift
   double ratio = 0.8;             // Lowe's ratio test
-  // Keypoints kept per image (strongest first; 0: all). A reference over 1 Mpx keeps as many per
+  // Keypoints kept per image, whatever the detector (strongest first; 0: all; like OpenCV's own cap,
+  // keypoints tied with the last one kept stay). A reference over 1 Mpx keeps as many per
   // Mpx (detect_reference_features): a fixed cap spread a large reference's keypoints so thinly over
   // the whole scene that the part a drone sees kept too few (2048x1536 suburban satellite views,
   // seed 2027: pnp-dem failed on 7 of 10 views at 8000, on 1 at 25166).

@@ -17,7 +17,7 @@ namespace skyreg::match {
 class PreparedReference {
  public:
   explicit PreparedReference(const recon::GeoReference& ref) : ref_(ref) {}
-  PreparedReference(recon::GeoReference&&) = delete;
+  PreparedReference(const recon::GeoReference&&) = delete;  // no temporaries, const or not
 
   const recon::GeoReference& reference() const { return ref_; }
   // Throws skyreg::Error as ReferenceSurface does.

@@ -39,8 +39,9 @@ class ReferenceSurface {
   // colour of the raster's size. Keeps a reference to `ref`.
   ReferenceSurface(const recon::GeoReference& ref, const geo::EnuFrame& frame);
   explicit ReferenceSurface(const recon::GeoReference& ref) : ReferenceSurface(ref, reference_local_frame(ref)) {}
-  ReferenceSurface(recon::GeoReference&&, const geo::EnuFrame&) = delete;
-  explicit ReferenceSurface(recon::GeoReference&&) = delete;
+  // Temporaries, const or not, would be gone before the surface (const&& binds every rvalue).
+  ReferenceSurface(const recon::GeoReference&&, const geo::EnuFrame&) = delete;
+  explicit ReferenceSurface(const recon::GeoReference&&) = delete;
 
   const recon::GeoReference& reference() const { return ref_; }
   const geo::EnuFrame& frame() const { return frame_; }  // the local frame its points are in
