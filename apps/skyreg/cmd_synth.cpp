@@ -10,7 +10,7 @@ namespace skyreg::app {
 namespace {
 struct SynthCli {
   synth::SynthOptions o;
-  std::string size = "512x384", sat_size, earth = "sphere";
+  std::string size = "512x384", sat_size, earth = "sphere", sat_sensor = "ideal";
   bool no_shadows = false, static_world = false, quiet = false;
 };
 
@@ -22,6 +22,7 @@ int run_synth_cli(SynthCli c) {
       fail("--sat-size must be between 16x16 and 8192x8192, got " + c.sat_size);
   }
   c.o.earth = geo::EarthModel::parse(c.earth);
+  c.o.satellite_sensor = synth::satellite_sensor_by_name(c.sat_sensor);
   c.o.shadows = !c.no_shadows;
   c.o.vehicles_move = !c.static_world;
   c.o.progress = !c.quiet;
@@ -43,6 +44,10 @@ void add_synth_command(CLI::App& app, Runner& run) {
   s->add_option("--size", c->size, "drone view size WIDTHxHEIGHT")->capture_default_str();
   s->add_option("--sat-size", c->sat_size,
                  "suburban: satellite view size WIDTHxHEIGHT (default: --size; same pose and vertical FOV)");
+  s->add_option("--sat-sensor", c->sat_sensor,
+                 "how the reference is recorded: ideal (the rendering) or web (a web-map tile: blurred, "
+                 "mosaicked, colour-processed, noisy, JPEG)")
+      ->capture_default_str();
   s->add_option("--tile-px", c->o.tile_px, "reference tile size in pixels (default: about 1 m per pixel)");
   s->add_option("--spp", c->o.spp_side, "antialiasing: N x N samples per pixel")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model for lat/lon: sphere (SkyReg) or wgs84")->capture_default_str();

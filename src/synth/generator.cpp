@@ -95,6 +95,7 @@ SynthSummary run_synth(const SynthOptions& o) {
                              {"earth", o.earth.name()}, {"size", {o.width, o.height}},
                              {"samples_per_pixel", o.spp_side * o.spp_side}, {"vehicles_move", o.vehicles_move}};
   if (sat_given) manifest["satellite_size"] = {sat_w, sat_h};  // absent: the drone views' size
+  if (!o.satellite_sensor.ideal()) manifest["satellite_sensor"] = o.satellite_sensor.to_json();  // absent: ideal
   // The reference is capture 0, every drone view of a scene capture 1 (one drone campaign).
   auto satellite_light = [&](uint64_t seed) {
     Lighting l = satellite_lighting(seed);
@@ -128,7 +129,8 @@ SynthSummary run_synth(const SynthOptions& o) {
     if (!suburban) {
       ensure_directory((dir / "reference").string());
       ensure_directory((dir / "queries").string());
-      const OrthoTile tile = r.render_tile(tile_px, satellite_light(scene_seed), o.spp_side);
+      OrthoTile tile = r.render_tile(tile_px, satellite_light(scene_seed), o.spp_side);
+      tile.bgr = apply_satellite_sensor(tile.bgr, o.satellite_sensor, scene_seed);
       write_tile(tile, dir / "reference");
       reference_image = tile.bgr;
       refs.push_back(name + "/reference/tile.tif");
@@ -140,7 +142,8 @@ SynthSummary run_synth(const SynthOptions& o) {
       const double fov_v = fov(rng), f = (sat_h / 2.0) / std::tan(fov_v * M_PI / 360);
       const camera::PinholeCamera cam =
           r.camera_from_enu(p.center, p.cam_to_enu, intrinsics(sat_w, sat_h, f, false), sat_w, sat_h);
-      const RenderedView v = r.render(cam, satellite_light(scene_seed), o.spp_side);
+      RenderedView v = r.render(cam, satellite_light(scene_seed), o.spp_side);
+      v.bgr = apply_satellite_sensor(v.bgr, o.satellite_sensor, scene_seed);
       io::FrameNpz fr;
       fr.depth = v.depth;
       fr.fov_vertical_deg = fov_v;

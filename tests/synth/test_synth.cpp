@@ -2,7 +2,9 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "skyreg/camera/rotation.hpp"
@@ -14,6 +16,7 @@
 #include "skyreg/synth/cameras.hpp"
 #include "skyreg/synth/generator.hpp"
 #include "skyreg/synth/render.hpp"
+#include "skyreg/synth/sensor.hpp"
 #include "skyreg/synth/texture.hpp"
 #include "test_util.hpp"
 
@@ -300,4 +303,87 @@ TEST(Synth, ALargerSatelliteSizeIsTheSameCameraWithFinerPixels) {
   o.sat_width = 192;
   o.sat_height = 0;  // half given
   EXPECT_NE(test::error_of([&] { run_synth(o); }).find("--sat-size"), std::string::npos);
+}
+
+namespace {
+std::string file_bytes(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  EXPECT_TRUE(f.good()) << path;
+  return std::string(std::istreambuf_iterator<char>(f), {});
+}
+double laplacian_energy(const cv::Mat& bgr) {
+  cv::Mat g, l;
+  cv::cvtColor(bgr, g, cv::COLOR_BGR2GRAY);
+  cv::Laplacian(g, l, CV_32F);
+  return cv::mean(l.mul(l))[0];
+}
+}  // namespace
+
+TEST(Synth, AWebSensorRecordsTheSameSceneBlurredRecolouredAndCompressed) {
+  const Fixture f("urban", 5, 64, 48);
+  const cv::Mat& tile = f.tile.bgr;
+  EXPECT_EQ(cv::norm(apply_satellite_sensor(tile, satellite_sensor_by_name("ideal"), 1), tile, cv::NORM_INF), 0.0);
+  const SatelliteSensor web = satellite_sensor_by_name("web");
+  const cv::Mat a = apply_satellite_sensor(tile, web, 1), b = apply_satellite_sensor(tile, web, 1),
+                c = apply_satellite_sensor(tile, web, 2);
+  ASSERT_EQ(a.size(), tile.size());
+  ASSERT_EQ(a.type(), CV_8UC3);
+  EXPECT_EQ(cv::norm(a, b, cv::NORM_INF), 0.0);  // deterministic in the seed
+  EXPECT_GT(cv::norm(a, c, cv::NORM_L1), 0.0);   // another scene, another mosaic and noise
+  // Blurred: less fine detail than the rendering, though the sensor adds noise.
+  EXPECT_LT(laplacian_energy(a), 0.8 * laplacian_energy(tile));
+  // Still the same scene: the grey levels correlate strongly, brightness moves by a little.
+  cv::Mat ga, gt;
+  cv::cvtColor(a, ga, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(tile, gt, cv::COLOR_BGR2GRAY);
+  cv::Mat ncc;
+  cv::matchTemplate(ga, gt, ncc, cv::TM_CCOEFF_NORMED);
+  EXPECT_GT(ncc.at<float>(0, 0), 0.8);
+  EXPECT_LT(ncc.at<float>(0, 0), 0.995);
+  EXPECT_NEAR(cv::mean(ga)[0] / cv::mean(gt)[0], 1.0, 0.25);
+  // Each stage acts alone: only JPEG, only blur.
+  SatelliteSensor jpeg;
+  jpeg.jpeg_quality = 50;
+  const cv::Mat j = apply_satellite_sensor(tile, jpeg, 1);
+  EXPECT_GT(cv::norm(j, tile, cv::NORM_L1), 0.0);
+  EXPECT_LT(cv::norm(j, tile, cv::NORM_L1) / double(tile.total() * 3), 12.0);
+  SatelliteSensor blur;
+  blur.blur_px = 1.0;
+  EXPECT_LT(laplacian_energy(apply_satellite_sensor(tile, blur, 1)), 0.5 * laplacian_energy(tile));
+  EXPECT_NE(test::error_of([] { satellite_sensor_by_name("film"); }).find("use ideal or web"), std::string::npos);
+  EXPECT_NE(test::error_of([&] { apply_satellite_sensor(cv::Mat(4, 4, CV_8U), web, 1); }).find("8-bit colour"),
+            std::string::npos);
+}
+
+TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
+  SynthOptions o;
+  o.views = 1;
+  o.width = 64;
+  o.height = 48;
+  o.tile_px = 80;
+  o.spp_side = 1;
+  o.progress = false;
+  auto generate = [&](const std::string& preset, const std::string& sensor) {  // the scene folder
+    o.preset = preset;
+    o.satellite_sensor = satellite_sensor_by_name(sensor);
+    o.out = test::temp_path("synth", "sensor_" + preset + "_" + sensor);
+    fs::remove_all(o.out);
+    run_synth(o);
+    return o.out + "/scene_000/";
+  };
+  const std::string ideal = generate("urban", "ideal"), web = generate("urban", "web");
+  for (const char* same : {"queries/query_000.png", "queries/query_000.npz", "reference/dsm.tif",
+                           "reference/tile_gps.npz"})
+    EXPECT_EQ(file_bytes(ideal + same), file_bytes(web + same)) << same;
+  const cv::Mat ti = io::read_image_bgr(ideal + "reference/tile.png"), tw = io::read_image_bgr(web + "reference/tile.png");
+  EXPECT_GT(cv::norm(ti, tw, cv::NORM_L1), 0.0);
+  EXPECT_EQ(cv::norm(io::read_image_bgr(web + "reference/tile.tif"), tw, cv::NORM_INF), 0.0);  // one image, two files
+  EXPECT_EQ(io::read_json(web + "../manifest.json")["satellite_sensor"]["name"], "web");
+  EXPECT_FALSE(io::read_json(ideal + "../manifest.json").contains("satellite_sensor"));  // as before the option
+  const std::string sub_ideal = generate("suburban", "ideal"), sub_web = generate("suburban", "web");
+  for (const char* same : {"GT_Images/drone_000.png", "GT_NPZ/drone_000.npz", "GT_Sat_NPZ/sat_000.npz"})
+    EXPECT_EQ(file_bytes(sub_ideal + same), file_bytes(sub_web + same)) << same;
+  EXPECT_GT(cv::norm(io::read_image_bgr(sub_ideal + "GT_Sat_Images/sat_000.png"),
+                     io::read_image_bgr(sub_web + "GT_Sat_Images/sat_000.png"), cv::NORM_L1),
+            0.0);
 }

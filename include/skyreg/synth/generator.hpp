@@ -8,6 +8,7 @@
 #include <string>
 
 #include "skyreg/geo/earth_model.hpp"
+#include "skyreg/synth/sensor.hpp"
 
 namespace skyreg::synth {
 
@@ -26,6 +27,8 @@ struct SynthOptions {
   // The reference and the drone views are two captures taken at different times, so their vehicles
   // differ (traffic moves, some parked cars stay). false: one capture, identical vehicles.
   bool vehicles_move = true;
+  // How the reference (tile or satellite view) is recorded; the drone views stay ideal renderings.
+  SatelliteSensor satellite_sensor;
   std::string out;
   geo::EarthModel earth = geo::EarthModel::sphere();
   int threads = 0;
