@@ -78,7 +78,7 @@ skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyre
 
 skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/render.cpp src/synth/cameras.cpp
                             src/synth/generator.cpp src/synth/sensor.cpp
-              DEPS skyreg_raycast skyreg_io opencv_imgcodecs)
+              DEPS skyreg_raycast skyreg_io)
 
 # LAS reading/writing and LiDAR surface meshes. CGAL (header-only, with its -frounding-math) stays
 # private to this module: only src/dataset/surface.cpp includes it.

@@ -17,7 +17,7 @@
   X(GDALGetDescription) X(GDALSetDescription) X(GDALGetRasterNoDataValue) X(GDALSetRasterNoDataValue)  \
   X(GDALGetDriverByName) X(GDALCreate) X(GDALCreateCopy) X(GDALFlushCache) X(OSRNewSpatialReference)    \
   X(OSRDestroySpatialReference) X(OSRSetFromUserInput) X(OSRSetAxisMappingStrategy) X(OSRExportToWkt)   \
-  X(VSIFree) X(CPLSetErrorHandler) X(CPLQuietErrorHandler) X(CPLErrorReset) X(CPLGetLastErrorMsg)       \
+  X(VSIFree) X(VSIUnlink) X(CPLSetErrorHandler) X(CPLQuietErrorHandler) X(CPLErrorReset) X(CPLGetLastErrorMsg)       \
   X(CPLGetLastErrorType) X(CSLSetNameValue) X(CSLDestroy)
 
 namespace skyreg::io::detail {

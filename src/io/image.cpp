@@ -1,6 +1,7 @@
 #include "skyreg/io/image.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <filesystem>
 #include <opencv2/core.hpp>
 
@@ -60,6 +61,41 @@ void write_image(const std::string& path, const cv::Mat& image) {
   else if (ch.size() == 4) r.bands = {ch[2], ch[1], ch[0], ch[3]};
   else fail(path, "images must have 1, 3 or 4 channels");
   write_atomically(path, [&](const std::string& tmp) { detail::write_with_driver(path, tmp, r, driver, nullptr); });
+}
+
+cv::Mat jpeg_round_trip(const cv::Mat& bgr, int quality) {
+  if (bgr.empty() || bgr.type() != CV_8UC3) fail("jpeg_round_trip: expected an 8-bit colour image");
+  if (quality < 1 || quality > 100) fail("JPEG quality must be 1-100, got " + std::to_string(quality));
+  // Through GDAL's JPEG driver and an in-memory file, for the reason imgcodecs is not linked (above).
+  const auto& g = detail::gdal();
+  static std::atomic<unsigned> counter{0};
+  const std::string path = "/vsimem/skyreg_jpeg_round_trip_" + std::to_string(counter++) + ".jpg";
+  std::vector<cv::Mat> ch;
+  cv::split(bgr, ch);
+  GeoRaster r;
+  r.width = bgr.cols;
+  r.height = bgr.rows;
+  r.bands = {ch[2], ch[1], ch[0]};
+  char** opts = g.CSLSetNameValue(nullptr, "QUALITY", std::to_string(quality).c_str());
+  auto clean_up = [&] {
+    g.CSLDestroy(opts);
+    g.VSIUnlink(path.c_str());
+    g.VSIUnlink((path + ".aux.xml").c_str());
+  };
+  GeoRaster back;
+  try {
+    detail::write_with_driver("JPEG compression", path, r, "JPEG", opts);
+    back = read_georaster(path);
+  } catch (...) {
+    clean_up();
+    throw;
+  }
+  clean_up();
+  if (back.bands.size() != 3 || back.width != bgr.cols || back.height != bgr.rows || back.bands[0].depth() != CV_8U)
+    fail("JPEG compression: the decoded image is not the encoded one's size and type");
+  cv::Mat out;
+  cv::merge(std::vector<cv::Mat>{back.bands[2], back.bands[1], back.bands[0]}, out);
+  return out;
 }
 
 }  // namespace skyreg::io

@@ -4,10 +4,10 @@
 #include <cmath>
 #include <vector>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/io/image.hpp"
 
 namespace skyreg::synth {
 
@@ -44,9 +44,11 @@ cv::Mat apply_satellite_sensor(const cv::Mat& bgr, const SatelliteSensor& s, uin
   cv::Mat img;
   bgr.convertTo(img, CV_32FC3, 1 / 255.0);
   if (s.radiometry > 0) {
-    // A coarse random field, upsampled smoothly: brightness common to the channels plus a quarter as
-    // much per channel (acquisitions differ mostly in exposure, a little in colour).
-    const int cells = 12, gw = cells + 2, gh = std::max(3, int(std::lround(double(cells) * img.rows / img.cols)) + 2);
+    // A coarse random field, upsampled smoothly over the image: brightness common to the channels
+    // plus a quarter as much per channel (acquisitions differ mostly in exposure, a little in colour).
+    // About 14 cells across (fewer on images under 192 px, so a cell stays 16 px or more).
+    const int cells = std::clamp(std::min(img.rows, img.cols) / 16, 1, 12), gw = cells + 2,
+              gh = std::max(1, int(std::lround(double(cells) * img.rows / img.cols))) + 2;
     cv::Mat common(gh, gw, CV_32F), colour(gh, gw, CV_32FC3);
     rng.fill(common, cv::RNG::NORMAL, 0, s.radiometry);
     rng.fill(colour, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(s.radiometry / 4));
@@ -67,11 +69,7 @@ cv::Mat apply_satellite_sensor(const cv::Mat& bgr, const SatelliteSensor& s, uin
   }
   cv::Mat out;
   img.convertTo(out, CV_8UC3, 255);  // saturates
-  if (s.jpeg_quality > 0) {
-    std::vector<uchar> buf;
-    cv::imencode(".jpg", out, buf, {cv::IMWRITE_JPEG_QUALITY, s.jpeg_quality});
-    out = cv::imdecode(buf, cv::IMREAD_COLOR);
-  }
+  if (s.jpeg_quality > 0) out = io::jpeg_round_trip(out, s.jpeg_quality);
   return out;
 }
 

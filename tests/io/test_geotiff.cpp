@@ -94,3 +94,25 @@ TEST(Image, WriteReadPng) {
   const cv::Mat back = read_image_bgr(p);
   EXPECT_EQ(cv::norm(back, img, cv::NORM_INF), 0.0);
 }
+
+TEST(Image, JpegRoundTripIsLossyInProportionToQualityAndKeepsColourOrder) {
+  // A smooth colour gradient with a sharp-edged square: JPEG keeps the colours, loses at the edges.
+  cv::Mat img(48, 64, CV_8UC3);
+  for (int v = 0; v < img.rows; ++v)
+    for (int u = 0; u < img.cols; ++u) img.at<cv::Vec3b>(v, u) = cv::Vec3b(uchar(40 + u), uchar(200 - 2 * v), 30);
+  img(cv::Rect(20, 12, 16, 16)).setTo(cv::Scalar(0, 0, 255));  // red in BGR
+  const cv::Mat fine = jpeg_round_trip(img, 95), coarse = jpeg_round_trip(img, 20);
+  ASSERT_EQ(fine.size(), img.size());
+  ASSERT_EQ(fine.type(), CV_8UC3);
+  const double e_fine = cv::norm(fine, img, cv::NORM_L1) / double(img.total() * 3),
+               e_coarse = cv::norm(coarse, img, cv::NORM_L1) / double(img.total() * 3);
+  EXPECT_GT(e_fine, 0.0);  // lossy
+  EXPECT_LT(e_fine, 3.0);
+  EXPECT_GT(e_coarse, 1.5 * e_fine);
+  const cv::Vec3b centre = fine.at<cv::Vec3b>(20, 28);  // still red, not blue: channels not swapped
+  EXPECT_GT(centre[2], 200);
+  EXPECT_LT(centre[0], 50);
+  EXPECT_EQ(cv::norm(jpeg_round_trip(img, 95), fine, cv::NORM_INF), 0.0);  // deterministic
+  EXPECT_THROW(jpeg_round_trip(img, 0), skyreg::Error);
+  EXPECT_THROW(jpeg_round_trip(cv::Mat(4, 4, CV_8U), 90), skyreg::Error);
+}

@@ -353,6 +353,19 @@ TEST(Synth, AWebSensorRecordsTheSameSceneBlurredRecolouredAndCompressed) {
   EXPECT_NE(test::error_of([] { satellite_sensor_by_name("film"); }).find("use ideal or web"), std::string::npos);
   EXPECT_NE(test::error_of([&] { apply_satellite_sensor(cv::Mat(4, 4, CV_8U), web, 1); }).find("8-bit colour"),
             std::string::npos);
+  // The smallest images keep a smooth field (one cell) rather than pixel noise.
+  const cv::Mat tiny(16, 16, CV_8UC3, cv::Scalar(120, 120, 120));
+  SatelliteSensor field_only;
+  field_only.radiometry = 0.3;
+  const cv::Mat t = apply_satellite_sensor(tiny, field_only, 3);
+  cv::Mat grey, step;
+  cv::cvtColor(t, grey, cv::COLOR_BGR2GRAY);
+  cv::absdiff(grey.colRange(1, 16), grey.colRange(0, 15), step);
+  double lo = 0, hi = 0, max_step = 0;
+  cv::minMaxLoc(grey, &lo, &hi);
+  cv::minMaxLoc(step, nullptr, &max_step);
+  EXPECT_GT(hi - lo, 20.0);                  // the field is there
+  EXPECT_LT(max_step, 0.25 * (hi - lo));     // and changes over several pixels
 }
 
 TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
@@ -386,4 +399,5 @@ TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
   EXPECT_GT(cv::norm(io::read_image_bgr(sub_ideal + "GT_Sat_Images/sat_000.png"),
                      io::read_image_bgr(sub_web + "GT_Sat_Images/sat_000.png"), cv::NORM_L1),
             0.0);
+  EXPECT_EQ(io::read_json(sub_web + "../manifest.json")["satellite_sensor"]["jpeg_quality"], 85);
 }

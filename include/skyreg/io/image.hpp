@@ -10,5 +10,7 @@ namespace skyreg::io {
 cv::Mat read_image_bgr(const std::string& path);
 // Writes any image OpenCV can encode for the extension (PNG, JPEG, TIFF), atomically.
 void write_image(const std::string& path, const cv::Mat& image);
+// The 8-bit BGR image after JPEG compression at `quality` (1-100) and decompression, in memory.
+cv::Mat jpeg_round_trip(const cv::Mat& bgr, int quality);
 
 }  // namespace skyreg::io

@@ -13,19 +13,19 @@ namespace skyreg::synth {
 
 struct SatelliteSensor {
   std::string name = "ideal";
-  double blur_px = 0;         // Gaussian sigma in output pixels (optics and resampling)
-  double radiometry = 0;      // sigma of a smooth log-brightness field, about 12 cells across the image
-  double gamma = 1;           // tone curve of the product's colour processing
+  // Applied in this order:
+  double radiometry = 0;      // sigma of a smooth log-brightness field (mosaicked acquisitions)
+  double gamma = 1;           // tone curve and colour balance of the product's processing
   double gain_r = 1, gain_g = 1, gain_b = 1;
-  double noise = 0;           // sensor noise sigma, fraction of full scale
+  double blur_px = 0;         // Gaussian sigma in output pixels (optics, resampling onto the grid)
+  double noise = 0;           // per-pixel noise sigma, fraction of full scale
   int jpeg_quality = 0;       // 0: lossless; otherwise the quality the product is compressed at
   bool ideal() const;
   nlohmann::json to_json() const;
 };
 
-// ideal (the default: the rendering as it is) or web (a web-map tile such as Bing's: measured in
-// the README, it drops homography on urban from 50-77% to about 23% within 20 m, the level of the
-// paper's homography baselines on the real Urban split). Throws skyreg::Error listing the names.
+// ideal (the default: the rendering as it is) or web (a web-map tile such as Bing's; its effect on
+// the methods is measured in the README, "A web-map reference"). Throws skyreg::Error listing the names.
 SatelliteSensor satellite_sensor_by_name(const std::string& name);
 
 // The 8-bit BGR image as this sensor records it; deterministic in `seed`.
