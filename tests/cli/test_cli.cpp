@@ -261,6 +261,9 @@ TEST(Cli, SynthBadInputIsAClearError) {
   expect_one_error_line(run("synth --preset suburban --sat-size 0x0 --out " + (d / "x").string()), "--sat-size");
   expect_one_error_line(run("synth --preset urban --sat-size 1024x768 --out " + (d / "x").string()),
                         "--sat-size is for the suburban preset");
+  expect_one_error_line(run("synth --preset urban --sat-sensor film --out " + (d / "x").string()),
+                        "unknown satellite sensor 'film' (use ideal or web)");
+  EXPECT_FALSE(fs::exists(d / "x"));  // refused before anything is written
   std::ofstream(d / "a_file") << "x";
   expect_one_error_line(run("synth --preset demo --out " + (d / "a_file" / "sub").string()), "cannot create folder");
 }
