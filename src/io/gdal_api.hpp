@@ -33,5 +33,7 @@ struct GdalApi {
 const GdalApi& gdal();
 // GDAL's last error message, or a generic one.
 std::string gdal_error(const GdalApi& g);
+// A GDAL in-memory file (/vsimem/...): not on the file system, so not checked there.
+inline bool is_in_memory(const std::string& path) { return path.rfind("/vsimem/", 0) == 0; }
 
 }  // namespace skyreg::io::detail

@@ -58,8 +58,7 @@ cv::Point2d GeoRaster::crs_to_pixel_center(double x, double y) const {
 }
 
 GeoRaster read_georaster(const std::string& path, bool read_pixels) {
-  const bool in_memory = path.rfind("/vsimem/", 0) == 0;  // GDAL's in-memory files (jpeg_round_trip)
-  if (!in_memory && !path_exists(path)) fail(path, "no such file");
+  if (!detail::is_in_memory(path) && !path_exists(path)) fail(path, "no such file");
   const auto& g = gdal();
   g.CPLErrorReset();
   Dataset ds{g.GDALOpenEx(path.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)};

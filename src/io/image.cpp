@@ -17,10 +17,26 @@ void write_with_driver(const std::string& path, const std::string& tmp, const Ge
                        char** options);
 }
 
+namespace {
+// An OpenCV image's channels as raster bands in file order (BGR -> RGB).
+GeoRaster image_raster(const std::string& path, const cv::Mat& image) {
+  std::vector<cv::Mat> ch;
+  cv::split(image, ch);
+  GeoRaster r;
+  r.width = image.cols;
+  r.height = image.rows;
+  if (ch.size() == 1) r.bands = ch;
+  else if (ch.size() == 3) r.bands = {ch[2], ch[1], ch[0]};
+  else if (ch.size() == 4) r.bands = {ch[2], ch[1], ch[0], ch[3]};
+  else fail(path, "images must have 1, 3 or 4 channels");
+  return r;
+}
+}  // namespace
+
 // Images go through GDAL too (its PNG/JPEG/TIFF drivers), so OpenCV's imgcodecs, which would pull
 // GDAL in at start-up anyway, is not linked at all.
 cv::Mat read_image_bgr(const std::string& path) {
-  if (!path_exists(path)) fail(path, "no such file");
+  if (!detail::is_in_memory(path) && !path_exists(path)) fail(path, "no such file");
   detail::gdal();  // a missing GDAL is reported as such, not as a corrupt image
   GeoRaster r;
   try {
@@ -51,15 +67,7 @@ void write_image(const std::string& path, const cv::Mat& image) {
   if (!driver) fail(path, "unsupported image extension (use .png, .jpg or .tif)");
   if (image.depth() != CV_8U && !(image.depth() == CV_16U && std::string(driver) != "JPEG"))
     fail(path, "images must be 8-bit (or 16-bit for PNG/TIFF)");
-  std::vector<cv::Mat> ch;
-  cv::split(image, ch);
-  GeoRaster r;
-  r.width = image.cols;
-  r.height = image.rows;
-  if (ch.size() == 1) r.bands = ch;
-  else if (ch.size() == 3) r.bands = {ch[2], ch[1], ch[0]};  // BGR -> RGB
-  else if (ch.size() == 4) r.bands = {ch[2], ch[1], ch[0], ch[3]};
-  else fail(path, "images must have 1, 3 or 4 channels");
+  const GeoRaster r = image_raster(path, image);
   write_atomically(path, [&](const std::string& tmp) { detail::write_with_driver(path, tmp, r, driver, nullptr); });
 }
 
@@ -70,31 +78,21 @@ cv::Mat jpeg_round_trip(const cv::Mat& bgr, int quality) {
   const auto& g = detail::gdal();
   static std::atomic<unsigned> counter{0};
   const std::string path = "/vsimem/skyreg_jpeg_round_trip_" + std::to_string(counter++) + ".jpg";
-  std::vector<cv::Mat> ch;
-  cv::split(bgr, ch);
-  GeoRaster r;
-  r.width = bgr.cols;
-  r.height = bgr.rows;
-  r.bands = {ch[2], ch[1], ch[0]};
   char** opts = g.CSLSetNameValue(nullptr, "QUALITY", std::to_string(quality).c_str());
   auto clean_up = [&] {
     g.CSLDestroy(opts);
     g.VSIUnlink(path.c_str());
     g.VSIUnlink((path + ".aux.xml").c_str());
   };
-  GeoRaster back;
+  cv::Mat out;
   try {
-    detail::write_with_driver("JPEG compression", path, r, "JPEG", opts);
-    back = read_georaster(path);
+    detail::write_with_driver(path, path, image_raster(path, bgr), "JPEG", opts);
+    out = read_image_bgr(path);
   } catch (...) {
     clean_up();
     throw;
   }
   clean_up();
-  if (back.bands.size() != 3 || back.width != bgr.cols || back.height != bgr.rows || back.bands[0].depth() != CV_8U)
-    fail("JPEG compression: the decoded image is not the encoded one's size and type");
-  cv::Mat out;
-  cv::merge(std::vector<cv::Mat>{back.bands[2], back.bands[1], back.bands[0]}, out);
   return out;
 }
 
