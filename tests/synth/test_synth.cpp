@@ -2,13 +2,13 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
-#include <fstream>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
 #include "skyreg/eval/protocol.hpp"
 #include "skyreg/geo/distance.hpp"
 #include "skyreg/io/image.hpp"
@@ -306,11 +306,6 @@ TEST(Synth, ALargerSatelliteSizeIsTheSameCameraWithFinerPixels) {
 }
 
 namespace {
-std::string file_bytes(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  EXPECT_TRUE(f.good()) << path;
-  return std::string(std::istreambuf_iterator<char>(f), {});
-}
 double laplacian_energy(const cv::Mat& bgr) {
   cv::Mat g, l;
   cv::cvtColor(bgr, g, cv::COLOR_BGR2GRAY);
@@ -387,7 +382,7 @@ TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
   const std::string ideal = generate("urban", "ideal"), web = generate("urban", "web");
   for (const char* same : {"queries/query_000.png", "queries/query_000.npz", "reference/dsm.tif",
                            "reference/tile_gps.npz"})
-    EXPECT_EQ(file_bytes(ideal + same), file_bytes(web + same)) << same;
+    EXPECT_EQ(read_text_file(ideal + same), read_text_file(web + same)) << same;
   const cv::Mat ti = io::read_image_bgr(ideal + "reference/tile.png"), tw = io::read_image_bgr(web + "reference/tile.png");
   EXPECT_GT(cv::norm(ti, tw, cv::NORM_L1), 0.0);
   EXPECT_EQ(cv::norm(io::read_image_bgr(web + "reference/tile.tif"), tw, cv::NORM_INF), 0.0);  // one image, two files
@@ -395,7 +390,7 @@ TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
   EXPECT_FALSE(io::read_json(ideal + "../manifest.json").contains("satellite_sensor"));  // as before the option
   const std::string sub_ideal = generate("suburban", "ideal"), sub_web = generate("suburban", "web");
   for (const char* same : {"GT_Images/drone_000.png", "GT_NPZ/drone_000.npz", "GT_Sat_NPZ/sat_000.npz"})
-    EXPECT_EQ(file_bytes(sub_ideal + same), file_bytes(sub_web + same)) << same;
+    EXPECT_EQ(read_text_file(sub_ideal + same), read_text_file(sub_web + same)) << same;
   EXPECT_GT(cv::norm(io::read_image_bgr(sub_ideal + "GT_Sat_Images/sat_000.png"),
                      io::read_image_bgr(sub_web + "GT_Sat_Images/sat_000.png"), cv::NORM_L1),
             0.0);
