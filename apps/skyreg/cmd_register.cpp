@@ -132,6 +132,44 @@ std::string timing_table(const std::map<std::string, std::vector<double>>& secon
   return s;
 }
 
+// pnp-dem's summaries against the true query cameras (pnp_true_camera, when the data have them):
+// which failures the search missed (the reference rendered from the true camera matches the query
+// well enough for the last test) and which the matches could not support, and how far the cameras
+// it found are from the true ones. Empty when no summary has the check.
+std::string true_camera_table(const std::map<std::string, nlohmann::json>& summaries) {
+  std::string s;
+  char line[256];
+  for (const auto& [m, list] : summaries) {
+    int failed = 0, missed = 0, registered = 0;
+    std::vector<double> offsets;
+    for (const auto& q : list) {
+      if (!q.contains("pnp_true_camera")) continue;
+      const auto& t = q["pnp_true_camera"];
+      if (q.value("ok", false)) {
+        ++registered;
+        if (t.contains("found_offset_m")) offsets.push_back(t["found_offset_m"].get<double>());
+      } else {
+        ++failed;
+        missed += t.value("passes_render_test", false);
+      }
+    }
+    if (failed + registered == 0) continue;
+    if (s.empty()) {
+      s = "\nagainst the true query cameras (failed: does the reference rendered from the true camera pass the last "
+          "test?)\n";
+      std::snprintf(line, sizeof line, "%-20s %10s %6s %12s %10s %14s %14s\n", "method", "registered", "failed",
+                    "search missed", "no support", "offset med (m)", "offset max (m)");
+      s += line;
+    }
+    std::sort(offsets.begin(), offsets.end());
+    const double med = offsets.empty() ? NAN : offsets[(offsets.size() - 1) / 2], max = offsets.empty() ? NAN : offsets.back();
+    std::snprintf(line, sizeof line, "%-20s %10d %6d %12d %10d %14.2f %14.2f\n", m.c_str(), registered, failed, missed,
+                  failed - missed, med, max);
+    s += line;
+  }
+  return s;
+}
+
 std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports) {
   std::string s;
   char line[256];
@@ -186,6 +224,7 @@ int run_bench(BenchCli c) {
   std::unique_ptr<match::PreparedReference> prepared;
   std::map<std::string, eval::EvalReport> reports;
   std::map<std::string, std::vector<double>> seconds;  // per method: each query's total_s
+  std::map<std::string, nlohmann::json> all_summaries;
   for (const auto& method : methods) {
     Progress progress("bench " + method, in_shard, !c.quiet);
     fs::create_directories(fs::path(c.out) / method / "predictions");
@@ -253,6 +292,7 @@ int run_bench(BenchCli c) {
     }
     progress.finish();
     io::write_json((fs::path(c.out) / method / ("summaries" + suffix + ".json")).string(), summaries);
+    all_summaries[method] = summaries;
     eval::EvalOptions eo;
     eo.gt = c.data;
     eo.pred = (fs::path(c.out) / method / "predictions").string();
@@ -267,7 +307,7 @@ int run_bench(BenchCli c) {
     write_text_atomically((fs::path(c.out) / method / ("per_image" + suffix + ".csv")).string(), eval::to_csv(rep));
     reports.emplace(method, std::move(rep));
   }
-  const std::string tables = bench_tables(reports) + timing_table(seconds);
+  const std::string tables = bench_tables(reports) + timing_table(seconds) + true_camera_table(all_summaries);
   write_text_atomically((fs::path(c.out) / ("tables" + suffix + ".txt")).string(), tables);
   write_cdf_png(reports, (fs::path(c.out) / ("error_cdf" + suffix + ".png")).string());
   if (shard_n > 1)

@@ -66,6 +66,12 @@ struct Projection {
   Projection(const CameraGuess& g, int W, int H) : t(g.tvec), f(g.f), cx(W / 2.0), cy(H / 2.0) {
     cv::Rodrigues(g.rvec, R);
   }
+  explicit Projection(const LocalCamera& c) : f(c.K(0, 0)), cx(c.K(0, 2)), cy(c.K(1, 2)) {
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) R(a, b) = c.cam_to_local(b, a);
+    const Eigen::Vector3d tc = -c.cam_to_local.transpose() * c.centre;
+    t = cv::Vec3d(tc.x(), tc.y(), tc.z());
+  }
   cv::Vec3d to_camera(const cv::Point3d& X) const { return R * cv::Vec3d(X.x, X.y, X.z) + t; }
   // The pixel of a point in front of the camera (z > 0); nullopt behind it.
   std::optional<cv::Point2d> pixel(const cv::Point3d& X) const {
@@ -202,13 +208,12 @@ double hull_fraction(const std::vector<int>& inliers, const Correspondences& c, 
 // modality gap the right partner is often in the top few without passing a ratio test; requiring
 // the top-k rank keeps chance pairs rare (k * pi r^2 / image area per keypoint), so a wrong camera
 // cannot confirm itself with random neighbours in its windows.
-Correspondences guided_matches(const CameraGuess& g, const Features& fq,
+Correspondences guided_matches(const Projection& projection, const Features& fq,
                                const std::vector<std::vector<cv::DMatch>>& ref_to_query_knn,
-                               const std::vector<std::optional<Eigen::Vector3d>>& lifted, int W, int H,
-                               double radius_px, cv::Point2d shift = {0, 0}) {
+                               const std::vector<std::optional<Eigen::Vector3d>>& lifted, double radius_px,
+                               cv::Point2d shift = {0, 0}) {
   std::vector<int> best_ref(fq.keypoints.size(), -1);
   std::vector<float> best_dist(fq.keypoints.size(), 1e30f);
-  const Projection projection(g, W, H);
   for (size_t j = 0; j < ref_to_query_knn.size(); ++j) {
     if (!lifted[j]) continue;
     const std::optional<cv::Point2d> x = projection.pixel({lifted[j]->x(), lifted[j]->y(), lifted[j]->z()});
@@ -293,8 +298,9 @@ constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering
 class CameraSearch {
  public:
   // `prepared`: the reference's features come from it (made there on first use); nullptr: detected here.
+  // `truth`: the true camera, checked after the search (check_true_camera); nullptr: none.
   CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const PreparedReference* prepared,
-               const MatchOptions& o);
+               const MatchOptions& o, const camera::PinholeCamera* truth = nullptr);
   PnpResult run();
 
  private:
@@ -307,7 +313,7 @@ class CameraSearch {
   };
 
   bool admissible(const CameraGuess& g) const;
-  double decoy_level(const CameraGuess& g) const;
+  double decoy_level(const Projection& p) const;
   bool passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
               const std::function<double()>& chance, Candidate& out);
   void offer(const Candidate& c, int support);
@@ -316,11 +322,15 @@ class CameraSearch {
   void search_seeds(const Correspondences& distinctive);
   std::vector<CameraGuess> upright_hypotheses(const Correspondences& distinctive) const;
   void screen_upright_hypotheses(const Correspondences& distinctive);
+  PnpResult search();
   PnpResult finish();
+  TrueCameraCheck check_true_camera(const PnpResult& found);
+  void match_knn();
 
   const cv::Mat& query_;
   const recon::GeoReference& ref_;
   const MatchOptions& o_;
+  const camera::PinholeCamera* truth_;
   const int W_, H_;
   const geo::EnuFrame frame_;
   Features fq_, fr_;
@@ -343,9 +353,12 @@ class CameraSearch {
 };
 
 CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const PreparedReference* prepared,
-                           const MatchOptions& o)
-    : query_(query), ref_(surface.reference()), o_(o), W_(query.cols), H_(query.rows), frame_(surface.frame()),
-      surface_(surface) {
+                           const MatchOptions& o, const camera::PinholeCamera* truth)
+    : query_(query), ref_(surface.reference()), o_(o), truth_(truth), W_(query.cols), H_(query.rows),
+      frame_(surface.frame()), surface_(surface) {
+  if (truth && (truth->width != query.cols || truth->height != query.rows))
+    fail("the true camera is " + std::to_string(truth->width) + "x" + std::to_string(truth->height) +
+         ", the query " + std::to_string(query.cols) + "x" + std::to_string(query.rows));
   const auto t0 = std::chrono::steady_clock::now();
   // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
   // depend on what ran before on the thread (bench's order).
@@ -380,10 +393,10 @@ bool CameraSearch::admissible(const CameraGuess& g) const {
   return !std::isfinite(floor_alt) || c.alt_m > floor_alt;  // no surface heights known: no constraint
 }
 
-double CameraSearch::decoy_level(const CameraGuess& g) const {
+double CameraSearch::decoy_level(const Projection& p) const {
   double n = 0;
   for (const cv::Point2d d : {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)})
-    n += double(guided_matches(g, fq_, knn_, lifted_, W_, H_, 8.0, d).size());
+    n += double(guided_matches(p, fq_, knn_, lifted_, 8.0, d).size());
   return n / 4;
 }
 
@@ -452,16 +465,16 @@ void CameraSearch::try_seed(const CameraGuess& s, const Correspondences* fitted_
   const double px = o_.ransac_px;
   CameraGuess g = refine(s, fitted_to ? *fitted_to : global_, W_, H_, px);
   Candidate pending;  // the last camera of this seed that passed the tests, not yet offered
-  bool has_pending = !fitted_to && passes(g, global_, false, [&] { return decoy_level(g); }, pending);
+  bool has_pending = !fitted_to && passes(g, global_, false, [&] { return decoy_level(Projection(g, W_, H_)); }, pending);
   bool pending_is_g = has_pending;
   for (const double radius : {24.0, 8.0}) {
-    const Correspondences c = guided_matches(g, fq_, knn_, lifted_, W_, H_, radius);
+    const Correspondences c = guided_matches(Projection(g, W_, H_), fq_, knn_, lifted_, radius);
     const CameraGuess fit = refit(g, c);
     if (int(fit.inliers.size()) < kMinSeedInliers) break;
     g = refine(fit, c, W_, H_, px);
     best_seen_ = std::max(best_seen_, int(g.inliers.size()));
     Candidate next;
-    pending_is_g = passes(g, c, true, [&] { return decoy_level(g); }, next);
+    pending_is_g = passes(g, c, true, [&] { return decoy_level(Projection(g, W_, H_)); }, next);
     if (pending_is_g) {
       next.guided = int(c.size());
       pending = next;
@@ -653,13 +666,49 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
 }
 
 PnpResult CameraSearch::run() {
+  PnpResult r = search();
+  if (truth_) r.true_camera = check_true_camera(r);
+  return r;
+}
+
+// The true camera against the search's own matches and tests: the inliers it has among the global
+// matches (a seed needs kMinSeedInliers), what guided matching and the rendering find around it,
+// each with its chance level, as for a candidate.
+TrueCameraCheck CameraSearch::check_true_camera(const PnpResult& found) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (knn_.empty()) match_knn();  // a search that stopped at too few matches made none
+  LocalCamera c;
+  c.K = truth_->K;
+  c.cam_to_local = frame_.enu_to_ecef_rotation().transpose() * truth_->rotation();
+  c.centre = frame_.ecef_to_enu(truth_->center());
+  c.width = W_;
+  c.height = H_;
+  const Projection p(c);
+  TrueCameraCheck t;
+  for_each_inlier(p, global_, o_.ransac_px, [&](size_t, double) { ++t.global_inliers; });
+  t.guided_matches = int(guided_matches(p, fq_, knn_, lifted_, 8.0).size());
+  t.guided_chance = decoy_level(p);
+  const RenderMatcher::Pass pass = rendered_->render(c);
+  t.render_support = int(rendered_->matches(pass, RenderMatcher::kSupportPx).size());
+  t.render_chance = rendered_->chance(pass, RenderMatcher::kSupportPx);
+  t.passes_render_test = t.render_support >= o_.min_inliers;
+  if (found.ok) t.found_offset_m = (found.camera.center() - truth_->center()).norm();
+  t.seconds = seconds_since(t0);
+  return t;
+}
+
+void CameraSearch::match_knn() {
+  if (fq_.keypoints.size() >= 5)
+    cv::BFMatcher(fq_.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr_.descriptors, fq_.descriptors, knn_, 5);
+}
+
+PnpResult CameraSearch::search() {
   if (global_.size() < size_t(kMinSeedInliers)) {
     r_.failure = "too few matches with a known 3D point (" + std::to_string(global_.size()) + " of " +
                  std::to_string(r_.matches) + ")";
     return r_;
   }
-  if (fq_.keypoints.size() >= 5)
-    cv::BFMatcher(fq_.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr_.descriptors, fq_.descriptors, knn_, 5);
+  match_knn();
   std::vector<size_t> order(global_.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio_[a] < global_ratio_[b]; });
@@ -724,8 +773,9 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const ReferenceSurfac
   return CameraSearch(query, surface, nullptr, o).run();
 }
 
-PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const PreparedReference& ref, const MatchOptions& o) {
-  return CameraSearch(query, ref.surface(), &ref, o).run();
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const PreparedReference& ref, const MatchOptions& o,
+                                     const camera::PinholeCamera* truth) {
+  return CameraSearch(query, ref.surface(), &ref, o, truth).run();
 }
 
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query, const recon::GeoReference& ref, const MatchOptions& o) {

@@ -116,6 +116,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
   r.summary = {{"method", o.method}, {"query_size", {query.cols, query.rows}}, {"reference_size", {ref.width(), ref.height()}},
                {"reference_kind", ref.grid ? "orthographic tile" : "perspective view"}};
   const auto t0 = Clock::now();
+  double excluded_s = 0;  // measuring, not registering (pnp-dem's true-camera check)
   try {
     if (o.method == "center") {
       r.latlon = match::transfer_centre(query.cols, query.rows, ref);
@@ -125,7 +126,20 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       timings["surface_mesh_s"] = since(t0);  // ~0 when an earlier query against the reference built it
       const auto t_match = Clock::now();
       const WorkingQuery w = working_query(query, o.match.max_side);
-      match::PnpResult pr = match::estimate_pnp_unknown_focal(w.image, prepared, o.match);
+      // The true camera of the matched pixels, for the check only (one of another size is some
+      // other image's, and is left out).
+      std::optional<camera::PinholeCamera> truth_working;
+      if (truth_camera && truth_camera->width == query.cols && truth_camera->height == query.rows) {
+        truth_working = *truth_camera;
+        const cv::Matx33d a = w.working_from_full();
+        Eigen::Matrix3d A;
+        A << a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2), a(2, 0), a(2, 1), a(2, 2);
+        truth_working->K = A * truth_camera->K;
+        truth_working->width = w.image.cols;
+        truth_working->height = w.image.rows;
+      }
+      match::PnpResult pr =
+          match::estimate_pnp_unknown_focal(w.image, prepared, o.match, truth_working ? &*truth_working : nullptr);
       if (w.scaled()) {
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
         if (pr.ok) {  // the camera of the full-size image: K maps to full-size pixels
@@ -135,7 +149,10 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
           pr.reprojection_px /= w.sx;
         }
       }
-      timings["matching_pnp_s"] = since(t_match);
+      // The true camera's check is the benchmark's, not the method's: its time is kept apart.
+      const double check_s = pr.true_camera ? pr.true_camera->seconds : 0;
+      excluded_s += check_s;
+      timings["matching_pnp_s"] = since(t_match) - check_s;
       for (const auto& [stage, seconds] : pr.stage_seconds) timings["pnp_" + stage] = seconds;  // its parts
       r.summary["detector"] = o.match.detector;
       r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};
@@ -148,6 +165,14 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       r.summary["inlier_hull_fraction"] = pr.inlier_hull_fraction;
       r.summary["inliers"] = pr.inliers;
       r.summary["search_round"] = pr.search_round;
+      if (const auto& t = pr.true_camera) {
+        nlohmann::json j = {{"global_inliers", t->global_inliers},   {"guided_matches", t->guided_matches},
+                            {"guided_chance", t->guided_chance},     {"render_support", t->render_support},
+                            {"render_chance", t->render_chance},     {"passes_render_test", t->passes_render_test},
+                            {"seconds", t->seconds}};
+        if (pr.ok) j["found_offset_m"] = t->found_offset_m;
+        r.summary["pnp_true_camera"] = j;
+      }
       if (!pr.ok) throw Error(pr.failure);
       r.summary["focal_px"] = pr.camera.K(0, 0);
       r.summary["reprojection_px"] = pr.reprojection_px;
@@ -243,7 +268,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
   }
   r.summary["ok"] = r.ok;
   if (!r.ok) r.summary["failure"] = r.failure;
-  timings["total_s"] = since(t0);
+  timings["total_s"] = since(t0) - excluded_s;
   r.summary["timings"] = timings;
   return r;
 }

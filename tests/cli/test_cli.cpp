@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "skyreg/core/fs.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -570,6 +571,17 @@ TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
     EXPECT_TRUE(t.contains(stage)) << stage << " in " << t.dump();
   EXPECT_LE(t["pnp_features_matching_s"].get<double>() + t["pnp_search_round1_s"].get<double>(),
             t["matching_pnp_s"].get<double>());
+  // synth's queries have their true cameras: pnp-dem's are checked against them, and the table says
+  // how its registrations and failures fare (both registered, the found camera near the true one).
+  for (const auto& q : io::read_json((out / "pnp-dem/summaries.json").string())) {
+    ASSERT_TRUE(q.contains("pnp_true_camera")) << q.dump();
+    EXPECT_TRUE(q["pnp_true_camera"]["passes_render_test"].get<bool>()) << q.dump();
+    EXPECT_LT(q["pnp_true_camera"]["found_offset_m"].get<double>(), 2.0) << q.dump();
+  }
+  EXPECT_FALSE(io::read_json((out / "homography/summaries.json").string())[0].contains("pnp_true_camera"));
+  const std::string tables = read_text_file((out / "tables.txt").string());
+  EXPECT_NE(tables.find("against the true query cameras"), std::string::npos) << tables;
+  EXPECT_NE(tables.find("search missed"), std::string::npos) << tables;
 }
 
 // A query larger than --match-max-side is matched scaled down, and the result still covers every
@@ -585,13 +597,19 @@ TEST(Cli, ALargeQueryIsMatchedScaledDownAndRegisteredAtFullSize) {
   for (const char* m : {"homography", "pnp-dem"}) {
     const fs::path out = scratch() / (std::string("big_") + m);
     r = run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref + "/dsm.tif --method " + m +
-            " --match-max-side 320 --out " + out.string());
+            " --match-max-side 320 --query-npz " + q + ".npz --out " + out.string());
     ASSERT_EQ(r.code, 0) << m << ": " << r.err;
     const auto s = io::read_json((out / "summary.json").string());
     EXPECT_EQ(s["matching_size"], nlohmann::json::array({320, 240})) << m;
     EXPECT_EQ(io::read_prediction_npz((out / "latlon.npz").string()).cols(), 640) << m;
     ASSERT_TRUE(s.contains("focal_px")) << m << s.dump();
     EXPECT_NEAR(s["focal_px"].get<double>() / true_focal, 1.0, 0.03) << m;
+    if (std::string(m) == "pnp-dem") {  // the true camera, checked at the matching size
+      ASSERT_TRUE(s.contains("pnp_true_camera")) << s.dump();
+      EXPECT_TRUE(s["pnp_true_camera"]["passes_render_test"].get<bool>()) << s.dump();
+      EXPECT_GE(s["pnp_true_camera"]["global_inliers"].get<int>(), 15) << s.dump();
+      EXPECT_LT(s["pnp_true_camera"]["found_offset_m"].get<double>(), 2.0) << s.dump();
+    }
     r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.npz").string() + " --json " + (out / "e.json").string());
     ASSERT_EQ(r.code, 0) << r.err;
     // Measured 0.27 m (homography, 0.29 at full size) and 0.09 m (pnp-dem, 0.07 at full size).

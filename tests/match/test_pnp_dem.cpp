@@ -284,3 +284,51 @@ TEST(PnpDem, APreparedReferenceMakesEachPartOnceAndChangesNoResult) {
   EXPECT_EQ(fresh.camera.K, shared.camera.K);
   EXPECT_EQ(fresh.camera.cam2world, shared.camera.cam2world);
 }
+
+// The true-camera check bench reports: given the true camera it measures it with the search's own
+// matches and tests, and changes nothing in the search. The true camera of a view that registers is
+// well supported and near the one found; the same camera moved 60 m sideways, which sees the same
+// kind of streets, is supported only by chance.
+TEST(PnpDem, TheTrueCameraCheckSeparatesTheTrueCameraFromANearbyWrongOneAndChangesNoResult) {
+  const UrbanScene s(7);
+  const recon::GeoReference ref = s.reference(0);
+  const match::PreparedReference prepared(ref);
+  const match::MatchOptions o;
+  const cv::Mat q = io::read_image_bgr(s.query(0, 1) + ".png");
+  camera::PinholeCamera truth = io::read_eval_npz(s.query(0, 1) + ".npz").camera();
+  const match::PnpResult plain = match::estimate_pnp_unknown_focal(q, prepared, o),
+                         checked = match::estimate_pnp_unknown_focal(q, prepared, o, &truth);
+  ASSERT_TRUE(plain.ok) << plain.failure;
+  ASSERT_TRUE(checked.ok) << checked.failure;
+  EXPECT_FALSE(plain.true_camera.has_value());
+  EXPECT_EQ(plain.camera.cam2world, checked.camera.cam2world);
+  EXPECT_EQ(plain.camera.K, checked.camera.K);
+  EXPECT_EQ(plain.inliers, checked.inliers);
+  ASSERT_TRUE(checked.true_camera.has_value());
+  const match::TrueCameraCheck& t = *checked.true_camera;
+  std::printf("true camera: %d global inliers, %d guided (chance %.1f), render support %d (chance %.1f); found %.2f m off\n",
+              t.global_inliers, t.guided_matches, t.guided_chance, t.render_support, t.render_chance, t.found_offset_m);
+  EXPECT_NEAR(t.found_offset_m, (checked.camera.center() - truth.center()).norm(), 1e-9);
+  EXPECT_LT(t.found_offset_m, 3.0);
+  EXPECT_TRUE(t.passes_render_test);
+  EXPECT_GE(t.render_support, 3 * std::max(1.0, t.render_chance));
+  EXPECT_GE(t.guided_matches, 3 * t.guided_chance);
+  EXPECT_GE(t.global_inliers, o.min_inliers);
+
+  // 60 m along the camera's x axis (level, sideways).
+  camera::PinholeCamera moved = truth;
+  moved.cam2world.topRightCorner<3, 1>() += 60 * truth.rotation().col(0);
+  const match::PnpResult off = match::estimate_pnp_unknown_focal(q, prepared, o, &moved);
+  ASSERT_TRUE(off.true_camera.has_value());
+  const match::TrueCameraCheck& w = *off.true_camera;
+  std::printf("moved 60 m: %d global inliers, %d guided (chance %.1f), render support %d (chance %.1f)\n",
+              w.global_inliers, w.guided_matches, w.guided_chance, w.render_support, w.render_chance);
+  EXPECT_FALSE(w.passes_render_test);
+  EXPECT_LT(w.global_inliers, 6);
+  EXPECT_LT(w.guided_matches, 2 * std::max(1.0, w.guided_chance));
+  EXPECT_NEAR(w.found_offset_m, 60.0, 3.0);  // the found camera is the true one
+
+  camera::PinholeCamera small = truth;
+  small.width /= 2;
+  EXPECT_THROW(match::estimate_pnp_unknown_focal(q, prepared, o, &small), Error);
+}

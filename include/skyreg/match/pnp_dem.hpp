@@ -2,6 +2,7 @@
 // The classical 3D-aware baseline: feature matches, reference keypoints lifted to 3D from the
 // reference's surface (DEM or depth), PnP with an unknown focal inside RANSAC, refinement, then every
 // query pixel ray-cast onto the reference surface mesh (Embree) for its ECEF point.
+#include <limits>
 #include <optional>
 #include <string>
 #include <utility>
@@ -16,6 +17,20 @@
 #include "skyreg/match/reference_surface.hpp"
 
 namespace skyreg::match {
+
+// How the true query camera, when it is known (synthetic data), fares with pnp-dem's matches and
+// its last test: a failure whose true camera passes that test is the search's (the camera was there
+// to be found), one whose true camera fails it is the matches' (no search could have accepted it).
+struct TrueCameraCheck {
+  int global_inliers = 0;    // ratio-test matches with a 3D point that it projects within ransac_px
+  int guided_matches = 0;    // guided matching around it (8 px window, as the search's narrow step)
+  double guided_chance = 0;  // their chance level (windows shifted 48 px), as decoy_matches
+  int render_support = 0;    // matches within 6 px of the reference rendered from it
+  double render_chance = 0;  // their chance level
+  bool passes_render_test = false;  // render_support >= min_inliers
+  double found_offset_m = std::numeric_limits<double>::quiet_NaN();  // found camera's centre to its (ok only)
+  double seconds = 0;        // the check's own time, not part of the search's
+};
 
 struct PnpResult {
   bool ok = false;
@@ -34,6 +49,7 @@ struct PnpResult {
                                  // 0 when none did
   // Seconds per stage, in order: features_matching_s, then search_round1_s ... for the rounds run.
   std::vector<std::pair<std::string, double>> stage_seconds;
+  std::optional<TrueCameraCheck> true_camera;  // when the true camera was given
 };
 
 // Focal search over a log-spaced grid (0.3 to 3 image widths) with RANSAC PnP at each, then a joint
@@ -46,8 +62,11 @@ struct PnpResult {
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const recon::GeoReference& ref, const MatchOptions& o);
 // The same on a surface already built (one per reference serves the search and the ray cast).
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o);
-// The same with the surface and the reference's features made once for all its queries.
-PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const PreparedReference& ref, const MatchOptions& o);
+// The same with the surface and the reference's features made once for all its queries. With
+// `truth` (the true camera of `query_bgr`'s pixels), the result also has its TrueCameraCheck; the
+// search does not see it.
+PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const PreparedReference& ref, const MatchOptions& o,
+                                     const camera::PinholeCamera* truth = nullptr);
 
 // Whether a world-to-camera rotation (local frame, z up) is a drone camera's: looking down (the
 // optical axis at least ~3 degrees below the horizon) and rolled less than `max_roll_deg` about it,

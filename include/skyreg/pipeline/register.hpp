@@ -46,7 +46,8 @@ void check_options(const RegisterOptions& o);
 
 // Never throws for a registration that does not work out (ok = false, failure says why); throws
 // skyreg::Error for bad options. `truth` (and the true camera, for X^{q,q}) feed the oracle
-// backbones only.
+// backbones; the true camera also feeds pnp-dem's check of it (summary.json `pnp_true_camera`),
+// which changes no result.
 RegisterResult register_query(const cv::Mat& query_bgr, const recon::GeoReference& ref, const io::LatLonMap* truth,
                               const RegisterOptions& o, const camera::PinholeCamera* truth_camera = nullptr);
 // The same against a reference whose features and surface are made once for all its queries (bench).
