@@ -157,13 +157,13 @@ std::string true_camera_table(const std::map<std::string, nlohmann::json>& summa
     if (s.empty()) {
       s = "\nagainst the true query cameras (failed: does the reference rendered from the true camera pass the last "
           "test?)\n";
-      std::snprintf(line, sizeof line, "%-20s %10s %6s %12s %10s %14s %14s\n", "method", "registered", "failed",
+      std::snprintf(line, sizeof line, "%-20s %10s %6s %13s %10s %14s %14s\n", "method", "registered", "failed",
                     "search missed", "no support", "offset med (m)", "offset max (m)");
       s += line;
     }
     std::sort(offsets.begin(), offsets.end());
     const double med = offsets.empty() ? NAN : offsets[(offsets.size() - 1) / 2], max = offsets.empty() ? NAN : offsets.back();
-    std::snprintf(line, sizeof line, "%-20s %10d %6d %12d %10d %14.2f %14.2f\n", m.c_str(), registered, failed, missed,
+    std::snprintf(line, sizeof line, "%-20s %10d %6d %13d %10d %14.2f %14.2f\n", m.c_str(), registered, failed, missed,
                   failed - missed, med, max);
     s += line;
   }

@@ -153,6 +153,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       const double check_s = pr.true_camera ? pr.true_camera->seconds : 0;
       excluded_s += check_s;
       timings["matching_pnp_s"] = since(t_match) - check_s;
+      if (pr.true_camera) timings["true_camera_check_s"] = check_s;
       for (const auto& [stage, seconds] : pr.stage_seconds) timings["pnp_" + stage] = seconds;  // its parts
       r.summary["detector"] = o.match.detector;
       r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};

@@ -609,6 +609,8 @@ TEST(Cli, ALargeQueryIsMatchedScaledDownAndRegisteredAtFullSize) {
       EXPECT_TRUE(s["pnp_true_camera"]["passes_render_test"].get<bool>()) << s.dump();
       EXPECT_GE(s["pnp_true_camera"]["global_inliers"].get<int>(), 15) << s.dump();
       EXPECT_LT(s["pnp_true_camera"]["found_offset_m"].get<double>(), 2.0) << s.dump();
+      EXPECT_GT(s["timings"]["true_camera_check_s"].get<double>(), 0.0) << s.dump();  // kept apart
+      EXPECT_LE(s["timings"]["matching_pnp_s"].get<double>(), s["timings"]["total_s"].get<double>());
     }
     r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.npz").string() + " --json " + (out / "e.json").string());
     ASSERT_EQ(r.code, 0) << r.err;
