@@ -569,7 +569,6 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
   struct Scored {
     CameraGuess camera;
     int inliers;
-    int guided = 0;  // guided matches (8 px window) around it
     Eigen::Vector3d centre;
     double heading;  // of the camera's x axis (level on an upright camera), radians from east
   };
@@ -601,7 +600,7 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
           for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), global_, o_.ransac_px,
                           [&](size_t, double) { ++inliers; });
           if (inliers < kMinSeedInliers) continue;
-          Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
+          Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, {}, 0};
           sc.centre = centre_of(sc.camera);
           sc.heading = std::atan2(R(0, 1), R(0, 0));
           if (admissible(sc.camera)) per_focal[k].push_back(std::move(sc));
@@ -613,37 +612,19 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
   for (auto& v : per_focal)
     for (auto& h : v) all.push_back(std::move(h));
   std::stable_sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.inliers > b.inliers; });
-  // Up to kScreened more of `ranked`, in its order, each in a cluster of its own among `kept`.
   std::vector<const Scored*> kept;
-  const auto keep_distinct = [&](const std::vector<const Scored*>& ranked) {
-    const size_t before = kept.size();
-    for (const Scored* h : ranked) {
-      if (kept.size() == before + kScreened) break;
-      bool duplicate = false;
-      for (const Scored* k : kept) {
-        const double dh = std::abs(std::remainder(h->heading - k->heading, 2 * M_PI));
-        if ((h->centre - k->centre).norm() < 20 && dh < 20 * M_PI / 180) {
-          duplicate = true;
-          break;
-        }
+  for (const Scored& h : all) {
+    if (kept.size() == kScreened) break;
+    bool duplicate = false;
+    for (const Scored* k : kept) {
+      const double dh = std::abs(std::remainder(h.heading - k->heading, 2 * M_PI));
+      if ((h.centre - k->centre).norm() < 20 && dh < 20 * M_PI / 180) {
+        duplicate = true;
+        break;
       }
-      if (!duplicate) kept.push_back(h);
     }
-  };
-  std::vector<const Scored*> by_inliers;
-  for (const Scored& h : all) by_inliers.push_back(&h);
-  keep_distinct(by_inliers);
-  // Then the ones with most guided matches around them. A hypothesis near the true camera can have
-  // no more global inliers than hundreds of chance ones (6, ranks 123 and 4271, on two failed views
-  // of urban 7 and 42 web), yet 98 and 54 guided matches, the most of any of the 400 with most
-  // inliers (98 itself; 36). They come second, so that a camera the first list finds is found as
-  // before.
-  parallel_for_each_index(all.size(), default_thread_count(), [&](size_t i) {
-    all[i].guided = int(guided_matches(Projection(all[i].camera, W_, H_), fq_, knn_, lifted_, 8.0).size());
-  });
-  std::vector<const Scored*> by_guided = by_inliers;
-  std::stable_sort(by_guided.begin(), by_guided.end(), [](const Scored* a, const Scored* b) { return a->guided > b->guided; });
-  keep_distinct(by_guided);
+    if (!duplicate) kept.push_back(&h);
+  }
   std::vector<CameraGuess> out;
   for (const Scored* k : kept) out.push_back(k->camera);
   return out;
