@@ -291,7 +291,8 @@ constexpr int kMinSeedInliers = 6;  // a seed camera for guided matching, not ye
 // looks up, is no drone's camera. On the failed urban views this removes most of the solutions.
 constexpr double kMaxRollDeg = 15;
 constexpr int kUprightDraws = 8000;      // per focal and per pool of matches
-constexpr size_t kScreened = 40;         // distinct hypotheses screened by rendering
+constexpr size_t kScreened = 40;         // distinct hypotheses screened by rendering, by global inliers
+constexpr size_t kScreenedByGuided = 20;  // and then by guided matches over chance
 constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering to become a seed
 // One registration's search for the query camera: the matches and what is derived from them, the
 // candidate cameras' tests, and the best camera found so far.
@@ -560,15 +561,16 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
 
 // Upright P3P solutions (is_upright_drone_camera) at every focal of the grid, from random triples
 // of the global and of the distinctive matches, ranked by their inliers among all global matches:
-// one per cluster (centres within 20 m, headings within 20 degrees), most inliers first. On views
-// whose right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every
-// focal, while a camera near the true one is often among the first few dozen distinct upright
-// solutions.
+// one per cluster (centres within 20 m, headings within 20 degrees), most inliers first, then more
+// ranked by guided matches over chance. On views whose right global matches are 2-10 of 250-400,
+// solvePnPRansac returns a chance camera at every focal, while a camera near the true one is often
+// among the first few dozen distinct upright solutions.
 std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences& distinctive) const {
   const std::vector<double> grid = focal_grid(W_);
   struct Scored {
     CameraGuess camera;
     int inliers;
+    int guided_over_chance = 0;  // guided matches (8 px window) around it less their chance level
     Eigen::Vector3d centre;
     double heading;  // of the camera's x axis (level on an upright camera), radians from east
   };
@@ -600,7 +602,7 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
           for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), global_, o_.ransac_px,
                           [&](size_t, double) { ++inliers; });
           if (inliers < kMinSeedInliers) continue;
-          Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, {}, 0};
+          Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
           sc.centre = centre_of(sc.camera);
           sc.heading = std::atan2(R(0, 1), R(0, 0));
           if (admissible(sc.camera)) per_focal[k].push_back(std::move(sc));
@@ -612,19 +614,41 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
   for (auto& v : per_focal)
     for (auto& h : v) all.push_back(std::move(h));
   std::stable_sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.inliers > b.inliers; });
+  // Up to n more of `ranked`, in its order, each in a cluster of its own among `kept`.
   std::vector<const Scored*> kept;
-  for (const Scored& h : all) {
-    if (kept.size() == kScreened) break;
-    bool duplicate = false;
-    for (const Scored* k : kept) {
-      const double dh = std::abs(std::remainder(h.heading - k->heading, 2 * M_PI));
-      if ((h.centre - k->centre).norm() < 20 && dh < 20 * M_PI / 180) {
-        duplicate = true;
-        break;
+  const auto keep_distinct = [&](const std::vector<const Scored*>& ranked, size_t n) {
+    const size_t before = kept.size();
+    for (const Scored* h : ranked) {
+      if (kept.size() == before + n) break;
+      bool duplicate = false;
+      for (const Scored* k : kept) {
+        const double dh = std::abs(std::remainder(h->heading - k->heading, 2 * M_PI));
+        if ((h->centre - k->centre).norm() < 20 && dh < 20 * M_PI / 180) {
+          duplicate = true;
+          break;
+        }
       }
+      if (!duplicate) kept.push_back(h);
     }
-    if (!duplicate) kept.push_back(&h);
-  }
+  };
+  std::vector<const Scored*> by_inliers;
+  for (const Scored& h : all) by_inliers.push_back(&h);
+  keep_distinct(by_inliers, kScreened);
+  // Then kScreenedByGuided with most guided matches over chance around them. A hypothesis near the
+  // true camera can have no more global inliers than hundreds of chance ones: on two failed views
+  // of urban 7 and 42 web (1.7 and 29 m off) 6, ranks 123 of 366 and 4271 of 7303. Over chance,
+  // its guided matches rank it first and third. Raw counts do not: cameras hundreds of metres up
+  // see the whole tile in a corner and collect the most by chance. This list comes second, so that
+  // a camera the first one finds is found as before.
+  parallel_for_each_index(all.size(), default_thread_count(), [&](size_t i) {
+    const Projection p(all[i].camera, W_, H_);
+    all[i].guided_over_chance =
+        int(guided_matches(p, fq_, knn_, lifted_, 8.0).size()) - int(std::lround(decoy_level(p)));
+  });
+  std::vector<const Scored*> by_guided = by_inliers;
+  std::stable_sort(by_guided.begin(), by_guided.end(),
+                   [](const Scored* a, const Scored* b) { return a->guided_over_chance > b->guided_over_chance; });
+  keep_distinct(by_guided, kScreenedByGuided);
   std::vector<CameraGuess> out;
   for (const Scored* k : kept) out.push_back(k->camera);
   return out;

@@ -25,15 +25,16 @@ namespace fs = std::filesystem;
 namespace {
 struct UrbanScene {
   fs::path dir;
-  explicit UrbanScene(uint64_t seed = 42, int scenes = 1, bool vehicles_move = false)
+  explicit UrbanScene(uint64_t seed = 42, int scenes = 1, bool vehicles_move = false, const std::string& sensor = "ideal")
       : dir(fs::temp_directory_path() / ("skyreg_test_pnp_" + std::to_string(::getpid()) + "_" + std::to_string(seed) +
-                                         (vehicles_move ? "_moved" : ""))) {
+                                         (vehicles_move ? "_moved" : "") + "_" + sensor)) {
     synth::SynthOptions o;
     o.preset = "urban";
     o.scenes = scenes;
     o.views = 5;
     o.seed = seed;
     o.vehicles_move = vehicles_move;  // most cases below were found on single-capture scenes
+    o.satellite_sensor = synth::satellite_sensor_by_name(sensor);
     o.out = dir.string();
     o.progress = false;
     synth::run_synth(o);
@@ -173,6 +174,28 @@ TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
   EXPECT_LT(centre_err, 10.0);
   EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.1);
   EXPECT_LT(ge, 2.0);
+}
+
+// Urban 7 with a web-map reference (synth --sat-sensor web), scene 1, view 1: the true camera
+// explains 5 of the 202 global matches, and the upright hypothesis near it (1.7 m) has 6 inliers,
+// no more than hundreds of chance ones (rank 123 of 366, while 40 are screened), but the most
+// guided matches over chance (85; the next 29). Screened among those, it is found (0.2 m off).
+TEST(PnpDem, FindsAWebReferenceViewAmongTheHypothesesWithMostGuidedMatches) {
+  const UrbanScene s(7, 2, true, "web");
+  const recon::GeoReference ref = s.reference(1);
+  const std::string q = s.query(1, 1);
+  const camera::PinholeCamera truth = io::read_eval_npz(q + ".npz").camera();
+  const match::PnpResult r =
+      match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
+  ASSERT_TRUE(r.ok) << r.failure;
+  ASSERT_TRUE(r.true_camera.has_value());
+  std::printf("round %d, %d inliers, support %d; true camera: %d global inliers, %d guided; found %.2f m off\n",
+              r.search_round, r.inliers, r.render_support, r.true_camera->global_inliers, r.true_camera->guided_matches,
+              r.true_camera->found_offset_m);
+  EXPECT_EQ(r.search_round, 3);
+  EXPECT_LT(r.true_camera->global_inliers, 8);  // what makes it hard
+  EXPECT_LT(r.true_camera->found_offset_m, 3.0);
+  EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
 }
 
 namespace {
