@@ -64,8 +64,14 @@ struct WorkingQuery {
   cv::Mat image;
   double sx = 1, sy = 1;
   bool scaled() const { return sx != 1 || sy != 1; }
-  // Full-size to working pixels and back, as 3x3 homogeneous maps.
+  // Full-size to working pixels and back, as 3x3 homogeneous maps (OpenCV's for homographies,
+  // Eigen's for camera intrinsics).
   cv::Matx33d working_from_full() const { return {sx, 0, 0.5 * sx - 0.5, 0, sy, 0.5 * sy - 0.5, 0, 0, 1}; }
+  Eigen::Matrix3d working_from_full_eigen() const {
+    Eigen::Matrix3d A;
+    A << sx, 0, 0.5 * sx - 0.5, 0, sy, 0.5 * sy - 0.5, 0, 0, 1;
+    return A;
+  }
   Eigen::Matrix3d full_from_working() const {
     Eigen::Matrix3d A;
     A << 1 / sx, 0, 0.5 / sx - 0.5, 0, 1 / sy, 0.5 / sy - 0.5, 0, 0, 1;
@@ -131,10 +137,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       std::optional<camera::PinholeCamera> truth_working;
       if (truth_camera && truth_camera->width == query.cols && truth_camera->height == query.rows) {
         truth_working = *truth_camera;
-        const cv::Matx33d a = w.working_from_full();
-        Eigen::Matrix3d A;
-        A << a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2), a(2, 0), a(2, 1), a(2, 2);
-        truth_working->K = A * truth_camera->K;
+        truth_working->K = w.working_from_full_eigen() * truth_camera->K;
         truth_working->width = w.image.cols;
         truth_working->height = w.image.rows;
       }
@@ -169,8 +172,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       if (const auto& t = pr.true_camera) {
         nlohmann::json j = {{"global_inliers", t->global_inliers},   {"guided_matches", t->guided_matches},
                             {"guided_chance", t->guided_chance},     {"render_support", t->render_support},
-                            {"render_chance", t->render_chance},     {"passes_render_test", t->passes_render_test},
-                            {"seconds", t->seconds}};
+                            {"render_chance", t->render_chance},     {"passes_render_test", t->passes_render_test}};
         if (pr.ok) j["found_offset_m"] = t->found_offset_m;
         r.summary["pnp_true_camera"] = j;
       }
