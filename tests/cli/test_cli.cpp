@@ -519,6 +519,16 @@ TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {
   EXPECT_LT(e["dense"]["mean_ge_m"].get<double>(), 0.5);
   EXPECT_TRUE(fs::exists(out / "error_cdf.png"));
   EXPECT_TRUE(fs::exists(out / "center/per_image.csv"));
+  // When every query fails, the mean error over registered images is undefined: "-", as eval prints it.
+  std::ofstream(d / "scene_000/queries/query_000.png") << "broken";
+  const fs::path none = scratch() / "bench_none";
+  fs::remove_all(none);
+  const Result all_failed = run("bench -q --data " + d.string() + " --split all --methods pointmap-anchored --out " +
+                                none.string());
+  ASSERT_EQ(all_failed.code, 0) << all_failed.err;
+  EXPECT_EQ(all_failed.out.find("nan"), std::string::npos) << all_failed.out;
+  EXPECT_NE(all_failed.out.find("pointmap-anchored         2      2         -   0.00"), std::string::npos)
+      << all_failed.out;
 }
 
 // Shards of a benchmark share --out: each keeps its own tables and evaluation (a .shard-i-of-n
