@@ -16,6 +16,7 @@
 #include "skyreg/core/fs.hpp"
 #include "skyreg/core/progress.hpp"
 #include "skyreg/eval/dataset_eval.hpp"
+#include "skyreg/eval/report.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/pipeline/register.hpp"
@@ -136,15 +137,6 @@ std::string timing_table(const std::map<std::string, std::vector<double>>& secon
 // which failures the search missed (the reference rendered from the true camera matches the query
 // well enough for the last test) and which the matches could not support, and how far the cameras
 // it found are from the true ones. Empty when no summary has the check.
-// `v` with two decimals in `width` columns, or "-" where it is undefined (a mean over no
-// registered image), as `skyreg eval` prints it.
-std::string fixed_or_dash(double v, int width) {
-  char b[32];
-  if (std::isfinite(v)) std::snprintf(b, sizeof b, "%*.2f", width, v);
-  else std::snprintf(b, sizeof b, "%*s", width, "-");
-  return b;
-}
-
 std::string true_camera_table(const std::map<std::string, nlohmann::json>& summaries) {
   std::string s;
   char line[256];
@@ -173,7 +165,7 @@ std::string true_camera_table(const std::map<std::string, nlohmann::json>& summa
     std::sort(offsets.begin(), offsets.end());
     const double med = offsets.empty() ? NAN : offsets[(offsets.size() - 1) / 2], max = offsets.empty() ? NAN : offsets.back();
     std::snprintf(line, sizeof line, "%-20s %10d %6d %13d %10d %s %s\n", m.c_str(), registered, failed, missed,
-                  failed - missed, fixed_or_dash(med, 14).c_str(), fixed_or_dash(max, 14).c_str());
+                  failed - missed, eval::fixed_or_dash(med, 14).c_str(), eval::fixed_or_dash(max, 14).c_str());
     s += line;
   }
   return s;
@@ -189,7 +181,7 @@ std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports)
     for (const auto& [m, r] : reports) {
       const eval::ProtocolSummary& p = std::string(which) == "pixel-wise" ? r.dense : r.median_gps;
       std::snprintf(line, sizeof line, "%-20s %6zu %6zu %s %6.2f %6.2f %6.2f %6.2f\n", m.c_str(), p.total,
-                    p.missing + p.failed, fixed_or_dash(p.mean_ge_m, 9).c_str(), 100 * p.recall[0], 100 * p.recall[1], 100 * p.recall[2],
+                    p.missing + p.failed, eval::fixed_or_dash(p.mean_ge_m, 9).c_str(), 100 * p.recall[0], 100 * p.recall[1], 100 * p.recall[2],
                     100 * p.recall[3]);
       s += line;
     }

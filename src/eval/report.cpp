@@ -218,21 +218,18 @@ EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector
   return out;
 }
 
+std::string fixed_or_dash(double v, int width) {
+  char b[64];
+  if (std::isfinite(v)) std::snprintf(b, sizeof b, "%*.2f", width, v);
+  else std::snprintf(b, sizeof b, "%*s", width, "-");
+  return b;
+}
+
 std::string format_table(const EvalReport& r) {
   std::ostringstream s;
   char line[256];
-  auto pct = [](double v) {
-    char b[16];
-    if (std::isfinite(v)) std::snprintf(b, sizeof b, "%6.2f", 100.0 * v);
-    else std::snprintf(b, sizeof b, "%6s", "-");
-    return std::string(b);
-  };
-  auto ge = [](double v) {
-    char b[16];
-    if (std::isfinite(v)) std::snprintf(b, sizeof b, "%9.2f", v);
-    else std::snprintf(b, sizeof b, "%9s", "-");
-    return std::string(b);
-  };
+  auto pct = [](double v) { return fixed_or_dash(100.0 * v, 6); };
+  auto ge = [](double v) { return fixed_or_dash(v, 9); };
   s << "Protocol      images  eval  miss  fail     GE (m)   R@20   R@30   R@40   R@50\n";
   s << "------------  ------  ----  ----  ----  ---------  -----  -----  -----  -----\n";
   for (const auto& [label, p] : {std::pair<const char*, const ProtocolSummary*>{"pixel-wise", &r.dense},

@@ -6,6 +6,8 @@
 #include <sstream>
 #include <cmath>
 #include <filesystem>
+#include <Eigen/Core>
+#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
@@ -64,13 +66,17 @@ struct WorkingQuery {
   cv::Mat image;
   double sx = 1, sy = 1;
   bool scaled() const { return sx != 1 || sy != 1; }
-  // Full-size to working pixels and back, as 3x3 homogeneous maps (OpenCV's for homographies,
-  // Eigen's for camera intrinsics).
-  cv::Matx33d working_from_full() const { return {sx, 0, 0.5 * sx - 0.5, 0, sy, 0.5 * sy - 0.5, 0, 0, 1}; }
-  Eigen::Matrix3d working_from_full_eigen() const {
+  // Full-size to working pixels and back, as 3x3 homogeneous maps (and the first as OpenCV's, for
+  // homographies).
+  Eigen::Matrix3d working_from_full() const {
     Eigen::Matrix3d A;
     A << sx, 0, 0.5 * sx - 0.5, 0, sy, 0.5 * sy - 0.5, 0, 0, 1;
     return A;
+  }
+  cv::Matx33d working_from_full_cv() const {
+    cv::Matx33d m;
+    cv::eigen2cv(working_from_full(), m);
+    return m;
   }
   Eigen::Matrix3d full_from_working() const {
     Eigen::Matrix3d A;
@@ -137,7 +143,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       std::optional<camera::PinholeCamera> truth_working;
       if (truth_camera && truth_camera->width == query.cols && truth_camera->height == query.rows) {
         truth_working = *truth_camera;
-        truth_working->K = w.working_from_full_eigen() * truth_camera->K;
+        truth_working->K = w.working_from_full() * truth_camera->K;
         truth_working->width = w.image.cols;
         truth_working->height = w.image.rows;
       }
@@ -190,7 +196,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       timings["matching_s"] = since(t0);
       if (w.scaled()) {  // H of the full-size pixels: first to the working pixels
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
-        h.H = h.H * w.working_from_full();
+        h.H = h.H * w.working_from_full_cv();
       }
       r.summary["detector"] = o.match.detector;
       r.summary["keypoints"] = {h.query_keypoints, h.ref_keypoints};

@@ -51,6 +51,9 @@ EvalReport report_from_json(const nlohmann::json& j, const std::string& source);
 EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector<std::string>& sources = {});
 
 std::string format_table(const EvalReport& r);  // paper-style table
+// `v` with two decimals, right-aligned in `width` columns, or "-" where it is undefined (a mean
+// or recall over no evaluated image): the tables' cell format.
+std::string fixed_or_dash(double v, int width);
 std::string to_csv(const EvalReport& r);         // one line per image
 
 }  // namespace skyreg::eval
