@@ -1,6 +1,9 @@
 // Dataset-level results: recall conventions, JSON round trip, and exact shard merging.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <limits>
+
 #include "skyreg/core/error.hpp"
 #include "skyreg/eval/dataset_eval.hpp"
 #include "skyreg/eval/report.hpp"
@@ -90,4 +93,14 @@ TEST(Report, CsvAndTable) {
   const std::string table = format_table(r);
   EXPECT_NE(table.find("pixel-wise"), std::string::npos);
   EXPECT_NE(table.find("median-GPS"), std::string::npos);
+}
+
+// Table cells: two decimals right-aligned, and "-" for a mean or recall over no image (NaN), never
+// "nan", so that a column stays readable and aligned.
+TEST(Report, TableCellsShowADashWhereAValueIsUndefined) {
+  EXPECT_EQ(fixed_or_dash(1.234, 9), "     1.23");
+  EXPECT_EQ(fixed_or_dash(-0.5, 6), " -0.50");
+  EXPECT_EQ(fixed_or_dash(std::nan(""), 9), "        -");
+  EXPECT_EQ(fixed_or_dash(std::numeric_limits<double>::infinity(), 6), "     -");
+  EXPECT_EQ(fixed_or_dash(123456.789, 6), "123456.79");  // wider than the column: all digits kept
 }
