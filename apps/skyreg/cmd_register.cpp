@@ -181,8 +181,8 @@ std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports)
     for (const auto& [m, r] : reports) {
       const eval::ProtocolSummary& p = std::string(which) == "pixel-wise" ? r.dense : r.median_gps;
       std::snprintf(line, sizeof line, "%-20s %6zu %6zu %s %6.2f %6.2f %6.2f %6.2f\n", m.c_str(), p.total,
-                    p.missing + p.failed, eval::fixed_or_dash(p.mean_ge_m, 9).c_str(), 100 * p.recall[0], 100 * p.recall[1], 100 * p.recall[2],
-                    100 * p.recall[3]);
+                    p.missing + p.failed, eval::fixed_or_dash(p.mean_ge_m, 9).c_str(), 100 * p.recall[0],
+                    100 * p.recall[1], 100 * p.recall[2], 100 * p.recall[3]);
       s += line;
     }
   }
