@@ -293,6 +293,8 @@ constexpr double kMaxRollDeg = 15;
 constexpr int kUprightDraws = 8000;      // per focal and per pool of matches
 constexpr size_t kScreened = 40;         // distinct hypotheses screened by rendering, by global inliers
 constexpr size_t kScreenedByGuided = 20;  // and then by guided matches over chance
+constexpr size_t kScreenedLocal = 20;     // and then from local triples, by guided matches over chance
+constexpr double kLocalRadius = 150;      // m: a local triple's matches lie this close to its first (3D, horizontally)
 constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering to become a seed
 // One registration's search for the query camera: the matches and what is derived from them, the
 // candidate cameras' tests, and the best camera found so far.
@@ -562,9 +564,10 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
 // Upright P3P solutions (is_upright_drone_camera) at every focal of the grid, from random triples
 // of the global and of the distinctive matches, ranked by their inliers among all global matches:
 // one per cluster (centres within 20 m, headings within 20 degrees), most inliers first, then more
-// ranked by guided matches over chance. On views whose right global matches are 2-10 of 250-400,
-// solvePnPRansac returns a chance camera at every focal, while a camera near the true one is often
-// among the first few dozen distinct upright solutions.
+// ranked by guided matches over chance, then those of local triples ranked the same way. On views
+// whose right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every
+// focal, while a camera near the true one is often among the first few dozen distinct upright
+// solutions.
 std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences& distinctive) const {
   const std::vector<double> grid = focal_grid(W_);
   struct Scored {
@@ -573,6 +576,34 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
     int guided_over_chance = 0;  // guided matches (8 px window) around it less their chance level
     Eigen::Vector3d centre;
     double heading;  // of the camera's x axis (level on an upright camera), radians from east
+  };
+  // The upright solutions of P3P on matches a, b, c of `pool` at focal f, with enough inliers among
+  // the global matches, go to `out`.
+  const auto solve_triple = [&](const Correspondences& pool, size_t a, size_t b, size_t c, double f,
+                                const cv::Matx33d& K, std::vector<Scored>& out) {
+    if (a == b || b == c || a == c) return;
+    const std::vector<cv::Point3d> obj = {pool.obj[a], pool.obj[b], pool.obj[c]};
+    const std::vector<cv::Point2d> img = {pool.img[a], pool.img[b], pool.img[c]};
+    std::vector<cv::Mat> rvecs, tvecs;
+    int solutions = 0;
+    try {
+      solutions = cv::solveP3P(obj, img, K, cv::noArray(), rvecs, tvecs, cv::SOLVEPNP_AP3P);
+    } catch (const cv::Exception&) {
+      return;  // a degenerate triple
+    }
+    for (int s = 0; s < solutions; ++s) {
+      cv::Matx33d R;
+      cv::Rodrigues(rvecs[size_t(s)], R);
+      if (!is_upright_drone_camera(R, kMaxRollDeg)) continue;
+      int inliers = 0;
+      for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), global_, o_.ransac_px,
+                      [&](size_t, double) { ++inliers; });
+      if (inliers < kMinSeedInliers) continue;
+      Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
+      sc.centre = centre_of(sc.camera);
+      sc.heading = std::atan2(R(0, 1), R(0, 0));
+      if (admissible(sc.camera)) out.push_back(std::move(sc));
+    }
   };
   std::vector<std::vector<Scored>> per_focal(grid.size());
   parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
@@ -584,32 +615,36 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
       std::uniform_int_distribution<size_t> pick(0, pool->size() - 1);
       for (int d = 0; d < kUprightDraws; ++d) {
         const size_t a = pick(rng), b = pick(rng), c = pick(rng);
-        if (a == b || b == c || a == c) continue;
-        const std::vector<cv::Point3d> obj = {pool->obj[a], pool->obj[b], pool->obj[c]};
-        const std::vector<cv::Point2d> img = {pool->img[a], pool->img[b], pool->img[c]};
-        std::vector<cv::Mat> rvecs, tvecs;
-        int solutions = 0;
-        try {
-          solutions = cv::solveP3P(obj, img, K, cv::noArray(), rvecs, tvecs, cv::SOLVEPNP_AP3P);
-        } catch (const cv::Exception&) {
-          continue;  // a degenerate triple
-        }
-        for (int s = 0; s < solutions; ++s) {
-          cv::Matx33d R;
-          cv::Rodrigues(rvecs[size_t(s)], R);
-          if (!is_upright_drone_camera(R, kMaxRollDeg)) continue;
-          int inliers = 0;
-          for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), global_, o_.ransac_px,
-                          [&](size_t, double) { ++inliers; });
-          if (inliers < kMinSeedInliers) continue;
-          Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
-          sc.centre = centre_of(sc.camera);
-          sc.heading = std::atan2(R(0, 1), R(0, 0));
-          if (admissible(sc.camera)) per_focal[k].push_back(std::move(sc));
-        }
+        solve_triple(*pool, a, b, c, f, K, per_focal[k]);
       }
     }
   });
+  // Local triples: the second and third match among those whose 3D points lie within kLocalRadius
+  // of the first's (horizontally). A view sees a few hundred metres of the tile, so its right
+  // matches are close together in 3D, and a clean triple comes up ~(tile / footprint)^2 times as
+  // often as from uniform draws.
+  std::vector<std::vector<size_t>> near(global_.size());
+  for (size_t i = 0; i < global_.size(); ++i)
+    for (size_t j = 0; j < global_.size(); ++j) {
+      const double dx = global_.obj[i].x - global_.obj[j].x, dy = global_.obj[i].y - global_.obj[j].y;
+      if (j != i && dx * dx + dy * dy < kLocalRadius * kLocalRadius) near[i].push_back(j);
+    }
+  std::vector<std::vector<Scored>> local_per_focal(grid.size());
+  if (global_.size() >= 4)
+    parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
+      const double f = grid[k];
+      const cv::Matx33d K = intrinsics(f, W_, H_);
+      std::mt19937 rng(uint32_t(0x10ca1 + k));
+      std::uniform_int_distribution<size_t> pick(0, global_.size() - 1);
+      for (int d = 0; d < kUprightDraws; ++d) {
+        const size_t a = pick(rng);
+        const std::vector<size_t>& n = near[a];
+        if (n.size() < 2) continue;
+        std::uniform_int_distribution<size_t> pick_near(0, n.size() - 1);
+        const size_t b = n[pick_near(rng)], c = n[pick_near(rng)];
+        solve_triple(global_, a, b, c, f, K, local_per_focal[k]);
+      }
+    });
   std::vector<Scored> all;
   for (auto& v : per_focal)
     for (auto& h : v) all.push_back(std::move(h));
@@ -640,15 +675,26 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
   // its guided matches rank it first and third. Raw counts do not: cameras hundreds of metres up
   // see the whole tile in a corner and collect the most by chance. This list comes second, so that
   // a camera the first one finds is found as before.
-  parallel_for_each_index(all.size(), default_thread_count(), [&](size_t i) {
-    const Projection p(all[i].camera, W_, H_);
-    all[i].guided_over_chance =
-        int(guided_matches(p, fq_, knn_, lifted_, 8.0).size()) - int(std::lround(decoy_level(p)));
-  });
-  std::vector<const Scored*> by_guided = by_inliers;
-  std::stable_sort(by_guided.begin(), by_guided.end(),
-                   [](const Scored* a, const Scored* b) { return a->guided_over_chance > b->guided_over_chance; });
-  keep_distinct(by_guided, kScreenedByGuided);
+  // `hypotheses` (in their order), most guided matches over chance first.
+  const auto by_guided_over_chance = [&](std::vector<Scored>& hypotheses) {
+    parallel_for_each_index(hypotheses.size(), default_thread_count(), [&](size_t i) {
+      const Projection p(hypotheses[i].camera, W_, H_);
+      hypotheses[i].guided_over_chance =
+          int(guided_matches(p, fq_, knn_, lifted_, 8.0).size()) - int(std::lround(decoy_level(p)));
+    });
+    std::vector<const Scored*> ranked;
+    for (const Scored& h : hypotheses) ranked.push_back(&h);
+    std::stable_sort(ranked.begin(), ranked.end(),
+                     [](const Scored* a, const Scored* b) { return a->guided_over_chance > b->guided_over_chance; });
+    return ranked;
+  };
+  keep_distinct(by_guided_over_chance(all), kScreenedByGuided);
+  // Last, the local triples' hypotheses, ranked the same way (urban 7 web, scene 5, view 2: the true
+  // camera explains 6 of the global matches, and it is found from these, 1.1 m off).
+  std::vector<Scored> local;
+  for (auto& v : local_per_focal)
+    for (auto& h : v) local.push_back(std::move(h));
+  keep_distinct(by_guided_over_chance(local), kScreenedLocal);
   std::vector<CameraGuess> out;
   for (const Scored* k : kept) out.push_back(k->camera);
   return out;

@@ -198,6 +198,27 @@ TEST(PnpDem, FindsAWebReferenceViewAmongTheHypothesesWithMostGuidedMatches) {
   EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
 }
 
+// Urban 7 web, scene 5, view 2: the true camera explains 6 of the global matches (a hypothesis
+// needs 6 inliers), and no hypothesis from uniform triples comes within 30 m of it. Triples whose
+// matches lie within 150 m of each other in 3D are clean far more often, and one of them seeds the
+// camera (1.1 m off); the view failed before them.
+TEST(PnpDem, FindsAViewFromTriplesOfMatchesCloseTogether) {
+  const UrbanScene s(7, 6, true, "web");
+  const recon::GeoReference ref = s.reference(5);
+  const std::string q = s.query(5, 2);
+  const camera::PinholeCamera truth = io::read_eval_npz(q + ".npz").camera();
+  const match::PnpResult r =
+      match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
+  ASSERT_TRUE(r.ok) << r.failure;
+  ASSERT_TRUE(r.true_camera.has_value());
+  std::printf("round %d, %d inliers, support %d; true camera: %d global inliers; found %.2f m off\n", r.search_round,
+              r.inliers, r.render_support, r.true_camera->global_inliers, r.true_camera->found_offset_m);
+  EXPECT_EQ(r.search_round, 3);
+  EXPECT_LE(r.true_camera->global_inliers, 6);  // what makes it hard
+  EXPECT_LT(r.true_camera->found_offset_m, 3.0);
+  EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
+}
+
 namespace {
 // World-to-camera rotation (ENU, z up) of a camera at `heading` (from north, clockwise), `pitch`
 // below the horizon and `roll` about its optical axis, degrees.
