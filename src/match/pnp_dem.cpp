@@ -294,6 +294,9 @@ constexpr int kUprightDraws = 8000;      // per focal and per pool of matches
 constexpr size_t kScreened = 40;         // distinct hypotheses screened by rendering, by global inliers
 constexpr size_t kScreenedByGuided = 20;  // and then by guided matches over chance
 constexpr size_t kScreenedLocal = 20;     // and then from local triples, by guided matches over chance
+constexpr size_t kScreenedLow = 20;       // and then from more local triples, with 4-5 inliers
+constexpr int kLowDraws = 2 * kUprightDraws;
+constexpr int kMinLowInliers = 4;
 constexpr double kLocalRadius = 150;      // m: a local triple's matches lie this close to its first (3D, horizontally)
 constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering to become a seed
 // One registration's search for the query camera: the matches and what is derived from them, the
@@ -564,7 +567,8 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
 // Upright P3P solutions (is_upright_drone_camera) at every focal of the grid, from random triples
 // of the global and of the distinctive matches, ranked by their inliers among all global matches:
 // one per cluster (centres within 20 m, headings within 20 degrees), most inliers first, then more
-// ranked by guided matches over chance, then those of local triples ranked the same way. On views
+// ranked by guided matches over chance, then those of local triples ranked the same way (first
+// those with a seed's inliers, then those with 4-5). On views
 // whose right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every
 // focal, while a camera near the true one is often among the first few dozen distinct upright
 // solutions.
@@ -577,10 +581,11 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
     Eigen::Vector3d centre;
     double heading;  // of the camera's x axis (level on an upright camera), radians from east
   };
-  // The upright solutions of P3P on matches a, b, c of `pool` at focal f, with enough inliers among
-  // the global matches, go to `out`.
+  // The upright solutions of P3P on matches a, b, c of `pool` at focal f with lo to hi inliers among
+  // the global matches go to `out`.
   const auto solve_triple = [&](const Correspondences& pool, size_t a, size_t b, size_t c, double f,
-                                const cv::Matx33d& K, std::vector<Scored>& out) {
+                                const cv::Matx33d& K, std::vector<Scored>& out, int lo = kMinSeedInliers,
+                                int hi = std::numeric_limits<int>::max()) {
     if (a == b || b == c || a == c) return;
     const std::vector<cv::Point3d> obj = {pool.obj[a], pool.obj[b], pool.obj[c]};
     const std::vector<cv::Point2d> img = {pool.img[a], pool.img[b], pool.img[c]};
@@ -598,7 +603,7 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
       int inliers = 0;
       for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), global_, o_.ransac_px,
                       [&](size_t, double) { ++inliers; });
-      if (inliers < kMinSeedInliers) continue;
+      if (inliers < lo || inliers > hi) continue;
       Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
       sc.centre = centre_of(sc.camera);
       sc.heading = std::atan2(R(0, 1), R(0, 0));
@@ -645,6 +650,25 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
         solve_triple(global_, a, b, c, f, K, local_per_focal[k]);
       }
     });
+  // Local triples again, twice as many, for cameras with fewer inliers than a seed needs (4 or 5):
+  // on the failed views of the urban web sets the true camera explains 0-6 global matches, and
+  // a camera near it no more than it does.
+  std::vector<std::vector<Scored>> low_per_focal(grid.size());
+  if (global_.size() >= 4)
+    parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
+      const double f = grid[k];
+      const cv::Matx33d K = intrinsics(f, W_, H_);
+      std::mt19937 rng(uint32_t(0x10ca4 + k));
+      std::uniform_int_distribution<size_t> pick(0, global_.size() - 1);
+      for (int d = 0; d < kLowDraws; ++d) {
+        const size_t a = pick(rng);
+        const std::vector<size_t>& n = near[a];
+        if (n.size() < 2) continue;
+        std::uniform_int_distribution<size_t> pick_near(0, n.size() - 1);
+        const size_t b = n[pick_near(rng)], c = n[pick_near(rng)];
+        solve_triple(global_, a, b, c, f, K, low_per_focal[k], kMinLowInliers, kMinSeedInliers - 1);
+      }
+    });
   std::vector<Scored> all;
   for (auto& v : per_focal)
     for (auto& h : v) all.push_back(std::move(h));
@@ -689,12 +713,17 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
     return ranked;
   };
   keep_distinct(by_guided_over_chance(all), kScreenedByGuided);
-  // Last, the local triples' hypotheses, ranked the same way (urban 7 web, scene 5, view 2: the true
-  // camera explains 6 of the global matches, and it is found from these, 1.1 m off).
+  // Then the local triples' hypotheses, ranked the same way (urban 7 web, scene 5, view 2: the true
+  // camera explains 6 of the global matches, and it is found from these, 1.1 m off), and last
+  // those with 4 or 5 inliers (urban 31337 web, scene 0, view 3: the true camera explains 4).
   std::vector<Scored> local;
   for (auto& v : local_per_focal)
     for (auto& h : v) local.push_back(std::move(h));
   keep_distinct(by_guided_over_chance(local), kScreenedLocal);
+  std::vector<Scored> low;
+  for (auto& v : low_per_focal)
+    for (auto& h : v) low.push_back(std::move(h));
+  keep_distinct(by_guided_over_chance(low), kScreenedLow);
   std::vector<CameraGuess> out;
   for (const Scored* k : kept) out.push_back(k->camera);
   return out;

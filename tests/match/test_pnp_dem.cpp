@@ -219,6 +219,26 @@ TEST(PnpDem, FindsAViewFromTriplesOfMatchesCloseTogether) {
   EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
 }
 
+// Urban 31337 web, scene 0, view 3: the true camera explains 4 of the global matches, fewer than a
+// hypothesis of the other lists needs (6). The last list, local triples whose cameras have 4 or 5
+// inliers, finds it (1.1 m off); it failed before.
+TEST(PnpDem, FindsAViewWhoseTrueCameraExplainsFourGlobalMatches) {
+  const UrbanScene s(31337, 1, true, "web");
+  const recon::GeoReference ref = s.reference(0);
+  const std::string q = s.query(0, 3);
+  const camera::PinholeCamera truth = io::read_eval_npz(q + ".npz").camera();
+  const match::PnpResult r =
+      match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
+  ASSERT_TRUE(r.ok) << r.failure;
+  ASSERT_TRUE(r.true_camera.has_value());
+  std::printf("round %d, %d inliers, support %d; true camera: %d global inliers; found %.2f m off\n", r.search_round,
+              r.inliers, r.render_support, r.true_camera->global_inliers, r.true_camera->found_offset_m);
+  EXPECT_EQ(r.search_round, 3);
+  EXPECT_LT(r.true_camera->global_inliers, 6);
+  EXPECT_LT(r.true_camera->found_offset_m, 3.0);
+  EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
+}
+
 namespace {
 // World-to-camera rotation (ENU, z up) of a camera at `heading` (from north, clockwise), `pitch`
 // below the horizon and `roll` about its optical axis, degrees.
