@@ -2,12 +2,14 @@
 
 #include <Eigen/LU>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <functional>
 #include <limits>
 #include <optional>
 #include <random>
+#include <tuple>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -202,6 +204,17 @@ double hull_fraction(const std::vector<int>& inliers, const Correspondences& c, 
   return cv::contourArea(hull) / (double(W) * H);
 }
 
+// Whether (dx, dy) is farther than r from the origin, decided as std::hypot(dx, dy) > r decides it
+// (the benchmarks were measured with that) at a fraction of its cost, which was a fifth of a failing
+// view's time: by the squares, and by hypot only within 1e-9 of the boundary, where their rounding
+// could disagree.
+bool farther_than(double dx, double dy, double r) {
+  const double d2 = dx * dx + dy * dy, r2 = r * r;
+  if (d2 > r2 * (1 + 1e-9)) return true;
+  if (d2 < r2 * (1 - 1e-9)) return false;
+  return std::hypot(dx, dy) > r;
+}
+
 // Guided matching (Hartley & Zisserman, Sec. 4.7.2): every lifted reference keypoint is projected
 // into the query with the current camera and matched to the nearest (in descriptor space) of its
 // `top_k` global nearest neighbours that lies within `radius_px` of that projection. Across the
@@ -210,18 +223,17 @@ double hull_fraction(const std::vector<int>& inliers, const Correspondences& c, 
 // cannot confirm itself with random neighbours in its windows.
 Correspondences guided_matches(const Projection& projection, const Features& fq,
                                const std::vector<std::vector<cv::DMatch>>& ref_to_query_knn,
-                               const std::vector<std::optional<Eigen::Vector3d>>& lifted, double radius_px,
-                               cv::Point2d shift = {0, 0}) {
+                               const std::vector<std::optional<Eigen::Vector3d>>& lifted, double radius_px) {
   std::vector<int> best_ref(fq.keypoints.size(), -1);
   std::vector<float> best_dist(fq.keypoints.size(), 1e30f);
   for (size_t j = 0; j < ref_to_query_knn.size(); ++j) {
     if (!lifted[j]) continue;
     const std::optional<cv::Point2d> x = projection.pixel({lifted[j]->x(), lifted[j]->y(), lifted[j]->z()});
     if (!x) continue;
-    const double u = x->x + shift.x, v = x->y + shift.y;
+    const double u = x->x, v = x->y;
     for (const cv::DMatch& m : ref_to_query_knn[j]) {  // sorted by distance: the first in the window wins
       const cv::Point2f& p = fq.keypoints[size_t(m.trainIdx)].pt;
-      if (std::hypot(p.x - u, p.y - v) > radius_px) continue;
+      if (farther_than(p.x - u, p.y - v, radius_px)) continue;
       if (m.distance < best_dist[size_t(m.trainIdx)]) {  // one reference keypoint per query keypoint
         best_dist[size_t(m.trainIdx)] = m.distance;
         best_ref[size_t(m.trainIdx)] = int(j);
@@ -233,6 +245,40 @@ Correspondences guided_matches(const Projection& projection, const Features& fq,
   for (size_t i = 0; i < best_ref.size(); ++i)
     if (best_ref[i] >= 0) c.add(*lifted[size_t(best_ref[i])], fq.keypoints[i].pt);
   return c;
+}
+
+// The sizes guided_matches would return at each of `shifts` of the windows, from one projection of
+// every lifted keypoint. The third round ranks 10^4-10^5 cameras by guided matches over chance (five
+// matchings each: no shift and the four of decoy_level) and needs only the counts: the query
+// keypoints taken are marked in a per-thread array, stamped afresh for each call, instead of filling
+// two arrays the size of the query's keypoints and collecting the matches every time.
+template <size_t N>
+std::array<int, N> guided_match_counts(const Projection& projection, const Features& fq,
+                                       const std::vector<std::vector<cv::DMatch>>& ref_to_query_knn,
+                                       const std::vector<std::optional<Eigen::Vector3d>>& lifted, double radius_px,
+                                       const std::array<cv::Point2d, N>& shifts) {
+  thread_local std::vector<uint32_t> taken;  // [shift * keypoints + keypoint]: the stamp of the call that took it
+  thread_local uint32_t stamp = 0;
+  const size_t nq = fq.keypoints.size();
+  if (taken.size() < N * nq) taken.assign(N * nq, 0), stamp = 0;
+  if (++stamp == 0) std::fill(taken.begin(), taken.end(), 0), stamp = 1;  // wrapped round
+  std::array<int, N> counts{};
+  for (size_t j = 0; j < ref_to_query_knn.size(); ++j) {
+    if (!lifted[j]) continue;
+    const std::optional<cv::Point2d> x = projection.pixel({lifted[j]->x(), lifted[j]->y(), lifted[j]->z()});
+    if (!x) continue;
+    for (size_t s = 0; s < N; ++s) {
+      const double u = x->x + shifts[s].x, v = x->y + shifts[s].y;
+      for (const cv::DMatch& m : ref_to_query_knn[j]) {  // the first in the window, as guided_matches
+        const cv::Point2f& p = fq.keypoints[size_t(m.trainIdx)].pt;
+        if (farther_than(p.x - u, p.y - v, radius_px)) continue;
+        uint32_t& t = taken[s * nq + size_t(m.trainIdx)];
+        if (t != stamp) t = stamp, ++counts[s];
+        break;
+      }
+    }
+  }
+  return counts;
 }
 
 // The matches against a rendering within `radius_px`, as PnP correspondences (rendered 3D point,
@@ -320,6 +366,8 @@ class CameraSearch {
 
   bool admissible(const CameraGuess& g) const;
   double decoy_level(const Projection& p) const;
+  // Guided matches (8 px window) around `p`, and their chance level (decoy_level).
+  std::pair<int, double> guided_and_decoy(const Projection& p) const;
   bool passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
               const std::function<double()>& chance, Candidate& out);
   void offer(const Candidate& c, int support);
@@ -400,10 +448,15 @@ bool CameraSearch::admissible(const CameraGuess& g) const {
 }
 
 double CameraSearch::decoy_level(const Projection& p) const {
-  double n = 0;
-  for (const cv::Point2d d : {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)})
-    n += double(guided_matches(p, fq_, knn_, lifted_, 8.0, d).size());
-  return n / 4;
+  const std::array<int, 4> n =
+      guided_match_counts<4>(p, fq_, knn_, lifted_, 8.0, {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)});
+  return (double(n[0]) + n[1] + n[2] + n[3]) / 4;
+}
+
+std::pair<int, double> CameraSearch::guided_and_decoy(const Projection& p) const {
+  const std::array<int, 5> n = guided_match_counts<5>(
+      p, fq_, knn_, lifted_, 8.0, {cv::Point2d(0, 0), cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)});
+  return {n[0], (double(n[1]) + n[2] + n[3] + n[4]) / 4};
 }
 
 // `chance`: the chance level of the matching that produced `from`, called only when needed. A
@@ -703,8 +756,8 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
   const auto by_guided_over_chance = [&](std::vector<Scored>& hypotheses) {
     parallel_for_each_index(hypotheses.size(), default_thread_count(), [&](size_t i) {
       const Projection p(hypotheses[i].camera, W_, H_);
-      hypotheses[i].guided_over_chance =
-          int(guided_matches(p, fq_, knn_, lifted_, 8.0).size()) - int(std::lround(decoy_level(p)));
+      const auto [guided, chance] = guided_and_decoy(p);
+      hypotheses[i].guided_over_chance = guided - int(std::lround(chance));
     });
     std::vector<const Scored*> ranked;
     for (const Scored& h : hypotheses) ranked.push_back(&h);
@@ -785,8 +838,7 @@ TrueCameraCheck CameraSearch::check_true_camera(const PnpResult& found) {
   const Projection p(c);
   TrueCameraCheck t;
   for_each_inlier(p, global_, o_.ransac_px, [&](size_t, double) { ++t.global_inliers; });
-  t.guided_matches = int(guided_matches(p, fq_, knn_, lifted_, 8.0).size());
-  t.guided_chance = decoy_level(p);
+  std::tie(t.guided_matches, t.guided_chance) = guided_and_decoy(p);
   const RenderMatcher::Pass pass = rendered_->render(c);
   t.render_support = int(rendered_->matches(pass, RenderMatcher::kSupportPx).size());
   t.render_chance = rendered_->chance(pass, RenderMatcher::kSupportPx);
