@@ -687,41 +687,33 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
       const double dx = global_.obj[i].x - global_.obj[j].x, dy = global_.obj[i].y - global_.obj[j].y;
       if (j != i && dx * dx + dy * dy < kLocalRadius * kLocalRadius) near[i].push_back(j);
     }
-  std::vector<std::vector<Scored>> local_per_focal(grid.size());
-  if (global_.size() >= 4)
+  // P3P on `draws` local triples per focal (rng seeded `seed` + focal index), keeping cameras with
+  // lo to hi inliers among the global matches.
+  const auto local_triples = [&](uint32_t seed, int draws, int lo, int hi) {
+    std::vector<std::vector<Scored>> per(grid.size());
+    if (global_.size() < 4) return per;
     parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
       const double f = grid[k];
       const cv::Matx33d K = intrinsics(f, W_, H_);
-      std::mt19937 rng(uint32_t(0x10ca1 + k));
+      std::mt19937 rng(uint32_t(seed + k));
       std::uniform_int_distribution<size_t> pick(0, global_.size() - 1);
-      for (int d = 0; d < kUprightDraws; ++d) {
+      for (int d = 0; d < draws; ++d) {
         const size_t a = pick(rng);
         const std::vector<size_t>& n = near[a];
         if (n.size() < 2) continue;
         std::uniform_int_distribution<size_t> pick_near(0, n.size() - 1);
         const size_t b = n[pick_near(rng)], c = n[pick_near(rng)];
-        solve_triple(global_, a, b, c, f, K, local_per_focal[k]);
+        solve_triple(global_, a, b, c, f, K, per[k], lo, hi);
       }
     });
+    return per;
+  };
+  std::vector<std::vector<Scored>> local_per_focal =
+      local_triples(0x10ca1, kUprightDraws, kMinSeedInliers, std::numeric_limits<int>::max());
   // Local triples again, twice as many, for cameras with fewer inliers than a seed needs (4 or 5):
   // on the failed views of the urban web sets the true camera explains 0-6 global matches, and
   // a camera near it no more than it does.
-  std::vector<std::vector<Scored>> low_per_focal(grid.size());
-  if (global_.size() >= 4)
-    parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
-      const double f = grid[k];
-      const cv::Matx33d K = intrinsics(f, W_, H_);
-      std::mt19937 rng(uint32_t(0x10ca4 + k));
-      std::uniform_int_distribution<size_t> pick(0, global_.size() - 1);
-      for (int d = 0; d < kLowDraws; ++d) {
-        const size_t a = pick(rng);
-        const std::vector<size_t>& n = near[a];
-        if (n.size() < 2) continue;
-        std::uniform_int_distribution<size_t> pick_near(0, n.size() - 1);
-        const size_t b = n[pick_near(rng)], c = n[pick_near(rng)];
-        solve_triple(global_, a, b, c, f, K, low_per_focal[k], kMinLowInliers, kMinSeedInliers - 1);
-      }
-    });
+  std::vector<std::vector<Scored>> low_per_focal = local_triples(0x10ca4, kLowDraws, kMinLowInliers, kMinSeedInliers - 1);
   std::vector<Scored> all;
   for (auto& v : per_focal)
     for (auto& h : v) all.push_back(std::move(h));

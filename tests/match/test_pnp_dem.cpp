@@ -176,14 +176,14 @@ TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
   EXPECT_LT(ge, 2.0);
 }
 
-// Urban 7 with a web-map reference (synth --sat-sensor web), scene 1, view 1: the true camera
-// explains 5 of the 202 global matches, and the upright hypothesis near it (1.7 m) has 6 inliers,
-// no more than hundreds of chance ones (rank 123 of 366, while 40 are screened), but the most
-// guided matches over chance (85; the next 29). Screened among those, it is found (0.2 m off).
-TEST(PnpDem, FindsAWebReferenceViewAmongTheHypothesesWithMostGuidedMatches) {
-  const UrbanScene s(7, 2, true, "web");
-  const recon::GeoReference ref = s.reference(1);
-  const std::string q = s.query(1, 1);
+// A view of a web-map reference (synth --sat-sensor web) that only the third search registers:
+// found there, near its true camera (within 3 m, focal within 3%), whose global inliers, what makes
+// the view hard, must be fewer than `true_inliers_below`.
+namespace {
+void expect_third_search_finds_web_view(uint64_t seed, int scenes, int scene, int view, int true_inliers_below) {
+  const UrbanScene s(seed, scenes, true, "web");
+  const recon::GeoReference ref = s.reference(scene);
+  const std::string q = s.query(scene, view);
   const camera::PinholeCamera truth = io::read_eval_npz(q + ".npz").camera();
   const match::PnpResult r =
       match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
@@ -193,50 +193,31 @@ TEST(PnpDem, FindsAWebReferenceViewAmongTheHypothesesWithMostGuidedMatches) {
               r.search_round, r.inliers, r.render_support, r.true_camera->global_inliers, r.true_camera->guided_matches,
               r.true_camera->found_offset_m);
   EXPECT_EQ(r.search_round, 3);
-  EXPECT_LT(r.true_camera->global_inliers, 8);  // what makes it hard
+  EXPECT_LT(r.true_camera->global_inliers, true_inliers_below);
   EXPECT_LT(r.true_camera->found_offset_m, 3.0);
   EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
+}
+}  // namespace
+
+// Urban 7 web, scene 1, view 1: the true camera explains 5 of the 202 global matches, and the
+// upright hypothesis near it (1.7 m) has 6 inliers, no more than hundreds of chance ones (rank 123
+// of 366, while 40 are screened), but the most guided matches over chance (85; the next 29).
+// Screened among those, it is found (0.2 m off).
+TEST(PnpDem, FindsAWebReferenceViewAmongTheHypothesesWithMostGuidedMatches) {
+  expect_third_search_finds_web_view(7, 2, 1, 1, 8);
 }
 
 // Urban 7 web, scene 5, view 2: the true camera explains 6 of the global matches (a hypothesis
 // needs 6 inliers), and no hypothesis from uniform triples comes within 30 m of it. Triples whose
 // matches lie within 150 m of each other in 3D are clean far more often, and one of them seeds the
 // camera (1.1 m off); the view failed before them.
-TEST(PnpDem, FindsAViewFromTriplesOfMatchesCloseTogether) {
-  const UrbanScene s(7, 6, true, "web");
-  const recon::GeoReference ref = s.reference(5);
-  const std::string q = s.query(5, 2);
-  const camera::PinholeCamera truth = io::read_eval_npz(q + ".npz").camera();
-  const match::PnpResult r =
-      match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
-  ASSERT_TRUE(r.ok) << r.failure;
-  ASSERT_TRUE(r.true_camera.has_value());
-  std::printf("round %d, %d inliers, support %d; true camera: %d global inliers; found %.2f m off\n", r.search_round,
-              r.inliers, r.render_support, r.true_camera->global_inliers, r.true_camera->found_offset_m);
-  EXPECT_EQ(r.search_round, 3);
-  EXPECT_LE(r.true_camera->global_inliers, 6);  // what makes it hard
-  EXPECT_LT(r.true_camera->found_offset_m, 3.0);
-  EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
-}
+TEST(PnpDem, FindsAViewFromTriplesOfMatchesCloseTogether) { expect_third_search_finds_web_view(7, 6, 5, 2, 7); }
 
 // Urban 31337 web, scene 0, view 3: the true camera explains 4 of the global matches, fewer than a
 // hypothesis of the other lists needs (6). The last list, local triples whose cameras have 4 or 5
 // inliers, finds it (1.1 m off); it failed before.
 TEST(PnpDem, FindsAViewWhoseTrueCameraExplainsFourGlobalMatches) {
-  const UrbanScene s(31337, 1, true, "web");
-  const recon::GeoReference ref = s.reference(0);
-  const std::string q = s.query(0, 3);
-  const camera::PinholeCamera truth = io::read_eval_npz(q + ".npz").camera();
-  const match::PnpResult r =
-      match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
-  ASSERT_TRUE(r.ok) << r.failure;
-  ASSERT_TRUE(r.true_camera.has_value());
-  std::printf("round %d, %d inliers, support %d; true camera: %d global inliers; found %.2f m off\n", r.search_round,
-              r.inliers, r.render_support, r.true_camera->global_inliers, r.true_camera->found_offset_m);
-  EXPECT_EQ(r.search_round, 3);
-  EXPECT_LT(r.true_camera->global_inliers, 6);
-  EXPECT_LT(r.true_camera->found_offset_m, 3.0);
-  EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
+  expect_third_search_finds_web_view(31337, 1, 0, 3, 6);
 }
 
 namespace {
