@@ -249,7 +249,7 @@ Correspondences guided_matches(const Projection& projection, const Features& fq,
 
 // The sizes guided_matches would return at each of `shifts` of the windows, from one projection of
 // every lifted keypoint. The third round ranks 10^4-10^5 cameras by guided matches over chance (five
-// matchings each: no shift and the four of decoy_level) and needs only the counts: the query
+// matchings each: no shift and the four of guided_and_decoy's chance level) and needs only the counts: the query
 // keypoints taken are marked in a per-thread array, stamped afresh for each call, instead of filling
 // two arrays the size of the query's keypoints and collecting the matches every time.
 template <size_t N>
@@ -365,8 +365,8 @@ class CameraSearch {
   };
 
   bool admissible(const CameraGuess& g) const;
-  double decoy_level(const Projection& p) const;
-  // Guided matches (8 px window) around `p`, and their chance level (decoy_level).
+  // Guided matches (8 px window) around `p`, and their chance level: the mean count in windows
+  // shifted 48 px in four directions.
   std::pair<int, double> guided_and_decoy(const Projection& p) const;
   bool passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
               const std::function<double()>& chance, Candidate& out);
@@ -374,7 +374,11 @@ class CameraSearch {
   CameraGuess refit(const CameraGuess& g, const Correspondences& c) const;
   void try_seed(const CameraGuess& s, const Correspondences* fitted_to = nullptr);
   void search_seeds(const Correspondences& distinctive);
-  std::vector<CameraGuess> upright_hypotheses(const Correspondences& distinctive) const;
+  // The third round's hypotheses, list by list: each list, in its order and each hypothesis in a
+  // cluster of its own among all before, goes to `screen`, and the next list is made only when
+  // `screen` returns false. `seconds`: the time spent making them.
+  void upright_hypotheses(const Correspondences& distinctive,
+                          const std::function<bool(const std::vector<CameraGuess>&)>& screen, double& seconds);
   void screen_upright_hypotheses(const Correspondences& distinctive);
   PnpResult search();
   PnpResult finish();
@@ -445,12 +449,6 @@ bool CameraSearch::admissible(const CameraGuess& g) const {
   double floor_alt = lowest_alt_, lat = 0, lon = 0;
   if (const auto px = ref_.tile_pixel(c.lat_deg, c.lon_deg)) ref_.geodetic_at(px->x(), px->y(), lat, lon, floor_alt);
   return !std::isfinite(floor_alt) || c.alt_m > floor_alt;  // no surface heights known: no constraint
-}
-
-double CameraSearch::decoy_level(const Projection& p) const {
-  const std::array<int, 4> n =
-      guided_match_counts<4>(p, fq_, knn_, lifted_, 8.0, {cv::Point2d(48, 0), cv::Point2d(-48, 0), cv::Point2d(0, 48), cv::Point2d(0, -48)});
-  return (double(n[0]) + n[1] + n[2] + n[3]) / 4;
 }
 
 std::pair<int, double> CameraSearch::guided_and_decoy(const Projection& p) const {
@@ -524,7 +522,7 @@ void CameraSearch::try_seed(const CameraGuess& s, const Correspondences* fitted_
   const double px = o_.ransac_px;
   CameraGuess g = refine(s, fitted_to ? *fitted_to : global_, W_, H_, px);
   Candidate pending;  // the last camera of this seed that passed the tests, not yet offered
-  bool has_pending = !fitted_to && passes(g, global_, false, [&] { return decoy_level(Projection(g, W_, H_)); }, pending);
+  bool has_pending = !fitted_to && passes(g, global_, false, [&] { return guided_and_decoy(Projection(g, W_, H_)).second; }, pending);
   bool pending_is_g = has_pending;
   for (const double radius : {24.0, 8.0}) {
     const Correspondences c = guided_matches(Projection(g, W_, H_), fq_, knn_, lifted_, radius);
@@ -533,7 +531,7 @@ void CameraSearch::try_seed(const CameraGuess& s, const Correspondences* fitted_
     g = refine(fit, c, W_, H_, px);
     best_seen_ = std::max(best_seen_, int(g.inliers.size()));
     Candidate next;
-    pending_is_g = passes(g, c, true, [&] { return decoy_level(Projection(g, W_, H_)); }, next);
+    pending_is_g = passes(g, c, true, [&] { return guided_and_decoy(Projection(g, W_, H_)).second; }, next);
     if (pending_is_g) {
       next.guided = int(c.size());
       pending = next;
@@ -624,8 +622,12 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
 // those with a seed's inliers, then those with 4-5). On views
 // whose right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every
 // focal, while a camera near the true one is often among the first few dozen distinct upright
-// solutions.
-std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences& distinctive) const {
+// solutions. A list is made only when the lists before it were screened in vain (the results are
+// those of making them all first: each list draws from its own seeded generators).
+void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
+                                      const std::function<bool(const std::vector<CameraGuess>&)>& screen,
+                                      double& seconds) {
+  auto t0 = std::chrono::steady_clock::now();
   const std::vector<double> grid = focal_grid(W_);
   struct Scored {
     CameraGuess camera;
@@ -668,7 +670,7 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
     const double f = grid[k];
     const cv::Matx33d K = intrinsics(f, W_, H_);
     std::mt19937 rng(uint32_t(0x5eed + k));
-    for (const Correspondences* pool : {&global_, &distinctive}) {
+    for (const Correspondences* pool : std::array<const Correspondences*, 2>{&global_, &distinctive}) {
       if (pool->size() < 4) continue;
       std::uniform_int_distribution<size_t> pick(0, pool->size() - 1);
       for (int d = 0; d < kUprightDraws; ++d) {
@@ -677,6 +679,66 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
       }
     }
   });
+  const auto flatten = [](std::vector<std::vector<Scored>>& per) {
+    std::vector<Scored> out;
+    for (auto& v : per)
+      for (auto& h : v) out.push_back(std::move(h));
+    return out;
+  };
+  std::vector<Scored> all = flatten(per_focal);
+  std::stable_sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.inliers > b.inliers; });
+  // Up to n more of `ranked`, in its order, each in a cluster of its own among `kept`.
+  std::vector<const Scored*> kept;
+  const auto keep_distinct = [&](const std::vector<const Scored*>& ranked, size_t n) {
+    const size_t before = kept.size();
+    for (const Scored* h : ranked) {
+      if (kept.size() == before + n) break;
+      bool duplicate = false;
+      for (const Scored* k : kept) {
+        const double dh = std::abs(std::remainder(h->heading - k->heading, 2 * M_PI));
+        if ((h->centre - k->centre).norm() < 20 && dh < 20 * M_PI / 180) {
+          duplicate = true;
+          break;
+        }
+      }
+      if (!duplicate) kept.push_back(h);
+    }
+  };
+  // The hypotheses kept since the last call go to `screen`; true: stop (it found the camera).
+  size_t screened = 0;
+  const auto screen_new = [&] {
+    seconds += seconds_since(t0);
+    std::vector<CameraGuess> list;
+    for (; screened < kept.size(); ++screened) list.push_back(kept[screened]->camera);
+    const bool stop = screen(list);
+    t0 = std::chrono::steady_clock::now();
+    return stop;
+  };
+  std::vector<const Scored*> by_inliers;
+  for (const Scored& h : all) by_inliers.push_back(&h);
+  keep_distinct(by_inliers, kScreened);
+  if (screen_new()) return;
+  // Then kScreenedByGuided with most guided matches over chance around them. A hypothesis near the
+  // true camera can have no more global inliers than hundreds of chance ones: on two failed views
+  // of urban 7 and 42 web (1.7 and 29 m off) 6, ranks 123 of 366 and 4271 of 7303. Over chance,
+  // its guided matches rank it first and third. Raw counts do not: cameras hundreds of metres up
+  // see the whole tile in a corner and collect the most by chance. This list comes second, so that
+  // a camera the first one finds is found as before.
+  // `hypotheses` (in their order), most guided matches over chance first.
+  const auto by_guided_over_chance = [&](std::vector<Scored>& hypotheses) {
+    parallel_for_each_index(hypotheses.size(), default_thread_count(), [&](size_t i) {
+      const Projection p(hypotheses[i].camera, W_, H_);
+      const auto [guided, chance] = guided_and_decoy(p);
+      hypotheses[i].guided_over_chance = guided - int(std::lround(chance));
+    });
+    std::vector<const Scored*> ranked;
+    for (const Scored& h : hypotheses) ranked.push_back(&h);
+    std::stable_sort(ranked.begin(), ranked.end(),
+                     [](const Scored* a, const Scored* b) { return a->guided_over_chance > b->guided_over_chance; });
+    return ranked;
+  };
+  keep_distinct(by_guided_over_chance(all), kScreenedByGuided);
+  if (screen_new()) return;
   // Local triples: the second and third match among those whose 3D points lie within kLocalRadius
   // of the first's (horizontally). A view sees a few hundred metres of the tile, so its right
   // matches are close together in 3D, and a clean triple comes up ~(tile / footprint)^2 times as
@@ -708,70 +770,21 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
     });
     return per;
   };
+  // Then the local triples' hypotheses, ranked the same way (urban 7 web, scene 5, view 2: the true
+  // camera explains 6 of the global matches, and it is found from these, 1.1 m off), and last
+  // those with 4 or 5 inliers (urban 31337 web, scene 0, view 3: the true camera explains 4).
   std::vector<std::vector<Scored>> local_per_focal =
       local_triples(0x10ca1, kUprightDraws, kMinSeedInliers, std::numeric_limits<int>::max());
+  std::vector<Scored> local = flatten(local_per_focal);
+  keep_distinct(by_guided_over_chance(local), kScreenedLocal);
+  if (screen_new()) return;
   // Local triples again, twice as many, for cameras with fewer inliers than a seed needs (4 or 5):
   // on the failed views of the urban web sets the true camera explains 0-6 global matches, and
   // a camera near it no more than it does.
   std::vector<std::vector<Scored>> low_per_focal = local_triples(0x10ca4, kLowDraws, kMinLowInliers, kMinSeedInliers - 1);
-  std::vector<Scored> all;
-  for (auto& v : per_focal)
-    for (auto& h : v) all.push_back(std::move(h));
-  std::stable_sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.inliers > b.inliers; });
-  // Up to n more of `ranked`, in its order, each in a cluster of its own among `kept`.
-  std::vector<const Scored*> kept;
-  const auto keep_distinct = [&](const std::vector<const Scored*>& ranked, size_t n) {
-    const size_t before = kept.size();
-    for (const Scored* h : ranked) {
-      if (kept.size() == before + n) break;
-      bool duplicate = false;
-      for (const Scored* k : kept) {
-        const double dh = std::abs(std::remainder(h->heading - k->heading, 2 * M_PI));
-        if ((h->centre - k->centre).norm() < 20 && dh < 20 * M_PI / 180) {
-          duplicate = true;
-          break;
-        }
-      }
-      if (!duplicate) kept.push_back(h);
-    }
-  };
-  std::vector<const Scored*> by_inliers;
-  for (const Scored& h : all) by_inliers.push_back(&h);
-  keep_distinct(by_inliers, kScreened);
-  // Then kScreenedByGuided with most guided matches over chance around them. A hypothesis near the
-  // true camera can have no more global inliers than hundreds of chance ones: on two failed views
-  // of urban 7 and 42 web (1.7 and 29 m off) 6, ranks 123 of 366 and 4271 of 7303. Over chance,
-  // its guided matches rank it first and third. Raw counts do not: cameras hundreds of metres up
-  // see the whole tile in a corner and collect the most by chance. This list comes second, so that
-  // a camera the first one finds is found as before.
-  // `hypotheses` (in their order), most guided matches over chance first.
-  const auto by_guided_over_chance = [&](std::vector<Scored>& hypotheses) {
-    parallel_for_each_index(hypotheses.size(), default_thread_count(), [&](size_t i) {
-      const Projection p(hypotheses[i].camera, W_, H_);
-      const auto [guided, chance] = guided_and_decoy(p);
-      hypotheses[i].guided_over_chance = guided - int(std::lround(chance));
-    });
-    std::vector<const Scored*> ranked;
-    for (const Scored& h : hypotheses) ranked.push_back(&h);
-    std::stable_sort(ranked.begin(), ranked.end(),
-                     [](const Scored* a, const Scored* b) { return a->guided_over_chance > b->guided_over_chance; });
-    return ranked;
-  };
-  keep_distinct(by_guided_over_chance(all), kScreenedByGuided);
-  // Then the local triples' hypotheses, ranked the same way (urban 7 web, scene 5, view 2: the true
-  // camera explains 6 of the global matches, and it is found from these, 1.1 m off), and last
-  // those with 4 or 5 inliers (urban 31337 web, scene 0, view 3: the true camera explains 4).
-  std::vector<Scored> local;
-  for (auto& v : local_per_focal)
-    for (auto& h : v) local.push_back(std::move(h));
-  keep_distinct(by_guided_over_chance(local), kScreenedLocal);
-  std::vector<Scored> low;
-  for (auto& v : low_per_focal)
-    for (auto& h : v) low.push_back(std::move(h));
+  std::vector<Scored> low = flatten(low_per_focal);
   keep_distinct(by_guided_over_chance(low), kScreenedLow);
-  std::vector<CameraGuess> out;
-  for (const Scored* k : kept) out.push_back(k->camera);
-  return out;
+  screen_new();
 }
 
 // The third round, when the first two found no camera: every upright hypothesis is screened by
@@ -782,9 +795,6 @@ std::vector<CameraGuess> CameraSearch::upright_hypotheses(const Correspondences&
 // seed; the usual growth and tests decide. Right hypotheses on those views went from 6-8 inliers to
 // 57-62 in one hop; wrong ones stay at chance (0-6).
 void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const std::vector<CameraGuess> hypotheses = upright_hypotheses(distinctive);
-  r_.stage_seconds.emplace_back("search_round3_hypotheses_s", seconds_since(t0));
   // PnP on the matches against the rendering from `h`, over focals from half to twice its own.
   const auto screen = [&](const CameraGuess& h, Correspondences& c) {
     const RenderMatcher::Pass p = rendered_->render(local_camera(h, W_, H_));
@@ -795,18 +805,26 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
     const std::vector<CameraGuess> fit = ransac_pnp(c, focals, W_, H_, o_.ransac_px, admissible_, 1000);
     return fit.empty() ? CameraGuess{} : fit.front();
   };
-  for (const CameraGuess& h : hypotheses) {
-    Correspondences c;
-    CameraGuess fit = screen(h, c);
-    // A hypothesis tens of metres off brings a few right matches; the rendering from the camera
-    // they fit is nearer and brings more (one hop, as the growth of a seed does).
-    if (fit.valid() && int(fit.inliers.size()) >= kMinSeedInliers && int(fit.inliers.size()) < kScreenInliers)
-      fit = screen(fit, c);
-    if (!fit.valid() || int(fit.inliers.size()) < kScreenInliers) continue;
-    tried_.push_back(fit);
-    try_seed(fit, &c);
-    if (cam_.valid()) return;
-  }
+  double hypotheses_s = 0;
+  upright_hypotheses(
+      distinctive,
+      [&](const std::vector<CameraGuess>& hypotheses) {
+        for (const CameraGuess& h : hypotheses) {
+          Correspondences c;
+          CameraGuess fit = screen(h, c);
+          // A hypothesis tens of metres off brings a few right matches; the rendering from the camera
+          // they fit is nearer and brings more (one hop, as the growth of a seed does).
+          if (fit.valid() && int(fit.inliers.size()) >= kMinSeedInliers && int(fit.inliers.size()) < kScreenInliers)
+            fit = screen(fit, c);
+          if (!fit.valid() || int(fit.inliers.size()) < kScreenInliers) continue;
+          tried_.push_back(fit);
+          try_seed(fit, &c);
+          if (cam_.valid()) return true;
+        }
+        return false;
+      },
+      hypotheses_s);
+  r_.stage_seconds.emplace_back("search_round3_hypotheses_s", hypotheses_s);
 }
 
 PnpResult CameraSearch::run() {
