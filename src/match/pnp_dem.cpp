@@ -7,6 +7,7 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <map>
 #include <optional>
 #include <random>
 #include <tuple>
@@ -341,6 +342,10 @@ constexpr size_t kScreened = 40;         // distinct hypotheses screened by rend
 constexpr size_t kScreenedByGuided = 20;  // and then by guided matches over chance
 constexpr size_t kScreenedLocal = 20;     // and then from local triples, by guided matches over chance
 constexpr size_t kScreenedLow = 20;       // and then from more local triples, with 4-5 inliers
+constexpr size_t kScreenedConsistent = 20;  // and last from local triples of the most consistent knn pairs
+constexpr size_t kConsistentPool = 500;     // knn pairs kept, those most neighbours agree with first
+constexpr double kConsistentRadius = 30;    // m: the neighbours that vote for a pair (3D, horizontally)
+constexpr int kConsistentDraws = 2000;      // local triples of those pairs per focal
 constexpr int kLowDraws = 2 * kUprightDraws;
 constexpr int kMinLowInliers = 4;
 constexpr double kLocalRadius = 150;      // m: a local triple's matches lie this close to its first (3D, horizontally)
@@ -368,6 +373,7 @@ class CameraSearch {
   // Guided matches (8 px window) around `p`, and their chance level: the mean count in windows
   // shifted 48 px in four directions.
   std::pair<int, double> guided_and_decoy(const Projection& p) const;
+  Correspondences consistent_pairs() const;
   bool passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
               const std::function<double()>& chance, Candidate& out);
   void offer(const Candidate& c, int support);
@@ -619,7 +625,8 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
 // of the global and of the distinctive matches, ranked by their inliers among all global matches:
 // one per cluster (centres within 20 m, headings within 20 degrees), most inliers first, then more
 // ranked by guided matches over chance, then those of local triples ranked the same way (first
-// those with a seed's inliers, then those with 4-5). On views
+// those with a seed's inliers, then those with 4-5, then triples of the knn pairs their neighbours
+// agree with most, consistent_pairs). On views
 // whose right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every
 // focal, while a camera near the true one is often among the first few dozen distinct upright
 // solutions. A list is made only when the lists before it were screened in vain (the results are
@@ -637,10 +644,10 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
     double heading;  // of the camera's x axis (level on an upright camera), radians from east
   };
   // The upright solutions of P3P on matches a, b, c of `pool` at focal f with lo to hi inliers among
-  // the global matches go to `out`.
+  // `counted_on` (nullptr: the global matches) go to `out`.
   const auto solve_triple = [&](const Correspondences& pool, size_t a, size_t b, size_t c, double f,
                                 const cv::Matx33d& K, std::vector<Scored>& out, int lo = kMinSeedInliers,
-                                int hi = std::numeric_limits<int>::max()) {
+                                int hi = std::numeric_limits<int>::max(), const Correspondences* counted_on = nullptr) {
     if (a == b || b == c || a == c) return;
     const std::vector<cv::Point3d> obj = {pool.obj[a], pool.obj[b], pool.obj[c]};
     const std::vector<cv::Point2d> img = {pool.img[a], pool.img[b], pool.img[c]};
@@ -656,8 +663,8 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
       cv::Rodrigues(rvecs[size_t(s)], R);
       if (!is_upright_drone_camera(R, kMaxRollDeg)) continue;
       int inliers = 0;
-      for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), global_, o_.ransac_px,
-                      [&](size_t, double) { ++inliers; });
+      for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), counted_on ? *counted_on : global_,
+                      o_.ransac_px, [&](size_t, double) { ++inliers; });
       if (inliers < lo || inliers > hi) continue;
       Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
       sc.centre = centre_of(sc.camera);
@@ -743,29 +750,36 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   // of the first's (horizontally). A view sees a few hundred metres of the tile, so its right
   // matches are close together in 3D, and a clean triple comes up ~(tile / footprint)^2 times as
   // often as from uniform draws.
-  std::vector<std::vector<size_t>> near(global_.size());
-  for (size_t i = 0; i < global_.size(); ++i)
-    for (size_t j = 0; j < global_.size(); ++j) {
-      const double dx = global_.obj[i].x - global_.obj[j].x, dy = global_.obj[i].y - global_.obj[j].y;
-      if (j != i && dx * dx + dy * dy < kLocalRadius * kLocalRadius) near[i].push_back(j);
-    }
-  // P3P on `draws` local triples per focal (rng seeded `seed` + focal index), keeping cameras with
-  // lo to hi inliers among the global matches.
-  const auto local_triples = [&](uint32_t seed, int draws, int lo, int hi) {
+  // Per match of `pool`: the others whose 3D points lie within kLocalRadius of its own (horizontally).
+  const auto near_of = [](const Correspondences& pool) {
+    std::vector<std::vector<size_t>> near(pool.size());
+    for (size_t i = 0; i < pool.size(); ++i)
+      for (size_t j = 0; j < pool.size(); ++j) {
+        const double dx = pool.obj[i].x - pool.obj[j].x, dy = pool.obj[i].y - pool.obj[j].y;
+        if (j != i && dx * dx + dy * dy < kLocalRadius * kLocalRadius) near[i].push_back(j);
+      }
+    return near;
+  };
+  const std::vector<std::vector<size_t>> near = near_of(global_);
+  // P3P on `draws` local triples of `pool` per focal (rng seeded `seed` + focal index), keeping
+  // cameras with lo to hi inliers among `counted_on` (nullptr: the global matches).
+  const auto local_triples = [&](uint32_t seed, int draws, int lo, int hi, const Correspondences& pool,
+                                 const std::vector<std::vector<size_t>>& near_in_pool,
+                                 const Correspondences* counted_on = nullptr) {
     std::vector<std::vector<Scored>> per(grid.size());
-    if (global_.size() < 4) return per;
+    if (pool.size() < 4) return per;
     parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
       const double f = grid[k];
       const cv::Matx33d K = intrinsics(f, W_, H_);
       std::mt19937 rng(uint32_t(seed + k));
-      std::uniform_int_distribution<size_t> pick(0, global_.size() - 1);
+      std::uniform_int_distribution<size_t> pick(0, pool.size() - 1);
       for (int d = 0; d < draws; ++d) {
         const size_t a = pick(rng);
-        const std::vector<size_t>& n = near[a];
+        const std::vector<size_t>& n = near_in_pool[a];
         if (n.size() < 2) continue;
         std::uniform_int_distribution<size_t> pick_near(0, n.size() - 1);
         const size_t b = n[pick_near(rng)], c = n[pick_near(rng)];
-        solve_triple(global_, a, b, c, f, K, per[k], lo, hi);
+        solve_triple(pool, a, b, c, f, K, per[k], lo, hi, counted_on);
       }
     });
     return per;
@@ -774,18 +788,85 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   // camera explains 6 of the global matches, and it is found from these, 1.1 m off), and last
   // those with 4 or 5 inliers (urban 31337 web, scene 0, view 3: the true camera explains 4).
   std::vector<std::vector<Scored>> local_per_focal =
-      local_triples(0x10ca1, kUprightDraws, kMinSeedInliers, std::numeric_limits<int>::max());
+      local_triples(0x10ca1, kUprightDraws, kMinSeedInliers, std::numeric_limits<int>::max(), global_, near);
   std::vector<Scored> local = flatten(local_per_focal);
   keep_distinct(by_guided_over_chance(local), kScreenedLocal);
   if (screen_new()) return;
   // Local triples again, twice as many, for cameras with fewer inliers than a seed needs (4 or 5):
   // on the failed views of the urban web sets the true camera explains 0-6 global matches, and
   // a camera near it no more than it does.
-  std::vector<std::vector<Scored>> low_per_focal = local_triples(0x10ca4, kLowDraws, kMinLowInliers, kMinSeedInliers - 1);
+  std::vector<std::vector<Scored>> low_per_focal =
+      local_triples(0x10ca4, kLowDraws, kMinLowInliers, kMinSeedInliers - 1, global_, near);
   std::vector<Scored> low = flatten(low_per_focal);
   keep_distinct(by_guided_over_chance(low), kScreenedLow);
+  if (screen_new()) return;
+  // Last, local triples of the knn pairs that their neighbours agree with most (consistent_pairs),
+  // with a seed's inliers among those pairs: on views whose true camera explains 0-3 global
+  // matches, a few dozen of its knn pairs are right, and they agree with each other.
+  const Correspondences consistent = consistent_pairs();
+  std::vector<std::vector<Scored>> consistent_per_focal =
+      local_triples(0xc0215, kConsistentDraws, kMinSeedInliers, std::numeric_limits<int>::max(), consistent,
+                    near_of(consistent), &consistent);
+  std::vector<Scored> agreeing = flatten(consistent_per_focal);
+  keep_distinct(by_guided_over_chance(agreeing), kScreenedConsistent);
   screen_new();
 }
+
+// The knn pairs (each reference keypoint with its 5 nearest query keypoints, no ratio test) that
+// most pairs around them agree with, kConsistentPool of them. Two keypoints matched across the
+// nadir-to-oblique gap are related, near them, by about a similarity: the ratio of their sizes and
+// the difference of their orientations. A pair's neighbours (3D points within kConsistentRadius)
+// agree with it when the similarity takes their reference offset to within 30% (+4 px) of their
+// query offset. Right pairs agree with each other, wrong ones by chance: on two failed views of
+// urban 555 web (scene 1 view 0, scene 0 view 0) 74 and 90 of 30490 and 26430 pairs are right,
+// and 34 and 38 of the 500 most agreed with.
+Correspondences CameraSearch::consistent_pairs() const {
+  struct Pair {
+    size_t ref, query;
+    Eigen::Vector2d at;  // its 3D point (horizontally) in units of kConsistentRadius
+  };
+  std::vector<Pair> pairs;
+  for (size_t j = 0; j < knn_.size(); ++j)
+    if (lifted_[j])
+      for (const cv::DMatch& m : knn_[j]) pairs.push_back({j, size_t(m.trainIdx), lifted_[j]->head<2>() / kConsistentRadius});
+  const auto cell_of = [](const Eigen::Vector2d& at) {
+    return std::make_pair(long(std::floor(at.x())), long(std::floor(at.y())));
+  };
+  std::map<std::pair<long, long>, std::vector<size_t>> cells;  // pairs by cell, kConsistentRadius wide
+  for (size_t k = 0; k < pairs.size(); ++k) cells[cell_of(pairs[k].at)].push_back(k);
+  std::vector<int> agree(pairs.size(), 0);
+  parallel_for_each_index(pairs.size(), default_thread_count(), [&](size_t k) {
+    const Pair& a = pairs[k];
+    const cv::KeyPoint &qa = fq_.keypoints[a.query], &ra = fr_.keypoints[a.ref];
+    const double scale = double(qa.size) / ra.size, turn = double(qa.angle - ra.angle) * M_PI / 180;
+    const double c = scale * std::cos(turn), s = scale * std::sin(turn);
+    const auto [cx, cy] = cell_of(a.at);
+    for (long x = cx - 1; x <= cx + 1; ++x)
+      for (long y = cy - 1; y <= cy + 1; ++y) {
+        const auto it = cells.find({x, y});
+        if (it == cells.end()) continue;
+        for (const size_t m : it->second) {
+          const Pair& b = pairs[m];
+          if (b.ref == a.ref || b.query == a.query || (b.at - a.at).squaredNorm() > 1) continue;
+          const cv::Point2f &qb = fq_.keypoints[b.query].pt, &rb = fr_.keypoints[b.ref].pt;
+          const double dx = double(rb.x) - ra.pt.x, dy = double(rb.y) - ra.pt.y, d = std::hypot(dx, dy);
+          if (d < 3) continue;
+          const double ex = double(qb.x) - qa.pt.x - (c * dx - s * dy), ey = double(qb.y) - qa.pt.y - (s * dx + c * dy);
+          if (std::hypot(ex, ey) < 0.3 * scale * d + 4) ++agree[k];
+        }
+      }
+  });
+  std::vector<size_t> order(pairs.size());
+  for (size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::stable_sort(order.begin(), order.end(), [&](size_t x, size_t y) { return agree[x] > agree[y]; });
+  Correspondences out;
+  for (size_t k = 0; k < std::min(order.size(), kConsistentPool); ++k) {
+    const Pair& p = pairs[order[k]];
+    out.add(*lifted_[p.ref], fq_.keypoints[p.query].pt);
+  }
+  return out;
+}
+
 
 // The third round, when the first two found no camera: every upright hypothesis is screened by
 // matching the query against the reference rendered from it, with the ratio test over the whole

@@ -220,6 +220,13 @@ TEST(PnpDem, FindsAViewWhoseTrueCameraExplainsFourGlobalMatches) {
   expect_third_search_finds_web_view(31337, 1, 0, 3, 6);
 }
 
+// Urban 555 web, scene 0, view 0: the true camera explains 3 of the 168 global matches, too few for
+// any triple of them. Of the 26430 knn pairs (5 nearest query keypoints of each reference one, no
+// ratio test) 90 are right, and they agree with each other's similarity (size ratio, orientation
+// difference) where wrong ones do not: local triples of the 500 pairs most agreed with find the
+// camera (1.5 m off). It failed before.
+TEST(PnpDem, FindsAViewFromKnnPairsThatAgreeWithTheirNeighbours) { expect_third_search_finds_web_view(555, 1, 0, 0, 4); }
+
 namespace {
 // World-to-camera rotation (ENU, z up) of a camera at `heading` (from north, clockwise), `pitch`
 // below the horizon and `roll` about its optical axis, degrees.
