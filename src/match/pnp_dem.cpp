@@ -644,10 +644,10 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
     double heading;  // of the camera's x axis (level on an upright camera), radians from east
   };
   // The upright solutions of P3P on matches a, b, c of `pool` at focal f with lo to hi inliers among
-  // `counted_on` (nullptr: the global matches) go to `out`.
+  // `counted_on` go to `out`.
   const auto solve_triple = [&](const Correspondences& pool, size_t a, size_t b, size_t c, double f,
-                                const cv::Matx33d& K, std::vector<Scored>& out, int lo = kMinSeedInliers,
-                                int hi = std::numeric_limits<int>::max(), const Correspondences* counted_on = nullptr) {
+                                const cv::Matx33d& K, const Correspondences& counted_on, int lo, int hi,
+                                std::vector<Scored>& out) {
     if (a == b || b == c || a == c) return;
     const std::vector<cv::Point3d> obj = {pool.obj[a], pool.obj[b], pool.obj[c]};
     const std::vector<cv::Point2d> img = {pool.img[a], pool.img[b], pool.img[c]};
@@ -663,8 +663,8 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
       cv::Rodrigues(rvecs[size_t(s)], R);
       if (!is_upright_drone_camera(R, kMaxRollDeg)) continue;
       int inliers = 0;
-      for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), counted_on ? *counted_on : global_,
-                      o_.ransac_px, [&](size_t, double) { ++inliers; });
+      for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), counted_on, o_.ransac_px,
+                      [&](size_t, double) { ++inliers; });
       if (inliers < lo || inliers > hi) continue;
       Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
       sc.centre = centre_of(sc.camera);
@@ -682,7 +682,7 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
       std::uniform_int_distribution<size_t> pick(0, pool->size() - 1);
       for (int d = 0; d < kUprightDraws; ++d) {
         const size_t a = pick(rng), b = pick(rng), c = pick(rng);
-        solve_triple(*pool, a, b, c, f, K, per_focal[k]);
+        solve_triple(*pool, a, b, c, f, K, global_, kMinSeedInliers, std::numeric_limits<int>::max(), per_focal[k]);
       }
     }
   });
@@ -762,10 +762,10 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   };
   const std::vector<std::vector<size_t>> near = near_of(global_);
   // P3P on `draws` local triples of `pool` per focal (rng seeded `seed` + focal index), keeping
-  // cameras with lo to hi inliers among `counted_on` (nullptr: the global matches).
-  const auto local_triples = [&](uint32_t seed, int draws, int lo, int hi, const Correspondences& pool,
+  // cameras with lo to hi inliers among `counted_on`.
+  const auto local_triples = [&](uint32_t seed, int draws, const Correspondences& pool,
                                  const std::vector<std::vector<size_t>>& near_in_pool,
-                                 const Correspondences* counted_on = nullptr) {
+                                 const Correspondences& counted_on, int lo, int hi) {
     std::vector<std::vector<Scored>> per(grid.size());
     if (pool.size() < 4) return per;
     parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
@@ -779,7 +779,7 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
         if (n.size() < 2) continue;
         std::uniform_int_distribution<size_t> pick_near(0, n.size() - 1);
         const size_t b = n[pick_near(rng)], c = n[pick_near(rng)];
-        solve_triple(pool, a, b, c, f, K, per[k], lo, hi, counted_on);
+        solve_triple(pool, a, b, c, f, K, counted_on, lo, hi, per[k]);
       }
     });
     return per;
@@ -788,7 +788,7 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   // camera explains 6 of the global matches, and it is found from these, 1.1 m off), and last
   // those with 4 or 5 inliers (urban 31337 web, scene 0, view 3: the true camera explains 4).
   std::vector<std::vector<Scored>> local_per_focal =
-      local_triples(0x10ca1, kUprightDraws, kMinSeedInliers, std::numeric_limits<int>::max(), global_, near);
+      local_triples(0x10ca1, kUprightDraws, global_, near, global_, kMinSeedInliers, std::numeric_limits<int>::max());
   std::vector<Scored> local = flatten(local_per_focal);
   keep_distinct(by_guided_over_chance(local), kScreenedLocal);
   if (screen_new()) return;
@@ -796,7 +796,7 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   // on the failed views of the urban web sets the true camera explains 0-6 global matches, and
   // a camera near it no more than it does.
   std::vector<std::vector<Scored>> low_per_focal =
-      local_triples(0x10ca4, kLowDraws, kMinLowInliers, kMinSeedInliers - 1, global_, near);
+      local_triples(0x10ca4, kLowDraws, global_, near, global_, kMinLowInliers, kMinSeedInliers - 1);
   std::vector<Scored> low = flatten(low_per_focal);
   keep_distinct(by_guided_over_chance(low), kScreenedLow);
   if (screen_new()) return;
@@ -805,8 +805,8 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   // matches, a few dozen of its knn pairs are right, and they agree with each other.
   const Correspondences consistent = consistent_pairs();
   std::vector<std::vector<Scored>> consistent_per_focal =
-      local_triples(0xc0215, kConsistentDraws, kMinSeedInliers, std::numeric_limits<int>::max(), consistent,
-                    near_of(consistent), &consistent);
+      local_triples(0xc0215, kConsistentDraws, consistent, near_of(consistent), consistent, kMinSeedInliers,
+                    std::numeric_limits<int>::max());
   std::vector<Scored> agreeing = flatten(consistent_per_focal);
   keep_distinct(by_guided_over_chance(agreeing), kScreenedConsistent);
   screen_new();
@@ -817,9 +817,10 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
 // nadir-to-oblique gap are related, near them, by about a similarity: the ratio of their sizes and
 // the difference of their orientations. A pair's neighbours (3D points within kConsistentRadius)
 // agree with it when the similarity takes their reference offset to within 30% (+4 px) of their
-// query offset. Right pairs agree with each other, wrong ones by chance: on two failed views of
-// urban 555 web (scene 1 view 0, scene 0 view 0) 74 and 90 of 30490 and 26430 pairs are right,
-// and 34 and 38 of the 500 most agreed with.
+// query offset (a query keypoint found on a stretched copy keeps that copy's size and orientation:
+// the similarity is rough anyway). Right pairs agree with each other, wrong ones by chance: on two
+// failed views of urban 555 web (scene 1 view 0, scene 0 view 0) 74 and 90 of 30490 and 26430
+// pairs are right, and 34 and 38 of the 500 most agreed with.
 Correspondences CameraSearch::consistent_pairs() const {
   struct Pair {
     size_t ref, query;
