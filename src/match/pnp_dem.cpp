@@ -686,13 +686,13 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
       }
     }
   });
-  const auto flatten = [](std::vector<std::vector<Scored>>& per) {
+  const auto flatten = [](std::vector<std::vector<Scored>> per) {
     std::vector<Scored> out;
     for (auto& v : per)
       for (auto& h : v) out.push_back(std::move(h));
     return out;
   };
-  std::vector<Scored> all = flatten(per_focal);
+  std::vector<Scored> all = flatten(std::move(per_focal));
   std::stable_sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.inliers > b.inliers; });
   // Up to n more of `ranked`, in its order, each in a cluster of its own among `kept`.
   std::vector<const Scored*> kept;
@@ -749,8 +749,8 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   // Local triples: the second and third match among those whose 3D points lie within kLocalRadius
   // of the first's (horizontally). A view sees a few hundred metres of the tile, so its right
   // matches are close together in 3D, and a clean triple comes up ~(tile / footprint)^2 times as
-  // often as from uniform draws.
-  // Per match of `pool`: the others whose 3D points lie within kLocalRadius of its own (horizontally).
+  // often as from uniform draws. near_of(pool): per match of `pool`, the others whose 3D points lie
+  // within kLocalRadius of its own (horizontally).
   const auto near_of = [](const Correspondences& pool) {
     std::vector<std::vector<size_t>> near(pool.size());
     for (size_t i = 0; i < pool.size(); ++i)
@@ -787,27 +787,23 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   // Then the local triples' hypotheses, ranked the same way (urban 7 web, scene 5, view 2: the true
   // camera explains 6 of the global matches, and it is found from these, 1.1 m off), and last
   // those with 4 or 5 inliers (urban 31337 web, scene 0, view 3: the true camera explains 4).
-  std::vector<std::vector<Scored>> local_per_focal =
-      local_triples(0x10ca1, kUprightDraws, global_, near, global_, kMinSeedInliers, std::numeric_limits<int>::max());
-  std::vector<Scored> local = flatten(local_per_focal);
+  std::vector<Scored> local = flatten(
+      local_triples(0x10ca1, kUprightDraws, global_, near, global_, kMinSeedInliers, std::numeric_limits<int>::max()));
   keep_distinct(by_guided_over_chance(local), kScreenedLocal);
   if (screen_new()) return;
   // Local triples again, twice as many, for cameras with fewer inliers than a seed needs (4 or 5):
   // on the failed views of the urban web sets the true camera explains 0-6 global matches, and
   // a camera near it no more than it does.
-  std::vector<std::vector<Scored>> low_per_focal =
-      local_triples(0x10ca4, kLowDraws, global_, near, global_, kMinLowInliers, kMinSeedInliers - 1);
-  std::vector<Scored> low = flatten(low_per_focal);
+  std::vector<Scored> low =
+      flatten(local_triples(0x10ca4, kLowDraws, global_, near, global_, kMinLowInliers, kMinSeedInliers - 1));
   keep_distinct(by_guided_over_chance(low), kScreenedLow);
   if (screen_new()) return;
   // Last, local triples of the knn pairs that their neighbours agree with most (consistent_pairs),
   // with a seed's inliers among those pairs: on views whose true camera explains 0-3 global
   // matches, a few dozen of its knn pairs are right, and they agree with each other.
   const Correspondences consistent = consistent_pairs();
-  std::vector<std::vector<Scored>> consistent_per_focal =
-      local_triples(0xc0215, kConsistentDraws, consistent, near_of(consistent), consistent, kMinSeedInliers,
-                    std::numeric_limits<int>::max());
-  std::vector<Scored> agreeing = flatten(consistent_per_focal);
+  std::vector<Scored> agreeing = flatten(local_triples(0xc0215, kConsistentDraws, consistent, near_of(consistent),
+                                                      consistent, kMinSeedInliers, std::numeric_limits<int>::max()));
   keep_distinct(by_guided_over_chance(agreeing), kScreenedConsistent);
   screen_new();
 }
@@ -867,7 +863,6 @@ Correspondences CameraSearch::consistent_pairs() const {
   }
   return out;
 }
-
 
 // The third round, when the first two found no camera: every upright hypothesis is screened by
 // matching the query against the reference rendered from it, with the ratio test over the whole
