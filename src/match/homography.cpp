@@ -80,21 +80,16 @@ Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o) {
   return detect_with_cap(bgr, o, feature_cap(o, bgr.size()), cv::Mat());
 }
 
-Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Features* untilted) {
+Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o) {
   if (o.query_tilts.empty()) fail("no query tilts to detect on");
   Features all;
   std::vector<cv::Mat> descriptors;
-  bool untilted_done = false;
   for (const double t : o.query_tilts) {
     if (!(t >= 1 && t <= 4)) fail("a query tilt must be between 1 and 4, got " + std::to_string(t));
     cv::Mat stretched = bgr;
     if (t != 1) cv::resize(bgr, stretched, cv::Size(bgr.cols, int(std::lround(bgr.rows * t))), 0, 0, cv::INTER_CUBIC);
     const double sy = double(bgr.rows) / stretched.rows;
     Features f = detect_features(stretched, o);
-    if (untilted && t == 1 && !untilted_done) {
-      *untilted = f;  // keypoints unchanged by the mapping below (sy = 1); descriptors shared, read-only
-      untilted_done = true;
-    }
     all.binary = f.binary;
     for (cv::KeyPoint k : f.keypoints) {
       k.pt.y = float((k.pt.y + 0.5) * sy - 0.5);  // pixel centres map to pixel centres
@@ -103,7 +98,6 @@ Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Featur
     if (!f.descriptors.empty()) descriptors.push_back(f.descriptors);
   }
   if (!descriptors.empty()) cv::vconcat(descriptors, all.descriptors);
-  if (untilted && !untilted_done) *untilted = detect_features(bgr, o);
   return all;
 }
 

@@ -350,6 +350,7 @@ constexpr int kLowDraws = 2 * kUprightDraws;
 constexpr int kMinLowInliers = 4;
 constexpr double kLocalRadius = 150;      // m: a local triple's matches lie this close to its first (3D, horizontally)
 constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering to become a seed
+constexpr int kPolishPasses = 2;         // fits of the camera found to its exact rendered matches (polish)
 // One registration's search for the query camera: the matches and what is derived from them, the
 // candidate cameras' tests, and the best camera found so far.
 class CameraSearch {
@@ -386,6 +387,7 @@ class CameraSearch {
   void upright_hypotheses(const Correspondences& distinctive,
                           const std::function<bool(const std::vector<CameraGuess>&)>& screen, double& seconds);
   void screen_upright_hypotheses(const Correspondences& distinctive);
+  void polish();
   PnpResult search();
   PnpResult finish();
   TrueCameraCheck check_true_camera(const PnpResult& found);
@@ -405,7 +407,7 @@ class CameraSearch {
   double lowest_alt_ = std::numeric_limits<double>::infinity();
   Admissible admissible_;
   const ReferenceSurface& surface_;
-  std::optional<RenderMatcher> rendered_;  // the query's untilted features against renderings
+  std::optional<RenderMatcher> rendered_;  // the query against renderings
   PnpResult r_;
   CameraGuess cam_;  // the best trusted camera so far
   int cam_support_ = 0, best_seen_ = 0, seed_inliers_ = 0, rejected_ = 0;
@@ -427,9 +429,8 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
   // depend on what ran before on the thread (bench's order).
   cv::theRNG().state = 0x5eed5eedull;
-  Features untilted;
-  fq_ = detect_query_features(query, o, &untilted);
-  rendered_.emplace(std::move(untilted), surface_, o);
+  fq_ = detect_query_features(query, o);
+  rendered_.emplace(query, surface_, o);
   fr_ = prepared ? prepared->features(o) : detect_reference_features(ref_.bgr, o);  // a copy shares the descriptors
   const Matches mt = match_features(fq_, fr_, o.ratio);
   r_.query_keypoints = mt.query_keypoints;
@@ -963,7 +964,37 @@ PnpResult CameraSearch::search() {
     screen_upright_hypotheses(distinctive);
     r_.stage_seconds.emplace_back("search_round3_s", seconds_since(t0));
   }
+  if (cam_.valid()) polish();
   return finish();
+}
+
+// The search fits and ranks cameras on smoothed matches with a loose ratio test (RenderMatcher),
+// which find and verify cameras on a degraded reference but are coarser, and a fit on many of them
+// takes in wrong ones within its 4 px: on the ideal urban seed-42 parking lot (scene 0, view 3) the
+// camera came out 4.9 m off with a focal 5% long, against 0.5 m and 0.4% on the exact matches. So
+// the camera found is fitted to the exact matches against its own rendering (the images as they
+// are, the global matches' ratio, 6 px), twice (0.4 m off then), and each fit replaces it when it
+// passes every test again.
+void CameraSearch::polish() {
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int pass = 0; pass < kPolishPasses; ++pass) {
+    const RenderMatcher::Pass p = rendered_->render(local_camera(cam_, W_, H_), RenderMatcher::Mode::exact);
+    const Correspondences c = rendered_correspondences(*rendered_, p, RenderMatcher::kSupportPx);
+    const CameraGuess fit = refit(cam_, c);
+    if (int(fit.inliers.size()) < kMinSeedInliers) break;
+    const CameraGuess g = refine(fit, c, W_, H_, o_.ransac_px);
+    Candidate polished;
+    if (!passes(g, c, true, [&] { return rendered_->chance(p, RenderMatcher::kSupportPx); }, polished)) break;
+    const int support = rendered_->support(local_camera(g, W_, H_));
+    if (support < o_.min_inliers) break;
+    cam_ = g;
+    cam_support_ = support;
+    r_.guided_matches = 0;
+    r_.rendered_matches = int(c.size());
+    r_.decoy_matches = polished.chance;
+    r_.inlier_hull_fraction = polished.hull;
+  }
+  r_.stage_seconds.emplace_back("polish_s", seconds_since(t0));
 }
 
 PnpResult CameraSearch::finish() {

@@ -2,28 +2,36 @@
 
 #include <algorithm>
 #include <cmath>
-#include <utility>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
 namespace skyreg::match {
 
+namespace {
+cv::Mat smoothed(const cv::Mat& bgr) {
+  cv::Mat out;
+  cv::GaussianBlur(bgr, out, cv::Size(0, 0), RenderMatcher::kSmoothingPx);
+  return out;
+}
+}  // namespace
+
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
-    : RenderMatcher(detect_features(query_bgr, o), surface, o) {}
+    : surface_(surface),
+      options_(o),
+      query_smoothed_(detect_features(smoothed(query_bgr), o)),
+      query_exact_(detect_features(query_bgr, o)) {}
 
-RenderMatcher::RenderMatcher(Features query, const ReferenceSurface& surface, const MatchOptions& o)
-    : surface_(surface), options_(o), query_(std::move(query)) {}
-
-RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera) const {
+RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode) const {
   Pass p;
   p.camera = camera;
+  p.mode = mode;
   const SurfaceView view = surface_.render(camera);
-  cv::Mat inside;  // no keypoints on the rendering's own border with the void
+  cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
   cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
-  p.rendered = detect_features(view.bgr, options_, inside);
-  if (p.rendered.keypoints.size() >= 2 && !query_.keypoints.empty())
-    cv::BFMatcher(p.rendered.binary ? cv::NORM_HAMMING : cv::NORM_L2)
-        .knnMatch(query_.descriptors, p.rendered.descriptors, p.knn, 2);
+  p.rendered = detect_features(mode == Mode::smoothed ? smoothed(view.bgr) : view.bgr, options_, inside);
+  const Features& q = query(p);
+  if (p.rendered.keypoints.size() >= 2 && !q.keypoints.empty())
+    cv::BFMatcher(p.rendered.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(q.descriptors, p.rendered.descriptors, p.knn, 2);
   return p;
 }
 
@@ -32,9 +40,10 @@ std::vector<std::pair<int, int>> RenderMatcher::matches(const Pass& p, double ra
   // several scales on one spot would otherwise all count.
   std::vector<int> best(p.rendered.keypoints.size(), -1);
   std::vector<float> best_distance(p.rendered.keypoints.size(), 0);
+  const double ratio = p.mode == Mode::smoothed ? kRatio : options_.ratio;
   for (const auto& m : p.knn) {
-    if (m.size() < 2 || !(m[0].distance < options_.ratio * m[1].distance)) continue;
-    const cv::Point2f &q = query_.keypoints[size_t(m[0].queryIdx)].pt, &v = p.rendered.keypoints[size_t(m[0].trainIdx)].pt;
+    if (m.size() < 2 || !(m[0].distance < ratio * m[1].distance)) continue;
+    const cv::Point2f &q = query(p).keypoints[size_t(m[0].queryIdx)].pt, &v = p.rendered.keypoints[size_t(m[0].trainIdx)].pt;
     if (std::hypot(v.x - q.x - shift.x, v.y - q.y - shift.y) > radius_px) continue;
     const size_t j = size_t(m[0].trainIdx);
     if (best[j] < 0 || m[0].distance < best_distance[j]) {
@@ -64,7 +73,7 @@ void RenderMatcher::correspondences(const Pass& p, double radius_px, std::vector
     const cv::Point2f& r = p.rendered.keypoints[size_t(j)].pt;
     if (const auto X = surface_.point_at(p.camera, r.x, r.y)) {
       points.push_back(*X);
-      pixels.push_back(query_.keypoints[size_t(i)].pt);
+      pixels.push_back(query(p).keypoints[size_t(i)].pt);
     }
   }
 }

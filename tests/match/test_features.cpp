@@ -69,30 +69,6 @@ TEST(QueryFeatures, TiltOneIsTheImageItselfAndBadTiltsAreRefused) {
   EXPECT_THROW(match::detect_query_features(img, o), Error);
 }
 
-// pnp-dem matches renderings with the query's untilted features; detect_query_features hands them
-// out so that they are detected once. They must be exactly the image's own features, whether or not
-// tilt 1 is among the tilts (and wherever it is in the list).
-TEST(QueryFeatures, TheUntiltedFeaturesHandedOutAreTheImagesOwn) {
-  const cv::Mat img = texture(160, 6);
-  match::MatchOptions o;
-  const match::Features own = match::detect_features(img, o);
-  ASSERT_GT(own.keypoints.size(), 20u);
-  for (const std::vector<double>& tilts : {std::vector<double>{1.0, std::sqrt(2.0), 2.0}, std::vector<double>{2.0, 1.0},
-                                          std::vector<double>{std::sqrt(2.0)}}) {
-    o.query_tilts = tilts;
-    match::Features untilted;
-    const match::Features all = match::detect_query_features(img, o, &untilted);
-    ASSERT_EQ(untilted.keypoints.size(), own.keypoints.size());
-    for (size_t i = 0; i < own.keypoints.size(); ++i) EXPECT_EQ(untilted.keypoints[i].pt, own.keypoints[i].pt);
-    EXPECT_EQ(cv::norm(untilted.descriptors, own.descriptors, cv::NORM_INF), 0.0);
-    // Asking for them changes nothing in the tilted set.
-    const match::Features alone = match::detect_query_features(img, o);
-    ASSERT_EQ(all.keypoints.size(), alone.keypoints.size());
-    for (size_t i = 0; i < all.keypoints.size(); ++i) EXPECT_EQ(all.keypoints[i].pt, alone.keypoints[i].pt);
-    EXPECT_EQ(cv::norm(all.descriptors, alone.descriptors, cv::NORM_INF), 0.0);
-  }
-}
-
 // A large reference's keypoint cap grows with its area, so it keeps its keypoints as dense as a
 // small one does instead of spreading a fixed number thinly over the whole scene. Queries (and
 // their stretched copies) keep the fixed cap.

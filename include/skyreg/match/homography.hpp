@@ -58,9 +58,8 @@ Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o);
 // sees at pitch p is foreshortened along the image's vertical axis by about sin(p). Detecting on the
 // query stretched vertically by t (1 / sin(p)) undoes it for nadir reference keypoints; this is
 // ASIFT's affine simulation restricted to the one tilt direction that occurs, at a fraction of its
-// cost. Keypoints are in the original image's pixels. `untilted`, if given, receives the features
-// of the image itself (detect_features), detected once for both.
-Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Features* untilted = nullptr);
+// cost. Keypoints are in the original image's pixels.
+Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o);
 
 // Keypoints matched between query and reference (ratio test): pixel positions, keypoint indices, counts.
 struct Matches {
