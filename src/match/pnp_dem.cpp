@@ -972,9 +972,12 @@ PnpResult CameraSearch::search() {
 // which find and verify cameras on a degraded reference but are coarser, and a fit on many of them
 // takes in wrong ones within its 4 px: on the ideal urban seed-42 parking lot (scene 0, view 3) the
 // camera came out 4.9 m off with a focal 5% long, against 0.5 m and 0.4% on the exact matches. So
-// the camera found is fitted to the exact matches against its own rendering (the images as they
-// are, the global matches' ratio, 6 px), twice (0.4 m off then), and each fit replaces it when it
-// passes every test again.
+// the camera found is fitted twice more to the exact matches against its own rendering (the images
+// as they are, the global matches' ratio, 6 px). A fit replaces it when it passes every test, or
+// when it explains half of those matches and its rendering matches the query at least as well: on
+// ideal urban 31337 (scene 5, view 3) the search stopped 29 m back along the focal-distance
+// ambiguity (focal 14% long, support 30), and 11 exact matches fit a camera 0.6 m from the true one
+// (support 39, then 57), too few for the 15 inliers a candidate needs.
 void CameraSearch::polish() {
   const auto t0 = std::chrono::steady_clock::now();
   for (int pass = 0; pass < kPolishPasses; ++pass) {
@@ -983,10 +986,13 @@ void CameraSearch::polish() {
     const CameraGuess fit = refit(cam_, c);
     if (int(fit.inliers.size()) < kMinSeedInliers) break;
     const CameraGuess g = refine(fit, c, W_, H_, o_.ransac_px);
-    Candidate polished;
-    if (!passes(g, c, true, [&] { return rendered_->chance(p, RenderMatcher::kSupportPx); }, polished)) break;
+    if (g.inliers.size() * 2 < c.size() || !admissible(g)) break;
     const int support = rendered_->support(local_camera(g, W_, H_));
-    if (support < o_.min_inliers) break;
+    Candidate polished;
+    const bool candidate = support >= o_.min_inliers &&
+                           passes(g, c, true, [&] { return rendered_->chance(p, RenderMatcher::kSupportPx); }, polished);
+    if (!candidate && support < cam_support_) break;
+    if (!candidate) polished = Candidate{g, hull_fraction(g.inliers, c, W_, H_), rendered_->chance(p, RenderMatcher::kSupportPx), 0, 0};
     cam_ = g;
     cam_support_ = support;
     r_.guided_matches = 0;
