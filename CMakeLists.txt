@@ -29,6 +29,7 @@ pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
+find_package(exiv2 CONFIG REQUIRED)  # drone photos' EXIF/XMP
 list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
 find_package(GeographicLib REQUIRED)
 
@@ -54,16 +55,19 @@ skyreg_module(camera SOURCES src/camera/rotation.cpp src/camera/pinhole.cpp
               DEPS skyreg_geo Eigen3::Eigen)
 skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io/safetensors.cpp
                          src/io/image.cpp src/io/geotiff.cpp src/io/json.cpp src/io/skyreg_formats.cpp
-                         src/io/skyreg_folder.cpp src/io/gdal_api.cpp
+                         src/io/skyreg_folder.cpp src/io/gdal_api.cpp src/io/drone_metadata.cpp
               DEPS skyreg_camera nlohmann_json::nlohmann_json opencv_core opencv_imgproc)
 # GDAL is opened with dlopen on first use (src/io/gdal_api.hpp): headers only at build time.
 target_include_directories(skyreg_io PRIVATE $<TARGET_PROPERTY:GDAL::GDAL,INTERFACE_INCLUDE_DIRECTORIES>)
 target_compile_definitions(skyreg_io PRIVATE SKYREG_GDAL_LIBRARY="$<TARGET_FILE:GDAL::GDAL>")
-target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE ${CMAKE_DL_LIBS})
+target_link_libraries(skyreg_io PRIVATE PkgConfig::LIBZIP PkgConfig::LIBDEFLATE ${CMAKE_DL_LIBS} exiv2lib)
+# exiv2 0.27's API hands out std::auto_ptr.
+set_source_files_properties(src/io/drone_metadata.cpp PROPERTIES COMPILE_OPTIONS -Wno-deprecated-declarations)
 skyreg_module(eval SOURCES src/eval/protocol.cpp src/eval/order_statistics.cpp src/eval/dataset_eval.cpp src/eval/report.cpp
               DEPS skyreg_io)
 
-skyreg_module(recon SOURCES src/recon/focal.cpp src/recon/procrustes.cpp src/recon/reference.cpp src/recon/pointmaps.cpp
+skyreg_module(recon SOURCES src/recon/focal.cpp src/recon/procrustes.cpp src/recon/reference.cpp src/recon/tile_reference.cpp
+                           src/recon/pointmaps.cpp
               DEPS skyreg_io Eigen3::Eigen)
 
 find_package(embree 3 REQUIRED)

@@ -9,6 +9,8 @@ PACKAGES=(
   # libraries named in DESIGN.md
   libopencv-dev libgdal-dev libproj-dev libgeographiclib-dev libeigen3-dev
   libcli11-dev nlohmann-json3-dev libzip-dev zlib1g-dev libdeflate-dev
+  # drone photos' EXIF and XMP (GPS, gimbal angles, focal length)
+  libexiv2-dev
   libtorch-dev
   # headers of the Gloo collectives behind libtorch's c10d process groups (data-parallel training)
   libgloo-dev

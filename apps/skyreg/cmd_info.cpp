@@ -11,6 +11,7 @@
 #include "skyreg/dataset/las.hpp"
 #include "skyreg/core/fs.hpp"
 #include "skyreg/geo/crs.hpp"
+#include "skyreg/io/drone_metadata.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -128,6 +129,31 @@ int info_safetensors(const std::string& path) {
   return 0;
 }
 
+// Lat/lon of a few points of a CRS (corners, centre), for the footprint lines.
+void print_extent_latlon(const std::string& crs, const std::vector<std::pair<const char*, cv::Point2d>>& points,
+                         const std::string& path) {
+  std::unique_ptr<geo::CrsTransform> t;
+  try {
+    t = std::make_unique<geo::CrsTransform>(geo::describe_crs(crs).horizontal_wkt);
+  } catch (const Error& e) {
+    fail(path, e.what());
+  }
+  for (const auto& [name, p] : points) {
+    double x = p.x, y = p.y;
+    t->forward(1, &x, &y, nullptr);
+    if (!std::isfinite(x)) std::printf("  %-12s (PROJ cannot take it to lat/lon)\n", name);
+    else std::printf("  %-12s lat %.7f, lon %.7f\n", name, y, x);
+  }
+}
+
+void print_crs(const geo::CrsDescription& d) {
+  std::printf("CRS: %s (%s%s%s)\n", d.name.c_str(), d.geographic ? "geographic, degrees" : "projected, ",
+              d.geographic ? "" : d.linear_unit.c_str(), d.bound ? ", with a datum shift to WGS 84" : "");
+  if (!d.vertical_unit.empty())
+    std::printf("vertical: %s (%s)\n", d.vertical_name.empty() ? "heights" : d.vertical_name.c_str(),
+                d.vertical_unit.c_str());
+}
+
 int info_las(const std::string& path) {
   const dataset::LasReader r(path);  // header, (E)VLRs and CRS; the point count is checked against the size
   const dataset::LasHeader& h = r.header();
@@ -138,33 +164,98 @@ int info_las(const std::string& path) {
               r.crs().vertical_epsg ? (", vertical EPSG:" + std::to_string(r.crs().vertical_epsg)).c_str() : "");
   std::printf("bounds: x %.3f .. %.3f, y %.3f .. %.3f, z %.3f .. %.3f\n", h.min.x(), h.max.x(), h.min.y(), h.max.y(),
               h.min.z(), h.max.z());
+  if (r.crs().horizontal.empty()) {
+    std::printf("extent in lat/lon: unknown (no usable CRS%s)\n",
+                r.crs().note.empty() ? "" : (": " + r.crs().note).c_str());
+    return 0;
+  }
+  std::printf("extent in lat/lon (WGS 84, through PROJ):\n");
+  print_extent_latlon(r.crs().horizontal,
+                      {{"south-west", {h.min.x(), h.min.y()}},
+                       {"north-east", {h.max.x(), h.max.y()}},
+                       {"centre", {(h.min.x() + h.max.x()) / 2, (h.min.y() + h.max.y()) / 2}}},
+                      path);
+  std::printf("heights: z in %s%s\n",
+              r.crs().vertical_unit_m == 1 ? "metres" : (std::to_string(r.crs().vertical_unit_m) + " m units").c_str(),
+              r.crs().vertical_unit_assumed ? " (assumed: the file states no vertical unit)" : "");
+  return 0;
+}
+
+// EXIF/XMP of a drone photo (exiv2), for `info IMAGE`.
+void print_drone_metadata(const std::string& path, int width, int height) {
+  const io::DroneMetadata m = io::read_drone_metadata(path);
+  if (m.empty()) {
+    std::printf("metadata: none (no EXIF GPS, camera or drone XMP)\n");
+    return;
+  }
+  if (!m.make.empty() || !m.model.empty()) std::printf("camera: %s %s\n", m.make.c_str(), m.model.c_str());
+  if (m.lat_deg) std::printf("GPS: lat %.7f, lon %.7f (%s)\n", *m.lat_deg, *m.lon_deg, m.position_from.c_str());
+  if (m.gps_alt_m) std::printf("GPS altitude: %.2f m (EXIF, above sea level)\n", *m.gps_alt_m);
+  if (m.absolute_alt_m) std::printf("absolute altitude: %.2f m (XMP)\n", *m.absolute_alt_m);
+  if (m.relative_alt_m) std::printf("relative altitude: %.2f m above take-off (XMP)\n", *m.relative_alt_m);
+  const auto angle = [](const std::optional<double>& a) {
+    char b[32];
+    if (!a) return std::string("-");
+    std::snprintf(b, sizeof b, "%.2f", *a);
+    return std::string(b);
+  };
+  if (m.gimbal_yaw_deg || m.gimbal_pitch_deg || m.gimbal_roll_deg)
+    std::printf("gimbal: yaw %s, pitch %s, roll %s deg (%s)\n", angle(m.gimbal_yaw_deg).c_str(),
+                angle(m.gimbal_pitch_deg).c_str(), angle(m.gimbal_roll_deg).c_str(), m.orientation_from.c_str());
+  if (m.flight_yaw_deg || m.flight_pitch_deg || m.flight_roll_deg)
+    std::printf("aircraft: yaw %s, pitch %s, roll %s deg\n", angle(m.flight_yaw_deg).c_str(),
+                angle(m.flight_pitch_deg).c_str(), angle(m.flight_roll_deg).c_str());
+  if (m.focal_mm) std::printf("focal length: %.2f mm\n", *m.focal_mm);
+  if (m.focal_35mm) std::printf("35 mm equivalent: %.0f mm\n", *m.focal_35mm);
+  if (m.calibrated_focal_px) std::printf("calibrated focal: %.2f px (XMP)\n", *m.calibrated_focal_px);
+  std::string how;
+  if (const auto f = m.focal_px(width, height, &how))
+    std::printf("focal in pixels: %.1f (from the %s; --focal exif)\n", *f, how.c_str());
+}
+
+int info_image(const std::string& path, const io::GeoRaster& header) {
+  std::printf("%s: image %dx%d, %zu band(s)%s\n", path.c_str(), header.width, header.height, header.band_names.size(),
+              header.driver.empty() ? "" : (", " + header.driver).c_str());
+  print_drone_metadata(path, header.width, header.height);
   return 0;
 }
 
 int info_raster(const std::string& path) {
-  const io::GeoRaster g = io::read_georaster(path);
-  std::printf("%s: raster %dx%d, %zu band(s)\n", path.c_str(), g.width, g.height, g.bands.size());
-  if (!g.has_geotransform || g.crs_wkt.empty()) {
+  const io::GeoRaster g = io::read_georaster(path, /*read_pixels=*/false);  // a county mosaic is not read whole
+  const bool georeferenced = g.has_geotransform && !g.crs_wkt.empty();
+  const std::string ext = lower_ext(path);
+  if (!georeferenced && (ext == ".tif" || ext == ".tiff")) {  // a drone TIFF, say
+    std::printf("georeferencing: none (%s)\n", g.has_geotransform ? "no CRS" : "no geotransform");
+    return info_image(path, g);
+  }
+  std::printf("%s: raster %dx%d, %zu band(s)%s\n", path.c_str(), g.width, g.height, g.band_names.size(),
+              g.driver.empty() ? "" : (", " + g.driver).c_str());
+  if (g.block_width > 0)
+    std::printf("blocks: %dx%d, %d overview level(s)%s%s\n", g.block_width, g.block_height, g.overviews,
+                g.nodata ? (", nodata " + std::to_string(*g.nodata)).c_str() : "",
+                g.unit.empty() ? "" : (", unit " + g.unit).c_str());
+  if (!georeferenced) {
     std::printf("georeferencing: none (%s)\n", g.has_geotransform ? "no CRS" : "no geotransform");
     return 0;
   }
-  std::unique_ptr<geo::CrsTransform> tp;
+  geo::CrsDescription d;
   try {
-    tp = std::make_unique<geo::CrsTransform>(g.crs_wkt);
+    d = geo::describe_crs(g.crs_wkt);
   } catch (const Error& e) {
     fail(path, e.what());
   }
-  const geo::CrsTransform& t = *tp;
-  std::printf("CRS: %s\n", t.source_name().c_str());
-  std::printf("pixel size: %.6g x %.6g (CRS units)\n", g.geotransform[1], g.geotransform[5]);
-  const double corners[4][2] = {{-0.5, -0.5}, {g.width - 0.5, -0.5}, {g.width - 0.5, g.height - 0.5},
-                                {-0.5, g.height - 0.5}};
-  const char* names[4] = {"top-left", "top-right", "bottom-right", "bottom-left"};
-  for (int i = 0; i < 4; ++i) {
-    const auto p = g.pixel_center_to_crs(corners[i][0], corners[i][1]);
-    const geo::Geodetic q = t.to_geodetic(p.x, p.y);
-    std::printf("  %-12s lat %.7f, lon %.7f\n", names[i], q.lat_deg, q.lon_deg);
-  }
+  print_crs(d);
+  std::printf("pixel size: %.6g x %.6g (%s)\n", g.geotransform[1], g.geotransform[5],
+              d.geographic ? "degrees" : d.linear_unit.c_str());
+  std::printf("corners and centre in lat/lon (WGS 84, through PROJ):\n");
+  const auto at = [&](double u, double v) { return g.pixel_center_to_crs(u, v); };
+  print_extent_latlon(g.crs_wkt,
+                      {{"top-left", at(-0.5, -0.5)},
+                       {"top-right", at(g.width - 0.5, -0.5)},
+                       {"bottom-right", at(g.width - 0.5, g.height - 0.5)},
+                       {"bottom-left", at(-0.5, g.height - 0.5)},
+                       {"centre", at((g.width - 1) / 2.0, (g.height - 1) / 2.0)}},
+                      path);
   return 0;
 }
 
@@ -190,9 +281,13 @@ int run_info(const std::string& path) {
     return 0;
   }
   if (ext == ".png" || ext == ".jpg" || ext == ".jpeg") {
-    const cv::Mat m = io::read_image_bgr(path);
-    std::printf("%s: image %dx%d\n", path.c_str(), m.cols, m.rows);
-    return 0;
+    io::GeoRaster header;
+    try {
+      header = io::read_georaster(path, /*read_pixels=*/false);
+    } catch (const Error&) {
+      fail(path, "not a readable image (corrupt or unsupported format)");
+    }
+    return info_image(path, header);
   }
   return info_raster(path);  // GeoTIFF and every other format GDAL opens
 }

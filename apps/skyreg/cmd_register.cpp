@@ -17,9 +17,11 @@
 #include "skyreg/core/progress.hpp"
 #include "skyreg/eval/dataset_eval.hpp"
 #include "skyreg/eval/report.hpp"
+#include "skyreg/io/drone_metadata.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/pipeline/register.hpp"
+#include "skyreg/recon/tile_reference.hpp"
 
 namespace fs = std::filesystem;
 
@@ -28,14 +30,86 @@ namespace skyreg::app {
 namespace {
 struct RegisterCli {
   std::string query, reference, dem, ref_npz, query_npz, out, earth = "sphere", weights, device = "cpu";
+  std::string prior, focal, heading, dem_unit;
+  std::optional<double> ground_alt;
+  int max_ref_side = recon::TileOptions{}.max_side;
   pipeline::RegisterOptions o;
 };
 
-recon::GeoReference load_reference(const std::string& reference, const std::string& dem, const std::string& ref_npz,
+double parse_number(const std::string& text, const std::string& option) {
+  char* end = nullptr;
+  const double x = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || !std::isfinite(x)) fail(option + " must be a number or exif, got '" + text + "'");
+  return x;
+}
+
+// --prior, --focal and --heading: values, or "exif" for the query photo's own metadata. Where the
+// priors came from goes into summary.json.
+void resolve_priors(RegisterCli& c, const cv::Mat& query, std::optional<recon::GeoWindow>& window,
+                    nlohmann::json& priors) {
+  std::optional<io::DroneMetadata> meta;
+  const auto metadata = [&]() -> const io::DroneMetadata& {
+    if (!meta) meta = io::read_drone_metadata(c.query);
+    return *meta;
+  };
+  if (!c.prior.empty()) {
+    if (c.prior == "exif" || c.prior.rfind("exif,", 0) == 0) {
+      const io::DroneMetadata& m = metadata();
+      if (!m.lat_deg) fail(c.query, "--prior exif: the photo has no GPS position in its EXIF or XMP");
+      recon::GeoWindow w{*m.lat_deg, *m.lon_deg};
+      if (c.prior != "exif")
+        w.radius_m = recon::parse_geo_window("0,0," + c.prior.substr(5), "--prior exif,RADIUS_M").radius_m;
+      window = w;
+      priors["position"] = {{"lat_deg", w.lat_deg}, {"lon_deg", w.lon_deg}, {"radius_m", w.radius_m},
+                            {"from", m.position_from}};
+    } else {
+      window = recon::parse_geo_window(c.prior);
+      priors["position"] = {{"lat_deg", window->lat_deg}, {"lon_deg", window->lon_deg},
+                            {"radius_m", window->radius_m}, {"from", "--prior"}};
+    }
+  }
+  if (!c.focal.empty()) {
+    if (c.focal == "exif") {
+      std::string how;
+      const auto f = metadata().focal_px(query.cols, query.rows, &how);
+      if (!f) fail(c.query, "--focal exif: the photo's EXIF/XMP has no focal length (FocalLength, 35 mm equivalent)");
+      c.o.match.focal_prior_px = *f;
+      priors["focal"] = {{"px", *f}, {"from", how}};
+    } else {
+      c.o.match.focal_prior_px = parse_number(c.focal, "--focal");
+      if (!(c.o.match.focal_prior_px > 0)) fail("--focal must be a focal length in pixels over 0, got '" + c.focal + "'");
+      priors["focal"] = {{"px", c.o.match.focal_prior_px}, {"from", "--focal"}};
+    }
+  }
+  if (!c.heading.empty()) {
+    if (c.heading == "exif") {
+      const auto h = metadata().heading_deg();
+      if (!h) fail(c.query, "--heading exif: the photo's XMP has no gimbal or aircraft yaw");
+      c.o.match.heading_prior_deg = *h;
+      priors["heading"] = {{"deg", *h}, {"from", metadata().orientation_from}};
+    } else {
+      c.o.match.heading_prior_deg = parse_number(c.heading, "--heading");
+      priors["heading"] = {{"deg", c.o.match.heading_prior_deg}, {"from", "--heading"}};
+    }
+  }
+}
+
+recon::GeoReference load_reference(const RegisterCli& c, const std::optional<recon::GeoWindow>& window,
                                    const geo::EarthModel& earth) {
-  if (!ref_npz.empty()) return recon::load_frame_reference(reference, ref_npz, earth);
-  if (dem.empty()) fail(reference, "an orthographic reference needs its surface model (--dem), or give --ref-npz");
-  return recon::load_tile_reference(reference, dem, earth);
+  if (!c.ref_npz.empty()) {
+    if (!c.dem.empty() || c.ground_alt || window)
+      fail("--dem, --ground-alt and --prior are for orthographic tiles; a perspective reference (--ref-npz) has its depth");
+    return recon::load_frame_reference(c.reference, c.ref_npz, earth);
+  }
+  recon::TileOptions t;
+  t.tile = c.reference;
+  t.dsm = c.dem;
+  t.ground_alt_m = c.ground_alt;
+  t.dsm_unit = c.dem_unit;
+  t.window = window;
+  if (c.max_ref_side < 0) fail("--max-ref-side must be at least 0 (0: native resolution)");
+  t.max_side = c.max_ref_side;
+  return recon::load_tile_reference(t, earth);
 }
 
 // Option values are checked here, not by CLI11, so that a bad one is one `skyreg: error:` line.
@@ -46,14 +120,28 @@ int run_register(RegisterCli c) {
     c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
-  const recon::GeoReference ref = load_reference(c.reference, c.dem, c.ref_npz, earth);
+  std::optional<recon::GeoWindow> window;
+  nlohmann::json priors = nlohmann::json::object();
+  resolve_priors(c, q, window, priors);
+  pipeline::check_options(c.o);
+  const recon::GeoReference ref = load_reference(c, window, earth);
+  if (ref.tile_read && (ref.tile_read->windowed() || ref.tile_read->scale != 1))
+    std::fprintf(stderr, "reference: %dx%d px of %s's %dx%d%s\n", ref.width(), ref.height(), c.reference.c_str(),
+                 ref.tile_read->file_width, ref.tile_read->file_height,
+                 ref.tile_read->scale != 1 ? (", read at 1/" + std::to_string(ref.tile_read->scale).substr(0, 4) +
+                                              " resolution (--max-ref-side)").c_str()
+                                           : "");
+  if (ref.surface.uncovered_pixels > 0)
+    std::fprintf(stderr, "reference: %zu tile pixels have no height in %s (left invalid)\n", ref.surface.uncovered_pixels,
+                 ref.surface.path.c_str());
   io::LatLonMap truth;
   std::optional<camera::PinholeCamera> truth_camera;
   if (!c.query_npz.empty()) {
     truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true, &truth_camera);
   }
-  const pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o,
-                                                              truth_camera ? &*truth_camera : nullptr);
+  pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o,
+                                                        truth_camera ? &*truth_camera : nullptr);
+  if (!priors.empty()) r.summary["priors"] = priors;
   pipeline::write_outputs(r, q, ref, c.out);
   if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; see " + c.out + "/summary.json");
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
@@ -356,9 +444,24 @@ void add_register_command(CLI::App& app, Runner& run) {
   CLI::App* s = app.add_subcommand("register", "Per-pixel lat/lon of a drone image against a geodetic reference");
   s->add_option("--query", c->query, "drone image (PNG/JPEG/TIFF)")->required();
   s->add_option("--reference", c->reference,
-                "reference: RGB GeoTIFF (8-bit, 16-bit or float) on a lat/lon grid, or the image of --ref-npz")
+                "reference: orthophoto (GeoTIFF, COG, VRT, ...; 8-bit, 16-bit or float) in any CRS, or the image "
+                "of --ref-npz")
       ->required();
-  s->add_option("--dem", c->dem, "surface-model GeoTIFF on the tile's grid");
+  s->add_option("--dem", c->dem,
+                "surface model (DSM/DEM) in any CRS and on any grid, warped onto the tile's; without it only "
+                "homography and center run, or give --ground-alt");
+  s->add_option("--ground-alt", c->ground_alt, "no DSM: flat ground at this height (metres) for the 3D methods");
+  s->add_option("--dem-unit", c->dem_unit,
+                "height unit of the DSM when it declares none or a wrong one: m, ft or ftUS");
+  s->add_option("--prior", c->prior,
+                "read only the tile around LAT,LON[,RADIUS_M] (default radius 250 m), or exif[,RADIUS_M] for the "
+                "photo's GPS; needed for tiles too large to read whole");
+  s->add_option("--max-ref-side", c->max_ref_side,
+                "a tile or window with a longer side is read at a coarser resolution (from overviews); 0: native")
+      ->capture_default_str();
+  s->add_option("--focal", c->focal, "pnp-dem: the query's focal length in pixels (within 15%), or exif");
+  s->add_option("--heading", c->heading,
+                "pnp-dem: the view's heading in degrees clockwise from north (within 30 deg), or exif (gimbal yaw)");
   s->add_option("--ref-npz", c->ref_npz, "frame NPZ of a perspective reference (depth + ECEF camera)");
   s->add_option("--method", c->o.method, "pointmap, pointmap-anchored, homography, pnp-dem or center")->capture_default_str();
   s->add_option("--backbone", c->o.backbone,

@@ -49,6 +49,9 @@ void add_synth_command(CLI::App& app, Runner& run) {
                  "mosaicked, colour-processed, noisy, JPEG)")
       ->capture_default_str();
   s->add_option("--tile-px", c->o.tile_px, "reference tile size in pixels (default: about 1 m per pixel)");
+  s->add_option("--tile-crs", c->o.tile_crs,
+                "grid of tile.tif and dsm.tif: utm (the scene's zone) or any CRS PROJ knows (EPSG:n, WKT, PROJ "
+                "string; default: lat/lon, EPSG:4326)");
   s->add_option("--spp", c->o.spp_side, "antialiasing: N x N samples per pixel")->capture_default_str();
   s->add_option("--earth", c->earth, "earth model for lat/lon: sphere (SkyReg) or wgs84")->capture_default_str();
   s->add_option("--threads", c->o.threads, "render threads (default: all cores)");

@@ -1,7 +1,10 @@
 #include "skyreg/geo/crs.hpp"
 
 #include <proj.h>
+#include <proj_experimental.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <limits>
 
@@ -25,6 +28,69 @@ std::string proj_error(PJ_CONTEXT* ctx) {
   const int code = proj_context_errno(ctx);
   const char* msg = code ? proj_context_errno_string(ctx, code) : nullptr;
   return msg ? msg : "unknown PROJ error";
+}
+
+struct Owned {  // a PJ object, destroyed with its scope
+  PJ* p = nullptr;
+  Owned() = default;
+  explicit Owned(PJ* x) : p(x) {}
+  Owned(const Owned&) = delete;
+  Owned& operator=(Owned&& o) noexcept {
+    std::swap(p, o.p);
+    return *this;
+  }
+  ~Owned() {
+    if (p) proj_destroy(p);
+  }
+};
+
+// The horizontal part of a CRS as a new object: a compound CRS's first component, a BoundCRS over a
+// compound one rebuilt as the bound horizontal part (the datum shift applies to the horizontal
+// datum), anything else as it is. `bound` tells whether the result is a BoundCRS.
+PJ* horizontal_part(PJ_CONTEXT* ctx, PJ* crs, bool& bound) {
+  bound = false;
+  switch (proj_get_type(crs)) {
+    case PJ_TYPE_BOUND_CRS: {
+      bound = true;
+      Owned base{proj_get_source_crs(ctx, crs)};
+      if (base.p && proj_get_type(base.p) == PJ_TYPE_COMPOUND_CRS) {
+        Owned h{proj_crs_get_sub_crs(ctx, base.p, 0)}, hub{proj_get_target_crs(ctx, crs)},
+            op{proj_crs_get_coordoperation(ctx, crs)};
+        if (!h.p || !hub.p || !op.p) return nullptr;
+        if (proj_get_type(h.p) == PJ_TYPE_BOUND_CRS) return proj_clone(ctx, h.p);
+        return proj_crs_create_bound_crs(ctx, h.p, hub.p, op.p);
+      }
+      return proj_clone(ctx, crs);
+    }
+    case PJ_TYPE_COMPOUND_CRS: {
+      PJ* h = proj_crs_get_sub_crs(ctx, crs, 0);
+      bound = h && proj_get_type(h) == PJ_TYPE_BOUND_CRS;
+      return h;
+    }
+    default: return proj_clone(ctx, crs);
+  }
+}
+
+struct AxisUnit {
+  double factor = 0;  // to metres or radians
+  bool angular = false;
+  std::string name;
+};
+AxisUnit axis_unit(PJ_CONTEXT* ctx, PJ* crs, int axis) {
+  AxisUnit u;
+  Owned cs{proj_crs_get_coordinate_system(ctx, crs)};
+  if (!cs.p || axis >= proj_cs_get_axis_count(ctx, cs.p)) return u;
+  const char* unit_name = nullptr;
+  if (!proj_cs_get_axis_info(ctx, cs.p, axis, nullptr, nullptr, nullptr, &u.factor, &unit_name, nullptr, nullptr))
+    return AxisUnit{};
+  u.name = unit_name ? unit_name : "";
+  const PJ_COORDINATE_SYSTEM_TYPE type = proj_cs_get_type(ctx, cs.p);
+  u.angular = type == PJ_CS_TYPE_ELLIPSOIDAL && axis < 2;
+  return u;
+}
+int axis_count(PJ_CONTEXT* ctx, PJ* crs) {
+  Owned cs{proj_crs_get_coordinate_system(ctx, crs)};
+  return cs.p ? proj_cs_get_axis_count(ctx, cs.p) : 0;
 }
 }  // namespace
 
@@ -60,16 +126,21 @@ Eigen::Vector3d CrsTransform::inverse(const Eigen::Vector3d& p) const {
   return {r.xyz.x, r.xyz.y, r.xyz.z};
 }
 
-void CrsTransform::forward(size_t n, double* x, double* y, double* z) const {
-  static double zero = 0;
-  proj_trans_generic(impl_->pj, PJ_FWD, x, sizeof(double), n, y, sizeof(double), n, z ? z : &zero,
-                     z ? sizeof(double) : 0, z ? n : 1, nullptr, 0, 0);
+namespace {
+void transform_many(PJ* pj, PJ_DIRECTION dir, size_t n, double* x, double* y, double* z) {
+  double zero = 0;
+  proj_trans_generic(pj, dir, x, sizeof(double), n, y, sizeof(double), n, z ? z : &zero, z ? sizeof(double) : 0,
+                     z ? n : 1, nullptr, 0, 0);
   for (size_t i = 0; i < n; ++i)
-    if (x[i] == HUGE_VAL || y[i] == HUGE_VAL) {
+    if (x[i] == HUGE_VAL || y[i] == HUGE_VAL || !std::isfinite(x[i]) || !std::isfinite(y[i])) {
       x[i] = y[i] = std::numeric_limits<double>::quiet_NaN();
       if (z) z[i] = x[i];
     }
 }
+}  // namespace
+
+void CrsTransform::forward(size_t n, double* x, double* y, double* z) const { transform_many(impl_->pj, PJ_FWD, n, x, y, z); }
+void CrsTransform::inverse(size_t n, double* x, double* y, double* z) const { transform_many(impl_->pj, PJ_INV, n, x, y, z); }
 
 Geodetic CrsTransform::to_geodetic(double x, double y, double z) const {
   const auto r = forward(Eigen::Vector3d(x, y, z));
@@ -82,20 +153,161 @@ std::string CrsTransform::source_name() const {
 }
 
 double CrsTransform::source_linear_unit_m() const {
-  PJ* crs = impl_->source;
-  PJ* horizontal = nullptr;
-  if (proj_get_type(crs) == PJ_TYPE_COMPOUND_CRS) horizontal = proj_crs_get_sub_crs(impl_->ctx, crs, 0);
-  PJ* cs = proj_crs_get_coordinate_system(impl_->ctx, horizontal ? horizontal : crs);
-  double factor = 0;
-  const char* unit_type = nullptr;
-  if (cs && proj_cs_get_axis_info(impl_->ctx, cs, 0, nullptr, nullptr, nullptr, &factor, nullptr, nullptr,
-                                  nullptr) &&
-      proj_cs_get_type(impl_->ctx, cs) == PJ_CS_TYPE_ELLIPSOIDAL)
-    factor = 0;
-  (void)unit_type;
-  if (cs) proj_destroy(cs);
-  if (horizontal) proj_destroy(horizontal);
-  return factor;
+  bool bound = false;
+  Owned h{horizontal_part(impl_->ctx, impl_->source, bound)};
+  if (!h.p) return 0;
+  Owned base{bound ? proj_get_source_crs(impl_->ctx, h.p) : proj_clone(impl_->ctx, h.p)};
+  const AxisUnit u = axis_unit(impl_->ctx, base.p, 0);
+  return u.angular ? 0.0 : u.factor;
+}
+
+SharedCrsTransform::SharedCrsTransform(std::string source_crs, std::string target_crs)
+    : source_(std::move(source_crs)), target_(std::move(target_crs)) {
+  idle_.push_back(std::make_unique<CrsTransform>(source_, target_));  // a CRS PROJ refuses fails here, not later
+}
+SharedCrsTransform::~SharedCrsTransform() = default;
+
+std::unique_ptr<CrsTransform> SharedCrsTransform::borrow() const {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!idle_.empty()) {
+      std::unique_ptr<CrsTransform> t = std::move(idle_.back());
+      idle_.pop_back();
+      return t;
+    }
+  }
+  return std::make_unique<CrsTransform>(source_, target_);
+}
+void SharedCrsTransform::give_back(std::unique_ptr<CrsTransform> t) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  idle_.push_back(std::move(t));
+}
+Eigen::Vector3d SharedCrsTransform::forward(const Eigen::Vector3d& p) const {
+  auto t = borrow();
+  struct Return {
+    const SharedCrsTransform* s;
+    std::unique_ptr<CrsTransform>& t;
+    ~Return() { s->give_back(std::move(t)); }
+  } r{this, t};
+  return t->forward(p);
+}
+Eigen::Vector3d SharedCrsTransform::inverse(const Eigen::Vector3d& p) const {
+  auto t = borrow();
+  struct Return {
+    const SharedCrsTransform* s;
+    std::unique_ptr<CrsTransform>& t;
+    ~Return() { s->give_back(std::move(t)); }
+  } r{this, t};
+  return t->inverse(p);
+}
+void SharedCrsTransform::forward(size_t n, double* x, double* y, double* z) const {
+  auto t = borrow();
+  t->forward(n, x, y, z);
+  give_back(std::move(t));
+}
+void SharedCrsTransform::inverse(size_t n, double* x, double* y, double* z) const {
+  auto t = borrow();
+  t->inverse(n, x, y, z);
+  give_back(std::move(t));
+}
+
+CrsDescription describe_crs(const std::string& crs) {
+  PJ_CONTEXT* ctx = proj_context_create();
+  proj_log_level(ctx, PJ_LOG_NONE);
+  struct Ctx {
+    PJ_CONTEXT* c;
+    ~Ctx() { proj_context_destroy(c); }
+  } guard{ctx};
+  const std::string shown = crs.size() > 80 ? crs.substr(0, 77) + "..." : crs;
+  Owned src{proj_create(ctx, crs.c_str())};
+  if (!src.p) fail("CRS '" + shown + "' not understood by PROJ: " + proj_error(ctx));
+  if (!proj_is_crs(src.p)) fail("'" + shown + "' is not a coordinate reference system");
+  CrsDescription d;
+  Owned h{horizontal_part(ctx, src.p, d.bound)};
+  if (!h.p) fail("CRS '" + shown + "': PROJ cannot separate its horizontal part: " + proj_error(ctx));
+  Owned base{d.bound ? proj_get_source_crs(ctx, h.p) : proj_clone(ctx, h.p)};
+  const char* name = proj_get_name(base.p);
+  d.name = name ? name : "";
+  const PJ_TYPE type = proj_get_type(base.p);
+  const auto refuse = [&](const std::string& what) {
+    fail("CRS '" + (d.name.empty() ? shown : d.name) + "' is " + what +
+         ": skyreg needs a geographic or projected CRS to place a raster on the Earth");
+  };
+  switch (type) {
+    case PJ_TYPE_GEOGRAPHIC_2D_CRS:
+    case PJ_TYPE_GEOGRAPHIC_3D_CRS: d.geographic = true; break;
+    case PJ_TYPE_PROJECTED_CRS: d.geographic = false; break;
+    case PJ_TYPE_GEOCENTRIC_CRS: refuse("geocentric"); break;
+    case PJ_TYPE_ENGINEERING_CRS: refuse("an engineering (local) CRS"); break;
+    case PJ_TYPE_VERTICAL_CRS: refuse("vertical only"); break;
+    default: refuse("of a kind PROJ cannot place on the Earth");
+  }
+  const AxisUnit hu = axis_unit(ctx, base.p, 0);
+  if (hu.factor <= 0) fail("CRS '" + d.name + "': its axes have no usable unit");
+  if (d.geographic != hu.angular) refuse(d.geographic ? "geographic with linear axes" : "projected with angular axes");
+  d.linear_unit = hu.name;
+  d.linear_unit_m = d.geographic ? 0.0 : hu.factor;
+  // Heights: a compound CRS's vertical part, or a 3D CRS's third axis.
+  if (proj_get_type(src.p) == PJ_TYPE_COMPOUND_CRS ||
+      (proj_get_type(src.p) == PJ_TYPE_BOUND_CRS && [&] {
+        Owned b{proj_get_source_crs(ctx, src.p)};
+        return b.p && proj_get_type(b.p) == PJ_TYPE_COMPOUND_CRS;
+      }())) {
+    Owned compound{proj_get_type(src.p) == PJ_TYPE_COMPOUND_CRS ? proj_clone(ctx, src.p) : proj_get_source_crs(ctx, src.p)};
+    Owned v{proj_crs_get_sub_crs(ctx, compound.p, 1)};
+    if (v.p && proj_get_type(v.p) == PJ_TYPE_BOUND_CRS) v = Owned{proj_get_source_crs(ctx, v.p)};
+    if (v.p) {
+      const char* vn = proj_get_name(v.p);
+      d.vertical_name = vn ? vn : "";
+      const AxisUnit vu = axis_unit(ctx, v.p, 0);
+      if (vu.factor > 0 && !vu.angular) {
+        d.vertical_unit_m = vu.factor;
+        d.vertical_unit = vu.name;
+      }
+    }
+  } else if (axis_count(ctx, base.p) == 3) {
+    const AxisUnit vu = axis_unit(ctx, base.p, 2);
+    if (vu.factor > 0 && !vu.angular) {
+      d.vertical_unit_m = vu.factor;
+      d.vertical_unit = vu.name;
+      d.vertical_name = "ellipsoidal height";
+    }
+  }
+  if (d.geographic && !d.bound) {
+    Owned wgs84{proj_create(ctx, "EPSG:4326")};
+    d.wgs84_geographic =
+        wgs84.p && proj_is_equivalent_to_with_ctx(ctx, base.p, wgs84.p, PJ_COMP_EQUIVALENT_EXCEPT_AXIS_ORDER_GEOGCRS);
+  }
+  const char* wkt = proj_as_wkt(ctx, h.p, PJ_WKT2_2019, nullptr);
+  if (!wkt) fail("CRS '" + d.name + "': PROJ cannot write its horizontal part: " + proj_error(ctx));
+  d.horizontal_wkt = wkt;
+  return d;
+}
+
+bool same_crs(const std::string& a, const std::string& b) {
+  if (a == b) return true;
+  PJ_CONTEXT* ctx = proj_context_create();
+  proj_log_level(ctx, PJ_LOG_NONE);
+  bool same = false;
+  {
+    Owned x{proj_create(ctx, a.c_str())}, y{proj_create(ctx, b.c_str())};
+    same = x.p && y.p && proj_is_equivalent_to_with_ctx(ctx, x.p, y.p, PJ_COMP_EQUIVALENT);
+  }
+  proj_context_destroy(ctx);
+  return same;
+}
+
+double length_unit_m(const std::string& unit_name) {
+  std::string u;
+  for (const char c : unit_name)
+    if (!std::isspace(static_cast<unsigned char>(c)) && c != '_' && c != '-' && c != '.') u += char(std::tolower(c));
+  if (u == "m" || u == "metre" || u == "meter" || u == "metres" || u == "meters") return 1.0;
+  if (u == "ft" || u == "foot" || u == "feet" || u == "internationalfoot" || u == "intlfoot") return 0.3048;
+  if (u == "usft" || u == "ftus" || u == "ussurveyfoot" || u == "ussurveyfeet" || u == "usfoot" || u == "surveyfoot")
+    return 1200.0 / 3937.0;
+  if (u == "cm" || u == "centimetre" || u == "centimeter") return 0.01;
+  if (u == "mm" || u == "millimetre" || u == "millimeter") return 0.001;
+  return 0.0;
 }
 
 }  // namespace skyreg::geo

@@ -8,6 +8,7 @@
 #include <cpl_string.h>
 #include <cpl_vsi.h>
 #include <gdal.h>
+#include <gdal_utils.h>
 #include <ogr_srs_api.h>
 
 #define SKYREG_GDAL_FUNCTIONS(X)                                                                          \
@@ -18,7 +19,10 @@
   X(GDALGetDriverByName) X(GDALCreate) X(GDALCreateCopy) X(GDALFlushCache) X(OSRNewSpatialReference)    \
   X(OSRDestroySpatialReference) X(OSRSetFromUserInput) X(OSRSetAxisMappingStrategy) X(OSRExportToWkt)   \
   X(VSIFree) X(VSIUnlink) X(CPLSetErrorHandler) X(CPLQuietErrorHandler) X(CPLErrorReset) X(CPLGetLastErrorMsg)       \
-  X(CPLGetLastErrorType) X(CSLSetNameValue) X(CSLDestroy)
+  X(CPLGetLastErrorType) X(CSLSetNameValue) X(CSLDestroy) X(CSLAddString) X(GDALRasterIOEx)               \
+  X(GDALGetOverviewCount) X(GDALGetRasterUnitType) X(GDALGetBlockSize) X(GDALGetDatasetDriver)         \
+  X(GDALGetDriverShortName) X(GDALWarp) X(GDALWarpAppOptionsNew) X(GDALWarpAppOptionsFree)             \
+  X(OSRExportToWktEx) X(GDALSetRasterUnitType)
 
 namespace skyreg::io::detail {
 

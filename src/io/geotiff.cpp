@@ -37,6 +37,15 @@ int cv_depth(GDALDataType t) {
 
 struct Dataset {  // closes on scope exit
   GDALDatasetH h = nullptr;
+  Dataset() = default;
+  explicit Dataset(GDALDatasetH x) : h(x) {}
+  Dataset(Dataset&& o) noexcept : h(o.h) { o.h = nullptr; }
+  Dataset(const Dataset&) = delete;
+  Dataset& operator=(const Dataset&) = delete;
+  Dataset& operator=(Dataset&& o) noexcept {
+    std::swap(h, o.h);
+    return *this;
+  }
   ~Dataset() {
     if (h) gdal().GDALClose(h);
   }
@@ -57,40 +66,151 @@ cv::Point2d GeoRaster::crs_to_pixel_center(double x, double y) const {
   return {c - 0.5, r - 0.5};
 }
 
-GeoRaster read_georaster(const std::string& path, bool read_pixels) {
+namespace {
+Dataset open_raster(const std::string& path) {
   if (!detail::is_in_memory(path) && !path_exists(path)) fail(path, "no such file");
   const auto& g = gdal();
   g.CPLErrorReset();
   Dataset ds{g.GDALOpenEx(path.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)};
   if (!ds.h) fail(path, "not a readable raster: " + gdal_error(g));
+  return ds;
+}
+
+// Size, georeferencing, band names, nodata, unit, overviews and driver: no pixels.
+GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
+  const auto& g = gdal();
   GeoRaster r;
-  r.width = g.GDALGetRasterXSize(ds.h);
-  r.height = g.GDALGetRasterYSize(ds.h);
-  const int count = g.GDALGetRasterCount(ds.h);
+  r.width = g.GDALGetRasterXSize(ds);
+  r.height = g.GDALGetRasterYSize(ds);
+  const int count = g.GDALGetRasterCount(ds);
   if (r.width <= 0 || r.height <= 0 || count <= 0) fail(path, "raster has no pixels or no bands");
-  r.has_geotransform = g.GDALGetGeoTransform(ds.h, r.geotransform.data()) == CE_None;
-  if (OGRSpatialReferenceH srs = g.GDALGetSpatialRef(ds.h)) {
+  r.has_geotransform = g.GDALGetGeoTransform(ds, r.geotransform.data()) == CE_None;
+  if (OGRSpatialReferenceH srs = g.GDALGetSpatialRef(ds)) {
+    // WKT2 keeps what WKT1 cannot say (datum ensembles, some compound and bound CRSs); WKT1 if not.
+    const char* const wkt2[] = {"FORMAT=WKT2_2019", nullptr};
     char* wkt = nullptr;
-    if (g.OSRExportToWkt(srs, &wkt) == OGRERR_NONE && wkt) r.crs_wkt = wkt;
+    if (g.OSRExportToWktEx(srs, &wkt, wkt2) != OGRERR_NONE || !wkt) {
+      g.VSIFree(wkt);
+      wkt = nullptr;
+      if (g.OSRExportToWkt(srs, &wkt) != OGRERR_NONE) {
+        g.VSIFree(wkt);
+        wkt = nullptr;
+      }
+    }
+    if (wkt) r.crs_wkt = wkt;
     g.VSIFree(wkt);
   }
+  if (GDALDriverH d = g.GDALGetDatasetDriver(ds)) {
+    const char* n = g.GDALGetDriverShortName(d);
+    r.driver = n ? n : "";
+  }
   for (int b = 1; b <= count; ++b) {
-    GDALRasterBandH band = g.GDALGetRasterBand(ds.h, b);
-    const int depth = cv_depth(g.GDALGetRasterDataType(band));
-    if (read_pixels) {
-      cv::Mat m(r.height, r.width, CV_MAKETYPE(depth, 1));
-      if (g.GDALRasterIO(band, GF_Read, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(depth), 0, 0) !=
-          CE_None)
-        fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
-      r.bands.push_back(m);
-    }
+    GDALRasterBandH band = g.GDALGetRasterBand(ds, b);
     const char* desc = g.GDALGetDescription(band);
     r.band_names.emplace_back(desc ? desc : "");
+    if (b != 1) continue;
     int has_nodata = 0;
     const double nd = g.GDALGetRasterNoDataValue(band, &has_nodata);
-    if (has_nodata && b == 1) r.nodata = nd;
+    if (has_nodata) r.nodata = nd;
+    const char* unit = g.GDALGetRasterUnitType(band);
+    r.unit = unit ? unit : "";
+    r.overviews = g.GDALGetOverviewCount(band);
+    g.GDALGetBlockSize(band, &r.block_width, &r.block_height);
   }
   return r;
+}
+}  // namespace
+
+GeoRaster read_georaster(const std::string& path, bool read_pixels) {
+  const auto& g = gdal();
+  Dataset ds = open_raster(path);
+  GeoRaster r = read_header(path, ds.h);
+  if (!read_pixels) return r;
+  for (int b = 1; b <= int(r.band_names.size()); ++b) {
+    GDALRasterBandH band = g.GDALGetRasterBand(ds.h, b);
+    const int depth = cv_depth(g.GDALGetRasterDataType(band));
+    cv::Mat m(r.height, r.width, CV_MAKETYPE(depth, 1));
+    if (g.GDALRasterIO(band, GF_Read, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(depth), 0, 0) !=
+        CE_None)
+      fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
+    r.bands.push_back(m);
+  }
+  return r;
+}
+
+GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, int h, int out_w, int out_h) {
+  const auto& g = gdal();
+  Dataset ds = open_raster(path);
+  GeoRaster r = read_header(path, ds.h);
+  if (w <= 0 || h <= 0 || out_w <= 0 || out_h <= 0 || x0 < 0 || y0 < 0 || x0 + w > r.width || y0 + h > r.height)
+    fail(path, "window " + std::to_string(w) + "x" + std::to_string(h) + " at (" + std::to_string(x0) + ", " +
+                   std::to_string(y0) + ") is not inside the " + std::to_string(r.width) + "x" +
+                   std::to_string(r.height) + " raster");
+  const auto gt = r.geotransform;
+  const double sx = double(w) / out_w, sy = double(h) / out_h;
+  r.geotransform = {gt[0] + x0 * gt[1] + y0 * gt[2], gt[1] * sx, gt[2] * sy,
+                    gt[3] + x0 * gt[4] + y0 * gt[5], gt[4] * sx, gt[5] * sy};
+  r.width = out_w;
+  r.height = out_h;
+  for (int b = 1; b <= int(r.band_names.size()); ++b) {
+    GDALRasterBandH band = g.GDALGetRasterBand(ds.h, b);
+    const int depth = cv_depth(g.GDALGetRasterDataType(band));
+    cv::Mat m(out_h, out_w, CV_MAKETYPE(depth, 1));
+    GDALRasterIOExtraArg extra;
+    INIT_RASTERIO_EXTRA_ARG(extra);
+    extra.eResampleAlg = (out_w == w && out_h == h) ? GRIORA_NearestNeighbour : GRIORA_Average;
+    if (g.GDALRasterIOEx(band, GF_Read, x0, y0, w, h, m.data, out_w, out_h, gdal_type(depth), 0, 0, &extra) != CE_None)
+      fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
+    r.bands.push_back(m);
+  }
+  return r;
+}
+
+cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling) {
+  const auto& g = gdal();
+  Dataset src = open_raster(path);
+  if (g.GDALGetRasterCount(src.h) > 1) {  // band 1 alone (GDAL 3.6's warper has no -srcband)
+    const std::string first = "vrt://" + path + "?bands=1";
+    g.CPLErrorReset();
+    src = Dataset{g.GDALOpenEx(first.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)};
+    if (!src.h) fail(path, "cannot open its first band: " + gdal_error(g));
+  }
+  if (grid.width <= 0 || grid.height <= 0 || !grid.has_geotransform || grid.crs_wkt.empty())
+    fail(path, "warp_band_onto: the target grid needs a size, a geotransform and a CRS");
+  GDALDriverH mem = g.GDALGetDriverByName("MEM");
+  if (!mem) fail("GDAL has no MEM driver");
+  Dataset dst{g.GDALCreate(mem, "", grid.width, grid.height, 1, GDT_Float64, nullptr)};
+  if (!dst.h) fail(path, "cannot create the warp's target: " + gdal_error(g));
+  auto gt = grid.geotransform;
+  g.GDALSetGeoTransform(dst.h, gt.data());
+  OGRSpatialReferenceH srs = g.OSRNewSpatialReference(nullptr);
+  const bool srs_ok = g.OSRSetFromUserInput(srs, grid.crs_wkt.c_str()) == OGRERR_NONE;
+  if (srs_ok) {
+    g.OSRSetAxisMappingStrategy(srs, OAMS_TRADITIONAL_GIS_ORDER);
+    g.GDALSetSpatialRef(dst.h, srs);
+  }
+  g.OSRDestroySpatialReference(srs);
+  if (!srs_ok) fail(path, "the target grid's CRS is not understood by GDAL");
+  GDALRasterBandH band = g.GDALGetRasterBand(dst.h, 1);
+  g.GDALSetRasterNoDataValue(band, std::nan(""));
+  char** argv = nullptr;
+  for (const char* a : {"-r", resampling.c_str(), "-wo", "INIT_DEST=NO_DATA", "-wo", "NUM_THREADS=ALL_CPUS",
+                        "-novshift", "-et", "0"})
+    argv = g.CSLAddString(argv, a);
+  GDALWarpAppOptions* opts = g.GDALWarpAppOptionsNew(argv, nullptr);
+  g.CSLDestroy(argv);
+  if (!opts) fail(path, "cannot set up GDAL's warper: " + gdal_error(g));
+  g.CPLErrorReset();
+  int usage_error = 0;
+  GDALDatasetH srcs[] = {src.h};
+  GDALDatasetH out = g.GDALWarp(nullptr, dst.h, 1, srcs, opts, &usage_error);
+  g.GDALWarpAppOptionsFree(opts);
+  if (!out || usage_error) fail(path, "GDAL could not warp it onto the grid: " + gdal_error(g));
+  cv::Mat m(grid.height, grid.width, CV_64F);
+  if (g.GDALRasterIO(band, GF_Read, 0, 0, grid.width, grid.height, m.data, grid.width, grid.height, GDT_Float64, 0, 0) !=
+      CE_None)
+    fail(path, "cannot read the warped band: " + gdal_error(g));
+  return m;
 }
 
 GeoRaster read_georeferenced(const std::string& path, bool read_pixels) {
@@ -136,6 +256,7 @@ void write_with_driver(const std::string& path, const std::string& tmp, const Ge
       fail(path, "cannot write band: " + gdal_error(g));
     if (b < r.band_names.size() && !r.band_names[b].empty()) g.GDALSetDescription(band, r.band_names[b].c_str());
     if (r.nodata) g.GDALSetRasterNoDataValue(band, *r.nodata);
+    if (!r.unit.empty()) g.GDALSetRasterUnitType(band, r.unit.c_str());
   }
   if (!direct) {
     GDALDatasetH copy = g.GDALCreateCopy(drv, tmp.c_str(), ds.h, FALSE, options, nullptr, nullptr);

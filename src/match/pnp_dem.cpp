@@ -16,6 +16,7 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
+#include "skyreg/geo/distance.hpp"
 #include "skyreg/geo/enu.hpp"
 #include "skyreg/match/prepared_reference.hpp"
 #include "skyreg/match/reference_surface.hpp"
@@ -35,6 +36,14 @@ cv::Matx33d intrinsics(double f, int w, int h) { return {f, 0, w / 2.0, 0, f, h 
 std::vector<double> focal_grid(int w) {
   std::vector<double> grid;
   for (int k = 0; k < 24; ++k) grid.push_back(w * 0.3 * std::pow(10.0, k / 23.0));
+  return grid;
+}
+// With a focal prior (--focal): 24 log-spaced within its tolerance instead.
+std::vector<double> focal_grid(int w, const MatchOptions& o) {
+  if (!(o.focal_prior_px > 0)) return focal_grid(w);
+  std::vector<double> grid;
+  const double lo = o.focal_prior_px / (1 + o.focal_prior_tolerance), hi = o.focal_prior_px * (1 + o.focal_prior_tolerance);
+  for (int k = 0; k < 24; ++k) grid.push_back(lo * std::pow(hi / lo, k / 23.0));
   return grid;
 }
 
@@ -452,6 +461,17 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
 }
 
 bool CameraSearch::admissible(const CameraGuess& g) const {
+  if (std::isfinite(o_.heading_prior_deg)) {
+    // Heading: the azimuth of the optical axis plus the image's up direction, which is level and
+    // points forward at any pitch (the optical axis alone is vertical for a nadir view).
+    cv::Matx33d R;  // world (ENU) to camera: its rows are the camera's axes
+    cv::Rodrigues(g.rvec, R);
+    const double e = R(2, 0) - R(1, 0), n = R(2, 1) - R(1, 1);
+    const double az = std::atan2(e, n) * 180 / M_PI;
+    if (std::abs(geo::wrap_lon_diff_deg(az - o_.heading_prior_deg)) > o_.heading_tolerance_deg) return false;
+  }
+  if (o_.focal_prior_px > 0 && std::abs(std::log(g.f / o_.focal_prior_px)) > std::log(1 + o_.focal_prior_tolerance))
+    return false;
   const geo::Geodetic c = frame_.enu_to_geodetic(centre_of(g));
   double floor_alt = lowest_alt_, lat = 0, lon = 0;
   if (const auto px = ref_.tile_pixel(c.lat_deg, c.lon_deg)) ref_.geodetic_at(px->x(), px->y(), lat, lon, floor_alt);
@@ -576,7 +596,7 @@ void CameraSearch::try_seed(const CameraGuess& s, const Correspondences* fitted_
 // get their chance), ranks the cameras on all matches, and tries up to 12 of them without the focal
 // spacing, until one is trusted.
 void CameraSearch::search_seeds(const Correspondences& distinctive) {
-  const std::vector<double> grid = focal_grid(W_);
+  const std::vector<double> grid = focal_grid(W_, o_);
   const auto seen_before = [&](const CameraGuess& s) {
     for (const CameraGuess& t : tried_)
       if (std::abs(std::log(s.f / t.f)) < 0.01 && (centre_of(s) - centre_of(t)).norm() < 1.0) return true;
@@ -636,7 +656,7 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
                                       const std::function<bool(const std::vector<CameraGuess>&)>& screen,
                                       double& seconds) {
   auto t0 = std::chrono::steady_clock::now();
-  const std::vector<double> grid = focal_grid(W_);
+  const std::vector<double> grid = focal_grid(W_, o_);
   struct Scored {
     CameraGuess camera;
     int inliers;

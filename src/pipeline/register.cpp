@@ -38,13 +38,13 @@ double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::
 void add_query_camera(const io::LatLonMap& m, const geo::EarthModel& earth, nlohmann::json& summary) {
   size_t valid = 0;
   for (const uint8_t v : m.valid.data) valid += v;
-  if (m.alt.empty() || valid == 0) return;
+  if (m.alt.empty() || valid == 0) return;  // (no heights: a reference without a surface)
   const int step = std::max(1, int(std::ceil(std::sqrt(double(valid) / 1000.0))));
   std::vector<cv::Point2f> pixels;
   std::vector<Eigen::Vector3d> points;
   for (int v = 0; v < m.rows(); v += step)
     for (int u = 0; u < m.cols(); u += step)
-      if (m.valid(v, u)) {
+      if (m.valid(v, u) && std::isfinite(m.alt(v, u))) {
         pixels.emplace_back(float(u), float(v));
         points.push_back(earth.to_ecef({m.lat(v, u), m.lon(v, u), m.alt(v, u)}));
       }
@@ -84,6 +84,29 @@ struct WorkingQuery {
     return A;
   }
 };
+nlohmann::json surface_json(const recon::SurfaceSource& s) {
+  nlohmann::json j = {{"kind", s.kind}};
+  if (!s.path.empty()) j["path"] = s.path;
+  if (s.kind == "dsm") {
+    j["warped_onto_tile_grid"] = s.warped;
+    j["unit"] = s.unit;
+    j["unit_m"] = s.unit_m;
+    j["unit_from"] = s.unit_from;
+    j["uncovered_pixels"] = s.uncovered_pixels;
+  }
+  if (s.kind == "flat") j["ground_alt_m"] = s.flat_alt_m;
+  if (s.kind == "none") j["note"] = "no heights: lat/lon only (homography, center)";
+  return j;
+}
+
+nlohmann::json tile_read_json(const recon::TileRead& t) {
+  return {{"crs", t.crs_name},
+          {"file_size", {t.file_width, t.file_height}},
+          {"window", {t.x0, t.y0, t.w, t.h}},
+          {"scale", t.scale},
+          {"overviews", t.overviews}};
+}
+
 WorkingQuery working_query(const cv::Mat& query, int max_side) {
   const int side = std::max(query.cols, query.rows);
   if (max_side <= 0 || side <= max_side) return {query, 1.0, 1.0};
@@ -108,6 +131,10 @@ void check_options(const RegisterOptions& o) {
     fail("--max-features must be between 0 (no cap) and 1000000, got " + number(o.match.max_features));
   if (o.match.max_side < 0) fail("--match-max-side must be at least 0 (0: full size), got " + number(o.match.max_side));
   if (!(o.match.ratio > 0 && o.match.ratio <= 1)) fail("--ratio must be in (0, 1], got " + number(o.match.ratio));
+  if (!(o.match.focal_prior_px >= 0 && o.match.focal_prior_px < 1e6))
+    fail("--focal must be a focal length in pixels over 0, got " + number(o.match.focal_prior_px));
+  if (!std::isnan(o.match.heading_prior_deg) && !(std::abs(o.match.heading_prior_deg) <= 360))
+    fail("--heading must be degrees clockwise from north (-360 to 360), got " + number(o.match.heading_prior_deg));
 }
 
 RegisterResult register_query(const cv::Mat& query, const recon::GeoReference& ref, const io::LatLonMap* truth,
@@ -123,10 +150,17 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
   if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
     fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
   if (query.empty()) fail("empty query image");
+  if (!ref.surface.has_heights() && o.method != "homography" && o.method != "center")
+    fail(o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
+                    "metres (homography and center need none)");
   RegisterResult r;
   nlohmann::json timings = nlohmann::json::object();
   r.summary = {{"method", o.method}, {"query_size", {query.cols, query.rows}}, {"reference_size", {ref.width(), ref.height()}},
-               {"reference_kind", ref.grid ? "orthographic tile" : "perspective view"}};
+               {"reference_kind", ref.grid ? "orthographic tile" : "perspective view"},
+               {"surface", surface_json(ref.surface)}};
+  if (ref.tile_read) r.summary["reference_grid"] = tile_read_json(*ref.tile_read);
+  if (o.match.focal_prior_px > 0) r.summary["focal_prior_px"] = o.match.focal_prior_px;
+  if (!std::isnan(o.match.heading_prior_deg)) r.summary["heading_prior_deg"] = o.match.heading_prior_deg;
   const auto t0 = Clock::now();
   double excluded_s = 0;  // measuring, not registering (pnp-dem's true-camera check)
   try {
@@ -147,8 +181,10 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         truth_working->width = w.image.cols;
         truth_working->height = w.image.rows;
       }
+      match::MatchOptions mo = o.match;
+      mo.focal_prior_px *= w.sx;  // a focal prior is the full-size image's
       match::PnpResult pr =
-          match::estimate_pnp_unknown_focal(w.image, prepared, o.match, truth_working ? &*truth_working : nullptr);
+          match::estimate_pnp_unknown_focal(w.image, prepared, mo, truth_working ? &*truth_working : nullptr);
       if (w.scaled()) {
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
         if (pr.ok) {  // the camera of the full-size image: K maps to full-size pixels
@@ -385,9 +421,19 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
         }
     };
     cv::Mat mosaic, hit;
-    splat(ref.width(), ref.height(), [&](int v, int u) {
-      return ref_pixel(ref, r.latlon.lat(v, u), r.latlon.lon(v, u), r.latlon.alt.empty() ? 0 : r.latlon.alt(v, u));
-    }, mosaic, hit);
+    if (ref.grid) {  // a tile's pixels of all query pixels at once (one PROJ call for a grid in another CRS)
+      std::vector<double> pu(r.latlon.lat.size()), pv(pu.size());
+      ref.tile_pixels(pu.size(), r.latlon.lat.ptr(), r.latlon.lon.ptr(), pu.data(), pv.data());
+      splat(ref.width(), ref.height(), [&](int v, int u) -> std::optional<Eigen::Vector2d> {
+        const size_t i = size_t(v) * size_t(query.cols) + size_t(u);
+        if (!std::isfinite(pu[i])) return std::nullopt;
+        return Eigen::Vector2d(pu[i], pv[i]);
+      }, mosaic, hit);
+    } else {
+      splat(ref.width(), ref.height(), [&](int v, int u) {
+        return ref_pixel(ref, r.latlon.lat(v, u), r.latlon.lon(v, u), r.latlon.alt.empty() ? 0 : r.latlon.alt(v, u));
+      }, mosaic, hit);
+    }
     // The warped query's brightness in the green channel over a dimmed reference: misalignment shows
     // as green edges that do not sit on the reference's edges.
     cv::Mat overlay = ref.bgr.clone(), q_gray, r_gray;

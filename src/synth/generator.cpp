@@ -1,6 +1,8 @@
 #include "skyreg/synth/generator.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <random>
@@ -11,6 +13,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
 #include "skyreg/core/progress.hpp"
+#include "skyreg/geo/crs.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -26,26 +29,46 @@ void write_tile(const OrthoTile& t, const fs::path& dir) {
   io::GeoRaster rgb;
   rgb.width = t.width;
   rgb.height = t.height;
-  rgb.geotransform = {t.lon_left, t.dlon, 0, t.lat_top, 0, -t.dlat};
+  rgb.geotransform = t.geotransform;
   rgb.has_geotransform = true;
   // The grid's lat/lon are those of the data's Earth model (the SkyReg sphere by default), labelled
-  // with the usual geographic CRS so GIS tools place the tile.
-  rgb.crs_wkt = "EPSG:4326";
+  // with the usual geographic CRS so GIS tools place the tile (or with the CRS of --tile-crs, whose
+  // coordinates PROJ took to those lat/lon).
+  rgb.crs_wkt = t.crs;
   std::vector<cv::Mat> ch;
   cv::split(t.bgr, ch);
   rgb.bands = {ch[2], ch[1], ch[0]};
   rgb.band_names = {"red", "green", "blue"};
   io::write_geotiff((dir / "tile.tif").string(), rgb);
   io::GeoRaster dsm = rgb;
+  // Heights in metres, or in the unit of the CRS's vertical part (US survey feet for NAVD88 (ftUS),
+  // as US state-plane products have them); the band says which.
+  double unit_m = 1;
+  std::string unit = "metre";
+  if (t.crs != "EPSG:4326") {
+    const geo::CrsDescription d = geo::describe_crs(t.crs);
+    if (d.vertical_unit_m > 0) {
+      unit_m = d.vertical_unit_m;
+      unit = d.vertical_unit;
+    }
+  }
   cv::Mat alt(t.height, t.width, CV_32F);
   for (int v = 0; v < t.height; ++v)
-    for (int u = 0; u < t.width; ++u) alt.at<float>(v, u) = float(t.gps.alt(v, u));
+    for (int u = 0; u < t.width; ++u) alt.at<float>(v, u) = float(t.gps.alt(v, u) / unit_m);
   dsm.bands = {alt};
-  dsm.band_names = {"surface altitude (m)"};
+  dsm.band_names = {unit_m == 1 ? "surface altitude (m)" : "surface altitude (" + unit + ")"};
+  if (unit_m != 1 || t.crs != "EPSG:4326") dsm.unit = unit;  // EPSG:4326 sets keep their bytes
   dsm.nodata = std::nan("");
   io::write_geotiff((dir / "dsm.tif").string(), dsm);
   io::write_latlon_npz((dir / "tile_gps.npz").string(), t.gps);
   io::write_image((dir / "tile.png").string(), t.bgr);
+}
+
+// --tile-crs: "" (a lat/lon grid), "utm" (the scene's UTM zone, WGS 84) or any CRS PROJ knows.
+std::string tile_crs_of(const std::string& option, const Location& where) {
+  if (option != "utm") return option;
+  const int zone = std::clamp(int(std::floor((where.lon_deg + 180) / 6)) + 1, 1, 60);
+  return "EPSG:" + std::to_string((where.lat_deg >= 0 ? 32600 : 32700) + zone);
 }
 
 Eigen::Matrix3d intrinsics(int w, int h, double f, bool centre_half_pixel) {
@@ -96,6 +119,10 @@ SynthSummary run_synth(const SynthOptions& o) {
                              {"samples_per_pixel", o.spp_side * o.spp_side}, {"vehicles_move", o.vehicles_move}};
   if (sat_given) manifest["satellite_size"] = {sat_w, sat_h};  // absent: the drone views' size
   if (!o.satellite_sensor.ideal()) manifest["satellite_sensor"] = o.satellite_sensor.to_json();  // absent: ideal
+  if (!o.tile_crs.empty()) {
+    if (preset.houses) fail("--tile-crs is for the tile presets (urban, flat, demo); suburban references are perspective views");
+    manifest["tile_crs"] = o.tile_crs;  // absent: EPSG:4326
+  }
   // The reference is capture 0, every drone view of a scene capture 1 (one drone campaign).
   auto satellite_light = [&](uint64_t seed) {
     Lighting l = satellite_lighting(seed);
@@ -129,7 +156,7 @@ SynthSummary run_synth(const SynthOptions& o) {
     if (!suburban) {
       ensure_directory((dir / "reference").string());
       ensure_directory((dir / "queries").string());
-      OrthoTile tile = r.render_tile(tile_px, satellite_light(scene_seed), o.spp_side);
+      OrthoTile tile = r.render_tile(tile_px, satellite_light(scene_seed), o.spp_side, tile_crs_of(o.tile_crs, where));
       tile.bgr = apply_satellite_sensor(tile.bgr, o.satellite_sensor, scene_seed);
       write_tile(tile, dir / "reference");
       reference_image = tile.bgr;

@@ -3,9 +3,12 @@
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <cmath>
+#include <memory>
 #include <random>
+#include <vector>
 
 #include "skyreg/core/parallel.hpp"
+#include "skyreg/geo/crs.hpp"
 #include "skyreg/synth/texture.hpp"
 
 namespace skyreg::synth {
@@ -126,15 +129,40 @@ RenderedView Renderer::render(const camera::PinholeCamera& cam, const Lighting& 
   return out;
 }
 
-OrthoTile Renderer::render_tile(int size_px, const Lighting& light, int spp_side) const {
+OrthoTile Renderer::render_tile(int size_px, const Lighting& light, int spp_side, const std::string& crs) const {
   OrthoTile t;
   t.width = t.height = size_px;
   const double side = world_.preset().tile_m, R = geo::kSkyRegEarthRadiusM;
   const double lat0 = world_.location().lat_deg, lon0 = world_.location().lon_deg;
-  t.dlat = side / (R * M_PI / 180) / size_px;
-  t.dlon = t.dlat / std::cos(lat0 * M_PI / 180);
-  t.lat_top = lat0 + t.dlat * size_px / 2;
-  t.lon_left = lon0 - t.dlon * size_px / 2;
+  spp_side = std::max(1, spp_side);
+  // The grid: pixel (u, v)'s sample (du, dv) (offsets from its centre, in pixels) -> lat/lon.
+  std::unique_ptr<geo::SharedCrsTransform> to_lonlat;
+  if (crs.empty()) {
+    t.dlat = side / (R * M_PI / 180) / size_px;
+    t.dlon = t.dlat / std::cos(lat0 * M_PI / 180);
+    t.lat_top = lat0 + t.dlat * size_px / 2;
+    t.lon_left = lon0 - t.dlon * size_px / 2;
+    t.geotransform = {t.lon_left, t.dlon, 0, t.lat_top, 0, -t.dlat};
+  } else {
+    const geo::CrsDescription d = geo::describe_crs(crs);
+    to_lonlat = std::make_unique<geo::SharedCrsTransform>(d.horizontal_wkt);
+    const Eigen::Vector3d c = to_lonlat->inverse(Eigen::Vector3d(lon0, lat0, 0));
+    // Pixels of side/size_px metres: in the CRS's unit (degrees on the sphere for a geographic one).
+    const double px = side / size_px / (d.geographic ? R * M_PI / 180 : d.linear_unit_m);
+    const double px_x = d.geographic ? px / std::cos(lat0 * M_PI / 180) : px;
+    t.geotransform = {c.x() - px_x * size_px / 2, px_x, 0, c.y() + px * size_px / 2, 0, -px};
+    t.crs = crs;
+  }
+  const int n = spp_side * spp_side + 1;  // the centre, then the colour samples
+  const auto sample_offset = [&](int k, double& du, double& dv) {
+    if (k == 0) {
+      du = dv = 0;
+      return;
+    }
+    const int sx = (k - 1) % spp_side, sy = (k - 1) / spp_side;
+    du = (sx + 0.5) / spp_side - 0.5;
+    dv = (sy + 0.5) / spp_side - 0.5;
+  };
   t.bgr = cv::Mat(size_px, size_px, CV_8UC3);
   t.gps.lat = Raster<double>(size_px, size_px);
   t.gps.lon = Raster<double>(size_px, size_px);
@@ -151,12 +179,30 @@ OrthoTile Renderer::render_tile(int size_px, const Lighting& light, int spp_side
                                                             std::sin(p)));
     return std::make_pair(scene_.intersect(o, down), down);
   };
-  spp_side = std::max(1, spp_side);
   parallel_for_each_index(size_t(size_px), threads_, [&](size_t row) {
     const int v = int(row);
     uint64_t rays = 0;
+    // Every sample's lat/lon of the row: on a lat/lon grid directly (as before), else one PROJ call.
+    std::vector<double> lons(size_t(size_px) * n), lats(lons.size());
+    const auto& g = t.geotransform;
+    for (int u = 0; u < size_px; ++u)
+      for (int k = 0; k < n; ++k) {
+        double du, dv;
+        sample_offset(k, du, dv);
+        const size_t i = size_t(u) * n + size_t(k);
+        if (!to_lonlat) {
+          const double lat = t.lat_top - (v + 0.5) * t.dlat, lon = t.lon_left + (u + 0.5) * t.dlon;
+          lats[i] = lat - dv * t.dlat;
+          lons[i] = lon + du * t.dlon;
+        } else {
+          const double c = u + 0.5 + du, r = v + 0.5 + dv;
+          lons[i] = g[0] + c * g[1] + r * g[2];
+          lats[i] = g[3] + c * g[4] + r * g[5];
+        }
+      }
+    if (to_lonlat) to_lonlat->forward(lons.size(), lons.data(), lats.data(), nullptr);
     for (int u = 0; u < size_px; ++u) {
-      const double lat = t.lat_top - (v + 0.5) * t.dlat, lon = t.lon_left + (u + 0.5) * t.dlon;
+      const double lat = lats[size_t(u) * n], lon = lons[size_t(u) * n];
       t.gps.lat(v, u) = lat;
       t.gps.lon(v, u) = lon;
       const auto [h0, d0] = vertical_hit(lat, lon);
@@ -166,15 +212,13 @@ OrthoTile Renderer::render_tile(int size_px, const Lighting& light, int spp_side
         t.gps.valid(v, u) = 1;
       }
       Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-      for (int sy = 0; sy < spp_side; ++sy)
-        for (int sx = 0; sx < spp_side; ++sx) {
-          const double du = (sx + 0.5) / spp_side - 0.5, dv = (sy + 0.5) / spp_side - 0.5;
-          const auto [h, d] = vertical_hit(lat - dv * t.dlat, lon + du * t.dlon);
-          ++rays;
-          raycast::Hit hh = h;
-          hh.t = 600;  // the satellite looks through the atmosphere: uniform veil, not per-pixel distance
-          sum += h.hit ? shade(hh, d, light) : light.haze;
-        }
+      for (int k = 1; k < n; ++k) {
+        const auto [h, d] = vertical_hit(lats[size_t(u) * n + size_t(k)], lons[size_t(u) * n + size_t(k)]);
+        ++rays;
+        raycast::Hit hh = h;
+        hh.t = 600;  // the satellite looks through the atmosphere: uniform veil, not per-pixel distance
+        sum += h.hit ? shade(hh, d, light) : light.haze;
+      }
       t.bgr.at<cv::Vec3b>(v, u) = encode_colour(sum / double(spp_side * spp_side));
     }
     rays_.fetch_add(rays, std::memory_order_relaxed);

@@ -4,6 +4,11 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/geo/crs.hpp"
 
+#include <atomic>
+#include <cmath>
+#include <thread>
+#include <vector>
+
 using namespace skyreg::geo;
 
 namespace {
@@ -59,4 +64,96 @@ TEST(CrsTransform, UnknownCrsIsAClearError) {
     EXPECT_NE(std::string(e.what()).find("EPSG:999999"), std::string::npos);
   }
   EXPECT_THROW(CrsTransform("not a crs at all"), skyreg::Error);
+}
+
+// A transverse Mercator on the international ellipsoid with a TOWGS84 shift, as GDAL reads many
+// national grids: PROJ makes it a BoundCRS. Its axes are metres (it was once taken for degrees).
+const char* kBoundTm =
+    "+proj=tmerc +lat_0=0 +lon_0=-87 +k=0.9996 +x_0=500000 +y_0=0 +ellps=intl +towgs84=-87,-98,-121,0,0,0,0 "
+    "+units=m +no_defs +type=crs";
+
+TEST(CrsDescription, BoundAndCompoundCrssAnswerForTheirHorizontalPart) {
+  const CrsDescription b = describe_crs(kBoundTm);
+  EXPECT_TRUE(b.bound);
+  EXPECT_FALSE(b.geographic);
+  EXPECT_DOUBLE_EQ(b.linear_unit_m, 1.0);
+  EXPECT_FALSE(b.wgs84_geographic);
+  EXPECT_EQ(b.vertical_unit_m, 0.0);
+  EXPECT_DOUBLE_EQ(CrsTransform(kBoundTm).source_linear_unit_m(), 1.0);
+  // The datum shift is applied: `echo 500000 4633000 0 | cs2cs -f %.9f <kBoundTm> EPSG:4326`.
+  const Geodetic g = CrsTransform(describe_crs(kBoundTm).horizontal_wkt).to_geodetic(500000, 4633000);
+  const Geodetic direct = CrsTransform(kBoundTm).to_geodetic(500000, 4633000);
+  EXPECT_NEAR(g.lat_deg, direct.lat_deg, 1e-12);
+  EXPECT_NEAR(g.lon_deg, direct.lon_deg, 1e-12);
+  const Geodetic no_shift = CrsTransform("+proj=tmerc +lat_0=0 +lon_0=-87 +k=0.9996 +x_0=500000 +y_0=0 +ellps=intl "
+                                         "+units=m +no_defs +type=crs").to_geodetic(500000, 4633000);
+  EXPECT_GT(std::abs(g.lat_deg - no_shift.lat_deg) + std::abs(g.lon_deg - no_shift.lon_deg), 1e-4);  // ~100 m
+  // NAD83 / New York Long Island (ftUS) + NAVD88 height (ftUS).
+  const CrsDescription c = describe_crs("EPSG:2263+6360");
+  EXPECT_FALSE(c.geographic);
+  EXPECT_NEAR(c.linear_unit_m, 1200.0 / 3937.0, 1e-12);
+  EXPECT_NEAR(c.vertical_unit_m, 1200.0 / 3937.0, 1e-12);
+  EXPECT_NE(c.vertical_name.find("NAVD88"), std::string::npos) << c.vertical_name;
+  EXPECT_NEAR(CrsTransform("EPSG:2263+6360").source_linear_unit_m(), 1200.0 / 3937.0, 1e-12);
+  // Its horizontal part transforms like EPSG:2263 itself.
+  const Geodetic h = CrsTransform(c.horizontal_wkt).to_geodetic(983000, 205000);
+  EXPECT_NEAR(h.lat_deg, 40.729354201, 2e-9);
+  EXPECT_NEAR(h.lon_deg, -74.004510051, 2e-9);
+  // WGS 84 itself, in either axis order, needs no PROJ for lon/lat; other geographic CRSs do.
+  EXPECT_TRUE(describe_crs("EPSG:4326").wgs84_geographic);
+  EXPECT_TRUE(describe_crs("OGC:CRS84").wgs84_geographic);
+  EXPECT_TRUE(describe_crs("EPSG:4326").geographic);
+  EXPECT_FALSE(describe_crs("EPSG:4269").wgs84_geographic);  // NAD83
+  EXPECT_FALSE(describe_crs("EPSG:32616").wgs84_geographic);
+  const CrsDescription g3 = describe_crs("EPSG:4979");  // WGS 84 3D: heights in metres
+  EXPECT_TRUE(g3.geographic);
+  EXPECT_DOUBLE_EQ(g3.vertical_unit_m, 1.0);
+}
+
+TEST(CrsDescription, CrssThatCannotBePlacedOnTheEarthAreRefusedByName) {
+  const char* local = R"(LOCAL_CS["site grid",UNIT["metre",1],AXIS["X",EAST],AXIS["Y",NORTH]])";
+  for (const char* crs : {local, "EPSG:4978", "EPSG:5703"}) {
+    try {
+      describe_crs(crs);
+      FAIL() << "expected an error for " << crs;
+    } catch (const skyreg::Error& e) {
+      EXPECT_NE(std::string(e.what()).find("geographic or projected"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_THROW(describe_crs("EPSG:999999"), skyreg::Error);
+}
+
+TEST(CrsDescription, LengthUnitNamesAsGdalWritesThem) {
+  EXPECT_EQ(length_unit_m("m"), 1.0);
+  EXPECT_EQ(length_unit_m("metre"), 1.0);
+  EXPECT_EQ(length_unit_m("Meters"), 1.0);
+  EXPECT_EQ(length_unit_m("ft"), 0.3048);
+  EXPECT_EQ(length_unit_m("foot"), 0.3048);
+  EXPECT_DOUBLE_EQ(length_unit_m("US survey foot"), 1200.0 / 3937.0);
+  EXPECT_DOUBLE_EQ(length_unit_m("ftUS"), 1200.0 / 3937.0);
+  EXPECT_DOUBLE_EQ(length_unit_m("us-ft"), 1200.0 / 3937.0);
+  EXPECT_EQ(length_unit_m(""), 0.0);
+  EXPECT_EQ(length_unit_m("dn"), 0.0);
+}
+
+TEST(SharedCrsTransform, ManyThreadsGetWhatOneDoes) {
+  const SharedCrsTransform shared("EPSG:32616");
+  const CrsTransform one("EPSG:32616");
+  std::vector<std::thread> threads;
+  std::atomic<int> wrong{0};
+  for (int k = 0; k < 4; ++k)
+    threads.emplace_back([&, k] {
+      for (int i = 0; i < 2000; ++i) {
+        const Eigen::Vector3d p(440000 + 3.0 * i, 4630000 + 7.0 * k, 0);
+        if ((shared.forward(p) - one.forward(p)).norm() > 0) ++wrong;
+        const Eigen::Vector3d ll = one.forward(p);
+        if ((shared.inverse(ll) - p).norm() > 1e-6) ++wrong;
+      }
+    });
+  for (auto& t : threads) t.join();
+  EXPECT_EQ(wrong.load(), 0);
+  std::vector<double> x{447000, 1e30}, y{4633000, 1e30};
+  shared.forward(2, x.data(), y.data(), nullptr);
+  EXPECT_NEAR(y[0], 41.847125751, 2e-9);
+  EXPECT_TRUE(std::isnan(x[1]));  // a point PROJ cannot take
 }

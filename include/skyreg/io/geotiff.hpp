@@ -18,6 +18,12 @@ struct GeoRaster {
   bool has_geotransform = false;
   std::string crs_wkt;  // WKT as read (empty when the file has no CRS); writing also takes "EPSG:n" or PROJ strings
   std::optional<double> nodata;
+  // Band 1's unit (GDAL's unit type, e.g. "m", "US survey foot"; often empty; written to every band
+  // when set), and as read only: its overview count and block size, and the GDAL driver ("GTiff", ...).
+  std::string unit;
+  int overviews = 0;
+  int block_width = 0, block_height = 0;
+  std::string driver;
 
   // CRS coordinates (x, y) of the centre of pixel (col u, row v), per the project's pixel convention.
   cv::Point2d pixel_center_to_crs(double u, double v) const;
@@ -30,6 +36,17 @@ struct GeoRaster {
 GeoRaster read_georaster(const std::string& path, bool read_pixels = true);
 // Requires a geotransform and a CRS; throws "<path>: has no georeferencing" otherwise.
 GeoRaster read_georeferenced(const std::string& path, bool read_pixels = true);
+
+// Pixels [x0, x0 + w) x [y0, y0 + h) of every band, read into out_w x out_h pixels: GDAL reads only
+// the blocks the window touches, and a smaller output is averaged, from the file's overviews where
+// it has them (a COG or a tiled GeoTIFF with overviews, a VRT of such files). The geotransform is
+// the window's at the output size. Throws for a window off the raster.
+GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, int h, int out_w, int out_h);
+
+// Band 1 of `path` resampled onto `grid` (its width, height, geotransform and CRS) with GDAL's warper:
+// from the file's own CRS, bilinear, nodata-aware (the source's nodata and NaN are left out), with no
+// vertical datum shift (heights keep their values and unit). CV_64F; NaN where the source has no data.
+cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling = "bilinear");
 // Writes a (compressed, tiled) GeoTIFF atomically. All bands must share size and depth.
 void write_geotiff(const std::string& path, const GeoRaster& raster);
 

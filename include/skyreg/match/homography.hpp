@@ -30,6 +30,11 @@ struct MatchOptions {
   // register: homography and pnp-dem match a query whose long side is over this many pixels scaled
   // down to it (0: always at full size); their results still cover every full-size pixel.
   int max_side = 1280;
+  // pnp-dem's priors (register --focal, --heading, e.g. from the photo's EXIF/XMP): only cameras whose
+  // focal is within the tolerance (relative) of focal_prior_px and whose heading (azimuth of the view,
+  // clockwise from north) is within heading_tolerance_deg of heading_prior_deg are kept. 0 / NaN: none.
+  double focal_prior_px = 0, focal_prior_tolerance = 0.15;
+  double heading_prior_deg = std::nan(""), heading_tolerance_deg = 30;
   // pnp-dem: told when each search round starts (a failing view takes ~20 s), e.g. to print it.
   std::function<void(const std::string&)> on_stage;
 };

@@ -22,6 +22,9 @@ struct SynthOptions {
   // camera at a finer ground sampling distance (another aspect widens or narrows it horizontally).
   int sat_width = 0, sat_height = 0;
   int tile_px = 0;      // 0: about 1 m per pixel
+  // The tile's grid and the DSM's: "" (lat/lon, EPSG:4326), "utm" (the scene's UTM zone) or any CRS
+  // PROJ knows (projected, BoundCRS, compound with a vertical CRS, whose unit the DSM then uses).
+  std::string tile_crs;
   int spp_side = 2;     // 2x2 samples per pixel
   bool shadows = true;
   // The reference and the drone views are two captures taken at different times, so their vehicles

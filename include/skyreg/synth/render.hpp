@@ -1,4 +1,5 @@
 #pragma once
+#include <array>
 // Rendering of a World with exact ground truth: perspective views (drone, satellite) and a true-ortho
 // reference tile on a regular lat/lon grid. Every pixel's ground truth comes from the ray through its
 // centre; its colour averages a stratified grid of sub-pixel rays (antialiasing).
@@ -38,8 +39,11 @@ struct RenderedView {
 struct OrthoTile {
   cv::Mat bgr;
   io::LatLonMap gps;       // the grid's lat/lon; alt = surface altitude (the DSM)
-  double lat_top = 0, lon_left = 0, dlat = 0, dlon = 0;  // pixel (0,0)'s corner and pixel size, degrees
+  double lat_top = 0, lon_left = 0, dlat = 0, dlon = 0;  // lat/lon grids: pixel (0,0)'s corner and pixel size, degrees
   int width = 0, height = 0;
+  // The grid as GDAL writes it: its CRS ("EPSG:4326" for a lat/lon grid) and geotransform (GIS order).
+  std::string crs = "EPSG:4326";
+  std::array<double, 6> geotransform{};
 };
 
 class Renderer {
@@ -56,7 +60,10 @@ class Renderer {
 
   // spp_side x spp_side colour samples per pixel.
   RenderedView render(const camera::PinholeCamera& cam, const Lighting& light, int spp_side = 2) const;
-  OrthoTile render_tile(int size_px, const Lighting& light, int spp_side = 2) const;
+  // A true orthophoto of the tile's square. `crs` empty: on a lat/lon grid (EPSG:4326). Otherwise
+  // north-up on that CRS's grid (projected, BoundCRS, compound, ...: anything PROJ knows) around
+  // the scene's origin, with pixels of the same ground size; every sample's lat/lon through PROJ.
+  OrthoTile render_tile(int size_px, const Lighting& light, int spp_side = 2, const std::string& crs = "") const;
 
   uint64_t rays_cast() const { return rays_.load(); }
 

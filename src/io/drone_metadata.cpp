@@ -1,0 +1,198 @@
+// exiv2 (Debian's libexiv2) reads the EXIF and XMP: both are nested binary/XML formats with
+// maker-specific quirks that a well-kept library already handles.
+#include "skyreg/io/drone_metadata.hpp"
+
+#include <exiv2/exiv2.hpp>
+
+#include <cmath>
+#include <cstdlib>
+#include <mutex>
+
+#include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
+
+namespace skyreg::io {
+
+namespace {
+void init_exiv2() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    Exiv2::XmpParser::initialize();           // before any use from several threads
+    Exiv2::LogMsg::setLevel(Exiv2::LogMsg::mute);  // problems reach users as one skyreg error, not exiv2's log
+  });
+}
+
+// A number written as XMP text ("+100.20", "-12.5"); nullopt if it is not one.
+std::optional<double> number(const std::string& text) {
+  const char* s = text.c_str();
+  char* end = nullptr;
+  const double x = std::strtod(s, &end);
+  if (end == s || !std::isfinite(x)) return std::nullopt;
+  while (*end == ' ') ++end;
+  if (*end != '\0') return std::nullopt;
+  return x;
+}
+
+std::optional<double> rational(const Exiv2::Exifdatum& d, long i = 0) {
+  if (d.count() <= i) return std::nullopt;
+  const Exiv2::Rational r = d.toRational(i);
+  if (r.second == 0) return std::nullopt;
+  return double(r.first) / double(r.second);
+}
+
+// EXIF GPS degrees, minutes, seconds with its N/S or E/W reference.
+double gps_angle(const Exiv2::ExifData& exif, const char* key, const char* ref_key, const char* negative,
+                 double limit, const std::string& path) {
+  const auto d = exif.findKey(Exiv2::ExifKey(key));
+  const auto bad = [&](const std::string& why) { fail(path, std::string("malformed EXIF ") + key + ": " + why); };
+  if (d->count() != 3) bad("expected degrees, minutes, seconds, got " + std::to_string(d->count()) + " values");
+  const auto deg = rational(*d, 0), min = rational(*d, 1), sec = rational(*d, 2);
+  if (!deg || !min || !sec) bad("a value with a zero denominator");
+  if (*deg < 0 || *min < 0 || *min >= 60 || *sec < 0 || *sec >= 60) bad("minutes or seconds out of range");
+  double a = *deg + *min / 60 + *sec / 3600;
+  const auto r = exif.findKey(Exiv2::ExifKey(ref_key));
+  if (r == exif.end()) bad(std::string("no ") + ref_key);
+  const std::string ref = r->toString();
+  if (ref.empty() || (ref[0] != negative[0] && ref[0] != (negative[0] == 'S' ? 'N' : 'E')))
+    bad(std::string(ref_key) + " is '" + ref + "'");
+  if (ref[0] == negative[0]) a = -a;
+  if (std::abs(a) > limit) bad("outside +-" + std::to_string(int(limit)) + " degrees");
+  return a;
+}
+}  // namespace
+
+bool DroneMetadata::empty() const {
+  return make.empty() && model.empty() && !lat_deg && !gps_alt_m && !absolute_alt_m && !relative_alt_m &&
+         !gimbal_yaw_deg && !flight_yaw_deg && !focal_mm && !focal_35mm && !calibrated_focal_px;
+}
+
+std::optional<double> DroneMetadata::heading_deg() const {
+  if (gimbal_yaw_deg) return gimbal_yaw_deg;
+  return flight_yaw_deg;
+}
+
+std::optional<double> DroneMetadata::focal_px(int width, int height, std::string* how) const {
+  const auto say = [&](const char* s) {
+    if (how) *how = s;
+  };
+  if (calibrated_focal_px && *calibrated_focal_px > 0) {
+    say("calibrated focal length (XMP)");
+    // DJI calibrates the sensor's full image; a resized copy scales with its width.
+    return exif_width > 0 ? *calibrated_focal_px * width / exif_width : *calibrated_focal_px;
+  }
+  if (focal_mm && *focal_mm > 0 && focal_plane_px_per_mm && *focal_plane_px_per_mm > 0) {
+    say("FocalLength x FocalPlaneXResolution (EXIF)");
+    const double px = *focal_mm * *focal_plane_px_per_mm;
+    return exif_width > 0 ? px * width / exif_width : px;
+  }
+  if (focal_35mm && *focal_35mm > 0) {
+    say("35 mm equivalent focal length over the frame diagonal (EXIF)");
+    return *focal_35mm * std::hypot(double(width), double(height)) / std::hypot(36.0, 24.0);
+  }
+  return std::nullopt;
+}
+
+DroneMetadata read_drone_metadata(const std::string& path) {
+  if (!path_exists(path)) fail(path, "no such file");
+  init_exiv2();
+  DroneMetadata m;
+  try {
+    auto image = Exiv2::ImageFactory::open(path);
+    if (!image.get()) fail(path, "exiv2 cannot open it");
+    image->readMetadata();
+    const Exiv2::ExifData& exif = image->exifData();
+    const auto text = [&](const char* key) {
+      const auto d = exif.findKey(Exiv2::ExifKey(key));
+      return d == exif.end() ? std::string() : d->toString();
+    };
+    const auto exif_number = [&](const char* key) -> std::optional<double> {
+      const auto d = exif.findKey(Exiv2::ExifKey(key));
+      if (d == exif.end() || d->count() < 1) return std::nullopt;
+      if (d->typeId() == Exiv2::unsignedRational || d->typeId() == Exiv2::signedRational) return rational(*d);
+      const double x = d->toFloat(0);
+      return std::isfinite(x) ? std::optional<double>(x) : std::nullopt;
+    };
+    m.make = text("Exif.Image.Make");
+    m.model = text("Exif.Image.Model");
+    const bool has_lat = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLatitude")) != exif.end();
+    const bool has_lon = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLongitude")) != exif.end();
+    if (has_lat != has_lon) fail(path, "malformed EXIF GPS: a latitude without a longitude or the reverse");
+    if (has_lat) {
+      m.lat_deg = gps_angle(exif, "Exif.GPSInfo.GPSLatitude", "Exif.GPSInfo.GPSLatitudeRef", "S", 90, path);
+      m.lon_deg = gps_angle(exif, "Exif.GPSInfo.GPSLongitude", "Exif.GPSInfo.GPSLongitudeRef", "W", 180, path);
+      m.position_from = "EXIF GPS";
+    }
+    if (const auto a = exif_number("Exif.GPSInfo.GPSAltitude")) {
+      const auto ref = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSAltitudeRef"));
+      m.gps_alt_m = (ref != exif.end() && ref->count() > 0 && ref->toLong(0) == 1) ? -*a : *a;
+    }
+    m.focal_mm = exif_number("Exif.Photo.FocalLength");
+    m.focal_35mm = exif_number("Exif.Photo.FocalLengthIn35mmFilm");
+    if (const auto res = exif_number("Exif.Photo.FocalPlaneXResolution")) {
+      const auto unit = exif_number("Exif.Photo.FocalPlaneResolutionUnit");
+      const double per = !unit || *unit == 2 ? 25.4 : *unit == 3 ? 10.0 : *unit == 4 ? 1.0 : 0.0;
+      if (per > 0 && *res > 0) m.focal_plane_px_per_mm = *res / per;
+    }
+    if (const auto w = exif_number("Exif.Photo.PixelXDimension")) m.exif_width = int(*w);
+    if (const auto h = exif_number("Exif.Photo.PixelYDimension")) m.exif_height = int(*h);
+
+    // XMP of the drone makers: by namespace prefix and property name, whatever the URI's spelling.
+    const Exiv2::XmpData& xmp = image->xmpData();
+    const auto xmp_number = [&](const char* prefix, std::initializer_list<const char*> names) -> std::optional<double> {
+      for (const auto& d : xmp) {
+        if (d.groupName() != prefix) continue;
+        for (const char* n : names)
+          if (d.tagName() == n) {
+            const auto x = number(d.toString());
+            if (!x) fail(path, std::string("malformed XMP ") + prefix + ":" + n + ": '" + d.toString() + "'");
+            return x;
+          }
+      }
+      return std::nullopt;
+    };
+    const auto xmp_text = [&](const char* prefix, const char* name) {
+      for (const auto& d : xmp)
+        if (d.groupName() == prefix && d.tagName() == name) return d.toString();
+      return std::string();
+    };
+    if (!m.lat_deg) {
+      const auto lat = xmp_number("drone-dji", {"GpsLatitude", "Latitude"});
+      const auto lon = xmp_number("drone-dji", {"GpsLongitude", "GpsLongtitude", "Longitude"});  // DJI's own typo
+      if (lat && lon) {
+        if (std::abs(*lat) > 90 || std::abs(*lon) > 180) fail(path, "malformed XMP drone-dji GPS: out of range");
+        m.lat_deg = lat;
+        m.lon_deg = lon;
+        m.position_from = "XMP drone-dji";
+      }
+    }
+    m.absolute_alt_m = xmp_number("drone-dji", {"AbsoluteAltitude"});
+    m.relative_alt_m = xmp_number("drone-dji", {"RelativeAltitude"});
+    m.calibrated_focal_px = xmp_number("drone-dji", {"CalibratedFocalLength"});
+    m.gimbal_yaw_deg = xmp_number("drone-dji", {"GimbalYawDegree"});
+    m.gimbal_pitch_deg = xmp_number("drone-dji", {"GimbalPitchDegree"});
+    m.gimbal_roll_deg = xmp_number("drone-dji", {"GimbalRollDegree"});
+    m.flight_yaw_deg = xmp_number("drone-dji", {"FlightYawDegree"});
+    m.flight_pitch_deg = xmp_number("drone-dji", {"FlightPitchDegree"});
+    m.flight_roll_deg = xmp_number("drone-dji", {"FlightRollDegree"});
+    if (m.gimbal_yaw_deg || m.flight_yaw_deg) m.orientation_from = "XMP drone-dji";
+    if (!m.gimbal_yaw_deg) {
+      m.gimbal_yaw_deg = xmp_number("drone-parrot", {"CameraYawDegree"});
+      m.gimbal_pitch_deg = xmp_number("drone-parrot", {"CameraPitchDegree"});
+      m.gimbal_roll_deg = xmp_number("drone-parrot", {"CameraRollDegree"});
+      if (m.gimbal_yaw_deg) m.orientation_from = "XMP drone-parrot";
+    }
+    if (!m.gimbal_yaw_deg && !m.flight_yaw_deg) {
+      m.gimbal_yaw_deg = xmp_number("Camera", {"Yaw"});  // Pix4D's camera namespace (senseFly, Sequoia)
+      if (m.gimbal_yaw_deg) m.orientation_from = "XMP Camera (Pix4D)";
+    }
+    if (m.make.empty()) m.make = xmp_text("tiff", "Make");
+    if (m.model.empty()) m.model = xmp_text("tiff", "Model");
+  } catch (const Error&) {
+    throw;
+  } catch (const std::exception& e) {
+    fail(path, std::string("cannot read its metadata (corrupt EXIF/XMP?): ") + e.what());
+  }
+  return m;
+}
+
+}  // namespace skyreg::io
