@@ -193,6 +193,8 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
   if (!srs_ok) fail(path, "the target grid's CRS is not understood by GDAL");
   GDALRasterBandH band = g.GDALGetRasterBand(dst.h, 1);
   g.GDALSetRasterNoDataValue(band, std::nan(""));
+  // NaN before the warp: where the source does not overlap at all the warper writes nothing.
+  if (g.GDALFillRaster(band, std::nan(""), 0) != CE_None) fail(path, "cannot set up the warp's target: " + gdal_error(g));
   char** argv = nullptr;
   for (const char* a : {"-r", resampling.c_str(), "-wo", "INIT_DEST=NO_DATA", "-wo", "NUM_THREADS=ALL_CPUS",
                         "-novshift", "-et", "0"})

@@ -1,6 +1,7 @@
 #include "skyreg/io/image.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <atomic>
 #include <filesystem>
 #include <opencv2/core.hpp>
@@ -44,12 +45,31 @@ cv::Mat read_image_bgr(const std::string& path) {
   } catch (const Error&) {
     fail(path, "not a readable image (corrupt or unsupported format)");
   }
+  // 16-bit files often hold a 10-, 12- or 14-bit sensor's values: each is scaled by the range its
+  // largest value implies (2^bits - 1), so a 12-bit photo is not shown 16x too dark; a full-range
+  // 16-bit image becomes exactly its 8-bit version (v / 257). Float images in [0, 1] are scaled by 255.
+  double max_value = 0;
+  for (const cv::Mat& b : r.bands) {
+    if (b.depth() == CV_8U) continue;
+    if (b.depth() != CV_16U && b.depth() != CV_32F && b.depth() != CV_64F) fail(path, "not an 8- or 16-bit (or float) image");
+    double hi = 0;
+    cv::minMaxLoc(b, nullptr, &hi);
+    max_value = std::max(max_value, hi);
+  }
+  double scale = 1;
+  if (!r.bands.empty() && r.bands[0].depth() == CV_16U) {
+    int bits = 8;
+    while (bits < 16 && max_value > std::ldexp(1.0, bits) - 1) ++bits;
+    scale = 255.0 / (std::ldexp(1.0, bits) - 1);
+  } else if (!r.bands.empty() && r.bands[0].depth() != CV_8U) {
+    if (!std::isfinite(max_value)) fail(path, "a float image with non-finite values");
+    scale = max_value <= 1.0 ? 255.0 : 255.0 / max_value;
+  }
   std::vector<cv::Mat> bands;
   for (const cv::Mat& b : r.bands) {
     cv::Mat m;
     if (b.depth() == CV_8U) m = b;
-    else if (b.depth() == CV_16U) b.convertTo(m, CV_8U, 1.0 / 257.0);
-    else fail(path, "not an 8- or 16-bit image");
+    else b.convertTo(m, CV_8U, scale);
     bands.push_back(m);
   }
   cv::Mat out;

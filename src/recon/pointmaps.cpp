@@ -71,7 +71,7 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
     }
   };
   // The reference's own model from X^{r,r}: a pinhole with estimated focal (the paper's K_r), and for
-  // orthographic tiles also u = s x + a, v = s y + b; whichever reproduces the reference's pixel grid
+  // orthographic tiles also an affine map of x, y onto the pixels; whichever reproduces the reference's pixel grid
   // better is used (an exact nadir point map is orthographic, a network's tile reconstruction may not be).
   std::vector<float> conf(p.ref_points.size());
   for (size_t i = 0; i < p.ref_points.size(); ++i) conf[i] = conf_at(p.ref_conf, i) >= min_conf ? 1.0f : 0.0f;
@@ -83,7 +83,11 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
     if (!ref.grid) throw;
     have_pinhole = false;  // e.g. a nadir frame whose points all sit at z < 0 for no pinhole
   }
-  double s = 0, a = 0, b = 0, ortho_residual = INFINITY;
+  // Orthographic: [u v] = M [x y] + t, an affine map rather than one scale, so that a grid turned
+  // against the frame (a projected CRS's meridian convergence) or with pixels that are not square in
+  // it (a projected grid's lat/lon put on the SkyReg sphere: 0.4% at 42 degrees) is reproduced.
+  Eigen::Matrix<double, 2, 3> ortho = Eigen::Matrix<double, 2, 3>::Zero();  // rows: u, v over (x, y, 1)
+  double ortho_residual = INFINITY;
   size_t ortho_inliers = 0;
   if (ref.grid) {
     std::vector<const Eigen::Vector3f*> pts;
@@ -96,24 +100,26 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
         px.emplace_back(u, v);
       }
     if (pts.size() >= 10) {
-      // Linear least squares for (s, a, b), then once more on the points within 3 robust sigmas.
+      // Linear least squares for both rows, then once more on the points within 3 robust sigmas.
       std::vector<uint8_t> keep(pts.size(), 1);
       std::vector<double> res(pts.size());
       for (int round = 0; round < 2; ++round) {
         Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
-        Eigen::Vector3d y = Eigen::Vector3d::Zero();
+        Eigen::Vector3d yu = Eigen::Vector3d::Zero(), yv = Eigen::Vector3d::Zero();
         for (size_t k = 0; k < pts.size(); ++k) {
           if (!keep[k]) continue;
-          const Eigen::Vector3d r1((*pts[k]).x(), 1, 0), r2((*pts[k]).y(), 0, 1);
-          A += r1 * r1.transpose() + r2 * r2.transpose();
-          y += r1 * px[k].x() + r2 * px[k].y();
+          const Eigen::Vector3d r((*pts[k]).x(), (*pts[k]).y(), 1);
+          A += r * r.transpose();
+          yu += r * px[k].x();
+          yv += r * px[k].y();
         }
-        const Eigen::Vector3d sol = A.ldlt().solve(y);
-        s = sol[0];
-        a = sol[1];
-        b = sol[2];
-        for (size_t k = 0; k < pts.size(); ++k)
-          res[k] = std::hypot(s * (*pts[k]).x() + a - px[k].x(), s * (*pts[k]).y() + b - px[k].y());
+        const auto ldlt = A.ldlt();
+        ortho.row(0) = ldlt.solve(yu).transpose();
+        ortho.row(1) = ldlt.solve(yv).transpose();
+        for (size_t k = 0; k < pts.size(); ++k) {
+          const Eigen::Vector2d m = ortho * Eigen::Vector3d((*pts[k]).x(), (*pts[k]).y(), 1);
+          res[k] = (m - px[k]).norm();
+        }
         const double cut = 3 * 1.4826 * median_of(res) + 0.5;
         for (size_t k = 0; k < pts.size(); ++k) keep[k] = res[k] <= cut;
       }
@@ -121,7 +127,7 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
       for (size_t k = 0; k < pts.size(); ++k)
         if (keep[k]) kept.push_back(res[k]);
       ortho_inliers = kept.size();
-      if (!kept.empty()) ortho_residual = median_of(kept);
+      if (!kept.empty() && ortho.allFinite()) ortho_residual = median_of(kept);
     }
   }
   if (!have_pinhole && !std::isfinite(ortho_residual)) fail("too few reference points to fit the reference's camera");
@@ -139,11 +145,12 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
     });
   } else {
     t.ref_inliers = ortho_inliers;
-    std::snprintf(buf, sizeof buf, "orthographic %.4f px/unit (median residual %.2f px)", s, ortho_residual);
+    const double scale = std::sqrt(std::abs(ortho.leftCols<2>().determinant()));
+    std::snprintf(buf, sizeof buf, "orthographic %.4f px/unit (median residual %.2f px)", scale, ortho_residual);
     t.model = buf;
-    warp_all([s, a, b](const Eigen::Vector3f& X, double& u, double& v) {
-      u = s * X.x() + a;
-      v = s * X.y() + b;
+    warp_all([m = ortho](const Eigen::Vector3f& X, double& u, double& v) {
+      u = m(0, 0) * X.x() + m(0, 1) * X.y() + m(0, 2);
+      v = m(1, 0) * X.x() + m(1, 1) * X.y() + m(1, 2);
       return true;
     });
   }
@@ -279,8 +286,26 @@ ReferenceFrame reference_frame(const GeoReference& ref) {
   if (!ref.valid(cv, cu)) centre = ref.ecef_at(0, 0).value_or(Eigen::Vector3d(ref.earth.equatorial_radius_m(), 0, 0));
   const geo::Geodetic g = ref.earth.to_geodetic(centre);
   const geo::EnuFrame enu({g.lat_deg, g.lon_deg, g.alt_m + 1000}, ref.earth);
-  Eigen::Matrix3d nadir;  // columns: east, south, down in ENU
-  nadir << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  // The grid's columns run east on a lat/lon grid; on a projected one they are turned by the
+  // meridian convergence (half a degree at 0.7 degrees from a UTM zone's central meridian: 2 m at
+  // the edge of a 500 m tile), measured here from the lat/lon of the centre's neighbours.
+  double theta = 0;  // the column direction's angle from east, counter-clockwise
+  if (ref.grid && ref.grid_to_lonlat) {
+    std::vector<double> x(2), y(2);
+    for (int k = 0; k < 2; ++k) {
+      const cv::Point2d p = ref.grid->pixel_center_to_crs(cu + (k ? 1 : -1), cv);
+      x[size_t(k)] = p.x;
+      y[size_t(k)] = p.y;
+    }
+    ref.grid_to_lonlat->forward(2, x.data(), y.data(), nullptr);
+    const Eigen::Vector3d a = enu.ecef_to_enu(ref.earth.to_ecef({y[0], x[0], g.alt_m})),
+                          b = enu.ecef_to_enu(ref.earth.to_ecef({y[1], x[1], g.alt_m}));
+    if (std::isfinite(a.x()) && std::isfinite(b.x()) && (b - a).head<2>().norm() > 0)
+      theta = std::atan2(b.y() - a.y(), b.x() - a.x());
+  }
+  const double c = std::cos(theta), s = std::sin(theta);
+  Eigen::Matrix3d nadir;  // columns: the grid's column direction, its row direction, down, in ENU
+  nadir << c, s, 0, s, -c, 0, 0, 0, -1;
   f.R = enu.enu_to_ecef_rotation() * nadir;
   f.o = enu.origin_ecef();
   return f;

@@ -141,7 +141,9 @@ TEST(PnpDem, RefusesACameraNoBetterThanChance) {
 // Seed 42, scene 0, view 3 with the drone capture's vehicles moved: the view is mostly parking lots,
 // and 16 of 321 global matches are right. The short RANSAC's best cameras (600-900 px focals,
 // hundreds of metres off) are refused; the second round, sampling the most distinctive matches,
-// finds a rough pose that matching against renderings of the reference turns into the camera.
+// finds a rough pose that matching against renderings of the reference turns into the camera. (On
+// some CPUs, an AMD EPYC with AVX2 among them, the first round finds it already: the same code and
+// packages give other results in the last bits there, and the RANSAC draws land otherwise.)
 TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
   const PnpOnView v = pnp_on_view(UrbanScene(42, 1, true), 0, 3);
   const match::PnpResult& r = v.r;
@@ -150,7 +152,8 @@ TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
   const double centre_err = v.centre_err_m;
   std::printf("%d matches, %d inliers, rendering support %d; centre off by %.2f m, focal %.1f px (true %.1f)\n",
               r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0), gt.K(0, 0));
-  EXPECT_EQ(r.search_round, 2);  // the second search, on the most distinctive matches
+  EXPECT_GE(r.search_round, 1);
+  EXPECT_LE(r.search_round, 2);  // not the third: the RANSAC searches find it
   EXPECT_LT(centre_err, 3.0);
   EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.03);
 }
@@ -177,10 +180,12 @@ TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
 }
 
 // A view of a web-map reference (synth --sat-sensor web) that only the third search registers:
-// found there, near its true camera (within 3 m, focal within 3%), whose global inliers, what makes
-// the view hard, must be fewer than `true_inliers_below`.
+// found there, near its true camera (within `max_offset_m`, focal within 3%, or within 10% where
+// the camera lies along the focal-distance ambiguity), whose global inliers, what makes the view
+// hard, must be fewer than `true_inliers_below`; its median error under 2 m.
 namespace {
-void expect_third_search_finds_web_view(uint64_t seed, int scenes, int scene, int view, int true_inliers_below) {
+void expect_third_search_finds_web_view(uint64_t seed, int scenes, int scene, int view, int true_inliers_below,
+                                        double max_offset_m = 3.0) {
   const UrbanScene s(seed, scenes, true, "web");
   const recon::GeoReference ref = s.reference(scene);
   const std::string q = s.query(scene, view);
@@ -189,13 +194,17 @@ void expect_third_search_finds_web_view(uint64_t seed, int scenes, int scene, in
       match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
   ASSERT_TRUE(r.ok) << r.failure;
   ASSERT_TRUE(r.true_camera.has_value());
-  std::printf("round %d, %d inliers, support %d; true camera: %d global inliers, %d guided; found %.2f m off\n",
+  const double ge =
+      eval::evaluate_dense(io::read_eval_npz(q + ".npz").gps, match::raycast_onto_reference(r.camera, ref)).median_m;
+  std::printf("round %d, %d inliers, support %d; true camera: %d global inliers, %d guided; found %.2f m off, focal "
+              "%.3f of the true one, GE %.2f m\n",
               r.search_round, r.inliers, r.render_support, r.true_camera->global_inliers, r.true_camera->guided_matches,
-              r.true_camera->found_offset_m);
+              r.true_camera->found_offset_m, r.camera.K(0, 0) / truth.K(0, 0), ge);
   EXPECT_EQ(r.search_round, 3);
   EXPECT_LT(r.true_camera->global_inliers, true_inliers_below);
-  EXPECT_LT(r.true_camera->found_offset_m, 3.0);
-  EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, 0.03);
+  EXPECT_LT(r.true_camera->found_offset_m, max_offset_m);
+  EXPECT_NEAR(r.camera.K(0, 0) / truth.K(0, 0), 1.0, max_offset_m > 3.0 ? 0.1 : 0.03);
+  EXPECT_LT(ge, 2.0);
 }
 }  // namespace
 
@@ -224,8 +233,11 @@ TEST(PnpDem, FindsAViewWhoseTrueCameraExplainsFourGlobalMatches) {
 // any triple of them. Of the 26430 knn pairs (5 nearest query keypoints of each reference one, no
 // ratio test) 90 are right, and they agree with each other's similarity (size ratio, orientation
 // difference) where wrong ones do not: local triples of the 500 pairs most agreed with find the
-// camera (1.5 m off). It failed before.
-TEST(PnpDem, FindsAViewFromKnnPairsThatAgreeWithTheirNeighbours) { expect_third_search_finds_web_view(555, 1, 0, 0, 4); }
+// camera (1.5 m off; on some CPUs, an AMD EPYC with AVX2 among them, 6.6 m off along the
+// focal-distance ambiguity, focal 5% long, median error 0.73 m). It failed before.
+TEST(PnpDem, FindsAViewFromKnnPairsThatAgreeWithTheirNeighbours) {
+  expect_third_search_finds_web_view(555, 1, 0, 0, 4, /*max_offset_m=*/10.0);
+}
 
 namespace {
 // World-to-camera rotation (ENU, z up) of a camera at `heading` (from north, clockwise), `pitch`

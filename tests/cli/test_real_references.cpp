@@ -1,0 +1,608 @@
+// References as users have them, made in the test with GDAL and exiv2: tiles in UTM, in a BoundCRS
+// and in US survey feet, a DSM at 5x the tile's pixel size in another CRS, a VRT mosaic, a tile
+// without a DSM, a county-size mosaic read around a prior, drone photos with EXIF GPS and DJI XMP,
+// and the bad inputs among them. Each registration is compared with the EPSG:4326 twin of its scene.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <exiv2/exiv2.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "skyreg/io/geotiff.hpp"
+#include "skyreg/io/image.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+#include "test_util.hpp"
+
+namespace fs = std::filesystem;
+using namespace skyreg;
+
+namespace {
+struct Result {
+  int code;
+  std::string out, err;
+};
+
+fs::path scratch() { return test::scratch_dir("skyreg_test_real_refs"); }
+
+Result sh(const std::string& cmd) {
+  const std::string err_file = (scratch() / "stderr.txt").string();
+  FILE* p = popen((cmd + " 2>" + err_file).c_str(), "r");
+  Result r{-1, "", ""};
+  char buf[4096];
+  for (size_t n; (n = fread(buf, 1, sizeof buf, p)) > 0;) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream e(err_file);
+  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  return r;
+}
+Result run(const std::string& args) { return sh(std::string(SKYREG_BINARY) + " " + args); }
+std::string q(const std::string& s) { return "'" + s + "'"; }
+
+void expect_one_error_line(const Result& r, const std::string& needle) {
+  SCOPED_TRACE("expecting an error with '" + needle + "'");
+  EXPECT_EQ(r.code, 1) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_EQ(r.err.rfind("skyreg: error:", 0), 0u) << r.err;
+  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+}
+
+bool have_gdal_tools() { return std::system("command -v gdalwarp gdal_translate gdalbuildvrt cs2cs >/dev/null 2>&1") == 0; }
+
+// Seed 4's single scene is in Chicago (UTM 16N; Illinois East state plane).
+const char* kUtm = "EPSG:32616";
+const char* kFeet = "EPSG:3435+6360";  // NAD83 / Illinois East (ftUS) + NAVD88 height (ftUS)
+// UTM 16 on the international ellipsoid with a TOWGS84 shift (~100 m): GDAL reads it as a BoundCRS.
+const char* kBound =
+    "+proj=tmerc +lat_0=0 +lon_0=-87 +k=0.9996 +x_0=500000 +y_0=0 +ellps=intl +towgs84=-87,-98,-121,0,0,0,0 "
+    "+units=m +no_defs +type=crs";
+
+// One urban scene with one view, its tile on `crs`'s grid ("" for EPSG:4326), made once per process.
+fs::path scene(const std::string& crs) {
+  static std::map<std::string, fs::path> made;
+  if (auto it = made.find(crs); it != made.end()) return it->second;
+  const fs::path d = scratch() / ("scene_" + std::to_string(made.size()));
+  const Result r = run("synth -q --preset urban --scenes 1 --views 1 --seed 4 --out " + d.string() +
+                       (crs.empty() ? "" : " --tile-crs " + q(crs)));
+  EXPECT_EQ(r.code, 0) << r.err;
+  made[crs] = d;
+  return d;
+}
+fs::path ref_dir(const fs::path& d) { return d / "scene_000/reference"; }
+std::string query_png(const fs::path& d) { return (d / "scene_000/queries/query_000.png").string(); }
+std::string query_npz(const fs::path& d) { return (d / "scene_000/queries/query_000.npz").string(); }
+
+struct Registered {
+  bool ok = false;
+  double ge_m = NAN;
+  nlohmann::json summary;
+  std::string err;
+};
+// register + eval: the mean pixel-wise error of `method` against the scene's ground truth.
+Registered register_and_eval(const fs::path& d, const std::string& reference, const std::string& extra,
+                             const std::string& method, const std::string& tag, std::string query = "") {
+  if (query.empty()) query = query_png(d);
+  Registered g;
+  const fs::path out = scratch() / ("out_" + tag + "_" + method);
+  const std::string backbone = method == "pointmap" ? " --backbone oracle" : "";
+  const Result r = run("register --query " + query + " --reference " + reference + " " + extra + " --method " +
+                       method + backbone + " --query-npz " + query_npz(d) + " --out " + out.string());
+  g.err = r.err;
+  if (fs::exists(out / "summary.json")) g.summary = io::read_json((out / "summary.json").string());
+  if (r.code != 0) return g;
+  const std::string e = (out / "eval.json").string();
+  const Result ev = run("eval -q --gt " + query_npz(d) + " --pred " + (out / "latlon.npz").string() + " --json " + e);
+  if (ev.code != 0) return g;
+  g.ok = true;
+  g.ge_m = io::read_json(e)["dense"]["mean_ge_m"].get<double>();
+  return g;
+}
+
+// As accurate as the EPSG:4326 twin: within 0.5 m or 50% of its error, whichever is larger (the two
+// tiles are two renderings of one scene on different grids, so their errors differ by a little).
+void expect_like_twin(const Registered& got, const Registered& twin, const std::string& what) {
+  ASSERT_TRUE(twin.ok) << what << " (twin): " << twin.err;
+  ASSERT_TRUE(got.ok) << what << ": " << got.err;
+  EXPECT_LT(got.ge_m, std::max(twin.ge_m + 0.5, 1.5 * twin.ge_m)) << what << ": " << got.ge_m << " m vs " << twin.ge_m;
+}
+
+const char* kMethods[] = {"homography", "pnp-dem", "pointmap"};
+
+std::map<std::string, Registered> twin_results() {
+  static std::map<std::string, Registered> twin;
+  if (twin.empty()) {
+    const fs::path d = scene("");
+    for (const char* m : kMethods)
+      twin[m] = register_and_eval(d, (ref_dir(d) / "tile.tif").string(),
+                                  "--dem " + (ref_dir(d) / "dsm.tif").string(), m, "twin");
+  }
+  return twin;
+}
+
+void expect_projected_tile_registers_like_its_twin(const std::string& crs, const std::string& tag) {
+  const fs::path d = scene(crs);
+  const auto twin = twin_results();
+  for (const char* m : kMethods) {
+    const Registered g = register_and_eval(d, (ref_dir(d) / "tile.tif").string(),
+                                           "--dem " + (ref_dir(d) / "dsm.tif").string(), m, tag);
+    expect_like_twin(g, twin.at(m), tag + " " + m);
+    ASSERT_TRUE(g.summary.contains("reference_grid")) << g.summary.dump();
+    EXPECT_EQ(g.summary["reference_grid"]["scale"].get<double>(), 1.0);  // never resampled
+    EXPECT_FALSE(g.summary["surface"]["warped_onto_tile_grid"].get<bool>());
+  }
+}
+
+// The lat/lon synth gave a tile pixel, against PROJ's own cs2cs: the grid's CRS is honoured
+// (datum shift and units included), independently of skyreg's code.
+void expect_tile_pixel_matches_cs2cs(const fs::path& d, const std::string& crs) {
+  const io::GeoRaster t = io::read_georaster((ref_dir(d) / "tile.tif").string(), false);
+  const io::LatLonMap gps = io::read_prediction_npz((ref_dir(d) / "tile_gps.npz").string());
+  for (const auto& [u, v] : {std::pair<int, int>{0, 0}, {t.width - 1, t.height / 2}, {t.width / 3, t.height - 1}}) {
+    const cv::Point2d p = t.pixel_center_to_crs(u, v);
+    // cs2cs takes a PROJ string as separate words before +to.
+    std::string source = crs;
+    if (crs[0] == '+') {
+      if (const size_t k = source.find(" +type=crs"); k != std::string::npos) source.erase(k, 10);
+      source += " +to";
+    } else {
+      source = q(crs);
+    }
+    char cmd[768];
+    std::snprintf(cmd, sizeof cmd, "echo %.6f %.6f 0 | cs2cs -f %%.10f %s EPSG:4326", p.x, p.y, source.c_str());
+    const Result r = sh(cmd);
+    ASSERT_EQ(r.code, 0) << r.err;
+    double lat = NAN, lon = NAN;
+    std::istringstream(r.out) >> lat >> lon;
+    EXPECT_NEAR(gps.lat(v, u), lat, 1e-8) << crs << " pixel " << u << "," << v;  // 1 mm
+    EXPECT_NEAR(gps.lon(v, u), lon, 1e-8) << crs << " pixel " << u << "," << v;
+  }
+}
+}  // namespace
+
+TEST(RealReferences, AUtmTileRegistersLikeItsLatLonTwin) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  expect_tile_pixel_matches_cs2cs(scene(kUtm), kUtm);
+  expect_projected_tile_registers_like_its_twin(kUtm, "utm");
+}
+
+TEST(RealReferences, ABoundCrsTileIsNotTakenForDegreesAndKeepsItsDatumShift) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kBound);
+  // GDAL reads the file's CRS as a BoundCRS (TOWGS84): skyreg info says so.
+  const Result info = run("info " + (ref_dir(d) / "tile.tif").string());
+  ASSERT_EQ(info.code, 0) << info.err;
+  EXPECT_NE(info.out.find("with a datum shift to WGS 84"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("projected, metre"), std::string::npos) << info.out;
+  expect_tile_pixel_matches_cs2cs(d, kBound);
+  expect_projected_tile_registers_like_its_twin(kBound, "bound");
+}
+
+TEST(RealReferences, ATileInUsSurveyFeetWithHeightsInFeetRegistersLikeItsTwin) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kFeet);
+  expect_tile_pixel_matches_cs2cs(d, "EPSG:3435");
+  // The DSM holds feet (US survey) and says so; its heights are the metres of the twin's DSM.
+  const io::GeoRaster dsm = io::read_georaster((ref_dir(d) / "dsm.tif").string());
+  const io::GeoRaster twin = io::read_georaster((ref_dir(scene("")) / "dsm.tif").string());
+  EXPECT_EQ(dsm.unit, "US survey foot");
+  double fmax = 0, mmax = 0;
+  cv::minMaxLoc(dsm.bands[0], nullptr, &fmax);
+  cv::minMaxLoc(twin.bands[0], nullptr, &mmax);
+  EXPECT_NEAR(fmax * 1200.0 / 3937.0, mmax, 0.5);
+  expect_projected_tile_registers_like_its_twin(kFeet, "feet");
+  const Registered g = register_and_eval(d, (ref_dir(d) / "tile.tif").string(),
+                                         "--dem " + (ref_dir(d) / "dsm.tif").string(), "pnp-dem", "feet_unit");
+  EXPECT_EQ(g.summary["surface"]["unit_from"], "band unit") << g.summary.dump();
+  EXPECT_NEAR(g.summary["surface"]["unit_m"].get<double>(), 1200.0 / 3937.0, 1e-12);
+  // A state-plane DSM that declares no height unit and no vertical CRS (GDAL's GeoTIFF reports the
+  // vertical CRS's unit as the band's, so the CRS is cut to its horizontal part): its heights are
+  // taken in its axes' unit, US survey feet, and summary.json says it assumed so.
+  io::GeoRaster bare = dsm;
+  bare.unit.clear();
+  bare.crs_wkt = "EPSG:3435";
+  const std::string bare_path = (ref_dir(d) / "dsm_no_unit.tif").string();
+  io::write_geotiff(bare_path, bare);
+  ASSERT_TRUE(io::read_georaster(bare_path, false).unit.empty());
+  const Registered v = register_and_eval(d, (ref_dir(d) / "tile.tif").string(), "--dem " + bare_path, "pnp-dem", "feet_bare");
+  EXPECT_NE(v.summary["surface"]["unit_from"].get<std::string>().find("assumed like its horizontal axes"),
+            std::string::npos)
+      << v.summary.dump();
+  EXPECT_NEAR(v.summary["surface"]["unit_m"].get<double>(), 1200.0 / 3937.0, 1e-12);
+  expect_like_twin(v, twin_results().at("pnp-dem"), "feet, unit assumed from the axes");
+  // --dem-unit overrides, and is said to.
+  const Registered w = register_and_eval(d, (ref_dir(d) / "tile.tif").string(),
+                                         "--dem " + bare_path + " --dem-unit ftUS", "homography", "feet_told");
+  EXPECT_EQ(w.summary["surface"]["unit_from"], "--dem-unit") << w.summary.dump();
+}
+
+TEST(RealReferences, ADsmAtFiveTimesThePixelSizeInAnotherCrsIsWarpedOntoTheTile) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const std::string coarse = (ref_dir(d) / "dsm_3857_5m.tif").string();
+  // Web Mercator metres at ~0.75 m on the ground here: 6.7 units are 5 ground metres (5x the tile's 1 m).
+  Result r = sh("gdalwarp -q -overwrite -t_srs EPSG:3857 -tr 6.7 6.7 -r average -dstnodata -9999 " +
+                (ref_dir(d) / "dsm.tif").string() + " " + coarse);
+  ASSERT_EQ(r.code, 0) << r.err;
+  // The twin: the EPSG:4326 tile with its DSM averaged to the same 5 m in its own CRS. A 5 m DSM
+  // smooths the buildings' walls (pnp-dem: 0.3 m on the 1 m DSM, ~1.1 m on either 5 m one), so it
+  // is that one the warp from another CRS must equal.
+  const fs::path t4326 = scene("");
+  const std::string twin_coarse = (ref_dir(t4326) / "dsm_4326_5m.tif").string();
+  r = sh("gdalwarp -q -overwrite -t_srs EPSG:4326 -tr 0.0000604 0.00004497 -r average -dstnodata -9999 " +
+         (ref_dir(t4326) / "dsm.tif").string() + " " + twin_coarse);
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (const char* m : kMethods) {
+    const Registered twin = register_and_eval(t4326, (ref_dir(t4326) / "tile.tif").string(), "--dem " + twin_coarse, m,
+                                              "coarse_twin");
+    const Registered g = register_and_eval(d, (ref_dir(d) / "tile.tif").string(), "--dem " + coarse, m, "coarse");
+    expect_like_twin(g, twin, std::string("coarse DSM ") + m);
+    EXPECT_TRUE(g.summary["surface"]["warped_onto_tile_grid"].get<bool>()) << g.summary.dump();
+    // Its cells cover the tile but for a rim under one cell wide: those pixels are invalid, counted.
+    const size_t uncovered = g.summary["surface"]["uncovered_pixels"].get<size_t>();
+    EXPECT_LT(uncovered, size_t(4 * 500 * 5)) << uncovered;
+  }
+  // A DSM that covers half the tile leaves the rest invalid and counts it.
+  const std::string half = (ref_dir(d) / "dsm_half.tif").string();
+  const io::GeoRaster t = io::read_georaster((ref_dir(d) / "tile.tif").string(), false);
+  char win[256];
+  std::snprintf(win, sizeof win, "-srcwin 0 0 %d %d", t.width / 2, t.height);
+  r = sh("gdal_translate -q " + std::string(win) + " " + (ref_dir(d) / "dsm.tif").string() + " " + half);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const Registered g = register_and_eval(d, (ref_dir(d) / "tile.tif").string(), "--dem " + half, "homography", "half");
+  ASSERT_FALSE(g.summary.is_null()) << g.err;
+  const size_t uncovered = g.summary["surface"]["uncovered_pixels"].get<size_t>();
+  EXPECT_NEAR(double(uncovered), t.width * t.height / 2.0, t.height * 2.0);
+  EXPECT_NE(g.err.find("have no height"), std::string::npos) << g.err;
+}
+
+TEST(RealReferences, AVrtMosaicOfFourTilesGivesTheTilesOwnResult) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const fs::path r = ref_dir(d);
+  const io::GeoRaster t = io::read_georaster((r / "tile.tif").string(), false);
+  std::string parts;
+  for (int i = 0; i < 2; ++i)
+    for (int j = 0; j < 2; ++j) {
+      const std::string p = (r / ("part_" + std::to_string(i) + std::to_string(j) + ".tif")).string();
+      char win[128];
+      const int x0 = i * t.width / 2, y0 = j * t.height / 2;
+      std::snprintf(win, sizeof win, "-srcwin %d %d %d %d", x0, y0, i ? t.width - x0 : t.width / 2,
+                    j ? t.height - y0 : t.height / 2);
+      ASSERT_EQ(sh("gdal_translate -q -co TILED=YES " + std::string(win) + " " + (r / "tile.tif").string() + " " + p).code, 0);
+      parts += " " + p;
+    }
+  const std::string vrt = (r / "mosaic.vrt").string();
+  ASSERT_EQ(sh("gdalbuildvrt -q " + vrt + parts).code, 0);
+  for (const char* m : {"homography", "pnp-dem"}) {
+    const fs::path a = scratch() / (std::string("vrt_") + m), b = scratch() / (std::string("tif_") + m);
+    const std::string common = " --dem " + (r / "dsm.tif").string() + " --method " + m + " --query " + query_png(d);
+    ASSERT_EQ(run("register --reference " + vrt + common + " --out " + a.string()).code, 0) << m;
+    ASSERT_EQ(run("register --reference " + (r / "tile.tif").string() + common + " --out " + b.string()).code, 0) << m;
+    const io::LatLonMap x = io::read_prediction_npz((a / "latlon.npz").string()),
+                        y = io::read_prediction_npz((b / "latlon.npz").string());
+    ASSERT_EQ(x.lat.size(), y.lat.size());
+    double worst = 0;
+    for (size_t i = 0; i < x.lat.size(); ++i)
+      if (x.valid.data[i] || y.valid.data[i]) worst = std::max(worst, std::abs(x.lat.data[i] - y.lat.data[i]));
+    EXPECT_EQ(worst, 0.0) << m;  // the same pixels, the same grid: the same registration
+    // The mosaic is written on the tile's own CRS and grid, so QGIS overlays it without reprojection.
+    const io::GeoRaster mosaic = io::read_georaster((a / "mosaic.tif").string(), false);
+    EXPECT_EQ(mosaic.width, t.width);
+    for (int k = 0; k < 6; ++k) EXPECT_DOUBLE_EQ(mosaic.geotransform[size_t(k)], t.geotransform[size_t(k)]);
+    EXPECT_NE(run("info " + (a / "mosaic.tif").string()).out.find("UTM zone 16N"), std::string::npos);
+    // The footprint stays WGS 84 lon/lat (RFC 7946).
+    const auto fp = io::read_json((a / "footprint.geojson").string());
+    const auto& first = fp["features"][0]["geometry"]["coordinates"][0][0];
+    EXPECT_NEAR(first[1].get<double>(), 41.878, 0.01);
+    EXPECT_NEAR(first[0].get<double>(), -87.63, 0.01);
+  }
+}
+
+TEST(RealReferences, WithoutADsmHomographyRunsAndTheThreeDMethodsTakeAGroundAltitude) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const std::string tile = (ref_dir(d) / "tile.tif").string();
+  const auto twin = twin_results();
+  const Registered h = register_and_eval(d, tile, "", "homography", "nodsm");
+  expect_like_twin(h, twin.at("homography"), "homography without a DSM");
+  EXPECT_EQ(h.summary["surface"]["kind"], "none") << h.summary.dump();
+  // A 3D method without heights is refused, with what to give instead; nothing is written.
+  const fs::path out = scratch() / "nodsm_pnp";
+  const Result r = run("register --query " + query_png(d) + " --reference " + tile + " --method pnp-dem --out " +
+                       out.string());
+  expect_one_error_line(r, "--ground-alt");
+  EXPECT_FALSE(fs::exists(out / "summary.json"));
+  // Flat ground at the scene's ground level: a camera, and the registration within the buildings'
+  // parallax of the twin (the urban scene has 10-40 m buildings; flat ground cannot be exact).
+  const double ground = io::read_json((d / "manifest.json").string())["scenes"][0]["origin"][2].get<double>();
+  char alt[64];
+  std::snprintf(alt, sizeof alt, "--ground-alt %.1f", ground);
+  const Registered f = register_and_eval(d, tile, alt, "pnp-dem", "flat");
+  ASSERT_TRUE(f.ok) << f.err;
+  EXPECT_EQ(f.summary["surface"]["kind"], "flat");
+  EXPECT_DOUBLE_EQ(f.summary["surface"]["ground_alt_m"].get<double>(), std::round(ground * 10) / 10);
+  EXPECT_LT(f.ge_m, 20.0);
+}
+
+// A county-size mosaic: a 30000 x 30000 px VRT with the scene's tile at its centre (GDAL reads
+// only the blocks a window touches). Read around a prior it registers like the tile alone; read
+// whole it is refused; a prior off it is refused.
+TEST(RealReferences, ACountyMosaicIsReadAroundAPriorAndRefusedWhole) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const fs::path r = ref_dir(d);
+  const io::GeoRaster t = io::read_georaster((r / "tile.tif").string(), false);
+  const int N = 30000, off = N / 2 - t.width / 2;
+  const auto& g = t.geotransform;
+  const std::string county = (r / "county.vrt").string();
+  {
+    std::ofstream v(county);
+    v.precision(17);
+    v << "<VRTDataset rasterXSize=\"" << N << "\" rasterYSize=\"" << N << "\">\n<SRS>" << kUtm << "</SRS>\n"
+      << "<GeoTransform>" << g[0] - off * g[1] << ", " << g[1] << ", 0, " << g[3] - off * g[5] << ", 0, " << g[5]
+      << "</GeoTransform>\n";
+    for (int b = 1; b <= 3; ++b)
+      v << "<VRTRasterBand dataType=\"Byte\" band=\"" << b << "\"><NoDataValue>0</NoDataValue><SimpleSource>"
+        << "<SourceFilename relativeToVRT=\"0\">" << (r / "tile.tif").string() << "</SourceFilename><SourceBand>" << b
+        << "</SourceBand><SrcRect xOff=\"0\" yOff=\"0\" xSize=\"" << t.width << "\" ySize=\"" << t.height
+        << "\"/><DstRect xOff=\"" << off << "\" yOff=\"" << off << "\" xSize=\"" << t.width << "\" ySize=\""
+        << t.height << "\"/></SimpleSource></VRTRasterBand>\n";
+    v << "</VRTDataset>\n";
+  }
+  const auto manifest = io::read_json((d / "manifest.json").string());
+  const double lat = manifest["scenes"][0]["origin"][0].get<double>(), lon = manifest["scenes"][0]["origin"][1].get<double>();
+  char prior[128];
+  std::snprintf(prior, sizeof prior, "--prior %.6f,%.6f,260", lat, lon);
+  const Registered twin = register_and_eval(d, (r / "tile.tif").string(), "--dem " + (r / "dsm.tif").string(),
+                                            "pnp-dem", "county_twin");
+  const Registered w = register_and_eval(d, county, std::string(prior) + " --dem " + (r / "dsm.tif").string(), "pnp-dem",
+                                         "county");
+  expect_like_twin(w, twin, "county mosaic around the prior");
+  const auto win = w.summary["reference_grid"]["window"];
+  EXPECT_LT(win[2].get<int>(), 600) << w.summary.dump();  // a window of ~520 px, not the 30000 px mosaic
+  EXPECT_EQ(w.summary["reference_grid"]["file_size"][0].get<int>(), N);
+  // Read whole it is refused, saying how to read a part; a prior off the mosaic is refused too.
+  const std::string common = " --query " + query_png(d) + " --dem " + (r / "dsm.tif").string() + " --method homography";
+  const fs::path out = scratch() / "county_refused";
+  expect_one_error_line(run("register --reference " + county + common + " --out " + out.string()), "--prior");
+  expect_one_error_line(run("register --reference " + county + common + " --prior 10,20 --out " + out.string()),
+                        "is outside the tile");
+  EXPECT_FALSE(fs::exists(out));
+  // A wider radius is read at a coarser resolution (--max-ref-side), from the file's overviews.
+  std::snprintf(prior, sizeof prior, "--prior %.6f,%.6f,2000", lat, lon);
+  const Registered coarse = register_and_eval(d, county, std::string(prior) + " --max-ref-side 1000 --dem " +
+                                                             (r / "dsm.tif").string(),
+                                              "homography", "county_coarse");
+  ASSERT_FALSE(coarse.summary.is_null()) << coarse.err;
+  EXPECT_NEAR(coarse.summary["reference_grid"]["scale"].get<double>(), 4.0, 0.1) << coarse.summary.dump();
+}
+
+namespace {
+// The true camera of the scene's query (synth's manifest): focal and heading (azimuth of the optical
+// axis plus the image's up direction, clockwise from north) in the scene's ENU frame.
+struct TrueCamera {
+  double focal_px = 0, heading_deg = 0, lat = 0, lon = 0;
+};
+TrueCamera true_camera(const fs::path& d) {
+  const auto s = io::read_json((d / "manifest.json").string())["scenes"][0];
+  const auto& c = s["queries"][0]["camera"];
+  TrueCamera t;
+  t.focal_px = c["K_colmajor"][0].get<double>();
+  t.lat = c["center_lat_deg"].get<double>();
+  t.lon = c["center_lon_deg"].get<double>();
+  std::vector<double> m = c["cam2world_colmajor"].get<std::vector<double>>();
+  // Camera axes in ECEF (columns of the rotation), then in ENU at the camera.
+  const double la = t.lat * M_PI / 180, lo = t.lon * M_PI / 180;
+  const double east[3] = {-std::sin(lo), std::cos(lo), 0};
+  const double north[3] = {-std::sin(la) * std::cos(lo), -std::sin(la) * std::sin(lo), std::cos(la)};
+  const auto col = [&](int k, const double* axis) { return m[4 * k] * axis[0] + m[4 * k + 1] * axis[1] + m[4 * k + 2] * axis[2]; };
+  const double e = col(2, east) - col(1, east), n = col(2, north) - col(1, north);
+  t.heading_deg = std::atan2(e, n) * 180 / M_PI;
+  return t;
+}
+
+void write_exif(const std::string& path, const TrueCamera& c, double f35, double gimbal_yaw, bool malformed_gps = false) {
+  Exiv2::XmpParser::initialize();
+  auto image = Exiv2::ImageFactory::open(path);
+  ASSERT_TRUE(image.get() != nullptr);
+  image->readMetadata();
+  Exiv2::ExifData& exif = image->exifData();
+  exif["Exif.Image.Make"] = "DJI";
+  exif["Exif.Image.Model"] = "FC6310";
+  const auto dms = [](double a) {
+    a = std::abs(a);
+    const int d = int(a), m = int((a - d) * 60);
+    const double s = ((a - d) * 60 - m) * 60;
+    char b[96];
+    std::snprintf(b, sizeof b, "%d/1 %d/1 %ld/10000", d, m, std::lround(s * 10000));
+    return std::string(b);
+  };
+  Exiv2::URationalValue lat, lon;
+  lat.read(malformed_gps ? "41/1 52/1" : dms(c.lat));
+  lon.read(dms(c.lon));
+  exif["Exif.GPSInfo.GPSLatitude"] = lat;
+  exif["Exif.GPSInfo.GPSLatitudeRef"] = c.lat >= 0 ? "N" : "S";
+  exif["Exif.GPSInfo.GPSLongitude"] = lon;
+  exif["Exif.GPSInfo.GPSLongitudeRef"] = c.lon >= 0 ? "E" : "W";
+  exif["Exif.GPSInfo.GPSAltitude"] = Exiv2::URational(2895, 10);
+  exif["Exif.GPSInfo.GPSAltitudeRef"] = uint8_t(0);
+  exif["Exif.Photo.FocalLength"] = Exiv2::URational(880, 100);
+  exif["Exif.Photo.FocalLengthIn35mmFilm"] = uint16_t(std::lround(f35));
+  Exiv2::XmpProperties::registerNs("http://www.dji.com/drone-dji/1.0/", "drone-dji");
+  Exiv2::XmpData& xmp = image->xmpData();
+  char b[64];
+  std::snprintf(b, sizeof b, "%+.8f", c.lat);
+  xmp["Xmp.drone-dji.GpsLatitude"] = std::string(b);
+  std::snprintf(b, sizeof b, "%+.8f", c.lon);
+  xmp["Xmp.drone-dji.GpsLongitude"] = std::string(b);
+  xmp["Xmp.drone-dji.AbsoluteAltitude"] = "+289.50";
+  xmp["Xmp.drone-dji.RelativeAltitude"] = "+110.20";
+  std::snprintf(b, sizeof b, "%+.2f", gimbal_yaw);
+  xmp["Xmp.drone-dji.GimbalYawDegree"] = std::string(b);
+  xmp["Xmp.drone-dji.GimbalPitchDegree"] = "-62.30";
+  xmp["Xmp.drone-dji.GimbalRollDegree"] = "+0.00";
+  xmp["Xmp.drone-dji.FlightYawDegree"] = "+12.40";
+  image->writeMetadata();
+}
+
+double wrap180(double a) { return std::remainder(a, 360.0); }
+}  // namespace
+
+TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const TrueCamera c = true_camera(d);
+  const cv::Mat img = io::read_image_bgr(query_png(d));
+  const double f35 = c.focal_px * std::hypot(36.0, 24.0) / std::hypot(double(img.cols), double(img.rows));
+  const std::string jpg = (scratch() / "DJI_0042.JPG").string();
+  io::write_image(jpg, img);
+  write_exif(jpg, c, f35, c.heading_deg);
+  const Result info = run("info " + jpg);
+  ASSERT_EQ(info.code, 0) << info.err;
+  char lat[32];
+  std::snprintf(lat, sizeof lat, "lat %.5f", c.lat);
+  EXPECT_NE(info.out.find(std::string("GPS: ") + lat), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("(EXIF GPS)"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("camera: DJI FC6310"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("relative altitude: 110.20 m"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("absolute altitude: 289.50 m"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("pitch -62.30"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("aircraft: yaw 12.40"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("focal length: 8.80 mm"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("35 mm equivalent"), std::string::npos) << info.out;
+
+  // The priors from the photo: its GPS picks the window of the tile, its focal and heading bound
+  // pnp-dem's search. With them it finds the camera; with a heading 180 degrees off it finds none.
+  const std::string tile = (ref_dir(d) / "tile.tif").string(), dsm = (ref_dir(d) / "dsm.tif").string();
+  const Registered p = register_and_eval(d, tile, "--dem " + dsm + " --prior exif,200 --focal exif --heading exif",
+                                         "pnp-dem", "exif", jpg);
+  ASSERT_TRUE(p.ok) << p.err;
+  EXPECT_LT(p.ge_m, 1.0);
+  EXPECT_EQ(p.summary["priors"]["position"]["from"], "EXIF GPS") << p.summary.dump();
+  EXPECT_NEAR(p.summary["priors"]["focal"]["px"].get<double>(), c.focal_px, 0.02 * c.focal_px);
+  EXPECT_NEAR(p.summary["focal_px"].get<double>(), c.focal_px, 0.05 * c.focal_px);
+  EXPECT_EQ(p.summary["priors"]["heading"]["from"], "XMP drone-dji");
+  EXPECT_LT(p.summary["reference_grid"]["window"][2].get<int>(), 500);  // a 400 m window of the 500 m tile
+  const std::string wrong = (scratch() / "DJI_0043.JPG").string();
+  io::write_image(wrong, img);
+  write_exif(wrong, c, f35, wrap180(c.heading_deg + 180));
+  const fs::path out = scratch() / "exif_wrong_heading";
+  const Result r = run("register --query " + wrong + " --reference " + tile + " --dem " + dsm +
+                       " --method pnp-dem --heading exif --out " + out.string());
+  EXPECT_EQ(r.code, 1) << r.err;
+  EXPECT_NE(r.err.find("registration failed"), std::string::npos) << r.err;
+  EXPECT_FALSE(io::read_json((out / "summary.json").string())["ok"].get<bool>());
+  // Without metadata nothing changes; asking for it from a photo that has none is a clear error.
+  expect_one_error_line(run("register --query " + query_png(d) + " --reference " + tile + " --dem " + dsm +
+                            " --method homography --prior exif --out " + (scratch() / "no_exif").string()),
+                        "no GPS position");
+}
+
+TEST(RealReferences, SixteenBitAndTwelveBitQueriesRegisterLikeTheirEightBitImage) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const cv::Mat img = io::read_image_bgr(query_png(d));
+  cv::Mat sixteen, twelve;
+  img.convertTo(sixteen, CV_16U, 257.0);  // full 16-bit range
+  img.convertTo(twelve, CV_16U, 16.0);    // a 12-bit sensor's values in a 16-bit file
+  const std::string p16 = (scratch() / "q16.png").string(), t16 = (scratch() / "q16.tif").string(),
+                    t12 = (scratch() / "q12.tif").string();
+  io::write_image(p16, sixteen);
+  io::write_image(t16, sixteen);
+  io::write_image(t12, twelve);
+  EXPECT_TRUE(io::read_image_bgr(t16).size() == img.size());
+  EXPECT_EQ(cv::norm(io::read_image_bgr(p16), img, cv::NORM_INF), 0.0);  // 16-bit: exactly the 8-bit image
+  EXPECT_LE(cv::norm(io::read_image_bgr(t12), img, cv::NORM_INF), 1.0);  // 12-bit: scaled by its own range
+  const std::string tile = (ref_dir(d) / "tile.tif").string(), dsm = (ref_dir(d) / "dsm.tif").string();
+  const fs::path base = scratch() / "q8_out";
+  ASSERT_EQ(run("register --query " + query_png(d) + " --reference " + tile + " --dem " + dsm +
+                " --method homography --out " + base.string()).code, 0);
+  for (const std::string& f : {p16, t16, t12}) {
+    const fs::path out = scratch() / (fs::path(f).stem().string() + "_" + fs::path(f).extension().string().substr(1));
+    const Result r = run("register --query " + f + " --reference " + tile + " --dem " + dsm + " --method homography --out " +
+                         out.string());
+    ASSERT_EQ(r.code, 0) << f << ": " << r.err;
+    const auto a = io::read_json((out / "summary.json").string())["median_gps"],
+               b = io::read_json((base / "summary.json").string())["median_gps"];
+    EXPECT_NEAR(a["lat_deg"].get<double>(), b["lat_deg"].get<double>(), 1e-5) << f;
+    EXPECT_NEAR(a["lon_deg"].get<double>(), b["lon_deg"].get<double>(), 1e-5) << f;
+  }
+}
+
+// One clear line and exit 1 for each; a folder of earlier results keeps what it had.
+TEST(RealReferences, BadReferencesAndMetadataGiveOneClearLineAndWriteNothing) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const fs::path r = ref_dir(d);
+  const std::string tile = (r / "tile.tif").string(), dsm = (r / "dsm.tif").string();
+  const fs::path out = scratch() / "earlier";
+  fs::create_directories(out);
+  std::ofstream(out / "keep.txt") << "earlier results";
+  const auto reg = [&](const std::string& args) {
+    return run("register --query " + query_png(d) + " --method homography --out " + out.string() + " " + args);
+  };
+  // A tile without a CRS.
+  io::GeoRaster t = io::read_georaster(tile);
+  t.crs_wkt.clear();
+  const std::string no_crs = (r / "no_crs.tif").string();
+  io::write_geotiff(no_crs, t);
+  expect_one_error_line(reg("--reference " + no_crs + " --dem " + dsm), "no_crs.tif: has no georeferencing (no CRS)");
+  // A tile whose CRS is a local engineering grid, not on the Earth.
+  t.crs_wkt = R"(LOCAL_CS["site grid",UNIT["metre",1],AXIS["X",EAST],AXIS["Y",NORTH]])";
+  const std::string local = (r / "local.tif").string();
+  io::write_geotiff(local, t);
+  expect_one_error_line(reg("--reference " + local + " --dem " + dsm), "geographic or projected");
+  // A DSM 100 km away.
+  io::GeoRaster far = io::read_georaster(dsm);
+  far.geotransform[0] += 100000;
+  const std::string far_path = (r / "dsm_far.tif").string();
+  io::write_geotiff(far_path, far);
+  expect_one_error_line(reg("--reference " + tile + " --dem " + far_path), "does not overlap the tile");
+  // A DSM without a CRS.
+  far.crs_wkt.clear();
+  io::write_geotiff(far_path, far);
+  expect_one_error_line(reg("--reference " + tile + " --dem " + far_path), "dsm_far.tif: has no georeferencing");
+  // A prior outside the tile, and malformed ones.
+  expect_one_error_line(reg("--reference " + tile + " --dem " + dsm + " --prior 48.85,2.35"), "is outside the tile");
+  expect_one_error_line(reg("--reference " + tile + " --dem " + dsm + " --prior 41.8,north"), "--prior must be LAT,LON");
+  expect_one_error_line(reg("--reference " + tile + " --dem " + dsm + " --prior 95,10"), "latitude");
+  expect_one_error_line(reg("--reference " + tile + " --dem " + dsm + " --dem-unit furlong"), "--dem-unit");
+  // Corrupt EXIF: GPS tags of the wrong shape, and a photo whose EXIF segment is garbage.
+  const TrueCamera c = true_camera(d);
+  const cv::Mat img = io::read_image_bgr(query_png(d));
+  const std::string bad_gps = (scratch() / "bad_gps.jpg").string();
+  io::write_image(bad_gps, img);
+  write_exif(bad_gps, c, 24, 0, /*malformed_gps=*/true);
+  expect_one_error_line(run("info " + bad_gps), "malformed EXIF Exif.GPSInfo.GPSLatitude");
+  expect_one_error_line(
+      run("register --query " + bad_gps + " --reference " + tile + " --dem " + dsm + " --method homography --prior exif --out " +
+          out.string()),
+      "malformed EXIF");
+  const std::string garbage = (scratch() / "garbage_exif.jpg").string();
+  {
+    io::write_image(garbage, img);
+    write_exif(garbage, c, 24, 0);
+    std::fstream f(garbage, std::ios::in | std::ios::out | std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(f)), {});
+    const size_t tiff = bytes.find("Exif\0\0", 0, 6);
+    ASSERT_NE(tiff, std::string::npos);
+    for (size_t i = tiff + 6; i < tiff + 6 + 8; ++i) bytes[i] = char(0xA5);  // the TIFF header: no byte order
+    f.seekp(0);
+    f.write(bytes.data(), std::streamsize(bytes.size()));
+  }
+  const Result g = run("info " + garbage);
+  expect_one_error_line(g, "garbage_exif.jpg");
+  EXPECT_NE(g.err.find("EXIF"), std::string::npos) << g.err;
+  // Nothing of the above wrote a file; the earlier result is still there.
+  size_t files = 0;
+  for (const auto& e : fs::directory_iterator(out)) files += e.is_regular_file();
+  EXPECT_EQ(files, 1u);
+  EXPECT_TRUE(fs::exists(out / "keep.txt"));
+}
