@@ -24,9 +24,12 @@ struct TileOptions {
   std::string dsm_unit;
   std::optional<GeoWindow> window;  // read only the pixels around it
   // A tile or window whose long side is over this is read at a coarser resolution (averaged by GDAL,
-  // from overviews where the file has them). 0: always at native resolution.
-  int max_side = 4096;
-  // Whole tiles over this many pixels are refused (read a window instead): memory is ~60 bytes a pixel.
+  // from overviews where the file has them). 0: always at native resolution. Memory grows with the
+  // reference's pixels (SIFT's pyramid of a 4000 px reference alone takes ~3 GB; pnp-dem peaks at
+  // 2.1 GB on a 2048 px one): 1600 keeps a registration under 2 GB (bench/large_tile.sh).
+  int max_side = 1600;
+  // Whole tiles over this many pixels are refused (read a window instead): a whole read holds the
+  // file's pixels before they are averaged down (7 GB for a 5000 px tile at native resolution).
   double max_whole_pixels = 36e6;
 };
 
