@@ -22,5 +22,7 @@ if [ -x "$build/bench/bench_train" ]; then
 fi
 echo "== skyreg synth --preset demo, end to end"
 /usr/bin/time -f "demo preset: %e s wall" "$build/skyreg" synth -q --preset demo --out "$(mktemp -d)/demo"
+echo "== a 20000 x 20000 px orthophoto read around a prior (about 5 minutes; LARGE_TILE=0 skips it)"
+if [ "${LARGE_TILE:-1}" != 0 ]; then bash "$here/large_tile.sh" "$build"; fi
 echo "== skyreg eval against the NumPy protocol"
 bash "$here/eval_vs_numpy.sh" "$build/skyreg" "${BENCH_FRAMES:-24}"

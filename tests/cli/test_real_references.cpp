@@ -606,3 +606,13 @@ TEST(RealReferences, BadReferencesAndMetadataGiveOneClearLineAndWriteNothing) {
   EXPECT_EQ(files, 1u);
   EXPECT_TRUE(fs::exists(out / "keep.txt"));
 }
+
+// A real LAS tile (Haystack Rock, Oregon North in metres): its extent and centre in lat/lon through
+// PROJ, where cs2cs puts them (`echo 2230921.68 252240.44 0 | cs2cs EPSG:3645 EPSG:4326`).
+TEST(RealReferences, InfoGivesALasFilesExtentAndCentreInLatLon) {
+  const Result r = run("info " + std::string(SKYREG_TEST_DATA) + "/lidar/Haystack_Rock.las");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("extent in lat/lon"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("centre       lat 45.8845721, lon -123.9675814"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("south-west   lat 45.8829765, lon -123.9698409"), std::string::npos) << r.out;
+}
