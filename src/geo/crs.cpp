@@ -182,33 +182,26 @@ void SharedCrsTransform::give_back(std::unique_ptr<CrsTransform> t) const {
   std::lock_guard<std::mutex> lock(mutex_);
   idle_.push_back(std::move(t));
 }
-Eigen::Vector3d SharedCrsTransform::forward(const Eigen::Vector3d& p) const {
-  auto t = borrow();
-  struct Return {
+template <class F>
+auto SharedCrsTransform::with(F f) const {
+  struct Borrowed {  // given back however f leaves (a failed point throws)
     const SharedCrsTransform* s;
-    std::unique_ptr<CrsTransform>& t;
-    ~Return() { s->give_back(std::move(t)); }
-  } r{this, t};
-  return t->forward(p);
+    std::unique_ptr<CrsTransform> t;
+    ~Borrowed() { s->give_back(std::move(t)); }
+  } b{this, borrow()};
+  return f(*b.t);
+}
+Eigen::Vector3d SharedCrsTransform::forward(const Eigen::Vector3d& p) const {
+  return with([&](const CrsTransform& t) { return t.forward(p); });
 }
 Eigen::Vector3d SharedCrsTransform::inverse(const Eigen::Vector3d& p) const {
-  auto t = borrow();
-  struct Return {
-    const SharedCrsTransform* s;
-    std::unique_ptr<CrsTransform>& t;
-    ~Return() { s->give_back(std::move(t)); }
-  } r{this, t};
-  return t->inverse(p);
+  return with([&](const CrsTransform& t) { return t.inverse(p); });
 }
 void SharedCrsTransform::forward(size_t n, double* x, double* y, double* z) const {
-  auto t = borrow();
-  t->forward(n, x, y, z);
-  give_back(std::move(t));
+  with([&](const CrsTransform& t) { t.forward(n, x, y, z); });
 }
 void SharedCrsTransform::inverse(size_t n, double* x, double* y, double* z) const {
-  auto t = borrow();
-  t->inverse(n, x, y, z);
-  give_back(std::move(t));
+  with([&](const CrsTransform& t) { t.inverse(n, x, y, z); });
 }
 
 CrsDescription describe_crs(const std::string& crs) {

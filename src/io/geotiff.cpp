@@ -52,6 +52,22 @@ struct Dataset {  // closes on scope exit
 };
 }  // namespace
 
+namespace {
+// Sets a dataset's CRS from WKT, "EPSG:n" or a PROJ string (GIS axis order, as the geotransform);
+// false when GDAL does not understand it.
+bool set_crs(GDALDatasetH ds, const std::string& crs) {
+  const auto& g = gdal();
+  OGRSpatialReferenceH srs = g.OSRNewSpatialReference(nullptr);
+  const bool ok = g.OSRSetFromUserInput(srs, crs.c_str()) == OGRERR_NONE;
+  if (ok) {
+    g.OSRSetAxisMappingStrategy(srs, OAMS_TRADITIONAL_GIS_ORDER);
+    g.GDALSetSpatialRef(ds, srs);
+  }
+  g.OSRDestroySpatialReference(srs);
+  return ok;
+}
+}  // namespace
+
 cv::Point2d GeoRaster::pixel_center_to_crs(double u, double v) const {
   const auto& g = geotransform;
   const double c = u + 0.5, r = v + 0.5;
@@ -119,27 +135,33 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
   }
   return r;
 }
-}  // namespace
 
-GeoRaster read_georaster(const std::string& path, bool read_pixels) {
+// Every band's pixels [x0, x0 + w) x [y0, y0 + h) into out_w x out_h (averaged when smaller).
+void read_bands(const std::string& path, GDALDatasetH ds, int x0, int y0, int w, int h, int out_w, int out_h,
+                GeoRaster& r) {
   const auto& g = gdal();
-  Dataset ds = open_raster(path);
-  GeoRaster r = read_header(path, ds.h);
-  if (!read_pixels) return r;
   for (int b = 1; b <= int(r.band_names.size()); ++b) {
-    GDALRasterBandH band = g.GDALGetRasterBand(ds.h, b);
+    GDALRasterBandH band = g.GDALGetRasterBand(ds, b);
     const int depth = cv_depth(g.GDALGetRasterDataType(band));
-    cv::Mat m(r.height, r.width, CV_MAKETYPE(depth, 1));
-    if (g.GDALRasterIO(band, GF_Read, 0, 0, r.width, r.height, m.data, r.width, r.height, gdal_type(depth), 0, 0) !=
-        CE_None)
+    cv::Mat m(out_h, out_w, CV_MAKETYPE(depth, 1));
+    GDALRasterIOExtraArg extra;
+    INIT_RASTERIO_EXTRA_ARG(extra);
+    extra.eResampleAlg = (out_w == w && out_h == h) ? GRIORA_NearestNeighbour : GRIORA_Average;
+    if (g.GDALRasterIOEx(band, GF_Read, x0, y0, w, h, m.data, out_w, out_h, gdal_type(depth), 0, 0, &extra) != CE_None)
       fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
     r.bands.push_back(m);
   }
+}
+}  // namespace
+
+GeoRaster read_georaster(const std::string& path, bool read_pixels) {
+  Dataset ds = open_raster(path);
+  GeoRaster r = read_header(path, ds.h);
+  if (read_pixels) read_bands(path, ds.h, 0, 0, r.width, r.height, r.width, r.height, r);
   return r;
 }
 
 GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, int h, int out_w, int out_h) {
-  const auto& g = gdal();
   Dataset ds = open_raster(path);
   GeoRaster r = read_header(path, ds.h);
   if (w <= 0 || h <= 0 || out_w <= 0 || out_h <= 0 || x0 < 0 || y0 < 0 || x0 + w > r.width || y0 + h > r.height)
@@ -152,17 +174,7 @@ GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, 
                     gt[3] + x0 * gt[4] + y0 * gt[5], gt[4] * sx, gt[5] * sy};
   r.width = out_w;
   r.height = out_h;
-  for (int b = 1; b <= int(r.band_names.size()); ++b) {
-    GDALRasterBandH band = g.GDALGetRasterBand(ds.h, b);
-    const int depth = cv_depth(g.GDALGetRasterDataType(band));
-    cv::Mat m(out_h, out_w, CV_MAKETYPE(depth, 1));
-    GDALRasterIOExtraArg extra;
-    INIT_RASTERIO_EXTRA_ARG(extra);
-    extra.eResampleAlg = (out_w == w && out_h == h) ? GRIORA_NearestNeighbour : GRIORA_Average;
-    if (g.GDALRasterIOEx(band, GF_Read, x0, y0, w, h, m.data, out_w, out_h, gdal_type(depth), 0, 0, &extra) != CE_None)
-      fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
-    r.bands.push_back(m);
-  }
+  read_bands(path, ds.h, x0, y0, w, h, out_w, out_h, r);
   return r;
 }
 
@@ -183,14 +195,7 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
   if (!dst.h) fail(path, "cannot create the warp's target: " + gdal_error(g));
   auto gt = grid.geotransform;
   g.GDALSetGeoTransform(dst.h, gt.data());
-  OGRSpatialReferenceH srs = g.OSRNewSpatialReference(nullptr);
-  const bool srs_ok = g.OSRSetFromUserInput(srs, grid.crs_wkt.c_str()) == OGRERR_NONE;
-  if (srs_ok) {
-    g.OSRSetAxisMappingStrategy(srs, OAMS_TRADITIONAL_GIS_ORDER);
-    g.GDALSetSpatialRef(dst.h, srs);
-  }
-  g.OSRDestroySpatialReference(srs);
-  if (!srs_ok) fail(path, "the target grid's CRS is not understood by GDAL");
+  if (!set_crs(dst.h, grid.crs_wkt)) fail(path, "the target grid's CRS is not understood by GDAL");
   GDALRasterBandH band = g.GDALGetRasterBand(dst.h, 1);
   g.GDALSetRasterNoDataValue(band, std::nan(""));
   // NaN before the warp: where the source does not overlap at all the warper writes nothing.
@@ -240,16 +245,7 @@ void write_with_driver(const std::string& path, const std::string& tmp, const Ge
     auto gt = r.geotransform;
     g.GDALSetGeoTransform(ds.h, gt.data());
   }
-  if (!r.crs_wkt.empty()) {
-    OGRSpatialReferenceH srs = g.OSRNewSpatialReference(nullptr);
-    const bool ok = g.OSRSetFromUserInput(srs, r.crs_wkt.c_str()) == OGRERR_NONE;
-    if (ok) {
-      g.OSRSetAxisMappingStrategy(srs, OAMS_TRADITIONAL_GIS_ORDER);
-      g.GDALSetSpatialRef(ds.h, srs);
-    }
-    g.OSRDestroySpatialReference(srs);
-    if (!ok) fail(path, "CRS not understood: " + r.crs_wkt.substr(0, 60));
-  }
+  if (!r.crs_wkt.empty() && !set_crs(ds.h, r.crs_wkt)) fail(path, "CRS not understood: " + r.crs_wkt.substr(0, 60));
   for (size_t b = 0; b < r.bands.size(); ++b) {
     GDALRasterBandH band = g.GDALGetRasterBand(ds.h, int(b) + 1);
     cv::Mat m = r.bands[b].isContinuous() ? r.bands[b] : r.bands[b].clone();

@@ -11,16 +11,15 @@
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
+#include "cli/cli_util.hpp"
 #include "test_util.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
 
 namespace {
-struct Result {
-  int code;
-  std::string out, err;
-};
+using Result = test::CliResult;
+using test::expect_one_error_line;
 
 const std::string kData = SKYREG_TEST_DATA;
 const std::string kReal = kData + "/skyreg_real/chicago_frame_000496.npz";
@@ -30,25 +29,7 @@ fs::path scratch() {
 }
 
 Result run(const std::string& args) {
-  const std::string err_file = (scratch() / "stderr.txt").string();
-  const std::string cmd = std::string(SKYREG_BINARY) + " " + args + " 2>" + err_file;
-  FILE* p = popen(cmd.c_str(), "r");
-  Result r{-1, "", ""};
-  char buf[4096];
-  for (size_t n; (n = fread(buf, 1, sizeof buf, p)) > 0;) r.out.append(buf, n);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(err_file);
-  r.err.assign(std::istreambuf_iterator<char>(e), {});
-  return r;
-}
-
-// Exactly one line on stderr, starting "skyreg: error:" and naming `needle`.
-void expect_one_error_line(const Result& r, const std::string& needle) {
-  EXPECT_EQ(r.code, 1) << r.err;
-  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
-  EXPECT_EQ(r.err.rfind("skyreg: error:", 0), 0u) << r.err;
-  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+  return test::run_shell(std::string(SKYREG_BINARY) + " " + args, (scratch() / "stderr.txt").string());
 }
 }  // namespace
 

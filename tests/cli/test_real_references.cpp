@@ -18,41 +18,21 @@
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
+#include "cli/cli_util.hpp"
 #include "test_util.hpp"
 
 namespace fs = std::filesystem;
 using namespace skyreg;
 
 namespace {
-struct Result {
-  int code;
-  std::string out, err;
-};
+using Result = test::CliResult;
+using test::expect_one_error_line;
 
 fs::path scratch() { return test::scratch_dir("skyreg_test_real_refs"); }
 
-Result sh(const std::string& cmd) {
-  const std::string err_file = (scratch() / "stderr.txt").string();
-  FILE* p = popen((cmd + " 2>" + err_file).c_str(), "r");
-  Result r{-1, "", ""};
-  char buf[4096];
-  for (size_t n; (n = fread(buf, 1, sizeof buf, p)) > 0;) r.out.append(buf, n);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(err_file);
-  r.err.assign(std::istreambuf_iterator<char>(e), {});
-  return r;
-}
+Result sh(const std::string& cmd) { return test::run_shell(cmd, (scratch() / "stderr.txt").string()); }
 Result run(const std::string& args) { return sh(std::string(SKYREG_BINARY) + " " + args); }
 std::string q(const std::string& s) { return "'" + s + "'"; }
-
-void expect_one_error_line(const Result& r, const std::string& needle) {
-  SCOPED_TRACE("expecting an error with '" + needle + "'");
-  EXPECT_EQ(r.code, 1) << r.err;
-  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
-  EXPECT_EQ(r.err.rfind("skyreg: error:", 0), 0u) << r.err;
-  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
-}
 
 bool have_gdal_tools() { return std::system("command -v gdalwarp gdal_translate gdalbuildvrt cs2cs >/dev/null 2>&1") == 0; }
 

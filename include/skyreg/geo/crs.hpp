@@ -84,6 +84,8 @@ class SharedCrsTransform {
  private:
   std::unique_ptr<CrsTransform> borrow() const;
   void give_back(std::unique_ptr<CrsTransform> t) const;
+  template <class F>
+  auto with(F f) const;  // f(one of the pool's transforms)
   std::string source_, target_;
   mutable std::mutex mutex_;
   mutable std::vector<std::unique_ptr<CrsTransform>> idle_;
