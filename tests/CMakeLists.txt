@@ -23,7 +23,7 @@ skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp eval/t
 skyreg_test(test_cli SOURCES cli/test_cli.cpp cli/test_kill_restart.cpp DEPS skyreg_eval)
 add_dependencies(test_cli skyreg)
 # Real-style references and drone photos made with GDAL's tools and exiv2 (gdal-bin, proj-bin).
-skyreg_test(test_real_refs SOURCES cli/test_real_references.cpp DEPS skyreg_io exiv2lib)
+skyreg_test(test_real_refs SOURCES cli/test_real_references.cpp DEPS skyreg_recon exiv2lib)
 add_dependencies(test_real_refs skyreg)
 set_source_files_properties(cli/test_real_references.cpp PROPERTIES COMPILE_OPTIONS -Wno-deprecated-declarations)
 

@@ -124,6 +124,7 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
     GDALRasterBandH band = g.GDALGetRasterBand(ds, b);
     const char* desc = g.GDALGetDescription(band);
     r.band_names.emplace_back(desc ? desc : "");
+    if (g.GDALGetRasterColorInterpretation(band) == GCI_AlphaBand && !r.alpha_band) r.alpha_band = b;
     if (b != 1) continue;
     int has_nodata = 0;
     const double nd = g.GDALGetRasterNoDataValue(band, &has_nodata);

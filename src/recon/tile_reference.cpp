@@ -79,14 +79,15 @@ cv::Mat to_8bit(const std::vector<cv::Mat>& bgr_bands, const std::optional<doubl
   return out;
 }
 
-// Pixels with imagery: not nodata in every band, and opaque where the tile has an alpha band.
+// Pixels with imagery: not nodata in every band, and opaque where the tile has an alpha band (by
+// GDAL's colour interpretation: a 4th band may as well be near infrared, as NAIP's is).
 Raster<uint8_t> imagery_mask(const io::GeoRaster& tile) {
   Raster<uint8_t> m(tile.height, tile.width, 1);
-  const bool alpha = tile.bands.size() == 4 || tile.bands.size() == 2;
-  const size_t colour_bands = alpha ? tile.bands.size() - 1 : tile.bands.size();
+  const bool alpha = tile.alpha_band > 0 && size_t(tile.alpha_band) <= tile.bands.size();
   if (tile.nodata) {
     cv::Mat all_nodata(tile.height, tile.width, CV_8U, cv::Scalar(255));
-    for (size_t b = 0; b < colour_bands; ++b) {
+    for (size_t b = 0; b < tile.bands.size(); ++b) {
+      if (alpha && int(b) + 1 == tile.alpha_band) continue;
       cv::Mat d;
       tile.bands[b].convertTo(d, CV_64F);
       all_nodata &= d == *tile.nodata;
@@ -97,7 +98,7 @@ Raster<uint8_t> imagery_mask(const io::GeoRaster& tile) {
   }
   if (alpha) {
     cv::Mat a;
-    tile.bands.back().convertTo(a, CV_64F);
+    tile.bands[size_t(tile.alpha_band - 1)].convertTo(a, CV_64F);
     for (int v = 0; v < tile.height; ++v)
       for (int u = 0; u < tile.width; ++u)
         if (!(a.at<double>(v, u) > 0)) m(v, u) = 0;

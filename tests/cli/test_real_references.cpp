@@ -18,6 +18,7 @@
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/recon/tile_reference.hpp"
 #include "cli/cli_util.hpp"
 #include "test_util.hpp"
 
@@ -44,15 +45,16 @@ const char* kBound =
     "+proj=tmerc +lat_0=0 +lon_0=-87 +k=0.9996 +x_0=500000 +y_0=0 +ellps=intl +towgs84=-87,-98,-121,0,0,0,0 "
     "+units=m +no_defs +type=crs";
 
-// One urban scene with one view, its tile on `crs`'s grid ("" for EPSG:4326), made once per process.
-fs::path scene(const std::string& crs) {
+// One scene of `preset` with one view, its tile on `crs`'s grid ("" for EPSG:4326), made once per process.
+fs::path scene(const std::string& crs, const std::string& preset = "urban") {
   static std::map<std::string, fs::path> made;
-  if (auto it = made.find(crs); it != made.end()) return it->second;
+  const std::string key = preset + " " + crs;
+  if (auto it = made.find(key); it != made.end()) return it->second;
   const fs::path d = scratch() / ("scene_" + std::to_string(made.size()));
-  const Result r = run("synth -q --preset urban --scenes 1 --views 1 --seed 4 --out " + d.string() +
+  const Result r = run("synth -q --preset " + preset + " --scenes 1 --views 1 --seed 4 --out " + d.string() +
                        (crs.empty() ? "" : " --tile-crs " + q(crs)));
   EXPECT_EQ(r.code, 0) << r.err;
-  made[crs] = d;
+  made[key] = d;
   return d;
 }
 fs::path ref_dir(const fs::path& d) { return d / "scene_000/reference"; }
@@ -260,9 +262,10 @@ TEST(RealReferences, AVrtMosaicOfFourTilesGivesTheTilesOwnResult) {
     }
   const std::string vrt = (r / "mosaic.vrt").string();
   ASSERT_EQ(sh("gdalbuildvrt -q " + vrt + parts).code, 0);
-  for (const char* m : {"homography", "pnp-dem"}) {
+  for (const char* m : kMethods) {
     const fs::path a = scratch() / (std::string("vrt_") + m), b = scratch() / (std::string("tif_") + m);
-    const std::string common = " --dem " + (r / "dsm.tif").string() + " --method " + m + " --query " + query_png(d);
+    const std::string common = " --dem " + (r / "dsm.tif").string() + " --method " + m + " --query " + query_png(d) +
+                               (std::string(m) == "pointmap" ? " --backbone oracle --query-npz " + query_npz(d) : "");
     ASSERT_EQ(run("register --reference " + vrt + common + " --out " + a.string()).code, 0) << m;
     ASSERT_EQ(run("register --reference " + (r / "tile.tif").string() + common + " --out " + b.string()).code, 0) << m;
     const io::LatLonMap x = io::read_prediction_npz((a / "latlon.npz").string()),
@@ -287,27 +290,36 @@ TEST(RealReferences, AVrtMosaicOfFourTilesGivesTheTilesOwnResult) {
 
 TEST(RealReferences, WithoutADsmHomographyRunsAndTheThreeDMethodsTakeAGroundAltitude) {
   if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
-  const fs::path d = scene(kUtm);
+  // A flat scene (no relief, nothing above the ground): flat ground at its altitude is its surface,
+  // so every method registers like the EPSG:4326 twin with its DSM.
+  const fs::path d = scene(kUtm, "flat"), twin = scene("", "flat");
   const std::string tile = (ref_dir(d) / "tile.tif").string();
-  const auto twin = twin_results();
-  const Registered h = register_and_eval(d, tile, "", "homography", "nodsm");
-  expect_like_twin(h, twin.at("homography"), "homography without a DSM");
-  EXPECT_EQ(h.summary["surface"]["kind"], "none") << h.summary.dump();
-  // A 3D method without heights is refused, with what to give instead; nothing is written.
+  const double ground = io::read_json((d / "manifest.json").string())["scenes"][0]["origin"][2].get<double>();
+  char alt[64];
+  std::snprintf(alt, sizeof alt, "--ground-alt %.3f", ground);
+  for (const char* m : kMethods) {
+    const Registered t = register_and_eval(twin, (ref_dir(twin) / "tile.tif").string(),
+                                           "--dem " + (ref_dir(twin) / "dsm.tif").string(), m, "flat_twin");
+    const std::string surface = std::string(m) == "homography" ? "" : alt;
+    const Registered g = register_and_eval(d, tile, surface, m, "flat_nodsm");
+    expect_like_twin(g, t, std::string("no DSM ") + m);
+    EXPECT_EQ(g.summary["surface"]["kind"], std::string(m) == "homography" ? "none" : "flat") << g.summary.dump();
+    if (surface.empty()) continue;
+    EXPECT_NEAR(g.summary["surface"]["ground_alt_m"].get<double>(), ground, 1e-3);
+  }
+  // A 3D method without heights is refused before anything is read, with what to give instead;
+  // nothing is written.
   const fs::path out = scratch() / "nodsm_pnp";
   const Result r = run("register --query " + query_png(d) + " --reference " + tile + " --method pnp-dem --out " +
                        out.string());
   expect_one_error_line(r, "--ground-alt");
-  EXPECT_FALSE(fs::exists(out / "summary.json"));
-  // Flat ground at the scene's ground level: a camera, and the registration within the buildings'
-  // parallax of the twin (the urban scene has 10-40 m buildings; flat ground cannot be exact).
-  const double ground = io::read_json((d / "manifest.json").string())["scenes"][0]["origin"][2].get<double>();
-  char alt[64];
-  std::snprintf(alt, sizeof alt, "--ground-alt %.1f", ground);
-  const Registered f = register_and_eval(d, tile, alt, "pnp-dem", "flat");
+  EXPECT_FALSE(fs::exists(out));
+  // On the urban scene flat ground is only as good as the buildings' parallax allows.
+  const fs::path u = scene(kUtm);
+  const double urban_ground = io::read_json((u / "manifest.json").string())["scenes"][0]["origin"][2].get<double>();
+  std::snprintf(alt, sizeof alt, "--ground-alt %.1f", urban_ground);
+  const Registered f = register_and_eval(u, (ref_dir(u) / "tile.tif").string(), alt, "pnp-dem", "urban_flat");
   ASSERT_TRUE(f.ok) << f.err;
-  EXPECT_EQ(f.summary["surface"]["kind"], "flat");
-  EXPECT_DOUBLE_EQ(f.summary["surface"]["ground_alt_m"].get<double>(), std::round(ground * 10) / 10);
   EXPECT_LT(f.ge_m, 20.0);
 }
 
@@ -595,4 +607,43 @@ TEST(RealReferences, InfoGivesALasFilesExtentAndCentreInLatLon) {
   EXPECT_NE(r.out.find("extent in lat/lon"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("centre       lat 45.8845721, lon -123.9675814"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("south-west   lat 45.8829765, lon -123.9698409"), std::string::npos) << r.out;
+}
+
+// An RGBA orthophoto's alpha band masks its imagery; a fourth band that is not alpha (near
+// infrared, as NAIP's) masks nothing; nodata in every colour band masks a pixel.
+TEST(RealReferences, AnAlphaBandMasksTheTileAndANearInfraredOneDoesNot) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  io::GeoRaster t = io::read_georaster((ref_dir(d) / "tile.tif").string());
+  cv::Mat fourth(t.height, t.width, CV_8U, cv::Scalar(255));
+  fourth(cv::Rect(0, 0, t.width / 4, t.height)).setTo(0);  // the left quarter transparent (or NIR 0)
+  t.bands.push_back(fourth);
+  t.band_names.push_back("");
+  const std::string four = (scratch() / "four.tif").string(), rgbn = (scratch() / "rgbn.tif").string(),
+                    rgba = (scratch() / "rgba.tif").string();
+  io::write_geotiff(four, t);
+  ASSERT_EQ(sh("gdal_translate -q -colorinterp red,green,blue,undefined " + four + " " + rgbn).code, 0);
+  ASSERT_EQ(sh("gdal_translate -q -colorinterp red,green,blue,alpha " + four + " " + rgba).code, 0);
+  EXPECT_EQ(io::read_georaster(rgba, false).alpha_band, 4);
+  EXPECT_EQ(io::read_georaster(rgbn, false).alpha_band, 0);
+  const std::string dsm = (ref_dir(d) / "dsm.tif").string();
+  const auto valid = [&](const std::string& tile) {
+    recon::TileOptions o;
+    o.tile = tile;
+    o.dsm = dsm;
+    const recon::GeoReference r = recon::load_tile_reference(o, geo::EarthModel::sphere());
+    size_t n = 0;
+    for (const uint8_t v : r.valid.data) n += v;
+    return n;
+  };
+  const size_t all = valid((ref_dir(d) / "tile.tif").string());
+  EXPECT_EQ(valid(rgbn), all);
+  EXPECT_EQ(valid(rgba), all - size_t(t.width / 4) * size_t(t.height));
+  // Nodata 0 in the three colour bands of a black square: those pixels are invalid.
+  io::GeoRaster nd = io::read_georaster((ref_dir(d) / "tile.tif").string());
+  for (auto& b : nd.bands) b(cv::Rect(10, 10, 20, 20)).setTo(0);
+  nd.nodata = 0;
+  const std::string with_nodata = (scratch() / "nodata.tif").string();
+  io::write_geotiff(with_nodata, nd);
+  EXPECT_EQ(valid(with_nodata), all - 400);
 }

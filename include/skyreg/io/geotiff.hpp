@@ -23,6 +23,7 @@ struct GeoRaster {
   std::string unit;
   int overviews = 0;
   int block_width = 0, block_height = 0;
+  int alpha_band = 0;  // 1-based band whose colour interpretation is alpha; 0: none
   std::string driver;
 
   // CRS coordinates (x, y) of the centre of pixel (col u, row v), per the project's pixel convention.
