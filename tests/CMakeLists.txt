@@ -39,6 +39,8 @@ skyreg_test(test_recon SOURCES recon/test_recon.cpp recon/test_transfer.cpp DEPS
 skyreg_test(test_dataset SOURCES dataset/test_las.cpp dataset/test_surface.cpp dataset/test_builder.cpp
                                  dataset/test_build_cli.cpp DEPS skyreg_dataset skyreg_synth)
 add_dependencies(test_dataset skyreg)
+# The configuration against the released checkpoint's layout (torch-free).
+skyreg_test(test_model_config SOURCES model/test_model_config.cpp DEPS skyreg_model_config skyreg_io)
 if(SKYREG_WITH_TORCH)
   skyreg_test(test_model SOURCES model/test_mast3r.cpp model/test_model_io.cpp DEPS skyreg_model)
 endif()

@@ -388,7 +388,7 @@ std::vector<ParameterSpec> parameter_specs(const Mast3rConfig& c) {
   std::vector<ParameterSpec> s;
   const int64_t E = c.enc_embed_dim, D = c.dec_embed_dim;
   add_conv(s, "patch_embed.proj", 3, E, c.patch_size);
-  s.push_back({"mask_token", {1, 1, E}});
+  s.push_back({"mask_token", {1, 1, D}});  // the reference sizes it by the decoder (1, 1, 768 in the release)
   for (int i = 0; i < c.enc_depth; ++i) {
     const std::string p = "enc_blocks." + std::to_string(i);
     add_norm(s, p + ".norm1", E);

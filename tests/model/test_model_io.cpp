@@ -3,9 +3,12 @@
 #include <torch/script.h>
 
 #include <filesystem>
+#include <cstring>
 #include <fstream>
+#include <iterator>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/io/json.hpp"
 #include "skyreg/io/safetensors.hpp"
 #include "skyreg/model/mast3r.hpp"
 #include "skyreg/model/preprocess.hpp"
@@ -38,7 +41,93 @@ std::string variant(const std::string& name, const std::function<void(std::map<s
 }
 
 double max_diff(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); }
+
+// A checkpoint in `dtype` with seeded values, under every name of `names` (name -> shape, as the
+// reference's state dict has them: the DPT's layerK_rn also as layer_rn.K, one tensor twice), with
+// `constructor` as its model. Returns each canonical parameter's values as stored (in `dtype`).
+std::map<std::string, torch::Tensor> write_seeded_checkpoint(const Mast3rConfig& c,
+                                                             const std::map<std::string, std::vector<int64_t>>& names,
+                                                             io::DType dtype, const std::string& path) {
+  torch::manual_seed(7);
+  const auto aliases = parameter_aliases(c);
+  std::map<std::string, torch::Tensor> stored;
+  std::map<std::string, io::NdArray> arrays;
+  for (const auto& [name, shape] : names) {
+    const auto a = aliases.find(name);
+    const std::string canon = a == aliases.end() ? name : a->second;
+    if (!stored.count(canon)) {
+      const torch::Tensor t = torch::rand(shape) * 0.1 - 0.05;
+      stored[canon] = dtype == io::DType::F16 ? t.to(torch::kHalf) : dtype == io::DType::BF16 ? t.to(torch::kBFloat16) : t;
+    }
+    const torch::Tensor& v = stored[canon];
+    io::NdArray arr(dtype, shape);
+    std::memcpy(arr.bytes.data(), v.contiguous().data_ptr(), arr.bytes.size());
+    arrays.emplace(name, std::move(arr));
+  }
+  std::vector<std::pair<std::string, io::NdArray>> ordered(std::make_move_iterator(arrays.begin()),
+                                                           std::make_move_iterator(arrays.end()));
+  io::write_safetensors(path, ordered, {{"model", c.constructor_string()}});
+  return stored;
+}
+std::map<std::string, std::vector<int64_t>> spec_shapes(const Mast3rConfig& c) {
+  std::map<std::string, std::vector<int64_t>> s;
+  for (const ParameterSpec& p : parameter_specs(c)) s[p.name] = p.shape;
+  return s;
+}
 }  // namespace
+
+// The released checkpoint's mask_token is sized by the decoder (1, 1, 768) while the encoder is
+// 1024 wide; the tiny fixture has one width for both, so a network whose widths differ is loaded
+// here from its own checkpoint in F32, F16 and BF16: every value as stored, and it runs.
+TEST(Mast3rWeights, ACheckpointWhoseEncoderAndDecoderWidthsDifferLoadsInF32F16AndBf16) {
+  torch::InferenceMode guard;
+  const Mast3rConfig c = parse_mast3r_config(
+      "AsymmetricMASt3R(enc_depth=2, dec_depth=4, enc_embed_dim=64, dec_embed_dim=48, enc_num_heads=4, "
+      "dec_num_heads=4, pos_embed='RoPE100', patch_embed_cls='PatchEmbedDust3R', img_size=(64, 64), "
+      "head_type='catmlp+dpt', output_mode='pts3d+desc24', depth_mode=('exp', -inf, inf), conf_mode=('exp', 1, inf), "
+      "two_confs=True, desc_conf_mode=('exp', 0, inf), landscape_only=False)",
+      "feature_dim=32,last_dim=16,layer_dims=[16,32,64,128]");
+  std::map<std::string, std::vector<int64_t>> names = spec_shapes(c);
+  for (const auto& [alias, canon] : parameter_aliases(c)) names[alias] = names.at(canon);
+  EXPECT_EQ(names.at("mask_token"), (std::vector<int64_t>{1, 1, 48}));
+  const SafetensorsTensors io_pair = read_safetensors_tensors(kIo);
+  for (const io::DType dtype : {io::DType::F32, io::DType::F16, io::DType::BF16}) {
+    const std::string path = (scratch() / ("widths_" + io::safetensors_dtype_name(dtype) + ".safetensors")).string();
+    const auto stored = write_seeded_checkpoint(c, names, dtype, path);
+    const Mast3rNet net = Mast3rNet::load(path);
+    ASSERT_EQ(net.parameters().size(), stored.size());
+    for (const auto& [name, t] : net.parameters())
+      ASSERT_EQ(max_diff(t, stored.at(name).to(torch::kFloat32)), 0.0) << name << " " << io::safetensors_dtype_name(dtype);
+    const PairOutput out = net.forward(io_pair.tensors.at("img1"), io_pair.tensors.at("img2"));
+    EXPECT_TRUE(torch::isfinite(out.view2.pts3d).all().item<bool>());
+  }
+}
+
+// A checkpoint with every tensor name and shape of the released MASt3R checkpoint
+// (tests/data/mast3r_official/layout.json), seeded BF16 values, loads at the official scale (689 M
+// parameters); its configuration comes from the file.
+TEST(Mast3rWeights, TheReleasedLayoutLoadsAtTheOfficialScale) {
+  torch::InferenceMode guard;
+  const auto layout = io::read_json(std::string(SKYREG_TEST_DATA) + "/mast3r_official/layout.json");
+  const Mast3rConfig c = parse_mast3r_config(layout.at("constructor").get<std::string>());
+  std::map<std::string, std::vector<int64_t>> names;
+  for (const auto& [name, shape] : layout.at("tensors").items()) names[name] = shape.get<std::vector<int64_t>>();
+  const std::string path = (scratch() / "released_layout_bf16.safetensors").string();
+  const auto stored = write_seeded_checkpoint(c, names, io::DType::BF16, path);
+  const Mast3rNet net = Mast3rNet::load(path);
+  EXPECT_EQ(net.config().enc_embed_dim, 1024);
+  EXPECT_EQ(net.config().dec_embed_dim, 768);
+  EXPECT_NEAR(double(net.parameter_count()), 688.6e6, 2e6);
+  for (const auto& [name, t] : net.parameters()) {
+    if (name == "mask_token" || name == "enc_blocks.23.mlp.fc2.weight" || name == "downstream_head2.dpt.head.4.bias" ||
+        name == "dec_blocks2.11.cross_attn.projq.weight") {
+      EXPECT_EQ(max_diff(t, stored.at(name).to(torch::kFloat32)), 0.0) << name;
+    }
+  }
+  EXPECT_EQ(net.parameters().size(), stored.size());
+  std::error_code ec;
+  fs::remove(path, ec);  // 1.4 GB
+}
 
 TEST(Mast3rWeights, BadCheckpointsGiveClearErrors) {
   const std::string missing = variant("missing.safetensors", [](auto& t, auto&) { t.erase("enc_norm.weight"); });
