@@ -129,12 +129,21 @@ int info_safetensors(const std::string& path) {
   return 0;
 }
 
+// A file's CRS described, or one error naming the file.
+geo::CrsDescription describe_crs_of(const std::string& crs, const std::string& path) {
+  try {
+    return geo::describe_crs(crs);
+  } catch (const Error& e) {
+    fail(path, e.what());
+  }
+}
+
 // Lat/lon of a few points of a CRS (corners, centre), for the footprint lines.
-void print_extent_latlon(const std::string& crs, const std::vector<std::pair<const char*, cv::Point2d>>& points,
+void print_extent_latlon(const geo::CrsDescription& crs, const std::vector<std::pair<const char*, cv::Point2d>>& points,
                          const std::string& path) {
   std::unique_ptr<geo::CrsTransform> t;
   try {
-    t = std::make_unique<geo::CrsTransform>(geo::describe_crs(crs).horizontal_wkt);
+    t = std::make_unique<geo::CrsTransform>(crs.horizontal_wkt);
   } catch (const Error& e) {
     fail(path, e.what());
   }
@@ -170,7 +179,7 @@ int info_las(const std::string& path) {
     return 0;
   }
   std::printf("extent in lat/lon (WGS 84, through PROJ):\n");
-  print_extent_latlon(r.crs().horizontal,
+  print_extent_latlon(describe_crs_of(r.crs().horizontal, path),
                       {{"south-west", {h.min.x(), h.min.y()}},
                        {"north-east", {h.max.x(), h.max.y()}},
                        {"centre", {(h.min.x() + h.max.x()) / 2, (h.min.y() + h.max.y()) / 2}}},
@@ -238,18 +247,13 @@ int info_raster(const std::string& path) {
     std::printf("georeferencing: none (%s)\n", g.has_geotransform ? "no CRS" : "no geotransform");
     return 0;
   }
-  geo::CrsDescription d;
-  try {
-    d = geo::describe_crs(g.crs_wkt);
-  } catch (const Error& e) {
-    fail(path, e.what());
-  }
+  const geo::CrsDescription d = describe_crs_of(g.crs_wkt, path);
   print_crs(d);
   std::printf("pixel size: %.6g x %.6g (%s)\n", g.geotransform[1], g.geotransform[5],
               d.geographic ? "degrees" : d.linear_unit.c_str());
   std::printf("corners and centre in lat/lon (WGS 84, through PROJ):\n");
   const auto at = [&](double u, double v) { return g.pixel_center_to_crs(u, v); };
-  print_extent_latlon(g.crs_wkt,
+  print_extent_latlon(d,
                       {{"top-left", at(-0.5, -0.5)},
                        {"top-right", at(g.width - 0.5, -0.5)},
                        {"bottom-right", at(g.width - 0.5, g.height - 0.5)},

@@ -120,7 +120,7 @@ int run_register(RegisterCli c) {
     c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
-  if (c.ref_npz.empty() && c.dem.empty() && !c.ground_alt && c.o.method != "homography" && c.o.method != "center")
+  if (c.ref_npz.empty() && c.dem.empty() && !c.ground_alt && pipeline::needs_heights(c.o.method))
     fail(c.o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
                       "metres (homography and center need none)");
   std::optional<recon::GeoWindow> window;

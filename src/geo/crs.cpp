@@ -7,6 +7,7 @@
 #include <cctype>
 #include <cmath>
 #include <limits>
+#include <utility>
 
 #include "skyreg/core/error.hpp"
 
@@ -44,31 +45,40 @@ struct Owned {  // a PJ object, destroyed with its scope
   }
 };
 
+struct Context {  // a PROJ context of its own (PJ objects are not shared between threads), quiet
+  PJ_CONTEXT* c = proj_context_create();
+  Context() { proj_log_level(c, PJ_LOG_NONE); }
+  Context(const Context&) = delete;
+  Context& operator=(const Context&) = delete;
+  ~Context() { proj_context_destroy(c); }
+};
+
+// The compound CRS within `crs` as a new object: itself, or a BoundCRS's base; null if none.
+PJ* compound_part(PJ_CONTEXT* ctx, PJ* crs) {
+  if (proj_get_type(crs) == PJ_TYPE_COMPOUND_CRS) return proj_clone(ctx, crs);
+  if (proj_get_type(crs) != PJ_TYPE_BOUND_CRS) return nullptr;
+  Owned base{proj_get_source_crs(ctx, crs)};
+  if (!base.p || proj_get_type(base.p) != PJ_TYPE_COMPOUND_CRS) return nullptr;
+  return std::exchange(base.p, nullptr);
+}
+
 // The horizontal part of a CRS as a new object: a compound CRS's first component, a BoundCRS over a
 // compound one rebuilt as the bound horizontal part (the datum shift applies to the horizontal
 // datum), anything else as it is. `bound` tells whether the result is a BoundCRS.
 PJ* horizontal_part(PJ_CONTEXT* ctx, PJ* crs, bool& bound) {
-  bound = false;
-  switch (proj_get_type(crs)) {
-    case PJ_TYPE_BOUND_CRS: {
-      bound = true;
-      Owned base{proj_get_source_crs(ctx, crs)};
-      if (base.p && proj_get_type(base.p) == PJ_TYPE_COMPOUND_CRS) {
-        Owned h{proj_crs_get_sub_crs(ctx, base.p, 0)}, hub{proj_get_target_crs(ctx, crs)},
-            op{proj_crs_get_coordoperation(ctx, crs)};
-        if (!h.p || !hub.p || !op.p) return nullptr;
-        if (proj_get_type(h.p) == PJ_TYPE_BOUND_CRS) return proj_clone(ctx, h.p);
-        return proj_crs_create_bound_crs(ctx, h.p, hub.p, op.p);
-      }
-      return proj_clone(ctx, crs);
-    }
-    case PJ_TYPE_COMPOUND_CRS: {
-      PJ* h = proj_crs_get_sub_crs(ctx, crs, 0);
-      bound = h && proj_get_type(h) == PJ_TYPE_BOUND_CRS;
-      return h;
-    }
-    default: return proj_clone(ctx, crs);
+  Owned compound{compound_part(ctx, crs)};
+  if (!compound.p) {
+    bound = proj_get_type(crs) == PJ_TYPE_BOUND_CRS;
+    return proj_clone(ctx, crs);
   }
+  PJ* h = proj_crs_get_sub_crs(ctx, compound.p, 0);
+  bound = h && proj_get_type(h) == PJ_TYPE_BOUND_CRS;
+  if (!h || bound || proj_get_type(crs) != PJ_TYPE_BOUND_CRS) return h;
+  // The BoundCRS's transformation, on its horizontal part.
+  bound = true;
+  Owned plain{h}, hub{proj_get_target_crs(ctx, crs)}, op{proj_crs_get_coordoperation(ctx, crs)};
+  if (!hub.p || !op.p) return nullptr;
+  return proj_crs_create_bound_crs(ctx, plain.p, hub.p, op.p);
 }
 
 struct AxisUnit {
@@ -205,12 +215,8 @@ void SharedCrsTransform::inverse(size_t n, double* x, double* y, double* z) cons
 }
 
 CrsDescription describe_crs(const std::string& crs) {
-  PJ_CONTEXT* ctx = proj_context_create();
-  proj_log_level(ctx, PJ_LOG_NONE);
-  struct Ctx {
-    PJ_CONTEXT* c;
-    ~Ctx() { proj_context_destroy(c); }
-  } guard{ctx};
+  const Context context;
+  PJ_CONTEXT* ctx = context.c;
   const std::string shown = crs.size() > 80 ? crs.substr(0, 77) + "..." : crs;
   Owned src{proj_create(ctx, crs.c_str())};
   if (!src.p) fail("CRS '" + shown + "' not understood by PROJ: " + proj_error(ctx));
@@ -241,12 +247,7 @@ CrsDescription describe_crs(const std::string& crs) {
   d.linear_unit = hu.name;
   d.linear_unit_m = d.geographic ? 0.0 : hu.factor;
   // Heights: a compound CRS's vertical part, or a 3D CRS's third axis.
-  if (proj_get_type(src.p) == PJ_TYPE_COMPOUND_CRS ||
-      (proj_get_type(src.p) == PJ_TYPE_BOUND_CRS && [&] {
-        Owned b{proj_get_source_crs(ctx, src.p)};
-        return b.p && proj_get_type(b.p) == PJ_TYPE_COMPOUND_CRS;
-      }())) {
-    Owned compound{proj_get_type(src.p) == PJ_TYPE_COMPOUND_CRS ? proj_clone(ctx, src.p) : proj_get_source_crs(ctx, src.p)};
+  if (Owned compound{compound_part(ctx, src.p)}; compound.p) {
     Owned v{proj_crs_get_sub_crs(ctx, compound.p, 1)};
     if (v.p && proj_get_type(v.p) == PJ_TYPE_BOUND_CRS) v = Owned{proj_get_source_crs(ctx, v.p)};
     if (v.p) {
@@ -279,15 +280,9 @@ CrsDescription describe_crs(const std::string& crs) {
 
 bool same_crs(const std::string& a, const std::string& b) {
   if (a == b) return true;
-  PJ_CONTEXT* ctx = proj_context_create();
-  proj_log_level(ctx, PJ_LOG_NONE);
-  bool same = false;
-  {
-    Owned x{proj_create(ctx, a.c_str())}, y{proj_create(ctx, b.c_str())};
-    same = x.p && y.p && proj_is_equivalent_to_with_ctx(ctx, x.p, y.p, PJ_COMP_EQUIVALENT);
-  }
-  proj_context_destroy(ctx);
-  return same;
+  const Context context;
+  const Owned x{proj_create(context.c, a.c_str())}, y{proj_create(context.c, b.c_str())};
+  return x.p && y.p && proj_is_equivalent_to_with_ctx(context.c, x.p, y.p, PJ_COMP_EQUIVALENT);
 }
 
 double length_unit_m(const std::string& unit_name) {

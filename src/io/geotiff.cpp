@@ -50,9 +50,7 @@ struct Dataset {  // closes on scope exit
     if (h) gdal().GDALClose(h);
   }
 };
-}  // namespace
 
-namespace {
 // Sets a dataset's CRS from WKT, "EPSG:n" or a PROJ string (GIS axis order, as the geotransform);
 // false when GDAL does not understand it.
 bool set_crs(GDALDatasetH ds, const std::string& crs) {
@@ -221,10 +219,11 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
   return m;
 }
 
-GeoRaster read_georeferenced(const std::string& path, bool read_pixels) {
+GeoRaster read_georeferenced(const std::string& path, bool read_pixels, const std::string& hint) {
   GeoRaster r = read_georaster(path, read_pixels);
   if (!r.has_geotransform || r.crs_wkt.empty())
-    fail(path, std::string("has no georeferencing (") + (r.has_geotransform ? "no CRS" : "no geotransform") + ")");
+    fail(path, std::string("has no georeferencing (") + (r.has_geotransform ? "no CRS" : "no geotransform") + ")" +
+                   (hint.empty() ? "" : ": " + hint));
   return r;
 }
 

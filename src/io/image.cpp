@@ -1,8 +1,8 @@
 #include "skyreg/io/image.hpp"
 
 #include <algorithm>
-#include <cmath>
 #include <atomic>
+#include <cmath>
 #include <filesystem>
 #include <opencv2/core.hpp>
 

@@ -28,6 +28,8 @@ const std::vector<std::string>& method_names() {
   return m;
 }
 
+bool needs_heights(const std::string& method) { return method != "homography" && method != "center"; }
+
 namespace {
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
@@ -150,7 +152,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
   if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
     fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
   if (query.empty()) fail("empty query image");
-  if (!ref.surface.has_heights() && o.method != "homography" && o.method != "center")
+  if (!ref.surface.has_heights() && needs_heights(o.method))
     fail(o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
                     "metres (homography and center need none)");
   RegisterResult r;

@@ -76,11 +76,10 @@ bool GeoReference::geodetic_at(double u, double v, double& lat, double& lon, dou
 
 std::optional<Eigen::Vector2d> GeoReference::tile_pixel(double lat, double lon) const {
   if (!grid) return std::nullopt;
-  double x = lon, y = lat;
-  if (grid_to_lonlat) grid_to_lonlat->inverse(1, &x, &y, nullptr);
-  if (!std::isfinite(x) || !std::isfinite(y)) return std::nullopt;
-  const cv::Point2d p = grid->crs_to_pixel_center(x, y);
-  return Eigen::Vector2d(p.x, p.y);
+  double u = 0, v = 0;
+  tile_pixels(1, &lat, &lon, &u, &v);
+  if (!std::isfinite(u)) return std::nullopt;
+  return Eigen::Vector2d(u, v);
 }
 
 void GeoReference::tile_pixels(size_t n, const double* lat, const double* lon, double* u, double* v) const {

@@ -276,6 +276,21 @@ double dsm_unit(const TileOptions& o, const io::GeoRaster& dsm, const geo::CrsDe
   return 1.0;
 }
 
+// A raster's header and its CRS described, or one error naming the file.
+struct Placed {
+  io::GeoRaster header;
+  geo::CrsDescription crs;
+};
+Placed read_placed(const std::string& path, const std::string& hint) {
+  Placed p{io::read_georeferenced(path, /*read_pixels=*/false, hint), {}};
+  try {
+    p.crs = geo::describe_crs(p.header.crs_wkt);
+  } catch (const Error& e) {
+    fail(path, e.what());
+  }
+  return p;
+}
+
 bool same_grid(const io::GeoRaster& a, const io::GeoRaster& b, const geo::CrsDescription& ca,
                const geo::CrsDescription& cb) {
   if (a.width != b.width || a.height != b.height) return false;
@@ -308,14 +323,10 @@ GeoWindow parse_geo_window(const std::string& text, const std::string& option) {
 }
 
 GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& earth) {
-  const io::GeoRaster header = io::read_georaster(o.tile, false);
-  if (!header.has_geotransform || header.crs_wkt.empty())
-    fail(o.tile, std::string("has no georeferencing (") + (header.has_geotransform ? "no CRS" : "no geotransform") +
-                     "): skyreg needs the tile's CRS; assign it, e.g. gdal_edit.py -a_srs EPSG:32616");
-  geo::CrsDescription crs;
+  const auto [header, crs] =
+      read_placed(o.tile, "skyreg needs the tile's CRS; assign it, e.g. gdal_edit.py -a_srs EPSG:32616");
   std::shared_ptr<const geo::SharedCrsTransform> to_lonlat;
   try {
-    crs = geo::describe_crs(header.crs_wkt);
     if (!crs.wgs84_geographic) to_lonlat = std::make_shared<geo::SharedCrsTransform>(crs.horizontal_wkt);
   } catch (const Error& e) {
     fail(o.tile, e.what());
@@ -324,7 +335,6 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
     fail(o.tile, "its geotransform is degenerate (zero pixel size)");
   // The window, in file pixels.
   TileRead read;
-  read.path = o.tile;
   read.crs_name = crs.name;
   read.file_width = header.width;
   read.file_height = header.height;
@@ -373,16 +383,7 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
   SurfaceSource& s = r.surface;
   if (!o.dsm.empty()) {
     if (o.ground_alt_m) fail("give either --dem or --ground-alt, not both");
-    const io::GeoRaster dh = io::read_georaster(o.dsm, false);
-    if (!dh.has_geotransform || dh.crs_wkt.empty())
-      fail(o.dsm, std::string("has no georeferencing (") + (dh.has_geotransform ? "no CRS" : "no geotransform") +
-                      "): skyreg needs the DSM's CRS to place it on the tile");
-    geo::CrsDescription dcrs;
-    try {
-      dcrs = geo::describe_crs(dh.crs_wkt);
-    } catch (const Error& e) {
-      fail(o.dsm, e.what());
-    }
+    const auto [dh, dcrs] = read_placed(o.dsm, "skyreg needs the DSM's CRS to place it on the tile");
     s.kind = "dsm";
     s.path = o.dsm;
     s.unit_m = dsm_unit(o, dh, dcrs, s.unit, s.unit_from);
@@ -397,11 +398,7 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
       s.warped = true;
       io::GeoRaster target = tile;
       target.bands.clear();
-      try {
-        alt = io::warp_band_onto(o.dsm, target);
-      } catch (const Error& e) {
-        fail(std::string(e.what()));
-      }
+      alt = io::warp_band_onto(o.dsm, target);
     }
     alt *= s.unit_m;
     size_t with_imagery = 0, covered = 0;

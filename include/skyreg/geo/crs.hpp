@@ -79,7 +79,6 @@ class SharedCrsTransform {
   // In place over n points (z may be null); failed points become NaN.
   void forward(size_t n, double* x, double* y, double* z) const;
   void inverse(size_t n, double* x, double* y, double* z) const;
-  const std::string& source() const { return source_; }
 
  private:
   std::unique_ptr<CrsTransform> borrow() const;

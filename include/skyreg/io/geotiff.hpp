@@ -35,8 +35,9 @@ struct GeoRaster {
 // Reads all bands as stored. Throws a clear error for a missing or unreadable file. Without
 // `read_pixels`, only the size, georeferencing and band names (`bands` stays empty).
 GeoRaster read_georaster(const std::string& path, bool read_pixels = true);
-// Requires a geotransform and a CRS; throws "<path>: has no georeferencing" otherwise.
-GeoRaster read_georeferenced(const std::string& path, bool read_pixels = true);
+// Requires a geotransform and a CRS; throws "<path>: has no georeferencing (no CRS): <hint>" otherwise
+// (without ": <hint>" when the hint is empty).
+GeoRaster read_georeferenced(const std::string& path, bool read_pixels = true, const std::string& hint = "");
 
 // Pixels [x0, x0 + w) x [y0, y0 + h) of every band, read into out_w x out_h pixels: GDAL reads only
 // the blocks the window touches, and a smaller output is averaged, from the file's overviews where

@@ -19,6 +19,8 @@ namespace skyreg::pipeline {
 // variant; homography: feature matching + planar homography; pnp-dem: matches lifted to 3D on the
 // reference surface, PnP with unknown focal, ray casting; center: the reference centre everywhere.
 const std::vector<std::string>& method_names();
+// Whether a method needs the reference's heights (a DSM or flat ground): all but homography and center.
+bool needs_heights(const std::string& method);
 
 struct RegisterOptions {
   std::string method = "pointmap";

@@ -33,7 +33,7 @@ struct SurfaceSource {
 
 // Which part of a tile file a reference holds and how it was read.
 struct TileRead {
-  std::string path, crs_name;
+  std::string crs_name;
   int file_width = 0, file_height = 0;  // the whole file
   int x0 = 0, y0 = 0, w = 0, h = 0;     // the window read, in the file's pixels (the whole file: 0, 0, W, H)
   double scale = 1;                     // file pixels per reference pixel (1: native resolution)
