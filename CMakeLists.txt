@@ -54,6 +54,7 @@ target_link_libraries(skyreg_geo PRIVATE ${GeographicLib_LIBRARIES})
 skyreg_module(camera SOURCES src/camera/rotation.cpp src/camera/pinhole.cpp
               DEPS skyreg_geo Eigen3::Eigen)
 skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io/safetensors.cpp
+                         src/io/pickle.cpp src/io/checkpoint.cpp src/io/torch_checkpoint.cpp
                          src/io/image.cpp src/io/geotiff.cpp src/io/json.cpp src/io/skyreg_formats.cpp
                          src/io/skyreg_folder.cpp src/io/gdal_api.cpp src/io/drone_metadata.cpp
               DEPS skyreg_camera nlohmann_json::nlohmann_json opencv_core opencv_imgproc)
@@ -75,8 +76,13 @@ skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eig
 target_link_libraries(skyreg_raycast PRIVATE embree)
 
 skyreg_module(match SOURCES src/match/homography.cpp src/match/pnp_dem.cpp src/match/reference_surface.cpp
+                            src/match/descriptor_matching.cpp
               src/match/render_matching.cpp src/match/prepared_reference.cpp
               DEPS skyreg_recon skyreg_raycast opencv_features2d opencv_calib3d)
+# Descriptor matching's products on the system BLAS (OpenBLAS, see install-deps.sh) through Eigen.
+find_package(BLAS REQUIRED)
+target_link_libraries(skyreg_match PRIVATE BLAS::BLAS)
+set_source_files_properties(src/match/descriptor_matching.cpp PROPERTIES COMPILE_DEFINITIONS EIGEN_USE_BLAS)
 
 skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)
 

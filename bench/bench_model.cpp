@@ -6,10 +6,14 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <functional>
 #include <thread>
 
 #include "skyreg/model/mast3r.hpp"
 #include "skyreg/model/runner.hpp"
+#include "skyreg/model/tensor_io.hpp"
 
 using namespace skyreg::model;
 using Clock = std::chrono::steady_clock;
@@ -74,11 +78,56 @@ void run(const char* name, const Mast3rConfig& cfg, int H, int W, int repeats, d
   std::printf("          stages: encoder %.3f s, decoders %.3f s, DPT heads %.3f s, local-feature heads %.3f s\n",
               best_t.encoder, best_t.decoder, best_t.dpt, best_t.local_features);
 }
+// Loading the official network (2.75 GB of float32) from a warm page cache: the safetensors file
+// mapped and copied once into one parameter block, against the path used before (whole tensors read,
+// widened, cloned, then copied), and a PyTorch .pth of the same weights written by python3-torch.
+void load(const std::string& dir) {
+  namespace fs = std::filesystem;
+  fs::create_directories(dir);
+  const std::string st = dir + "/official_f32.safetensors", pth = dir + "/official_f32.pth";
+  {
+    const Mast3rNet net(preset_config("official"));
+    net.save(st);
+  }
+  auto timed = [](const char* what, const std::function<void()>& f) {
+    double best = 1e30;
+    for (int r = 0; r < 2; ++r) {
+      const auto t = Clock::now();
+      f();
+      best = std::min(best, secs(t));
+    }
+    std::printf("  %-52s %6.2f s  (best of 2)\n", what, best);
+    return best;
+  };
+  std::printf("official checkpoint, %.2f GB float32, page cache warm:\n", double(fs::file_size(st)) / 1e9);
+  const double now = timed("Mast3rNet::load(safetensors) (mapped, one copy)", [&] { (void)Mast3rNet::load(st); });
+  const double before = timed("previous path (read, widen, clone, assign)", [&] {
+    const SafetensorsTensors t = read_safetensors_tensors(st);
+    Mast3rNet net(config_from_metadata(t.metadata, st));
+    net.assign(t.tensors, st);
+  });
+  std::printf("  ratio previous / now: %.1fx\n", before / now);
+  const std::string py = "/usr/bin/python3";
+  const std::string make = py + " -c \"import json,struct,sys,torch; r=open(sys.argv[1],'rb'); n=struct.unpack('<Q',r.read(8))[0]; "
+      "h=json.loads(r.read(n)); m=h.pop('__metadata__'); d=r.read(); "
+      "import argparse; sd={k: torch.frombuffer(bytearray(d[v['data_offsets'][0]:v['data_offsets'][1]]), dtype=torch.float32).reshape(v['shape']) for k,v in h.items()}; "
+      "torch.save({'model': sd, 'args': argparse.Namespace(model=m['model'])}, sys.argv[2])\" " + st + " " + pth + " 2>/dev/null";
+  if (std::system(make.c_str()) == 0) {
+    timed("Mast3rNet::load(.pth written by torch.save)", [&] { (void)Mast3rNet::load(pth); });
+  } else {
+    std::printf("  (no python3-torch: the .pth load is not measured)\n");
+  }
+  fs::remove_all(dir);
+}
 }  // namespace
 
 int main(int argc, char** argv) {
   set_torch_threads(0);
   const bool quick = argc > 1 && std::string(argv[1]) == "--quick";
+  if (argc > 1 && std::string(argv[1]) == "--load") {
+    load(argc > 2 ? argv[2] : (std::filesystem::temp_directory_path() / "skyreg_bench_load").string());
+    return 0;
+  }
   std::printf("torch threads: %d\n", torch::get_num_threads());
   const double limit = matmul_gflops(2048);
   std::printf("matmul 2048^2 float32: %.1f GFLOP/s (the machine's practical limit in this run)\n", limit);

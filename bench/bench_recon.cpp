@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <random>
 
+#include "skyreg/match/descriptor_matching.hpp"
 #include "skyreg/recon/focal.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/synth/cameras.hpp"
@@ -105,5 +106,19 @@ static void BM_RelativePose512x384(benchmark::State& s) {  // Procrustes alone
   for (auto _ : s) benchmark::DoNotOptimize(recon::relative_pose(p.maps));
 }
 BENCHMARK(BM_RelativePose512x384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// mast3r-pnp's matching: reciprocal nearest neighbours of 24-dim descriptors (MASt3R's size, from the
+// oracle-desc backbone) on the 512x384 pair, coarse to fine (stride 4) against the same search over
+// every pixel (stride 1: the brute-force baseline, in this run).
+static void BM_ReciprocalMatches512x384(benchmark::State& s) {
+  Pair& p = pair();
+  static const recon::PointMaps d = recon::make_backbone("oracle-desc:dim=24,noise=0.3")->predict({p.ref.bgr, &p.ref, &p.truth});
+  match::ReciprocalOptions o;
+  o.coarse = int(s.range(0));
+  size_t n = 0;
+  for (auto _ : s) n = match::reciprocal_matches(d.query_desc, d.ref_desc, o).query.size();
+  s.counters["matches"] = double(n);
+}
+BENCHMARK(BM_ReciprocalMatches512x384)->Arg(4)->Arg(2)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -11,7 +11,7 @@ if(SKYREG_BUILD_TESTS)
 endif()
 
 if(SKYREG_FUZZ)
-  foreach(t npy npz safetensors eval_json las mast3r_config json_files)
+  foreach(t npy npz safetensors pth pickle eval_json las mast3r_config json_files)
     add_executable(fuzz_${t} fuzz_${t}.cpp)
     target_link_libraries(fuzz_${t} PRIVATE skyreg_fuzz_targets -fsanitize=fuzzer)
   endforeach()

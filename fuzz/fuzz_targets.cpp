@@ -12,7 +12,9 @@
 #include "skyreg/dataset/cameras.hpp"
 #include "skyreg/dataset/las.hpp"
 #include "skyreg/eval/report.hpp"
+#include "skyreg/io/checkpoint.hpp"
 #include "skyreg/io/npy.hpp"
+#include "skyreg/io/pickle.hpp"
 #include "skyreg/io/npz.hpp"
 #include "skyreg/io/safetensors.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
@@ -80,6 +82,30 @@ void safetensors(const uint8_t* data, size_t size) {
   try {
     io::SafetensorsReader r(p);
     for (const auto& k : r.keys()) (void)r.read(k).to_f64();
+  } catch (const Error&) {
+  }
+}
+
+void pth(const uint8_t* data, size_t size) {
+  const std::string p = bytes_as_file(data, size, ".pth");
+  if (p.empty()) return;
+  try {
+    const io::CheckpointReader r(p);
+    for (const auto& k : r.keys()) {
+      try {
+        (void)r.read(k).to_f64();
+      } catch (const Error&) {
+      }
+    }
+  } catch (const Error&) {
+  }
+}
+
+void pickle(const uint8_t* data, size_t size) {
+  try {
+    const io::pickle::Document doc = io::pickle::parse(data, size);
+    (void)io::pickle::repr(doc.root(), 4096);
+    if (doc.root().mapping()) (void)doc.root().get("model");
   } catch (const Error&) {
   }
 }

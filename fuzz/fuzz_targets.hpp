@@ -11,6 +11,8 @@ namespace skyreg::fuzz {
 void npy(const uint8_t* data, size_t size);
 void npz(const uint8_t* data, size_t size);          // archive + every array + the SkyReg readers
 void safetensors(const uint8_t* data, size_t size);  // header + every tensor
+void pth(const uint8_t* data, size_t size);          // a PyTorch zip checkpoint: pickle, storages, every tensor
+void pickle(const uint8_t* data, size_t size);       // the pickle reader alone, and its rendering
 void eval_json(const uint8_t* data, size_t size);    // `skyreg eval` JSON as eval-merge reads it
 void las(const uint8_t* data, size_t size);          // LAS header, (E)VLRs + CRS, every point, a rewrite
 void mast3r_config(const uint8_t* data, size_t size);  // constructor string [\n overrides] + the layout

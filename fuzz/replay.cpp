@@ -15,6 +15,7 @@ int main(int argc, char** argv) {
   }
   const std::map<std::string, void (*)(const uint8_t*, size_t)> targets{
       {"npy", skyreg::fuzz::npy}, {"npz", skyreg::fuzz::npz}, {"safetensors", skyreg::fuzz::safetensors},
+      {"pth", skyreg::fuzz::pth}, {"pickle", skyreg::fuzz::pickle},
       {"eval_json", skyreg::fuzz::eval_json}, {"las", skyreg::fuzz::las},
       {"mast3r_config", skyreg::fuzz::mast3r_config}, {"json_files", skyreg::fuzz::json_files}};
   size_t files = 0;

@@ -13,10 +13,10 @@ build=build-fuzz
 command -v clang++ >/dev/null || { echo "make fuzz needs clang (apt-get install clang libclang-rt-14-dev)" >&2; exit 1; }
 CC=clang CXX=clang++ cmake -S . -B $build -DSKYREG_FUZZ=ON -DSKYREG_WITH_TORCH=OFF -DSKYREG_BUILD_TESTS=OFF -DSKYREG_BUILD_BENCH=OFF \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
-read -r -a targets <<< "${FUZZ_TARGETS:-npy npz safetensors eval_json las mast3r_config json_files}"
+read -r -a targets <<< "${FUZZ_TARGETS:-npy npz safetensors pth pickle eval_json las mast3r_config json_files}"
 cmake --build $build -j "$(nproc)" --target "${targets[@]/#/fuzz_}"
 corpus=$build/corpus
-mkdir -p $corpus/{npy,npz,safetensors,eval_json,las,mast3r_config,json_files}
+mkdir -p $corpus/{npy,npz,safetensors,pth,pickle,eval_json,las,mast3r_config,json_files}
 cp tests/data/numpy/*.npy $corpus/npy/
 find tests/data/eval_cases tests/data/numpy -name '*.npz' -size -400k -exec cp {} $corpus/npz/ \;
 python3 - "$corpus/safetensors" <<'PY'
@@ -28,6 +28,9 @@ d = sys.argv[1]
 write(f"{d}/f32.safetensors", {"__metadata__": {"model": "Tiny(x=1)"}, "w": {"dtype": "F32", "shape": [2, 2], "data_offsets": [0, 16]}}, bytes(16))
 write(f"{d}/mixed.safetensors", {"a": {"dtype": "F16", "shape": [3], "data_offsets": [0, 6]}, "b": {"dtype": "BF16", "shape": [1], "data_offsets": [6, 8]}}, bytes(8))
 PY
+cp tests/data/pytorch/*.pth $corpus/pth/  # torch.save's own files (make_fixtures.py), odd ones included
+cp tests/data/pytorch/pickles/*.pkl $corpus/pickle/
+python3 -c "import sys, zipfile; sys.stdout.buffer.write(zipfile.ZipFile(sys.argv[1]).read('released_style/data.pkl'))" tests/data/pytorch/released_style.pth > $corpus/pickle/checkpoint.pkl
 cp tests/data/fuzz-regressions/mast3r_config/* $corpus/mast3r_config/  # the fixture's and the official strings
 cp tests/data/fuzz-regressions/json_files/* $corpus/json_files/  # a manifest, a camera file, wrong types
 cp tests/data/fuzz-regressions/las/* $corpus/las/  # tiny LAS 1.2/1.4 files from our writer, and a truncated one

@@ -17,7 +17,7 @@ endfunction()
 skyreg_test(test_geo SOURCES geo/test_earth_model.cpp geo/test_distance.cpp geo/test_crs.cpp DEPS skyreg_geo)
 skyreg_test(test_camera SOURCES camera/test_camera.cpp DEPS skyreg_camera)
 skyreg_test(test_io SOURCES io/test_npy.cpp io/test_npz.cpp io/test_safetensors.cpp io/test_geotiff.cpp
-                            io/test_skyreg_formats.cpp DEPS skyreg_io)
+                            io/test_skyreg_formats.cpp io/test_checkpoint.cpp DEPS skyreg_io)
 skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp eval/test_order_statistics.cpp
                               DEPS skyreg_eval)
 skyreg_test(test_cli SOURCES cli/test_cli.cpp cli/test_kill_restart.cpp DEPS skyreg_eval)
@@ -44,7 +44,8 @@ skyreg_test(test_model_config SOURCES model/test_model_config.cpp DEPS skyreg_mo
 if(SKYREG_WITH_TORCH)
   skyreg_test(test_model SOURCES model/test_mast3r.cpp model/test_model_io.cpp DEPS skyreg_model)
 endif()
-skyreg_test(test_match SOURCES match/test_pnp_dem.cpp match/test_features.cpp match/test_reference_surface.cpp match/test_render_matching.cpp DEPS skyreg_match skyreg_synth skyreg_eval)
+skyreg_test(test_match SOURCES match/test_pnp_dem.cpp match/test_features.cpp match/test_reference_surface.cpp match/test_render_matching.cpp
+                               match/test_descriptor_matching.cpp DEPS skyreg_match skyreg_pipeline skyreg_synth skyreg_eval)
 if(SKYREG_WITH_TORCH)
   skyreg_test(test_cli_model SOURCES cli/test_cli_model.cpp DEPS skyreg_io)
   add_dependencies(test_cli_model skyreg)

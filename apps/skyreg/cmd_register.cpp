@@ -471,7 +471,7 @@ void add_register_command(CLI::App& app, Runner& run) {
                 "oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..], mast3r (with --weights) or "
                 "torchscript:FILE")
       ->capture_default_str();
-  s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
+  s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors or a PyTorch .pth)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   s->add_option("--pointmaps", c->o.pointmaps, "point maps computed elsewhere (NPZ/safetensors) instead of a backbone");
   add_min_conf_option(s, c->o.min_conf);
@@ -490,7 +490,7 @@ void add_bench_command(CLI::App& app, Runner& run) {
   s->add_option("--split", c->split, "test, train, all, or the data set's preset (urban, suburban, ...)")->capture_default_str();
   s->add_option("--backbone", c->o.backbone, "for the point-map methods (oracle, noisy[:..], mast3r, torchscript:FILE)")
       ->capture_default_str();
-  s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors)");
+  s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors or a PyTorch .pth)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   add_min_conf_option(s, c->o.min_conf);
   add_matching_options(s, c->o.match);

@@ -22,7 +22,7 @@ void add_train_command(CLI::App& app, Runner& run) {
   s->add_option("--val-split", o->val_split, "split of --val-data")->capture_default_str();
   s->add_option("--val-max", o->val_max, "at most this many validation pairs (0: all)")->capture_default_str();
   s->add_option("--config", o->config, "network: a preset (tiny, official) or a constructor string")->capture_default_str();
-  s->add_option("--init", o->init, "start from these weights (a converted or skyreg checkpoint) instead of scratch");
+  s->add_option("--init", o->init, "start from these weights (.safetensors or a PyTorch .pth) instead of scratch");
   s->add_option("--out", o->out, "output folder: model.safetensors, checkpoints/, train_log.csv, val_log.csv")->required();
   s->add_option("--steps", o->steps, "optimiser steps")->capture_default_str();
   s->add_option("--batch", o->batch, "pairs per step and process")->capture_default_str();

@@ -130,6 +130,24 @@ std::vector<double> NdArray::to_f64() const {
   return out;
 }
 
+NdArray NdArray::as_float(DType to) const {
+  if (!dtype_is_float(dtype) || !dtype_is_float(to)) throw Error("as_float: " + dtype_name(dtype) + " to " + dtype_name(to));
+  if (to == dtype) return *this;
+  NdArray out(to, shape);
+  const size_t n = numel();
+  uint8_t* p = out.bytes.data();
+  for (size_t i = 0; i < n; ++i) {
+    const double v = at_f64(i);
+    switch (to) {
+      case DType::F64: std::memcpy(p + 8 * i, &v, 8); break;
+      case DType::F32: { const float f = float(v); std::memcpy(p + 4 * i, &f, 4); break; }
+      case DType::F16: { const uint16_t h = Eigen::numext::bit_cast<uint16_t>(Eigen::half(float(v))); std::memcpy(p + 2 * i, &h, 2); break; }
+      default: { const uint16_t b = Eigen::numext::bit_cast<uint16_t>(Eigen::bfloat16(float(v))); std::memcpy(p + 2 * i, &b, 2); break; }
+    }
+  }
+  return out;
+}
+
 std::vector<float> NdArray::to_f32() const {
   const size_t n = numel();
   std::vector<float> out(n);

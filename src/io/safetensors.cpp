@@ -142,4 +142,39 @@ void write_safetensors(const std::string& path, const std::vector<std::pair<std:
   write_text_atomically(path, out);
 }
 
+void write_safetensors_streamed(const std::string& path, const std::vector<TensorSpec>& specs,
+                                const std::map<std::string, std::string>& metadata,
+                                const std::function<void(size_t, uint8_t*)>& fill) {
+  nlohmann::ordered_json header = nlohmann::ordered_json::object();
+  if (!metadata.empty()) header["__metadata__"] = metadata;
+  uint64_t offset = 0;
+  std::vector<size_t> sizes;
+  for (const TensorSpec& t : specs) {
+    if (t.name == "__metadata__") fail(path, "'__metadata__' is not a valid tensor name");
+    sizes.push_back(checked_numel(t.shape, dtype_size(t.dtype)) * dtype_size(t.dtype));
+    header[t.name] = {{"dtype", safetensors_dtype_name(t.dtype)}, {"shape", t.shape},
+                      {"data_offsets", {offset, offset + sizes.back()}}};
+    offset += sizes.back();
+  }
+  std::string h = header.dump();
+  h.append((8 - h.size() % 8) % 8, ' ');
+  write_atomically(path, [&](const std::string& tmp) {
+    std::ofstream out(tmp, std::ios::binary);
+    if (!out) fail(path, "cannot open for writing");
+    char len[8];
+    for (int i = 0; i < 8; ++i) len[i] = char((uint64_t(h.size()) >> (8 * i)) & 0xff);
+    out.write(len, 8);
+    out.write(h.data(), std::streamsize(h.size()));
+    std::vector<uint8_t> buf;
+    for (size_t i = 0; i < specs.size(); ++i) {
+      check_allocation(sizes[i], path + ": tensor '" + specs[i].name + "'");
+      buf.assign(sizes[i], 0);
+      fill(i, buf.data());
+      out.write(reinterpret_cast<const char*>(buf.data()), std::streamsize(buf.size()));
+    }
+    out.flush();
+    if (!out) fail(path, "write failed (disk full?)");
+  });
+}
+
 }  // namespace skyreg::io

@@ -441,18 +441,30 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   fq_ = detect_query_features(query, o);
   rendered_.emplace(query, surface_, o);
   fr_ = prepared ? prepared->features(o) : detect_reference_features(ref_.bgr, o);  // a copy shares the descriptors
-  const Matches mt = match_features(fq_, fr_, o.ratio);
-  r_.query_keypoints = mt.query_keypoints;
-  r_.ref_keypoints = mt.ref_keypoints;
-  r_.matches = int(mt.query.size());
   lifted_.resize(fr_.keypoints.size());
   for (size_t j = 0; j < fr_.keypoints.size(); ++j)
     if (const auto e = ref_.ecef_at(fr_.keypoints[j].pt.x, fr_.keypoints[j].pt.y)) lifted_[j] = frame_.ecef_to_enu(*e);
-  for (size_t i = 0; i < mt.query.size(); ++i)
-    if (lifted_[size_t(mt.ref_index[i])]) {
-      global_.add(*lifted_[size_t(mt.ref_index[i])], mt.query[i]);
-      global_ratio_.push_back(mt.ratio[i]);
-    }
+  if (o.given_matches) {  // lifted where they land on the reference
+    const Matches& mt = *o.given_matches;
+    r_.query_keypoints = mt.query_keypoints;
+    r_.ref_keypoints = mt.ref_keypoints;
+    r_.matches = int(mt.query.size());
+    for (size_t i = 0; i < mt.query.size(); ++i)
+      if (const auto e = ref_.ecef_at(mt.ref[i].x, mt.ref[i].y)) {
+        global_.add(frame_.ecef_to_enu(*e), mt.query[i]);
+        global_ratio_.push_back(i < mt.ratio.size() ? mt.ratio[i] : 0.f);
+      }
+  } else {
+    const Matches mt = match_features(fq_, fr_, o.ratio);
+    r_.query_keypoints = mt.query_keypoints;
+    r_.ref_keypoints = mt.ref_keypoints;
+    r_.matches = int(mt.query.size());
+    for (size_t i = 0; i < mt.query.size(); ++i)
+      if (lifted_[size_t(mt.ref_index[i])]) {
+        global_.add(*lifted_[size_t(mt.ref_index[i])], mt.query[i]);
+        global_ratio_.push_back(mt.ratio[i]);
+      }
+  }
   r_.lifted = int(global_.size());
   for (size_t i = 0; i < ref_.geodetic.alt.size(); ++i)
     if (ref_.valid.data[i]) lowest_alt_ = std::min(lowest_alt_, ref_.geodetic.alt.data[i]);

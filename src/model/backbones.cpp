@@ -49,7 +49,7 @@ BackboneOptions parse_options(const std::string& spec, const std::string& backbo
     }
   }
   if (o.weights.empty())
-    fail(backbone == "mast3r" ? "the mast3r backbone needs weights: --backbone mast3r --weights W.safetensors"
+    fail(backbone == "mast3r" ? "the mast3r backbone needs weights: --backbone mast3r --weights W.safetensors (or W.pth)"
                               : "the torchscript backbone needs a file: --backbone torchscript:MODEL.pt");
   if (o.size != 0 && (o.size < 16 || o.size % 16 || o.size > 4096))
     fail(backbone + " backbone: size must be a multiple of 16 up to 4096");
@@ -123,11 +123,31 @@ class Mast3rBackbone : public recon::Backbone {
     // view 1 is the reference: both point maps come out in its camera frame (X^{r,r}, X^{q,r}).
     const PairOutput out = net_->forward(ref.tensor.to(net_->device()), query.tensor.to(net_->device()));
     if (!out.view1.conf.defined()) fail(o_.weights, "the network has no confidence output (conf_mode=None)");
-    return to_pointmaps(out.view1.pts3d.cpu(), out.view1.conf.cpu(), out.view2.pts3d.cpu(), out.view2.conf.cpu(),
-                        ref, query);
+    recon::PointMaps p = to_pointmaps(out.view1.pts3d.cpu(), out.view1.conf.cpu(), out.view2.pts3d.cpu(),
+                                      out.view2.conf.cpu(), ref, query);
+    if (out.view1.desc.defined() && out.view2.desc.defined()) {  // the local-feature head (mast3r-pnp)
+      p.ref_desc = descriptor_map(out.view1.desc, ref);
+      p.query_desc = descriptor_map(out.view2.desc, query);
+    }
+    return p;
   }
 
  private:
+  // (1,h,w,D) descriptors at the network's resolution, placed on the original image's pixels.
+  static recon::DescriptorMap descriptor_map(const torch::Tensor& desc, const NetworkImage& im) {
+    const torch::Tensor d = desc[0].to(torch::kCPU, torch::kFloat32).contiguous();
+    recon::DescriptorMap m;
+    m.height = int(d.size(0));
+    m.width = int(d.size(1));
+    m.dim = int(d.size(2));
+    m.values.assign(d.data_ptr<float>(), d.data_ptr<float>() + d.numel());
+    m.step_x = 1 / im.scale_x;
+    m.step_y = 1 / im.scale_y;
+    m.offset_x = (im.crop_x + 0.5) / im.scale_x - 0.5;
+    m.offset_y = (im.crop_y + 0.5) / im.scale_y - 0.5;
+    return m;
+  }
+
   BackboneOptions o_;
   std::shared_ptr<const Mast3rNet> net_;
 };

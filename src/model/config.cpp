@@ -340,6 +340,42 @@ Mast3rConfig config_from_metadata(const std::map<std::string, std::string>& meta
   return c;
 }
 
+Mast3rConfig config_from_checkpoint(const std::map<std::string, std::string>& metadata,
+                                    const std::map<std::string, std::vector<int64_t>>& shapes, const std::string& path) {
+  if (!metadata.count("model") && metadata.count("format") && metadata.at("format") == "pytorch")
+    fail(path, "the checkpoint has no args.model (the reference constructor string); give it with "
+               "`skyreg model convert " + path + " OUT.safetensors --model \"AsymmetricMASt3R(...)\"`");
+  Mast3rConfig c = config_from_metadata(metadata, path);
+  if (metadata.count("head_overrides") || metadata.count("config")) return c;
+  // The reference builds its DPT heads with sizes that are not constructor arguments (dpt_args), so a
+  // checkpoint with other head sizes says so only through its tensors: read them from the first head.
+  const std::string dpt = "downstream_head1.dpt.";
+  std::array<int64_t, 5> dims{};
+  for (int k = 0; k < 4; ++k) {
+    const auto it = shapes.find(dpt + "scratch.layer" + std::to_string(k + 1) + "_rn.weight");
+    if (it == shapes.end() || it->second.size() != 4) return c;
+    if (k > 0 && it->second[0] != dims[4]) return c;
+    dims[size_t(k)] = it->second[1];
+    dims[4] = it->second[0];
+  }
+  const auto last = shapes.find(dpt + "head.2.weight");
+  if (last == shapes.end() || last->second.size() != 4) return c;
+  auto in_range = [](int64_t v) { return v >= 1 && v <= (1 << 16); };
+  for (const int64_t d : dims)
+    if (!in_range(d)) return c;
+  if (!in_range(last->second[0])) return c;
+  Mast3rConfig inferred = c;
+  for (size_t k = 0; k < 4; ++k) inferred.dpt_layer_dims[k] = int(dims[k]);
+  inferred.dpt_feature_dim = int(dims[4]);
+  inferred.dpt_last_dim = int(last->second[0]);
+  try {
+    inferred.validate();
+  } catch (const Error&) {
+    return c;  // the strict layout check names what is wrong
+  }
+  return inferred;
+}
+
 Mast3rConfig preset_config(const std::string& name) {
   if (name == "official")
     return parse_mast3r_config(

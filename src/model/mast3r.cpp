@@ -1,9 +1,12 @@
 #include "skyreg/model/mast3r.hpp"
 
+#include <sys/mman.h>
+
 #include <chrono>
 #include <cmath>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/io/checkpoint.hpp"
 #include "skyreg/model/tensor_io.hpp"
 
 namespace skyreg::model {
@@ -21,27 +24,48 @@ torch::Device parse_device(const std::string& name) {
   fail("unknown device '" + name + "' (cpu, cuda, cuda:N)");
 }
 
-Mast3rNet::Mast3rNet(const Mast3rConfig& c, torch::Device device) : config_(c), device_(device) {
+Mast3rNet::Mast3rNet(const Mast3rConfig& c, torch::Device device, Uninitialised) : config_(c), device_(device) {
   config_.validate();
+  // One allocation for every parameter, each a view into it: a 2.75 GB network is faulted in once
+  // (as huge pages where the kernel offers them) instead of a thousand separate buffers.
+  int64_t total = 0;
+  const std::vector<ParameterSpec> specs = parameter_specs(config_);
+  for (const ParameterSpec& p : specs) total += c10::multiply_integers(p.shape);
+  const Tensor flat = torch::empty({total}, torch::TensorOptions().dtype(torch::kFloat32).device(device));
+#ifdef MADV_HUGEPAGE
+  if (device.is_cpu() && total > 0) {
+    const uintptr_t a = reinterpret_cast<uintptr_t>(flat.data_ptr()), page = 1u << 21;
+    const uintptr_t begin = (a + page - 1) & ~(page - 1), end = (a + uintptr_t(total) * 4) & ~(page - 1);
+    if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+  }
+#endif
+  int64_t at = 0;
+  for (const ParameterSpec& p : specs) {
+    const int64_t n = c10::multiply_integers(p.shape);
+    index_[p.name] = params_.size();
+    params_.emplace_back(p.name, flat.narrow(0, at, n).view(p.shape));
+    at += n;
+  }
+}
+
+Mast3rNet::Mast3rNet(const Mast3rConfig& c, torch::Device device) : Mast3rNet(c, device, Uninitialised{}) {
   torch::NoGradGuard no_grad;
-  for (const ParameterSpec& p : parameter_specs(config_)) {
-    Tensor t = torch::empty(p.shape, torch::TensorOptions().dtype(torch::kFloat32).device(device));
-    const bool is_bias = p.name.size() > 5 && p.name.compare(p.name.size() - 5, 5, ".bias") == 0;
+  for (auto& [name, t] : params_) {
+    const auto& shape = t.sizes();
+    const bool is_bias = name.size() > 5 && name.compare(name.size() - 5, 5, ".bias") == 0;
     if (is_bias) {
       t.zero_();
-    } else if (p.shape.size() == 1) {
+    } else if (shape.size() == 1) {
       t.fill_(1.0);  // layer norms
-    } else if (p.name == "mask_token") {
+    } else if (name == "mask_token") {
       t.normal_(0, 0.02);
-    } else if (p.shape.size() == 2) {
-      const double a = std::sqrt(6.0 / double(p.shape[0] + p.shape[1]));  // xavier uniform
+    } else if (shape.size() == 2) {
+      const double a = std::sqrt(6.0 / double(shape[0] + shape[1]));  // xavier uniform
       t.uniform_(-a, a);
     } else {
-      const double fan_in = double(t.numel() / p.shape[0]);
+      const double fan_in = double(t.numel() / shape[0]);
       t.uniform_(-1.0 / std::sqrt(fan_in), 1.0 / std::sqrt(fan_in));  // PyTorch's conv default bound
     }
-    index_[p.name] = params_.size();
-    params_.emplace_back(p.name, t);
   }
 }
 
@@ -76,11 +100,48 @@ void Mast3rNet::assign(const std::map<std::string, Tensor>& values, const std::s
   }
 }
 
+namespace {
+torch::Dtype torch_dtype(io::DType t, const std::string& path, const std::string& key) {
+  switch (t) {
+    case io::DType::F32: return torch::kFloat32;
+    case io::DType::F16: return torch::kFloat16;
+    case io::DType::BF16: return torch::kBFloat16;
+    case io::DType::F64: return torch::kFloat64;
+    case io::DType::I64: return torch::kInt64;
+    case io::DType::I32: return torch::kInt32;
+    case io::DType::I16: return torch::kInt16;
+    case io::DType::I8: return torch::kInt8;
+    case io::DType::U8: return torch::kUInt8;
+    case io::DType::Bool: return torch::kBool;
+    default: fail(path, "tensor '" + key + "' is stored as " + io::dtype_name(t) + ", which torch cannot hold");
+  }
+}
+}  // namespace
+
 Mast3rNet Mast3rNet::load(const std::string& path, torch::Device device) {
-  const SafetensorsTensors st = read_safetensors_tensors(path);
-  Mast3rNet net(config_from_metadata(st.metadata, path), device);
-  net.assign(st.tensors, path);
-  net.metadata_ = st.metadata;
+  const io::CheckpointReader r(path);
+  std::map<std::string, std::vector<int64_t>> shapes;
+  for (const std::string& k : r.keys()) shapes[k] = r.info(k).shape;
+  Mast3rNet net(config_from_checkpoint(r.metadata(), shapes, path), device, Uninitialised{});
+  check_weights_layout(net.config_, shapes, path);
+  const auto aliases = parameter_aliases(net.config_);
+  torch::NoGradGuard no_grad;
+  for (auto& [name, t] : net.params_) {
+    std::string key = name;
+    if (!r.has(key))
+      for (const auto& [alias, canon] : aliases)
+        if (canon == name && r.has(alias)) key = alias;
+    const io::CheckpointTensor& info = r.info(key);
+    if (info.dtype == io::DType::F32 && t.device().is_cpu() && t.is_contiguous()) {
+      r.read_into(key, t.data_ptr());  // straight into the parameter
+    } else {
+      const Tensor stored = torch::empty(info.shape, torch_dtype(info.dtype, path, key));
+      r.read_into(key, stored.data_ptr());
+      t.copy_(stored);
+    }
+    if (!torch::isfinite(t).all().item<bool>()) fail(path, "tensor " + key + " holds NaN or infinite values");
+  }
+  net.metadata_ = r.metadata();
   return net;
 }
 

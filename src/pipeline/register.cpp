@@ -17,6 +17,7 @@
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/match/descriptor_matching.hpp"
 #include "skyreg/match/pnp_dem.hpp"
 #include "skyreg/recon/focal.hpp"
 #include "skyreg/recon/pointmaps.hpp"
@@ -24,7 +25,8 @@
 namespace skyreg::pipeline {
 
 const std::vector<std::string>& method_names() {
-  static const std::vector<std::string> m{"pointmap", "pointmap-anchored", "homography", "pnp-dem", "center"};
+  static const std::vector<std::string> m{"pointmap", "pointmap-anchored", "homography", "pnp-dem", "mast3r-pnp",
+                                          "center"};
   return m;
 }
 
@@ -150,7 +152,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
   check_options(o);
   const recon::GeoReference& ref = prepared.reference();
   if (std::find(method_names().begin(), method_names().end(), o.method) == method_names().end())
-    fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
+    fail("unknown method '" + o.method + "' (use pointmap, pointmap-anchored, homography, pnp-dem, mast3r-pnp or center)");
   if (query.empty()) fail("empty query image");
   if (!ref.surface.has_heights() && needs_heights(o.method))
     fail(o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
@@ -169,11 +171,29 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
     if (o.method == "center") {
       r.latlon = match::transfer_centre(query.cols, query.rows, ref);
       timings["transfer_s"] = since(t0);
-    } else if (o.method == "pnp-dem") {
+    } else if (o.method == "pnp-dem" || o.method == "mast3r-pnp") {
       const match::ReferenceSurface& surface = prepared.surface();  // for the camera search and the ray cast
       timings["surface_mesh_s"] = since(t0);  // ~0 when an earlier query against the reference built it
-      const auto t_match = Clock::now();
       const WorkingQuery w = working_query(query, o.match.max_side);
+      match::MatchOptions mo = o.match;
+      if (o.method == "mast3r-pnp") {  // the search's seeds: reciprocal nearest neighbours of the backbone's descriptors
+        const auto t_b = Clock::now();
+        const std::shared_ptr<const recon::Backbone> backbone =
+            o.backbone_instance ? o.backbone_instance : std::shared_ptr<const recon::Backbone>(recon::make_backbone(o.backbone));
+        r.summary["backbone"] = backbone->name();
+        const recon::PointMaps p = backbone->predict({query, &ref, truth, truth_camera});
+        if (p.query_desc.empty() || p.ref_desc.empty())
+          throw Error("mast3r-pnp needs a backbone with descriptors (mast3r with a descriptor head, or oracle-desc); " +
+                      backbone->name() + " gives none");
+        timings["backbone_s"] = since(t_b);
+        const auto t_nn = Clock::now();
+        auto m = std::make_shared<match::Matches>(match::reciprocal_matches(p.query_desc, p.ref_desc));
+        for (cv::Point2f& q : m->query) q = {float((q.x + 0.5) * w.sx - 0.5), float((q.y + 0.5) * w.sy - 0.5)};
+        timings["reciprocal_nn_s"] = since(t_nn);
+        r.summary["descriptor_matches"] = m->query.size();
+        mo.given_matches = std::move(m);
+      }
+      const auto t_match = Clock::now();
       // The true camera of the matched pixels, for the check only (one of another size is some
       // other image's, and is left out).
       std::optional<camera::PinholeCamera> truth_working;
@@ -183,7 +203,6 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         truth_working->width = w.image.cols;
         truth_working->height = w.image.rows;
       }
-      match::MatchOptions mo = o.match;
       mo.focal_prior_px *= w.sx;  // a focal prior is the full-size image's
       match::PnpResult pr =
           match::estimate_pnp_unknown_focal(w.image, prepared, mo, truth_working ? &*truth_working : nullptr);
@@ -487,7 +506,7 @@ std::string backbone_spec(const std::string& backbone, const std::string& weight
     if (backbone.rfind("torchscript:", 0) == 0 && device != "cpu") return backbone + ",device=" + device;
     return backbone;
   }
-  if (weights.empty()) fail("--backbone mast3r needs --weights W.safetensors");
+  if (weights.empty()) fail("--backbone mast3r needs --weights W.safetensors (or W.pth)");
   return "mast3r:weights=" + weights + ",device=" + device;
 }
 

@@ -358,6 +358,91 @@ class OracleBackbone : public Backbone {
   }
 };
 
+struct DescriptorCode {
+  double noise = 0.2, side = 512;
+  int dim = 32;
+  uint64_t seed = 1;
+};
+
+// The oracle's point maps plus descriptors that encode each pixel's true 3D point: random Fourier
+// features of its position (a descriptor head's ideal, with noise), so that nearest neighbours in
+// descriptor space are nearest in 3D. Pixels without a known point get pure noise.
+class OracleDescriptorBackbone : public Backbone {
+ public:
+  explicit OracleDescriptorBackbone(DescriptorCode c) : c_(c) {
+    std::mt19937_64 rng(c_.seed);
+    std::normal_distribution<double> g(0, 1);
+    std::uniform_real_distribution<double> u(0, 2 * M_PI);
+    const int pairs = c_.dim / 2;
+    for (int k = 0; k < pairs; ++k) {
+      const double wavelength = 2.0 * std::pow(100.0, pairs > 1 ? double(k) / (pairs - 1) : 0.0);  // 2-200 m
+      freq_.push_back(Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized() * (2 * M_PI / wavelength));
+      phase_.push_back(u(rng));
+    }
+  }
+  std::string name() const override {
+    std::ostringstream s;
+    s << "oracle-desc:noise=" << c_.noise << ",dim=" << c_.dim << ",side=" << c_.side << ",seed=" << c_.seed;
+    return s.str();
+  }
+  PointMaps predict(const BackboneInput& in) const override {
+    PointMaps p = OracleBackbone().predict(in);
+    const GeoReference& ref = *in.reference;
+    const Eigen::Vector3d origin = ref.ecef.data[ref.ecef.size() / 2].allFinite() ? ref.ecef.data[ref.ecef.size() / 2]
+                                                                                   : Eigen::Vector3d::Zero();
+    std::mt19937_64 rng(c_.seed * 7919 + 17);
+    std::normal_distribution<float> g(0, 1);
+    auto describe = [&](int W, int H, const std::function<std::optional<Eigen::Vector3d>(int, int)>& ecef_at) {
+      DescriptorMap d;
+      const double s = c_.side / std::max(W, H);
+      d.width = std::max(1, int(std::lround(W * s)));
+      d.height = std::max(1, int(std::lround(H * s)));
+      d.dim = c_.dim;
+      d.step_x = double(W) / d.width;
+      d.step_y = double(H) / d.height;
+      d.offset_x = 0.5 * d.step_x - 0.5;
+      d.offset_y = 0.5 * d.step_y - 0.5;
+      d.values.resize(size_t(d.width) * d.height * d.dim);
+      for (int j = 0; j < d.height; ++j)
+        for (int i = 0; i < d.width; ++i) {
+          float* v = d.values.data() + (size_t(j) * d.width + i) * d.dim;
+          const int u = std::clamp(int(std::lround(d.offset_x + i * d.step_x)), 0, W - 1);
+          const int w = std::clamp(int(std::lround(d.offset_y + j * d.step_y)), 0, H - 1);
+          const auto x = ecef_at(u, w);
+          double norm = 0;
+          for (int k = 0; k < d.dim; ++k) {
+            float code = 0;
+            if (x) {
+              const double a = freq_[size_t(k / 2)].dot(*x - origin) + phase_[size_t(k / 2)];
+              code = float((k % 2 ? std::sin(a) : std::cos(a)) / std::sqrt(0.5 * d.dim));
+            }
+            v[k] = code + float(x ? c_.noise / std::sqrt(double(d.dim)) : 1.0) * g(rng);
+            norm += double(v[k]) * v[k];
+          }
+          for (int k = 0; k < d.dim; ++k) v[k] = float(v[k] / std::sqrt(std::max(norm, 1e-30)));
+        }
+      return d;
+    };
+    const io::LatLonMap& q = *in.query_truth;
+    p.query_desc = describe(q.cols(), q.rows(), [&](int u, int v) -> std::optional<Eigen::Vector3d> {
+      const size_t i = size_t(v) * q.cols() + u;
+      if (!q.valid.data[i] || q.alt.empty()) return std::nullopt;
+      return ref.earth.to_ecef({q.lat.data[i], q.lon.data[i], q.alt.data[i]});
+    });
+    p.ref_desc = describe(ref.width(), ref.height(), [&](int u, int v) -> std::optional<Eigen::Vector3d> {
+      const size_t i = size_t(v) * ref.width() + u;
+      if (!ref.valid.data[i]) return std::nullopt;
+      return ref.ecef.data[i];
+    });
+    return p;
+  }
+
+ private:
+  DescriptorCode c_;
+  std::vector<Eigen::Vector3d> freq_;
+  std::vector<double> phase_;
+};
+
 struct Noise {
   double scale = 1, rot_deg = 0, depth = 0, outliers = 0;
   uint64_t seed = 0;
@@ -416,6 +501,29 @@ std::unique_ptr<Backbone> make_backbone(const std::string& spec) {
   const std::string name = spec.substr(0, spec.find(':'));
   if (const auto it = backbone_registry().find(name); it != backbone_registry().end())
     return it->second(spec.size() > name.size() ? spec.substr(name.size() + 1) : "");
+  if (spec == "oracle-desc" || spec.rfind("oracle-desc:", 0) == 0) {
+    DescriptorCode c;
+    std::stringstream ss(spec.size() > 12 ? spec.substr(12) : "");
+    for (std::string kv; std::getline(ss, kv, ',');) {
+      const auto eq = kv.find('=');
+      if (eq == std::string::npos) fail("backbone option '" + kv + "' must look like key=value");
+      const std::string k = kv.substr(0, eq);
+      double v = 0;
+      try {
+        v = std::stod(kv.substr(eq + 1));
+      } catch (const std::exception&) {
+        fail("backbone option '" + kv + "' needs a number");
+      }
+      if (k == "noise") c.noise = v;
+      else if (k == "dim") c.dim = int(v);
+      else if (k == "side") c.side = v;
+      else if (k == "seed") c.seed = uint64_t(v);
+      else fail("unknown oracle-desc option '" + k + "' (noise, dim, side, seed)");
+    }
+    if (c.noise < 0 || c.dim < 2 || c.dim > 1024 || c.dim % 2 || c.side < 16 || c.side > 4096)
+      fail("oracle-desc backbone: options out of range (noise >= 0, even dim 2-1024, side 16-4096)");
+    return std::make_unique<OracleDescriptorBackbone>(c);
+  }
   if (spec == "noisy" || spec.rfind("noisy:", 0) == 0) {
     Noise n;
     std::stringstream ss(spec.size() > 6 ? spec.substr(6) : "");

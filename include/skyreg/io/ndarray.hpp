@@ -40,6 +40,8 @@ struct NdArray {
   std::vector<double> to_f64() const;
   std::vector<float> to_f32() const;
   double scalar_f64() const;  // for 0-d or 1-element arrays; throws otherwise
+  // A float array as another float dtype (F16 / BF16 round to nearest even, as torch's .to() does).
+  NdArray as_float(DType to) const;
 
   template <class T>
   static NdArray from_vector(const std::vector<T>& v, std::vector<int64_t> shape);

@@ -4,6 +4,7 @@
 // homography from USAC MAGSAC++; query pixels then take the reference's lat/lon through H.
 #include <cmath>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -13,6 +14,8 @@
 #include "skyreg/recon/reference.hpp"
 
 namespace skyreg::match {
+
+struct Matches;
 
 struct MatchOptions {
   std::string detector = "sift";  // sift | orb | akaze | asift
@@ -37,6 +40,10 @@ struct MatchOptions {
   double heading_prior_deg = std::nan(""), heading_tolerance_deg = 30;
   // pnp-dem: told when each search round starts (a failing view takes ~20 s), e.g. to print it.
   std::function<void(const std::string&)> on_stage;
+  // pnp-dem: matches from elsewhere (mast3r-pnp: MASt3R's descriptors), in the query's and the
+  // reference's pixels, seed the search instead of the detector's ratio-test matches; the detector's
+  // features still serve guided matching and the rendering tests.
+  std::shared_ptr<const Matches> given_matches;
 };
 
 struct HomographyResult {

@@ -56,6 +56,12 @@ Mast3rConfig parse_mast3r_config(const std::string& constructor, const std::stri
 // optional `head_overrides`, and optional `config` (JSON object of the same keys, applied last).
 Mast3rConfig config_from_metadata(const std::map<std::string, std::string>& metadata, const std::string& path);
 
+// The configuration of a checkpoint from its metadata and tensor shapes: config_from_metadata(), with
+// the DPT head sizes (feature_dim, last_dim, layer_dims) read from the tensors when the metadata gives
+// no head_overrides or config (the reference's constructor string cannot express them).
+Mast3rConfig config_from_checkpoint(const std::map<std::string, std::string>& metadata,
+                                    const std::map<std::string, std::vector<int64_t>>& shapes, const std::string& path);
+
 // Named presets: "official" (MASt3R ViT-Large encoder 24x1024, ViT-Base decoder 12x768) and "tiny"
 // (the shape of the reference fixture: 2x32 encoder, 10x32 decoder, small DPT).
 Mast3rConfig preset_config(const std::string& name);

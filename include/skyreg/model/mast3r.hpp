@@ -36,8 +36,10 @@ class Mast3rNet {
  public:
   // Randomly initialised (CroCo's scheme: xavier linear layers, unit layer norms), on `device`.
   explicit Mast3rNet(const Mast3rConfig& c, torch::Device device = torch::kCPU);
-  // A checkpoint written by tools/convert_checkpoint.py or save(): configuration from the metadata,
-  // strict key and shape matching (the error lists missing, unexpected and mis-shaped tensors).
+  // A checkpoint: a safetensors file (save(), `skyreg model convert`, tools/convert_checkpoint.py) or a
+  // PyTorch .pth as released (configuration from args.model). Configuration from the metadata and the
+  // tensor shapes (config_from_checkpoint), strict key and shape matching (the error lists missing,
+  // unexpected and mis-shaped tensors); each tensor is copied once, from the file into its parameter.
   static Mast3rNet load(const std::string& path, torch::Device device = torch::kCPU);
   void save(const std::string& path, const std::map<std::string, std::string>& extra_metadata = {}) const;
 
@@ -56,6 +58,8 @@ class Mast3rNet {
   PairOutput forward(const torch::Tensor& img1, const torch::Tensor& img2, ForwardTimings* timings = nullptr) const;
 
  private:
+  struct Uninitialised {};
+  Mast3rNet(const Mast3rConfig& c, torch::Device device, Uninitialised);  // for load(): values follow
   const torch::Tensor& w(const std::string& name) const;
   torch::Tensor encode(const torch::Tensor& img, torch::Tensor& pos) const;
   std::vector<torch::Tensor> dpt_inputs(const std::vector<torch::Tensor>& dec, int head) const;

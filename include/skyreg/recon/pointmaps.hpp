@@ -17,6 +17,16 @@
 
 namespace skyreg::recon {
 
+// Dense local descriptors of one image on a grid (MASt3R's local-feature head at the network's
+// resolution): grid pixel (i, j) lies at image pixel (offset_x + i * step_x, offset_y + j * step_y).
+struct DescriptorMap {
+  int width = 0, height = 0, dim = 0;
+  std::vector<float> values;  // (height, width, dim) row-major, unit length
+  double step_x = 1, step_y = 1, offset_x = 0, offset_y = 0;
+  bool empty() const { return values.empty(); }
+  const float* at(int i, int j) const { return values.data() + (size_t(j) * width + i) * dim; }
+};
+
 struct PointMaps {  // both in the reference view's camera frame; NaN where a pixel has no point
   int query_width = 0, query_height = 0, ref_width = 0, ref_height = 0;
   std::vector<Eigen::Vector3f> query_points;  // X^{q,r}
@@ -26,6 +36,8 @@ struct PointMaps {  // both in the reference view's camera frame; NaN where a pi
   // which the paper takes the query focal and, by Procrustes onto X^{q,r}, the relative pose.
   std::vector<Eigen::Vector3f> query_self_points;
   std::vector<float> query_self_conf;
+  // Optional: dense descriptors of both images (MASt3R's, or the oracle's), for mast3r-pnp.
+  DescriptorMap query_desc, ref_desc;
 };
 
 struct Transfer {
@@ -94,7 +106,10 @@ class Backbone {
 using BackboneFactory = std::function<std::unique_ptr<Backbone>(const std::string& options)>;
 void register_backbone(const std::string& name, BackboneFactory factory);
 
-// "oracle": exact point maps from ground truth. "noisy[:key=value,...]": the oracle plus seeded errors,
+// "oracle": exact point maps from ground truth. "oracle-desc[:noise=0.2,dim=32,side=512,seed=1]": the
+// oracle's point maps plus descriptors that encode each pixel's true 3D point (random Fourier features
+// of its ECEF position, wavelengths 2-200 m, Gaussian noise of `noise` per component, unit length) on
+// a grid of long side `side`, as a descriptor head would give them. "noisy[:key=value,...]": the oracle plus seeded errors,
 // keys scale (global factor), rot_deg (rotation of the query's points about the reference camera),
 // depth (relative per-pixel depth noise), outliers (share of query points replaced), seed.
 std::unique_ptr<Backbone> make_backbone(const std::string& spec);
