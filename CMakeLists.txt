@@ -54,7 +54,7 @@ target_link_libraries(skyreg_geo PRIVATE ${GeographicLib_LIBRARIES})
 skyreg_module(camera SOURCES src/camera/rotation.cpp src/camera/pinhole.cpp
               DEPS skyreg_geo Eigen3::Eigen)
 skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io/safetensors.cpp
-                         src/io/pickle.cpp src/io/checkpoint.cpp src/io/torch_checkpoint.cpp
+                         src/io/pickle.cpp src/io/checkpoint.cpp src/io/torch_checkpoint.cpp src/io/zip_util.cpp
                          src/io/image.cpp src/io/geotiff.cpp src/io/json.cpp src/io/skyreg_formats.cpp
                          src/io/skyreg_folder.cpp src/io/gdal_api.cpp src/io/drone_metadata.cpp
               DEPS skyreg_camera nlohmann_json::nlohmann_json opencv_core opencv_imgproc)

@@ -15,6 +15,7 @@
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/io/checkpoint.hpp"
 #include "skyreg/io/safetensors.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
 
@@ -111,17 +112,19 @@ int info_npz(const std::string& path) {
   return 0;
 }
 
-int info_safetensors(const std::string& path) {
-  io::SafetensorsReader r(path);
+// A safetensors file or a PyTorch checkpoint (.pth/.pt): tensors by dtype and the metadata.
+int info_checkpoint(const std::string& path) {
+  const io::CheckpointReader r(path);
   size_t bytes = 0, params = 0;
   std::map<std::string, size_t> per_dtype;
   for (const auto& k : r.keys()) {
     const auto& t = r.info(k);
-    bytes += size_t(t.end - t.begin);
+    bytes += t.bytes();
     params += io::checked_numel(t.shape, 0);
     per_dtype[io::safetensors_dtype_name(t.dtype)] += 1;
   }
-  std::printf("%s: safetensors, %zu tensors, %zu elements, %.2f MB\n", path.c_str(), r.keys().size(), params,
+  std::printf("%s: %s, %zu tensors, %zu elements, %.2f MB\n", path.c_str(),
+              std::string(r.format()) == "pytorch" ? "PyTorch checkpoint" : "safetensors", r.keys().size(), params,
               double(bytes) / 1e6);
   for (const auto& [d, n] : per_dtype) std::printf("  %s: %zu tensors\n", d.c_str(), n);
   for (const auto& [k, v] : r.metadata())
@@ -273,7 +276,7 @@ int run_info(const std::string& path) {
     std::printf("%s: .npy array, %s %s\n", path.c_str(), io::dtype_name(a.dtype).c_str(), a.shape_string().c_str());
     return 0;
   }
-  if (ext == ".safetensors") return info_safetensors(path);
+  if (ext == ".safetensors" || ext == ".pth" || ext == ".pt") return info_checkpoint(path);
   if (ext == ".las" || ext == ".laz") return info_las(path);
   if (ext == ".json") {
     const auto j = io::read_json(path);
@@ -300,7 +303,7 @@ int run_info(const std::string& path) {
 void add_info_command(CLI::App& app, Runner& run) {
   auto path = std::make_shared<std::string>();
   CLI::App* s = app.add_subcommand("info", "Say what a file is (format, shapes, camera, footprint) or why not");
-  s->add_option("file", *path, "NPZ, NPY, safetensors, GeoTIFF, image or JSON file")->required();
+  s->add_option("file", *path, "NPZ, NPY, safetensors, PyTorch .pth, GeoTIFF, LAS, image or JSON file")->required();
   s->callback([path, &run] { run = [path] { return run_info(*path); }; });
 }
 

@@ -295,11 +295,11 @@ int run_bench(BenchCli c) {
   const std::vector<std::string> methods = split_list(c.methods);
   c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
   for (const auto& m : methods)
-    if ((m == "pointmap" || m == "pointmap-anchored") && c.o.pointmaps.empty() && !c.o.backbone_instance)
+    if ((m == "pointmap" || m == "pointmap-anchored" || m == "mast3r-pnp") && c.o.pointmaps.empty() && !c.o.backbone_instance)
       c.o.backbone_instance = recon::make_backbone(c.o.backbone);  // loaded once for every query
   for (const auto& m : methods)
     if (std::find(pipeline::method_names().begin(), pipeline::method_names().end(), m) == pipeline::method_names().end())
-      fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography, pnp-dem or center)");
+      fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography, pnp-dem, mast3r-pnp or center)");
   // Shards share --out (their predictions are different files) but each writes its own tables,
   // summaries and evaluation, which `skyreg eval-merge` joins exactly.
   const std::string suffix = shard_n > 1 ? ".shard-" + std::to_string(shard_i) + "-of-" + std::to_string(shard_n) : "";
@@ -466,10 +466,11 @@ void add_register_command(CLI::App& app, Runner& run) {
   s->add_option("--heading", c->heading,
                 "pnp-dem: the view's heading in degrees clockwise from north (within 30 deg), or exif (gimbal yaw)");
   s->add_option("--ref-npz", c->ref_npz, "frame NPZ of a perspective reference (depth + ECEF camera)");
-  s->add_option("--method", c->o.method, "pointmap, pointmap-anchored, homography, pnp-dem or center")->capture_default_str();
+  s->add_option("--method", c->o.method, "pointmap, pointmap-anchored, homography, pnp-dem, mast3r-pnp (the backbone's descriptor matches, then "
+                "pnp-dem's search) or center")->capture_default_str();
   s->add_option("--backbone", c->o.backbone,
-                "oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..], mast3r (with --weights) or "
-                "torchscript:FILE")
+                "oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..], oracle-desc[:noise=..] (with "
+                "descriptors, for mast3r-pnp), mast3r (with --weights) or torchscript:FILE")
       ->capture_default_str();
   s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors or a PyTorch .pth)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
@@ -488,7 +489,7 @@ void add_bench_command(CLI::App& app, Runner& run) {
   s->add_option("--data", c->data, "folder with manifest.json (skyreg synth output)")->required();
   s->add_option("--methods", c->methods, "comma-separated methods")->capture_default_str();
   s->add_option("--split", c->split, "test, train, all, or the data set's preset (urban, suburban, ...)")->capture_default_str();
-  s->add_option("--backbone", c->o.backbone, "for the point-map methods (oracle, noisy[:..], mast3r, torchscript:FILE)")
+  s->add_option("--backbone", c->o.backbone, "for the point-map methods and mast3r-pnp (oracle, noisy[:..], oracle-desc[:..], mast3r, torchscript:FILE)")
       ->capture_default_str();
   s->add_option("--weights", c->weights, "checkpoint of the mast3r backbone (.safetensors or a PyTorch .pth)");
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();

@@ -11,6 +11,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/memory.hpp"
 #include "skyreg/core/fs.hpp"
+#include "zip_util.hpp"
 
 namespace skyreg::io {
 
@@ -26,15 +27,6 @@ struct ZipFile {
   ~ZipFile() { if (f) zip_fclose(f); }
 };
 
-void read_exact(zip_file_t* f, uint8_t* dst, size_t n, const std::string& what) {
-  size_t got = 0;
-  while (got < n) {
-    const zip_int64_t r = zip_fread(f, dst + got, n - got);
-    if (r < 0) throw Error(what + ": " + zip_file_strerror(f));
-    if (r == 0) throw Error(what + ": member is truncated");
-    got += size_t(r);
-  }
-}
 }  // namespace
 
 NpzReader::NpzReader(const std::string& path) : path_(path) {
@@ -43,15 +35,7 @@ NpzReader::NpzReader(const std::string& path) : path_(path) {
   std::error_code ec;
   file_size_ = std::filesystem::file_size(path, ec);
   if (ec) fail(path, "cannot read: " + ec.message());
-  int err = 0;
-  zip_ = zip_open(path.c_str(), ZIP_RDONLY, &err);
-  if (!zip_) {
-    zip_error_t ze;
-    zip_error_init_with_code(&ze, err);
-    const std::string msg = zip_error_strerror(&ze);
-    zip_error_fini(&ze);
-    fail(path, "not a valid .npz (zip) file: " + msg);
-  }
+  zip_ = open_zip_or_fail(path, "not a valid .npz (zip) file");
   const zip_int64_t n = zip_get_num_entries(Z(zip_), 0);
   for (zip_int64_t i = 0; i < n; ++i) {
     const char* name = zip_get_name(Z(zip_), zip_uint64_t(i), 0);
@@ -88,7 +72,7 @@ NpyHeader NpzReader::header(const std::string& key) const {
   if (!f.f) fail(path_, "cannot open member '" + key + "': " + zip_strerror(Z(zip_)));
   try {
     std::vector<uint8_t> head(std::min<uint64_t>(st.size, 12));
-    read_exact(f.f, head.data(), head.size(), key);
+    zip_read_exact(f.f, head.data(), head.size(), key);
     if (head.size() < 10 || (head[6] != 1 && head.size() < 12)) throw Error("not a .npy array (member too short)");
     const size_t len = head[6] == 1 ? (size_t(head[8]) | size_t(head[9]) << 8) + 10
                                     : (size_t(head[8]) | size_t(head[9]) << 8 | size_t(head[10]) << 16 |
@@ -96,7 +80,7 @@ NpyHeader NpzReader::header(const std::string& key) const {
     if (len > st.size || len > (1u << 20) + 12) throw Error("truncated .npy header");
     const size_t have = head.size();
     head.resize(len);
-    read_exact(f.f, head.data() + have, len - have, key);
+    zip_read_exact(f.f, head.data() + have, len - have, key);
     return parse_npy_header(head.data(), head.size());
   } catch (const Error& e) {
     fail(path_, "array '" + key + "': " + e.what());
@@ -133,10 +117,10 @@ NpzReader::Member NpzReader::read_member(const std::string& key) const {
       if (!f.f) throw Error(std::string("cannot open member: ") + zip_strerror(Z(zip_)));
       if (st.comp_method == ZIP_CM_STORE) {
         if (comp != need) throw Error("stored member sizes disagree");
-        read_exact(f.f, out, m.size, key);
+        zip_read_exact(f.f, out, m.size, key);
       } else {
         std::vector<uint8_t> packed(static_cast<size_t>(comp));
-        read_exact(f.f, packed.data(), packed.size(), key);
+        zip_read_exact(f.f, packed.data(), packed.size(), key);
         struct Free { void operator()(libdeflate_decompressor* d) const { libdeflate_free_decompressor(d); } };
         std::unique_ptr<libdeflate_decompressor, Free> d(libdeflate_alloc_decompressor());
         size_t got = 0;
@@ -149,7 +133,7 @@ NpzReader::Member NpzReader::read_member(const std::string& key) const {
     } else {
       ZipFile f{zip_fopen_index(Z(zip_), zip_uint64_t(idx), 0)};
       if (!f.f) throw Error(std::string("cannot open member: ") + zip_strerror(Z(zip_)));
-      read_exact(f.f, out, m.size, key);
+      zip_read_exact(f.f, out, m.size, key);
       uint8_t tail[4096];  // drain so libzip verifies the CRC
       for (zip_int64_t r; (r = zip_fread(f.f, tail, sizeof tail)) != 0;)
         if (r < 0) throw Error(zip_file_strerror(f.f));

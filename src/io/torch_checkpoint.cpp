@@ -11,6 +11,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/memory.hpp"
 #include "skyreg/io/pickle.hpp"
+#include "zip_util.hpp"
 
 namespace skyreg::io {
 
@@ -50,15 +51,7 @@ struct StoredView {
 class ZipArchive {
  public:
   explicit ZipArchive(const std::string& path) {
-    int err = 0;
-    zip_ = zip_open(path.c_str(), ZIP_RDONLY, &err);
-    if (!zip_) {
-      zip_error_t ze;
-      zip_error_init_with_code(&ze, err);
-      const std::string msg = zip_error_strerror(&ze);
-      zip_error_fini(&ze);
-      fail(path, "not a readable PyTorch checkpoint (zip): " + msg);
-    }
+    zip_ = open_zip_or_fail(path, "not a readable PyTorch checkpoint (zip)");
   }
   ~ZipArchive() { zip_discard(zip_); }
   ZipArchive(const ZipArchive&) = delete;
@@ -98,23 +91,14 @@ class ZipArchive {
       std::vector<uint8_t> junk(std::min<uint64_t>(skip, 1 << 20));
       for (uint64_t left = skip; left;) {
         const uint64_t k = std::min<uint64_t>(left, junk.size());
-        read_exact(f, junk.data(), k, what);
+        zip_read_exact(f, junk.data(), k, what);
         left -= k;
       }
     }
-    read_exact(f, dst, n, what);
+    zip_read_exact(f, dst, n, what);
   }
 
  private:
-  static void read_exact(zip_file_t* f, uint8_t* dst, uint64_t n, const std::string& what) {
-    uint64_t got = 0;
-    while (got < n) {
-      const zip_int64_t r = zip_fread(f, dst + got, n - got);
-      if (r < 0) throw Error(what + ": " + zip_file_strerror(f));
-      if (r == 0) throw Error(what + ": member is truncated");
-      got += uint64_t(r);
-    }
-  }
   zip_t* zip_ = nullptr;
 };
 

@@ -168,24 +168,37 @@ Tensor linear(const Tensor& x, const Tensor& w, const Tensor& b) {
 
 // RoPE2D as the reference's pure-PyTorch path: each head's features split into a y half and an x
 // half; each half rotated in pairs (first quarter with the second) by angle pos * base^(-2i/D).
-Tensor rope2d(const Tensor& tokens, const Tensor& pos, double base) {
-  const int64_t D = tokens.size(3) / 2;
-  const int64_t seq = pos.max().item<int64_t>() + 1;
-  const auto fopt = torch::TensorOptions().dtype(torch::kFloat32).device(tokens.device());
-  const Tensor inv_freq = 1.0 / torch::pow(base, torch::arange(0, D, 2, fopt) / double(D));
-  const Tensor t = torch::arange(seq, fopt);
-  Tensor freqs = torch::outer(t, inv_freq).to(tokens.dtype());
-  freqs = torch::cat({freqs, freqs}, -1);
-  const Tensor cos = freqs.cos(), sin = freqs.sin();
-  auto rope1d = [&](const Tensor& x, const Tensor& p) {
-    const Tensor c = F::embedding(p, cos).unsqueeze(1), s = F::embedding(p, sin).unsqueeze(1);
-    const auto halves = x.chunk(2, -1);
-    const Tensor rot = torch::cat({-halves[1], halves[0]}, -1);
-    return x * c + rot * s;
-  };
-  const auto yx = tokens.chunk(2, -1);
-  return torch::cat({rope1d(yx[0], pos.select(2, 0)), rope1d(yx[1], pos.select(2, 1))}, -1);
-}
+// The per-token cos/sin are gathered once per position grid and head size, and reused by every
+// block (the reference gathers them in each call; the values are the same).
+class Rope2d {
+ public:
+  Rope2d(const Tensor& pos, int64_t head_dim, double base, torch::ScalarType dtype) {
+    const int64_t D = head_dim / 2;
+    const int64_t seq = pos.max().item<int64_t>() + 1;
+    const auto fopt = torch::TensorOptions().dtype(torch::kFloat32).device(pos.device());
+    const Tensor inv_freq = 1.0 / torch::pow(base, torch::arange(0, D, 2, fopt) / double(D));
+    const Tensor t = torch::arange(seq, fopt);
+    Tensor freqs = torch::outer(t, inv_freq).to(dtype);
+    freqs = torch::cat({freqs, freqs}, -1);
+    const Tensor cos = freqs.cos(), sin = freqs.sin();
+    cy_ = F::embedding(pos.select(2, 0), cos).unsqueeze(1);
+    sy_ = F::embedding(pos.select(2, 0), sin).unsqueeze(1);
+    cx_ = F::embedding(pos.select(2, 1), cos).unsqueeze(1);
+    sx_ = F::embedding(pos.select(2, 1), sin).unsqueeze(1);
+  }
+  Tensor operator()(const Tensor& tokens) const {
+    auto rope1d = [](const Tensor& x, const Tensor& c, const Tensor& s) {
+      const auto halves = x.chunk(2, -1);
+      const Tensor rot = torch::cat({-halves[1], halves[0]}, -1);
+      return x * c + rot * s;
+    };
+    const auto yx = tokens.chunk(2, -1);
+    return torch::cat({rope1d(yx[0], cy_, sy_), rope1d(yx[1], cx_, sx_)}, -1);
+  }
+
+ private:
+  Tensor cy_, sy_, cx_, sx_;  // (B,1,N,D/2): per token, for the y and the x half
+};
 
 Tensor split_heads(const Tensor& x, int64_t heads) {
   return x.reshape({x.size(0), x.size(1), heads, x.size(2) / heads}).permute({0, 2, 1, 3});
@@ -193,9 +206,11 @@ Tensor split_heads(const Tensor& x, int64_t heads) {
 Tensor merge_heads(const Tensor& x) {
   return x.permute({0, 2, 1, 3}).reshape({x.size(0), x.size(2), x.size(1) * x.size(3)});
 }
+// The scale is applied to q (N x d values) rather than to the N x N scores, one pass fewer over the
+// largest tensor of a block; for head size 64 it is 1/8, so the products are the same bit for bit.
 Tensor attend(const Tensor& q, const Tensor& k, const Tensor& v) {
   const double scale = 1.0 / std::sqrt(double(q.size(3)));
-  return torch::matmul(torch::softmax(torch::matmul(q, k.transpose(-2, -1)) * scale, -1), v);
+  return torch::matmul(torch::softmax(torch::matmul(q * scale, k.transpose(-2, -1)), -1), v);
 }
 
 }  // namespace
@@ -210,13 +225,14 @@ Tensor Mast3rNet::encode(const Tensor& img, Tensor& pos) const {
   const Tensor ys = torch::arange(h, iopt).repeat_interleave(wd), xs = torch::arange(wd, iopt).repeat({h});
   pos = torch::stack({ys, xs}, -1).unsqueeze(0).expand({B, h * wd, 2});
   const int64_t E = config_.enc_embed_dim;
+  const Rope2d rope(pos, E / config_.enc_num_heads, config_.rope_freq, x.scalar_type());
   for (int i = 0; i < config_.enc_depth; ++i) {
     const std::string p = "enc_blocks." + std::to_string(i) + ".";
     const Tensor y = torch::layer_norm(x, {E}, w(p + "norm1.weight"), w(p + "norm1.bias"), 1e-6);
     const Tensor qkv = linear(y, w(p + "attn.qkv.weight"), w(p + "attn.qkv.bias"))
                            .reshape({B, x.size(1), 3, config_.enc_num_heads, E / config_.enc_num_heads})
                            .permute({2, 0, 3, 1, 4});
-    const Tensor q = rope2d(qkv[0], pos, config_.rope_freq), k = rope2d(qkv[1], pos, config_.rope_freq);
+    const Tensor q = rope(qkv[0]), k = rope(qkv[1]);
     x = x + linear(merge_heads(attend(q, k, qkv[2])), w(p + "attn.proj.weight"), w(p + "attn.proj.bias"));
     const Tensor z = torch::layer_norm(x, {E}, w(p + "norm2.weight"), w(p + "norm2.bias"), 1e-6);
     x = x + linear(torch::gelu(linear(z, w(p + "mlp.fc1.weight"), w(p + "mlp.fc1.bias"))), w(p + "mlp.fc2.weight"),
@@ -243,16 +259,27 @@ PairOutput Mast3rNet::forward(const Tensor& img1_in, const Tensor& img2_in, Forw
   if (img1.size(0) != img2.size(0)) fail("model input: both views need the same batch size");
   PairOutput out;
   Tensor pos1, pos2;
-  out.enc1 = encode(img1, pos1);
-  out.enc2 = encode(img2, pos2);
+  if (img1.sizes() == img2.sizes()) {  // as the reference: one pass over both, products twice as tall
+    Tensor pos;
+    const Tensor enc = encode(torch::cat({img1, img2}), pos);
+    const int64_t B = img1.size(0);
+    out.enc1 = enc.narrow(0, 0, B);
+    out.enc2 = enc.narrow(0, B, B);
+    pos1 = pos.narrow(0, 0, B);
+    pos2 = pos.narrow(0, B, B);
+  } else {
+    out.enc1 = encode(img1, pos1);
+    out.enc2 = encode(img2, pos2);
+  }
   clock.lap(timings ? &timings->encoder : nullptr);
   const int64_t D = config_.dec_embed_dim, heads = config_.dec_num_heads;
-  const double base = config_.rope_freq;
+  const Rope2d rope1(pos1, D / heads, config_.rope_freq, out.enc1.scalar_type()),
+      rope2(pos2, D / heads, config_.rope_freq, out.enc2.scalar_type());
   // dec[k] for k = 0 (encoder tokens) .. dec_depth (last block, after dec_norm): the DPT hooks index it.
   std::vector<Tensor> dec1{out.enc1}, dec2{out.enc2};
   Tensor f1 = linear(out.enc1, w("decoder_embed.weight"), w("decoder_embed.bias"));
   Tensor f2 = linear(out.enc2, w("decoder_embed.weight"), w("decoder_embed.bias"));
-  auto block = [&](const std::string& p, const Tensor& x0, const Tensor& y, const Tensor& xpos, const Tensor& ypos) {
+  auto block = [&](const std::string& p, const Tensor& x0, const Tensor& y, const Rope2d& xrope, const Rope2d& yrope) {
     auto ln = [&](const Tensor& t, const std::string& n) {
       return torch::layer_norm(t, {D}, w(p + n + ".weight"), w(p + n + ".bias"), 1e-6);
     };
@@ -261,13 +288,13 @@ PairOutput Mast3rNet::forward(const Tensor& img1_in, const Tensor& img2_in, Forw
     const Tensor qkv = linear(a, w(p + "attn.qkv.weight"), w(p + "attn.qkv.bias"))
                            .reshape({x.size(0), x.size(1), 3, heads, D / heads})
                            .permute({2, 0, 3, 1, 4});
-    x = x + linear(merge_heads(attend(rope2d(qkv[0], xpos, base), rope2d(qkv[1], xpos, base), qkv[2])),
+    x = x + linear(merge_heads(attend(xrope(qkv[0]), xrope(qkv[1]), qkv[2])),
                    w(p + "attn.proj.weight"), w(p + "attn.proj.bias"));
     const Tensor yn = ln(y, "norm_y"), xn = ln(x, "norm2");
     const Tensor q = split_heads(linear(xn, w(p + "cross_attn.projq.weight"), w(p + "cross_attn.projq.bias")), heads);
     const Tensor k = split_heads(linear(yn, w(p + "cross_attn.projk.weight"), w(p + "cross_attn.projk.bias")), heads);
     const Tensor v = split_heads(linear(yn, w(p + "cross_attn.projv.weight"), w(p + "cross_attn.projv.bias")), heads);
-    x = x + linear(merge_heads(attend(rope2d(q, xpos, base), rope2d(k, ypos, base), v)), w(p + "cross_attn.proj.weight"),
+    x = x + linear(merge_heads(attend(xrope(q), yrope(k), v)), w(p + "cross_attn.proj.weight"),
                    w(p + "cross_attn.proj.bias"));
     const Tensor m = ln(x, "norm3");
     return x + linear(torch::gelu(linear(m, w(p + "mlp.fc1.weight"), w(p + "mlp.fc1.bias"))), w(p + "mlp.fc2.weight"),
@@ -275,8 +302,8 @@ PairOutput Mast3rNet::forward(const Tensor& img1_in, const Tensor& img2_in, Forw
   };
   for (int i = 0; i < config_.dec_depth; ++i) {
     const std::string s = std::to_string(i) + ".";
-    const Tensor n1 = block("dec_blocks." + s, f1, f2, pos1, pos2);
-    const Tensor n2 = block("dec_blocks2." + s, f2, f1, pos2, pos1);
+    const Tensor n1 = block("dec_blocks." + s, f1, f2, rope1, rope2);
+    const Tensor n2 = block("dec_blocks2." + s, f2, f1, rope2, rope1);
     f1 = n1;
     f2 = n2;
     dec1.push_back(f1);

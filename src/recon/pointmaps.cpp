@@ -492,6 +492,22 @@ std::map<std::string, BackboneFactory>& backbone_registry() {
   static std::map<std::string, BackboneFactory> r;
   return r;
 }
+
+// "key=number,key=number" of a backbone spec, in order.
+std::vector<std::pair<std::string, double>> numeric_options(const std::string& options) {
+  std::vector<std::pair<std::string, double>> out;
+  std::stringstream ss(options);
+  for (std::string kv; std::getline(ss, kv, ',');) {
+    const auto eq = kv.find('=');
+    if (eq == std::string::npos) fail("backbone option '" + kv + "' must look like key=value");
+    try {
+      out.emplace_back(kv.substr(0, eq), std::stod(kv.substr(eq + 1)));
+    } catch (const std::exception&) {
+      fail("backbone option '" + kv + "' needs a number");
+    }
+  }
+  return out;
+}
 }  // namespace
 
 void register_backbone(const std::string& name, BackboneFactory factory) { backbone_registry()[name] = std::move(factory); }
@@ -503,17 +519,7 @@ std::unique_ptr<Backbone> make_backbone(const std::string& spec) {
     return it->second(spec.size() > name.size() ? spec.substr(name.size() + 1) : "");
   if (spec == "oracle-desc" || spec.rfind("oracle-desc:", 0) == 0) {
     DescriptorCode c;
-    std::stringstream ss(spec.size() > 12 ? spec.substr(12) : "");
-    for (std::string kv; std::getline(ss, kv, ',');) {
-      const auto eq = kv.find('=');
-      if (eq == std::string::npos) fail("backbone option '" + kv + "' must look like key=value");
-      const std::string k = kv.substr(0, eq);
-      double v = 0;
-      try {
-        v = std::stod(kv.substr(eq + 1));
-      } catch (const std::exception&) {
-        fail("backbone option '" + kv + "' needs a number");
-      }
+    for (const auto& [k, v] : numeric_options(spec.size() > 12 ? spec.substr(12) : "")) {
       if (k == "noise") c.noise = v;
       else if (k == "dim") c.dim = int(v);
       else if (k == "side") c.side = v;
@@ -526,17 +532,7 @@ std::unique_ptr<Backbone> make_backbone(const std::string& spec) {
   }
   if (spec == "noisy" || spec.rfind("noisy:", 0) == 0) {
     Noise n;
-    std::stringstream ss(spec.size() > 6 ? spec.substr(6) : "");
-    for (std::string kv; std::getline(ss, kv, ',');) {
-      const auto eq = kv.find('=');
-      if (eq == std::string::npos) fail("backbone option '" + kv + "' must look like key=value");
-      const std::string k = kv.substr(0, eq);
-      double v = 0;
-      try {
-        v = std::stod(kv.substr(eq + 1));
-      } catch (const std::exception&) {
-        fail("backbone option '" + kv + "' needs a number");
-      }
+    for (const auto& [k, v] : numeric_options(spec.size() > 6 ? spec.substr(6) : "")) {
       if (k == "scale") n.scale = v;
       else if (k == "rot_deg") n.rot_deg = v;
       else if (k == "depth") n.depth = v;
@@ -547,7 +543,7 @@ std::unique_ptr<Backbone> make_backbone(const std::string& spec) {
     if (!(n.scale > 0) || n.depth < 0 || n.outliers < 0 || n.outliers > 1) fail("noisy backbone: options out of range");
     return std::make_unique<NoisyBackbone>(n);
   }
-  std::string known = "oracle, noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..]";
+  std::string known = "oracle, oracle-desc[:noise=..,dim=..,side=..,seed=..], noisy[:scale=..,rot_deg=..,depth=..,outliers=..,seed=..]";
   for (const auto& [n, f] : backbone_registry()) known += ", " + n;
   fail("unknown backbone '" + spec + "' (" + known + ")");
 }

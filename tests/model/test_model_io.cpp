@@ -251,3 +251,31 @@ TEST(Mast3rBackbones, PreprocessingCropsLikeTheReference) {
   const double u = 250, expected = (u + 0.5) * a.scale_x - 0.5 - a.crop_x;
   EXPECT_NEAR(back[size_t(100 * 500 + 250)], expected, 1e-4);
 }
+
+TEST(Mast3rBackbones, TheMast3rBackboneGivesItsDescriptorsOnTheImagesPixels) {
+  torch::InferenceMode guard;
+  const auto net = std::make_shared<const Mast3rNet>(Mast3rNet::load(kWeights));
+  const auto backbone = make_mast3r_backbone(net, 64);
+  recon::GeoReference ref;
+  ref.bgr = cv::Mat(48, 64, CV_8UC3);
+  cv::randu(ref.bgr, 0, 255);
+  cv::Mat query(333, 500, CV_8UC3);  // -> 64x42, cropped to 64x32 (5 rows off the top)
+  cv::randu(query, 0, 255);
+  const recon::PointMaps p = backbone->predict({query, &ref, nullptr});
+  const NetworkImage im = prepare_image(query, 64);
+  ASSERT_EQ(p.query_desc.dim, 24);
+  ASSERT_EQ(p.query_desc.width, im.tensor.size(3));
+  ASSERT_EQ(p.query_desc.height, im.tensor.size(2));
+  EXPECT_EQ(p.ref_desc.width, 64);
+  EXPECT_EQ(p.ref_desc.height, 48);
+  double norm = 0;
+  for (int k = 0; k < 24; ++k) norm += double(p.query_desc.at(3, 7)[k]) * p.query_desc.at(3, 7)[k];
+  EXPECT_NEAR(norm, 1.0, 1e-5);
+  // Grid pixel (i, j) sits where the network's preprocessing put it: mapped back, it is (i, j).
+  for (const int i : {0, 17, 63}) {
+    const double u = p.query_desc.offset_x + i * p.query_desc.step_x;
+    EXPECT_NEAR((u + 0.5) * im.scale_x - 0.5 - im.crop_x, i, 1e-9);
+  }
+  const double v = p.query_desc.offset_y + 9 * p.query_desc.step_y;
+  EXPECT_NEAR((v + 0.5) * im.scale_y - 0.5 - im.crop_y, 9, 1e-9);
+}

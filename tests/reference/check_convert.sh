@@ -33,6 +33,7 @@ PY
 "$skyreg" model info "$tmp/ckpt.pth" > "$tmp/info.txt"
 grep -q "(pytorch, .* stored as F32)" "$tmp/info.txt"
 grep -q "DPT sizes read from the tensor shapes" "$tmp/info.txt"
+"$skyreg" info "$tmp/ckpt.pth" | grep -q "PyTorch checkpoint, 657 tensors"
 "$skyreg" model run --weights "$tmp/ckpt.pth" --inputs "$src/tests/data/mast3r_tiny/io.safetensors" \
   --out "$tmp/out_pth.safetensors" > /dev/null
 "$skyreg" model convert "$tmp/ckpt.pth" "$tmp/native.safetensors" > /dev/null
