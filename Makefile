@@ -3,7 +3,7 @@ BUILD ?= build
 JOBS  ?= $(shell nproc)
 CMAKE_FLAGS ?= -DCMAKE_BUILD_TYPE=Release
 
-.PHONY: all deps configure build test demo bench fuzz clean
+.PHONY: all deps configure build test demo bench results fuzz clean
 
 all: build
 
@@ -26,6 +26,9 @@ demo: build
 
 bench: build
 	@bash bench/run_bench.sh $(BUILD)
+
+results: build
+	@bash bench/results.sh $(BUILD)
 
 fuzz: deps
 	@bash scripts/fuzz.sh

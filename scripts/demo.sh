@@ -25,7 +25,7 @@ step "Every method on the scene's views, with the paper's two tables" \
 step "The training loop for a few seconds on this scene (logs, checkpoints, validation; far too short to learn)" \
   "$bin" train --data "$out/synth" --split all --val-split all --steps 40 --size 64 --batch 2 --lr 1e-3 --warmup 5 \
   --checkpoint-every 20 --val-every 40 --out "$out/train" --quiet
-# The learned model ships once one beats the homography baseline (README, Training).
+# The learned model ships once one beats the homography baseline (docs/training.md).
 if [ -f models/skyreg-tiny-synth.safetensors ]; then
   step "The learned model (models/skyreg-tiny-synth.safetensors, skyreg train on synthetic urban data) next to the baselines" \
     "$bin" bench -q --data "$out/synth" --methods pointmap-anchored,homography,center --backbone mast3r \

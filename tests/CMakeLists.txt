@@ -50,6 +50,9 @@ if(SKYREG_WITH_TORCH)
   skyreg_test(test_cli_model SOURCES cli/test_cli_model.cpp DEPS skyreg_io)
   add_dependencies(test_cli_model skyreg)
 endif()
+# README.md and docs/ agree with every command's --help (and the README stays short, linking every page).
+add_test(NAME docs_agree_with_help COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/check_docs.py $<TARGET_FILE:skyreg>
+                                           ${PROJECT_SOURCE_DIR})
 if(SKYREG_WITH_TORCH)
   # tools/convert_checkpoint.py on a .pth shaped like the official checkpoints (needs python3-torch).
   add_test(NAME convert_checkpoint_tool

@@ -43,7 +43,7 @@ TEST(RealFixture, GpsKAndCam2worldAgreeOnTheSphere) {
   const ReprojectionCheck s = check_reprojection(e.gps, e.camera(), geo::EarthModel::sphere(), 2);
   EXPECT_GT(s.checked, 500000u);
   EXPECT_EQ(s.behind, 0u);
-  EXPECT_LT(s.median_px, 5.0);  // float32 storage explains the few pixels (README: 3.4 px)
+  EXPECT_LT(s.median_px, 5.0);  // float32 storage explains the few pixels (tests/data/skyreg_real README: 3.4 px)
   EXPECT_LT(s.p95_px, 12.0);
 }
 
