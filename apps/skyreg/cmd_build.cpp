@@ -48,7 +48,7 @@ void add_build_command(CLI::App& app, Runner& run) {
   CLI::App* s = app.add_subcommand("build", "Benchmark from LiDAR (LAS) and reference tiles (GeoTIFF): depth and per-pixel GPS by ray casting");
   s->add_option("--las", c->o.las, "LAS files or folders (LiDAR; neighbours of a tile are merged)")->required();
   s->add_option("--tiles", c->o.tiles, "reference GeoTIFF files or folders")->required();
-  s->add_option("--cameras", c->o.cameras, "camera file (CSV or JSON; see README)");
+  s->add_option("--cameras", c->o.cameras, "camera file (CSV or JSON; see docs/build.md)");
   s->add_option("--protocol", c->protocol, "urban: 100 m above a ground point, 45 deg pitch, random yaw (the default)");
   s->add_option("--points", c->o.points, "CSV of lat,lon ground points for the protocol (default: uniform over each tile)");
   s->add_option("--per-tile", c->o.per_tile, "protocol queries per tile")->capture_default_str();

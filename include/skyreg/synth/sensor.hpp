@@ -25,7 +25,7 @@ struct SatelliteSensor {
 };
 
 // ideal (the default: the rendering as it is) or web (a web-map tile such as Bing's; its effect on
-// the methods is measured in the README, "A web-map reference"). Throws skyreg::Error listing the names.
+// the methods is measured in docs/notes/web_reference.md). Throws skyreg::Error listing the names.
 SatelliteSensor satellite_sensor_by_name(const std::string& name);
 
 // The 8-bit BGR image as this sensor records it; deterministic in `seed`.
