@@ -96,6 +96,12 @@ const CheckpointTensor& CheckpointReader::info(const std::string& key) const {
   return it->second;
 }
 
+std::map<std::string, std::vector<int64_t>> CheckpointReader::shapes() const {
+  std::map<std::string, std::vector<int64_t>> s;
+  for (const auto& [k, t] : impl_->tensors) s[k] = t.shape;
+  return s;
+}
+
 void CheckpointReader::read_into(const std::string& key, void* dst) const {
   (void)info(key);
   impl_->read_into(key, dst);

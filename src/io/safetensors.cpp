@@ -122,24 +122,16 @@ NdArray SafetensorsReader::read(const std::string& key) const {
 
 void write_safetensors(const std::string& path, const std::vector<std::pair<std::string, NdArray>>& tensors,
                        const std::map<std::string, std::string>& metadata) {
-  nlohmann::ordered_json header = nlohmann::ordered_json::object();
-  if (!metadata.empty()) header["__metadata__"] = metadata;
-  uint64_t offset = 0;
+  std::vector<TensorSpec> specs;
   for (const auto& [name, a] : tensors) {
-    if (name == "__metadata__") fail(path, "'__metadata__' is not a valid tensor name");
-    header[name] = {{"dtype", safetensors_dtype_name(a.dtype)},
-                    {"shape", a.shape},
-                    {"data_offsets", {offset, offset + a.bytes.size()}}};
-    offset += a.bytes.size();
+    if (a.bytes.size() != checked_numel(a.shape, dtype_size(a.dtype)) * dtype_size(a.dtype))
+      fail(path, "tensor '" + name + "' holds " + std::to_string(a.bytes.size()) + " bytes, not its shape's");
+    specs.push_back({name, a.dtype, a.shape});
   }
-  std::string h = header.dump();
-  h.append((8 - h.size() % 8) % 8, ' ');  // align the data section to 8 bytes, as the reference writer does
-  std::string out(8, '\0');
-  const uint64_t n = h.size();
-  for (int i = 0; i < 8; ++i) out[i] = char((n >> (8 * i)) & 0xff);
-  out += h;
-  for (const auto& [name, a] : tensors) out.append(reinterpret_cast<const char*>(a.bytes.data()), a.bytes.size());
-  write_text_atomically(path, out);
+  write_safetensors_streamed(path, specs, metadata, [&](size_t i, uint8_t* dst) {
+    const NdArray& a = tensors[i].second;
+    std::copy(a.bytes.begin(), a.bytes.end(), dst);
+  });
 }
 
 void write_safetensors_streamed(const std::string& path, const std::vector<TensorSpec>& specs,
@@ -157,7 +149,7 @@ void write_safetensors_streamed(const std::string& path, const std::vector<Tenso
     offset += sizes.back();
   }
   std::string h = header.dump();
-  h.append((8 - h.size() % 8) % 8, ' ');
+  h.append((8 - h.size() % 8) % 8, ' ');  // align the data section to 8 bytes, as the reference writer does
   write_atomically(path, [&](const std::string& tmp) {
     std::ofstream out(tmp, std::ios::binary);
     if (!out) fail(path, "cannot open for writing");

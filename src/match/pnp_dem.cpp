@@ -444,26 +444,19 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   lifted_.resize(fr_.keypoints.size());
   for (size_t j = 0; j < fr_.keypoints.size(); ++j)
     if (const auto e = ref_.ecef_at(fr_.keypoints[j].pt.x, fr_.keypoints[j].pt.y)) lifted_[j] = frame_.ecef_to_enu(*e);
-  if (o.given_matches) {  // lifted where they land on the reference
-    const Matches& mt = *o.given_matches;
-    r_.query_keypoints = mt.query_keypoints;
-    r_.ref_keypoints = mt.ref_keypoints;
-    r_.matches = int(mt.query.size());
-    for (size_t i = 0; i < mt.query.size(); ++i)
-      if (const auto e = ref_.ecef_at(mt.ref[i].x, mt.ref[i].y)) {
-        global_.add(frame_.ecef_to_enu(*e), mt.query[i]);
-        global_ratio_.push_back(i < mt.ratio.size() ? mt.ratio[i] : 0.f);
-      }
-  } else {
-    const Matches mt = match_features(fq_, fr_, o.ratio);
-    r_.query_keypoints = mt.query_keypoints;
-    r_.ref_keypoints = mt.ref_keypoints;
-    r_.matches = int(mt.query.size());
-    for (size_t i = 0; i < mt.query.size(); ++i)
-      if (lifted_[size_t(mt.ref_index[i])]) {
-        global_.add(*lifted_[size_t(mt.ref_index[i])], mt.query[i]);
-        global_ratio_.push_back(mt.ratio[i]);
-      }
+  const Matches own = o.given_matches ? Matches{} : match_features(fq_, fr_, o.ratio);
+  const Matches& mt = o.given_matches ? *o.given_matches : own;
+  r_.query_keypoints = mt.query_keypoints;
+  r_.ref_keypoints = mt.ref_keypoints;
+  r_.matches = int(mt.query.size());
+  for (size_t i = 0; i < mt.query.size(); ++i) {
+    // The detector's matches are lifted at their keypoint; given ones where they land on the reference.
+    std::optional<Eigen::Vector3d> x;
+    if (!o.given_matches) x = lifted_[size_t(mt.ref_index[i])];
+    else if (const auto e = ref_.ecef_at(mt.ref[i].x, mt.ref[i].y)) x = frame_.ecef_to_enu(*e);
+    if (!x) continue;
+    global_.add(*x, mt.query[i]);
+    global_ratio_.push_back(i < mt.ratio.size() ? mt.ratio[i] : 0.f);
   }
   r_.lifted = int(global_.size());
   for (size_t i = 0; i < ref_.geodetic.alt.size(); ++i)

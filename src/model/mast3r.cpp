@@ -120,8 +120,7 @@ torch::Dtype torch_dtype(io::DType t, const std::string& path, const std::string
 
 Mast3rNet Mast3rNet::load(const std::string& path, torch::Device device) {
   const io::CheckpointReader r(path);
-  std::map<std::string, std::vector<int64_t>> shapes;
-  for (const std::string& k : r.keys()) shapes[k] = r.info(k).shape;
+  const auto shapes = r.shapes();
   Mast3rNet net(config_from_checkpoint(r.metadata(), shapes, path), device, Uninitialised{});
   check_weights_layout(net.config_, shapes, path);
   const auto aliases = parameter_aliases(net.config_);

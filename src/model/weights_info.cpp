@@ -11,18 +11,10 @@
 
 namespace skyreg::model {
 
-namespace {
-std::map<std::string, std::vector<int64_t>> shapes_of(const io::CheckpointReader& r) {
-  std::map<std::string, std::vector<int64_t>> shapes;
-  for (const std::string& k : r.keys()) shapes[k] = r.info(k).shape;
-  return shapes;
-}
-}  // namespace
-
 WeightsInfo describe_weights(const std::string& path) {
   const io::CheckpointReader r(path);
   WeightsInfo w;
-  const auto shapes = shapes_of(r);
+  const auto shapes = r.shapes();
   w.config = config_from_checkpoint(r.metadata(), shapes, path);
   w.head_from_shapes = w.config.constructor_string() != config_from_metadata(r.metadata(), path).constructor_string();
   std::set<std::string> dtypes;
@@ -50,7 +42,7 @@ ConvertReport convert_checkpoint(const std::string& in, const std::string& out, 
   meta.erase("format");
   if (!o.model.empty()) meta["model"] = o.model;
   if (!o.head_overrides.empty()) meta["head_overrides"] = o.head_overrides;
-  const auto shapes = shapes_of(r);
+  const auto shapes = r.shapes();
   const Mast3rConfig c = config_from_checkpoint(meta, shapes, in);
   check_weights_layout(c, shapes, in);
   // Head sizes read from the tensors are written out, so the file reads the same without their help.

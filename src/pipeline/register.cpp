@@ -62,6 +62,11 @@ void add_query_camera(const io::LatLonMap& m, const geo::EarthModel& earth, nloh
   summary["cam2world_colmajor"] = pose;
   summary["camera_fit"] = {{"points", fit->points}, {"inliers", fit->inliers}, {"reprojection_px", fit->rms_px}};
 }
+// The backbone made once for a whole bench, or one for this registration.
+std::shared_ptr<const recon::Backbone> backbone_of(const RegisterOptions& o) {
+  return o.backbone_instance ? o.backbone_instance : std::shared_ptr<const recon::Backbone>(recon::make_backbone(o.backbone));
+}
+
 // The query at the matching methods' working size: scaled down (INTER_AREA) so that its long side
 // is at most `max_side`. A 12 MP drone photo gives SIFT no more useful matches than 2 MP (the
 // features are capped), while pnp-dem's renderings and descriptor matching grow with the pixels.
@@ -70,6 +75,9 @@ struct WorkingQuery {
   cv::Mat image;
   double sx = 1, sy = 1;
   bool scaled() const { return sx != 1 || sy != 1; }
+  cv::Point2f working_pixel(const cv::Point2f& full) const {
+    return {float((full.x + 0.5) * sx - 0.5), float((full.y + 0.5) * sy - 0.5)};
+  }
   // Full-size to working pixels and back, as 3x3 homogeneous maps (and the first as OpenCV's, for
   // homographies).
   Eigen::Matrix3d working_from_full() const {
@@ -178,8 +186,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       match::MatchOptions mo = o.match;
       if (o.method == "mast3r-pnp") {  // the search's seeds: reciprocal nearest neighbours of the backbone's descriptors
         const auto t_b = Clock::now();
-        const std::shared_ptr<const recon::Backbone> backbone =
-            o.backbone_instance ? o.backbone_instance : std::shared_ptr<const recon::Backbone>(recon::make_backbone(o.backbone));
+        const std::shared_ptr<const recon::Backbone> backbone = backbone_of(o);
         r.summary["backbone"] = backbone->name();
         const recon::PointMaps p = backbone->predict({query, &ref, truth, truth_camera});
         if (p.query_desc.empty() || p.ref_desc.empty())
@@ -188,7 +195,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         timings["backbone_s"] = since(t_b);
         const auto t_nn = Clock::now();
         auto m = std::make_shared<match::Matches>(match::reciprocal_matches(p.query_desc, p.ref_desc));
-        for (cv::Point2f& q : m->query) q = {float((q.x + 0.5) * w.sx - 0.5), float((q.y + 0.5) * w.sy - 0.5)};
+        for (cv::Point2f& q : m->query) q = w.working_pixel(q);
         timings["reciprocal_nn_s"] = since(t_nn);
         r.summary["descriptor_matches"] = m->query.size();
         mo.given_matches = std::move(m);
@@ -282,8 +289,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
                       std::to_string(p.query_height) + " but the query image is " + std::to_string(query.cols) + "x" +
                       std::to_string(query.rows));
       } else {
-        const std::shared_ptr<const recon::Backbone> backbone =
-            o.backbone_instance ? o.backbone_instance : std::shared_ptr<const recon::Backbone>(recon::make_backbone(o.backbone));
+        const std::shared_ptr<const recon::Backbone> backbone = backbone_of(o);
         r.summary["backbone"] = backbone->name();
         p = backbone->predict({query, &ref, truth, truth_camera});
       }

@@ -35,6 +35,7 @@ class CheckpointReader {
   const std::vector<std::string>& keys() const;  // in file order
   bool has(const std::string& key) const;
   const CheckpointTensor& info(const std::string& key) const;
+  std::map<std::string, std::vector<int64_t>> shapes() const;  // every tensor's shape, by name
   // safetensors: its __metadata__. pytorch: `model` (args.model) when present, `format` = "pytorch",
   // `epoch` when the pickle has an integer one.
   const std::map<std::string, std::string>& metadata() const;
