@@ -2,6 +2,7 @@
 // official configuration (ViT-L encoder 24x1024, ViT-B decoder 12x768, random weights) and the tiny
 // one on a 512x384 pair, against a plain large matrix product measured in the same run (the
 // machine's practical limit). Inference mode, no autograd, every core.
+#include <dlfcn.h>
 #include <sys/resource.h>
 
 #include <chrono>
@@ -11,6 +12,8 @@
 #include <functional>
 #include <thread>
 
+#include <torch/csrc/autograd/profiler_legacy.h>
+#include <fstream>
 #include "skyreg/model/mast3r.hpp"
 #include "skyreg/model/runner.hpp"
 #include "skyreg/model/tensor_io.hpp"
@@ -56,7 +59,33 @@ double view_gflop(const Mast3rConfig& c, int H, int W) {
   return 2 * mac / 1e9;
 }
 
-void run(const char* name, const Mast3rConfig& cfg, int H, int W, int repeats, double limit) {
+// Which OpenBLAS build libtorch calls (the OpenMP one shares libgomp's threads with libtorch's own
+// kernels; the pthread one keeps a second pool on the same cores, see scripts/install-deps.sh).
+const char* blas_threading() {
+  using Fn = int (*)();
+  const auto f = reinterpret_cast<Fn>(dlsym(RTLD_DEFAULT, "openblas_get_parallel"));
+  if (!f) return "not OpenBLAS";
+  switch (f()) {
+    case 0: return "OpenBLAS, single-threaded build";
+    case 1: return "OpenBLAS, pthread build (a second thread pool beside libgomp's: slower)";
+    case 2: return "OpenBLAS, OpenMP build";
+    default: return "OpenBLAS";
+  }
+}
+
+// One forward pass of the official network under libtorch's profiler, written as a Chrome trace
+// (chrome://tracing, Perfetto); bench/profile_ops.py sums it by operator.
+void profile(const std::string& path) {
+  const Mast3rNet net(preset_config("official"));
+  const torch::Tensor a = torch::rand({1, 3, 384, 512}) * 2 - 1, b = torch::rand({1, 3, 384, 512}) * 2 - 1;
+  torch::InferenceMode guard;
+  net.forward(a, b);
+  std::ofstream os(path);
+  torch::autograd::profiler::RecordProfile rp(os);
+  net.forward(a, b);
+}
+
+double run(const char* name, const Mast3rConfig& cfg, int H, int W, int repeats, double limit) {
   const double rss0 = peak_rss_mb();
   const Mast3rNet net(cfg);
   const torch::Tensor a = torch::rand({1, 3, H, W}) * 2 - 1, b = torch::rand({1, 3, H, W}) * 2 - 1;
@@ -77,6 +106,7 @@ void run(const char* name, const Mast3rConfig& cfg, int H, int W, int repeats, d
               double(net.parameter_count()) / 1e6);
   std::printf("          stages: encoder %.3f s, decoders %.3f s, DPT heads %.3f s, local-feature heads %.3f s\n",
               best_t.encoder, best_t.decoder, best_t.dpt, best_t.local_features);
+  return gflop / best;
 }
 // Loading the official network (2.75 GB of float32) from a warm page cache: the safetensors file
 // mapped and copied once into one parameter block, against the path used before (whole tensors read,
@@ -128,11 +158,23 @@ int main(int argc, char** argv) {
     load(argc > 2 ? argv[2] : (std::filesystem::temp_directory_path() / "skyreg_bench_load").string());
     return 0;
   }
-  std::printf("torch threads: %d\n", torch::get_num_threads());
-  const double limit = matmul_gflops(2048);
+  if (argc > 2 && std::string(argv[1]) == "--profile") {
+    profile(argv[2]);
+    return 0;
+  }
+  std::printf("torch threads: %d, BLAS: %s\n", torch::get_num_threads(), blas_threading());
+  double limit = matmul_gflops(2048);
   std::printf("matmul 2048^2 float32: %.1f GFLOP/s (the machine's practical limit in this run)\n", limit);
   run("tiny", preset_config("tiny"), 384, 512, 5, limit);
   run("tiny", preset_config("tiny"), 48, 64, 20, limit);
-  if (!quick) run("official", preset_config("official"), 384, 512, 2, limit);
+  if (!quick) {
+    const double rate = run("official", preset_config("official"), 384, 512, 2, limit);
+    // The machine is shared: the product is measured again after the network, and the better of the
+    // two is the limit the network's share is taken of (a slow moment never flatters the share).
+    const double after = matmul_gflops(2048);
+    limit = std::max(limit, after);
+    std::printf("matmul 2048^2 float32 again: %.1f GFLOP/s; official pair: %.0f%% of the better one\n", after,
+                100 * rate / limit);
+  }
   return 0;
 }

@@ -16,28 +16,54 @@ PACKAGES=(
   libgloo-dev
   libembree-dev libcgal-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  # Without this Debian's libblas.so.3 is the reference BLAS (19x slower matmul in OpenCV/libtorch).
-  libopenblas0-pthread
+  # Without these Debian's libblas.so.3 is the reference BLAS (19x slower matmul in OpenCV/libtorch).
+  # Both OpenBLAS builds; the OpenMP one is selected below.
+  libopenblas0-pthread libopenblas0-openmp
   # independent references used by tests and benchmarks: NumPy protocol, GeographicLib and PROJ tools
   python3 python3-numpy python3-opencv geographiclib-tools proj-bin gdal-bin
   # only to test tools/convert_checkpoint.py on a real PyTorch checkpoint file
   python3-torch
 )
 
+# Selects OpenBLAS's OpenMP build for libblas/liblapack/libopenblas. libtorch runs its own kernels on
+# libgomp's threads; with the pthread build OpenBLAS keeps a second pool, and after each product its
+# threads spin while libgomp's run the next element-wise op, two pools on the same cores (the
+# network on a 512x384 pair: 20.4 s with the pthread build, 15.0 s with the OpenMP one, bench_model).
+# SKYREG_KEEP_BLAS=1 leaves the system's choice alone.
+select_openmp_blas() {
+  [ "${SKYREG_KEEP_BLAS:-0}" = 1 ] && return 0
+  local ma dir alt want
+  ma=$(gcc -print-multiarch 2>/dev/null || true)
+  [ -n "$ma" ] || return 0
+  dir=/usr/lib/$ma/openblas-openmp
+  for alt in libblas.so.3 liblapack.so.3 libopenblas.so.0; do
+    want=$dir/$alt
+    [ -e "$want" ] || continue
+    if [ "$(update-alternatives --query "$alt-$ma" 2>/dev/null | awk '/^Value:/{print $2}')" != "$want" ]; then
+      echo "install-deps: $alt -> OpenBLAS's OpenMP build ($want)"
+      $SUDO update-alternatives --quiet --set "$alt-$ma" "$want"
+    fi
+  done
+}
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
+
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 if [ ${#missing[@]} -eq 0 ]; then
+  select_openmp_blas
   exit 0
 fi
 
-SUDO=""
-if [ "$(id -u)" -ne 0 ]; then
-  command -v sudo >/dev/null || { echo "install-deps: need root (or sudo) to install: ${missing[*]}" >&2; exit 1; }
-  SUDO=sudo
+if [ "$(id -u)" -ne 0 ] && [ -z "$SUDO" ]; then
+  echo "install-deps: need root (or sudo) to install: ${missing[*]}" >&2
+  exit 1
 fi
 echo "install-deps: installing ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+select_openmp_blas

@@ -168,7 +168,10 @@ Tensor linear(const Tensor& x, const Tensor& w, const Tensor& b) {
 // RoPE2D as the reference's pure-PyTorch path: each head's features split into a y half and an x
 // half; each half rotated in pairs (first quarter with the second) by angle pos * base^(-2i/D).
 // The per-token cos/sin are gathered once per position grid and head size, and reused by every
-// block (the reference gathers them in each call; the values are the same).
+// block (the reference gathers them in each call; the values are the same). The rotation is folded
+// into the tables: out = x * cos + swap(x) * sin', where swap exchanges the quarters of each half and
+// sin' carries the rotation's sign, so one call is a cat and two passes instead of twelve ops. For a
+// query the attention scale is folded in too (exact for head size 64, where it is 1/8).
 class Rope2d {
  public:
   Rope2d(const Tensor& pos, int64_t head_dim, double base, torch::ScalarType dtype) {
@@ -177,26 +180,27 @@ class Rope2d {
     const auto fopt = torch::TensorOptions().dtype(torch::kFloat32).device(pos.device());
     const Tensor inv_freq = 1.0 / torch::pow(base, torch::arange(0, D, 2, fopt) / double(D));
     const Tensor t = torch::arange(seq, fopt);
-    Tensor freqs = torch::outer(t, inv_freq).to(dtype);
-    freqs = torch::cat({freqs, freqs}, -1);
-    const Tensor cos = freqs.cos(), sin = freqs.sin();
-    cy_ = F::embedding(pos.select(2, 0), cos).unsqueeze(1);
-    sy_ = F::embedding(pos.select(2, 0), sin).unsqueeze(1);
-    cx_ = F::embedding(pos.select(2, 1), cos).unsqueeze(1);
-    sx_ = F::embedding(pos.select(2, 1), sin).unsqueeze(1);
-  }
-  Tensor operator()(const Tensor& tokens) const {
-    auto rope1d = [](const Tensor& x, const Tensor& c, const Tensor& s) {
-      const auto halves = x.chunk(2, -1);
-      const Tensor rot = torch::cat({-halves[1], halves[0]}, -1);
-      return x * c + rot * s;
+    const Tensor freqs = torch::outer(t, inv_freq).to(dtype);  // (seq, D/4)
+    const Tensor cos = torch::cat({freqs.cos(), freqs.cos()}, -1), sin = torch::cat({-freqs.sin(), freqs.sin()}, -1);
+    auto gather = [&](const Tensor& table) {  // (B,1,N,head_dim): the y half's values, then the x half's
+      return torch::cat({F::embedding(pos.select(2, 0), table), F::embedding(pos.select(2, 1), table)}, -1).unsqueeze(1);
     };
-    const auto yx = tokens.chunk(2, -1);
-    return torch::cat({rope1d(yx[0], cy_, sy_), rope1d(yx[1], cx_, sx_)}, -1);
+    cos_ = gather(cos);
+    sin_ = gather(sin);
+    const double scale = 1.0 / std::sqrt(double(head_dim));
+    qcos_ = cos_ * scale;
+    qsin_ = sin_ * scale;
+  }
+  // tokens (B,h,N,head_dim); a query comes back multiplied by the attention scale.
+  Tensor operator()(const Tensor& tokens, bool query) const {
+    const int64_t q = tokens.size(-1) / 4;
+    const Tensor swapped = torch::cat({tokens.narrow(-1, q, q), tokens.narrow(-1, 0, q), tokens.narrow(-1, 3 * q, q),
+                                       tokens.narrow(-1, 2 * q, q)}, -1);
+    return torch::addcmul(tokens * (query ? qcos_ : cos_), swapped, query ? qsin_ : sin_);
   }
 
  private:
-  Tensor cy_, sy_, cx_, sx_;  // (B,1,N,D/2): per token, for the y and the x half
+  Tensor cos_, sin_, qcos_, qsin_;  // (B,1,N,head_dim)
 };
 
 Tensor split_heads(const Tensor& x, int64_t heads) {
@@ -205,11 +209,29 @@ Tensor split_heads(const Tensor& x, int64_t heads) {
 Tensor merge_heads(const Tensor& x) {
   return x.permute({0, 2, 1, 3}).reshape({x.size(0), x.size(2), x.size(1) * x.size(3)});
 }
-// The scale is applied to q (N x d values) rather than to the N x N scores, one pass fewer over the
-// largest tensor of a block; for head size 64 it is 1/8, so the products are the same bit for bit.
+
+// Softmax attention of q (B,h,N,d), already scaled, over k, v (B,h,M,d); returns (B,N,h*d).
+// In inference on the CPU it goes one head at a time: that head's N x M scores (2.4 MB at 768 tokens)
+// stay in cache through the product, the softmax (in place) and the product with v, which is written
+// straight into the merged-heads layout; the heads' strided views go to BLAS as they are. All heads
+// at once stream 2 x 16 x 768 x 768 floats (75 MB) through memory three times and copy q, k, v and
+// the output between layouts. With gradients (training) or on a GPU it is the plain composition.
 Tensor attend(const Tensor& q, const Tensor& k, const Tensor& v) {
-  const double scale = 1.0 / std::sqrt(double(q.size(3)));
-  return torch::matmul(torch::softmax(torch::matmul(q * scale, k.transpose(-2, -1)), -1), v);
+  const bool grad = torch::GradMode::is_enabled() && (q.requires_grad() || k.requires_grad() || v.requires_grad());
+  if (grad || !q.device().is_cpu())
+    return merge_heads(torch::matmul(torch::softmax(torch::matmul(q, k.transpose(-2, -1)), -1), v));
+  const int64_t B = q.size(0), H = q.size(1), N = q.size(2), M = k.size(2), d = q.size(3);
+  Tensor out = torch::empty({B, N, H, d}, q.options());
+  Tensor scores = torch::empty({N, M}, q.options());
+  for (int64_t b = 0; b < B; ++b) {
+    for (int64_t h = 0; h < H; ++h) {
+      at::mm_out(scores, q[b][h], k[b][h].t());
+      at::_softmax_out(scores, scores, -1, false);  // in place: each row is read before it is written
+      Tensor o = out[b].select(1, h);
+      at::mm_out(o, scores, v[b][h]);
+    }
+  }
+  return out.view({B, N, H * d});
 }
 
 }  // namespace
@@ -231,8 +253,7 @@ Tensor Mast3rNet::encode(const Tensor& img, Tensor& pos) const {
     const Tensor qkv = linear(y, w(p + "attn.qkv.weight"), w(p + "attn.qkv.bias"))
                            .reshape({B, x.size(1), 3, config_.enc_num_heads, E / config_.enc_num_heads})
                            .permute({2, 0, 3, 1, 4});
-    const Tensor q = rope(qkv[0]), k = rope(qkv[1]);
-    x = x + linear(merge_heads(attend(q, k, qkv[2])), w(p + "attn.proj.weight"), w(p + "attn.proj.bias"));
+    x = x + linear(attend(rope(qkv[0], true), rope(qkv[1], false), qkv[2]), w(p + "attn.proj.weight"), w(p + "attn.proj.bias"));
     const Tensor z = torch::layer_norm(x, {E}, w(p + "norm2.weight"), w(p + "norm2.bias"), 1e-6);
     x = x + linear(torch::gelu(linear(z, w(p + "mlp.fc1.weight"), w(p + "mlp.fc1.bias"))), w(p + "mlp.fc2.weight"),
                    w(p + "mlp.fc2.bias"));
@@ -287,13 +308,13 @@ PairOutput Mast3rNet::forward(const Tensor& img1_in, const Tensor& img2_in, Forw
     const Tensor qkv = linear(a, w(p + "attn.qkv.weight"), w(p + "attn.qkv.bias"))
                            .reshape({x.size(0), x.size(1), 3, heads, D / heads})
                            .permute({2, 0, 3, 1, 4});
-    x = x + linear(merge_heads(attend(xrope(qkv[0]), xrope(qkv[1]), qkv[2])),
+    x = x + linear(attend(xrope(qkv[0], true), xrope(qkv[1], false), qkv[2]),
                    w(p + "attn.proj.weight"), w(p + "attn.proj.bias"));
     const Tensor yn = ln(y, "norm_y"), xn = ln(x, "norm2");
     const Tensor q = split_heads(linear(xn, w(p + "cross_attn.projq.weight"), w(p + "cross_attn.projq.bias")), heads);
     const Tensor k = split_heads(linear(yn, w(p + "cross_attn.projk.weight"), w(p + "cross_attn.projk.bias")), heads);
     const Tensor v = split_heads(linear(yn, w(p + "cross_attn.projv.weight"), w(p + "cross_attn.projv.bias")), heads);
-    x = x + linear(merge_heads(attend(xrope(q), yrope(k), v)), w(p + "cross_attn.proj.weight"),
+    x = x + linear(attend(xrope(q, true), yrope(k, false), v), w(p + "cross_attn.proj.weight"),
                    w(p + "cross_attn.proj.bias"));
     const Tensor m = ln(x, "norm3");
     return x + linear(torch::gelu(linear(m, w(p + "mlp.fc1.weight"), w(p + "mlp.fc1.bias"))), w(p + "mlp.fc2.weight"),
