@@ -58,6 +58,12 @@ if(SKYREG_WITH_TORCH)
   add_test(NAME convert_checkpoint_tool
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/reference/check_convert.sh $<TARGET_FILE:skyreg> ${PROJECT_SOURCE_DIR})
   set_tests_properties(convert_checkpoint_tool PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+  # scripts/gpu-check.sh's reduced build (gpu/: the network, loss and process group with no registration
+  # libraries) against Debian's libtorch, and its checks on the CPU: parity with the tiny fixture and two
+  # data-parallel steps with two processes over Gloo that must end with equal weights.
+  add_test(NAME gpu_check_reduced_build COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/gpu-check.sh cpu)
+  set_tests_properties(gpu_check_reduced_build PROPERTIES TIMEOUT 600
+                       ENVIRONMENT "SKYREG_GPU_WORK=${PROJECT_BINARY_DIR}/gpu-check")
 endif()
 skyreg_test(test_train_data SOURCES train/test_train_data.cpp DEPS skyreg_train_data skyreg_synth)
 if(SKYREG_WITH_TORCH)

@@ -5,7 +5,7 @@
 #include <thread>
 
 #include "skyreg/core/error.hpp"
-#include "skyreg/model/mast3r.hpp"
+#include "skyreg/model/backbones.hpp"
 #include "skyreg/model/preprocess.hpp"
 #include "skyreg/model/runner.hpp"
 #include "skyreg/recon/pointmaps.hpp"

@@ -1,9 +1,13 @@
-// c10d process group (Gloo) for data-parallel training.
+// c10d process group for data-parallel training: Gloo (CPU buffers; Debian's libtorch), or NCCL
+// (GPU buffers) in a build against a CUDA libtorch that defines USE_C10D_NCCL (scripts/gpu-check.sh).
 #define USE_C10D_GLOO 1
 #include "distributed.hpp"
 
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#ifdef USE_C10D_NCCL
+#include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
+#endif
 
 #include <cstdlib>
 #include <string>
@@ -13,7 +17,35 @@
 namespace skyreg::train {
 
 struct DataParallel::Impl {
-  c10::intrusive_ptr<c10d::ProcessGroupGloo> group;
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
+#ifdef USE_C10D_NCCL
+  c10::intrusive_ptr<c10d::ProcessGroupNCCL> nccl;
+#endif
+  bool on_gpu() const {
+#ifdef USE_C10D_NCCL
+    return bool(nccl);
+#else
+    return false;
+#endif
+  }
+  void allreduce(std::vector<torch::Tensor>& t) {
+#ifdef USE_C10D_NCCL
+    if (nccl) return void(nccl->allreduce(t)->wait());
+#endif
+    gloo->allreduce(t)->wait();
+  }
+  void broadcast(std::vector<torch::Tensor>& t) {
+#ifdef USE_C10D_NCCL
+    if (nccl) return void(nccl->broadcast(t)->wait());
+#endif
+    gloo->broadcast(t)->wait();
+  }
+  void barrier() {
+#ifdef USE_C10D_NCCL
+    if (nccl) return void(nccl->barrier()->wait());
+#endif
+    gloo->barrier()->wait();
+  }
 };
 
 namespace {
@@ -45,6 +77,12 @@ std::unique_ptr<DataParallel> DataParallel::from_environment() {
   const std::string host = addr && *addr ? addr : "127.0.0.1";
   const int port = env_int("MASTER_PORT", 29500);
   if (port <= 0 || port > 65535) fail("MASTER_PORT must be a TCP port");
+  const char* be = std::getenv("SKYREG_DIST_BACKEND");
+  const std::string backend = be && *be ? be : "gloo";
+  if (backend != "gloo" && backend != "nccl") fail("SKYREG_DIST_BACKEND must be gloo or nccl, not '" + backend + "'");
+#ifndef USE_C10D_NCCL
+  if (backend == "nccl") fail("SKYREG_DIST_BACKEND=nccl: this build's libtorch has no NCCL (Debian's has none; use gloo)");
+#endif
   auto impl = std::make_unique<Impl>();
   try {
     c10d::TCPStoreOptions so;
@@ -53,10 +91,17 @@ std::unique_ptr<DataParallel> DataParallel::from_environment() {
     so.numWorkers = size_t(world);
     so.timeout = std::chrono::seconds(120);
     auto store = c10::make_intrusive<c10d::TCPStore>(host, so);
-    auto opts = c10d::ProcessGroupGloo::Options::create();
-    opts->timeout = std::chrono::seconds(600);
-    opts->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
-    impl->group = c10::make_intrusive<c10d::ProcessGroupGloo>(store, rank, world, opts);
+#ifdef USE_C10D_NCCL
+    if (backend == "nccl") {
+      impl->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(store, rank, world);
+    } else
+#endif
+    {
+      auto opts = c10d::ProcessGroupGloo::Options::create();
+      opts->timeout = std::chrono::seconds(600);
+      opts->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+      impl->gloo = c10::make_intrusive<c10d::ProcessGroupGloo>(store, rank, world, opts);
+    }
   } catch (const std::exception& e) {
     const std::string what = e.what();
     fail("data-parallel rendezvous at " + host + ":" + std::to_string(port) + " failed (rank " + std::to_string(rank) +
@@ -68,9 +113,10 @@ std::unique_ptr<DataParallel> DataParallel::from_environment() {
 void DataParallel::average(const std::vector<torch::Tensor>& tensors) {
   if (tensors.empty()) return;
   std::vector<torch::Tensor> flat_in;
-  for (const auto& t : tensors) flat_in.push_back(t.detach().reshape({-1}).to(torch::kCPU));
+  const torch::Device where = impl_->on_gpu() ? tensors.front().device() : torch::Device(torch::kCPU);
+  for (const auto& t : tensors) flat_in.push_back(t.detach().reshape({-1}).to(where));
   std::vector<torch::Tensor> buf{torch::cat(flat_in)};
-  impl_->group->allreduce(buf)->wait();
+  impl_->allreduce(buf);
   buf[0].div_(double(world_));
   int64_t offset = 0;
   torch::NoGradGuard no_grad;
@@ -84,12 +130,13 @@ void DataParallel::average(const std::vector<torch::Tensor>& tensors) {
 void DataParallel::broadcast(const std::vector<torch::Tensor>& tensors) {
   torch::NoGradGuard no_grad;
   for (const auto& t : tensors) {
-    std::vector<torch::Tensor> buf{t.detach().to(torch::kCPU).contiguous()};
-    impl_->group->broadcast(buf)->wait();
+    const torch::Device where = impl_->on_gpu() ? t.device() : torch::Device(torch::kCPU);
+    std::vector<torch::Tensor> buf{t.detach().to(where).contiguous()};
+    impl_->broadcast(buf);
     t.copy_(buf[0]);
   }
 }
 
-void DataParallel::barrier() { impl_->group->barrier()->wait(); }
+void DataParallel::barrier() { impl_->barrier(); }
 
 }  // namespace skyreg::train

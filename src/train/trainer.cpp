@@ -26,7 +26,7 @@
 #include "skyreg/eval/protocol.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
-#include "skyreg/model/mast3r.hpp"
+#include "skyreg/model/backbones.hpp"
 #include "skyreg/model/runner.hpp"
 #include "skyreg/pipeline/register.hpp"
 #include "skyreg/recon/reference.hpp"

@@ -10,7 +10,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/io/safetensors.hpp"
-#include "skyreg/model/mast3r.hpp"
+#include "skyreg/model/backbones.hpp"
 #include "skyreg/model/preprocess.hpp"
 #include "skyreg/model/runner.hpp"
 #include "skyreg/model/tensor_io.hpp"

@@ -12,7 +12,6 @@
 #include <vector>
 
 #include "skyreg/model/config.hpp"
-#include "skyreg/recon/pointmaps.hpp"
 
 namespace skyreg::model {
 
@@ -72,9 +71,6 @@ class Mast3rNet {
   std::map<std::string, size_t> index_;
 };
 
-// A recon::Backbone over a network held in memory (training validates with it): images resized to
-// long side `size` (0: the checkpoint's train_long_side, else 512), reference as view 1.
-std::unique_ptr<recon::Backbone> make_mast3r_backbone(std::shared_ptr<const Mast3rNet> net, int size = 0, int threads = 0);
 
 // "cpu" or "cuda[:N]"; a clear error when this libtorch has no CUDA.
 torch::Device parse_device(const std::string& name);
