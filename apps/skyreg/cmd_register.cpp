@@ -424,6 +424,10 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
       ->delimiter(',')
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
+  s->add_option("--budget-s", m.budget_s,
+                "pnp-dem, mast3r-pnp: stop the camera search once the registration has taken this many seconds, "
+                "and fail saying so (0: no limit)")
+      ->capture_default_str();
   s->add_option("--max-features", m.max_features,
                 "matching: keypoints kept per image, strongest first (0: no cap); a reference over 1 Mpx keeps "
                 "as many per Mpx")

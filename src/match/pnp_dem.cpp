@@ -425,6 +425,9 @@ class CameraSearch {
   int refused_below_surface_ = 0, refused_under_half_ = 0;
   int round_ = 0;  // the search round running
   std::vector<CameraGuess> tried_;
+  // MatchOptions::budget_s: when the search must stop, and whether it did.
+  std::chrono::steady_clock::time_point deadline_ = std::chrono::steady_clock::time_point::max();
+  bool out_of_time();
 };
 
 CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const PreparedReference* prepared,
@@ -462,7 +465,16 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   for (size_t i = 0; i < ref_.geodetic.alt.size(); ++i)
     if (ref_.valid.data[i]) lowest_alt_ = std::min(lowest_alt_, ref_.geodetic.alt.data[i]);
   admissible_ = [this](const CameraGuess& g) { return admissible(g); };
+  if (o.budget_s > 0) {
+    const auto from = o.started == std::chrono::steady_clock::time_point{} ? t0 : o.started;
+    deadline_ = from + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(o.budget_s));
+  }
   r_.stage_seconds.emplace_back("features_matching_s", seconds_since(t0));
+}
+
+bool CameraSearch::out_of_time() {
+  if (!r_.stopped_at_budget && std::chrono::steady_clock::now() >= deadline_) r_.stopped_at_budget = true;
+  return r_.stopped_at_budget;
 }
 
 bool CameraSearch::admissible(const CameraGuess& g) const {
@@ -614,7 +626,7 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
     bool spaced_focals;
   };
   for (const Round& round : {Round{&global_, 3000, 3, true}, Round{&distinctive, 10000, 12, false}}) {
-    if (cam_.valid()) break;
+    if (cam_.valid() || out_of_time()) break;
     ++round_;
     if (o_.on_stage)
       o_.on_stage(round.sample_from == &global_ ? "search round 1: RANSAC PnP on all " + std::to_string(global_.size()) +
@@ -639,6 +651,7 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
     }
     for (const CameraGuess& s : seeds) {
       if (!round.spaced_focals && cam_.valid()) break;  // trusted cameras are well supported
+      if (out_of_time()) break;
       if (seen_before(s)) continue;
       tried_.push_back(s);
       try_seed(s);
@@ -912,7 +925,9 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
   upright_hypotheses(
       distinctive,
       [&](const std::vector<CameraGuess>& hypotheses) {
+        if (out_of_time()) return true;  // (also between lists: making one can take seconds)
         for (const CameraGuess& h : hypotheses) {
+          if (out_of_time()) return true;
           Correspondences c;
           CameraGuess fit = screen(h, c);
           // A hypothesis tens of metres off brings a few right matches; the rendering from the camera
@@ -982,7 +997,7 @@ PnpResult CameraSearch::search() {
     distinctive.img.push_back(global_.img[order[k]]);
   }
   search_seeds(distinctive);
-  if (!cam_.valid()) {
+  if (!cam_.valid() && !out_of_time()) {
     round_ = 3;
     if (o_.on_stage) o_.on_stage("search round 3: upright camera hypotheses screened by rendering the reference");
     const auto t0 = std::chrono::steady_clock::now();
@@ -1031,6 +1046,15 @@ void CameraSearch::polish() {
 PnpResult CameraSearch::finish() {
   PnpResult& r = r_;
   best_seen_ = std::max(best_seen_, seed_inliers_);
+  if (!cam_.valid() && r.stopped_at_budget) {
+    char why[200];
+    std::snprintf(why, sizeof why,
+                  "the camera search stopped at its time budget (%.3g s) in round %d, with no camera found "
+                  "(best %d inliers); a larger --budget-s (0: none) lets it go on", o_.budget_s, std::max(round_, 1),
+                  best_seen_);
+    r.failure = why;
+    return r;
+  }
   if (!cam_.valid() && tried_.empty()) {
     r.failure = "no camera with at least " + std::to_string(o_.min_inliers) + " PnP inliers (best " +
                 std::to_string(seed_inliers_) + ")";

@@ -143,6 +143,8 @@ void check_options(const RegisterOptions& o) {
     fail("--max-features must be between 0 (no cap) and 1000000, got " + number(o.match.max_features));
   if (o.match.max_side < 0) fail("--match-max-side must be at least 0 (0: full size), got " + number(o.match.max_side));
   if (!(o.match.ratio > 0 && o.match.ratio <= 1)) fail("--ratio must be in (0, 1], got " + number(o.match.ratio));
+  if (!(o.match.budget_s >= 0 && o.match.budget_s < 1e7))
+    fail("--budget-s must be seconds, at least 0 (0: no limit), got " + number(o.match.budget_s));
   if (!(o.match.focal_prior_px >= 0 && o.match.focal_prior_px < 1e6))
     fail("--focal must be a focal length in pixels over 0, got " + number(o.match.focal_prior_px));
   if (!std::isnan(o.match.heading_prior_deg) && !(std::abs(o.match.heading_prior_deg) <= 360))
@@ -184,6 +186,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       timings["surface_mesh_s"] = since(t0);  // ~0 when an earlier query against the reference built it
       const WorkingQuery w = working_query(query, o.match.max_side);
       match::MatchOptions mo = o.match;
+      mo.started = t0;  // --budget-s counts the whole registration (the network's pass included)
       if (o.method == "mast3r-pnp") {  // the search's seeds: reciprocal nearest neighbours of the backbone's descriptors
         const auto t_b = Clock::now();
         const std::shared_ptr<const recon::Backbone> backbone = backbone_of(o);
@@ -239,6 +242,10 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       r.summary["inlier_hull_fraction"] = pr.inlier_hull_fraction;
       r.summary["inliers"] = pr.inliers;
       r.summary["search_round"] = pr.search_round;
+      if (mo.budget_s > 0) {
+        r.summary["budget_s"] = mo.budget_s;
+        r.summary["stopped_at_budget"] = pr.stopped_at_budget;
+      }
       if (const auto& t = pr.true_camera) {
         nlohmann::json j = {{"global_inliers", t->global_inliers},   {"guided_matches", t->guided_matches},
                             {"guided_chance", t->guided_chance},     {"render_support", t->render_support},

@@ -472,6 +472,9 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method homography --ratio 1.5 --out " + out.string()),
                         "--ratio must be in (0, 1]");
+  expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                            "/dsm.tif --method pnp-dem --budget-s -2 --out " + out.string()),
+                        "--budget-s must be seconds, at least 0");
   expect_one_error_line(run("bench --data " + d.string() + " --methods pointmap --min-conf -1 --out " + out.string()),
                         "--min-conf must be at least 0");
 }
@@ -549,8 +552,14 @@ TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
   const fs::path d = scratch() / "flatdata", out = scratch() / "flat_bench";
   Result r = run("synth -q --preset flat --views 2 --seed 42 --out " + d.string());
   ASSERT_EQ(r.code, 0) << r.err;
-  r = run("bench -q --data " + d.string() + " --split all --methods homography,pnp-dem --out " + out.string());
+  // A time budget far above what the views need changes nothing and is recorded.
+  r = run("bench -q --data " + d.string() + " --split all --methods homography,pnp-dem --budget-s 600 --out " +
+          out.string());
   ASSERT_EQ(r.code, 0) << r.err;
+  for (const auto& q : io::read_json((out / "pnp-dem/summaries.json").string())) {
+    EXPECT_DOUBLE_EQ(q["budget_s"].get<double>(), 600) << q.dump();
+    EXPECT_FALSE(q["stopped_at_budget"].get<bool>()) << q.dump();
+  }
   for (const char* m : {"homography", "pnp-dem"}) {
     const auto e = io::read_json((out / m / "eval.json").string());
     EXPECT_EQ(e["dense"]["evaluated"].get<int>(), 2) << m;

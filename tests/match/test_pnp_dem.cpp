@@ -1,6 +1,7 @@
 // The classical 3D-aware baseline on synthetic urban views with exact cameras: PnP with an unknown
 // focal, seeded by global matches and grown by guided matching and matching against renderings of
 // the reference, must recover the camera, and refuse what it cannot.
+#include <chrono>
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -124,11 +125,15 @@ TEST(PnpDem, NeverReturnsACameraBelowTheSurface) {
 // Seed 2027, scene 2, view 0: repeated facades give hundreds of chance matches, and the best camera
 // (288 m off) explained 15 of them while windows shifted 48 px off its projections collected 24 on
 // average. It must be refused, not returned.
-TEST(PnpDem, RefusesACameraNoBetterThanChance) {
+// The same failing search (~50 s without a limit) stopped by MatchOptions::budget_s: it fails within
+// the budget plus one seed or hypothesis, and says why.
+TEST(PnpDem, RefusesACameraNoBetterThanChanceAndStopsAtATimeBudget) {
   const UrbanScene s(2027, 3);
   const recon::GeoReference ref = s.reference(2);
   const std::string q = s.query(2, 0);
-  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), ref, match::MatchOptions{});
+  const cv::Mat query = io::read_image_bgr(q + ".png");
+  const match::PnpResult r = match::estimate_pnp_unknown_focal(query, ref, match::MatchOptions{});
+  EXPECT_FALSE(r.stopped_at_budget);
   if (r.ok) {  // a right camera would be welcome
     const io::EvalNpz gt = io::read_eval_npz(q + ".npz");
     EXPECT_LT(eval::evaluate_dense(gt.gps, match::raycast_onto_reference(r.camera, ref)).median_m, 20.0);
@@ -136,6 +141,18 @@ TEST(PnpDem, RefusesACameraNoBetterThanChance) {
   } else {
     EXPECT_NE(r.failure.find("than chance"), std::string::npos) << r.failure;
   }
+
+  match::MatchOptions o;
+  o.budget_s = 4;
+  o.started = std::chrono::steady_clock::now();
+  const match::PnpResult b = match::estimate_pnp_unknown_focal(query, ref, o);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - o.started).count();
+  ASSERT_FALSE(b.ok);
+  EXPECT_TRUE(b.stopped_at_budget);
+  EXPECT_NE(b.failure.find("time budget (4 s)"), std::string::npos) << b.failure;
+  EXPECT_GE(took, 4.0);
+  EXPECT_LT(took, 20.0);  // the overrun: one seed or hypothesis list, a few seconds on 2 cores
+  std::printf("with a 4 s budget: stopped after %.1f s: %s\n", took, b.failure.c_str());
 }
 
 // Seed 42, scene 0, view 3 with the drone capture's vehicles moved: the view is mostly parking lots,
@@ -396,3 +413,4 @@ TEST(PnpDem, TheTrueCameraCheckSeparatesTheTrueCameraFromANearbyWrongOneAndChang
   small.width /= 2;
   EXPECT_THROW(match::estimate_pnp_unknown_focal(q, prepared, o, &small), Error);
 }
+

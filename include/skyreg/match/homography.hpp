@@ -3,6 +3,7 @@
 // (SIFT, ORB, AKAZE, or ASIFT through OpenCV's affine wrapper), Lowe's ratio test, and a planar
 // homography from USAC MAGSAC++; query pixels then take the reference's lat/lon through H.
 #include <cmath>
+#include <chrono>
 #include <functional>
 #include <memory>
 #include <string>
@@ -40,6 +41,11 @@ struct MatchOptions {
   double heading_prior_deg = std::nan(""), heading_tolerance_deg = 30;
   // pnp-dem: told when each search round starts (a failing view takes ~20 s), e.g. to print it.
   std::function<void(const std::string&)> on_stage;
+  // pnp-dem, mast3r-pnp: the camera search stops once this many seconds have passed since `started`
+  // (the registration's start; unset: the search's own) and fails, saying so (0: no limit). It is
+  // checked between seeds and hypotheses, so a search overruns it by at most one of those.
+  double budget_s = 0;
+  std::chrono::steady_clock::time_point started{};
   // pnp-dem: matches from elsewhere (mast3r-pnp: MASt3R's descriptors), in the query's and the
   // reference's pixels, seed the search instead of the detector's ratio-test matches; the detector's
   // features still serve guided matching and the rendering tests.

@@ -44,6 +44,7 @@ struct PnpResult {
   double inlier_hull_fraction = 0;  // of the query image, covered by the inliers' convex hull
   int render_support = 0;        // query matches within 6 px of the reference rendered from the camera
   double reprojection_px = 0;    // RMS over the inliers after refinement
+  bool stopped_at_budget = false;  // the search ran out of MatchOptions::budget_s
   int search_round = 0;          // which search found the camera: 1 (all matches), 2 (the most
                                  // distinctive ones), 3 (upright hypotheses screened by rendering);
                                  // 0 when none did
