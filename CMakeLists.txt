@@ -76,13 +76,13 @@ skyreg_module(raycast SOURCES src/raycast/scene.cpp DEPS skyreg_core Eigen3::Eig
 target_link_libraries(skyreg_raycast PRIVATE embree)
 
 skyreg_module(match SOURCES src/match/homography.cpp src/match/pnp_dem.cpp src/match/reference_surface.cpp
-                            src/match/descriptor_matching.cpp
+                            src/match/descriptor_matching.cpp src/match/knn.cpp
               src/match/render_matching.cpp src/match/prepared_reference.cpp
               DEPS skyreg_recon skyreg_raycast opencv_features2d opencv_calib3d)
 # Descriptor matching's products on the system BLAS (OpenBLAS, see install-deps.sh) through Eigen.
 find_package(BLAS REQUIRED)
 target_link_libraries(skyreg_match PRIVATE BLAS::BLAS)
-set_source_files_properties(src/match/descriptor_matching.cpp PROPERTIES COMPILE_DEFINITIONS EIGEN_USE_BLAS)
+set_source_files_properties(src/match/descriptor_matching.cpp src/match/knn.cpp PROPERTIES COMPILE_DEFINITIONS EIGEN_USE_BLAS)
 
 skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)
 

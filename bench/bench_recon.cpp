@@ -3,10 +3,13 @@
 // geo-anchored fit), one thread, from oracle point maps of a synthetic suburban pair.
 #include <benchmark/benchmark.h>
 
+#include <opencv2/features2d.hpp>
+
 #include <filesystem>
 #include <random>
 
 #include "skyreg/match/descriptor_matching.hpp"
+#include "skyreg/match/knn.hpp"
 #include "skyreg/recon/focal.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/synth/cameras.hpp"
@@ -120,5 +123,26 @@ static void BM_ReciprocalMatches512x384(benchmark::State& s) {
   s.counters["matches"] = double(n);
 }
 BENCHMARK(BM_ReciprocalMatches512x384)->Arg(4)->Arg(2)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Keypoint matching's k nearest neighbours (k = 2, the ratio test's) of 8000 query against 8000
+// reference 128-dim descriptors (a query's and a rendering's SIFT cap): cv::BFMatcher (arg 0, the
+// matcher before) against match::knn_match (arg 1), the same results.
+static void BM_KnnMatch8000x8000(benchmark::State& s) {
+  static const std::pair<cv::Mat, cv::Mat> d = [] {
+    cv::Mat a(8000, 128, CV_32F), b(8000, 128, CV_32F);
+    cv::RNG rng(3);
+    rng.fill(a, cv::RNG::UNIFORM, 0.0, 64.0);
+    rng.fill(b, cv::RNG::UNIFORM, 0.0, 64.0);
+    return std::make_pair(a, b);
+  }();
+  const cv::Mat &q = d.first, &t = d.second;
+  std::vector<std::vector<cv::DMatch>> out;
+  for (auto _ : s) {
+    if (s.range(0) == 0) cv::BFMatcher(cv::NORM_L2).knnMatch(q, t, out, 2);
+    else out = match::knn_match(q, t, 2, false);
+  }
+  s.counters["queries"] = double(out.size());
+}
+BENCHMARK(BM_KnnMatch8000x8000)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -1,4 +1,5 @@
 #include "skyreg/match/homography.hpp"
+#include "skyreg/match/knn.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -110,9 +111,7 @@ Matches match_features(const Features& q, const Features& r, double ratio) {
   mt.query_keypoints = int(q.keypoints.size());
   mt.ref_keypoints = int(r.keypoints.size());
   if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return mt;
-  cv::BFMatcher matcher(q.binary ? cv::NORM_HAMMING : cv::NORM_L2);
-  std::vector<std::vector<cv::DMatch>> knn;
-  matcher.knnMatch(q.descriptors, r.descriptors, knn, 2);
+  const std::vector<std::vector<cv::DMatch>> knn = knn_match(q.descriptors, r.descriptors, 2, q.binary);
   for (const auto& m : knn)
     if (m.size() == 2 && m[0].distance < ratio * m[1].distance) {
       mt.query.push_back(q.keypoints[size_t(m[0].queryIdx)].pt);

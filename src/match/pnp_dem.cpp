@@ -1,4 +1,5 @@
 #include "skyreg/match/pnp_dem.hpp"
+#include "skyreg/match/knn.hpp"
 
 #include <Eigen/LU>
 #include <algorithm>
@@ -428,6 +429,9 @@ class CameraSearch {
   // MatchOptions::budget_s: when the search must stop, and whether it did.
   std::chrono::steady_clock::time_point deadline_ = std::chrono::steady_clock::time_point::max();
   bool out_of_time();
+  // ransac_pnp with this search's image size, threshold and admissibility, timed for the profile.
+  std::vector<CameraGuess> fit_pnp(const Correspondences& c, const std::vector<double>& focals, int iterations = 3000) const;
+  mutable double ransac_s_ = 0;
 };
 
 CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface, const PreparedReference* prepared,
@@ -470,6 +474,14 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
     deadline_ = from + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(o.budget_s));
   }
   r_.stage_seconds.emplace_back("features_matching_s", seconds_since(t0));
+}
+
+std::vector<CameraGuess> CameraSearch::fit_pnp(const Correspondences& c, const std::vector<double>& focals,
+                                               int iterations) const {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<CameraGuess> fit = ransac_pnp(c, focals, W_, H_, o_.ransac_px, admissible_, iterations);
+  ransac_s_ += seconds_since(t0);
+  return fit;
 }
 
 bool CameraSearch::out_of_time() {
@@ -549,7 +561,7 @@ void CameraSearch::offer(const Candidate& c, int support) {
 CameraGuess CameraSearch::refit(const CameraGuess& g, const Correspondences& c) const {
   CameraGuess here = g;
   here.inliers = inliers_of(g, c, W_, H_, o_.ransac_px, &here.rms_px);
-  const std::vector<CameraGuess> fit = ransac_pnp(c, {g.f}, W_, H_, o_.ransac_px, admissible_);
+  const std::vector<CameraGuess> fit = fit_pnp(c, {g.f});
   return !fit.empty() && fit.front().inliers.size() > here.inliers.size() ? fit.front() : here;
 }
 
@@ -634,7 +646,7 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
                                                 : "search round 2: the 120 most distinctive matches");
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<CameraGuess> hypotheses =
-        ransac_pnp(*round.sample_from, grid, W_, H_, o_.ransac_px, admissible_, round.iterations);
+        fit_pnp(*round.sample_from, grid, round.iterations);
     if (round.sample_from != &global_) {  // inliers (indices) on all matches
       for (CameraGuess& h : hypotheses) h.inliers = inliers_of(h, global_, W_, H_, o_.ransac_px, &h.rms_px);
       std::stable_sort(hypotheses.begin(), hypotheses.end(),
@@ -918,7 +930,7 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
     std::vector<double> focals;  // within the range refine() keeps, so that hops cannot drift out of it
     for (int k = -3; k <= 3; ++k)
       if (const double f = h.f * std::pow(2.0, k / 3.0); f >= 0.25 * W_ && f <= 4.0 * W_) focals.push_back(f);
-    const std::vector<CameraGuess> fit = ransac_pnp(c, focals, W_, H_, o_.ransac_px, admissible_, 1000);
+    const std::vector<CameraGuess> fit = fit_pnp(c, focals, 1000);
     return fit.empty() ? CameraGuess{} : fit.front();
   };
   double hypotheses_s = 0;
@@ -978,7 +990,7 @@ TrueCameraCheck CameraSearch::check_true_camera(const PnpResult& found) {
 
 void CameraSearch::match_knn() {
   if (fq_.keypoints.size() >= 5)
-    cv::BFMatcher(fq_.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(fr_.descriptors, fq_.descriptors, knn_, 5);
+    knn_ = knn_match(fr_.descriptors, fq_.descriptors, 5, fq_.binary);
 }
 
 PnpResult CameraSearch::search() {
@@ -1045,6 +1057,13 @@ void CameraSearch::polish() {
 
 PnpResult CameraSearch::finish() {
   PnpResult& r = r_;
+  // The profile across rounds: RANSAC PnP, and the renderings' three parts (time and count).
+  const RenderMatcher::Profile rp = rendered_->profile();
+  r.stage_seconds.emplace_back("in_ransac_pnp_s", ransac_s_);
+  r.stage_seconds.emplace_back("in_renderings_raycast_s", rp.raycast_s);
+  r.stage_seconds.emplace_back("in_renderings_features_s", rp.features_s);
+  r.stage_seconds.emplace_back("in_renderings_matching_s", rp.matching_s);
+  r.renderings = rp.passes;
   best_seen_ = std::max(best_seen_, seed_inliers_);
   if (!cam_.valid() && r.stopped_at_budget) {
     char why[200];

@@ -1,6 +1,8 @@
 #include "skyreg/match/render_matching.hpp"
+#include "skyreg/match/knn.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -22,17 +24,35 @@ RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& s
       query_exact_(detect_features(query_bgr, o)) {}
 
 RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode) const {
+  using Clock = std::chrono::steady_clock;
+  const auto since = [](Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); };
   Pass p;
   p.camera = camera;
   p.mode = mode;
+  const auto t0 = Clock::now();
   const SurfaceView view = surface_.render(camera);
+  const double raycast_s = since(t0);
+  const auto t1 = Clock::now();
   cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
   cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
   p.rendered = detect_features(mode == Mode::smoothed ? smoothed(view.bgr) : view.bgr, options_, inside);
+  const double features_s = since(t1);
+  const auto t2 = Clock::now();
   const Features& q = query(p);
   if (p.rendered.keypoints.size() >= 2 && !q.keypoints.empty())
-    cv::BFMatcher(p.rendered.binary ? cv::NORM_HAMMING : cv::NORM_L2).knnMatch(q.descriptors, p.rendered.descriptors, p.knn, 2);
+    p.knn = knn_match(q.descriptors, p.rendered.descriptors, 2, p.rendered.binary);
+  const double matching_s = since(t2);
+  const std::lock_guard<std::mutex> lock(profile_mutex_);
+  ++profile_.passes;
+  profile_.raycast_s += raycast_s;
+  profile_.features_s += features_s;
+  profile_.matching_s += matching_s;
   return p;
+}
+
+RenderMatcher::Profile RenderMatcher::profile() const {
+  const std::lock_guard<std::mutex> lock(profile_mutex_);
+  return profile_;
 }
 
 std::vector<std::pair<int, int>> RenderMatcher::matches(const Pass& p, double radius_px, cv::Point2d shift) const {

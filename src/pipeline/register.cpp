@@ -242,6 +242,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       r.summary["inlier_hull_fraction"] = pr.inlier_hull_fraction;
       r.summary["inliers"] = pr.inliers;
       r.summary["search_round"] = pr.search_round;
+      r.summary["renderings"] = pr.renderings;
       if (mo.budget_s > 0) {
         r.summary["budget_s"] = mo.budget_s;
         r.summary["stopped_at_budget"] = pr.stopped_at_budget;

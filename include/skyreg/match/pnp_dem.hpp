@@ -48,7 +48,9 @@ struct PnpResult {
   int search_round = 0;          // which search found the camera: 1 (all matches), 2 (the most
                                  // distinctive ones), 3 (upright hypotheses screened by rendering);
                                  // 0 when none did
-  // Seconds per stage, in order: features_matching_s, then search_round1_s ... for the rounds run.
+  int renderings = 0;            // the reference rendered from a candidate camera, how many times
+  // Seconds per stage, in order: features_matching_s, then search_round1_s ... for the rounds run,
+  // then the time inside them spent in RANSAC PnP and in renderings (in_*_s).
   std::vector<std::pair<std::string, double>> stage_seconds;
   std::optional<TrueCameraCheck> true_camera;  // when the true camera was given
 };

@@ -3,6 +3,7 @@
 // draped on its own surface (ReferenceSurface) and rendered at the query's size. Near the right
 // camera the two images share their viewpoint, so descriptors agree far better than across the
 // nadir-to-oblique gap, and every rendered keypoint has an exact 3D point (its ray's hit).
+#include <mutex>
 #include <utility>
 #include <vector>
 
@@ -61,10 +62,19 @@ class RenderMatcher {
   static constexpr double kSupportPx = 6.0;
   int support(const LocalCamera& camera) const;
 
+  // Where render()'s time went, summed over its calls (the search's profile in summary.json).
+  struct Profile {
+    int passes = 0;
+    double raycast_s = 0, features_s = 0, matching_s = 0;
+  };
+  Profile profile() const;
+
  private:
   const ReferenceSurface& surface_;
   MatchOptions options_;
   Features query_smoothed_, query_exact_;
+  mutable std::mutex profile_mutex_;
+  mutable Profile profile_;
   const Features& query(const Pass& p) const { return p.mode == Mode::smoothed ? query_smoothed_ : query_exact_; }
 };
 
