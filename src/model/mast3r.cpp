@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <functional>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/io/checkpoint.hpp"
@@ -83,6 +84,20 @@ std::vector<Tensor> Mast3rNet::parameter_list() const {
 
 int64_t Mast3rNet::parameter_count() const { return model::parameter_count(config_); }
 
+namespace {
+// The name a parameter is stored under: its own, or an alias the reference's checkpoints also use.
+std::string stored_name(const std::string& name, const std::map<std::string, std::string>& aliases,
+                        const std::function<bool(const std::string&)>& has) {
+  if (has(name)) return name;
+  for (const auto& [alias, canon] : aliases)
+    if (canon == name && has(alias)) return alias;
+  return name;
+}
+void require_finite(const Tensor& t, const std::string& source, const std::string& key) {
+  if (!torch::isfinite(t).all().item<bool>()) fail(source, "tensor " + key + " holds NaN or infinite values");
+}
+}  // namespace
+
 void Mast3rNet::assign(const std::map<std::string, Tensor>& values, const std::string& source) {
   std::map<std::string, std::vector<int64_t>> shapes;
   for (const auto& [name, t] : values) shapes[name] = t.sizes().vec();
@@ -90,12 +105,9 @@ void Mast3rNet::assign(const std::map<std::string, Tensor>& values, const std::s
   const auto aliases = parameter_aliases(config_);
   torch::NoGradGuard no_grad;
   for (auto& [name, t] : params_) {
-    auto it = values.find(name);
-    if (it == values.end())
-      for (const auto& [alias, canon] : aliases)
-        if (canon == name && values.count(alias)) it = values.find(alias);
-    const Tensor v = it->second.to(torch::kFloat32).to(device_);
-    if (!torch::isfinite(v).all().item<bool>()) fail(source, "tensor " + it->first + " holds NaN or infinite values");
+    const std::string key = stored_name(name, aliases, [&](const std::string& k) { return values.count(k) > 0; });
+    const Tensor v = values.at(key).to(torch::kFloat32).to(device_);
+    require_finite(v, source, key);
     t.copy_(v);
   }
 }
@@ -126,10 +138,7 @@ Mast3rNet Mast3rNet::load(const std::string& path, torch::Device device) {
   const auto aliases = parameter_aliases(net.config_);
   torch::NoGradGuard no_grad;
   for (auto& [name, t] : net.params_) {
-    std::string key = name;
-    if (!r.has(key))
-      for (const auto& [alias, canon] : aliases)
-        if (canon == name && r.has(alias)) key = alias;
+    const std::string key = stored_name(name, aliases, [&](const std::string& k) { return r.has(k); });
     const io::CheckpointTensor& info = r.info(key);
     if (info.dtype == io::DType::F32 && t.device().is_cpu() && t.is_contiguous()) {
       r.read_into(key, t.data_ptr());  // straight into the parameter
@@ -138,7 +147,7 @@ Mast3rNet Mast3rNet::load(const std::string& path, torch::Device device) {
       r.read_into(key, stored.data_ptr());
       t.copy_(stored);
     }
-    if (!torch::isfinite(t).all().item<bool>()) fail(path, "tensor " + key + " holds NaN or infinite values");
+    require_finite(t, path, key);
   }
   net.metadata_ = r.metadata();
   return net;
