@@ -40,8 +40,13 @@ select_openmp_blas() {
     want=$dir/$alt
     [ -e "$want" ] || continue
     if [ "$(update-alternatives --query "$alt-$ma" 2>/dev/null | awk '/^Value:/{print $2}')" != "$want" ]; then
+      if [ "$(id -u)" -ne 0 ] && [ -z "$SUDO" ]; then
+        echo "install-deps: note: $alt is not OpenBLAS's OpenMP build, and selecting it needs root (the network runs ~1.3x slower)" >&2
+        continue
+      fi
       echo "install-deps: $alt -> OpenBLAS's OpenMP build ($want)"
-      $SUDO update-alternatives --quiet --set "$alt-$ma" "$want"
+      $SUDO update-alternatives --quiet --set "$alt-$ma" "$want" ||
+        echo "install-deps: note: could not select $want (the network runs ~1.3x slower)" >&2
     fi
   done
 }
