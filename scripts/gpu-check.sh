@@ -13,7 +13,8 @@
 #   scripts/gpu-check.sh cpu [OUTDIR]  here: the same reduced build against Debian's libtorch, checks on the CPU
 #                                      (official sizes replaced by the tiny configuration), to test the script
 # With the device tool: `scripts/gpu-check.sh prepare`, then run `scripts/gpu-check.sh run "$OUT"` with
-# carry ["build-gpu/third_party"] and a 600 s limit. Budget on a device: build ~2 min, checks ~2 min.
+# carry ["build-gpu/third_party"] and a 600 s limit. Budget on a device: build ~2 min, checks ~2 min;
+# each check is cut at 2-4 min (a hung NCCL rendezvous must not eat the device's time).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 mode=${1:-}
@@ -55,15 +56,15 @@ checks() {  # $1 device, $2 configuration for time and train
   mkdir -p "$out"
   : >"$out/gpu_check.jsonl"
   run_one() { "$@" | tee -a "$out/gpu_check.jsonl" || fail=1; }
-  run_one "$bin" parity tests/data/mast3r_tiny --device "$dev"
-  run_one "$bin" time --device "$dev" --config "$cfg" --repeats 10
+  run_one timeout 120 "$bin" parity tests/data/mast3r_tiny --device "$dev"
+  run_one timeout 240 "$bin" time --device "$dev" --config "$cfg" --repeats 10
   local backend=gloo
   [ "$dev" = cuda ] && backend=nccl
   train_pair() {
     local b=$1 pids=() r
     for r in 0 1; do
       SKYREG_DIST_BACKEND=$b WORLD_SIZE=2 RANK=$r MASTER_ADDR=127.0.0.1 MASTER_PORT=$port \
-        "$bin" train --device "$dev" --config "$cfg" --steps 2 >"$out/train_${b}_$r.json" 2>"$out/train_${b}_$r.err" &
+        timeout 240 "$bin" train --device "$dev" --config "$cfg" --steps 2 >"$out/train_${b}_$r.json" 2>"$out/train_${b}_$r.err" &
       pids+=($!)
     done
     local ok=0
