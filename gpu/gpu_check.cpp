@@ -24,7 +24,7 @@
 #include <string>
 
 #include "../src/train/distributed.hpp"
-#include "skyreg/io/safetensors.hpp"
+#include "skyreg/core/timing.hpp"
 #include "skyreg/model/mast3r.hpp"
 #include "skyreg/model/tensor_io.hpp"
 #include "skyreg/train/trainer.hpp"
@@ -96,10 +96,6 @@ void autocast(const torch::Device& d, bool on) {
   if (!on) at::autocast::clear_cache();
 }
 
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-}
-
 int parity(const Args& a, const torch::Device& dev) {
   if (dev.is_cuda()) {  // TF32 would round the products to 10-bit mantissas
     at::globalContext().setAllowTF32CuBLAS(false);
@@ -142,8 +138,7 @@ int timing(const Args& a, const torch::Device& dev) {
   for (const bool bf16 : {false, true}) {
     if (bf16 && !dev.is_cuda()) continue;  // bfloat16 products are emulated on most CPUs
     autocast(dev, bf16);
-    model::PairOutput ref;
-    for (int w = 0; w < 3; ++w) ref = net.forward(img1, img2);  // warm-up: kernels, allocator
+    for (int w = 0; w < 3; ++w) (void)net.forward(img1, img2);  // warm-up: kernels, allocator
     sync(dev);
     double best = 1e30, total = 0;
     for (int r = 0; r < a.repeats; ++r) {
@@ -202,12 +197,7 @@ int train_steps(const Args& a, const torch::Device& dev) {
     const train::LossParts l = train::confidence_loss(y.view1.pts3d, y.view1.conf, gt1, valid, y.view2.pts3d,
                                                       y.view2.conf, gt2, valid, 0.2);
     l.loss.backward();
-    std::vector<Tensor> grads;
-    for (auto& p : params) {  // parameters the loss does not reach (mask_token, ...) get zero gradients
-      if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
-      grads.push_back(p.grad());
-    }
-    if (dp) dp->average(grads);
+    if (dp) dp->average(train::gradients_of(params));
     opt.step();
     sync(dev);
     if (s > 0) step_s += seconds_since(t);  // the first step also allocates the optimiser's state
@@ -217,12 +207,11 @@ int train_steps(const Args& a, const torch::Device& dev) {
   torch::NoGradGuard no_grad;
   double sum = 0;
   for (const auto& p : params) sum += p.to(torch::kFloat64).abs().sum().item<double>();
-  Tensor mine = torch::tensor({sum}, torch::kFloat64).to(dev), lead = mine.clone();
   bool same = true;
   if (dp) {
-    std::vector<Tensor> b{lead};
+    std::vector<Tensor> b{torch::tensor({sum}, torch::kFloat64).to(dev)};
     dp->broadcast(b);
-    same = std::abs(lead.item<double>() - sum) <= 1e-9 * std::abs(sum);
+    same = std::abs(b[0].item<double>() - sum) <= 1e-9 * std::abs(sum);
   }
   std::printf("{\"check\":\"train\",\"device\":\"%s\",\"config\":\"%s\",\"rank\":%d,\"world\":%d,\"backend\":\"%s\","
               "\"losses\":[%s],\"step_ms\":%.1f,\"weights_equal_rank0\":%s,\"ok\":%s}\n",

@@ -17,6 +17,7 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
+#include "skyreg/core/timing.hpp"
 #include "skyreg/geo/distance.hpp"
 #include "skyreg/geo/enu.hpp"
 #include "skyreg/match/prepared_reference.hpp"
@@ -27,9 +28,6 @@
 namespace skyreg::match {
 
 namespace {
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-}
 
 cv::Matx33d intrinsics(double f, int w, int h) { return {f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}; }
 

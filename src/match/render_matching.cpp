@@ -7,6 +7,8 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "skyreg/core/timing.hpp"
+
 namespace skyreg::match {
 
 namespace {
@@ -25,23 +27,22 @@ RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& s
 
 RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode) const {
   using Clock = std::chrono::steady_clock;
-  const auto since = [](Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); };
   Pass p;
   p.camera = camera;
   p.mode = mode;
   const auto t0 = Clock::now();
   const SurfaceView view = surface_.render(camera);
-  const double raycast_s = since(t0);
+  const double raycast_s = seconds_since(t0);
   const auto t1 = Clock::now();
   cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
   cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
   p.rendered = detect_features(mode == Mode::smoothed ? smoothed(view.bgr) : view.bgr, options_, inside);
-  const double features_s = since(t1);
+  const double features_s = seconds_since(t1);
   const auto t2 = Clock::now();
   const Features& q = query(p);
   if (p.rendered.keypoints.size() >= 2 && !q.keypoints.empty())
     p.knn = knn_match(q.descriptors, p.rendered.descriptors, 2, p.rendered.binary);
-  const double matching_s = since(t2);
+  const double matching_s = seconds_since(t2);
   const std::lock_guard<std::mutex> lock(profile_mutex_);
   ++profile_.passes;
   profile_.raycast_s += raycast_s;

@@ -3,6 +3,7 @@
 #include <chrono>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/timing.hpp"
 #include "skyreg/io/safetensors.hpp"
 #include "skyreg/model/mast3r.hpp"
 #include "skyreg/model/tensor_io.hpp"
@@ -10,9 +11,6 @@
 namespace skyreg::model {
 
 namespace {
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-}
 }  // namespace
 
 RunReport run_on_tensors(const std::string& weights, const std::string& inputs, const std::string& out,

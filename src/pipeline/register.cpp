@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/timing.hpp"
 #include "skyreg/core/fs.hpp"
 #include "skyreg/eval/protocol.hpp"
 #include "skyreg/geo/distance.hpp"
@@ -34,7 +35,6 @@ bool needs_heights(const std::string& method) { return method != "homography" &&
 
 namespace {
 using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // The query camera a registration implies, for summary.json (its focal and pose, as pnp-dem reports
 // its own): fitted to up to ~1000 of the registered pixels on a regular grid and their ECEF points.
@@ -180,10 +180,10 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
   try {
     if (o.method == "center") {
       r.latlon = match::transfer_centre(query.cols, query.rows, ref);
-      timings["transfer_s"] = since(t0);
+      timings["transfer_s"] = seconds_since(t0);
     } else if (o.method == "pnp-dem" || o.method == "mast3r-pnp") {
       const match::ReferenceSurface& surface = prepared.surface();  // for the camera search and the ray cast
-      timings["surface_mesh_s"] = since(t0);  // ~0 when an earlier query against the reference built it
+      timings["surface_mesh_s"] = seconds_since(t0);  // ~0 when an earlier query against the reference built it
       const WorkingQuery w = working_query(query, o.match.max_side);
       match::MatchOptions mo = o.match;
       mo.started = t0;  // --budget-s counts the whole registration (the network's pass included)
@@ -195,11 +195,11 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         if (p.query_desc.empty() || p.ref_desc.empty())
           throw Error("mast3r-pnp needs a backbone with descriptors (mast3r with a descriptor head, or oracle-desc); " +
                       backbone->name() + " gives none");
-        timings["backbone_s"] = since(t_b);
+        timings["backbone_s"] = seconds_since(t_b);
         const auto t_nn = Clock::now();
         auto m = std::make_shared<match::Matches>(match::reciprocal_matches(p.query_desc, p.ref_desc));
         for (cv::Point2f& q : m->query) q = w.working_pixel(q);
-        timings["reciprocal_nn_s"] = since(t_nn);
+        timings["reciprocal_nn_s"] = seconds_since(t_nn);
         r.summary["descriptor_matches"] = m->query.size();
         mo.given_matches = std::move(m);
       }
@@ -228,7 +228,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       // The true camera's check is the benchmark's, not the method's: its time is kept apart.
       const double check_s = pr.true_camera ? pr.true_camera->seconds : 0;
       excluded_s += check_s;
-      timings["matching_pnp_s"] = since(t_match) - check_s;
+      timings["matching_pnp_s"] = seconds_since(t_match) - check_s;
       if (pr.true_camera) timings["true_camera_check_s"] = check_s;
       for (const auto& [stage, seconds] : pr.stage_seconds) timings["pnp_" + stage] = seconds;  // its parts
       r.summary["detector"] = o.match.detector;
@@ -261,11 +261,11 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       r.summary["cam2world_colmajor"] = pose;
       const auto t1 = Clock::now();
       r.latlon = match::raycast_onto_reference(pr.camera, surface);
-      timings["raycast_s"] = since(t1);
+      timings["raycast_s"] = seconds_since(t1);
     } else if (o.method == "homography") {
       const WorkingQuery w = working_query(query, o.match.max_side);
       match::HomographyResult h = match::estimate_homography(w.image, prepared.features(o.match), o.match);
-      timings["matching_s"] = since(t0);
+      timings["matching_s"] = seconds_since(t0);
       if (w.scaled()) {  // H of the full-size pixels: first to the working pixels
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
         h.H = h.H * w.working_from_full_cv();
@@ -280,10 +280,10 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       r.summary["homography_rowmajor"] = H;
       const auto t1 = Clock::now();
       r.latlon = match::transfer_by_homography(h.H, query.cols, query.rows, ref);
-      timings["transfer_s"] = since(t1);
+      timings["transfer_s"] = seconds_since(t1);
       const auto t2 = Clock::now();
       add_query_camera(r.latlon, ref.earth, r.summary);
-      timings["camera_fit_s"] = since(t2);
+      timings["camera_fit_s"] = seconds_since(t2);
     } else {
       if (truth && (truth->cols() != query.cols || truth->rows() != query.rows))
         throw Error("the query's ground truth is " + std::to_string(truth->cols()) + "x" + std::to_string(truth->rows()) +
@@ -301,11 +301,11 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         r.summary["backbone"] = backbone->name();
         p = backbone->predict({query, &ref, truth, truth_camera});
       }
-      timings["backbone_s"] = since(t0);
+      timings["backbone_s"] = seconds_since(t0);
       const auto t1 = Clock::now();
       const recon::Transfer t = o.method == "pointmap" ? recon::transfer_by_projection(p, ref, o.min_conf)
                                                        : recon::transfer_geo_anchored(p, ref, o.min_conf);
-      timings["recon_transfer_s"] = since(t1);
+      timings["recon_transfer_s"] = seconds_since(t1);
       r.summary["model"] = t.model;
       r.summary["reference_inliers"] = t.ref_inliers;
       if (o.method == "pointmap" && !ref.grid) r.summary["reference_focal_px"] = t.focal_px;  // K_r from X^{r,r}
@@ -327,11 +327,11 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         } catch (const Error& e) {
           r.summary["relative_pose_failure"] = std::string("X^{q,q} (query_self_pts3d): ") + e.what();
         }
-        timings["focal_relative_pose_s"] = since(t_pose);
+        timings["focal_relative_pose_s"] = seconds_since(t_pose);
       }
       const auto t2 = Clock::now();
       add_query_camera(r.latlon, ref.earth, r.summary);
-      timings["camera_fit_s"] = since(t2);
+      timings["camera_fit_s"] = seconds_since(t2);
     }
     size_t valid = 0;
     for (uint8_t v : r.latlon.valid.data) valid += v;
@@ -348,7 +348,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
   }
   r.summary["ok"] = r.ok;
   if (!r.ok) r.summary["failure"] = r.failure;
-  timings["total_s"] = since(t0) - excluded_s;
+  timings["total_s"] = seconds_since(t0) - excluded_s;
   r.summary["timings"] = timings;
   return r;
 }
@@ -505,7 +505,7 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
     io::write_geotiff((d / "mosaic.tif").string(), m);
     write_text_atomically((d / "footprint.geojson").string(),
                           footprint_geojson(r.latlon, {{"method", r.summary.value("method", "")}}));
-    summary["timings"]["outputs_s"] = since(t0);
+    summary["timings"]["outputs_s"] = seconds_since(t0);
   } else {
     // A failed registration leaves its summary only, not the maps of an earlier run into this folder.
     for (const char* f : {"latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson"})

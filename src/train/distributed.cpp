@@ -63,6 +63,15 @@ int env_int(const char* name, int fallback) {
 }
 }  // namespace
 
+std::vector<torch::Tensor> gradients_of(const std::vector<torch::Tensor>& params) {
+  std::vector<torch::Tensor> grads;
+  for (const torch::Tensor& p : params) {
+    if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
+    grads.push_back(p.grad());
+  }
+  return grads;
+}
+
 DataParallel::DataParallel(int rank, int world, std::unique_ptr<Impl> impl)
     : rank_(rank), world_(world), impl_(std::move(impl)) {}
 DataParallel::~DataParallel() = default;

@@ -8,6 +8,10 @@
 
 namespace skyreg::train {
 
+// The parameters' gradients, for averaging and clipping: a parameter the loss did not reach
+// (mask_token, a frozen head's input, ...) gets a zero gradient, so every process averages alike.
+std::vector<torch::Tensor> gradients_of(const std::vector<torch::Tensor>& params);
+
 class DataParallel {
  public:
   // nullptr when WORLD_SIZE is unset or 1; throws skyreg::Error on inconsistent variables or when

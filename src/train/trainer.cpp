@@ -501,11 +501,7 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
       loss_value += l.loss.item<double>() / o.accum;
       regression += l.regression / o.accum;
     }
-    std::vector<Tensor> grads;
-    for (const Tensor& t : trainable) {
-      if (!t.grad().defined()) t.mutable_grad() = torch::zeros_like(t);
-      grads.push_back(t.grad());
-    }
+    const std::vector<Tensor> grads = gradients_of(trainable);
     if (dp) {
       Tensor lv = torch::tensor({loss_value, regression}, torch::kFloat64);
       dp->average({lv});
