@@ -69,7 +69,7 @@ std::vector<std::vector<cv::DMatch>> knn_match(const cv::Mat& query, const cv::M
         std::sort(best.begin(), best.end(), [](const cv::DMatch& x, const cv::DMatch& y) {
           return x.distance < y.distance || (x.distance == y.distance && x.trainIdx < y.trainIdx);
         });
-        best.resize(size_t(std::min(keep, filled)));
+        best.resize(size_t(keep));  // filled >= keep: candidates = min(k + 2, m)
         out[size_t(row)] = std::move(best);
       }
     });
