@@ -77,8 +77,10 @@ target_link_libraries(skyreg_raycast PRIVATE embree)
 
 skyreg_module(match SOURCES src/match/homography.cpp src/match/pnp_dem.cpp src/match/reference_surface.cpp
                             src/match/descriptor_matching.cpp src/match/knn.cpp
-              src/match/render_matching.cpp src/match/prepared_reference.cpp
+              src/match/render_matching.cpp src/match/prepared_reference.cpp src/match/p3p.cpp
               DEPS skyreg_recon skyreg_raycast opencv_features2d opencv_calib3d)
+find_package(opengv REQUIRED)  # P3P (src/match/p3p.cpp)
+target_link_libraries(skyreg_match PRIVATE opengv)
 # Descriptor matching's products on the system BLAS (OpenBLAS, see install-deps.sh) through Eigen.
 find_package(BLAS REQUIRED)
 target_link_libraries(skyreg_match PRIVATE BLAS::BLAS)

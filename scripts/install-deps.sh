@@ -15,6 +15,8 @@ PACKAGES=(
   # headers of the Gloo collectives behind libtorch's c10d process groups (data-parallel training)
   libgloo-dev
   libembree-dev libcgal-dev
+  # P3P for pnp-dem's RANSAC (src/match/p3p.hpp)
+  libopengv-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   # Without these Debian's libblas.so.3 is the reference BLAS (19x slower matmul in OpenCV/libtorch).
   # Both OpenBLAS builds; the OpenMP one is selected below.

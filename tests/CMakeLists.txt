@@ -44,7 +44,7 @@ skyreg_test(test_model_config SOURCES model/test_model_config.cpp DEPS skyreg_mo
 if(SKYREG_WITH_TORCH)
   skyreg_test(test_model SOURCES model/test_mast3r.cpp model/test_model_io.cpp DEPS skyreg_model)
 endif()
-skyreg_test(test_match SOURCES match/test_pnp_dem.cpp match/test_features.cpp match/test_knn.cpp match/test_reference_surface.cpp match/test_render_matching.cpp
+skyreg_test(test_match SOURCES match/test_pnp_dem.cpp match/test_features.cpp match/test_knn.cpp match/test_reference_surface.cpp match/test_render_matching.cpp match/test_p3p.cpp
                                match/test_descriptor_matching.cpp DEPS skyreg_match skyreg_pipeline skyreg_synth skyreg_eval)
 if(SKYREG_WITH_TORCH)
   skyreg_test(test_cli_model SOURCES cli/test_cli_model.cpp DEPS skyreg_io)

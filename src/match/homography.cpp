@@ -81,7 +81,7 @@ Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o) {
   return detect_with_cap(bgr, o, feature_cap(o, bgr.size()), cv::Mat());
 }
 
-Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o) {
+Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Features* untilted) {
   if (o.query_tilts.empty()) fail("no query tilts to detect on");
   Features all;
   std::vector<cv::Mat> descriptors;
@@ -91,6 +91,7 @@ Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o) {
     if (t != 1) cv::resize(bgr, stretched, cv::Size(bgr.cols, int(std::lround(bgr.rows * t))), 0, 0, cv::INTER_CUBIC);
     const double sy = double(bgr.rows) / stretched.rows;
     Features f = detect_features(stretched, o);
+    if (t == 1 && untilted) *untilted = f;  // (the moves below round y, even at a stretch of 1)
     all.binary = f.binary;
     for (cv::KeyPoint k : f.keypoints) {
       k.pt.y = float((k.pt.y + 0.5) * sy - 0.5);  // pixel centres map to pixel centres
@@ -107,11 +108,16 @@ double Features::distance(int i, const Features& other, int j) const {
 }
 
 Matches match_features(const Features& q, const Features& r, double ratio) {
+  if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return ratio_test_matches(q, r, {}, ratio);
+  return ratio_test_matches(q, r, knn_match(q.descriptors, r.descriptors, 2, q.binary), ratio);
+}
+
+Matches ratio_test_matches(const Features& q, const Features& r, const std::vector<std::vector<cv::DMatch>>& knn,
+                           double ratio) {
   Matches mt;
   mt.query_keypoints = int(q.keypoints.size());
   mt.ref_keypoints = int(r.keypoints.size());
   if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return mt;
-  const std::vector<std::vector<cv::DMatch>> knn = knn_match(q.descriptors, r.descriptors, 2, q.binary);
   for (const auto& m : knn)
     if (m.size() == 2 && m[0].distance < ratio * m[1].distance) {
       mt.query.push_back(q.keypoints[size_t(m[0].queryIdx)].pt);

@@ -1,5 +1,6 @@
 #include "skyreg/match/pnp_dem.hpp"
 #include "skyreg/match/knn.hpp"
+#include "skyreg/match/p3p.hpp"
 
 #include <Eigen/LU>
 #include <algorithm>
@@ -92,6 +93,15 @@ struct Projection {
   }
 };
 
+// A P3P pose at focal f as a camera guess (no inliers yet).
+CameraGuess camera_guess(double f, const P3PPose& p) {
+  CameraGuess g;
+  g.f = f;
+  cv::Rodrigues(cv::Mat(p.R), g.rvec);
+  g.tvec = cv::Mat(p.t, true);
+  return g;
+}
+
 // The camera centre in the local frame.
 Eigen::Vector3d centre_of(const CameraGuess& g) {
   cv::Mat R;
@@ -134,9 +144,82 @@ std::vector<int> inliers_of(const CameraGuess& g, const Correspondences& c, int 
   return in;
 }
 
-// RANSAC PnP at each focal of `focals`, in parallel: every admissible camera that sees its inliers
-// in front, most inliers first. Each focal fixes OpenCV's thread-local RNG state before it runs, so
-// that nothing can depend on which thread ran what before.
+// How many correspondences `p` projects within `px` of their query pixel, in front of the camera,
+// if that is more than `to_beat`; otherwise some count no higher than `to_beat` (it stops once the
+// points left cannot lift it above).
+int inliers_above(const Projection& p, const Correspondences& c, double px, int to_beat) {
+  const double px2 = px * px;
+  const int n = int(c.size());
+  int in = 0;
+  for (int i = 0; i < n; ++i) {
+    if (in + (n - i) <= to_beat) return in;
+    const cv::Vec3d Xc = p.to_camera(c.obj[size_t(i)]);
+    if (!(Xc[2] > 0)) continue;
+    const double du = p.f * Xc[0] / Xc[2] + p.cx - c.img[size_t(i)].x, dv = p.f * Xc[1] / Xc[2] + p.cy - c.img[size_t(i)].y;
+    in += du * du + dv * dv <= px2;
+  }
+  return in;
+}
+
+// The draws RANSAC still needs for `confidence` that one of them was clean, with `inliers` of `n`
+// correspondences right and samples of `sample` (OpenCV's RANSACUpdateNumIters).
+int draws_needed(double confidence, int inliers, int n, int sample, int cap) {
+  const double clean = std::pow(double(inliers) / n, sample);
+  if (!(clean > 0)) return cap;
+  if (clean >= 1) return 1;
+  const double need = std::log(1 - confidence) / std::log(1 - clean);
+  return need >= cap ? cap : std::max(1, int(std::ceil(need)));
+}
+
+// RANSAC PnP at one focal: P3P (P3PSolver) on random triples, every solution scored on all
+// correspondences, the draws cut by confidence 0.9999; the best camera is then refined
+// (Levenberg-Marquardt) on its inliers when that explains at least as many. This replaced OpenCV's
+// solvePnPRansac (AP3P) for its cost: it scores through projectPoints (41 us per 1000 points, 2/3 of
+// its 60 us per draw) and its AP3P plumbing takes 17 us, against 2 us for the solve and a few for the
+// scoring here. Its samples were 4 points (the 4th picks among P3P's solutions), clean w^4 of the
+// time at an inlier ratio w; a triple with every solution scored is clean w^3 of the time.
+bool ransac_at_focal(const Correspondences& c, double f, int W, int H, double px, int iterations, uint64_t seed,
+                     CameraGuess& out) {
+  const int n = int(c.size());
+  const P3PSolver solver(c.obj, c.img, f, W / 2.0, H / 2.0);
+  cv::RNG rng(seed);
+  int best = 3, draws = iterations;  // a camera must explain a point beyond its sample
+  std::optional<P3PPose> best_pose;
+  std::array<P3PPose, 4> poses;
+  for (int d = 0; d < draws; ++d) {
+    const size_t a = size_t(rng.uniform(0, n)), b = size_t(rng.uniform(0, n)), e = size_t(rng.uniform(0, n));
+    const int solutions = solver.solve(a, b, e, poses);  // none unless distinct (and not degenerate)
+    for (int s = 0; s < solutions; ++s) {
+      const P3PPose& pose = poses[size_t(s)];
+      const int in = inliers_above(Projection(pose.R, pose.t, f, W, H), c, px, best);
+      if (in <= best) continue;
+      best = in;
+      best_pose = pose;
+      draws = std::min(draws, draws_needed(0.9999, best, n, 3, iterations));
+    }
+  }
+  if (!best_pose) return false;
+  out = camera_guess(f, *best_pose);
+  out.inliers = inliers_of(out, c, W, H, px);
+  std::vector<cv::Point3d> obj;
+  std::vector<cv::Point2d> img;
+  for (const int i : out.inliers) obj.push_back(c.obj[size_t(i)]), img.push_back(c.img[size_t(i)]);
+  CameraGuess refined = out;
+  refined.rvec = out.rvec.clone();
+  refined.tvec = out.tvec.clone();
+  try {
+    cv::solvePnPRefineLM(obj, img, intrinsics(f, W, H), cv::noArray(), refined.rvec, refined.tvec);
+    refined.inliers = inliers_of(refined, c, W, H, px);
+    if (refined.inliers.size() >= out.inliers.size()) out = refined;
+  } catch (const cv::Exception&) {
+    // degenerate inliers: the sample's camera stands
+  }
+  return true;
+}
+
+// RANSAC PnP (ransac_at_focal) at each focal of `focals`, in parallel: every admissible camera that
+// sees its inliers in front, most inliers first. Each focal draws from its own seeded generator, so
+// that nothing depends on which thread ran what before.
 std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<double>& focals, int W, int H,
                                     double px, const Admissible& admissible, int iterations = 3000) {
   std::vector<CameraGuess> all;
@@ -144,26 +227,7 @@ std::vector<CameraGuess> ransac_pnp(const Correspondences& c, const std::vector<
   std::vector<std::optional<CameraGuess>> per_focal(focals.size());
   parallel_for_each_index(focals.size(), default_thread_count(), [&](size_t k) {
     CameraGuess g;
-    g.f = focals[k];
-    cv::Mat inl;
-    cv::theRNG().state = 0x5eed5eedull + k;
-    // AP3P: OpenCV draws 4 points per sample (3 for the solver, 1 to choose among its solutions),
-    // against 5 for its EPnP default; with ~80% wrong matches (the modality gap) that matters.
-    try {
-      if (!cv::solvePnPRansac(c.obj, c.img, intrinsics(g.f, W, H), cv::noArray(), g.rvec, g.tvec, false, iterations,
-                              float(px), 0.9999, inl, cv::SOLVEPNP_AP3P))
-        return;
-    } catch (const cv::Exception&) {
-      return;  // degenerate points (all collinear, say): no camera at this focal
-    }
-    // Reprojection ignores the sign of depth: keep only cameras that see their inliers in front.
-    const Projection p(g, W, H);
-    int in_front = 0;
-    for (int j = 0; j < inl.rows; ++j) {
-      g.inliers.push_back(inl.at<int>(j));
-      in_front += p.to_camera(c.obj[size_t(g.inliers.back())])[2] > 0;
-    }
-    if (in_front < inl.rows * 9 / 10 || !admissible(g)) return;
+    if (!ransac_at_focal(c, focals[k], W, H, px, iterations, 0x5eed5eedull + k, g) || !admissible(g)) return;
     g.inliers = inliers_of(g, c, W, H, px, &g.rms_px);
     per_focal[k] = g;
   });
@@ -443,13 +507,25 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   // OpenCV's thread-local RNG gets a fixed state per registration, so no step that draws from it can
   // depend on what ran before on the thread (bench's order).
   cv::theRNG().state = 0x5eed5eedull;
-  fq_ = detect_query_features(query, o);
-  rendered_.emplace(query, surface_, o);
+  Features untilted;  // the renderings' exact matching needs these too: detected once
+  fq_ = detect_query_features(query, o, &untilted);
+  if (std::find(o.query_tilts.begin(), o.query_tilts.end(), 1.0) != o.query_tilts.end())
+    rendered_.emplace(query, surface_, o, std::move(untilted));
+  else
+    rendered_.emplace(query, surface_, o);
   fr_ = prepared ? prepared->features(o) : detect_reference_features(ref_.bgr, o);  // a copy shares the descriptors
   lifted_.resize(fr_.keypoints.size());
   for (size_t j = 0; j < fr_.keypoints.size(); ++j)
     if (const auto e = ref_.ecef_at(fr_.keypoints[j].pt.x, fr_.keypoints[j].pt.y)) lifted_[j] = frame_.ecef_to_enu(*e);
-  const Matches own = o.given_matches ? Matches{} : match_features(fq_, fr_, o.ratio);
+  Matches own;
+  if (!o.given_matches && fq_.keypoints.size() >= 2 && fr_.keypoints.size() >= 2) {
+    // The ratio test's neighbours and guided matching's (match_knn) from one set of products.
+    KnnBothWays both = knn_match_both_ways(fq_.descriptors, fr_.descriptors, 2, 5, fq_.binary);
+    own = ratio_test_matches(fq_, fr_, both.query_to_train, o.ratio);
+    if (fq_.keypoints.size() >= 5) knn_ = std::move(both.train_to_query);
+  } else if (!o.given_matches) {
+    own = match_features(fq_, fr_, o.ratio);
+  }
   const Matches& mt = o.given_matches ? *o.given_matches : own;
   r_.query_keypoints = mt.query_keypoints;
   r_.ref_keypoints = mt.ref_keypoints;
@@ -553,9 +629,9 @@ void CameraSearch::offer(const Candidate& c, int support) {
 }
 
 // PnP on the matches grown around camera `g`, at its focal: RANSAC's camera, or `g` itself when it
-// explains more of them. solvePnPRansac re-solves its best sample's inliers with EPnP at the end,
-// which on a few nearly coplanar points can land far off (urban seed 42, scene 0, view 2: 2
-// inliers of 33 where the camera the matches came from had 17).
+// explains more of them (OpenCV's RANSAC, used before ransac_at_focal, re-solved its best sample's
+// inliers with EPnP, which on a few nearly coplanar points could land far off: urban seed 42,
+// scene 0, view 2, 2 inliers of 33 where the camera the matches came from had 17).
 CameraGuess CameraSearch::refit(const CameraGuess& g, const Correspondences& c) const {
   CameraGuess here = g;
   here.inliers = inliers_of(g, c, W_, H_, o_.ransac_px, &here.rms_px);
@@ -676,7 +752,7 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
 // ranked by guided matches over chance, then those of local triples ranked the same way (first
 // those with a seed's inliers, then those with 4-5, then triples of the knn pairs their neighbours
 // agree with most, consistent_pairs). On views
-// whose right global matches are 2-10 of 250-400, solvePnPRansac returns a chance camera at every
+// whose right global matches are 2-10 of 250-400, RANSAC PnP returns a chance camera at every
 // focal, while a camera near the true one is often among the first few dozen distinct upright
 // solutions. A list is made only when the lists before it were screened in vain (the results are
 // those of making them all first: each list draws from its own seeded generators).
@@ -692,30 +768,20 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
     Eigen::Vector3d centre;
     double heading;  // of the camera's x axis (level on an upright camera), radians from east
   };
-  // The upright solutions of P3P on matches a, b, c of `pool` at focal f with lo to hi inliers among
-  // `counted_on` go to `out`.
-  const auto solve_triple = [&](const Correspondences& pool, size_t a, size_t b, size_t c, double f,
-                                const cv::Matx33d& K, const Correspondences& counted_on, int lo, int hi,
-                                std::vector<Scored>& out) {
-    if (a == b || b == c || a == c) return;
-    const std::vector<cv::Point3d> obj = {pool.obj[a], pool.obj[b], pool.obj[c]};
-    const std::vector<cv::Point2d> img = {pool.img[a], pool.img[b], pool.img[c]};
-    std::vector<cv::Mat> rvecs, tvecs;
-    int solutions = 0;
-    try {
-      solutions = cv::solveP3P(obj, img, K, cv::noArray(), rvecs, tvecs, cv::SOLVEPNP_AP3P);
-    } catch (const cv::Exception&) {
-      return;  // a degenerate triple
-    }
+  // The upright solutions of P3P on matches a, b, c of a pool (`solver`, at focal f) with lo to hi
+  // inliers among `counted_on` go to `out`.
+  const auto solve_triple = [&](const P3PSolver& solver, size_t a, size_t b, size_t c, double f,
+                                const Correspondences& counted_on, int lo, int hi, std::vector<Scored>& out) {
+    std::array<P3PPose, 4> poses;
+    const int solutions = solver.solve(a, b, c, poses);  // none for a degenerate triple
     for (int s = 0; s < solutions; ++s) {
-      cv::Matx33d R;
-      cv::Rodrigues(rvecs[size_t(s)], R);
+      const cv::Matx33d& R = poses[size_t(s)].R;
       if (!is_upright_drone_camera(R, kMaxRollDeg)) continue;
       int inliers = 0;
-      for_each_inlier(Projection(R, cv::Vec3d(tvecs[size_t(s)]), f, W_, H_), counted_on, o_.ransac_px,
+      for_each_inlier(Projection(R, poses[size_t(s)].t, f, W_, H_), counted_on, o_.ransac_px,
                       [&](size_t, double) { ++inliers; });
       if (inliers < lo || inliers > hi) continue;
-      Scored sc{CameraGuess{f, rvecs[size_t(s)], tvecs[size_t(s)], {}, 0}, inliers, 0, {}, 0};
+      Scored sc{camera_guess(f, poses[size_t(s)]), inliers, 0, {}, 0};
       sc.centre = centre_of(sc.camera);
       sc.heading = std::atan2(R(0, 1), R(0, 0));
       if (admissible(sc.camera)) out.push_back(std::move(sc));
@@ -724,14 +790,14 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
   std::vector<std::vector<Scored>> per_focal(grid.size());
   parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
     const double f = grid[k];
-    const cv::Matx33d K = intrinsics(f, W_, H_);
     std::mt19937 rng(uint32_t(0x5eed + k));
     for (const Correspondences* pool : std::array<const Correspondences*, 2>{&global_, &distinctive}) {
       if (pool->size() < 4) continue;
+      const P3PSolver solver(pool->obj, pool->img, f, W_ / 2.0, H_ / 2.0);
       std::uniform_int_distribution<size_t> pick(0, pool->size() - 1);
       for (int d = 0; d < kUprightDraws; ++d) {
         const size_t a = pick(rng), b = pick(rng), c = pick(rng);
-        solve_triple(*pool, a, b, c, f, K, global_, kMinSeedInliers, std::numeric_limits<int>::max(), per_focal[k]);
+        solve_triple(solver, a, b, c, f, global_, kMinSeedInliers, std::numeric_limits<int>::max(), per_focal[k]);
       }
     }
   });
@@ -819,7 +885,7 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
     if (pool.size() < 4) return per;
     parallel_for_each_index(grid.size(), default_thread_count(), [&](size_t k) {
       const double f = grid[k];
-      const cv::Matx33d K = intrinsics(f, W_, H_);
+      const P3PSolver solver(pool.obj, pool.img, f, W_ / 2.0, H_ / 2.0);
       std::mt19937 rng(uint32_t(seed + k));
       std::uniform_int_distribution<size_t> pick(0, pool.size() - 1);
       for (int d = 0; d < draws; ++d) {
@@ -828,7 +894,7 @@ void CameraSearch::upright_hypotheses(const Correspondences& distinctive,
         if (n.size() < 2) continue;
         std::uniform_int_distribution<size_t> pick_near(0, n.size() - 1);
         const size_t b = n[pick_near(rng)], c = n[pick_near(rng)];
-        solve_triple(pool, a, b, c, f, K, counted_on, lo, hi, per[k]);
+        solve_triple(solver, a, b, c, f, counted_on, lo, hi, per[k]);
       }
     });
     return per;
@@ -997,7 +1063,7 @@ PnpResult CameraSearch::search() {
                  std::to_string(r_.matches) + ")";
     return r_;
   }
-  match_knn();
+  if (knn_.empty()) match_knn();
   std::vector<size_t> order(global_.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return global_ratio_[a] < global_ratio_[b]; });

@@ -20,10 +20,14 @@ cv::Mat smoothed(const cv::Mat& bgr) {
 }  // namespace
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
+    : RenderMatcher(query_bgr, surface, o, detect_features(query_bgr, o)) {}
+
+RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o,
+                             Features query_exact)
     : surface_(surface),
       options_(o),
       query_smoothed_(detect_features(smoothed(query_bgr), o)),
-      query_exact_(detect_features(query_bgr, o)) {}
+      query_exact_(std::move(query_exact)) {}
 
 RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode) const {
   using Clock = std::chrono::steady_clock;

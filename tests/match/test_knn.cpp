@@ -91,3 +91,41 @@ TEST(KnnMatch, EdgesAndBinaryDescriptors) {
   cv::randu(bt, 0, 256);
   expect_same(match::knn_match(bq, bt, 2, true), bf(bq, bt, 2, cv::NORM_HAMMING));
 }
+
+// Both directions from one set of products: each what knn_match gives for that direction alone (and
+// so BFMatcher's), across several query blocks, with ties, with fewer rows than k, and for binary
+// descriptors.
+TEST(KnnMatch, BothWaysEqualsEachDirectionAlone) {
+  const auto [q, t] = sift_pair();
+  match::KnnBothWays both = match::knn_match_both_ways(q, t, 2, 5, false);
+  expect_same(both.query_to_train, bf(q, t, 2));
+  expect_same(both.train_to_query, bf(t, q, 5));
+
+  cv::Mat rq(2600, 128, CV_32F), rt(1500, 128, CV_32F);  // 2600 queries: three blocks of 1024
+  cv::RNG rng(11);
+  rng.fill(rq, cv::RNG::UNIFORM, 0.0, 1.0);
+  rng.fill(rt, cv::RNG::UNIFORM, 0.0, 1.0);
+  rq.row(4).copyTo(rq.row(2500));  // a train row's tie across blocks: the lower query index first
+  rq.row(4).copyTo(rt.row(9));
+  both = match::knn_match_both_ways(rq, rt, 2, 5, false);
+  expect_same(both.query_to_train, bf(rq, rt, 2));
+  expect_same(both.train_to_query, bf(rt, rq, 5));
+  EXPECT_EQ(both.train_to_query[9][0].trainIdx, 4);
+  EXPECT_EQ(both.train_to_query[9][1].trainIdx, 2500);
+
+  cv::Mat fq(4, 32, CV_32F), ft(3, 32, CV_32F);
+  cv::randu(fq, 0, 1);
+  cv::randu(ft, 0, 1);
+  both = match::knn_match_both_ways(fq, ft, 5, 5, false);
+  expect_same(both.query_to_train, bf(fq, ft, 5));
+  expect_same(both.train_to_query, bf(ft, fq, 5));
+  EXPECT_EQ(both.train_to_query[0].size(), 4u);
+  EXPECT_THROW(match::knn_match_both_ways(fq, ft, 2, 0, false), Error);
+
+  cv::Mat bq(50, 32, CV_8U), bt(80, 32, CV_8U);
+  cv::randu(bq, 0, 256);
+  cv::randu(bt, 0, 256);
+  both = match::knn_match_both_ways(bq, bt, 2, 5, true);
+  expect_same(both.query_to_train, bf(bq, bt, 2, cv::NORM_HAMMING));
+  expect_same(both.train_to_query, bf(bt, bq, 5, cv::NORM_HAMMING));
+}

@@ -175,12 +175,13 @@ TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
   EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.03);
 }
 
-// Seed 2027, scene 0, view 0 is mostly facades: 8 of its 254 global matches are right, and neither
-// RANSAC search finds its camera. The third round (upright P3P hypotheses, each screened by
-// matching the query against the reference rendered from it) does: the rendering from the true
-// camera matches the query in 32 places within 6 px. Measured: GE 1.10 m, the centre 7.2 m off
-// along the focal-distance ambiguity (focal 7% long); a chance camera is ~100 m off.
-TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
+// Seed 2027, scene 0, view 0 is mostly facades: 8 of its 254 global matches are right. With
+// OpenCV's RANSAC (4-point samples: clean w^4 of the time at an inlier ratio w) neither RANSAC
+// search found its camera, and the third round did (GE 1.10 m, the centre 7.2 m off along the
+// focal-distance ambiguity, focal 7% long). With P3P triples and every solution scored
+// (ransac_at_focal, clean w^3 of the time) the first round finds it: GE 0.30 m, 0.6 m off, focal
+// 0.4% short (AMD EPYC, AVX2). A chance camera is ~100 m off.
+TEST(PnpDem, RecoversAFacadeViewWithFewRightMatches) {
   const PnpOnView v = pnp_on_view(UrbanScene(2027, 1, true), 0, 0);
   const match::PnpResult& r = v.r;
   const io::EvalNpz& gt = v.gt;
@@ -190,7 +191,6 @@ TEST(PnpDem, RecoversAFacadeViewFromUprightHypothesesScreenedByRendering) {
   std::printf("round %d: %d matches, %d inliers, rendering support %d; centre off by %.2f m, focal %.1f px (true %.1f), "
               "GE %.2f m\n", r.search_round, r.matches, r.inliers, r.render_support, centre_err, r.camera.K(0, 0),
               gt.K(0, 0), ge);
-  EXPECT_EQ(r.search_round, 3);
   EXPECT_LT(centre_err, 10.0);
   EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.1);
   EXPECT_LT(ge, 2.0);
@@ -228,9 +228,10 @@ void expect_third_search_finds_web_view(uint64_t seed, int scenes, int scene, in
 // Urban 7 web, scene 1, view 1: the true camera explains 5 of the 202 global matches, and the
 // upright hypothesis near it (1.7 m) has 6 inliers, no more than hundreds of chance ones (rank 123
 // of 366, while 40 are screened), but the most guided matches over chance (85; the next 29).
-// Screened among those, it is found (0.2 m off).
+// Screened among those, it is found: 0.2 m off with OpenCV's RANSAC in the screening, 5.9 m off
+// along the focal-distance ambiguity (focal 4.4% long, GE 0.73 m) with ransac_at_focal.
 TEST(PnpDem, FindsAWebReferenceViewAmongTheHypothesesWithMostGuidedMatches) {
-  expect_third_search_finds_web_view(7, 2, 1, 1, 8);
+  expect_third_search_finds_web_view(7, 2, 1, 1, 8, 8.0);
 }
 
 // Urban 7 web, scene 5, view 2: the true camera explains 6 of the global matches (a hypothesis

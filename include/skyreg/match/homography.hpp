@@ -76,8 +76,9 @@ Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o);
 // sees at pitch p is foreshortened along the image's vertical axis by about sin(p). Detecting on the
 // query stretched vertically by t (1 / sin(p)) undoes it for nadir reference keypoints; this is
 // ASIFT's affine simulation restricted to the one tilt direction that occurs, at a fraction of its
-// cost. Keypoints are in the original image's pixels.
-Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o);
+// cost. Keypoints are in the original image's pixels. `untilted`, if given and the tilts hold 1,
+// gets the features of the image itself, detect_features(bgr, o), as they were detected.
+Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Features* untilted = nullptr);
 
 // Keypoints matched between query and reference (ratio test): pixel positions, keypoint indices, counts.
 struct Matches {
@@ -87,6 +88,9 @@ struct Matches {
   int query_keypoints = 0, ref_keypoints = 0;
 };
 Matches match_features(const Features& query, const Features& ref, double ratio);
+// The same from the query's two nearest reference keypoints already found (knn_match(query, ref, 2)).
+Matches ratio_test_matches(const Features& query, const Features& ref, const std::vector<std::vector<cv::DMatch>>& knn,
+                           double ratio);
 Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
 
 // Throws skyreg::Error for an unknown detector; a registration that fails returns ok = false.

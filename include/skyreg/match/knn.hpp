@@ -17,4 +17,12 @@ namespace skyreg::match {
 // or types differ.
 std::vector<std::vector<cv::DMatch>> knn_match(const cv::Mat& query, const cv::Mat& train, int k, bool binary);
 
+// knn_match(query, train, k_query, binary) and knn_match(train, query, k_train, binary) at once: the
+// float descriptors' products are made once for both (pnp-dem needs the query's 2 nearest reference
+// keypoints and every reference keypoint's 5 nearest query ones).
+struct KnnBothWays {
+  std::vector<std::vector<cv::DMatch>> query_to_train, train_to_query;
+};
+KnnBothWays knn_match_both_ways(const cv::Mat& query, const cv::Mat& train, int k_query, int k_train, bool binary);
+
 }  // namespace skyreg::match

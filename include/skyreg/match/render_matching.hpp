@@ -20,6 +20,9 @@ class RenderMatcher {
   // The query's own features (no tilts: a rendering from near its camera has its viewpoint), both
   // on the image and on it smoothed like the renderings.
   RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o);
+  // The same with the query's exact features given: detect_features(query_bgr, o), which the caller
+  // has already made (pnp-dem: the untilted part of its query features).
+  RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o, Features query_exact);
 
   // A rendering is the reference resampled to the drone's resolution, several query pixels per
   // reference pixel, with the reference's own noise and compression blown up with it. So the search
