@@ -3,6 +3,7 @@
 // geo-anchored fit), one thread, from oracle point maps of a synthetic suburban pair.
 #include <benchmark/benchmark.h>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 
 #include <filesystem>
@@ -10,6 +11,7 @@
 
 #include "skyreg/match/descriptor_matching.hpp"
 #include "skyreg/match/knn.hpp"
+#include "skyreg/match/p3p.hpp"
 #include "skyreg/recon/focal.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/synth/cameras.hpp"
@@ -144,5 +146,39 @@ static void BM_KnnMatch8000x8000(benchmark::State& s) {
   s.counters["queries"] = double(out.size());
 }
 BENCHMARK(BM_KnnMatch8000x8000)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// P3P on one triple: OpenCV's solveP3P (AP3P; arg 0), which pnp-dem's RANSAC called through
+// solvePnPRansac, against match::P3PSolver (OpenGV's Kneip solver; arg 1), which it calls now.
+static void BM_P3P(benchmark::State& s) {
+  static const std::pair<std::vector<cv::Point3d>, std::vector<cv::Point2d>> pool = [] {
+    std::vector<cv::Point3d> X;
+    std::vector<cv::Point2d> x;
+    cv::RNG rng(5);
+    for (int i = 0; i < 300; ++i) {  // a camera 100 m above ground points, looking straight down
+      const cv::Point3d p(rng.uniform(-60.0, 60.0), rng.uniform(-45.0, 45.0), rng.uniform(0.0, 10.0));
+      X.push_back(p);
+      x.emplace_back(700 * p.x / (100 - p.z) + 512, 700 * p.y / (100 - p.z) + 384);
+    }
+    return std::make_pair(X, x);
+  }();
+  const cv::Matx33d K(700, 0, 512, 0, 700, 384, 0, 0, 1);
+  const match::P3PSolver solver(pool.first, pool.second, 700, 512, 384);
+  std::array<match::P3PPose, 4> poses;
+  size_t i = 0, solutions = 0;
+  for (auto _ : s) {
+    const size_t a = i % 300, b = (i + 101) % 300, c = (i + 203) % 300;
+    ++i;
+    if (s.range(0) == 0) {
+      std::vector<cv::Mat> rv, tv;
+      solutions += size_t(cv::solveP3P(std::vector<cv::Point3d>{pool.first[a], pool.first[b], pool.first[c]},
+                                       std::vector<cv::Point2d>{pool.second[a], pool.second[b], pool.second[c]}, K,
+                                       cv::noArray(), rv, tv, cv::SOLVEPNP_AP3P));
+    } else {
+      solutions += size_t(solver.solve(a, b, c, poses));
+    }
+  }
+  s.counters["solutions_per_triple"] = double(solutions) / double(std::max<size_t>(i, 1));
+}
+BENCHMARK(BM_P3P)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
 BENCHMARK_MAIN();

@@ -690,14 +690,17 @@ void CameraSearch::try_seed(const CameraGuess& s, const Correspondences* fitted_
 }
 
 // Seeds: the best few focal-grid cameras with clearly different focals (the best one is wrong when
-// chance matches happen to agree), in two rounds. Most views have enough right matches for a short
-// RANSAC to find their camera among the top three focals. When none of those is trusted, the right
-// matches can be as few as 1 in 20 (a parking lot whose cars moved: urban seed 42, scene 0, view 3,
-// 16 of 321), and a 4-point sample is then clean once in ~160000 draws. Among the 120 most
-// distinctive matches (lowest ratio-test ratio) that view has 10 right ones, 1 in ~20000 draws; so
-// the second round samples from those, 10000 draws per focal (the focals next to the true one each
-// get their chance), ranks the cameras on all matches, and tries up to 12 of them without the focal
-// spacing, until one is trusted.
+// chance matches happen to agree), in two rounds, each tried in turn until one is trusted. Most
+// views have enough right matches for a short RANSAC to find their camera among the top three
+// focals. (Round 1 used to try all three and keep the best supported: stopping at the first trusted
+// one halved a registered view's time for the same registrations, on urban 42 ideal, 7 web and
+// 20261223 web: 19 of 24 views, mean GE 0.186 -> 0.174, 0.510 -> 0.510, 0.401 -> 0.436 m.) When
+// none of those is trusted, the right matches can be as few as 1 in 20 (a parking lot whose cars
+// moved: urban seed 42, scene 0, view 3, 16 of 321), and a triple is then clean once in ~8000
+// draws. Among the 120 most distinctive matches (lowest ratio-test ratio) that view has 10 right
+// ones, 1 in ~1700 draws; so the second round samples from those, 10000 draws per focal (the
+// focals next to the true one each get their chance), ranks the cameras on all matches, and tries
+// up to 12 of them without the focal spacing.
 void CameraSearch::search_seeds(const Correspondences& distinctive) {
   const std::vector<double> grid = focal_grid(W_, o_);
   const auto seen_before = [&](const CameraGuess& s) {
@@ -736,7 +739,7 @@ void CameraSearch::search_seeds(const Correspondences& distinctive) {
       if (distinct) seeds.push_back(h);
     }
     for (const CameraGuess& s : seeds) {
-      if (!round.spaced_focals && cam_.valid()) break;  // trusted cameras are well supported
+      if (cam_.valid()) break;  // trusted cameras are well supported
       if (out_of_time()) break;
       if (seen_before(s)) continue;
       tried_.push_back(s);
