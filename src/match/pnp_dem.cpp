@@ -443,6 +443,7 @@ class CameraSearch {
   };
 
   bool admissible(const CameraGuess& g) const;
+  bool focal_inside_range(const CameraGuess& g) const;
   // Guided matches (8 px window) around `p`, and their chance level: the mean count in windows
   // shifted 48 px in four directions.
   std::pair<int, double> guided_and_decoy(const Projection& p) const;
@@ -590,9 +591,22 @@ std::pair<int, double> CameraSearch::guided_and_decoy(const Projection& p) const
 // `chance`: the chance level of the matching that produced `from`, called only when needed. A
 // camera must explain half of the guided or rendered matches it was fitted to (not of the global
 // ones: most of those are wrong on any view).
+// A camera whose refined focal ran to an end of the search range, or past it (refine() keeps 0.25
+// to 4 widths), is the focal-distance ambiguity running away, not the query's camera: urban seed 1,
+// scene 0, view 4 was trusted at 150 px (0.29 widths; the true focal 343 px), 100 m off, its 20
+// inliers bunched in 2% of the image. fit_camera_to_points refuses such cameras the same way.
+bool CameraSearch::focal_inside_range(const CameraGuess& g) const {
+  const std::vector<double> grid = focal_grid(W_, o_);
+  return g.f > grid.front() * 1.01 && g.f < grid.back() * 0.99;
+}
+
 bool CameraSearch::passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
                           const std::function<double()>& chance, Candidate& out) {
   if (int(g.inliers.size()) < o_.min_inliers) return false;
+  if (!focal_inside_range(g)) {
+    ++rejected_;
+    return false;
+  }
   if (explain_half && g.inliers.size() * 2 < from.size()) {
     ++refused_under_half_;
     return false;
@@ -1105,7 +1119,7 @@ void CameraSearch::polish() {
     const CameraGuess fit = refit(cam_, c);
     if (int(fit.inliers.size()) < kMinSeedInliers) break;
     const CameraGuess g = refine(fit, c, W_, H_, o_.ransac_px);
-    if (g.inliers.size() * 2 < c.size() || !admissible(g)) break;
+    if (g.inliers.size() * 2 < c.size() || !admissible(g) || !focal_inside_range(g)) break;
     const int support = rendered_->support(local_camera(g, W_, H_));
     Candidate polished;
     const bool candidate = support >= o_.min_inliers &&

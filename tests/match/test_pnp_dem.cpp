@@ -175,6 +175,20 @@ TEST(PnpDem, RecoversAParkingLotViewWhoseCarsMoved) {
   EXPECT_NEAR(r.camera.K(0, 0) / gt.K(0, 0), 1.0, 0.03);
 }
 
+// Urban seed 1 (two scenes, vehicles moved: synth's default), scene 0, view 4: RANSAC's second
+// round offers a camera at 150 px (0.29 image widths, below the 0.3-3 widths searched; the true
+// focal is 343 px) 100 m off, whose 20 inliers, bunched in 2% of the image, pass the chance and
+// rendering tests (support 22). A focal run to the end of the search range is refused, and the
+// search goes on to the true camera (0.6 m off, focal 341 px).
+TEST(PnpDem, RefusesACameraWhoseFocalRanToTheEndOfTheSearchRange) {
+  const PnpOnView v = pnp_on_view(UrbanScene(1, 2, true), 0, 4);
+  std::printf("ok %d, round %d, focal %.1f px (true %.1f), centre off by %.2f m\n", v.r.ok, v.r.search_round,
+              v.r.ok ? v.r.camera.K(0, 0) : 0.0, v.gt.K(0, 0), v.centre_err_m);
+  ASSERT_TRUE(v.r.ok) << v.r.failure;
+  EXPECT_LT(v.centre_err_m, 3.0);
+  EXPECT_NEAR(v.r.camera.K(0, 0) / v.gt.K(0, 0), 1.0, 0.03);
+}
+
 // Seed 2027, scene 0, view 0 is mostly facades: 8 of its 254 global matches are right. With
 // OpenCV's RANSAC (4-point samples: clean w^4 of the time at an inlier ratio w) neither RANSAC
 // search found its camera, and the third round did (GE 1.10 m, the centre 7.2 m off along the
