@@ -4,6 +4,8 @@
 // 17 us per call, most of it spent converting its arrays, undistorting the pixels and making
 // rotation vectors; OpenGV's takes 2 us. pnp-dem solves 10^5-10^6 triples per view (RANSAC at 24
 // focals, the third round's upright hypotheses), so that was a third of a failing view's time.
+// On random drone-like triples it finds the true pose every time and 92% of AP3P's other exact
+// solutions (tests/match/test_p3p.cpp).
 #include <array>
 #include <vector>
 
