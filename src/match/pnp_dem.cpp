@@ -1174,6 +1174,18 @@ PnpResult CameraSearch::finish() {
       r.failure = "no camera with at least " + min + " PnP inliers (best " + best + ", guided matching included)";
     return r;
   }
+  // The last check: the rendering from the camera found must match the query in at least half as
+  // many places as the camera has inliers. A camera fitted to repeated structure explains its own
+  // matches but not the rest of the view: with a heading prior 180 degrees off (ctest
+  // ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) the search trusted one 355 m off with 113
+  // inliers and a support of 25 (0.22); the right cameras of urban 1 and 42 ideal, 7 and 20261223
+  // web (about 80) have 0.7 and more.
+  if (2 * cam_support_ < int(cam_.inliers.size())) {
+    r.failure = "the camera found (" + std::to_string(cam_.inliers.size()) + " inliers) is not confirmed by its "
+                "rendering of the reference, which matches the query in only " + std::to_string(cam_support_) +
+                " places";
+    return r;
+  }
   r.render_support = cam_support_;
   r.reprojection_px = cam_.rms_px;
   r.camera = to_pinhole(cam_, frame_, W_, H_);
