@@ -47,6 +47,13 @@ std::vector<double> focal_grid(int w, const MatchOptions& o) {
   return grid;
 }
 
+// Whether focal f lies inside the range `grid` searches, clear of its ends: a refined focal that ran
+// to an end, or past it (refine() keeps 0.25 to 4 widths), is the focal-distance ambiguity running
+// away, not the query's camera.
+bool inside_search_range(const std::vector<double>& grid, double f) {
+  return f > grid.front() * 1.01 && f < grid.back() * 0.99;
+}
+
 // 3D reference points (local ENU) with their query pixels, and which keypoints they came from.
 struct Correspondences {
   std::vector<cv::Point3d> obj;
@@ -153,9 +160,9 @@ int inliers_above(const Projection& p, const Correspondences& c, double px, int 
   int in = 0;
   for (int i = 0; i < n; ++i) {
     if (in + (n - i) <= to_beat) return in;
-    const cv::Vec3d Xc = p.to_camera(c.obj[size_t(i)]);
-    if (!(Xc[2] > 0)) continue;
-    const double du = p.f * Xc[0] / Xc[2] + p.cx - c.img[size_t(i)].x, dv = p.f * Xc[1] / Xc[2] + p.cy - c.img[size_t(i)].y;
+    const std::optional<cv::Point2d> x = p.pixel(c.obj[size_t(i)]);
+    if (!x) continue;
+    const double du = x->x - c.img[size_t(i)].x, dv = x->y - c.img[size_t(i)].y;
     in += du * du + dv * dv <= px2;
   }
   return in;
@@ -443,7 +450,6 @@ class CameraSearch {
   };
 
   bool admissible(const CameraGuess& g) const;
-  bool focal_inside_range(const CameraGuess& g) const;
   // Guided matches (8 px window) around `p`, and their chance level: the mean count in windows
   // shifted 48 px in four directions.
   std::pair<int, double> guided_and_decoy(const Projection& p) const;
@@ -590,20 +596,13 @@ std::pair<int, double> CameraSearch::guided_and_decoy(const Projection& p) const
 
 // `chance`: the chance level of the matching that produced `from`, called only when needed. A
 // camera must explain half of the guided or rendered matches it was fitted to (not of the global
-// ones: most of those are wrong on any view).
-// A camera whose refined focal ran to an end of the search range, or past it (refine() keeps 0.25
-// to 4 widths), is the focal-distance ambiguity running away, not the query's camera: urban seed 1,
-// scene 0, view 4 was trusted at 150 px (0.29 widths; the true focal 343 px), 100 m off, its 20
-// inliers bunched in 2% of the image. fit_camera_to_points refuses such cameras the same way.
-bool CameraSearch::focal_inside_range(const CameraGuess& g) const {
-  const std::vector<double> grid = focal_grid(W_, o_);
-  return g.f > grid.front() * 1.01 && g.f < grid.back() * 0.99;
-}
-
+// ones: most of those are wrong on any view). Its focal must lie inside the range searched
+// (inside_search_range): urban seed 1, scene 0, view 4 was trusted at 150 px (0.29 widths; the true
+// focal 343 px), 100 m off, its 20 inliers bunched in 2% of the image.
 bool CameraSearch::passes(const CameraGuess& g, const Correspondences& from, bool explain_half,
                           const std::function<double()>& chance, Candidate& out) {
   if (int(g.inliers.size()) < o_.min_inliers) return false;
-  if (!focal_inside_range(g)) {
+  if (!inside_search_range(focal_grid(W_, o_), g.f)) {
     ++rejected_;
     return false;
   }
@@ -1119,7 +1118,7 @@ void CameraSearch::polish() {
     const CameraGuess fit = refit(cam_, c);
     if (int(fit.inliers.size()) < kMinSeedInliers) break;
     const CameraGuess g = refine(fit, c, W_, H_, o_.ransac_px);
-    if (g.inliers.size() * 2 < c.size() || !admissible(g) || !focal_inside_range(g)) break;
+    if (g.inliers.size() * 2 < c.size() || !admissible(g) || !inside_search_range(focal_grid(W_, o_), g.f)) break;
     const int support = rendered_->support(local_camera(g, W_, H_));
     Candidate polished;
     const bool candidate = support >= o_.min_inliers &&
@@ -1238,8 +1237,7 @@ std::optional<CameraFit> fit_camera_to_points(const std::vector<cv::Point2f>& pi
   // A camera that explains a minority of the points, or whose focal ran to the end of the search
   // range, is some camera, not the query's (a homography's transfer on an urban view gives such).
   const std::vector<double> grid = focal_grid(W);
-  if (int(g.inliers.size()) < min_inliers || g.inliers.size() * 2 < c.size() || g.f <= grid.front() * 1.01 ||
-      g.f >= grid.back() * 0.99)
+  if (int(g.inliers.size()) < min_inliers || g.inliers.size() * 2 < c.size() || !inside_search_range(grid, g.f))
     return std::nullopt;
   return CameraFit{to_pinhole(g, frame, W, H), int(g.inliers.size()), int(c.size()), g.rms_px};
 }
