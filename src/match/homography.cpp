@@ -2,6 +2,7 @@
 #include "skyreg/match/knn.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -139,7 +140,14 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& re
 
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o) {
   HomographyResult r;
-  const Matches mt = match_features(detect_query_features(query_bgr, o), ref_features, o.ratio);
+  using Clock = std::chrono::steady_clock;
+  const auto since = [](Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); };
+  auto t = Clock::now();
+  const Features fq = detect_query_features(query_bgr, o);
+  r.stage_seconds.emplace_back("query_features_s", since(t));
+  t = Clock::now();
+  const Matches mt = match_features(fq, ref_features, o.ratio);
+  r.stage_seconds.emplace_back("knn_s", since(t));
   cv::theRNG().state = 0x5eed5eedull;  // RANSAC's draws must not depend on what ran before on the thread
   r.query_keypoints = mt.query_keypoints;
   r.ref_keypoints = mt.ref_keypoints;
@@ -156,7 +164,9 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& r
     return r;
   }
   cv::Mat inl;
+  t = Clock::now();
   const cv::Mat H = cv::findHomography(pq, pr, cv::USAC_MAGSAC, o.ransac_px, inl, 10000, 0.999);
+  r.stage_seconds.emplace_back("ransac_s", since(t));
   r.inliers = inl.empty() ? 0 : cv::countNonZero(inl);
   if (H.empty() || r.inliers < o.min_inliers) {
     r.failure = "no homography with at least " + std::to_string(o.min_inliers) + " inliers (" +

@@ -1179,6 +1179,9 @@ PnpResult CameraSearch::finish() {
   // ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) the search trusted one 355 m off with 113
   // inliers and a support of 25 (0.22); the right cameras of urban 1 and 42 ideal, 7 and 20261223
   // web (about 80) have 0.7 and more.
+  // (Measured on renderings at full size, as it was made: half-size detection finds fewer matches.)
+  const LocalCamera found = local_camera(cam_, W_, H_);
+  if (rendered_->detects_at_half(found)) cam_support_ = rendered_->support(found, /*full_size=*/true);
   if (2 * cam_support_ < int(cam_.inliers.size())) {
     r.failure = "the camera found (" + std::to_string(cam_.inliers.size()) + " inliers) is not confirmed by its "
                 "rendering of the reference, which matches the query in only " + std::to_string(cam_support_) +
@@ -1256,9 +1259,16 @@ io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const Ref
   const Eigen::Matrix3d Kinv = cam.K.inverse();
   parallel_for_each_index(size_t(cam.height), default_thread_count(), [&](size_t row) {
     const int v = int(row);
+    Eigen::Vector3d d[raycast::Scene::kPacket];
+    raycast::Hit hits[raycast::Scene::kPacket];
     for (int u = 0; u < cam.width; ++u) {
-      const Eigen::Vector3d d = (R * (Kinv * Eigen::Vector3d(u, v, 1))).normalized();
-      const raycast::Hit h = scene.intersect(c, d);
+      const int lane = u % raycast::Scene::kPacket;
+      if (lane == 0) {  // the next packet of rays along the row
+        const int n = std::min(raycast::Scene::kPacket, cam.width - u);
+        for (int i = 0; i < n; ++i) d[i] = (R * (Kinv * Eigen::Vector3d(u + i, v, 1))).normalized();
+        scene.intersect_packet(c, d, n, hits);
+      }
+      const raycast::Hit& h = hits[lane];
       if (!h.hit) continue;
       const geo::Geodetic g = ref.earth.to_geodetic(frame.enu_to_ecef(h.point));
       m.lat(v, u) = g.lat_deg;

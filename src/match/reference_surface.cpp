@@ -51,6 +51,11 @@ ReferenceSurface::ReferenceSurface(const recon::GeoReference& ref, const geo::En
   // is 2.5D, so the cells are bridged); on a perspective view's depth map it is an occlusion
   // boundary, so cells spanning a depth jump over 30 m are left open.
   Raster<int64_t> id(ref.height(), ref.width(), -1);
+  const size_t cells = size_t(ref.width()) * size_t(ref.height());
+  mesh_.vertices.reserve(cells);
+  pixel_.reserve(cells);
+  mesh_.triangles.reserve(2 * cells);
+  mesh_.materials.reserve(2 * cells);
   for (int v = 0; v < ref.height(); ++v)
     for (int u = 0; u < ref.width(); ++u)
       if (ref.valid(v, u)) {
@@ -83,11 +88,23 @@ SurfaceView ReferenceSurface::render(const LocalCamera& cam) const {
   out.bgr = cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(0));
   out.mask = cv::Mat(cam.height, cam.width, CV_8U, cv::Scalar(0));
   const Eigen::Matrix3d Kinv = cam.K.inverse();
+  constexpr int kScaleRowStep = 8;  // rows sampled for reference_px_per_pixel
+  std::vector<std::vector<float>> steps(size_t(cam.height + kScaleRowStep - 1) / kScaleRowStep);
   parallel_for_each_index(size_t(cam.height), default_thread_count(), [&](size_t row) {
     const int v = int(row);
+    const bool sampled = v % kScaleRowStep == 0;
+    Eigen::Vector2f previous(0, 0);
+    int previous_u = -2;
+    Eigen::Vector3d d[raycast::Scene::kPacket];
+    raycast::Hit hits[raycast::Scene::kPacket];
     for (int u = 0; u < cam.width; ++u) {
-      const Eigen::Vector3d d = (cam.cam_to_local * (Kinv * Eigen::Vector3d(u, v, 1))).normalized();
-      const raycast::Hit h = scene_->intersect(cam.centre, d);
+      const int lane = u % raycast::Scene::kPacket;
+      if (lane == 0) {  // the next packet of rays along the row
+        const int n = std::min(raycast::Scene::kPacket, cam.width - u);
+        for (int i = 0; i < n; ++i) d[i] = (cam.cam_to_local * (Kinv * Eigen::Vector3d(u + i, v, 1))).normalized();
+        scene_->intersect_packet(cam.centre, d, n, hits);
+      }
+      const raycast::Hit& h = hits[lane];
       if (!h.hit) continue;
       // The hit's reference pixel: barycentric interpolation of its triangle's vertex pixels.
       const Eigen::Vector3i& t = mesh_.triangles[h.triangle];
@@ -101,8 +118,19 @@ SurfaceView ReferenceSurface::render(const LocalCamera& cam) const {
                                 pixel_[size_t(t[2])] * float(wc);
       out.bgr.at<cv::Vec3b>(v, u) = bilinear(ref_.bgr, p.x(), p.y());
       out.mask.at<uint8_t>(v, u) = 255;
+      if (sampled) {
+        if (previous_u == u - 1) steps[size_t(v / kScaleRowStep)].push_back((p - previous).norm());
+        previous = p;
+        previous_u = u;
+      }
     }
   });
+  std::vector<float> all;
+  for (const auto& s : steps) all.insert(all.end(), s.begin(), s.end());
+  if (!all.empty()) {
+    std::nth_element(all.begin(), all.begin() + all.size() / 2, all.end());
+    out.reference_px_per_pixel = all[all.size() / 2];
+  }
   return out;
 }
 

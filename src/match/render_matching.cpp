@@ -17,30 +17,65 @@ cv::Mat smoothed(const cv::Mat& bgr) {
   cv::GaussianBlur(bgr, out, cv::Size(0, 0), RenderMatcher::kSmoothingPx);
   return out;
 }
+// Keypoints of `bgr` (smoothed first for Mode::smoothed), detected on it at half size when `half`;
+// positions and sizes are `bgr`'s pixels.
+Features detect_for(const cv::Mat& bgr, RenderMatcher::Mode mode, bool half, const MatchOptions& o, const cv::Mat& mask) {
+  const cv::Mat image = mode == RenderMatcher::Mode::smoothed ? smoothed(bgr) : bgr;
+  if (!half) return detect_features(image, o, mask);
+  cv::Mat small, small_mask;
+  cv::resize(image, small, cv::Size((bgr.cols + 1) / 2, (bgr.rows + 1) / 2), 0, 0, cv::INTER_AREA);
+  if (!mask.empty()) cv::resize(mask, small_mask, small.size(), 0, 0, cv::INTER_NEAREST);
+  Features f = detect_features(small, o, small_mask);
+  const float sx = float(bgr.cols) / float(small.cols), sy = float(bgr.rows) / float(small.rows);
+  for (cv::KeyPoint& k : f.keypoints) {
+    k.pt.x = (k.pt.x + 0.5f) * sx - 0.5f;
+    k.pt.y = (k.pt.y + 0.5f) * sy - 0.5f;
+    k.size *= sx;
+  }
+  return f;
+}
 }  // namespace
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
-    : RenderMatcher(query_bgr, surface, o, detect_features(query_bgr, o)) {}
+    : surface_(surface), options_(o), query_bgr_(query_bgr.clone()) {}
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o,
                              Features query_exact)
     : surface_(surface),
       options_(o),
-      query_smoothed_(detect_features(smoothed(query_bgr), o)),
-      query_exact_(std::move(query_exact)) {}
+      query_bgr_(query_bgr.clone()) {
+  query_features_[1][0] = std::move(query_exact);
+  std::call_once(made_[1][0], [] {});  // given
+}
 
-RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode) const {
+// Every Pass comes from render(), which made the query's features of its mode and size first.
+const Features& RenderMatcher::query(const Pass& p) const { return query_features_[p.mode == Mode::exact][p.half]; }
+
+namespace {
+bool at_half(const SurfaceView& view) {
+  return view.reference_px_per_pixel > 0 && view.reference_px_per_pixel <= RenderMatcher::kHalfBelow;
+}
+}  // namespace
+
+bool RenderMatcher::detects_at_half(const LocalCamera& camera) const { return at_half(view_from(camera)); }
+
+RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, bool full_size) const {
   using Clock = std::chrono::steady_clock;
   Pass p;
   p.camera = camera;
   p.mode = mode;
   const auto t0 = Clock::now();
-  const SurfaceView view = surface_.render(camera);
+  const SurfaceView view = view_from(camera);
   const double raycast_s = seconds_since(t0);
   const auto t1 = Clock::now();
   cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
   cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
-  p.rendered = detect_features(mode == Mode::smoothed ? smoothed(view.bgr) : view.bgr, options_, inside);
+  // (The exact matches stay at full size: at half, the polish's cameras came out 0.17 -> 0.35 m GE
+  // on urban 42 ideal.)
+  p.half = mode == Mode::smoothed && !full_size && at_half(view);
+  const int m = mode == Mode::exact, h = p.half;
+  std::call_once(made_[m][h], [&] { query_features_[m][h] = detect_for(query_bgr_, mode, p.half, options_, cv::Mat()); });
+  p.rendered = detect_for(view.bgr, mode, p.half, options_, inside);
   const double features_s = seconds_since(t1);
   const auto t2 = Clock::now();
   const Features& q = query(p);
@@ -53,6 +88,23 @@ RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode) 
   profile_.features_s += features_s;
   profile_.matching_s += matching_s;
   return p;
+}
+
+SurfaceView RenderMatcher::view_from(const LocalCamera& c) const {
+  const auto same = [&c](const LocalCamera& o) {
+    return o.K == c.K && o.cam_to_local == c.cam_to_local && o.centre == c.centre && o.width == c.width &&
+           o.height == c.height;
+  };
+  {
+    const std::lock_guard<std::mutex> lock(views_mutex_);
+    for (const auto& [camera, view] : recent_views_)
+      if (same(camera)) return view;  // (cv::Mat shares the pixels; no caller writes to them)
+  }
+  SurfaceView view = surface_.render(c);
+  const std::lock_guard<std::mutex> lock(views_mutex_);
+  recent_views_.emplace_back(c, view);
+  if (recent_views_.size() > kRecentViews) recent_views_.erase(recent_views_.begin());
+  return view;
 }
 
 RenderMatcher::Profile RenderMatcher::profile() const {
@@ -103,6 +155,8 @@ void RenderMatcher::correspondences(const Pass& p, double radius_px, std::vector
   }
 }
 
-int RenderMatcher::support(const LocalCamera& camera) const { return int(matches(render(camera), kSupportPx).size()); }
+int RenderMatcher::support(const LocalCamera& camera, bool full_size) const {
+  return int(matches(render(camera, Mode::smoothed, full_size), kSupportPx).size());
+}
 
 }  // namespace skyreg::match

@@ -264,8 +264,11 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       timings["raycast_s"] = seconds_since(t1);
     } else if (o.method == "homography") {
       const WorkingQuery w = working_query(query, o.match.max_side);
-      match::HomographyResult h = match::estimate_homography(w.image, prepared.features(o.match), o.match);
+      const match::Features& ref_features = prepared.features(o.match);
+      timings["reference_features_s"] = seconds_since(t0);  // ~0 when an earlier query against the reference made them
+      match::HomographyResult h = match::estimate_homography(w.image, ref_features, o.match);
       timings["matching_s"] = seconds_since(t0);
+      for (const auto& [stage, seconds] : h.stage_seconds) timings["homography_" + stage] = seconds;  // its parts
       if (w.scaled()) {  // H of the full-size pixels: first to the working pixels
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
         h.H = h.H * w.working_from_full_cv();

@@ -118,6 +118,47 @@ Hit Scene::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direc
   return h;
 }
 
+void Scene::intersect_packet(const Eigen::Vector3d& origin, const Eigen::Vector3d* directions, int count,
+                             Hit* hits) const {
+  if (count < 0 || count > kPacket) fail("a ray packet holds 1 to 8 rays");
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  alignas(32) int valid[kPacket];
+  alignas(32) RTCRayHit8 rh;
+  for (int i = 0; i < kPacket; ++i) {
+    valid[i] = i < count ? -1 : 0;
+    const Eigen::Vector3d& d = directions[i < count ? i : 0];
+    rh.ray.org_x[i] = float(origin.x());
+    rh.ray.org_y[i] = float(origin.y());
+    rh.ray.org_z[i] = float(origin.z());
+    rh.ray.dir_x[i] = float(d.x());
+    rh.ray.dir_y[i] = float(d.y());
+    rh.ray.dir_z[i] = float(d.z());
+    rh.ray.tnear[i] = 0.0f;
+    rh.ray.tfar[i] = std::numeric_limits<float>::infinity();
+    rh.ray.time[i] = 0.0f;
+    rh.ray.mask[i] = 0xFFFFFFFFu;
+    rh.ray.id[i] = unsigned(i);
+    rh.ray.flags[i] = 0;
+    rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+  }
+  rtcIntersect8(valid, impl_->scene, &ctx, &rh);
+  for (int i = 0; i < count; ++i) {
+    Hit& h = hits[i];
+    h = Hit();
+    if (rh.hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
+    h.hit = true;
+    h.t = rh.ray.tfar[i];
+    h.point = origin + h.t * directions[i];
+    h.triangle = rh.hit.primID[i];
+    h.material = impl_->materials[h.triangle];
+    h.normal = impl_->normals[h.triangle];
+    if (h.normal.cast<double>().dot(directions[i]) > 0) h.normal = -h.normal;
+  }
+}
+
 bool Scene::occluded(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double t_max) const {
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);

@@ -109,3 +109,32 @@ TEST(ReferenceSurface, TheRenderingFromTheTrueCameraLooksLikeTheQuery) {
   EXPECT_GT(ncc_right, 0.3);
   EXPECT_LT(ncc_off, ncc_right - 0.2);
 }
+
+// reference_px_per_pixel (what decides RenderMatcher's half-size detection): a nadir camera 150 m
+// over the tile spans (150 m - heights) / focal metres per pixel, the tile's pixel size apart;
+// twice the focal, half the span.
+TEST(ReferenceSurface, ARenderingSaysHowManyReferencePixelsOnePixelSpans) {
+  const Scene s;
+  const match::ReferenceSurface surface(s.ref, s.frame);
+  const int cu = s.ref.width() / 2, cv_ = s.ref.height() / 2;
+  const double tile_px_m = (*s.ref.ecef_at(cu + 1, cv_) - *s.ref.ecef_at(cu, cv_)).norm();
+  const double ground = s.frame.ecef_to_enu(*s.ref.ecef_at(cu, cv_)).z();
+  const auto nadir = [&](double focal) {
+    match::LocalCamera c;
+    c.K << focal, 0, 127.5, 0, focal, 95.5, 0, 0, 1;
+    c.cam_to_local.col(0) = Eigen::Vector3d::UnitX();
+    c.cam_to_local.col(1) = -Eigen::Vector3d::UnitY();
+    c.cam_to_local.col(2) = -Eigen::Vector3d::UnitZ();
+    c.centre = s.frame.ecef_to_enu(*s.ref.ecef_at(cu, cv_)) + Eigen::Vector3d(0, 0, 150);
+    c.width = 256;
+    c.height = 192;
+    return c;
+  };
+  const double wide = surface.render(nadir(200)).reference_px_per_pixel,
+               narrow = surface.render(nadir(400)).reference_px_per_pixel;
+  const double expected = 150.0 / 200.0 / tile_px_m;  // over ground at the centre's height
+  std::printf("tile pixel %.3f m (surface at the centre: %.1f m up); reference px per px: f 200 %.3f (flat ground: %.3f), f 400 %.3f\n",
+              tile_px_m, ground, wide, expected, narrow);
+  EXPECT_NEAR(wide, expected, 0.25 * expected);  // roofs are nearer than the ground
+  EXPECT_NEAR(narrow / wide, 0.5, 0.03);
+}

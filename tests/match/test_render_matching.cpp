@@ -5,6 +5,7 @@
 // images give, and a camera 30 m aside must still find next to none.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <opencv2/features2d.hpp>
@@ -75,10 +76,29 @@ TEST(RenderMatcher, SmoothingBothImagesFindsTheTrueCamerasMatchesOnAWebReference
   int aside = 0;
   for (const Eigen::Vector3d& d : {Eigen::Vector3d(30, 10, 0), Eigen::Vector3d(-30, 10, 0), Eigen::Vector3d(0, -30, 0)})
     aside = std::max(aside, matcher.support(camera(d)));
-  std::printf("support of the true camera: %d (raw images, ratio 0.8: %d); 30 m aside at most %d\n", smoothed, raw, aside);
-  EXPECT_GE(smoothed, 30);  // measured 43
-  EXPECT_LT(raw, 15);       // measured 11: what failed the view
+  const match::SurfaceView view = surface.render(truth);
+  const int full_size = matcher.support(truth, /*full_size=*/true);
+  std::printf("support of the true camera: %d (full size %d; raw images, ratio 0.8: %d); 30 m aside at most %d; "
+              "reference px per px %.2f\n", smoothed, full_size, raw, aside, view.reference_px_per_pixel);
+  // The tile's 0.5 m pixels span 2.5 query pixels here: the smoothed matching detects at half size.
+  EXPECT_LT(view.reference_px_per_pixel, match::RenderMatcher::kHalfBelow);
+  EXPECT_TRUE(matcher.detects_at_half(truth));
+  EXPECT_GE(smoothed, 25);   // measured 35 (43 before half-size detection)
+  EXPECT_GE(full_size, 30);  // measured 43
+  EXPECT_LT(raw, 15);        // measured 11: what failed the view
   EXPECT_GE(smoothed, 2 * raw);
-  EXPECT_LE(aside, 5);       // measured 3
+  EXPECT_LE(aside, 5);       // measured 1 (3 at full size)
   EXPECT_GE(smoothed, 8 * aside);
+  // Half-size keypoints are put back in the full-size image's pixels.
+  const match::RenderMatcher::Pass pass = matcher.render(truth);
+  ASSERT_TRUE(pass.half);
+  float right = 0, bottom = 0;
+  for (const cv::KeyPoint& k : pass.rendered.keypoints) {
+    right = std::max(right, k.pt.x);
+    bottom = std::max(bottom, k.pt.y);
+  }
+  EXPECT_GT(right, 0.9f * float(query.cols));
+  EXPECT_LT(right, float(query.cols));
+  EXPECT_GT(bottom, 0.9f * float(query.rows));
+  EXPECT_LT(bottom, float(query.rows));
 }

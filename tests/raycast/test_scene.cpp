@@ -1,6 +1,8 @@
 // Embree scenes: known intersections, normals facing the ray, occlusion, bad meshes.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "skyreg/core/error.hpp"
 #include "skyreg/raycast/scene.hpp"
 
@@ -52,4 +54,43 @@ TEST(Scene, EmptyOrBrokenMeshesAreRefused) {
   m.triangles.emplace_back(0, 1, 99);
   m.materials.push_back(1);
   EXPECT_THROW(Scene{m}, skyreg::Error);
+}
+
+// Packets (neighbouring pixels' rays together) must hit what each ray hits alone: a bumpy
+// 40 x 40 heightfield seen obliquely from a camera, packets of every size from 1 to 8.
+TEST(Scene, APacketOfRaysHitsWhatEachRayHitsAlone) {
+  TriangleMesh m;
+  const int n = 40;
+  for (int y = 0; y < n; ++y)
+    for (int x = 0; x < n; ++x)
+      m.add_vertex({float(x), float(y), float(2 * std::sin(0.7 * x) * std::cos(0.4 * y) + ((x * 7 + y * 3) % 5 == 0 ? 3 : 0))});
+  for (int y = 0; y + 1 < n; ++y)
+    for (int x = 0; x + 1 < n; ++x)
+      m.add_quad(uint32_t(y * n + x), uint32_t(y * n + x + 1), uint32_t((y + 1) * n + x + 1), uint32_t((y + 1) * n + x), 0);
+  const Scene s(m);
+  const Eigen::Vector3d origin(-10, 15, 25);
+  int rays = 0, hits = 0;
+  for (int count = 1; count <= Scene::kPacket; ++count)
+    for (int row = 0; row < 60; ++row) {
+      Eigen::Vector3d d[Scene::kPacket];
+      for (int i = 0; i < count; ++i)
+        d[i] = Eigen::Vector3d(1.0, -1.0 + 2.0 * (row * count + i) / (60.0 * count), -0.7 + 0.01 * i).normalized();
+      Hit packet[Scene::kPacket];
+      s.intersect_packet(origin, d, count, packet);
+      for (int i = 0; i < count; ++i, ++rays) {
+        const Hit one = s.intersect(origin, d[i]);
+        ASSERT_EQ(packet[i].hit, one.hit) << count << " " << row << " " << i;
+        if (!one.hit) continue;
+        ++hits;
+        EXPECT_NEAR(packet[i].t, one.t, 1e-4 * one.t);
+        EXPECT_NEAR((packet[i].point - one.point).norm(), 0, 1e-3);
+        EXPECT_EQ(packet[i].triangle, one.triangle);
+        EXPECT_NEAR(packet[i].normal.dot(one.normal), 1.0f, 1e-6f);
+      }
+    }
+  EXPECT_GT(hits, rays / 2);  // the rays look at the surface
+  EXPECT_LT(hits, rays);      // and some pass it
+  Hit h[Scene::kPacket];
+  Eigen::Vector3d d[Scene::kPacket];
+  EXPECT_THROW(s.intersect_packet(origin, d, Scene::kPacket + 1, h), skyreg::Error);
 }

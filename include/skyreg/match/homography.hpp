@@ -7,6 +7,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -57,6 +58,8 @@ struct HomographyResult {
   std::string failure;           // why not, when !ok
   cv::Matx33d H = cv::Matx33d::eye();  // query pixel -> reference pixel
   int query_keypoints = 0, ref_keypoints = 0, matches = 0, inliers = 0;
+  // Seconds per stage, in order (query_features_s, knn_s, ransac_s): where a registration's time went.
+  std::vector<std::pair<std::string, double>> stage_seconds;
 };
 
 // Keypoints and their descriptors (one row each); `binary` descriptors compare by Hamming distance.

@@ -27,6 +27,9 @@ struct LocalCamera {
 struct SurfaceView {
   cv::Mat bgr;   // the reference's colours seen from the camera; black where nothing is hit
   cv::Mat mask;  // 255 where a ray hit the surface
+  // The median distance, in reference pixels, between the hits of horizontally neighbouring
+  // pixels: how many reference pixels one rendered pixel spans (under 1: the reference magnified).
+  double reference_px_per_pixel = 0;
 };
 
 // A local ENU frame at the reference's centre (or its first known point), which keeps coordinates

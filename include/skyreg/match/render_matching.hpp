@@ -17,8 +17,8 @@ namespace skyreg::match {
 
 class RenderMatcher {
  public:
-  // The query's own features (no tilts: a rendering from near its camera has its viewpoint), both
-  // on the image and on it smoothed like the renderings.
+  // The query's own features (no tilts: a rendering from near its camera has its viewpoint), on the
+  // image and on it smoothed like the renderings, at its size and at half, each made on first use.
   RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o);
   // The same with the query's exact features given: detect_features(query_bgr, o), which the caller
   // has already made (pnp-dem: the untilted part of its query features).
@@ -36,6 +36,12 @@ class RenderMatcher {
   // more wrong ones into a fit, so a found camera gets a last fit on the exact matches.
   static constexpr double kSmoothingPx = 0.8;
   static constexpr double kRatio = 0.9;
+  // Where a rendering magnifies the reference at least twice (a reference pixel spans two or more
+  // rendered ones: SurfaceView::reference_px_per_pixel <= kHalfBelow), it holds no detail finer
+  // than two pixels, nor can the query's finer detail have a partner in it; so the smoothed
+  // matching detects on both at half size, a quarter of the pixels, and puts the keypoints back at
+  // full size.
+  static constexpr double kHalfBelow = 0.5;
 
   enum class Mode {
     smoothed,  // the search's: both images smoothed, ratio kRatio
@@ -44,10 +50,12 @@ class RenderMatcher {
   struct Pass {
     LocalCamera camera;
     Mode mode = Mode::smoothed;
+    bool half = false;  // smoothed, both images detected at half size (kHalfBelow)
     Features rendered;
     std::vector<std::vector<cv::DMatch>> knn;  // per query keypoint: its two nearest rendered ones
   };
-  Pass render(const LocalCamera& camera, Mode mode = Mode::smoothed) const;
+  // `full_size`: no half-size detection, whatever the magnification.
+  Pass render(const LocalCamera& camera, Mode mode = Mode::smoothed, bool full_size = false) const;
 
   // (query, rendered) keypoint index pairs that pass the ratio test over the whole rendering and
   // lie within `radius_px` of each other once the query keypoint is moved by `shift`. The ratio
@@ -63,7 +71,9 @@ class RenderMatcher {
                        std::vector<cv::Point2f>& pixels) const;
   // How well the camera's rendering matches the query: smoothed matches within `kSupportPx`.
   static constexpr double kSupportPx = 6.0;
-  int support(const LocalCamera& camera) const;
+  int support(const LocalCamera& camera, bool full_size = false) const;
+  // Whether the smoothed matching of this camera's rendering is at half size (kHalfBelow).
+  bool detects_at_half(const LocalCamera& camera) const;
 
   // Where render()'s time went, summed over its calls (the search's profile in summary.json).
   struct Profile {
@@ -75,10 +85,20 @@ class RenderMatcher {
  private:
   const ReferenceSurface& surface_;
   MatchOptions options_;
-  Features query_smoothed_, query_exact_;
+  cv::Mat query_bgr_;
+  // The query's features per [mode is exact][half size], each made on first use (the exact full-size
+  // ones may be given).
+  mutable Features query_features_[2][2];
+  mutable std::once_flag made_[2][2];
+  // The last few renderings, by camera: the polish renders each camera it fits twice (its support,
+  // then its exact matches), and the search's last camera is the polish's first.
+  static constexpr size_t kRecentViews = 2;
+  mutable std::mutex views_mutex_;
+  mutable std::vector<std::pair<LocalCamera, SurfaceView>> recent_views_;
+  SurfaceView view_from(const LocalCamera& camera) const;
   mutable std::mutex profile_mutex_;
   mutable Profile profile_;
-  const Features& query(const Pass& p) const { return p.mode == Mode::smoothed ? query_smoothed_ : query_exact_; }
+  const Features& query(const Pass& p) const;
 };
 
 }  // namespace skyreg::match

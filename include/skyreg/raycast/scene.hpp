@@ -42,6 +42,10 @@ class Scene {
   // `direction` must be unit length. Thread-safe.
   Hit intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
                 double t_max = std::numeric_limits<double>::infinity()) const;
+  // Up to 8 rays from one origin at once (Embree's 8-wide packets: neighbouring pixels' rays share
+  // most of their BVH traversal): hits[i] is intersect(origin, directions[i]). Thread-safe.
+  static constexpr int kPacket = 8;
+  void intersect_packet(const Eigen::Vector3d& origin, const Eigen::Vector3d* directions, int count, Hit* hits) const;
   bool occluded(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
                 double t_max = std::numeric_limits<double>::infinity()) const;
   size_t triangle_count() const;
