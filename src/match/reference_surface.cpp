@@ -74,7 +74,7 @@ ReferenceSurface::ReferenceSurface(const recon::GeoReference& ref, const geo::En
       if (edge_ok(a, c) && edge_ok(c, d) && edge_ok(a, d)) mesh_.add_triangle(uint32_t(a), uint32_t(c), uint32_t(d), 0);
     }
   if (mesh_.triangle_count() == 0) fail("the reference has no known surface to ray-cast onto");
-  scene_ = std::make_unique<raycast::Scene>(mesh_);
+  scene_ = std::make_unique<raycast::Scene>(mesh_, raycast::Scene::Build::fast);
 }
 
 std::optional<Eigen::Vector3d> ReferenceSurface::point_at(const LocalCamera& cam, double u, double v) const {

@@ -43,7 +43,7 @@ struct Scene::Impl {
   }
 };
 
-Scene::Scene(const TriangleMesh& mesh) : impl_(std::make_unique<Impl>()) {
+Scene::Scene(const TriangleMesh& mesh, Build build) : impl_(std::make_unique<Impl>()) {
   if (mesh.triangles.empty()) fail("cannot build a ray-casting scene from an empty mesh");
   impl_->device = rtcNewDevice(nullptr);
   if (!impl_->device) fail("Embree could not create a device");
@@ -70,6 +70,10 @@ Scene::Scene(const TriangleMesh& mesh) : impl_(std::make_unique<Impl>()) {
   }
   impl_->materials = mesh.materials;
   impl_->materials.resize(mesh.triangles.size(), 0);
+  if (build == Build::fast) {
+    rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_LOW);
+    rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_LOW);
+  }
   rtcCommitGeometry(geom);
   rtcAttachGeometry(impl_->scene, geom);
   rtcReleaseGeometry(geom);

@@ -34,7 +34,12 @@ struct Hit {
 
 class Scene {
  public:
-  explicit Scene(const TriangleMesh& mesh);  // builds the BVH; throws skyreg::Error on an empty mesh
+  // How the BVH is built: `quality` (Embree's default, for scenes that take millions of rays) or
+  // `fast` (its Morton builder: a 1 Mpx reference surface, 2 M triangles, in 0.2 s instead of 0.6 s,
+  // for the same ray-casting speed over the few renderings a registration makes).
+  enum class Build { quality, fast };
+  // Builds the BVH; throws skyreg::Error on an empty mesh.
+  explicit Scene(const TriangleMesh& mesh, Build build = Build::quality);
   ~Scene();
   Scene(const Scene&) = delete;
   Scene& operator=(const Scene&) = delete;
