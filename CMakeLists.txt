@@ -85,6 +85,11 @@ target_link_libraries(skyreg_match PRIVATE opengv)
 find_package(BLAS REQUIRED)
 target_link_libraries(skyreg_match PRIVATE BLAS::BLAS)
 set_source_files_properties(src/match/descriptor_matching.cpp src/match/knn.cpp PROPERTIES COMPILE_DEFINITIONS EIGEN_USE_BLAS)
+# knn.cpp scans the BLAS's products on OpenMP's threads: OpenBLAS's OpenMP build (install-deps.sh)
+# leaves them spinning after each product, and a second pool of threads would share the cores with
+# them (bench_recon BM_KnnMatch8000x8000, the two builds interleaved: 211-219 ms on std::threads, 179-199 ms).
+find_package(OpenMP REQUIRED)
+target_link_libraries(skyreg_match PRIVATE OpenMP::OpenMP_CXX)
 
 skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)
 

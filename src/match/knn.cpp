@@ -5,13 +5,30 @@
 #include <opencv2/features2d.hpp>
 
 #include <algorithm>
+#include <exception>
 
 #include "skyreg/core/error.hpp"
-#include "skyreg/core/parallel.hpp"
 
 namespace skyreg::match {
 
 namespace {
+
+// fn(i) for i in [0, n) on OpenMP's threads, those the BLAS's products just ran on (see
+// CMakeLists.txt); the first exception is re-thrown here.
+template <class Fn>
+void omp_for_each_index(int n, Fn&& fn) {
+  std::exception_ptr error;
+#pragma omp parallel for schedule(dynamic)
+  for (int i = 0; i < n; ++i) {
+    try {
+      fn(i);
+    } catch (...) {
+#pragma omp critical(skyreg_knn_error)
+      if (!error) error = std::current_exception();
+    }
+  }
+  if (error) std::rethrow_exception(error);
+}
 
 // The `candidates` lowest ranks seen so far, sorted (ties: the index offered first, i.e. the lower).
 struct TopCandidates {
@@ -76,10 +93,10 @@ KnnBothWays knn_float(const cv::Mat& query, const cv::Mat& train, int k_query, i
     const int b = std::min(block, n - a);
     scores.noalias() = T * Q.middleRows(a, b).transpose();  // on the BLAS (EIGEN_USE_BLAS)
     constexpr int kPerTask = 32;
-    parallel_for_each_index(size_t((b + kPerTask - 1) / kPerTask), default_thread_count(), [&](size_t task) {
+    omp_for_each_index((b + kPerTask - 1) / kPerTask, [&](int task) {
       std::vector<float> top_rank(static_cast<size_t>(candidates));
       std::vector<int> top_index(static_cast<size_t>(candidates));
-      for (int j = int(task) * kPerTask; j < std::min(b, int(task + 1) * kPerTask); ++j) {
+      for (int j = task * kPerTask; j < std::min(b, (task + 1) * kPerTask); ++j) {
         TopCandidates top{top_rank.data(), top_index.data(), candidates};
         const float* s = scores.col(j).data();
         for (int i = 0; i < m; ++i) top.offer(t_norm[i] - 2 * s[i], i);
@@ -88,8 +105,8 @@ KnnBothWays knn_float(const cv::Mat& query, const cv::Mat& train, int k_query, i
     });
     if (k_train > 0) {
       constexpr int kRowsPerTask = 64;  // contiguous in each score column
-      parallel_for_each_index(size_t((m + kRowsPerTask - 1) / kRowsPerTask), default_thread_count(), [&](size_t task) {
-        const int i0 = int(task) * kRowsPerTask, i1 = std::min(m, i0 + kRowsPerTask);
+      omp_for_each_index((m + kRowsPerTask - 1) / kRowsPerTask, [&](int task) {
+        const int i0 = task * kRowsPerTask, i1 = std::min(m, i0 + kRowsPerTask);
         std::vector<TopCandidates> tops;
         for (int i = i0; i < i1; ++i)
           tops.push_back({train_rank.data() + size_t(i) * size_t(train_candidates),
@@ -105,8 +122,9 @@ KnnBothWays knn_float(const cv::Mat& query, const cv::Mat& train, int k_query, i
   }
   if (k_train > 0) {
     out.train_to_query.assign(size_t(m), {});
-    parallel_for_each_index(size_t(m), default_thread_count(), [&](size_t i) {
-      out.train_to_query[i] = rescored(t, int(i), q, train_index.data() + i * size_t(train_candidates),
+    omp_for_each_index(m, [&](int row) {
+      const size_t i = size_t(row);
+      out.train_to_query[i] = rescored(t, row, q, train_index.data() + i * size_t(train_candidates),
                                        train_filled[i], k_train);
     });
   }
