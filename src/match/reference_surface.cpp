@@ -83,18 +83,42 @@ std::optional<Eigen::Vector3d> ReferenceSurface::point_at(const LocalCamera& cam
   return h.point;
 }
 
+std::optional<Eigen::Vector2f> ReferenceSurface::reference_pixel(const raycast::Hit& h) const {
+  if (!h.hit) return std::nullopt;
+  // Barycentric interpolation of the hit triangle's vertex pixels.
+  const Eigen::Vector3i& t = mesh_.triangles[h.triangle];
+  const Eigen::Vector3d a = mesh_.vertices[size_t(t[0])].cast<double>(), b = mesh_.vertices[size_t(t[1])].cast<double>(),
+                        c = mesh_.vertices[size_t(t[2])].cast<double>();
+  const Eigen::Vector3d n = (b - a).cross(c - a);
+  const double area = n.squaredNorm();
+  if (!(area > 0)) return std::nullopt;
+  const double wb = (h.point - a).cross(c - a).dot(n) / area, wc = (b - a).cross(h.point - a).dot(n) / area;
+  return Eigen::Vector2f(pixel_[size_t(t[0])] * float(1 - wb - wc) + pixel_[size_t(t[1])] * float(wb) +
+                         pixel_[size_t(t[2])] * float(wc));
+}
+
+double ReferenceSurface::reference_px_per_pixel(const LocalCamera& cam) const {
+  constexpr int kColumns = 32, kRows = 24;  // pixel pairs probed
+  std::vector<float> steps;
+  for (int r = 0; r < kRows; ++r)
+    for (int k = 0; k < kColumns; ++k) {
+      const double u = (k + 0.5) * (cam.width - 1) / kColumns, v = (r + 0.5) * (cam.height - 1) / kRows;
+      const auto a = reference_pixel(scene_->intersect(cam.centre, cam.ray(u, v)));
+      const auto b = reference_pixel(scene_->intersect(cam.centre, cam.ray(u + 1, v)));
+      if (a && b) steps.push_back((*b - *a).norm());
+    }
+  if (steps.empty()) return 0;
+  std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
+  return steps[steps.size() / 2];
+}
+
 SurfaceView ReferenceSurface::render(const LocalCamera& cam) const {
   SurfaceView out;
   out.bgr = cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(0));
   out.mask = cv::Mat(cam.height, cam.width, CV_8U, cv::Scalar(0));
   const Eigen::Matrix3d Kinv = cam.K.inverse();
-  constexpr int kScaleRowStep = 8;  // rows sampled for reference_px_per_pixel
-  std::vector<std::vector<float>> steps(size_t(cam.height + kScaleRowStep - 1) / kScaleRowStep);
   parallel_for_each_index(size_t(cam.height), default_thread_count(), [&](size_t row) {
     const int v = int(row);
-    const bool sampled = v % kScaleRowStep == 0;
-    Eigen::Vector2f previous(0, 0);
-    int previous_u = -2;
     Eigen::Vector3d d[raycast::Scene::kPacket];
     raycast::Hit hits[raycast::Scene::kPacket];
     for (int u = 0; u < cam.width; ++u) {
@@ -104,33 +128,12 @@ SurfaceView ReferenceSurface::render(const LocalCamera& cam) const {
         for (int i = 0; i < n; ++i) d[i] = (cam.cam_to_local * (Kinv * Eigen::Vector3d(u + i, v, 1))).normalized();
         scene_->intersect_packet(cam.centre, d, n, hits);
       }
-      const raycast::Hit& h = hits[lane];
-      if (!h.hit) continue;
-      // The hit's reference pixel: barycentric interpolation of its triangle's vertex pixels.
-      const Eigen::Vector3i& t = mesh_.triangles[h.triangle];
-      const Eigen::Vector3d a = mesh_.vertices[size_t(t[0])].cast<double>(), b = mesh_.vertices[size_t(t[1])].cast<double>(),
-                            c = mesh_.vertices[size_t(t[2])].cast<double>();
-      const Eigen::Vector3d n = (b - a).cross(c - a);
-      const double area = n.squaredNorm();
-      if (!(area > 0)) continue;
-      const double wb = (h.point - a).cross(c - a).dot(n) / area, wc = (b - a).cross(h.point - a).dot(n) / area;
-      const Eigen::Vector2f p = pixel_[size_t(t[0])] * float(1 - wb - wc) + pixel_[size_t(t[1])] * float(wb) +
-                                pixel_[size_t(t[2])] * float(wc);
-      out.bgr.at<cv::Vec3b>(v, u) = bilinear(ref_.bgr, p.x(), p.y());
+      const auto p = reference_pixel(hits[lane]);
+      if (!p) continue;
+      out.bgr.at<cv::Vec3b>(v, u) = bilinear(ref_.bgr, p->x(), p->y());
       out.mask.at<uint8_t>(v, u) = 255;
-      if (sampled) {
-        if (previous_u == u - 1) steps[size_t(v / kScaleRowStep)].push_back((p - previous).norm());
-        previous = p;
-        previous_u = u;
-      }
     }
   });
-  std::vector<float> all;
-  for (const auto& s : steps) all.insert(all.end(), s.begin(), s.end());
-  if (!all.empty()) {
-    std::nth_element(all.begin(), all.begin() + all.size() / 2, all.end());
-    out.reference_px_per_pixel = all[all.size() / 2];
-  }
   return out;
 }
 

@@ -51,13 +51,10 @@ RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& s
 // Every Pass comes from render(), which made the query's features of its mode and size first.
 const Features& RenderMatcher::query(const Pass& p) const { return query_features_[p.mode == Mode::exact][p.half]; }
 
-namespace {
-bool at_half(const SurfaceView& view) {
-  return view.reference_px_per_pixel > 0 && view.reference_px_per_pixel <= RenderMatcher::kHalfBelow;
+bool RenderMatcher::detects_at_half(const LocalCamera& camera) const {
+  const double r = surface_.reference_px_per_pixel(camera);
+  return r > 0 && r <= kHalfBelow;
 }
-}  // namespace
-
-bool RenderMatcher::detects_at_half(const LocalCamera& camera) const { return at_half(view_from(camera)); }
 
 RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, bool full_size) const {
   using Clock = std::chrono::steady_clock;
@@ -65,16 +62,18 @@ RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, 
   p.camera = camera;
   p.mode = mode;
   const auto t0 = Clock::now();
+  // (The exact matches stay at full size: at half, the polish's cameras came out 0.17 -> 0.35 m GE
+  // on urban 42 ideal. And the rendering is made at full size, then smoothed and shrunk: rendered
+  // at half size, two hard round-3 views of the tests were lost, 7 web scene 5 view 2 and 555 web
+  // scene 0 view 0, and one of urban 20261224 web.)
+  p.half = mode == Mode::smoothed && !full_size && detects_at_half(camera);
   const SurfaceView view = view_from(camera);
   const double raycast_s = seconds_since(t0);
   const auto t1 = Clock::now();
-  cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
-  cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
-  // (The exact matches stay at full size: at half, the polish's cameras came out 0.17 -> 0.35 m GE
-  // on urban 42 ideal.)
-  p.half = mode == Mode::smoothed && !full_size && at_half(view);
   const int m = mode == Mode::exact, h = p.half;
   std::call_once(made_[m][h], [&] { query_features_[m][h] = detect_for(query_bgr_, mode, p.half, options_, cv::Mat()); });
+  cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
+  cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
   p.rendered = detect_for(view.bgr, mode, p.half, options_, inside);
   const double features_s = seconds_since(t1);
   const auto t2 = Clock::now();

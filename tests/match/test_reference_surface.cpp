@@ -110,10 +110,10 @@ TEST(ReferenceSurface, TheRenderingFromTheTrueCameraLooksLikeTheQuery) {
   EXPECT_LT(ncc_off, ncc_right - 0.2);
 }
 
-// reference_px_per_pixel (what decides RenderMatcher's half-size detection): a nadir camera 150 m
+// reference_px_per_pixel (what decides RenderMatcher's half-size matching): a nadir camera 150 m
 // over the tile spans (150 m - heights) / focal metres per pixel, the tile's pixel size apart;
 // twice the focal, half the span.
-TEST(ReferenceSurface, ARenderingSaysHowManyReferencePixelsOnePixelSpans) {
+TEST(ReferenceSurface, ItSaysHowManyReferencePixelsOnePixelOfACameraSpans) {
   const Scene s;
   const match::ReferenceSurface surface(s.ref, s.frame);
   const int cu = s.ref.width() / 2, cv_ = s.ref.height() / 2;
@@ -130,8 +130,7 @@ TEST(ReferenceSurface, ARenderingSaysHowManyReferencePixelsOnePixelSpans) {
     c.height = 192;
     return c;
   };
-  const double wide = surface.render(nadir(200)).reference_px_per_pixel,
-               narrow = surface.render(nadir(400)).reference_px_per_pixel;
+  const double wide = surface.reference_px_per_pixel(nadir(200)), narrow = surface.reference_px_per_pixel(nadir(400));
   const double expected = 150.0 / 200.0 / tile_px_m;  // over ground at the centre's height
   std::printf("tile pixel %.3f m (surface at the centre: %.1f m up); reference px per px: f 200 %.3f (flat ground: %.3f), f 400 %.3f\n",
               tile_px_m, ground, wide, expected, narrow);

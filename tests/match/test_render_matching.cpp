@@ -76,14 +76,14 @@ TEST(RenderMatcher, SmoothingBothImagesFindsTheTrueCamerasMatchesOnAWebReference
   int aside = 0;
   for (const Eigen::Vector3d& d : {Eigen::Vector3d(30, 10, 0), Eigen::Vector3d(-30, 10, 0), Eigen::Vector3d(0, -30, 0)})
     aside = std::max(aside, matcher.support(camera(d)));
-  const match::SurfaceView view = surface.render(truth);
+  const double magnification = surface.reference_px_per_pixel(truth);
   const int full_size = matcher.support(truth, /*full_size=*/true);
   std::printf("support of the true camera: %d (full size %d; raw images, ratio 0.8: %d); 30 m aside at most %d; "
-              "reference px per px %.2f\n", smoothed, full_size, raw, aside, view.reference_px_per_pixel);
+              "reference px per px %.2f\n", smoothed, full_size, raw, aside, magnification);
   // The tile's 0.5 m pixels span 2.5 query pixels here: the smoothed matching detects at half size.
-  EXPECT_LT(view.reference_px_per_pixel, match::RenderMatcher::kHalfBelow);
+  EXPECT_LT(magnification, match::RenderMatcher::kHalfBelow);
   EXPECT_TRUE(matcher.detects_at_half(truth));
-  EXPECT_GE(smoothed, 25);   // measured 35 (43 before half-size detection)
+  EXPECT_GE(smoothed, 25);   // measured 35 (43 before half-size matching)
   EXPECT_GE(full_size, 30);  // measured 43
   EXPECT_LT(raw, 15);        // measured 11: what failed the view
   EXPECT_GE(smoothed, 2 * raw);

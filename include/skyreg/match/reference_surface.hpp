@@ -27,9 +27,6 @@ struct LocalCamera {
 struct SurfaceView {
   cv::Mat bgr;   // the reference's colours seen from the camera; black where nothing is hit
   cv::Mat mask;  // 255 where a ray hit the surface
-  // The median distance, in reference pixels, between the hits of horizontally neighbouring
-  // pixels: how many reference pixels one rendered pixel spans (under 1: the reference magnified).
-  double reference_px_per_pixel = 0;
 };
 
 // A local ENU frame at the reference's centre (or its first known point), which keeps coordinates
@@ -53,6 +50,10 @@ class ReferenceSurface {
   std::optional<Eigen::Vector3d> point_at(const LocalCamera& cam, double u, double v) const;
   // The reference image draped on the surface, seen from `cam` (bilinear colours).
   SurfaceView render(const LocalCamera& cam) const;
+  // How many reference pixels one pixel of `cam` spans: the median distance, in reference pixels,
+  // between the hits of horizontally neighbouring pixels, probed on a 32 x 24 grid (under 1: the
+  // reference magnified; 0: nothing hit).
+  double reference_px_per_pixel(const LocalCamera& cam) const;
   const raycast::Scene& scene() const { return *scene_; }
 
  private:
@@ -61,6 +62,7 @@ class ReferenceSurface {
   raycast::TriangleMesh mesh_;
   std::vector<Eigen::Vector2f> pixel_;  // per vertex: its reference pixel
   std::unique_ptr<raycast::Scene> scene_;
+  std::optional<Eigen::Vector2f> reference_pixel(const raycast::Hit& h) const;  // of a hit; none for a miss
 };
 
 }  // namespace skyreg::match

@@ -37,7 +37,7 @@ class RenderMatcher {
   static constexpr double kSmoothingPx = 0.8;
   static constexpr double kRatio = 0.9;
   // Where a rendering magnifies the reference at least twice (a reference pixel spans two or more
-  // rendered ones: SurfaceView::reference_px_per_pixel <= kHalfBelow), it holds no detail finer
+  // rendered ones: ReferenceSurface::reference_px_per_pixel <= kHalfBelow), it holds no detail finer
   // than two pixels, nor can the query's finer detail have a partner in it; so the smoothed
   // matching detects on both at half size, a quarter of the pixels, and puts the keypoints back at
   // full size.
