@@ -36,7 +36,7 @@ class Scene {
  public:
   // How the BVH is built: `quality` (Embree's default, for scenes that take millions of rays) or
   // `fast` (its Morton builder: a 1 Mpx reference surface, 2 M triangles, in 0.2 s instead of 0.6 s,
-  // for the same ray-casting speed over the few renderings a registration makes).
+  // its rays 5-7% slower: 300 renderings of 512x384 in 7.4 s instead of 7.0 s, the two interleaved).
   enum class Build { quality, fast };
   // Builds the BVH; throws skyreg::Error on an empty mesh.
   explicit Scene(const TriangleMesh& mesh, Build build = Build::quality);
