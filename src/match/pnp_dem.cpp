@@ -1252,30 +1252,19 @@ io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const rec
 io::LatLonMap raycast_onto_reference(const camera::PinholeCamera& cam, const ReferenceSurface& surface) {
   const recon::GeoReference& ref = surface.reference();
   const geo::EnuFrame& frame = surface.frame();
-  const raycast::Scene& scene = surface.scene();
   io::LatLonMap m = io::LatLonMap::unknown(cam.width, cam.height);
-  const Eigen::Matrix3d R = frame.enu_to_ecef_rotation().transpose() * cam.rotation();
-  const Eigen::Vector3d c = frame.ecef_to_enu(cam.center());
-  const Eigen::Matrix3d Kinv = cam.K.inverse();
-  parallel_for_each_index(size_t(cam.height), default_thread_count(), [&](size_t row) {
-    const int v = int(row);
-    Eigen::Vector3d d[raycast::Scene::kPacket];
-    raycast::Hit hits[raycast::Scene::kPacket];
-    for (int u = 0; u < cam.width; ++u) {
-      const int lane = u % raycast::Scene::kPacket;
-      if (lane == 0) {  // the next packet of rays along the row
-        const int n = std::min(raycast::Scene::kPacket, cam.width - u);
-        for (int i = 0; i < n; ++i) d[i] = (R * (Kinv * Eigen::Vector3d(u + i, v, 1))).normalized();
-        scene.intersect_packet(c, d, n, hits);
-      }
-      const raycast::Hit& h = hits[lane];
-      if (!h.hit) continue;
-      const geo::Geodetic g = ref.earth.to_geodetic(frame.enu_to_ecef(h.point));
-      m.lat(v, u) = g.lat_deg;
-      m.lon(v, u) = g.lon_deg;
-      m.alt(v, u) = g.alt_m;
-      m.valid(v, u) = 1;
-    }
+  LocalCamera local;
+  local.K = cam.K;
+  local.cam_to_local = frame.enu_to_ecef_rotation().transpose() * cam.rotation();
+  local.centre = frame.ecef_to_enu(cam.center());
+  local.width = cam.width;
+  local.height = cam.height;
+  surface.cast_pixels(local, [&](int u, int v, const raycast::Hit& h) {
+    const geo::Geodetic g = ref.earth.to_geodetic(frame.enu_to_ecef(h.point));
+    m.lat(v, u) = g.lat_deg;
+    m.lon(v, u) = g.lon_deg;
+    m.alt(v, u) = g.alt_m;
+    m.valid(v, u) = 1;
   });
   return m;
 }

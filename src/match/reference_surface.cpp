@@ -112,27 +112,32 @@ double ReferenceSurface::reference_px_per_pixel(const LocalCamera& cam) const {
   return steps[steps.size() / 2];
 }
 
-SurfaceView ReferenceSurface::render(const LocalCamera& cam) const {
-  SurfaceView out;
-  out.bgr = cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(0));
-  out.mask = cv::Mat(cam.height, cam.width, CV_8U, cv::Scalar(0));
+void ReferenceSurface::cast_pixels(const LocalCamera& cam,
+                                   const std::function<void(int, int, const raycast::Hit&)>& on_hit) const {
   const Eigen::Matrix3d Kinv = cam.K.inverse();
   parallel_for_each_index(size_t(cam.height), default_thread_count(), [&](size_t row) {
     const int v = int(row);
     Eigen::Vector3d d[raycast::Scene::kPacket];
     raycast::Hit hits[raycast::Scene::kPacket];
-    for (int u = 0; u < cam.width; ++u) {
-      const int lane = u % raycast::Scene::kPacket;
-      if (lane == 0) {  // the next packet of rays along the row
-        const int n = std::min(raycast::Scene::kPacket, cam.width - u);
-        for (int i = 0; i < n; ++i) d[i] = (cam.cam_to_local * (Kinv * Eigen::Vector3d(u + i, v, 1))).normalized();
-        scene_->intersect_packet(cam.centre, d, n, hits);
-      }
-      const auto p = reference_pixel(hits[lane]);
-      if (!p) continue;
-      out.bgr.at<cv::Vec3b>(v, u) = bilinear(ref_.bgr, p->x(), p->y());
-      out.mask.at<uint8_t>(v, u) = 255;
+    for (int u0 = 0; u0 < cam.width; u0 += raycast::Scene::kPacket) {
+      const int n = std::min(raycast::Scene::kPacket, cam.width - u0);
+      for (int i = 0; i < n; ++i) d[i] = (cam.cam_to_local * (Kinv * Eigen::Vector3d(u0 + i, v, 1))).normalized();
+      scene_->intersect_packet(cam.centre, d, n, hits);
+      for (int i = 0; i < n; ++i)
+        if (hits[i].hit) on_hit(u0 + i, v, hits[i]);
     }
+  });
+}
+
+SurfaceView ReferenceSurface::render(const LocalCamera& cam) const {
+  SurfaceView out;
+  out.bgr = cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(0));
+  out.mask = cv::Mat(cam.height, cam.width, CV_8U, cv::Scalar(0));
+  cast_pixels(cam, [&](int u, int v, const raycast::Hit& h) {
+    const auto p = reference_pixel(h);
+    if (!p) return;
+    out.bgr.at<cv::Vec3b>(v, u) = bilinear(ref_.bgr, p->x(), p->y());
+    out.mask.at<uint8_t>(v, u) = 255;
   });
   return out;
 }

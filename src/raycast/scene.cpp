@@ -102,6 +102,20 @@ void fill_ray(RTCRay& r, const Eigen::Vector3d& o, const Eigen::Vector3d& d, dou
 }
 }  // namespace
 
+Hit Scene::hit_of(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, unsigned geom_id, float t,
+                  unsigned triangle) const {
+  Hit h;
+  if (geom_id == RTC_INVALID_GEOMETRY_ID) return h;
+  h.hit = true;
+  h.t = t;
+  h.point = origin + h.t * direction;
+  h.triangle = triangle;
+  h.material = impl_->materials[h.triangle];
+  h.normal = impl_->normals[h.triangle];
+  if (h.normal.cast<double>().dot(direction) > 0) h.normal = -h.normal;
+  return h;
+}
+
 Hit Scene::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double t_max) const {
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);
@@ -110,21 +124,12 @@ Hit Scene::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direc
   rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
   rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
   rtcIntersect1(impl_->scene, &ctx, &rh);
-  Hit h;
-  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return h;
-  h.hit = true;
-  h.t = rh.ray.tfar;
-  h.point = origin + h.t * direction;
-  h.triangle = rh.hit.primID;
-  h.material = impl_->materials[h.triangle];
-  h.normal = impl_->normals[h.triangle];
-  if (h.normal.cast<double>().dot(direction) > 0) h.normal = -h.normal;
-  return h;
+  return hit_of(origin, direction, rh.hit.geomID, rh.ray.tfar, rh.hit.primID);
 }
 
 void Scene::intersect_packet(const Eigen::Vector3d& origin, const Eigen::Vector3d* directions, int count,
                              Hit* hits) const {
-  if (count < 0 || count > kPacket) fail("a ray packet holds 1 to 8 rays");
+  if (count < 0 || count > kPacket) fail("a ray packet holds at most 8 rays");
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);
   ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
@@ -149,18 +154,7 @@ void Scene::intersect_packet(const Eigen::Vector3d& origin, const Eigen::Vector3
     rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
   }
   rtcIntersect8(valid, impl_->scene, &ctx, &rh);
-  for (int i = 0; i < count; ++i) {
-    Hit& h = hits[i];
-    h = Hit();
-    if (rh.hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
-    h.hit = true;
-    h.t = rh.ray.tfar[i];
-    h.point = origin + h.t * directions[i];
-    h.triangle = rh.hit.primID[i];
-    h.material = impl_->materials[h.triangle];
-    h.normal = impl_->normals[h.triangle];
-    if (h.normal.cast<double>().dot(directions[i]) > 0) h.normal = -h.normal;
-  }
+  for (int i = 0; i < count; ++i) hits[i] = hit_of(origin, directions[i], rh.hit.geomID[i], rh.ray.tfar[i], rh.hit.primID[i]);
 }
 
 bool Scene::occluded(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double t_max) const {

@@ -3,6 +3,7 @@
 // pixel: rays from any camera find the surface point they see and the reference colour draped there.
 // pnp-dem uses it to see the reference from a candidate query camera (so matching no longer has to
 // bridge the nadir-to-oblique viewpoint gap) and to ray-cast every query pixel at the end.
+#include <functional>
 #include <memory>
 #include <optional>
 
@@ -50,6 +51,9 @@ class ReferenceSurface {
   std::optional<Eigen::Vector3d> point_at(const LocalCamera& cam, double u, double v) const;
   // The reference image draped on the surface, seen from `cam` (bilinear colours).
   SurfaceView render(const LocalCamera& cam) const;
+  // on_hit(u, v, hit) for every pixel of `cam` whose ray hits the surface: rows in parallel (so
+  // on_hit must only write its own pixel's data), each row's rays in Embree packets.
+  void cast_pixels(const LocalCamera& cam, const std::function<void(int, int, const raycast::Hit&)>& on_hit) const;
   // How many reference pixels one pixel of `cam` spans: the median distance, in reference pixels,
   // between the hits of horizontally neighbouring pixels, probed on a 32 x 24 grid (under 1: the
   // reference magnified; 0: nothing hit).

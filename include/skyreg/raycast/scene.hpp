@@ -58,6 +58,9 @@ class Scene {
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
+  // The Hit of Embree's answer for one ray (geom_id invalid: a miss).
+  Hit hit_of(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, unsigned geom_id, float t,
+             unsigned triangle) const;
 };
 
 }  // namespace skyreg::raycast
