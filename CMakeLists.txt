@@ -116,6 +116,8 @@ if(SKYREG_WITH_TORCH)
   skyreg_module(model SOURCES src/model/mast3r.cpp src/model/tensor_io.cpp src/model/preprocess.cpp
                               src/model/backbones.cpp src/model/runner.cpp src/model/cpu_allocator.cpp
                 DEPS skyreg_model_config skyreg_recon ${TORCH_LIBRARIES})
+  # Learned local features (ALIKED) on the shipped weights, for homography and pnp-dem.
+  skyreg_module(features SOURCES src/features/aliked.cpp DEPS skyreg_model)
   # Training: loss, schedule, loop, checkpoints, c10d (Gloo) data parallelism.
   skyreg_module(train SOURCES src/train/loss.cpp src/train/trainer.cpp src/train/distributed.cpp
                 DEPS skyreg_model skyreg_train_data skyreg_pipeline)
