@@ -418,12 +418,23 @@ int run_bench(BenchCli c) {
 namespace {
 // The feature matching of homography and pnp-dem, the same for register and bench.
 void add_matching_options(CLI::App* s, match::MatchOptions& m) {
-  s->add_option("--detector", m.detector, "homography and pnp-dem: sift, orb, akaze or asift")->capture_default_str();
+  s->add_option("--detector", m.detector,
+                "homography and pnp-dem: sift, orb, akaze, asift, or a learned one (libtorch): aliked-n16, "
+                "aliked-n16rot, aliked-t16")
+      ->capture_default_str();
+  s->add_option("--query-rotations", m.query_rotations_deg,
+                "matching: turns of the query in degrees clockwise to detect on (default: none for sift, orb, akaze "
+                "and asift; for a learned detector the --heading prior, else every 45 deg, 60 for aliked-n16rot)")
+      ->delimiter(',');
   s->add_option("--query-tilts", m.query_tilts,
                 "matching: vertical stretches of the query to detect on (1 = the image itself)")
       ->delimiter(',')
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
+  s->add_option("--matching", m.matching,
+                "matching: ratio (Lowe's test), mutual (mutual nearest neighbours), or auto: mutual for a learned "
+                "detector, ratio for the others")
+      ->capture_default_str();
   s->add_option("--budget-s", m.budget_s,
                 "pnp-dem, mast3r-pnp: stop the camera search once the registration has taken this many seconds, "
                 "and fail saying so (0: no limit)")

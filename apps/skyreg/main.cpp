@@ -31,6 +31,7 @@ int main(int argc, char** argv) {
   skyreg::app::add_model_command(app, run);
   skyreg::app::add_train_command(app, run);
   skyreg::app::register_lazy_torch_backbones();  // libtorch opens only when a network is used
+  skyreg::app::register_lazy_torch_detectors();
 #endif
   try {
     app.parse(argc, argv);

@@ -6,6 +6,7 @@
 #include <mutex>
 
 #include "skyreg/core/error.hpp"
+#include "skyreg/features/detector_table.hpp"
 
 namespace skyreg::app {
 
@@ -28,7 +29,7 @@ const model::TorchPlugin& torch_plugin() {
       }
       using Entry = const model::TorchPlugin* (*)();
       const auto entry = reinterpret_cast<Entry>(dlsym(h, "skyreg_torch_plugin"));
-      if (entry && entry()->version == 2) {
+      if (entry && entry()->version == 3) {
         plugin = entry();
         return;
       }
@@ -38,6 +39,14 @@ const model::TorchPlugin& torch_plugin() {
   });
   if (!plugin) fail(problem);
   return *plugin;
+}
+
+void register_lazy_torch_detectors() {
+  for (const features::LearnedDetectorInfo& d : features::kLearnedDetectors)
+    match::register_detector(d.name, {[n = std::string(d.name)](const cv::Mat& bgr, const cv::Mat& mask, int cap) {
+                                        return torch_plugin().detect_features(n, bgr, mask, cap);
+                                      },
+                                      d.upright_within_deg});
 }
 
 void register_lazy_torch_backbones() {

@@ -8,5 +8,7 @@ namespace skyreg::app {
 const model::TorchPlugin& torch_plugin();
 // Registers "mast3r" and "torchscript" with recon::make_backbone; the plugin opens when one is made.
 void register_lazy_torch_backbones();
+// --detector aliked-n16 | aliked-n16rot | aliked-t16, run in the plugin.
+void register_lazy_torch_detectors();
 
 }  // namespace skyreg::app

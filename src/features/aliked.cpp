@@ -155,21 +155,50 @@ AlikedDense Aliked::dense(const torch::Tensor& rgb) const {
   const torch::Tensor x3 = res_block(torch::avg_pool2d(x2, 4, 4), "block3", true);
   const torch::Tensor x4 = res_block(torch::avg_pool2d(x3, 4, 4), "block4", true);
   const auto up = [&](const torch::Tensor& t) { return torch::upsample_bilinear2d(t, {hp, wp}, true); };
-  const torch::Tensor x1234 = torch::cat({torch::selu(torch::conv2d(x1, w("conv1.weight"))),
-                                          up(torch::selu(torch::conv2d(x2, w("conv2.weight")))),
-                                          up(torch::selu(torch::conv2d(x3, w("conv3.weight")))),
-                                          up(torch::selu(torch::conv2d(x4, w("conv4.weight"))))},
-                                         1);
-  torch::Tensor s = torch::selu(torch::conv2d(x1234, w("score_head.0.weight")));
+  const torch::Tensor y1 = torch::selu(torch::conv2d(x1, w("conv1.weight")));
+  const torch::Tensor y2 = torch::selu(torch::conv2d(x2, w("conv2.weight")));
+  const torch::Tensor y3 = torch::selu(torch::conv2d(x3, w("conv3.weight")));
+  const torch::Tensor y4 = torch::selu(torch::conv2d(x4, w("conv4.weight")));
+  const int64_t q = dim_ / 4;
+  // The score head's first layer is 1x1 on the concatenation, and upsampling is linear: apply each
+  // quarter of its weights at the quarter's own resolution, then upsample 8 channels, not 3 x dim/4.
+  const torch::Tensor& s0 = w("score_head.0.weight");
+  torch::Tensor s = torch::conv2d(y1, s0.narrow(1, 0, q)) + up(torch::conv2d(y2, s0.narrow(1, q, q))) +
+                    up(torch::conv2d(y3, s0.narrow(1, 2 * q, q))) + up(torch::conv2d(y4, s0.narrow(1, 3 * q, q)));
+  s = torch::selu(s);
   s = torch::selu(torch::conv2d(s, w("score_head.2.weight"), {}, 1, 1));
   s = torch::selu(torch::conv2d(s, w("score_head.4.weight"), {}, 1, 1));
   s = torch::sigmoid(torch::conv2d(s, w("score_head.6.weight"), {}, 1, 1));
-  const torch::Tensor fm = F::normalize(x1234, F::NormalizeFuncOptions().p(2).dim(1));
   AlikedDense d;
-  d.feature_map = fm.narrow(2, top, h).narrow(3, left, wd).contiguous();
   d.score_map = s.narrow(2, top, h).narrow(3, left, wd).contiguous();
   d.x4 = x4;
+  d.y1 = y1;
+  d.y2 = y2;
+  d.y3 = y3;
+  d.y4 = y4;
+  d.top = top;
+  d.left = left;
   return d;
+}
+
+// The feature map at cropped pixels (iy, ix) [K] (long): the concatenation of y1 there and y2..y4
+// upsampled there (bilinear, align_corners, as the full map's upsampling), L2-normalised -> [K, dim].
+torch::Tensor Aliked::features_at(const AlikedDense& d, const torch::Tensor& iy, const torch::Tensor& ix) const {
+  const int64_t hp = d.y1.size(2), wp = d.y1.size(3), q = d.y1.size(1), k = iy.size(0);
+  const torch::Tensor py = iy + d.top, px = ix + d.left;
+  std::vector<torch::Tensor> parts = {d.y1.view({q, hp * wp}).index_select(1, py * wp + px)};
+  const torch::Tensor grid = torch::stack({px.to(torch::kFloat32) * (2.0 / double(wp - 1)) - 1,
+                                           py.to(torch::kFloat32) * (2.0 / double(hp - 1)) - 1}, 1)
+                                 .view({1, 1, k, 2});
+  for (const torch::Tensor* y : {&d.y2, &d.y3, &d.y4}) parts.push_back(torch::grid_sampler(*y, grid, 0, 0, true).view({q, k}));
+  return F::normalize(torch::cat(parts, 0).t(), F::NormalizeFuncOptions().p(2).dim(1));
+}
+
+torch::Tensor Aliked::feature_map(const AlikedDense& d) const {
+  torch::NoGradGuard no_grad;
+  const int64_t h = d.score_map.size(2), wd = d.score_map.size(3);
+  const torch::Tensor all = torch::arange(h * wd, torch::kLong);
+  return features_at(d, all.div(wd, "trunc"), all.remainder(wd)).t().reshape({1, dim_, h, wd});
 }
 
 namespace {
@@ -240,34 +269,54 @@ AlikedKeypoints Aliked::detect(const torch::Tensor& score_map, const AlikedDetec
   return k;
 }
 
-torch::Tensor Aliked::describe(const torch::Tensor& feature_map, const torch::Tensor& xy) const {
+torch::Tensor Aliked::describe(const AlikedDense& d, const torch::Tensor& xy) const {
   torch::NoGradGuard no_grad;
-  const int64_t c = feature_map.size(1), h = feature_map.size(2), wd = feature_map.size(3), n = xy.size(0);
+  const int64_t h = d.score_map.size(2), wd = d.score_map.size(3), n = xy.size(0);
   const auto f32 = torch::TensorOptions().dtype(torch::kFloat32);
-  if (n == 0) return torch::zeros({0, c}, f32);
+  if (n == 0) return torch::zeros({0, dim_}, f32);
   if (h < 4 || wd < 4) fail("ALIKED describes keypoints of a map at least 4x4 pixels");
-  const torch::Tensor fm = feature_map[0];
+  // In chunks: each keypoint reads the feature map at 9 + 4 M pixels, [dim] each.
+  constexpr int64_t kChunk = 1024;
+  if (n > kChunk) {
+    std::vector<torch::Tensor> parts;
+    for (int64_t i = 0; i < n; i += kChunk) parts.push_back(describe(d, xy.narrow(0, i, std::min(kChunk, n - i))));
+    return torch::cat(parts, 0);
+  }
   const torch::Tensor wh = torch::tensor({float(wd - 1), float(h - 1)}, f32);
   // The authors' float round trip through normalised coordinates, so that truncating to the
   // patch's pixel agrees with theirs (9.9999995 and 10 truncate differently).
-  const torch::Tensor p = (xy.to(torch::kFloat32) / wh * 2 - 1) / 2 + 0.5;
-  const torch::Tensor pw = p * wh;
+  const torch::Tensor pw = ((xy.to(torch::kFloat32) / wh * 2 - 1) / 2 + 0.5) * wh;
   // 3x3 patch: the corner is trunc(trunc(p) - 0.5), kept inside the map (the authors' fallback
   // patch extraction, the same as their compiled one away from the border).
   const torch::Tensor corner = (pw.to(torch::kLong).to(torch::kFloat32) - 0.5).to(torch::kLong);
   const torch::Tensor cx = corner.select(1, 0).clamp(0, wd - 4), cy = corner.select(1, 1).clamp(0, h - 4);
   const torch::Tensor tap = torch::arange(3, torch::kLong);
-  const torch::Tensor at = (cy.view({-1, 1, 1}) + tap.view({1, 3, 1})) * wd + cx.view({-1, 1, 1}) + tap.view({1, 1, 3});
-  const torch::Tensor patch = fm.view({c, h * wd}).index_select(1, at.reshape(-1)).view({c, n, 3, 3}).permute({1, 0, 2, 3});
+  const torch::Tensor py = (cy.view({-1, 1, 1}) + tap.view({1, 3, 1})).expand({n, 3, 3}).reshape(-1);
+  const torch::Tensor px = (cx.view({-1, 1, 1}) + tap.view({1, 1, 3})).expand({n, 3, 3}).reshape(-1);
+  const torch::Tensor patch = features_at(d, py, px).view({n, 3, 3, dim_}).permute({0, 3, 1, 2});
   const double max_offset = double(std::max(h, wd)) / 4.0;
   torch::Tensor off = torch::selu(torch::conv2d(patch, w("desc_head.offset_conv.0.weight"), w("desc_head.offset_conv.0.bias")));
   off = torch::conv2d(off, w("desc_head.offset_conv.2.weight"), w("desc_head.offset_conv.2.bias")).clamp(-max_offset, max_offset);
   off = off.view({n, 2, m_}).permute({0, 2, 1});  // [N, M, (dx, dy)]
-  const torch::Tensor pos = (2.0 * (pw.unsqueeze(1) + off) / wh - 1).reshape({1, n * m_, 1, 2});
-  const torch::Tensor feats = torch::grid_sampler(feature_map, pos, 0, 0, true).reshape({c, n, m_}).permute({1, 0, 2});
+  // Bilinear samples of the feature map at p + offset (grid_sample, align_corners, zeros outside),
+  // from its values at the four surrounding pixels.
+  const torch::Tensor g = (2.0 * (pw.unsqueeze(1) + off) / wh - 1).reshape({n * m_, 2});
+  const torch::Tensor sx = (g.select(1, 0) + 1) / 2 * double(wd - 1), sy = (g.select(1, 1) + 1) / 2 * double(h - 1);
+  const torch::Tensor x0 = sx.floor(), y0 = sy.floor();
+  torch::Tensor feats = torch::zeros({n * m_, dim_}, f32);
+  for (int dy = 0; dy <= 1; ++dy)
+    for (int dx = 0; dx <= 1; ++dx) {
+      const torch::Tensor cxf = x0 + dx, cyf = y0 + dy;
+      const torch::Tensor weight = (dx ? sx - x0 : 1 - (sx - x0)) * (dy ? sy - y0 : 1 - (sy - y0)) *
+                                   ((cxf >= 0) & (cxf <= wd - 1) & (cyf >= 0) & (cyf <= h - 1)).to(torch::kFloat32);
+      const torch::Tensor at = features_at(d, cyf.clamp(0, h - 1).to(torch::kLong), cxf.clamp(0, wd - 1).to(torch::kLong));
+      feats += at * weight.unsqueeze(1);
+    }
+  feats = feats.view({n, m_, dim_}).permute({0, 2, 1});  // [N, C, M]
   const torch::Tensor& sf = w("desc_head.sf_conv.weight");
-  const torch::Tensor sampled = torch::selu(torch::matmul(sf.view({c, c}), feats));  // [N, C, M]
-  const torch::Tensor desc = sampled.permute({0, 2, 1}).reshape({n, m_ * c}).matmul(w("desc_head.agg_weights").view({m_ * c, c}));
+  const torch::Tensor sampled = torch::selu(torch::matmul(sf.view({dim_, dim_}), feats));  // [N, C, M]
+  const torch::Tensor desc =
+      sampled.permute({0, 2, 1}).reshape({n, m_ * dim_}).matmul(w("desc_head.agg_weights").view({m_ * dim_, dim_}));
   return F::normalize(desc, F::NormalizeFuncOptions().p(2).dim(1));
 }
 

@@ -6,6 +6,9 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <map>
+#include <mutex>
+#include <optional>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -15,6 +18,22 @@
 namespace skyreg::match {
 
 namespace {
+struct Registry {
+  std::mutex lock;
+  std::map<std::string, RegisteredDetector> detectors;
+};
+Registry& registry() {
+  static Registry r;
+  return r;
+}
+std::optional<RegisteredDetector> find_registered(const std::string& name) {
+  Registry& r = registry();
+  const std::lock_guard<std::mutex> hold(r.lock);
+  const auto it = r.detectors.find(name);
+  if (it == r.detectors.end()) return std::nullopt;
+  return it->second;
+}
+
 // `cap`: keypoints kept, strongest first (0: all).
 cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, int cap, bool& binary) {
   binary = false;
@@ -29,10 +48,38 @@ cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, int cap, bool& binar
     binary = true;
     return cv::ORB::create(cap);
   }
-  fail("unknown detector '" + o.detector + "' (use sift, orb, akaze or asift)");
+  std::string known = "sift, orb, akaze, asift";
+  for (const std::string& n : registered_detectors()) known += ", " + n;
+  fail("unknown detector '" + o.detector + "' (use " + known + ")");
 }
 
 }  // namespace
+
+void register_detector(const std::string& name, RegisteredDetector d) {
+  if (name.empty() || !d.detect) fail("a detector needs a name and a function");
+  Registry& r = registry();
+  const std::lock_guard<std::mutex> hold(r.lock);
+  r.detectors[name] = std::move(d);
+}
+
+std::vector<std::string> registered_detectors() {
+  Registry& r = registry();
+  const std::lock_guard<std::mutex> hold(r.lock);
+  std::vector<std::string> names;
+  for (const auto& [n, d] : r.detectors) names.push_back(n);
+  return names;
+}
+
+std::vector<double> query_rotations(const MatchOptions& o) {
+  if (!o.query_rotations_deg.empty()) return o.query_rotations_deg;
+  const std::optional<RegisteredDetector> d = find_registered(o.detector);
+  if (!d || !(d->upright_within_deg > 0)) return {0.0};
+  if (std::isfinite(o.heading_prior_deg)) return {o.heading_prior_deg};
+  const int steps = int(std::ceil(360.0 / (2 * std::min(180.0, d->upright_within_deg)) - 1e-9));
+  std::vector<double> turns;
+  for (int i = 0; i < steps; ++i) turns.push_back(360.0 * i / steps);
+  return turns;
+}
 
 int feature_cap(const MatchOptions& o, cv::Size image) {
   if (o.max_features <= 0) return 0;  // no cap
@@ -63,6 +110,7 @@ void keep_strongest(Features& f, int cap) {
 }
 
 Features detect_with_cap(const cv::Mat& bgr, const MatchOptions& o, int cap, const cv::Mat& mask) {
+  if (const std::optional<RegisteredDetector> d = find_registered(o.detector)) return d->detect(bgr, mask, cap);
   Features f;
   const cv::Ptr<cv::Feature2D> det = make_detector(o, cap, f.binary);
   cv::Mat gray;
@@ -82,8 +130,39 @@ Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o) {
   return detect_with_cap(bgr, o, feature_cap(o, bgr.size()), cv::Mat());
 }
 
+namespace {
+bool no_turn(double r) { return std::fmod(r, 360.0) == 0; }
+
+// `image` turned clockwise (on screen) by `deg` about its centre, on a canvas that holds all of it;
+// `to_turned` maps its pixels there, `inside` marks the turned image's pixels (not the corners).
+cv::Mat turned(const cv::Mat& image, double deg, cv::Matx23d& to_turned, cv::Mat& inside) {
+  const double a = deg * M_PI / 180, c = std::abs(std::cos(a)), s = std::abs(std::sin(a));
+  const int w = int(std::lround(image.cols * c + image.rows * s)), h = int(std::lround(image.cols * s + image.rows * c));
+  const cv::Point2d centre((image.cols - 1) / 2.0, (image.rows - 1) / 2.0);
+  cv::Mat m = cv::getRotationMatrix2D(centre, -deg, 1.0);  // OpenCV's angles turn anticlockwise
+  m.at<double>(0, 2) += (w - 1) / 2.0 - centre.x;
+  m.at<double>(1, 2) += (h - 1) / 2.0 - centre.y;
+  to_turned = cv::Matx23d(m);
+  cv::Mat out;
+  cv::warpAffine(image, out, m, cv::Size(w, h), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  // No keypoints on the edge with the black corners (nor within a few pixels, where they mix in).
+  cv::warpAffine(cv::Mat(image.size(), CV_8U, cv::Scalar(255)), inside, m, cv::Size(w, h), cv::INTER_NEAREST);
+  cv::erode(inside, inside, cv::Mat(), cv::Point(-1, -1), 4);
+  return out;
+}
+}  // namespace
+
+bool has_untilted_copy(const MatchOptions& o) {
+  const std::vector<double> turns = query_rotations(o);
+  return std::find(o.query_tilts.begin(), o.query_tilts.end(), 1.0) != o.query_tilts.end() &&
+         std::any_of(turns.begin(), turns.end(), no_turn);
+}
+
 Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Features* untilted) {
   if (o.query_tilts.empty()) fail("no query tilts to detect on");
+  const std::vector<double> turns = query_rotations(o);
+  for (const double r : turns)
+    if (!std::isfinite(r)) fail("a query rotation must be a finite number of degrees");
   Features all;
   std::vector<cv::Mat> descriptors;
   for (const double t : o.query_tilts) {
@@ -91,14 +170,26 @@ Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Featur
     cv::Mat stretched = bgr;
     if (t != 1) cv::resize(bgr, stretched, cv::Size(bgr.cols, int(std::lround(bgr.rows * t))), 0, 0, cv::INTER_CUBIC);
     const double sy = double(bgr.rows) / stretched.rows;
-    Features f = detect_features(stretched, o);
-    if (t == 1 && untilted) *untilted = f;  // (the moves below round y, even at a stretch of 1)
-    all.binary = f.binary;
-    for (cv::KeyPoint k : f.keypoints) {
-      k.pt.y = float((k.pt.y + 0.5) * sy - 0.5);  // pixel centres map to pixel centres
-      all.keypoints.push_back(k);
+    for (const double r : turns) {
+      cv::Matx23d to_turned;
+      cv::Mat inside;
+      const bool turn = !no_turn(r);
+      Features f = turn ? detect_features(turned(stretched, r, to_turned, inside), o, inside) : detect_features(stretched, o);
+      if (t == 1 && !turn && untilted) *untilted = f;  // (the moves below round y, even at a stretch of 1)
+      cv::Matx23d back;
+      if (turn) cv::invertAffineTransform(to_turned, back);
+      all.binary = f.binary;
+      for (cv::KeyPoint k : f.keypoints) {
+        if (turn) {
+          const cv::Vec2d p = back * cv::Vec3d(k.pt.x, k.pt.y, 1);
+          k.pt = cv::Point2f(float(p[0]), float(p[1]));
+          k.angle = float(std::fmod(std::fmod(double(k.angle) - r, 360.0) + 360.0, 360.0));
+        }
+        k.pt.y = float((k.pt.y + 0.5) * sy - 0.5);  // pixel centres map to pixel centres
+        all.keypoints.push_back(k);
+      }
+      if (!f.descriptors.empty()) descriptors.push_back(f.descriptors);
     }
-    if (!f.descriptors.empty()) descriptors.push_back(f.descriptors);
   }
   if (!descriptors.empty()) cv::vconcat(descriptors, all.descriptors);
   return all;
@@ -111,6 +202,38 @@ double Features::distance(int i, const Features& other, int j) const {
 Matches match_features(const Features& q, const Features& r, double ratio) {
   if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return ratio_test_matches(q, r, {}, ratio);
   return ratio_test_matches(q, r, knn_match(q.descriptors, r.descriptors, 2, q.binary), ratio);
+}
+
+bool uses_mutual_matching(const MatchOptions& o) {
+  if (o.matching == "mutual") return true;
+  if (o.matching == "ratio") return false;
+  if (o.matching == "auto") return find_registered(o.detector).has_value();
+  fail("unknown matching '" + o.matching + "' (use ratio, mutual or auto)");
+}
+
+Matches match_features(const Features& q, const Features& r, const MatchOptions& o) {
+  if (!uses_mutual_matching(o)) return match_features(q, r, o.ratio);
+  if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return ratio_test_matches(q, r, {}, o.ratio);  // none
+  const KnnBothWays both = knn_match_both_ways(q.descriptors, r.descriptors, 2, 1, q.binary);
+  return mutual_matches(q, r, both.query_to_train, both.train_to_query);
+}
+
+Matches mutual_matches(const Features& q, const Features& r, const std::vector<std::vector<cv::DMatch>>& q2r,
+                       const std::vector<std::vector<cv::DMatch>>& r2q) {
+  Matches mt;
+  mt.query_keypoints = int(q.keypoints.size());
+  mt.ref_keypoints = int(r.keypoints.size());
+  for (const auto& m : q2r) {
+    if (m.empty()) continue;
+    const size_t j = size_t(m[0].trainIdx);
+    if (j >= r2q.size() || r2q[j].empty() || r2q[j][0].trainIdx != m[0].queryIdx) continue;
+    mt.query.push_back(q.keypoints[size_t(m[0].queryIdx)].pt);
+    mt.ref.push_back(r.keypoints[j].pt);
+    mt.query_index.push_back(m[0].queryIdx);
+    mt.ref_index.push_back(int(j));
+    mt.ratio.push_back(m.size() > 1 ? m[0].distance / std::max(m[1].distance, 1e-12f) : 0.f);
+  }
+  return mt;
 }
 
 Matches ratio_test_matches(const Features& q, const Features& r, const std::vector<std::vector<cv::DMatch>>& knn,
@@ -131,7 +254,7 @@ Matches ratio_test_matches(const Features& q, const Features& r, const std::vect
 }
 
 Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
-  return match_features(detect_query_features(query_bgr, o), detect_reference_features(ref_bgr, o), o.ratio);
+  return match_features(detect_query_features(query_bgr, o), detect_reference_features(ref_bgr, o), o);
 }
 
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o) {
@@ -146,7 +269,7 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& r
   const Features fq = detect_query_features(query_bgr, o);
   r.stage_seconds.emplace_back("query_features_s", since(t));
   t = Clock::now();
-  const Matches mt = match_features(fq, ref_features, o.ratio);
+  const Matches mt = match_features(fq, ref_features, o);
   r.stage_seconds.emplace_back("knn_s", since(t));
   cv::theRNG().state = 0x5eed5eedull;  // RANSAC's draws must not depend on what ran before on the thread
   r.query_keypoints = mt.query_keypoints;
@@ -160,7 +283,8 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& r
   const std::vector<cv::Point2f>& pr = mt.ref;
   r.matches = int(pq.size());
   if (pq.size() < size_t(std::max(4, o.min_inliers))) {
-    r.failure = "too few matches after the ratio test (" + std::to_string(pq.size()) + ")";
+    r.failure = std::string("too few matches ") + (uses_mutual_matching(o) ? "(mutual nearest neighbours: " : "after the ratio test (") +
+                std::to_string(pq.size()) + ")";
     return r;
   }
   cv::Mat inl;

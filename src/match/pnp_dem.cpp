@@ -516,7 +516,7 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   cv::theRNG().state = 0x5eed5eedull;
   Features untilted;  // the renderings' exact matching needs these too: detected once
   fq_ = detect_query_features(query, o, &untilted);
-  if (std::find(o.query_tilts.begin(), o.query_tilts.end(), 1.0) != o.query_tilts.end())
+  if (has_untilted_copy(o))
     rendered_.emplace(query, surface_, o, std::move(untilted));
   else
     rendered_.emplace(query, surface_, o);
@@ -528,10 +528,11 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   if (!o.given_matches && fq_.keypoints.size() >= 2 && fr_.keypoints.size() >= 2) {
     // The ratio test's neighbours and guided matching's (match_knn) from one set of products.
     KnnBothWays both = knn_match_both_ways(fq_.descriptors, fr_.descriptors, 2, 5, fq_.binary);
-    own = ratio_test_matches(fq_, fr_, both.query_to_train, o.ratio);
+    own = uses_mutual_matching(o) ? mutual_matches(fq_, fr_, both.query_to_train, both.train_to_query)
+                                  : ratio_test_matches(fq_, fr_, both.query_to_train, o.ratio);
     if (fq_.keypoints.size() >= 5) knn_ = std::move(both.train_to_query);
   } else if (!o.given_matches) {
-    own = match_features(fq_, fr_, o.ratio);
+    own = match_features(fq_, fr_, o);
   }
   const Matches& mt = o.given_matches ? *o.given_matches : own;
   r_.query_keypoints = mt.query_keypoints;

@@ -143,6 +143,10 @@ void check_options(const RegisterOptions& o) {
     fail("--max-features must be between 0 (no cap) and 1000000, got " + number(o.match.max_features));
   if (o.match.max_side < 0) fail("--match-max-side must be at least 0 (0: full size), got " + number(o.match.max_side));
   if (!(o.match.ratio > 0 && o.match.ratio <= 1)) fail("--ratio must be in (0, 1], got " + number(o.match.ratio));
+  if (o.match.matching != "auto" && o.match.matching != "ratio" && o.match.matching != "mutual")
+    fail("--matching must be ratio, mutual or auto, got '" + o.match.matching + "'");
+  for (const double r : o.match.query_rotations_deg)
+    if (!(std::abs(r) <= 360)) fail("--query-rotations must be degrees within +-360, got " + number(r));
   if (!(o.match.budget_s >= 0 && o.match.budget_s < 1e7))
     fail("--budget-s must be seconds, at least 0 (0: no limit), got " + number(o.match.budget_s));
   if (!(o.match.focal_prior_px >= 0 && o.match.focal_prior_px < 1e6))

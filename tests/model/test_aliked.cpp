@@ -49,7 +49,7 @@ TEST_P(AlikedParity, MatchesTheAuthorsCode) {
   EXPECT_LT(max_abs(d.x4[0], get("x4")), 1e-4);
   EXPECT_LT(max_abs(d.score_map[0][0], get("score_map")), 1e-5);
   const torch::Tensor yx = get("sample_yx");
-  const torch::Tensor samples = d.feature_map[0].index({torch::indexing::Slice(), yx.select(1, 0), yx.select(1, 1)}).t();
+  const torch::Tensor samples = net.feature_map(d)[0].index({torch::indexing::Slice(), yx.select(1, 0), yx.select(1, 1)}).t();
   EXPECT_LT(max_abs(samples, get("feature_samples")), 1e-5);
 
   // Threshold mode: the same keypoints in the same order, positions, scores, descriptors.
@@ -58,7 +58,7 @@ TEST_P(AlikedParity, MatchesTheAuthorsCode) {
   EXPECT_LT(max_abs(k.xy, get("keypoints")), 1e-4);
   EXPECT_LT(max_abs(k.scores, get("scores")), 1e-5);
   EXPECT_LT(max_abs(k.dispersity, get("dispersity")), 1e-4);
-  const torch::Tensor desc = net.describe(d.feature_map, k.xy);
+  const torch::Tensor desc = net.describe(d, k.xy);
   EXPECT_LT(max_abs(desc, get("descriptors")), 1e-5);
   EXPECT_GT((desc * get("descriptors")).sum(1).min().item<double>(), 0.9999);
 
@@ -74,7 +74,7 @@ TEST_P(AlikedParity, MatchesTheAuthorsCode) {
   any_peak.n_limit = 0;
   const int64_t peaks = std::min<int64_t>(64, net.detect(d.score_map, any_peak).xy.size(0));
   EXPECT_LT(max_abs(t.xy.narrow(0, 0, peaks), want.narrow(0, 0, peaks)), 1e-4);
-  EXPECT_LT(max_abs(net.describe(d.feature_map, want), get("topk_descriptors")), 1e-5);
+  EXPECT_LT(max_abs(net.describe(d, want), get("topk_descriptors")), 1e-5);
 }
 
 INSTANTIATE_TEST_SUITE_P(Fixture, AlikedParity,

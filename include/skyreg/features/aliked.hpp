@@ -12,10 +12,14 @@
 
 namespace skyreg::features {
 
+// The network's output on one image. The feature map (dim channels at full size, hundreds of MB
+// for a megapixel) is kept as its four parts, y1 at full size and y2..y4 at 1/2, 1/8 and 1/32, and
+// made only where the descriptors read it (Aliked::feature_map makes all of it).
 struct AlikedDense {
-  torch::Tensor feature_map;  // [1, dim, H, W], L2-normalised over channels
-  torch::Tensor score_map;    // [1, 1, H, W], in (0, 1)
-  torch::Tensor x4;           // [1, c4, Hp/32, Wp/32]: the deepest block's output (Hp, Wp: padded to 32)
+  torch::Tensor score_map;  // [1, 1, H, W], in (0, 1)
+  torch::Tensor x4;         // [1, c4, Hp/32, Wp/32]: the deepest block's output (Hp, Wp: padded to 32)
+  torch::Tensor y1, y2, y3, y4;  // [1, dim/4, Hp/s, Wp/s] for s = 1, 2, 8, 32
+  int64_t top = 0, left = 0;     // the padding before the image's first row and column
 };
 
 struct AlikedKeypoints {
@@ -42,8 +46,10 @@ class Aliked {
   // On score_map [1, 1, H, W]; allowed [H, W] bool (empty: everywhere) restricts where peaks may be.
   AlikedKeypoints detect(const torch::Tensor& score_map, const AlikedDetectOptions& o,
                          const torch::Tensor& allowed = {}) const;
-  // Descriptors [N, dim] (unit length) at xy [N, 2] pixels of feature_map [1, dim, H, W].
-  torch::Tensor describe(const torch::Tensor& feature_map, const torch::Tensor& xy) const;
+  // Descriptors [N, dim] (unit length) at xy [N, 2] pixels.
+  torch::Tensor describe(const AlikedDense& d, const torch::Tensor& xy) const;
+  // [1, dim, H, W], L2-normalised over channels: the map the authors' network returns.
+  torch::Tensor feature_map(const AlikedDense& d) const;
 
  private:
   const torch::Tensor& w(const std::string& name) const;
@@ -51,6 +57,7 @@ class Aliked {
   torch::Tensor batch_norm(const torch::Tensor& x, const std::string& bn) const;
   torch::Tensor res_block(const torch::Tensor& x, const std::string& block, bool deformable) const;
   torch::Tensor deformable_conv(const torch::Tensor& x, const std::string& conv) const;
+  torch::Tensor features_at(const AlikedDense& d, const torch::Tensor& iy, const torch::Tensor& ix) const;
 
   std::map<std::string, torch::Tensor> w_;
   int dim_ = 0, m_ = 0;

@@ -20,8 +20,13 @@ namespace skyreg::match {
 struct Matches;
 
 struct MatchOptions {
-  std::string detector = "sift";  // sift | orb | akaze | asift
+  std::string detector = "sift";  // sift | orb | akaze | asift, or a registered one (aliked-n16rot, ...)
   double ratio = 0.8;             // Lowe's ratio test
+  // How query keypoints pair with reference ones: "ratio" (Lowe's test), "mutual" (mutual nearest
+  // neighbours), or "auto": mutual for a registered (learned) detector, the ratio test for OpenCV's.
+  // On synth urban 42 (query 0, ALIKED n16rot at the right turn) the ratio test kept 0-5 right
+  // matches, mutual neighbours 27-53 of 130-350.
+  std::string matching = "auto";
   // Keypoints kept per image, whatever the detector (strongest first; 0: all; like OpenCV's own cap,
   // keypoints tied with the last one kept stay). A reference over 1 Mpx keeps as many per
   // Mpx (detect_reference_features): a fixed cap spread a large reference's keypoints so thinly over
@@ -32,6 +37,9 @@ struct MatchOptions {
   int min_inliers = 15;           // fewer: the registration failed
   // Vertical stretches of the query to detect on, besides the image itself (see detect_query_features).
   std::vector<double> query_tilts = {1.0, std::sqrt(2.0), 2.0};
+  // Turns of the query (degrees, clockwise on screen) to detect on, after each tilt; empty:
+  // query_rotations() chooses (one, unturned, for a rotation-invariant detector).
+  std::vector<double> query_rotations_deg;
   // register: homography and pnp-dem match a query whose long side is over this many pixels scaled
   // down to it (0: always at full size); their results still cover every full-size pixel.
   int max_side = 1280;
@@ -69,6 +77,21 @@ struct Features {
   bool binary = false;
   double distance(int i, const Features& other, int j) const;
 };
+// A detector from outside OpenCV: the torch plugin's learned ones, registered by the CLI (or by a
+// program linked with skyreg_features). `detect` gets an 8-bit BGR image, a mask (empty: none;
+// keypoints only where it is non-zero) and a cap (0: none; else at most that many, the strongest).
+struct RegisteredDetector {
+  std::function<Features(const cv::Mat& bgr, const cv::Mat& mask, int cap)> detect;
+  // 0: its descriptors do not depend on the image's rotation. Else they match only within about
+  // this many degrees of upright, and the query is turned before detection (query_rotations).
+  double upright_within_deg = 0;
+};
+void register_detector(const std::string& name, RegisteredDetector d);
+std::vector<std::string> registered_detectors();  // sorted
+// The query turns detect_query_features uses: o.query_rotations_deg if given; else none (0) for a
+// rotation-invariant detector; else the heading prior (the turn that puts north up: the view's
+// azimuth) when there is one; else every 2 x upright_within_deg (rounded down to divide 360).
+std::vector<double> query_rotations(const MatchOptions& o);
 // The keypoint cap of a reference of that size: max_features, times its megapixels over 1 (0: none).
 int feature_cap(const MatchOptions& o, cv::Size image);
 // Throws skyreg::Error for an unknown detector. Keypoints only where `mask` (8-bit) is non-zero, if given.
@@ -79,9 +102,13 @@ Features detect_reference_features(const cv::Mat& bgr, const MatchOptions& o);
 // sees at pitch p is foreshortened along the image's vertical axis by about sin(p). Detecting on the
 // query stretched vertically by t (1 / sin(p)) undoes it for nadir reference keypoints; this is
 // ASIFT's affine simulation restricted to the one tilt direction that occurs, at a fraction of its
-// cost. Keypoints are in the original image's pixels. `untilted`, if given and the tilts hold 1,
-// gets the features of the image itself, detect_features(bgr, o), as they were detected.
+// cost. Each stretched copy is then turned by each of query_rotations(o) (for detectors that need
+// the query upright against a north-up reference); a keypoint found on a copy turned by r gets
+// angle -r (the turn from the reference's upright keypoints to it). Keypoints are in the original
+// image's pixels. `untilted`, if given and one copy is the image itself (tilt 1, turn 0), gets its
+// features, detect_features(bgr, o), as they were detected (see has_untilted_copy).
 Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Features* untilted = nullptr);
+bool has_untilted_copy(const MatchOptions& o);
 
 // Keypoints matched between query and reference (ratio test): pixel positions, keypoint indices, counts.
 struct Matches {
@@ -91,6 +118,13 @@ struct Matches {
   int query_keypoints = 0, ref_keypoints = 0;
 };
 Matches match_features(const Features& query, const Features& ref, double ratio);
+// By o.matching (ratio test or mutual nearest neighbours).
+Matches match_features(const Features& query, const Features& ref, const MatchOptions& o);
+bool uses_mutual_matching(const MatchOptions& o);  // throws skyreg::Error for an unknown o.matching
+// Query and reference keypoints each other's nearest, from both ways' neighbours found (knn_match(query,
+// ref, 2) and knn_match(ref, query, >= 1)); `ratio` is still the nearest over the second nearest.
+Matches mutual_matches(const Features& query, const Features& ref, const std::vector<std::vector<cv::DMatch>>& query_to_ref,
+                       const std::vector<std::vector<cv::DMatch>>& ref_to_query);
 // The same from the query's two nearest reference keypoints already found (knn_match(query, ref, 2)).
 Matches ratio_test_matches(const Features& query, const Features& ref, const std::vector<std::vector<cv::DMatch>>& knn,
                            double ratio);

@@ -5,6 +5,7 @@
 #include <memory>
 #include <string>
 
+#include "skyreg/match/homography.hpp"
 #include "skyreg/model/runner.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/train/options.hpp"
@@ -12,13 +13,15 @@
 namespace skyreg::model {
 
 struct TorchPlugin {
-  int version = 2;
+  int version = 3;
   RunReport (*run_on_tensors)(const std::string& weights, const std::string& inputs, const std::string& out,
                               const std::string& device);
   void (*set_threads)(int threads);
   // "mast3r" or "torchscript" with the options of the backbone spec (after "name:").
   std::unique_ptr<recon::Backbone> (*make_backbone)(const std::string& name, const std::string& options);
   train::TrainReport (*train)(const train::TrainOptions& options);  // `skyreg train`
+  // A learned detector's features (features::detect_learned: "aliked-n16rot", ...).
+  match::Features (*detect_features)(const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap);
 };
 
 }  // namespace skyreg::model

@@ -1,0 +1,21 @@
+#pragma once
+// The learned detectors by name (torch-free, so the CLI can offer them without opening libtorch).
+#include <array>
+
+namespace skyreg::features {
+
+struct LearnedDetectorInfo {
+  const char* name;           // as --detector takes it
+  const char* weights;        // file under the models folder
+  double upright_within_deg;  // match::RegisteredDetector::upright_within_deg
+};
+
+// How far from upright each still matches, from the rotation test in the weights' notes (hard
+// pairs): n16 keeps 80% of its correct matches at 20 deg and 34% at 30; n16rot 78% at 20, 53% at 30.
+inline constexpr std::array<LearnedDetectorInfo, 3> kLearnedDetectors = {{
+    {"aliked-n16", "aliked/aliked-n16.pth", 22.5},
+    {"aliked-n16rot", "aliked/aliked-n16rot.pth", 30},
+    {"aliked-t16", "aliked/aliked-t16.pth", 22.5},
+}};
+
+}  // namespace skyreg::features
