@@ -117,14 +117,15 @@ if(SKYREG_WITH_TORCH)
                               src/model/backbones.cpp src/model/runner.cpp src/model/cpu_allocator.cpp
                 DEPS skyreg_model_config skyreg_recon ${TORCH_LIBRARIES})
   # Learned local features (ALIKED) on the shipped weights, for homography and pnp-dem.
-  skyreg_module(features SOURCES src/features/aliked.cpp DEPS skyreg_model)
+  skyreg_module(features SOURCES src/features/aliked.cpp src/features/learned_detectors.cpp DEPS skyreg_model skyreg_match)
+  target_compile_definitions(skyreg_features PRIVATE SKYREG_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   # Training: loss, schedule, loop, checkpoints, c10d (Gloo) data parallelism.
   skyreg_module(train SOURCES src/train/loss.cpp src/train/trainer.cpp src/train/distributed.cpp
                 DEPS skyreg_model skyreg_train_data skyreg_pipeline)
   # The CLI opens the network as a plugin on first use (include/skyreg/model/plugin.hpp): libtorch's
   # start-up cost stays out of every other command.
   add_library(skyreg_torch MODULE src/model/plugin.cpp)
-  target_link_libraries(skyreg_torch PRIVATE skyreg_model skyreg_train skyreg_warnings)
+  target_link_libraries(skyreg_torch PRIVATE skyreg_model skyreg_train skyreg_features skyreg_warnings)
   set_target_properties(skyreg_torch PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}
                                                 CXX_VISIBILITY_PRESET hidden)
   target_link_options(skyreg_torch PRIVATE -Wl,--exclude-libs,ALL)
