@@ -1,10 +1,17 @@
 // `skyreg model run|info` and the learned backbone through `register` and `bench`, as users run them.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/io/npz.hpp"
 #include "skyreg/io/safetensors.hpp"
 #include "test_util.hpp"
 
@@ -93,4 +100,39 @@ TEST(CliModel, TheMast3rBackboneRunsInRegisterAndBench) {
           kDir + "weights.safetensors --out " + (scratch() / "bench").string());
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(fs::exists(scratch() / "bench/pointmap-anchored/eval.json"));
+}
+
+// --detector aliked-n16rot through the plugin: a query cut from the reference tile and turned a
+// quarter (as a drone flying east sees a north-up map) registers by homography, the query turned
+// back by the default turns; without its weights the detector says where it looked, in one line.
+TEST(CliModel, TheLearnedDetectorRegistersATurnedViewAndNamesMissingWeights) {
+  const fs::path d = scratch() / "aliked", out = scratch() / "aliked_reg";
+  Result r = run("synth -q --preset flat --views 1 --size 128x96 --tile-px 400 --seed 9 --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string ref = (d / "scene_000/reference").string();
+  const cv::Mat tile = io::read_image_bgr(ref + "/tile.png");
+  cv::Mat query;
+  cv::rotate(tile(cv::Rect(100, 120, 240, 180)), query, cv::ROTATE_90_COUNTERCLOCKWISE);
+  const std::string q = (scratch() / "turned_crop.png").string();
+  io::write_image(q, query);
+  const std::string args = "register --query " + q + " --reference " + ref + "/tile.tif --dem " + ref +
+                           "/dsm.tif --method homography --detector aliked-n16rot --out " + out.string();
+  r = run(args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto s = io::read_json((out / "summary.json").string());
+  EXPECT_EQ(s["detector"].get<std::string>(), "aliked-n16rot");
+  EXPECT_GE(s["inliers"].get<int>(), 40);
+  // The query's top-left pixel is the crop's top-right one: tile pixel (339, 120).
+  const io::NpzReader got((out / "latlon.npz").string()), want(ref + "/tile_gps.npz");
+  const Raster<double> lat = got.read_raster_f64("lat_deg"), lon = got.read_raster_f64("lon_deg");
+  const Raster<double> lat0 = want.read_raster_f64("lat_deg"), lon0 = want.read_raster_f64("lon_deg");
+  const double north_m = (lat(0, 0) - lat0(120, 339)) * 111195, east_m = (lon(0, 0) - lon0(120, 339)) * 111195 *
+                                                                          std::cos(lat0(120, 339) * M_PI / 180);
+  EXPECT_LT(std::hypot(north_m, east_m), 3.0) << north_m << " m north, " << east_m << " m east";
+
+  setenv("SKYREG_MODELS", "/nonexistent", 1);
+  r = run(args);
+  unsetenv("SKYREG_MODELS");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("needs its weights at /nonexistent/aliked/aliked-n16rot.pth"), std::string::npos) << r.err;
 }

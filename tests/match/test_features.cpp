@@ -2,6 +2,7 @@
 // image's vertical axis, and detecting on the query stretched back recovers matches to a nadir view.
 #include <gtest/gtest.h>
 
+#include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
@@ -128,4 +129,94 @@ TEST(Features, EveryDetectorRecoversAKnownHomographyAndKeepsItsCap) {
     EXPECT_LE(f.keypoints.size(), 205u);
     EXPECT_EQ(f.descriptors.rows, int(f.keypoints.size()));
   }
+}
+
+namespace {
+// SIFT with every keypoint's orientation set to 0 before its descriptor: a detector whose
+// descriptors, like ALIKED's, change with the image's rotation.
+match::Features upright_sift(const cv::Mat& bgr, const cv::Mat& mask, int cap) {
+  match::Features f;
+  cv::Mat gray;
+  cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
+  const cv::Ptr<cv::SIFT> sift = cv::SIFT::create(cap, 3, 0.01);
+  sift->detect(gray, f.keypoints, mask);
+  for (cv::KeyPoint& k : f.keypoints) k.angle = 0;
+  sift->compute(gray, f.keypoints, f.descriptors);
+  return f;
+}
+}  // namespace
+
+TEST(RegisteredDetectors, ChooseTheQueryTurnsAndAreNamedInTheUnknownDetectorError) {
+  match::register_detector("test-upright", {&upright_sift, 30});
+  match::MatchOptions o;
+  EXPECT_EQ(match::query_rotations(o), std::vector<double>{0.0});  // SIFT: rotation invariant
+  o.detector = "test-upright";
+  EXPECT_EQ(match::query_rotations(o), (std::vector<double>{0, 60, 120, 180, 240, 300}));
+  o.heading_prior_deg = 75;  // the view looks east-north-east: turning it by 75 puts north up
+  EXPECT_EQ(match::query_rotations(o), std::vector<double>{75.0});
+  o.query_rotations_deg = {10, 20};
+  EXPECT_EQ(match::query_rotations(o), (std::vector<double>{10, 20}));
+  EXPECT_FALSE(match::has_untilted_copy(o));
+  o.query_rotations_deg = {0, 20};
+  EXPECT_TRUE(match::has_untilted_copy(o));
+  EXPECT_TRUE(match::uses_mutual_matching(o));
+  o.matching = "ratio";
+  EXPECT_FALSE(match::uses_mutual_matching(o));
+  o.matching = "nearest";
+  EXPECT_THROW(match::uses_mutual_matching(o), Error);
+  o.detector = "surf";
+  try {
+    match::detect_features(texture(64, 1), o);
+    FAIL() << "an unknown detector was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("test-upright"), std::string::npos) << e.what();
+  }
+}
+
+// The query is the reference turned a quarter anticlockwise. An upright-only detector finds it only
+// on the copy turned back, and the keypoints found there come back at the query's own pixels.
+TEST(RegisteredDetectors, ATurnedCopyOfTheQueryRecoversAnUprightOnlyDetectorsMatches) {
+  match::register_detector("test-upright", {&upright_sift, 30});
+  const cv::Mat ref = texture(320, 5);
+  cv::Mat query;
+  cv::rotate(ref, query, cv::ROTATE_90_COUNTERCLOCKWISE);  // query (x, y) = reference (319 - y, x)
+  const auto correct = [&](const match::Matches& m) {
+    int n = 0;
+    for (size_t i = 0; i < m.query.size(); ++i)
+      n += std::hypot(319 - m.query[i].y - m.ref[i].x, m.query[i].x - m.ref[i].y) < 2.0;
+    return n;
+  };
+  match::MatchOptions o;
+  o.detector = "test-upright";
+  o.query_tilts = {1.0};
+  o.query_rotations_deg = {0};
+  const match::Features fr = match::detect_reference_features(ref, o);
+  const int unturned = correct(match::match_features(match::detect_query_features(query, o), fr, o));
+  o.query_rotations_deg = {90};
+  const match::Features fq = match::detect_query_features(query, o);
+  const match::Matches turned = match::match_features(fq, fr, o);
+  EXPECT_GT(correct(turned), 150);
+  EXPECT_GT(correct(turned), 0.8 * double(turned.query.size()));
+  EXPECT_LT(unturned, correct(turned) / 10 + 5);
+  for (const cv::KeyPoint& k : fq.keypoints) {
+    EXPECT_FLOAT_EQ(k.angle, 270.f);  // -90: the turn from the reference's upright keypoints to them
+    EXPECT_GE(k.pt.x, -0.5f);
+    EXPECT_LE(k.pt.x, query.cols - 0.5f);
+  }
+}
+
+TEST(MutualMatches, KeepOnlyPairsThatAreEachOthersNearest) {
+  match::Features q, r;
+  for (int i = 0; i < 3; ++i) q.keypoints.emplace_back(float(i), 0.f, 1.f);
+  for (int j = 0; j < 3; ++j) r.keypoints.emplace_back(float(10 + j), 0.f, 1.f);
+  q.descriptors = (cv::Mat_<float>(3, 2) << 0, 0, 1, 0, 5, 5);
+  r.descriptors = (cv::Mat_<float>(3, 2) << 0.1f, 0, 0.2f, 0, 5, 4);
+  // q0 <-> r0 are each other's nearest; q1's nearest is r1 but r1's is q0; q2 <-> r2.
+  match::MatchOptions o;
+  o.matching = "mutual";
+  const match::Matches m = match::match_features(q, r, o);
+  ASSERT_EQ(m.query_index, (std::vector<int>{0, 2}));
+  EXPECT_EQ(m.ref_index, (std::vector<int>{0, 2}));
+  EXPECT_NEAR(m.ratio[0], 0.1 / 0.2, 1e-6);
+  EXPECT_EQ(m.ref[1], cv::Point2f(12, 0));
 }
