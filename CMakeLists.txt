@@ -94,7 +94,7 @@ target_link_libraries(skyreg_match PRIVATE OpenMP::OpenMP_CXX)
 skyreg_module(pipeline SOURCES src/pipeline/register.cpp DEPS skyreg_match skyreg_eval)
 
 skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/render.cpp src/synth/cameras.cpp
-                            src/synth/generator.cpp src/synth/sensor.cpp
+                            src/synth/generator.cpp src/synth/sensor.cpp src/synth/epoch.cpp
               DEPS skyreg_raycast skyreg_io)
 
 # LAS reading/writing and LiDAR surface meshes. CGAL (header-only, with its -frounding-math) stays

@@ -10,7 +10,7 @@ namespace skyreg::app {
 namespace {
 struct SynthCli {
   synth::SynthOptions o;
-  std::string size = "512x384", sat_size, earth = "sphere", sat_sensor = "ideal";
+  std::string size = "512x384", sat_size, earth = "sphere", sat_sensor = "ideal", epoch_gap = "none";
   bool no_shadows = false, static_world = false, quiet = false;
 };
 
@@ -23,6 +23,7 @@ int run_synth_cli(SynthCli c) {
   }
   c.o.earth = geo::EarthModel::parse(c.earth);
   c.o.satellite_sensor = synth::satellite_sensor_by_name(c.sat_sensor);
+  c.o.epoch_gap = synth::epoch_gap_by_name(c.epoch_gap);
   c.o.shadows = !c.no_shadows;
   c.o.vehicles_move = !c.static_world;
   c.o.progress = !c.quiet;
@@ -47,6 +48,11 @@ void add_synth_command(CLI::App& app, Runner& run) {
   s->add_option("--sat-sensor", c->sat_sensor,
                  "how the reference is recorded: ideal (the rendering) or web (a web-map tile: blurred, "
                  "mosaicked, colour-processed, noisy, JPEG)")
+      ->capture_default_str();
+  s->add_option("--epoch-gap", c->epoch_gap,
+                "when the reference was captured: none (the drone's day), season (another season: leaf-off trees, "
+                "dry grass, low sun) or years (years before: also re-covered roofs, worn markings, other cars, "
+                "another sensor's colours)")
       ->capture_default_str();
   s->add_option("--tile-px", c->o.tile_px, "reference tile size in pixels (default: about 1 m per pixel)");
   s->add_option("--tile-crs", c->o.tile_crs,

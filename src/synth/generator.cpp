@@ -123,10 +123,13 @@ SynthSummary run_synth(const SynthOptions& o) {
     if (preset.houses) fail("--tile-crs is for the tile presets (urban, flat, demo); suburban references are perspective views");
     manifest["tile_crs"] = o.tile_crs;  // absent: EPSG:4326
   }
-  // The reference is capture 0, every drone view of a scene capture 1 (one drone campaign).
+  if (!o.epoch_gap.none()) manifest["epoch_gap"] = o.epoch_gap.to_json();  // absent: none
+  // The reference is capture 0, every drone view of a scene capture 1 (one drone campaign); a
+  // reference at another epoch is capture 2, whose parked cars differ from the fixed world's too.
   auto satellite_light = [&](uint64_t seed) {
-    Lighting l = satellite_lighting(seed);
+    Lighting l = satellite_lighting(seed, o.epoch_gap);
     l.shadows = o.shadows;
+    if (!o.epoch_gap.none() && o.vehicles_move) l.capture = 2;
     return l;
   };
   auto drone_light = [&](uint64_t seed) {

@@ -46,6 +46,23 @@ Lighting satellite_lighting(uint64_t seed) {
   return l;
 }
 
+Lighting satellite_lighting(uint64_t seed, const EpochGap& gap) {
+  Lighting l = satellite_lighting(seed);
+  if (gap.none()) return l;
+  l.epoch = gap;
+  std::mt19937_64 rng(seed * 977 + 5);  // its own draws: the same-epoch lighting above keeps its bytes
+  std::uniform_real_distribution<double> u(0, 1);
+  if (gap.sun_elevation_max_deg > 0) {
+    const double az = u(rng) * 2 * M_PI;
+    const double el = gap.sun_elevation_min_deg + (gap.sun_elevation_max_deg - gap.sun_elevation_min_deg) * u(rng);
+    l.sun = sun_direction(az, el * M_PI / 180);
+  }
+  const double c = gap.colour_response;
+  for (int i = 0; i < 3; ++i) l.gain[i] *= 1 + 0.2 * c * (u(rng) - 0.5);
+  l.saturation = 1 - 0.35 * c * (0.3 + 0.7 * u(rng));
+  return l;
+}
+
 cv::Vec3b encode_colour(const Eigen::Vector3d& c) {
   auto enc = [](double x) { return uint8_t(std::lround(255.0 * std::pow(std::clamp(x, 0.0, 1.0), 1 / 2.2))); };
   return cv::Vec3b(enc(c.z()), enc(c.y()), enc(c.x()));  // BGR
@@ -71,7 +88,7 @@ camera::PinholeCamera Renderer::camera_from_enu(const Eigen::Vector3d& c, const 
 }
 
 Eigen::Vector3d Renderer::shade(const raycast::Hit& h, const Eigen::Vector3d& dir, const Lighting& l) const {
-  const Eigen::Vector3d albedo = surface_albedo(world_, h, l.texture_seed, l.capture);
+  const Eigen::Vector3d albedo = surface_albedo(world_, h, l.texture_seed, l.capture, l.epoch);
   const Eigen::Vector3d n = h.normal.cast<double>();
   double diffuse = std::max(0.0, n.dot(l.sun));
   if (diffuse > 0 && l.shadows) {
@@ -80,6 +97,7 @@ Eigen::Vector3d Renderer::shade(const raycast::Hit& h, const Eigen::Vector3d& di
   }
   Eigen::Vector3d c = albedo * (l.ambient + (1 - l.ambient) * 1.15 * diffuse);
   c = c.cwiseProduct(l.gain);
+  if (l.saturation != 1) c = Eigen::Vector3d::Constant(c.mean()) + l.saturation * (c - Eigen::Vector3d::Constant(c.mean()));
   const double f = 1 - std::exp(-h.t / l.haze_m);
   (void)dir;
   return c * (1 - f) + l.haze * f;

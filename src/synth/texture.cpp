@@ -54,24 +54,50 @@ bool car_at(double x, double y, uint32_t seed, double p, double stays, uint32_t 
 }
 }  // namespace
 
-Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32_t seed, uint32_t capture) {
+namespace {
+double unit_hash(int32_t x, int32_t y, uint32_t s) { return double(hash3(x, y, s) & 0xFFFFFF) / double(0x1000000); }
+}  // namespace
+
+Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32_t seed, uint32_t capture,
+                               const EpochGap& gap) {
   const double x = h.point.x(), y = h.point.y(), z = h.point.z();
-  const uint32_t var = material_variant(h.material);
+  uint32_t var = material_variant(h.material);
+  const double veg = gap.vegetation;
+  // A re-covered roof: another colour, and its gravel and equipment laid out afresh.
+  bool recovered = false;
+  const auto cls = material_class(h.material);
+  if (gap.roofs_recoloured > 0 && (cls == kRoof || cls == kPitchedRoof) &&
+      unit_hash(int32_t(var), 0, seed + 301) < gap.roofs_recoloured) {
+    recovered = true;
+    var = var * 7 + 3 + (hash3(int32_t(var), 1, seed + 302) % 5);
+  }
   switch (material_class(h.material)) {
     case kTerrain: {
       const double n1 = fbm(x / 2.5, y / 2.5, seed), n2 = fbm(x / 30, y / 30, seed + 10);
       // Patches at 5-15 m (wear, stains, dry grass): structure at the reference tile's resolution.
-      const double patch = 0.55 + 0.9 * fbm(x / 9, y / 9, seed + 60);
+      double patch = 0.55 + 0.9 * fbm(x / 9, y / 9, seed + 60);
+      if (gap.ground_weathered > 0 && world.ground_at(x, y) != Ground::Grass)
+        patch = (1 - gap.ground_weathered) * patch + gap.ground_weathered * (0.55 + 0.9 * fbm(x / 9, y / 9, seed + 260));
       Eigen::Vector3d car;
       const Ground g = world.ground_at(x, y);
       // Traffic has moved by the next capture (every road cell is drawn afresh, at the same density);
       // half of the parked cars are still there (an assumption: long-stay parking).
+      // At another epoch the parking lots' cars change more (gap.parked_stays < kParkedStays).
+      const double parked = gap.none() ? kParkedStays : gap.parked_stays;
       if ((g == Ground::Road && car_at(x, y, seed, 0.18, kTrafficStays, capture, car)) ||
-          (g == Ground::Parking && car_at(x, y, seed + 1, 0.55, kParkedStays, capture, car)))
+          (g == Ground::Parking && car_at(x, y, seed + 1, 0.55, parked, capture, car)))
         return car;
-      switch (g) {
-        case Ground::Grass:
-          return rgb(0.20 + 0.12 * (patch - 1), 0.33, 0.11) * (0.65 + 0.35 * n1 + 0.4 * n2) * patch;
+      // Markings worn off (or repainted elsewhere) in 6 m pieces.
+      const bool worn = gap.markings_worn > 0 && (g == Ground::Marking || g == Ground::ParkingLine) &&
+                        unit_hash(int32_t(std::floor(x / 6)), int32_t(std::floor(y / 6)), seed + 303) < gap.markings_worn;
+      switch (worn ? (g == Ground::Marking ? Ground::Road : Ground::Parking) : g) {
+        case Ground::Grass: {
+          if (veg <= 0) return rgb(0.20 + 0.12 * (patch - 1), 0.33, 0.11) * (0.65 + 0.35 * n1 + 0.4 * n2) * patch;
+          // Another season: dry grass, in other patches (mowing, wear).
+          const double p = (1 - veg) * patch + veg * (0.55 + 0.9 * fbm(x / 9, y / 9, seed + 160));
+          const Eigen::Vector3d green = rgb(0.20 + 0.12 * (p - 1), 0.33, 0.11), dry = rgb(0.34 + 0.1 * (p - 1), 0.29, 0.15);
+          return ((1 - veg) * green + veg * dry) * (0.65 + 0.35 * n1 + 0.4 * n2) * p;
+        }
         case Ground::Road: return rgb(0.16, 0.16, 0.17) * (0.8 + 0.3 * n1 + 0.2 * n2) * (0.75 + 0.25 * patch);
         case Ground::Marking: return rgb(0.75, 0.74, 0.68);
         case Ground::Sidewalk: {
@@ -92,7 +118,7 @@ Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32
       static const Eigen::Vector3d palette[6] = {rgb(0.42, 0.41, 0.40), rgb(0.30, 0.30, 0.32), rgb(0.55, 0.52, 0.46),
                                                  rgb(0.25, 0.28, 0.30), rgb(0.48, 0.40, 0.33), rgb(0.62, 0.62, 0.60)};
       const Eigen::Vector3d base = palette[var % 6];
-      const double gravel = 0.8 + 0.35 * fbm(x / 0.8, y / 0.8, seed + 20 + var % 7);
+      const double gravel = 0.8 + 0.35 * fbm(x / 0.8, y / 0.8, seed + 20 + var % 7 + (recovered ? 100 : 0));
       // Roof-top equipment blocks and skylight rows give corners to match.
       const bool unit = frac(x / 9 + var * 0.37) < 0.25 && frac(y / 7 + var * 0.11) < 0.3;
       return base * gravel * (unit ? 0.6 : 1.0);
@@ -113,8 +139,13 @@ Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& h, uint32
       const double shingle = frac(z * 3.0) < 0.15 ? 0.75 : 1.0;
       return tiles[var % 4] * shingle * (0.85 + 0.3 * value_noise(x / 0.7, y / 0.7, seed + 40));
     }
-    case kTree:
-      return rgb(0.08, 0.20, 0.06) * (0.6 + 0.8 * fbm(x / 1.2 + z, y / 1.2 - z, seed + 50));
+    case kTree: {
+      const Eigen::Vector3d leaves = rgb(0.08, 0.20, 0.06) * (0.6 + 0.8 * fbm(x / 1.2 + z, y / 1.2 - z, seed + 50));
+      if (veg <= 0) return leaves;
+      // Leaf-off: grey-brown branches over the darker ground seen through them.
+      const Eigen::Vector3d bare = rgb(0.17, 0.15, 0.12) * (0.5 + 0.9 * fbm(x / 0.6 + z, y / 0.6 - z, seed + 150));
+      return (1 - veg) * leaves + veg * bare;
+    }
   }
   return rgb(0.5, 0.5, 0.5);
 }

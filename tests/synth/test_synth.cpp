@@ -1,7 +1,9 @@
 // Synthetic benchmark: exact, self-consistent ground truth, real parallax, determinism, bad input.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <filesystem>
+#include <map>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -395,4 +397,72 @@ TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
                      io::read_image_bgr(sub_web + "GT_Sat_Images/sat_000.png"), cv::NORM_L1),
             0.0);
   EXPECT_EQ(io::read_json(sub_web + "../manifest.json")["satellite_sensor"]["jpeg_quality"], 85);
+}
+
+// The reference at another epoch: on the same world, season changes grass, trees and the
+// pavement's weathering but no facade; years also re-covers some roofs and wears more markings; the
+// drone's capture and every ground truth file stay byte for byte the same epoch's.
+TEST(Synth, AnEpochGapChangesTheReferencesAppearanceAndNothingElse) {
+  const World w(preset_by_name("urban"), 42, locations()[0]);
+  const EpochGap season = epoch_gap_by_name("season"), years = epoch_gap_by_name("years");
+  std::map<std::string, std::array<int, 3>> changed;  // class -> points, changed by season, by years
+  for (double x = -400; x < 400; x += 1.3)
+    for (double y = -400; y < 400; y += 1.3) {
+      raycast::Hit h;
+      h.hit = true;
+      h.point = Eigen::Vector3d(x, y, w.terrain_height(x, y));
+      for (const Material m : {kTerrain, kRoof, kFacade, kPitchedRoof, kTree}) {
+        h.material = material_code(m, uint32_t(std::abs(int(x / 20))) % 50);
+        const Ground g = w.ground_at(x, y);
+        std::string cls = m == kTerrain ? "ground" : m == kFacade ? "facade" : m == kTree ? "tree" : "roof";
+        if (m == kTerrain && g == Ground::Grass) cls = "grass";
+        if (m == kTerrain && (g == Ground::Marking || g == Ground::ParkingLine)) cls = "marking";
+        if (m == kTerrain && g == Ground::Parking) cls = "parking";
+        // Capture 2: the reference at another epoch (its cars drawn afresh, kept as the gap says).
+        const Eigen::Vector3d same = surface_albedo(w, h, 1, 0), s = surface_albedo(w, h, 1, 0, season),
+                              yr = surface_albedo(w, h, 1, 0, years);
+        auto& c = changed[cls];
+        ++c[0];
+        c[1] += (s - same).norm() > 1e-9;
+        c[2] += (yr - same).norm() > 1e-9;
+      }
+    }
+  const auto share = [&](const std::string& cls, int k) { return double(changed[cls][k]) / changed[cls][0]; };
+  for (const auto& [cls, c] : changed)
+    std::printf("%-8s %7d points: season changed %.2f, years %.2f\n", cls.c_str(), c[0], share(cls, 1), share(cls, 2));
+  EXPECT_GT(share("grass", 1), 0.99);
+  EXPECT_GT(share("tree", 1), 0.99);
+  EXPECT_EQ(share("facade", 1), 0.0);
+
+  EXPECT_EQ(share("facade", 2), 0.0);
+  EXPECT_NEAR(share("roof", 2), years.roofs_recoloured, 0.15);  // per roof variant, 50 of them
+  EXPECT_NEAR(share("marking", 2), years.markings_worn, 0.1);
+  EXPECT_LT(share("marking", 1), share("marking", 2));
+  EXPECT_GT(share("ground", 1), 0.8);  // the pavement's stains and patches weathered
+  EXPECT_GT(share("ground", 2), 0.8);
+
+  SynthOptions o;
+  o.views = 1;
+  o.width = 64;
+  o.height = 48;
+  o.tile_px = 80;
+  o.spp_side = 1;
+  o.progress = false;
+  o.preset = "urban";
+  auto generate = [&](const std::string& gap) {
+    o.epoch_gap = epoch_gap_by_name(gap);
+    o.out = test::temp_path("synth", "epoch_" + gap);
+    fs::remove_all(o.out);
+    run_synth(o);
+    return o.out + "/scene_000/";
+  };
+  const std::string none = generate("none"), yrs = generate("years");
+  for (const char* same : {"queries/query_000.png", "queries/query_000.npz", "reference/dsm.tif", "reference/tile_gps.npz"})
+    EXPECT_EQ(read_text_file(none + same), read_text_file(yrs + same)) << same;
+  EXPECT_GT(cv::norm(io::read_image_bgr(none + "reference/tile.png"), io::read_image_bgr(yrs + "reference/tile.png"),
+                     cv::NORM_L1),
+            0.0);
+  EXPECT_EQ(io::read_json(yrs + "../manifest.json")["epoch_gap"]["name"], "years");
+  EXPECT_FALSE(io::read_json(none + "../manifest.json").contains("epoch_gap"));  // as before the option
+  EXPECT_NE(test::error_of([] { epoch_gap_by_name("decade"); }).find("use none, season or years"), std::string::npos);
 }

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "skyreg/geo/earth_model.hpp"
+#include "skyreg/synth/epoch.hpp"
 #include "skyreg/synth/sensor.hpp"
 
 namespace skyreg::synth {
@@ -32,6 +33,8 @@ struct SynthOptions {
   bool vehicles_move = true;
   // How the reference (tile or satellite view) is recorded; the drone views stay ideal renderings.
   SatelliteSensor satellite_sensor;
+  // When the reference was captured, against the drone views' day (epoch.hpp; none: the same day).
+  EpochGap epoch_gap;
   std::string out;
   geo::EarthModel earth = geo::EarthModel::sphere();
   int threads = 0;

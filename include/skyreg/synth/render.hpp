@@ -11,6 +11,7 @@
 #include "skyreg/camera/pinhole.hpp"
 #include "skyreg/geo/enu.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/synth/epoch.hpp"
 #include "skyreg/synth/world.hpp"
 
 namespace skyreg::synth {
@@ -24,10 +25,15 @@ struct Lighting {
   bool shadows = true;
   uint32_t texture_seed = 1;
   uint32_t capture = 0;  // which acquisition: vehicles differ between captures (see surface_albedo)
+  double saturation = 1;  // of the recorded colour (an epoch gap's other sensor)
+  EpochGap epoch;         // the reference's: how its capture differs from the drone's world
 };
 // The modality gap: the drone and the satellite see the same world under different light and haze.
 Lighting drone_lighting(uint64_t seed);
 Lighting satellite_lighting(uint64_t seed);
+// The reference's lighting at an epoch `gap` from the drone's (none: satellite_lighting(seed)): its
+// sun, colour balance and saturation drawn for that gap.
+Lighting satellite_lighting(uint64_t seed, const EpochGap& gap);
 
 struct RenderedView {
   cv::Mat bgr;             // 8-bit colour

@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 
 #include "skyreg/raycast/scene.hpp"
+#include "skyreg/synth/epoch.hpp"
 #include "skyreg/synth/world.hpp"
 
 namespace skyreg::synth {
@@ -18,7 +19,9 @@ double fbm(double x, double y, uint32_t seed);
 constexpr double kTrafficStays = 0.0, kParkedStays = 0.5;
 
 // Linear RGB albedo in [0, 1] of the surface hit, as seen by capture `capture` (0: the fixed world;
-// other captures differ from it and from each other in their vehicles only).
-Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& hit, uint32_t seed, uint32_t capture = 0);
+// other captures differ from it and from each other in their vehicles only), at an epoch `gap` away
+// from the drone's (none: the same; see epoch.hpp).
+Eigen::Vector3d surface_albedo(const World& world, const raycast::Hit& hit, uint32_t seed, uint32_t capture = 0,
+                               const EpochGap& gap = EpochGap());
 
 }  // namespace skyreg::synth
