@@ -365,7 +365,9 @@ TEST(Synth, AWebSensorRecordsTheSameSceneBlurredRecolouredAndCompressed) {
   EXPECT_LT(max_step, 0.25 * (hi - lo));     // and changes over several pixels
 }
 
-TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
+namespace {
+// One tiny view per scene, quickly: for tests of what changes between two generated sets.
+SynthOptions tiny_set_options() {
   SynthOptions o;
   o.views = 1;
   o.width = 64;
@@ -373,6 +375,12 @@ TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
   o.tile_px = 80;
   o.spp_side = 1;
   o.progress = false;
+  return o;
+}
+}  // namespace
+
+TEST(Synth, TheSatelliteSensorChangesTheReferenceImageAndNothingElse) {
+  SynthOptions o = tiny_set_options();
   auto generate = [&](const std::string& preset, const std::string& sensor) {  // the scene folder
     o.preset = preset;
     o.satellite_sensor = satellite_sensor_by_name(sensor);
@@ -441,13 +449,7 @@ TEST(Synth, AnEpochGapChangesTheReferencesAppearanceAndNothingElse) {
   EXPECT_GT(share("ground", 1), 0.8);  // the pavement's stains and patches weathered
   EXPECT_GT(share("ground", 2), 0.8);
 
-  SynthOptions o;
-  o.views = 1;
-  o.width = 64;
-  o.height = 48;
-  o.tile_px = 80;
-  o.spp_side = 1;
-  o.progress = false;
+  SynthOptions o = tiny_set_options();
   o.preset = "urban";
   auto generate = [&](const std::string& gap) {
     o.epoch_gap = epoch_gap_by_name(gap);
