@@ -119,6 +119,15 @@ nlohmann::json tile_read_json(const recon::TileRead& t) {
           {"overviews", t.overviews}};
 }
 
+// Which features and matching homography or pnp-dem used: the detector, and where they are not
+// SIFT's defaults, the query's turns and the matching rule.
+void describe_matching(const match::MatchOptions& m, nlohmann::json& summary) {
+  summary["detector"] = m.detector;
+  const std::vector<double> turns = match::query_rotations(m);
+  if (turns != std::vector<double>{0.0}) summary["query_rotations_deg"] = turns;
+  summary["matching"] = match::uses_mutual_matching(m) ? "mutual" : "ratio";
+}
+
 WorkingQuery working_query(const cv::Mat& query, int max_side) {
   const int side = std::max(query.cols, query.rows);
   if (max_side <= 0 || side <= max_side) return {query, 1.0, 1.0};
@@ -235,7 +244,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       timings["matching_pnp_s"] = seconds_since(t_match) - check_s;
       if (pr.true_camera) timings["true_camera_check_s"] = check_s;
       for (const auto& [stage, seconds] : pr.stage_seconds) timings["pnp_" + stage] = seconds;  // its parts
-      r.summary["detector"] = o.match.detector;
+      describe_matching(o.match, r.summary);
       r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};
       r.summary["matches"] = pr.matches;
       r.summary["lifted"] = pr.lifted;
@@ -277,7 +286,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         r.summary["matching_size"] = {w.image.cols, w.image.rows};
         h.H = h.H * w.working_from_full_cv();
       }
-      r.summary["detector"] = o.match.detector;
+      describe_matching(o.match, r.summary);
       r.summary["keypoints"] = {h.query_keypoints, h.ref_keypoints};
       r.summary["matches"] = h.matches;
       r.summary["inliers"] = h.inliers;
