@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <unistd.h>
 #include <filesystem>
+#include <functional>
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -17,6 +18,7 @@
 #include "skyreg/core/progress.hpp"
 #include "skyreg/eval/dataset_eval.hpp"
 #include "skyreg/eval/report.hpp"
+#include "skyreg/geo/enu.hpp"
 #include "skyreg/io/drone_metadata.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -155,7 +157,7 @@ int run_register(RegisterCli c) {
 
 struct BenchCli {
   std::string data, out, methods = "pointmap-anchored,homography,center", split = "test", shard = "0/1",
-                         earth = "sphere", weights, device = "cpu";
+                         earth = "sphere", weights, device = "cpu", heading;
   pipeline::RegisterOptions o;
   bool quiet = false;
 };
@@ -280,8 +282,32 @@ std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports)
   return s;
 }
 
+// The heading a drone's EXIF would give, from the query's true camera: the azimuth of its optical
+// axis plus its image's up direction (pnp-dem's own convention), degrees clockwise from north, off
+// by a seeded uniform error within +-max_error_deg (the same for the same query name).
+double true_heading_deg(const camera::PinholeCamera& cam, const geo::EarthModel& earth, const std::string& query,
+                        double max_error_deg) {
+  const geo::EnuFrame at(earth.to_geodetic(cam.center()), earth);
+  const Eigen::Matrix3d R = at.enu_to_ecef_rotation().transpose() * cam.rotation();  // camera -> ENU
+  const Eigen::Vector3d d = R.col(2) - R.col(1);
+  const double az = std::atan2(d.x(), d.y()) * 180 / M_PI;
+  const double u = double(std::hash<std::string>{}(query) % 1000003) / 1000003.0;  // in [0, 1)
+  return az + max_error_deg * (2 * u - 1);
+}
+
+// --heading truth[:MAX_ERROR_DEG] -> the error's bound (0 when exact); throws on anything else.
+double parse_truth_heading(const std::string& h) {
+  if (h == "truth") return 0;
+  if (h.rfind("truth:", 0) == 0) {
+    const double e = parse_number(h.substr(6), "--heading truth:");
+    if (e >= 0 && e <= 180) return e;
+  }
+  fail("--heading must be truth or truth:MAX_ERROR_DEG (0-180), got '" + h + "'");
+}
+
 int run_bench(BenchCli c) {
   pipeline::check_options(c.o);
+  const double heading_error = c.heading.empty() ? 0 : parse_truth_heading(c.heading);
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const auto manifest = io::read_json(c.data + "/manifest.json");
   int shard_i = 0, shard_n = 1;
@@ -358,6 +384,10 @@ int run_bench(BenchCli c) {
             [&] {
               pipeline::RegisterOptions o = c.o;
               o.method = method;
+              if (!c.heading.empty()) {
+                if (!truth_camera) throw Error(qrel + ": --heading truth needs the query's camera in its NPZ");
+                o.match.heading_prior_deg = true_heading_deg(*truth_camera, earth, qrel, heading_error);
+              }
               return o;
             }(),
             truth_camera ? &*truth_camera : nullptr);
@@ -510,6 +540,9 @@ void add_bench_command(CLI::App& app, Runner& run) {
   s->add_option("--device", c->device, "device of the learned backbones: cpu or cuda")->capture_default_str();
   add_min_conf_option(s, c->o.min_conf);
   add_matching_options(s, c->o.match);
+  s->add_option("--heading", c->heading,
+                "homography and pnp-dem: the heading prior from each query's true camera, as EXIF would give it: "
+                "truth, or truth:E with a seeded error within +-E degrees");
   s->add_option("--shard", c->shard,
                 "pairs i, i+n, ... (0-based i/n); each shard's tables and eval.json get a .shard-i-of-n suffix, "
                 "joined by skyreg eval-merge")

@@ -261,7 +261,43 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& re
   return estimate_homography(query_bgr, detect_reference_features(ref_bgr, o), o);
 }
 
+namespace {
+HomographyResult homography_of_one_turn(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o);
+}  // namespace
+
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o) {
+  const std::vector<double> turns = query_rotations(o);
+  if (turns.size() == 1) {
+    HomographyResult r = homography_of_one_turn(query_bgr, ref_features, o);
+    r.query_rotation_deg = turns[0];
+    return r;
+  }
+  // Each turn on its own: pooled, the copies' keypoints compete for every reference keypoint, the
+  // wrong turns' far more numerous, and few right pairs stay mutual neighbours (ALIKED n16rot on
+  // urban 20261226 years, 6 turns x 3 tilts pooled: 19 of 20 views at 6-10 inliers of ~500 matches).
+  HomographyResult best;
+  std::map<std::string, double> stage_sums;
+  std::vector<std::string> stage_order;
+  bool first = true;
+  for (const double turn : turns) {
+    MatchOptions one = o;
+    one.query_rotations_deg = {turn};
+    HomographyResult h = homography_of_one_turn(query_bgr, ref_features, one);
+    h.query_rotation_deg = turn;
+    for (const auto& [stage, s] : h.stage_seconds) {
+      if (!stage_sums.count(stage)) stage_order.push_back(stage);
+      stage_sums[stage] += s;
+    }
+    if (first || (h.ok && !best.ok) || (h.ok == best.ok && h.inliers > best.inliers)) best = std::move(h);
+    first = false;
+  }
+  best.stage_seconds.clear();
+  for (const std::string& stage : stage_order) best.stage_seconds.emplace_back(stage, stage_sums[stage]);
+  return best;
+}
+
+namespace {
+HomographyResult homography_of_one_turn(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o) {
   HomographyResult r;
   using Clock = std::chrono::steady_clock;
   const auto since = [](Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); };
@@ -301,6 +337,7 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& r
   r.ok = true;
   return r;
 }
+}  // namespace
 
 io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int w, int h, const recon::GeoReference& ref) {
   io::LatLonMap m = io::LatLonMap::unknown(w, h);

@@ -78,8 +78,18 @@ RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, 
   const double features_s = seconds_since(t1);
   const auto t2 = Clock::now();
   const Features& q = query(p);
-  if (p.rendered.keypoints.size() >= 2 && !q.keypoints.empty())
-    p.knn = knn_match(q.descriptors, p.rendered.descriptors, 2, p.rendered.binary);
+  p.mutual = uses_mutual_matching(options_);
+  if (p.rendered.keypoints.size() >= 2 && !q.keypoints.empty()) {
+    if (p.mutual) {
+      KnnBothWays both = knn_match_both_ways(q.descriptors, p.rendered.descriptors, 2, 1, p.rendered.binary);
+      p.knn = std::move(both.query_to_train);
+      p.rendered_nearest.assign(p.rendered.keypoints.size(), -1);
+      for (size_t j = 0; j < both.train_to_query.size(); ++j)
+        if (!both.train_to_query[j].empty()) p.rendered_nearest[j] = both.train_to_query[j][0].trainIdx;
+    } else {
+      p.knn = knn_match(q.descriptors, p.rendered.descriptors, 2, p.rendered.binary);
+    }
+  }
   const double matching_s = seconds_since(t2);
   const std::lock_guard<std::mutex> lock(profile_mutex_);
   ++profile_.passes;
@@ -118,7 +128,11 @@ std::vector<std::pair<int, int>> RenderMatcher::matches(const Pass& p, double ra
   std::vector<float> best_distance(p.rendered.keypoints.size(), 0);
   const double ratio = p.mode == Mode::smoothed ? kRatio : options_.ratio;
   for (const auto& m : p.knn) {
-    if (m.size() < 2 || !(m[0].distance < ratio * m[1].distance)) continue;
+    if (p.mutual) {
+      if (m.empty() || p.rendered_nearest[size_t(m[0].trainIdx)] != m[0].queryIdx) continue;
+    } else if (m.size() < 2 || !(m[0].distance < ratio * m[1].distance)) {
+      continue;
+    }
     const cv::Point2f &q = query(p).keypoints[size_t(m[0].queryIdx)].pt, &v = p.rendered.keypoints[size_t(m[0].trainIdx)].pt;
     if (std::hypot(v.x - q.x - shift.x, v.y - q.y - shift.y) > radius_px) continue;
     const size_t j = size_t(m[0].trainIdx);

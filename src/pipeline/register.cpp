@@ -287,6 +287,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
         h.H = h.H * w.working_from_full_cv();
       }
       describe_matching(o.match, r.summary);
+      if (r.summary.contains("query_rotations_deg")) r.summary["query_rotation_kept_deg"] = h.query_rotation_deg;
       r.summary["keypoints"] = {h.query_keypoints, h.ref_keypoints};
       r.summary["matches"] = h.matches;
       r.summary["inliers"] = h.inliers;

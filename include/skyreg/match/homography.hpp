@@ -66,6 +66,7 @@ struct HomographyResult {
   std::string failure;           // why not, when !ok
   cv::Matx33d H = cv::Matx33d::eye();  // query pixel -> reference pixel
   int query_keypoints = 0, ref_keypoints = 0, matches = 0, inliers = 0;
+  double query_rotation_deg = 0;  // with several query turns: the one whose homography was kept
   // Seconds per stage, in order (query_features_s, knn_s, ransac_s): where a registration's time went.
   std::vector<std::pair<std::string, double>> stage_seconds;
 };
@@ -133,6 +134,8 @@ Matches match_features(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const M
 // Throws skyreg::Error for an unknown detector; a registration that fails returns ok = false.
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& ref_bgr, const MatchOptions& o);
 // The same against the reference's features already detected (detect_reference_features(ref_bgr, o)).
+// With several query turns (query_rotations), each turn is matched and fitted on its own and the
+// homography with the most inliers is kept.
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o);
 
 // lat/lon/alt of every query pixel through H (bilinear ECEF of the reference); invalid off the reference.

@@ -53,11 +53,16 @@ class RenderMatcher {
     bool half = false;  // smoothed, both images detected at half size (kHalfBelow)
     Features rendered;
     std::vector<std::vector<cv::DMatch>> knn;  // per query keypoint: its two nearest rendered ones
+    // With mutual matching (uses_mutual_matching: a learned detector): per rendered keypoint, its
+    // nearest query keypoint (-1: none); a pair must be each other's nearest instead of passing the ratio test.
+    std::vector<int> rendered_nearest;
+    bool mutual = false;
   };
   // `full_size`: no half-size detection, whatever the magnification.
   Pass render(const LocalCamera& camera, Mode mode = Mode::smoothed, bool full_size = false) const;
 
-  // (query, rendered) keypoint index pairs that pass the ratio test over the whole rendering and
+  // (query, rendered) keypoint index pairs that pass the ratio test (or are mutual nearest
+  // neighbours, Pass::mutual) over the whole rendering and
   // lie within `radius_px` of each other once the query keypoint is moved by `shift`. The ratio
   // test over the whole image keeps repeated patterns (markings, parking rows) from matching a
   // neighbour; the window keeps only pairs that the camera explains. One query keypoint per
