@@ -579,6 +579,19 @@ TEST(Cli, HomographyAndPnpDemAreNearExactOnAFlatScene) {
     EXPECT_LT(q["pnp_true_camera"]["found_offset_m"].get<double>(), 2.0) << q.dump();
   }
   EXPECT_FALSE(io::read_json((out / "homography/summaries.json").string())[0].contains("pnp_true_camera"));
+  // --heading truth: each query's heading prior from its true camera. pnp-dem keeps only cameras
+  // within 30 degrees of it, so registering at the true camera shows the prior is the true heading.
+  r = run("bench -q --data " + d.string() + " --split all --methods pnp-dem --heading truth:5 --out " +
+          (scratch() / "flat_heading").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (const auto& q : io::read_json((scratch() / "flat_heading/pnp-dem/summaries.json").string())) {
+    ASSERT_TRUE(q["ok"].get<bool>()) << q.dump();
+    EXPECT_LT(q["pnp_true_camera"]["found_offset_m"].get<double>(), 2.0) << q.dump();
+  }
+  r = run("bench -q --data " + d.string() + " --split all --methods pnp-dem --heading north --out " +
+          (scratch() / "flat_heading").string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("--heading must be truth or truth:MAX_ERROR_DEG"), std::string::npos) << r.err;
   const std::string tables = read_text_file((out / "tables.txt").string());
   EXPECT_NE(tables.find("against the true query cameras"), std::string::npos) << tables;
   EXPECT_NE(tables.find("search missed"), std::string::npos) << tables;
