@@ -24,7 +24,9 @@ const Aliked& shared_aliked(const std::string& name) {
   static std::mutex lock;
   static std::map<std::string, std::unique_ptr<Aliked>> nets;
   const std::lock_guard<std::mutex> hold(lock);
-  model::install_caching_cpu_allocator();  // the full-size feature maps are 100s of MB: reuse them
+  // Every core (Debian's libtorch starts with one thread here: 512x384 took 0.37 s, 0.20 on two),
+  // and the caching allocator (the network's full-size activations are tens of MB: reuse them).
+  model::set_torch_threads(0);
   auto it = nets.find(name);
   if (it != nets.end()) return *it->second;
   for (const LearnedDetectorInfo& d : kLearnedDetectors)
