@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "commands.hpp"
+#include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
 #include "skyreg/core/progress.hpp"
@@ -282,15 +283,13 @@ std::string bench_tables(const std::map<std::string, eval::EvalReport>& reports)
   return s;
 }
 
-// The heading a drone's EXIF would give, from the query's true camera: the azimuth of its optical
-// axis plus its image's up direction (pnp-dem's own convention), degrees clockwise from north, off
-// by a seeded uniform error within +-max_error_deg (the same for the same query name).
+// The heading a drone's EXIF would give, from the query's true camera (camera::view_heading_deg,
+// pnp-dem's own convention), off by a seeded uniform error within +-max_error_deg (the same for the
+// same query name).
 double true_heading_deg(const camera::PinholeCamera& cam, const geo::EarthModel& earth, const std::string& query,
                         double max_error_deg) {
   const geo::EnuFrame at(earth.to_geodetic(cam.center()), earth);
-  const Eigen::Matrix3d R = at.enu_to_ecef_rotation().transpose() * cam.rotation();  // camera -> ENU
-  const Eigen::Vector3d d = R.col(2) - R.col(1);
-  const double az = std::atan2(d.x(), d.y()) * 180 / M_PI;
+  const double az = camera::view_heading_deg(at.enu_to_ecef_rotation().transpose() * cam.rotation());
   const double u = double(std::hash<std::string>{}(query) % 1000003) / 1000003.0;  // in [0, 1)
   return az + max_error_deg * (2 * u - 1);
 }

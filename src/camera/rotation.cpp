@@ -33,6 +33,11 @@ Eigen::Vector3d euler_xyz_intrinsic_deg_from_rotation(const Eigen::Matrix3d& R) 
   return Eigen::Vector3d(a, b, c) / kDeg;
 }
 
+double view_heading_deg(const Eigen::Matrix3d& camera_to_enu) {
+  const Eigen::Vector3d d = camera_to_enu.col(2) - camera_to_enu.col(1);  // forward, and the image's up (-y)
+  return std::atan2(d.x(), d.y()) / kDeg;
+}
+
 double rotation_defect(const Eigen::Matrix3d& R) {
   const double ortho = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
   return std::max(ortho, std::abs(R.determinant() - 1.0));

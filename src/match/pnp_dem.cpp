@@ -16,6 +16,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
 #include "skyreg/core/timing.hpp"
@@ -573,12 +574,12 @@ bool CameraSearch::out_of_time() {
 
 bool CameraSearch::admissible(const CameraGuess& g) const {
   if (std::isfinite(o_.heading_prior_deg)) {
-    // Heading: the azimuth of the optical axis plus the image's up direction, which is level and
-    // points forward at any pitch (the optical axis alone is vertical for a nadir view).
     cv::Matx33d R;  // world (ENU) to camera: its rows are the camera's axes
     cv::Rodrigues(g.rvec, R);
-    const double e = R(2, 0) - R(1, 0), n = R(2, 1) - R(1, 1);
-    const double az = std::atan2(e, n) * 180 / M_PI;
+    Eigen::Matrix3d camera_to_enu;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) camera_to_enu(i, j) = R(j, i);
+    const double az = camera::view_heading_deg(camera_to_enu);
     if (std::abs(geo::wrap_lon_diff_deg(az - o_.heading_prior_deg)) > o_.heading_tolerance_deg) return false;
   }
   if (o_.focal_prior_px > 0 && std::abs(std::log(g.f / o_.focal_prior_px)) > std::log(1 + o_.focal_prior_tolerance))
