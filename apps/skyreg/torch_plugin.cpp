@@ -42,11 +42,9 @@ const model::TorchPlugin& torch_plugin() {
 }
 
 void register_lazy_torch_detectors() {
-  for (const features::LearnedDetectorInfo& d : features::kLearnedDetectors)
-    match::register_detector(d.name, {[n = std::string(d.name)](const cv::Mat& bgr, const cv::Mat& mask, int cap) {
-                                        return torch_plugin().detect_features(n, bgr, mask, cap);
-                                      },
-                                      d.upright_within_deg});
+  features::register_learned_detectors_with([](const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
+    return torch_plugin().detect_features(name, bgr, mask, cap);
+  });
 }
 
 void register_lazy_torch_backbones() {

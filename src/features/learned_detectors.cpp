@@ -24,9 +24,6 @@ const Aliked& shared_aliked(const std::string& name) {
   static std::mutex lock;
   static std::map<std::string, std::unique_ptr<Aliked>> nets;
   const std::lock_guard<std::mutex> hold(lock);
-  // Every core (Debian's libtorch starts with one thread here: 512x384 took 0.37 s, 0.20 on two),
-  // and the caching allocator (the network's full-size activations are tens of MB: reuse them).
-  model::set_torch_threads(0);
   auto it = nets.find(name);
   if (it != nets.end()) return *it->second;
   for (const LearnedDetectorInfo& d : kLearnedDetectors)
@@ -34,6 +31,9 @@ const Aliked& shared_aliked(const std::string& name) {
       const std::string path = (std::filesystem::path(models_dir()) / d.weights).string();
       if (!std::filesystem::is_regular_file(path))
         fail(name + " needs its weights at " + path + " (set SKYREG_MODELS to the folder holding aliked/)");
+      // Every core (Debian's libtorch starts with one thread here: 512x384 took 0.37 s, 0.20 on two),
+      // and the caching allocator (the network's full-size activations are tens of MB: reuse them).
+      model::set_torch_threads(0);
       return *nets.emplace(name, std::make_unique<Aliked>(path)).first->second;
     }
   fail("unknown learned detector '" + name + "'");
@@ -70,14 +70,6 @@ match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv:
 
 match::Features detect_learned(const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
   return aliked_features(shared_aliked(name), bgr, mask, cap);
-}
-
-void register_learned_detectors() {
-  for (const LearnedDetectorInfo& d : kLearnedDetectors)
-    match::register_detector(d.name, {[name = std::string(d.name)](const cv::Mat& bgr, const cv::Mat& mask, int cap) {
-                                        return detect_learned(name, bgr, mask, cap);
-                                      },
-                                      d.upright_within_deg});
 }
 
 }  // namespace skyreg::features

@@ -37,12 +37,13 @@ Features detect_for(const cv::Mat& bgr, RenderMatcher::Mode mode, bool half, con
 }  // namespace
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
-    : surface_(surface), options_(o), query_bgr_(query_bgr.clone()) {}
+    : surface_(surface), options_(o), mutual_(uses_mutual_matching(o)), query_bgr_(query_bgr.clone()) {}
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o,
                              Features query_exact)
     : surface_(surface),
       options_(o),
+      mutual_(uses_mutual_matching(o)),
       query_bgr_(query_bgr.clone()) {
   query_features_[1][0] = std::move(query_exact);
   std::call_once(made_[1][0], [] {});  // given
@@ -78,9 +79,8 @@ RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, 
   const double features_s = seconds_since(t1);
   const auto t2 = Clock::now();
   const Features& q = query(p);
-  p.mutual = uses_mutual_matching(options_);
   if (p.rendered.keypoints.size() >= 2 && !q.keypoints.empty()) {
-    if (p.mutual) {
+    if (mutual_) {
       KnnBothWays both = knn_match_both_ways(q.descriptors, p.rendered.descriptors, 2, 1, p.rendered.binary);
       p.knn = std::move(both.query_to_train);
       p.rendered_nearest.assign(p.rendered.keypoints.size(), -1);
@@ -128,7 +128,7 @@ std::vector<std::pair<int, int>> RenderMatcher::matches(const Pass& p, double ra
   std::vector<float> best_distance(p.rendered.keypoints.size(), 0);
   const double ratio = p.mode == Mode::smoothed ? kRatio : options_.ratio;
   for (const auto& m : p.knn) {
-    if (p.mutual) {
+    if (mutual_) {
       if (m.empty() || p.rendered_nearest[size_t(m[0].trainIdx)] != m[0].queryIdx) continue;
     } else if (m.size() < 2 || !(m[0].distance < ratio * m[1].distance)) {
       continue;

@@ -1,6 +1,11 @@
 #pragma once
 // The learned detectors by name (torch-free, so the CLI can offer them without opening libtorch).
 #include <array>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "skyreg/match/homography.hpp"
 
 namespace skyreg::features {
 
@@ -17,5 +22,15 @@ inline constexpr std::array<LearnedDetectorInfo, 3> kLearnedDetectors = {{
     {"aliked-n16rot", "aliked/aliked-n16rot.pth", 30},
     {"aliked-t16", "aliked/aliked-t16.pth", 22.5},
 }};
+
+// Registers every learned detector with the match module of the caller, each run by `detect`
+// (the torch plugin's entry in the CLI, features::detect_learned in a program linked with it).
+using LearnedDetect = match::Features (*)(const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap);
+inline void register_learned_detectors_with(LearnedDetect detect) {
+  for (const LearnedDetectorInfo& d : kLearnedDetectors)
+    match::register_detector(d.name, {[detect, name = std::string(d.name)](const cv::Mat& bgr, const cv::Mat& mask,
+                                                                          int cap) { return detect(name, bgr, mask, cap); },
+                                      d.upright_within_deg});
+}
 
 }  // namespace skyreg::features

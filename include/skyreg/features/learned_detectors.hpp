@@ -24,11 +24,8 @@ const Aliked& shared_aliked(const std::string& name);
 // size kKeypointSize (ALIKED has no scale).
 match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv::Mat& mask, int cap);
 constexpr float kKeypointSize = 8.f;
-// aliked_features with the named variant (the torch plugin's entry).
+// aliked_features with the named variant: the torch plugin's entry, and what a program linked with
+// skyreg_features gives register_learned_detectors_with (detector_table.hpp).
 match::Features detect_learned(const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap);
-
-// Registers every learned detector with the match module this program links (programs linked with
-// skyreg_features; the CLI registers them through the torch plugin instead).
-void register_learned_detectors();
 
 }  // namespace skyreg::features

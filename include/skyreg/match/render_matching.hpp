@@ -56,13 +56,12 @@ class RenderMatcher {
     // With mutual matching (uses_mutual_matching: a learned detector): per rendered keypoint, its
     // nearest query keypoint (-1: none); a pair must be each other's nearest instead of passing the ratio test.
     std::vector<int> rendered_nearest;
-    bool mutual = false;
   };
   // `full_size`: no half-size detection, whatever the magnification.
   Pass render(const LocalCamera& camera, Mode mode = Mode::smoothed, bool full_size = false) const;
 
   // (query, rendered) keypoint index pairs that pass the ratio test (or are mutual nearest
-  // neighbours, Pass::mutual) over the whole rendering and
+  // neighbours, uses_mutual_matching) over the whole rendering and
   // lie within `radius_px` of each other once the query keypoint is moved by `shift`. The ratio
   // test over the whole image keeps repeated patterns (markings, parking rows) from matching a
   // neighbour; the window keeps only pairs that the camera explains. One query keypoint per
@@ -90,6 +89,7 @@ class RenderMatcher {
  private:
   const ReferenceSurface& surface_;
   MatchOptions options_;
+  bool mutual_;  // uses_mutual_matching(options_)
   cv::Mat query_bgr_;
   // The query's features per [mode is exact][half size], each made on first use (the exact full-size
   // ones may be given).
