@@ -117,7 +117,7 @@ if(SKYREG_WITH_TORCH)
                               src/model/backbones.cpp src/model/runner.cpp src/model/cpu_allocator.cpp
                 DEPS skyreg_model_config skyreg_recon ${TORCH_LIBRARIES})
   # Learned local features (ALIKED) on the shipped weights, for homography and pnp-dem.
-  skyreg_module(features SOURCES src/features/aliked.cpp src/features/learned_detectors.cpp DEPS skyreg_model skyreg_match)
+  skyreg_module(features SOURCES src/features/aliked.cpp src/features/hardtfeat.cpp src/features/patches.cpp src/features/learned_detectors.cpp DEPS skyreg_model skyreg_match)
   target_compile_definitions(skyreg_features PRIVATE SKYREG_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   # Training: loss, schedule, loop, checkpoints, c10d (Gloo) data parallelism.
   skyreg_module(train SOURCES src/train/loss.cpp src/train/trainer.cpp src/train/distributed.cpp

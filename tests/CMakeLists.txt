@@ -42,7 +42,7 @@ add_dependencies(test_dataset skyreg)
 # The configuration against the released checkpoint's layout (torch-free).
 skyreg_test(test_model_config SOURCES model/test_model_config.cpp DEPS skyreg_model_config skyreg_io)
 if(SKYREG_WITH_TORCH)
-  skyreg_test(test_model SOURCES model/test_mast3r.cpp model/test_model_io.cpp model/test_aliked.cpp DEPS skyreg_model skyreg_features)
+  skyreg_test(test_model SOURCES model/test_mast3r.cpp model/test_model_io.cpp model/test_aliked.cpp model/test_hardtfeat.cpp DEPS skyreg_model skyreg_features)
 endif()
 skyreg_test(test_match SOURCES match/test_pnp_dem.cpp match/test_features.cpp match/test_knn.cpp match/test_reference_surface.cpp match/test_render_matching.cpp match/test_p3p.cpp
                                match/test_descriptor_matching.cpp DEPS skyreg_match skyreg_pipeline skyreg_synth skyreg_eval)

@@ -449,11 +449,12 @@ namespace {
 void add_matching_options(CLI::App* s, match::MatchOptions& m) {
   s->add_option("--detector", m.detector,
                 "homography and pnp-dem: sift, orb, akaze, asift, or a learned one (libtorch): aliked-n16, "
-                "aliked-n16rot, aliked-t16")
+                "aliked-n16rot, aliked-t16, sift-hardtfeat (SIFT keypoints, HardTFeat descriptors); or float-descriptor "
+                "ones joined by + for the union of their matches (sift+aliked-n16rot)")
       ->capture_default_str();
   s->add_option("--query-rotations", m.query_rotations_deg,
-                "matching: turns of the query in degrees clockwise to detect on (default: none for sift, orb, akaze "
-                "and asift; for a learned detector the --heading prior, else every 45 deg, 60 for aliked-n16rot)")
+                "matching: turns of the query in degrees clockwise to detect on (default: none for sift, orb, akaze, "
+                "asift and sift-hardtfeat; for aliked the --heading prior, else every 45 deg, 60 for aliked-n16rot)")
       ->delimiter(',');
   s->add_option("--query-tilts", m.query_tilts,
                 "matching: vertical stretches of the query to detect on (1 = the image itself)")
@@ -462,7 +463,7 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--matching", m.matching,
                 "matching: ratio (Lowe's test), mutual (mutual nearest neighbours), or auto: mutual for a learned "
-                "detector, ratio for the others")
+                "detector (or a combination with one), ratio for the others")
       ->capture_default_str();
   s->add_option("--budget-s", m.budget_s,
                 "pnp-dem, mast3r-pnp: stop the camera search once the registration has taken this many seconds, "

@@ -11,6 +11,8 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/features/aliked.hpp"
+#include "skyreg/features/hardtfeat.hpp"
+#include "skyreg/features/patches.hpp"
 #include "skyreg/model/runner.hpp"
 
 namespace skyreg::features {
@@ -20,24 +22,41 @@ std::string models_dir() {
   return SKYREG_MODELS_DIR;
 }
 
-const Aliked& shared_aliked(const std::string& name) {
-  static std::mutex lock;
-  static std::map<std::string, std::unique_ptr<Aliked>> nets;
-  const std::lock_guard<std::mutex> hold(lock);
-  auto it = nets.find(name);
-  if (it != nets.end()) return *it->second;
+namespace {
+// The weights file of a detector in the table, checked to exist.
+std::string weights_path(const std::string& name) {
   for (const LearnedDetectorInfo& d : kLearnedDetectors)
     if (d.name == name) {
-      const std::string path = (std::filesystem::path(models_dir()) / d.weights).string();
+      const std::filesystem::path path = std::filesystem::path(models_dir()) / d.weights;
       if (!std::filesystem::is_regular_file(path))
-        fail(name + " needs its weights at " + path + " (set SKYREG_MODELS to the folder holding aliked/)");
-      // Every core (Debian's libtorch starts with one thread here: 512x384 took 0.37 s, 0.20 on two),
-      // and the caching allocator (the network's full-size activations are tens of MB: reuse them).
-      model::set_torch_threads(0);
-      return *nets.emplace(name, std::make_unique<Aliked>(path)).first->second;
+        fail(name + " needs its weights at " + path.string() + " (set SKYREG_MODELS to the folder holding " +
+             path.parent_path().filename().string() + "/)");
+      return path.string();
     }
   fail("unknown learned detector '" + name + "'");
 }
+
+// One network of type Net per name and process, made on first use.
+template <class Net>
+const Net& shared_network(const std::string& name) {
+  static std::mutex lock;
+  static std::map<std::string, std::unique_ptr<Net>> nets;
+  const std::lock_guard<std::mutex> hold(lock);
+  auto it = nets.find(name);
+  if (it != nets.end()) return *it->second;
+  const std::string path = weights_path(name);
+  // Every core (Debian's libtorch starts with one thread here: ALIKED on 512x384 took 0.37 s, 0.20 on two).
+  model::set_torch_threads(0);
+  return *nets.emplace(name, std::make_unique<Net>(path)).first->second;
+}
+}  // namespace
+
+const Aliked& shared_aliked(const std::string& name) {
+  if (name.rfind("aliked-", 0) != 0) fail("unknown ALIKED variant '" + name + "'");
+  return shared_network<Aliked>(name);
+}
+
+const HardTFeat& shared_hardtfeat() { return shared_network<HardTFeat>("sift-hardtfeat"); }
 
 match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
   if (bgr.empty() || bgr.type() != CV_8UC3) fail("ALIKED takes an 8-bit 3-channel image");
@@ -68,7 +87,26 @@ match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv:
   return f;
 }
 
+match::Features sift_hardtfeat_features(const HardTFeat& net, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
+  if (bgr.empty() || bgr.type() != CV_8UC3) fail("sift-hardtfeat takes an 8-bit 3-channel image");
+  if (!mask.empty() && (mask.size() != bgr.size() || mask.type() != CV_8U))
+    fail("a detection mask must be 8-bit and of the image's size");
+  cv::Mat gray;
+  cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
+  match::Features f;
+  match::sift_detector(cap)->detect(gray, f.keypoints, mask);
+  const int side = HardTFeat::kPatchSize;
+  cv::Mat patches = oriented_patches(gray, f.keypoints, side, kPatchMagnification);
+  const int64_t n = int64_t(f.keypoints.size());
+  const torch::Tensor desc =
+      net.describe(torch::from_blob(patches.data, {n, 1, side, side}, torch::kFloat32)).contiguous();
+  f.descriptors = cv::Mat(int(n), HardTFeat::kDimension, CV_32F);
+  if (n) std::memcpy(f.descriptors.data, desc.data_ptr<float>(), size_t(desc.numel()) * sizeof(float));
+  return f;
+}
+
 match::Features detect_learned(const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
+  if (name == "sift-hardtfeat") return sift_hardtfeat_features(shared_hardtfeat(), bgr, mask, cap);
   return aliked_features(shared_aliked(name), bgr, mask, cap);
 }
 

@@ -37,9 +37,8 @@ std::optional<RegisteredDetector> find_registered(const std::string& name) {
 // `cap`: keypoints kept, strongest first (0: all).
 cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, int cap, bool& binary) {
   binary = false;
-  // A low contrast threshold: aerial imagery (and its haze) is low-contrast; the ratio test filters.
-  if (o.detector == "sift") return cv::SIFT::create(cap, 3, 0.01);
-  if (o.detector == "asift") return cv::AffineFeature::create(cv::SIFT::create(cap <= 0 ? 0 : std::max(1, cap / 4), 3, 0.01));
+  if (o.detector == "sift") return sift_detector(cap);
+  if (o.detector == "asift") return cv::AffineFeature::create(sift_detector(cap <= 0 ? 0 : std::max(1, cap / 4)));
   if (o.detector == "akaze") {
     binary = true;
     return cv::AKAZE::create();
@@ -54,6 +53,11 @@ cv::Ptr<cv::Feature2D> make_detector(const MatchOptions& o, int cap, bool& binar
 }
 
 }  // namespace
+
+cv::Ptr<cv::Feature2D> sift_detector(int cap) {
+  // A low contrast threshold: aerial imagery (and its haze) is low-contrast; the ratio test filters.
+  return cv::SIFT::create(std::max(0, cap), 3, 0.01);
+}
 
 void register_detector(const std::string& name, RegisteredDetector d) {
   if (name.empty() || !d.detect) fail("a detector needs a name and a function");
@@ -70,12 +74,27 @@ std::vector<std::string> registered_detectors() {
   return names;
 }
 
+std::vector<std::string> detector_parts(const std::string& detector) {
+  std::vector<std::string> parts;
+  size_t begin = 0;
+  while (true) {
+    const size_t end = detector.find('+', begin);
+    parts.push_back(detector.substr(begin, end == std::string::npos ? std::string::npos : end - begin));
+    if (parts.back().empty()) fail("'" + detector + "' is not a detector nor a combination of them (a+b)");
+    if (end == std::string::npos) return parts;
+    begin = end + 1;
+  }
+}
+
 std::vector<double> query_rotations(const MatchOptions& o) {
   if (!o.query_rotations_deg.empty()) return o.query_rotations_deg;
-  const std::optional<RegisteredDetector> d = find_registered(o.detector);
-  if (!d || !(d->upright_within_deg > 0)) return {0.0};
+  double upright = 0;  // the least rotation-invariant part's (0: every part is invariant)
+  for (const std::string& part : detector_parts(o.detector))
+    if (const std::optional<RegisteredDetector> d = find_registered(part); d && d->upright_within_deg > 0)
+      upright = upright > 0 ? std::min(upright, d->upright_within_deg) : d->upright_within_deg;
+  if (!(upright > 0)) return {0.0};
   if (std::isfinite(o.heading_prior_deg)) return {o.heading_prior_deg};
-  const int steps = int(std::ceil(360.0 / (2 * std::min(180.0, d->upright_within_deg)) - 1e-9));
+  const int steps = int(std::ceil(360.0 / (2 * std::min(180.0, upright)) - 1e-9));
   std::vector<double> turns;
   for (int i = 0; i < steps; ++i) turns.push_back(360.0 * i / steps);
   return turns;
@@ -109,7 +128,10 @@ void keep_strongest(Features& f, int cap) {
   f.descriptors = rows;
 }
 
+Features detect_combination(const cv::Mat& bgr, const MatchOptions& o, int cap, const cv::Mat& mask);
+
 Features detect_with_cap(const cv::Mat& bgr, const MatchOptions& o, int cap, const cv::Mat& mask) {
+  if (o.detector.find('+') != std::string::npos) return detect_combination(bgr, o, cap, mask);
   if (const std::optional<RegisteredDetector> d = find_registered(o.detector)) return d->detect(bgr, mask, cap);
   Features f;
   const cv::Ptr<cv::Feature2D> det = make_detector(o, cap, f.binary);
@@ -119,6 +141,33 @@ Features detect_with_cap(const cv::Mat& bgr, const MatchOptions& o, int cap, con
   // AKAZE has no cap of its own, and ASIFT caps each of its affine views, not the image.
   if (o.detector == "akaze" || o.detector == "asift") keep_strongest(f, cap);
   return f;
+}
+
+// Each part as detected alone (each keeps `cap`), in the order named.
+Features detect_combination(const cv::Mat& bgr, const MatchOptions& o, int cap, const cv::Mat& mask) {
+  const std::vector<std::string> names = detector_parts(o.detector);
+  std::vector<Features> parts;
+  int width = 0;
+  for (const std::string& name : names) {
+    MatchOptions one = o;
+    one.detector = name;
+    parts.push_back(detect_with_cap(bgr, one, cap, mask));
+    // Hamming distances of binary descriptors do not compare with float ones.
+    if (parts.back().binary) fail("a combination of detectors takes float descriptors only: " + name + "'s are binary");
+    width = std::max(width, parts.back().descriptors.cols);
+  }
+  Features all;
+  size_t n = 0;
+  for (const Features& f : parts) n += f.keypoints.size();
+  all.descriptors = cv::Mat::zeros(int(n), width, CV_32F);
+  for (size_t g = 0; g < parts.size(); ++g) {
+    const Features& f = parts[g];
+    if (!f.descriptors.empty())
+      f.descriptors.convertTo(all.descriptors(cv::Rect(0, int(all.keypoints.size()), f.descriptors.cols, f.descriptors.rows)), CV_32F);
+    all.keypoints.insert(all.keypoints.end(), f.keypoints.begin(), f.keypoints.end());
+    all.part.insert(all.part.end(), f.keypoints.size(), int(g));
+  }
+  return all;
 }
 }  // namespace
 
@@ -179,6 +228,7 @@ Features detect_query_features(const cv::Mat& bgr, const MatchOptions& o, Featur
       cv::Matx23d back;
       if (turn) cv::invertAffineTransform(to_turned, back);
       all.binary = f.binary;
+      all.part.insert(all.part.end(), f.part.begin(), f.part.end());
       for (cv::KeyPoint k : f.keypoints) {
         if (turn) {
           const cv::Vec2d p = back * cv::Vec3d(k.pt.x, k.pt.y, 1);
@@ -201,20 +251,88 @@ double Features::distance(int i, const Features& other, int j) const {
 
 Matches match_features(const Features& q, const Features& r, double ratio) {
   if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return ratio_test_matches(q, r, {}, ratio);
-  return ratio_test_matches(q, r, knn_match(q.descriptors, r.descriptors, 2, q.binary), ratio);
+  return ratio_test_matches(q, r, knn_match(q, r, 2), ratio);
+}
+
+namespace {
+// The rows of `f` in part g.
+std::vector<int> rows_of_part(const Features& f, int g) {
+  std::vector<int> rows;
+  for (size_t i = 0; i < f.part.size(); ++i)
+    if (f.part[i] == g) rows.push_back(int(i));
+  return rows;
+}
+cv::Mat gathered(const cv::Mat& m, const std::vector<int>& rows) {
+  cv::Mat out(int(rows.size()), m.cols, m.type());
+  for (size_t i = 0; i < rows.size(); ++i) m.row(rows[i]).copyTo(out.row(int(i)));
+  return out;
+}
+// A part's neighbours (indices within the part) into `out`, indexed by the whole sets' rows.
+void scatter(const std::vector<std::vector<cv::DMatch>>& knn, const std::vector<int>& from_rows, const std::vector<int>& to_rows,
+             std::vector<std::vector<cv::DMatch>>& out) {
+  for (size_t i = 0; i < knn.size(); ++i) {
+    std::vector<cv::DMatch>& o = out[size_t(from_rows[i])];
+    for (cv::DMatch m : knn[i]) {
+      m.queryIdx = from_rows[size_t(m.queryIdx)];
+      m.trainIdx = to_rows[size_t(m.trainIdx)];
+      o.push_back(m);
+    }
+  }
+}
+int parts_of(const Features& q, const Features& t) {
+  if (q.part.empty() != t.part.empty() || (!q.part.empty() && q.part.size() != q.keypoints.size()) ||
+      (!t.part.empty() && t.part.size() != t.keypoints.size()))
+    fail("matching features of a combination of detectors with features of another detector");
+  int n = 0;
+  for (const int g : q.part) n = std::max(n, g + 1);
+  for (const int g : t.part) n = std::max(n, g + 1);
+  return n;
+}
+}  // namespace
+
+std::vector<std::vector<cv::DMatch>> knn_match(const Features& q, const Features& t, int k) {
+  const int parts = parts_of(q, t);
+  if (parts == 0) return knn_match(q.descriptors, t.descriptors, k, q.binary);
+  std::vector<std::vector<cv::DMatch>> out(q.keypoints.size());
+  for (int g = 0; g < parts; ++g) {
+    const std::vector<int> qr = rows_of_part(q, g), tr = rows_of_part(t, g);
+    if (qr.empty() || tr.empty()) continue;
+    scatter(knn_match(gathered(q.descriptors, qr), gathered(t.descriptors, tr), k, false), qr, tr, out);
+  }
+  return out;
+}
+
+KnnBothWays knn_match_both_ways(const Features& q, const Features& t, int k_query, int k_train) {
+  const int parts = parts_of(q, t);
+  if (parts == 0) return knn_match_both_ways(q.descriptors, t.descriptors, k_query, k_train, q.binary);
+  KnnBothWays out;
+  out.query_to_train.resize(q.keypoints.size());
+  out.train_to_query.resize(t.keypoints.size());
+  for (int g = 0; g < parts; ++g) {
+    const std::vector<int> qr = rows_of_part(q, g), tr = rows_of_part(t, g);
+    if (qr.empty() || tr.empty()) continue;
+    const KnnBothWays b = knn_match_both_ways(gathered(q.descriptors, qr), gathered(t.descriptors, tr), k_query, k_train, false);
+    scatter(b.query_to_train, qr, tr, out.query_to_train);
+    scatter(b.train_to_query, tr, qr, out.train_to_query);
+  }
+  return out;
 }
 
 bool uses_mutual_matching(const MatchOptions& o) {
   if (o.matching == "mutual") return true;
   if (o.matching == "ratio") return false;
-  if (o.matching == "auto") return find_registered(o.detector).has_value();
+  if (o.matching == "auto") {  // a combination: mutual if any part is registered
+    for (const std::string& part : detector_parts(o.detector))
+      if (find_registered(part)) return true;
+    return false;
+  }
   fail("unknown matching '" + o.matching + "' (use ratio, mutual or auto)");
 }
 
 Matches match_features(const Features& q, const Features& r, const MatchOptions& o) {
   if (!uses_mutual_matching(o)) return match_features(q, r, o.ratio);
   if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return ratio_test_matches(q, r, {}, o.ratio);  // none
-  const KnnBothWays both = knn_match_both_ways(q.descriptors, r.descriptors, 2, 1, q.binary);
+  const KnnBothWays both = knn_match_both_ways(q, r, 2, 1);
   return mutual_matches(q, r, both.query_to_train, both.train_to_query);
 }
 

@@ -528,7 +528,7 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   Matches own;
   if (!o.given_matches && fq_.keypoints.size() >= 2 && fr_.keypoints.size() >= 2) {
     // The ratio test's neighbours and guided matching's (match_knn) from one set of products.
-    KnnBothWays both = knn_match_both_ways(fq_.descriptors, fr_.descriptors, 2, 5, fq_.binary);
+    KnnBothWays both = knn_match_both_ways(fq_, fr_, 2, 5);
     own = uses_mutual_matching(o) ? mutual_matches(fq_, fr_, both.query_to_train, both.train_to_query)
                                   : ratio_test_matches(fq_, fr_, both.query_to_train, o.ratio);
     if (fq_.keypoints.size() >= 5) knn_ = std::move(both.train_to_query);
@@ -1072,7 +1072,7 @@ TrueCameraCheck CameraSearch::check_true_camera(const PnpResult& found) {
 
 void CameraSearch::match_knn() {
   if (fq_.keypoints.size() >= 5)
-    knn_ = knn_match(fr_.descriptors, fq_.descriptors, 5, fq_.binary);
+    knn_ = knn_match(fr_, fq_, 5);
 }
 
 PnpResult CameraSearch::search() {

@@ -81,13 +81,13 @@ RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, 
   const Features& q = query(p);
   if (p.rendered.keypoints.size() >= 2 && !q.keypoints.empty()) {
     if (mutual_) {
-      KnnBothWays both = knn_match_both_ways(q.descriptors, p.rendered.descriptors, 2, 1, p.rendered.binary);
+      KnnBothWays both = knn_match_both_ways(q, p.rendered, 2, 1);
       p.knn = std::move(both.query_to_train);
       p.rendered_nearest.assign(p.rendered.keypoints.size(), -1);
       for (size_t j = 0; j < both.train_to_query.size(); ++j)
         if (!both.train_to_query[j].empty()) p.rendered_nearest[j] = both.train_to_query[j][0].trainIdx;
     } else {
-      p.knn = knn_match(q.descriptors, p.rendered.descriptors, 2, p.rendered.binary);
+      p.knn = knn_match(q, p.rendered, 2);
     }
   }
   const double matching_s = seconds_since(t2);

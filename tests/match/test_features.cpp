@@ -220,3 +220,77 @@ TEST(MutualMatches, KeepOnlyPairsThatAreEachOthersNearest) {
   EXPECT_NEAR(m.ratio[0], 0.1 / 0.2, 1e-6);
   EXPECT_EQ(m.ref[1], cv::Point2f(12, 0));
 }
+
+namespace combinations {
+// A combination's keypoints match only their own part's: q0 (part 0) is nearest to r1 (part 1)
+// but pairs with r0, the nearest of its own part.
+TEST(DetectorCombinations, MatchOnlyWithinEachPart) {
+  EXPECT_EQ(match::detector_parts("sift+aliked-n16rot"), (std::vector<std::string>{"sift", "aliked-n16rot"}));
+  EXPECT_EQ(match::detector_parts("orb"), std::vector<std::string>{"orb"});
+  EXPECT_THROW(match::detector_parts("sift++orb"), Error);
+  EXPECT_THROW(match::detector_parts("sift+"), Error);
+  match::Features q, r;
+  for (int i = 0; i < 4; ++i) q.keypoints.emplace_back(float(i), 0.f, 1.f);
+  for (int j = 0; j < 4; ++j) r.keypoints.emplace_back(float(10 + j), 0.f, 1.f);
+  q.part = {0, 0, 1, 1};
+  r.part = {0, 1, 1, 0};
+  q.descriptors = (cv::Mat_<float>(4, 2) << 0, 0, 9, 9, 4, 4, -7, 3);
+  r.descriptors = (cv::Mat_<float>(4, 2) << 1, 1, 0, 0.1f, 4, 4.2f, 9, 9);
+  const std::vector<std::vector<cv::DMatch>> knn = match::knn_match(q, r, 2);
+  ASSERT_EQ(knn.size(), 4u);
+  for (size_t i = 0; i < 4; ++i) {
+    ASSERT_EQ(knn[i].size(), 2u);
+    for (const cv::DMatch& m : knn[i]) {
+      EXPECT_EQ(m.queryIdx, int(i));
+      EXPECT_EQ(r.part[size_t(m.trainIdx)], q.part[i]) << i;
+    }
+  }
+  EXPECT_EQ(knn[0][0].trainIdx, 0);  // not r1, nearer but of the other part
+  EXPECT_EQ(knn[1][0].trainIdx, 3);
+  EXPECT_EQ(knn[2][0].trainIdx, 2);
+  match::MatchOptions o;
+  o.matching = "mutual";
+  const match::Matches m = match::match_features(q, r, o);
+  for (size_t k = 0; k < m.query_index.size(); ++k)
+    EXPECT_EQ(q.part[size_t(m.query_index[k])], r.part[size_t(m.ref_index[k])]);
+  const match::KnnBothWays both = match::knn_match_both_ways(q, r, 2, 1);
+  ASSERT_EQ(both.train_to_query.size(), 4u);
+  EXPECT_EQ(both.train_to_query[1][0].trainIdx, 2);  // r1 (part 1, (0, 0.1)): q2, not q0 (nearer, part 0)
+  EXPECT_EQ(both.train_to_query[1][0].queryIdx, 1);
+  match::Features single = q;
+  single.part.clear();
+  EXPECT_THROW(match::knn_match(single, r, 2), Error);
+}
+
+// "sift+sift": both parts detect the same keypoints; each query keypoint's match is in its own part.
+TEST(DetectorCombinations, DetectEachPartAndRefuseBinaryDescriptors) {
+  const cv::Mat img = texture(160, 3);
+  match::MatchOptions o;
+  const match::Features one = match::detect_features(img, o);
+  o.detector = "sift+sift";
+  const match::Features two = match::detect_features(img, o);
+  ASSERT_EQ(two.keypoints.size(), 2 * one.keypoints.size());
+  ASSERT_EQ(two.part.size(), two.keypoints.size());
+  EXPECT_EQ(two.part.front(), 0);
+  EXPECT_EQ(two.part.back(), 1);
+  EXPECT_EQ(two.descriptors.rows, int(two.keypoints.size()));
+  EXPECT_EQ(cv::norm(two.descriptors.rowRange(0, one.descriptors.rows), one.descriptors, cv::NORM_INF), 0);
+  o.query_tilts = {1.0};
+  const match::Matches m = match::match_features(match::detect_query_features(img, o), two, o);
+  EXPECT_GT(m.query.size(), one.keypoints.size());  // (ratio test: keypoints of two orientations fail it)
+  o.detector = "sift+orb";
+  try {
+    match::detect_features(img, o);
+    FAIL() << "a binary detector was combined";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("orb's are binary"), std::string::npos) << e.what();
+  }
+  // Turns: the least rotation-invariant part's.
+  match::register_detector("test-upright", {&upright_sift, 30});
+  o.detector = "sift+test-upright";
+  EXPECT_EQ(match::query_rotations(o), (std::vector<double>{0, 60, 120, 180, 240, 300}));
+  EXPECT_TRUE(match::uses_mutual_matching(o));
+  o.detector = "sift+akaze";
+  EXPECT_FALSE(match::uses_mutual_matching(o));
+}
+}  // namespace combinations

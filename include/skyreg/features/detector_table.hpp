@@ -17,10 +17,13 @@ struct LearnedDetectorInfo {
 
 // How far from upright each still matches, from the rotation test in the weights' notes (hard
 // pairs): n16 keeps 80% of its correct matches at 20 deg and 34% at 30; n16rot 78% at 20, 53% at 30.
-inline constexpr std::array<LearnedDetectorInfo, 3> kLearnedDetectors = {{
+// sift-hardtfeat: SIFT's keypoints, HardTFeat's descriptors of patches turned to SIFT's orientation,
+// so as rotation-invariant as SIFT (0).
+inline constexpr std::array<LearnedDetectorInfo, 4> kLearnedDetectors = {{
     {"aliked-n16", "aliked/aliked-n16.pth", 22.5},
     {"aliked-n16rot", "aliked/aliked-n16rot.pth", 30},
     {"aliked-t16", "aliked/aliked-t16.pth", 22.5},
+    {"sift-hardtfeat", "hardtfeat/hardtfeat.pth", 0},
 }};
 
 // Registers every learned detector with the match module of the caller, each run by `detect`

@@ -1,6 +1,7 @@
 #pragma once
-// The learned detectors as match's registered detectors (MatchOptions::detector): ALIKED's shipped
-// variants on an 8-bit BGR image, weights from models/aliked/ (or $SKYREG_MODELS/aliked/).
+// The learned detectors as match's registered detectors (MatchOptions::detector) on an 8-bit BGR
+// image: ALIKED's shipped variants (weights in models/aliked/), and SIFT keypoints described by
+// HardTFeat (models/hardtfeat/); or the same folders under $SKYREG_MODELS.
 #include <string>
 #include <vector>
 
@@ -12,6 +13,7 @@
 namespace skyreg::features {
 
 class Aliked;
+class HardTFeat;
 
 // $SKYREG_MODELS if set, else the models/ folder of the source tree this was built from.
 std::string models_dir();
@@ -24,8 +26,17 @@ const Aliked& shared_aliked(const std::string& name);
 // size kKeypointSize (ALIKED has no scale).
 match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv::Mat& mask, int cap);
 constexpr float kKeypointSize = 8.f;
-// aliked_features with the named variant: the torch plugin's entry, and what a program linked with
-// skyreg_features gives register_learned_detectors_with (detector_table.hpp).
+// HardTFeat's network, loaded on first use (thread-safe); throws skyreg::Error naming a missing file.
+const HardTFeat& shared_hardtfeat();
+// SIFT's keypoints (match::sift_detector: the strongest `cap`, where `mask` is non-zero), each
+// described by HardTFeat on a 32x32 patch of half-width kPatchMagnification x its size, turned to
+// its orientation (oriented_patches). 6 x size: the authors' use with OpenCV's SIFT (their
+// SIFT-AffNet-HardNet example's mrSize; the weights' notes measured it with it).
+match::Features sift_hardtfeat_features(const HardTFeat& net, const cv::Mat& bgr, const cv::Mat& mask, int cap);
+constexpr double kPatchMagnification = 6.0;
+// The named detector (aliked_features with its variant, or sift_hardtfeat_features): the torch
+// plugin's entry, and what a program linked with skyreg_features gives
+// register_learned_detectors_with (detector_table.hpp).
 match::Features detect_learned(const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap);
 
 }  // namespace skyreg::features

@@ -11,8 +11,10 @@
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/features2d.hpp>
 
 #include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/match/knn.hpp"
 #include "skyreg/recon/reference.hpp"
 
 namespace skyreg::match {
@@ -20,7 +22,9 @@ namespace skyreg::match {
 struct Matches;
 
 struct MatchOptions {
-  std::string detector = "sift";  // sift | orb | akaze | asift, or a registered one (aliked-n16rot, ...)
+  // sift | orb | akaze | asift, or a registered one (aliked-n16rot, sift-hardtfeat, ...), or a
+  // combination of float-descriptor ones joined by '+' (sift+aliked-n16rot: the union of their matches).
+  std::string detector = "sift";
   double ratio = 0.8;             // Lowe's ratio test
   // How query keypoints pair with reference ones: "ratio" (Lowe's test), "mutual" (mutual nearest
   // neighbours), or "auto": mutual for a registered (learned) detector, the ratio test for OpenCV's.
@@ -72,12 +76,22 @@ struct HomographyResult {
 };
 
 // Keypoints and their descriptors (one row each); `binary` descriptors compare by Hamming distance.
+// A combination of detectors (MatchOptions::detector "sift+aliked-n16rot") keeps each one's
+// keypoints with its part's index in `part`; their float descriptors, zero-padded to the widest
+// part's length, match only within their part (knn_match below), so the matches are the union of
+// each detector's own.
 struct Features {
   std::vector<cv::KeyPoint> keypoints;
   cv::Mat descriptors;
   bool binary = false;
+  std::vector<int> part;  // empty: one detector's
   double distance(int i, const Features& other, int j) const;
 };
+// The detectors of a combination ("a+b" -> {a, b}); one name gives itself.
+std::vector<std::string> detector_parts(const std::string& detector);
+// The k nearest train keypoints of each query keypoint (knn.hpp's, by part for a combination's).
+std::vector<std::vector<cv::DMatch>> knn_match(const Features& query, const Features& train, int k);
+KnnBothWays knn_match_both_ways(const Features& query, const Features& train, int k_query, int k_train);
 // A detector from outside OpenCV: the torch plugin's learned ones, registered by the CLI (or by a
 // program linked with skyreg_features). `detect` gets an 8-bit BGR image, a mask (empty: none;
 // keypoints only where it is non-zero) and a cap (0: none; else at most that many, the strongest).
@@ -91,10 +105,13 @@ void register_detector(const std::string& name, RegisteredDetector d);
 std::vector<std::string> registered_detectors();  // sorted
 // The query turns detect_query_features uses: o.query_rotations_deg if given; else none (0) for a
 // rotation-invariant detector; else the heading prior (the turn that puts north up: the view's
-// azimuth) when there is one; else every 2 x upright_within_deg (rounded down to divide 360).
+// azimuth) when there is one; else every 2 x upright_within_deg (rounded down to divide 360). A
+// combination turns as its least rotation-invariant part needs (all its parts on every turn).
 std::vector<double> query_rotations(const MatchOptions& o);
 // The keypoint cap of a reference of that size: max_features, times its megapixels over 1 (0: none).
 int feature_cap(const MatchOptions& o, cv::Size image);
+// The SIFT of every "sift" detection (and of sift-hardtfeat's keypoints): the `cap` strongest (0: all).
+cv::Ptr<cv::Feature2D> sift_detector(int cap);
 // Throws skyreg::Error for an unknown detector. Keypoints only where `mask` (8-bit) is non-zero, if given.
 Features detect_features(const cv::Mat& bgr, const MatchOptions& o, const cv::Mat& mask = cv::Mat());
 // The reference image's features, capped by feature_cap (queries and renderings keep max_features).
