@@ -462,8 +462,8 @@ void add_matching_options(CLI::App* s, match::MatchOptions& m) {
       ->capture_default_str();
   s->add_option("--ratio", m.ratio, "matching: Lowe's ratio test")->capture_default_str();
   s->add_option("--matching", m.matching,
-                "matching: ratio (Lowe's test), mutual (mutual nearest neighbours), or auto: mutual for a learned "
-                "detector (or a combination with one), ratio for the others")
+                "matching: ratio (Lowe's test), mutual (mutual nearest neighbours), or auto: mutual for the aliked "
+                "detectors, ratio for the others (each part of a combination by its own)")
       ->capture_default_str();
   s->add_option("--budget-s", m.budget_s,
                 "pnp-dem, mast3r-pnp: stop the camera search once the registration has taken this many seconds, "

@@ -318,22 +318,56 @@ KnnBothWays knn_match_both_ways(const Features& q, const Features& t, int k_quer
   return out;
 }
 
-bool uses_mutual_matching(const MatchOptions& o) {
-  if (o.matching == "mutual") return true;
-  if (o.matching == "ratio") return false;
-  if (o.matching == "auto") {  // a combination: mutual if any part is registered
-    for (const std::string& part : detector_parts(o.detector))
-      if (find_registered(part)) return true;
-    return false;
+std::vector<bool> mutual_matching_by_part(const MatchOptions& o) {
+  const std::vector<std::string> parts = detector_parts(o.detector);
+  if (o.matching != "mutual" && o.matching != "ratio" && o.matching != "auto")
+    fail("unknown matching '" + o.matching + "' (use ratio, mutual or auto)");
+  std::vector<bool> mutual;
+  for (const std::string& part : parts) {
+    const std::optional<RegisteredDetector> d = o.matching == "auto" ? find_registered(part) : std::nullopt;
+    mutual.push_back(o.matching == "mutual" || (d && d->mutual_matching));
   }
-  fail("unknown matching '" + o.matching + "' (use ratio, mutual or auto)");
+  return mutual;
+}
+
+bool uses_mutual_matching(const MatchOptions& o) {
+  const std::vector<bool> by_part = mutual_matching_by_part(o);
+  return std::find(by_part.begin(), by_part.end(), true) != by_part.end();
 }
 
 Matches match_features(const Features& q, const Features& r, const MatchOptions& o) {
-  if (!uses_mutual_matching(o)) return match_features(q, r, o.ratio);
+  const std::vector<bool> by_part = mutual_matching_by_part(o);
+  if (std::find(by_part.begin(), by_part.end(), true) == by_part.end()) return match_features(q, r, o.ratio);
   if (q.keypoints.size() < 2 || r.keypoints.size() < 2) return ratio_test_matches(q, r, {}, o.ratio);  // none
-  const KnnBothWays both = knn_match_both_ways(q, r, 2, 1);
-  return mutual_matches(q, r, both.query_to_train, both.train_to_query);
+  return matches_by_rule(q, r, knn_match_both_ways(q, r, 2, 1), o);
+}
+
+Matches matches_by_rule(const Features& q, const Features& r, const KnnBothWays& both, const MatchOptions& o) {
+  const std::vector<bool> by_part = mutual_matching_by_part(o);
+  const bool all_mutual = std::find(by_part.begin(), by_part.end(), false) == by_part.end();
+  const bool all_ratio = std::find(by_part.begin(), by_part.end(), true) == by_part.end();
+  if (all_ratio) return ratio_test_matches(q, r, both.query_to_train, o.ratio);
+  if (all_mutual) return mutual_matches(q, r, both.query_to_train, both.train_to_query);
+  // Row by row: a mutual part's rows as mutual_matches, a ratio part's as ratio_test_matches.
+  Matches mt;
+  mt.query_keypoints = int(q.keypoints.size());
+  mt.ref_keypoints = int(r.keypoints.size());
+  for (const auto& m : both.query_to_train) {
+    if (m.empty()) continue;
+    const size_t i = size_t(m[0].queryIdx), j = size_t(m[0].trainIdx);
+    if (mutual_for(by_part, q, int(i))) {
+      if (j >= both.train_to_query.size() || both.train_to_query[j].empty() || both.train_to_query[j][0].trainIdx != int(i))
+        continue;
+    } else if (m.size() < 2 || !(m[0].distance < o.ratio * m[1].distance)) {
+      continue;
+    }
+    mt.query.push_back(q.keypoints[i].pt);
+    mt.ref.push_back(r.keypoints[j].pt);
+    mt.query_index.push_back(int(i));
+    mt.ref_index.push_back(int(j));
+    mt.ratio.push_back(m.size() > 1 ? m[0].distance / std::max(m[1].distance, 1e-12f) : 0.f);
+  }
+  return mt;
 }
 
 Matches mutual_matches(const Features& q, const Features& r, const std::vector<std::vector<cv::DMatch>>& q2r,
@@ -437,7 +471,10 @@ HomographyResult homography_of_one_turn(const cv::Mat& query_bgr, const Features
   const std::vector<cv::Point2f>& pr = mt.ref;
   r.matches = int(pq.size());
   if (pq.size() < size_t(std::max(4, o.min_inliers))) {
-    r.failure = std::string("too few matches ") + (uses_mutual_matching(o) ? "(mutual nearest neighbours: " : "after the ratio test (") +
+    const std::vector<bool> by_part = mutual_matching_by_part(o);
+    const bool mixed = std::find(by_part.begin(), by_part.end(), !by_part[0]) != by_part.end();
+    r.failure = std::string("too few matches ") +
+                (mixed ? "(ratio test and mutual neighbours: " : by_part[0] ? "(mutual nearest neighbours: " : "after the ratio test (") +
                 std::to_string(pq.size()) + ")";
     return r;
   }

@@ -529,8 +529,7 @@ CameraSearch::CameraSearch(const cv::Mat& query, const ReferenceSurface& surface
   if (!o.given_matches && fq_.keypoints.size() >= 2 && fr_.keypoints.size() >= 2) {
     // The ratio test's neighbours and guided matching's (match_knn) from one set of products.
     KnnBothWays both = knn_match_both_ways(fq_, fr_, 2, 5);
-    own = uses_mutual_matching(o) ? mutual_matches(fq_, fr_, both.query_to_train, both.train_to_query)
-                                  : ratio_test_matches(fq_, fr_, both.query_to_train, o.ratio);
+    own = matches_by_rule(fq_, fr_, both, o);
     if (fq_.keypoints.size() >= 5) knn_ = std::move(both.train_to_query);
   } else if (!o.given_matches) {
     own = match_features(fq_, fr_, o);

@@ -37,12 +37,17 @@ Features detect_for(const cv::Mat& bgr, RenderMatcher::Mode mode, bool half, con
 }  // namespace
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
-    : surface_(surface), options_(o), mutual_(uses_mutual_matching(o)), query_bgr_(query_bgr.clone()) {}
+    : surface_(surface),
+      options_(o),
+      mutual_by_part_(mutual_matching_by_part(o)),
+      mutual_(uses_mutual_matching(o)),
+      query_bgr_(query_bgr.clone()) {}
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o,
                              Features query_exact)
     : surface_(surface),
       options_(o),
+      mutual_by_part_(mutual_matching_by_part(o)),
       mutual_(uses_mutual_matching(o)),
       query_bgr_(query_bgr.clone()) {
   query_features_[1][0] = std::move(query_exact);
@@ -128,8 +133,8 @@ std::vector<std::pair<int, int>> RenderMatcher::matches(const Pass& p, double ra
   std::vector<float> best_distance(p.rendered.keypoints.size(), 0);
   const double ratio = p.mode == Mode::smoothed ? kRatio : options_.ratio;
   for (const auto& m : p.knn) {
-    if (mutual_) {
-      if (m.empty() || p.rendered_nearest[size_t(m[0].trainIdx)] != m[0].queryIdx) continue;
+    if (!m.empty() && mutual_for(mutual_by_part_, query(p), m[0].queryIdx)) {
+      if (p.rendered_nearest[size_t(m[0].trainIdx)] != m[0].queryIdx) continue;
     } else if (m.size() < 2 || !(m[0].distance < ratio * m[1].distance)) {
       continue;
     }

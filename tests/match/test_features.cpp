@@ -257,6 +257,17 @@ TEST(DetectorCombinations, MatchOnlyWithinEachPart) {
   ASSERT_EQ(both.train_to_query.size(), 4u);
   EXPECT_EQ(both.train_to_query[1][0].trainIdx, 2);  // r1 (part 1, (0, 0.1)): q2, not q0 (nearer, part 0)
   EXPECT_EQ(both.train_to_query[1][0].queryIdx, 1);
+  // Each part by its own rule: part 0 (SIFT) the ratio test, part 1 (registered) mutual neighbours,
+  // which q3 -> r1 fails (r1's nearest is q2) though it passes the ratio test (7.6 / 11.0).
+  match::register_detector("test-upright", {&upright_sift, 30});
+  match::MatchOptions mixed;
+  mixed.detector = "sift+test-upright";
+  EXPECT_EQ(match::mutual_matching_by_part(mixed), (std::vector<bool>{false, true}));
+  const match::Matches by_rule = match::match_features(q, r, mixed);
+  EXPECT_EQ(by_rule.query_index, (std::vector<int>{0, 1, 2}));
+  EXPECT_EQ(by_rule.ref_index, (std::vector<int>{0, 3, 2}));
+  mixed.matching = "ratio";
+  EXPECT_EQ(match::match_features(q, r, mixed).query_index, (std::vector<int>{0, 1, 2, 3}));
   match::Features single = q;
   single.part.clear();
   EXPECT_THROW(match::knn_match(single, r, 2), Error);

@@ -27,7 +27,8 @@ struct MatchOptions {
   std::string detector = "sift";
   double ratio = 0.8;             // Lowe's ratio test
   // How query keypoints pair with reference ones: "ratio" (Lowe's test), "mutual" (mutual nearest
-  // neighbours), or "auto": mutual for a registered (learned) detector, the ratio test for OpenCV's.
+  // neighbours), or "auto": as a registered (learned) detector asks (RegisteredDetector::
+  // mutual_matching), the ratio test for OpenCV's; each part of a combination by its own.
   // On synth urban 42 (query 0, ALIKED n16rot at the right turn) the ratio test kept 0-5 right
   // matches, mutual neighbours 27-53 of 130-350.
   std::string matching = "auto";
@@ -100,6 +101,8 @@ struct RegisteredDetector {
   // 0: its descriptors do not depend on the image's rotation. Else they match only within about
   // this many degrees of upright, and the query is turned before detection (query_rotations).
   double upright_within_deg = 0;
+  // MatchOptions::matching "auto": mutual nearest neighbours (true) or the ratio test.
+  bool mutual_matching = true;
 };
 void register_detector(const std::string& name, RegisteredDetector d);
 std::vector<std::string> registered_detectors();  // sorted
@@ -136,9 +139,20 @@ struct Matches {
   int query_keypoints = 0, ref_keypoints = 0;
 };
 Matches match_features(const Features& query, const Features& ref, double ratio);
-// By o.matching (ratio test or mutual nearest neighbours).
+// By o.matching (ratio test or mutual nearest neighbours; a combination's parts each by its own).
 Matches match_features(const Features& query, const Features& ref, const MatchOptions& o);
-bool uses_mutual_matching(const MatchOptions& o);  // throws skyreg::Error for an unknown o.matching
+// Per part of o.detector (one entry for one detector): mutual nearest neighbours (o.matching
+// "mutual", or "auto" and a registered detector that asks for them) or the ratio test. Throws skyreg::Error for an
+// unknown o.matching.
+std::vector<bool> mutual_matching_by_part(const MatchOptions& o);
+bool uses_mutual_matching(const MatchOptions& o);  // for any part
+// Whether keypoint i of f matches by mutual neighbours, by its part's rule.
+inline bool mutual_for(const std::vector<bool>& by_part, const Features& f, int i) {
+  return by_part[f.part.empty() ? 0 : size_t(f.part[size_t(i)])];
+}
+// The matches of each query keypoint by its part's rule (ratio test at o.ratio, or mutual
+// neighbours), from both ways' neighbours (knn_match_both_ways(query, ref, 2, >= 1)).
+Matches matches_by_rule(const Features& query, const Features& ref, const KnnBothWays& both, const MatchOptions& o);
 // Query and reference keypoints each other's nearest, from both ways' neighbours found (knn_match(query,
 // ref, 2) and knn_match(ref, query, >= 1)); `ratio` is still the nearest over the second nearest.
 Matches mutual_matches(const Features& query, const Features& ref, const std::vector<std::vector<cv::DMatch>>& query_to_ref,

@@ -89,7 +89,8 @@ class RenderMatcher {
  private:
   const ReferenceSurface& surface_;
   MatchOptions options_;
-  bool mutual_;  // uses_mutual_matching(options_)
+  std::vector<bool> mutual_by_part_;  // mutual_matching_by_part(options_)
+  bool mutual_;                       // for any part: the rendered keypoints' nearest are needed
   cv::Mat query_bgr_;
   // The query's features per [mode is exact][half size], each made on first use (the exact full-size
   // ones may be given).
