@@ -135,4 +135,29 @@ TEST(CliModel, TheLearnedDetectorRegistersATurnedViewAndNamesMissingWeights) {
   unsetenv("SKYREG_MODELS");
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("needs its weights at /nonexistent/aliked/aliked-n16rot.pth"), std::string::npos) << r.err;
+
+  // SIFT's keypoints with HardTFeat's descriptors, alone and with SIFT's own: rotation invariant,
+  // no turns, the ratio test.
+  for (const std::string detector : {"sift-hardtfeat", "sift+sift-hardtfeat"}) {
+    std::string a = args;
+    a.replace(a.find("aliked-n16rot"), std::string("aliked-n16rot").size(), detector);
+    r = run(a);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto h = io::read_json((out / "summary.json").string());
+    EXPECT_EQ(h["detector"].get<std::string>(), detector);
+    EXPECT_EQ(h["matching"].get<std::string>(), "ratio");
+    EXPECT_FALSE(h.contains("query_rotations_deg")) << h.dump();
+    EXPECT_GE(h["inliers"].get<int>(), 40) << detector;
+    const io::NpzReader g((out / "latlon.npz").string());
+    const Raster<double> la = g.read_raster_f64("lat_deg"), lo = g.read_raster_f64("lon_deg");
+    EXPECT_LT(std::hypot((la(0, 0) - lat0(120, 339)) * 111195,
+                         (lo(0, 0) - lon0(120, 339)) * 111195 * std::cos(lat0(120, 339) * M_PI / 180)),
+              3.0)
+        << detector;
+  }
+  std::string binary = args;
+  binary.replace(binary.find("aliked-n16rot"), std::string("aliked-n16rot").size(), "sift+orb");
+  r = run(binary);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("orb's are binary"), std::string::npos) << r.err;
 }
