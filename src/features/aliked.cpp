@@ -5,6 +5,7 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/io/checkpoint.hpp"
+#include "skyreg/io/ndarray.hpp"
 #include "skyreg/model/tensor_io.hpp"
 
 namespace skyreg::features {
@@ -61,11 +62,6 @@ std::map<std::string, std::vector<int64_t>> expected_shapes(int64_t c1, int64_t 
   return s;
 }
 
-std::string shape_text(const std::vector<int64_t>& s) {
-  std::string t = "[";
-  for (size_t i = 0; i < s.size(); ++i) t += (i ? "," : "") + std::to_string(s[i]);
-  return t + "]";
-}
 }  // namespace
 
 Aliked::Aliked(const std::string& path) {
@@ -73,7 +69,7 @@ Aliked::Aliked(const std::string& path) {
   const auto dims_of = [&](const std::string& key, size_t rank) {
     if (!r.has(key)) fail(path + ": not ALIKED weights (no tensor '" + key + "')");
     const std::vector<int64_t>& s = r.info(key).shape;
-    if (s.size() != rank) fail(path + ": '" + key + "' has shape " + shape_text(s) + ", not of rank " + std::to_string(rank));
+    if (s.size() != rank) fail(path + ": '" + key + "' has shape " + io::shape_string(s) + ", not of rank " + std::to_string(rank));
     return s;
   };
   const int64_t c1 = dims_of("block1.conv1.weight", 4)[0], c2 = dims_of("block2.conv1.weight", 4)[0];
@@ -85,7 +81,7 @@ Aliked::Aliked(const std::string& path) {
   for (const auto& [key, shape] : expected_shapes(c1, c2, c3, c4, dim, m)) {
     if (!r.has(key)) fail(path + ": not ALIKED weights (no tensor '" + key + "')");
     if (r.info(key).shape != shape)
-      fail(path + ": '" + key + "' has shape " + shape_text(r.info(key).shape) + ", expected " + shape_text(shape));
+      fail(path + ": '" + key + "' has shape " + io::shape_string(r.info(key).shape) + ", expected " + io::shape_string(shape));
     w_[key] = model::to_tensor(r.read(key)).to(torch::kFloat32).contiguous();
   }
   dim_ = int(dim);

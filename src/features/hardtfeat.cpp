@@ -4,17 +4,10 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/io/checkpoint.hpp"
+#include "skyreg/io/ndarray.hpp"
 #include "skyreg/model/tensor_io.hpp"
 
 namespace skyreg::features {
-
-namespace {
-std::string shape_text(const std::vector<int64_t>& s) {
-  std::string t = "[";
-  for (size_t i = 0; i < s.size(); ++i) t += (i ? "," : "") + std::to_string(s[i]);
-  return t + "]";
-}
-}  // namespace
 
 HardTFeat::HardTFeat(const std::string& path) {
   const io::CheckpointReader r(path);
@@ -26,7 +19,7 @@ HardTFeat::HardTFeat(const std::string& path) {
   for (const auto& [key, shape] : expected) {
     if (!r.has(key)) fail(path + ": not HardTFeat weights (no tensor '" + key + "')");
     if (r.info(key).shape != shape)
-      fail(path + ": '" + key + "' has shape " + shape_text(r.info(key).shape) + ", expected " + shape_text(shape));
+      fail(path + ": '" + key + "' has shape " + io::shape_string(r.info(key).shape) + ", expected " + io::shape_string(shape));
     w_[key] = model::to_tensor(r.read(key)).to(torch::kFloat32).contiguous();
   }
 }

@@ -68,12 +68,14 @@ NdArray::NdArray(DType t, std::vector<int64_t> s) : dtype(t), shape(std::move(s)
 
 size_t NdArray::numel() const { return checked_numel(shape, 0); }
 
-std::string NdArray::shape_string() const {
+std::string shape_string(const std::vector<int64_t>& shape) {
   std::string s = "(";
   for (size_t i = 0; i < shape.size(); ++i) s += (i ? ", " : "") + std::to_string(shape[i]);
   if (shape.size() == 1) s += ",";
   return s + ")";
 }
+
+std::string NdArray::shape_string() const { return io::shape_string(shape); }
 
 template <class T>
 T* NdArray::data() {

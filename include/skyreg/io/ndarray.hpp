@@ -18,6 +18,9 @@ bool dtype_is_float(DType t);
 template <class T>
 DType dtype_of();
 
+// A shape as NumPy prints it: "(1080, 1920)", "(3,)".
+std::string shape_string(const std::vector<int64_t>& shape);
+
 struct NdArray {
   DType dtype = DType::F64;
   std::vector<int64_t> shape;
@@ -28,7 +31,7 @@ struct NdArray {
 
   size_t numel() const;
   size_t ndim() const { return shape.size(); }
-  std::string shape_string() const;  // "(1080, 1920)"
+  std::string shape_string() const;  // "(1080, 1920)": io::shape_string(shape)
 
   template <class T>
   T* data();
