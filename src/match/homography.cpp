@@ -280,8 +280,10 @@ void scatter(const std::vector<std::vector<cv::DMatch>>& knn, const std::vector<
   }
 }
 int parts_of(const Features& q, const Features& t) {
-  if (q.part.empty() != t.part.empty() || (!q.part.empty() && q.part.size() != q.keypoints.size()) ||
-      (!t.part.empty() && t.part.size() != t.keypoints.size()))
+  // (A set without keypoints has no parts either way.)
+  const bool q_parts = !q.part.empty() || q.keypoints.empty(), t_parts = !t.part.empty() || t.keypoints.empty();
+  if ((!q.keypoints.empty() && !t.keypoints.empty() && q_parts != t_parts) ||
+      (!q.part.empty() && q.part.size() != q.keypoints.size()) || (!t.part.empty() && t.part.size() != t.keypoints.size()))
     fail("matching features of a combination of detectors with features of another detector");
   int n = 0;
   for (const int g : q.part) n = std::max(n, g + 1);
