@@ -125,7 +125,9 @@ void describe_matching(const match::MatchOptions& m, nlohmann::json& summary) {
   summary["detector"] = m.detector;
   const std::vector<double> turns = match::query_rotations(m);
   if (turns != std::vector<double>{0.0}) summary["query_rotations_deg"] = turns;
-  summary["matching"] = match::uses_mutual_matching(m) ? "mutual" : "ratio";
+  std::string rules;  // per part of a combination: "ratio+mutual"
+  for (const bool mutual : match::mutual_matching_by_part(m)) rules += std::string(rules.empty() ? "" : "+") + (mutual ? "mutual" : "ratio");
+  summary["matching"] = rules;
 }
 
 WorkingQuery working_query(const cv::Mat& query, int max_side) {

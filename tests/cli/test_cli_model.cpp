@@ -145,7 +145,7 @@ TEST(CliModel, TheLearnedDetectorRegistersATurnedViewAndNamesMissingWeights) {
     ASSERT_EQ(r.code, 0) << r.err;
     const auto h = io::read_json((out / "summary.json").string());
     EXPECT_EQ(h["detector"].get<std::string>(), detector);
-    EXPECT_EQ(h["matching"].get<std::string>(), "ratio");
+    EXPECT_EQ(h["matching"].get<std::string>(), detector == "sift-hardtfeat" ? "ratio" : "ratio+ratio");
     EXPECT_FALSE(h.contains("query_rotations_deg")) << h.dump();
     EXPECT_GE(h["inliers"].get<int>(), 40) << detector;
     const io::NpzReader g((out / "latlon.npz").string());
