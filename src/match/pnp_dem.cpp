@@ -1183,10 +1183,13 @@ PnpResult CameraSearch::finish() {
   // (Measured on renderings at full size, as it was made: half-size detection finds fewer matches.)
   const LocalCamera found = local_camera(cam_, W_, H_);
   if (rendered_->detects_at_half(found)) cam_support_ = rendered_->support(found, /*full_size=*/true);
-  if (2 * cam_support_ < int(cam_.inliers.size())) {
-    r.failure = "the camera found (" + std::to_string(cam_.inliers.size()) + " inliers) is not confirmed by its "
-                "rendering of the reference, which matches the query in only " + std::to_string(cam_support_) +
-                " places";
+  // The support measured again at full size must still pass the search's own rule: on urban
+  // 20261227 season (scene 2, view 1, sift+sift-hardtfeat) a camera 176 m off was trusted with 21
+  // inliers, a support of 15 or more at half size and of 11 at full size; the right cameras of the urban
+  // and suburban tables in notes/epoch_gap.md have 19 and more.
+  const std::string unconfirmed = render_confirmation_failure(int(cam_.inliers.size()), cam_support_, o_.min_inliers);
+  if (!unconfirmed.empty()) {
+    r.failure = unconfirmed;
     return r;
   }
   r.render_support = cam_support_;
@@ -1201,6 +1204,13 @@ PnpResult CameraSearch::finish() {
 // Rows of a world-to-camera rotation are the camera axes in the local frame. Rolled by r at pitch p
 // below the horizon, x.z = -sin r cos p and y.z = -cos r cos p; looking nearly straight down, roll
 // and heading are the same rotation.
+std::string render_confirmation_failure(int inliers, int render_support, int min_inliers) {
+  if (render_support >= min_inliers && 2 * render_support >= inliers) return {};
+  return "the camera found (" + std::to_string(inliers) + " inliers) is not confirmed by its rendering of the "
+         "reference, which matches the query in only " + std::to_string(render_support) + " places (" +
+         std::to_string(std::max(min_inliers, (inliers + 1) / 2)) + " needed)";
+}
+
 bool is_upright_drone_camera(const cv::Matx33d& R, double max_roll_deg) {
   if (!(R(2, 2) < -0.05)) return false;  // the optical axis below the horizon
   const double cos_pitch = std::sqrt(std::max(0.0, 1 - R(2, 2) * R(2, 2)));

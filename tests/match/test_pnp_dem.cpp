@@ -283,6 +283,23 @@ cv::Matx33d drone_rotation(double heading, double pitch, double roll) {
 }
 }  // namespace
 
+// The last test, with the support measured again at full size: the cases that decided it (a camera
+// 176 m off with 21 inliers and a support of 11; one 355 m off with 113 and 25; right ones with 19
+// inliers and 19, 25 and 21).
+TEST(PnpDem, TheFoundCameraMustBeConfirmedByItsRenderingAsEveryCandidateWas) {
+  EXPECT_EQ(match::render_confirmation_failure(21, 11, 15),
+            "the camera found (21 inliers) is not confirmed by its rendering of the reference, which matches the "
+            "query in only 11 places (15 needed)");
+  EXPECT_EQ(match::render_confirmation_failure(113, 25, 15),
+            "the camera found (113 inliers) is not confirmed by its rendering of the reference, which matches the "
+            "query in only 25 places (57 needed)");
+  EXPECT_EQ(match::render_confirmation_failure(19, 19, 15), "");
+  EXPECT_EQ(match::render_confirmation_failure(25, 21, 15), "");
+  EXPECT_EQ(match::render_confirmation_failure(30, 15, 15), "");   // both bounds inclusive
+  EXPECT_NE(match::render_confirmation_failure(31, 15, 15), "");
+  EXPECT_NE(match::render_confirmation_failure(15, 14, 15), "");
+}
+
 // The third search keeps only cameras a drone can have. Roll is measured about the optical axis at
 // any pitch (at 60 degrees, a camera rolled 16 degrees tilts its x axis by only 8), and a camera
 // upside down has a level x axis too.

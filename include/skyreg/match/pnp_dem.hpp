@@ -71,6 +71,12 @@ PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const ReferenceSu
 PnpResult estimate_pnp_unknown_focal(const cv::Mat& query_bgr, const PreparedReference& ref, const MatchOptions& o,
                                      const camera::PinholeCamera* truth = nullptr);
 
+// pnp-dem's last test of the camera it found: the reference rendered from that camera, measured
+// once more at full size, must match the query in at least `min_inliers` places (the rule every
+// candidate passed at search time) and in at least half as many as the camera has inliers. The
+// failure message when it does not, empty when it does.
+std::string render_confirmation_failure(int inliers, int render_support, int min_inliers);
+
 // Whether a world-to-camera rotation (local frame, z up) is a drone camera's: looking down (the
 // optical axis at least ~3 degrees below the horizon) and rolled less than `max_roll_deg` about it,
 // upside down excluded; within ~6 degrees of straight down any rotation is (roll is heading there).
