@@ -36,6 +36,13 @@ std::string weights_path(const std::string& name) {
   fail("unknown learned detector '" + name + "'");
 }
 
+// What every learned detector takes: an 8-bit BGR image and, if given, an 8-bit mask of its size.
+void check_detector_input(const std::string& who, const cv::Mat& bgr, const cv::Mat& mask) {
+  if (bgr.empty() || bgr.type() != CV_8UC3) fail(who + " takes an 8-bit 3-channel image");
+  if (!mask.empty() && (mask.size() != bgr.size() || mask.type() != CV_8U))
+    fail("a detection mask must be 8-bit and of the image's size");
+}
+
 // One network of type Net per name and process, made on first use.
 template <class Net>
 const Net& shared_network(const std::string& name) {
@@ -59,7 +66,7 @@ const Aliked& shared_aliked(const std::string& name) {
 const HardTFeat& shared_hardtfeat() { return shared_network<HardTFeat>("sift-hardtfeat"); }
 
 match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
-  if (bgr.empty() || bgr.type() != CV_8UC3) fail("ALIKED takes an 8-bit 3-channel image");
+  check_detector_input("ALIKED", bgr, mask);
   cv::Mat rgb;
   cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
   const torch::Tensor image =
@@ -67,7 +74,6 @@ match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv:
   const AlikedDense d = net.dense(image);
   torch::Tensor allowed;
   if (!mask.empty()) {
-    if (mask.size() != bgr.size() || mask.type() != CV_8U) fail("a detection mask must be 8-bit and of the image's size");
     const cv::Mat m = mask.isContinuous() ? mask : mask.clone();
     allowed = torch::from_blob(m.data, {m.rows, m.cols}, torch::kUInt8).ne(0).clone();
   }
@@ -88,9 +94,7 @@ match::Features aliked_features(const Aliked& net, const cv::Mat& bgr, const cv:
 }
 
 match::Features sift_hardtfeat_features(const HardTFeat& net, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
-  if (bgr.empty() || bgr.type() != CV_8UC3) fail("sift-hardtfeat takes an 8-bit 3-channel image");
-  if (!mask.empty() && (mask.size() != bgr.size() || mask.type() != CV_8U))
-    fail("a detection mask must be 8-bit and of the image's size");
+  check_detector_input("sift-hardtfeat", bgr, mask);
   cv::Mat gray;
   cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
   match::Features f;
