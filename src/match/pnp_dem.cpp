@@ -1006,7 +1006,8 @@ Correspondences CameraSearch::consistent_pairs() const {
 void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive) {
   // PnP on the matches against the rendering from `h`, over focals from half to twice its own.
   const auto screen = [&](const CameraGuess& h, Correspondences& c) {
-    const RenderMatcher::Pass p = rendered_->render(local_camera(h, W_, H_));
+    const RenderMatcher::Pass p =
+        rendered_->render(local_camera(h, W_, H_), RenderMatcher::Mode::smoothed, false, /*screening=*/true);
     c = rendered_correspondences(*rendered_, p, std::numeric_limits<double>::infinity());
     std::vector<double> focals;  // within the range refine() keeps, so that hops cannot drift out of it
     for (int k = -3; k <= 3; ++k)

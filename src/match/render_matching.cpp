@@ -34,6 +34,37 @@ Features detect_for(const cv::Mat& bgr, RenderMatcher::Mode mode, bool half, con
   }
   return f;
 }
+// The same for a smoothed rendering ray-cast at half size (`small`, the image of a `full`-size
+// camera): blurred as smoothing at full size and INTER_AREA's 2 x 2 blocks would have (their
+// variances add: 0.8^2 and 0.5^2 full-size px^2), its border with the void eroded by half as much.
+Features detect_on_half_rendering(const SurfaceView& small, cv::Size full, const MatchOptions& o) {
+  cv::Mat image, inside;
+  const double sigma = std::sqrt(RenderMatcher::kSmoothingPx * RenderMatcher::kSmoothingPx + 0.25) / 2;
+  cv::GaussianBlur(small.bgr, image, cv::Size(0, 0), sigma);
+  cv::erode(small.mask, inside, cv::Mat(), cv::Point(-1, -1), 2);
+  Features f = detect_features(image, o, inside);
+  const float sx = float(full.width) / float(small.bgr.cols), sy = float(full.height) / float(small.bgr.rows);
+  for (cv::KeyPoint& k : f.keypoints) {
+    k.pt.x = (k.pt.x + 0.5f) * sx - 0.5f;
+    k.pt.y = (k.pt.y + 0.5f) * sy - 0.5f;
+    k.size *= sx;
+  }
+  return f;
+}
+// `c` at half size, as detect_for shrinks an image: (w + 1) / 2 x (h + 1) / 2, pixel centres to
+// pixel centres.
+LocalCamera half_size(const LocalCamera& c) {
+  LocalCamera h = c;
+  h.width = (c.width + 1) / 2;
+  h.height = (c.height + 1) / 2;
+  const double sx = double(c.width) / h.width, sy = double(c.height) / h.height;
+  h.K(0, 0) = c.K(0, 0) / sx;
+  h.K(0, 1) = c.K(0, 1) / sx;
+  h.K(0, 2) = (c.K(0, 2) + 0.5) / sx - 0.5;
+  h.K(1, 1) = c.K(1, 1) / sy;
+  h.K(1, 2) = (c.K(1, 2) + 0.5) / sy - 0.5;
+  return h;
+}
 }  // namespace
 
 RenderMatcher::RenderMatcher(const cv::Mat& query_bgr, const ReferenceSurface& surface, const MatchOptions& o)
@@ -62,25 +93,29 @@ bool RenderMatcher::detects_at_half(const LocalCamera& camera) const {
   return r > 0 && r <= kHalfBelow;
 }
 
-RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, bool full_size) const {
+RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, bool full_size, bool screening) const {
   using Clock = std::chrono::steady_clock;
   Pass p;
   p.camera = camera;
   p.mode = mode;
   const auto t0 = Clock::now();
   // (The exact matches stay at full size: at half, the polish's cameras came out 0.17 -> 0.35 m GE
-  // on urban 42 ideal. And the rendering is made at full size, then smoothed and shrunk: rendered
-  // at half size, two hard round-3 views of the tests were lost, 7 web scene 5 view 2 and 555 web
-  // scene 0 view 0, and one of urban 20261224 web.)
-  p.half = mode == Mode::smoothed && !full_size && detects_at_half(camera);
-  const SurfaceView view = view_from(camera);
+  // on urban 42 ideal.)
+  const double magnification = mode == Mode::smoothed && !full_size ? surface_.reference_px_per_pixel(camera) : 0;
+  p.half = magnification > 0 && magnification <= kHalfBelow;
+  p.rendered_half = p.half && screening;
+  const SurfaceView view = view_from(p.rendered_half ? half_size(camera) : camera);
   const double raycast_s = seconds_since(t0);
   const auto t1 = Clock::now();
   const int m = mode == Mode::exact, h = p.half;
   std::call_once(made_[m][h], [&] { query_features_[m][h] = detect_for(query_bgr_, mode, p.half, options_, cv::Mat()); });
-  cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
-  cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
-  p.rendered = detect_for(view.bgr, mode, p.half, options_, inside);
+  if (p.rendered_half) {
+    p.rendered = detect_on_half_rendering(view, cv::Size(camera.width, camera.height), options_);
+  } else {
+    cv::Mat inside;  // no keypoints on the rendering's own border with the void (nor where smoothing mixed it in)
+    cv::erode(view.mask, inside, cv::Mat(), cv::Point(-1, -1), 4);
+    p.rendered = detect_for(view.bgr, mode, p.half, options_, inside);
+  }
   const double features_s = seconds_since(t1);
   const auto t2 = Clock::now();
   const Features& q = query(p);

@@ -101,4 +101,35 @@ TEST(RenderMatcher, SmoothingBothImagesFindsTheTrueCamerasMatchesOnAWebReference
   EXPECT_LT(right, float(query.cols));
   EXPECT_GT(bottom, 0.9f * float(query.rows));
   EXPECT_LT(bottom, float(query.rows));
+
+  // A screening's rendering is ray-cast at half size (the detection's): its matches must be the
+  // true camera's as the full-size rendering's are, in the full-size image's pixels.
+  const match::RenderMatcher::Pass screen = matcher.render(truth, match::RenderMatcher::Mode::smoothed, false, true);
+  ASSERT_TRUE(screen.half);
+  ASSERT_TRUE(screen.rendered_half);
+  EXPECT_FALSE(pass.rendered_half);
+  const int screened = int(matcher.matches(screen, match::RenderMatcher::kSupportPx).size());
+  int screened_aside = 0;
+  for (const Eigen::Vector3d& d : {Eigen::Vector3d(30, 10, 0), Eigen::Vector3d(-30, 10, 0), Eigen::Vector3d(0, -30, 0)})
+    screened_aside = std::max(screened_aside, int(matcher.matches(matcher.render(camera(d), match::RenderMatcher::Mode::smoothed,
+                                                                                 false, true),
+                                                                  match::RenderMatcher::kSupportPx).size()));
+  // The mean offset from rendered to query keypoint over the matches within 3 px: a half-pixel
+  // slip of the half-size camera would move every rendered keypoint by a full-size pixel.
+  const auto mean_offset = [&](const match::RenderMatcher::Pass& p, int& n) {
+    cv::Point2d sum(0, 0);
+    const std::vector<std::pair<int, int>> m = matcher.matches(p, 3.0);
+    for (const auto& [q, r] : m) sum += cv::Point2d(matcher.query(p).keypoints[size_t(q)].pt - p.rendered.keypoints[size_t(r)].pt);
+    n = int(m.size());
+    return n > 0 ? sum / n : sum;
+  };
+  int n_screen = 0, n_full = 0;
+  const cv::Point2d o_screen = mean_offset(screen, n_screen), o_full = mean_offset(pass, n_full);
+  std::printf("screening at half size: %d matches (30 m aside at most %d); mean offset within 3 px (%.2f, %.2f) over %d, "
+              "the full-size rendering's (%.2f, %.2f) over %d\n", screened, screened_aside, o_screen.x, o_screen.y, n_screen,
+              o_full.x, o_full.y, n_full);
+  EXPECT_GE(screened, 3 * smoothed / 4);
+  EXPECT_LE(screened_aside, 5);
+  ASSERT_GE(n_screen, 10);
+  EXPECT_LT(std::hypot(o_screen.x - o_full.x, o_screen.y - o_full.y), 0.4);
 }

@@ -42,6 +42,13 @@ class RenderMatcher {
   // matching detects on both at half size, a quarter of the pixels, and puts the keypoints back at
   // full size.
   static constexpr double kHalfBelow = 0.5;
+  // A screening's rendering (render's `screening`: pnp-dem's third round, which only asks whether a
+  // hypothesis seeds a search) that is detected at half size is also ray-cast at half size, a
+  // quarter of the rays, and smoothed as the full-size one would be once shrunk. On five urban web
+  // and ideal sets (512x384 and 1024x768) 27 views were registered against 24, none lost, and the
+  // failing views took 10-15% less. The search's other renderings stay full-size ones shrunk: with
+  // every rendering made so, the cameras found came out further off (urban 42 ideal at 1024x768,
+  // GE 0.12 -> 0.18 m) and two hard round-3 views of the tests were lost.
 
   enum class Mode {
     smoothed,  // the search's: both images smoothed, ratio kRatio
@@ -51,14 +58,16 @@ class RenderMatcher {
     LocalCamera camera;
     Mode mode = Mode::smoothed;
     bool half = false;  // smoothed, both images detected at half size (kHalfBelow)
+    bool rendered_half = false;  // a screening's, ray-cast at half size too
     Features rendered;
     std::vector<std::vector<cv::DMatch>> knn;  // per query keypoint: its two nearest rendered ones
     // With mutual matching (uses_mutual_matching: a learned detector): per rendered keypoint, its
     // nearest query keypoint (-1: none); a pair must be each other's nearest instead of passing the ratio test.
     std::vector<int> rendered_nearest;
   };
-  // `full_size`: no half-size detection, whatever the magnification.
-  Pass render(const LocalCamera& camera, Mode mode = Mode::smoothed, bool full_size = false) const;
+  // `full_size`: no half-size detection, whatever the magnification. `screening`: a quick look
+  // (rendered at half size where detected at half).
+  Pass render(const LocalCamera& camera, Mode mode = Mode::smoothed, bool full_size = false, bool screening = false) const;
 
   // (query, rendered) keypoint index pairs that pass the ratio test (or are mutual nearest
   // neighbours, uses_mutual_matching) over the whole rendering and
@@ -78,6 +87,9 @@ class RenderMatcher {
   int support(const LocalCamera& camera, bool full_size = false) const;
   // Whether the smoothed matching of this camera's rendering is at half size (kHalfBelow).
   bool detects_at_half(const LocalCamera& camera) const;
+
+  // The query's features a pass was matched with (of its mode and size).
+  const Features& query(const Pass& p) const;
 
   // Where render()'s time went, summed over its calls (the search's profile in summary.json).
   struct Profile {
@@ -104,7 +116,6 @@ class RenderMatcher {
   SurfaceView view_from(const LocalCamera& camera) const;
   mutable std::mutex profile_mutex_;
   mutable Profile profile_;
-  const Features& query(const Pass& p) const;
 };
 
 }  // namespace skyreg::match
