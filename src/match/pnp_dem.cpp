@@ -430,6 +430,7 @@ constexpr int kLowDraws = 2 * kUprightDraws;
 constexpr int kMinLowInliers = 4;
 constexpr double kLocalRadius = 150;      // m: a local triple's matches lie this close to its first (3D, horizontally)
 constexpr int kScreenInliers = 10;       // PnP inliers on a screening rendering to become a seed
+constexpr int kScreenedAtOnce = 2;       // third-round hypotheses screened side by side (threads)
 constexpr int kPolishPasses = 2;         // fits of the camera found to its exact rendered matches (polish)
 // One registration's search for the query camera: the matches and what is derived from them, the
 // candidate cameras' tests, and the best camera found so far.
@@ -1015,23 +1016,39 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
     const std::vector<CameraGuess> fit = fit_pnp(c, focals, 1000);
     return fit.empty() ? CameraGuess{} : fit.front();
   };
+  // A hypothesis tens of metres off brings a few right matches; the rendering from the camera they
+  // fit is nearer and brings more (one hop, as the growth of a seed does).
+  struct Screened {
+    CameraGuess fit;
+    Correspondences c;
+  };
+  const auto screen_with_hop = [&](const CameraGuess& h) {
+    Screened s;
+    s.fit = screen(h, s.c);
+    if (s.fit.valid() && int(s.fit.inliers.size()) >= kMinSeedInliers && int(s.fit.inliers.size()) < kScreenInliers)
+      s.fit = screen(s.fit, s.c);
+    return s;
+  };
+  // Screened kScreenedAtOnce at a time, one per thread: a screening (ray casting, SIFT, knn, PnP
+  // over focals, each split over the cores with serial parts between) leaves cores idle. Their seeds
+  // are then tried in the list's order, so the camera found is the one-at-a-time screening's.
+  const size_t at_once = size_t(std::max(1, std::min(kScreenedAtOnce, default_thread_count())));
   double hypotheses_s = 0;
   upright_hypotheses(
       distinctive,
       [&](const std::vector<CameraGuess>& hypotheses) {
         if (out_of_time()) return true;  // (also between lists: making one can take seconds)
-        for (const CameraGuess& h : hypotheses) {
+        for (size_t i = 0; i < hypotheses.size(); i += at_once) {
           if (out_of_time()) return true;
-          Correspondences c;
-          CameraGuess fit = screen(h, c);
-          // A hypothesis tens of metres off brings a few right matches; the rendering from the camera
-          // they fit is nearer and brings more (one hop, as the growth of a seed does).
-          if (fit.valid() && int(fit.inliers.size()) >= kMinSeedInliers && int(fit.inliers.size()) < kScreenInliers)
-            fit = screen(fit, c);
-          if (!fit.valid() || int(fit.inliers.size()) < kScreenInliers) continue;
-          tried_.push_back(fit);
-          try_seed(fit, &c);
-          if (cam_.valid()) return true;
+          std::vector<Screened> screened(std::min(at_once, hypotheses.size() - i));
+          parallel_for_each_index(screened.size(), int(screened.size()),
+                                  [&](size_t k) { screened[k] = screen_with_hop(hypotheses[i + k]); });
+          for (Screened& s : screened) {
+            if (!s.fit.valid() || int(s.fit.inliers.size()) < kScreenInliers) continue;
+            tried_.push_back(s.fit);
+            try_seed(s.fit, &s.c);
+            if (cam_.valid()) return true;
+          }
         }
         return false;
       },
