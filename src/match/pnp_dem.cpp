@@ -1031,7 +1031,9 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
   };
   // Screened kScreenedAtOnce at a time, one per thread: a screening (ray casting, SIFT, knn, PnP
   // over focals, each split over the cores with serial parts between) leaves cores idle. Their seeds
-  // are then tried in the list's order, so the camera found is the one-at-a-time screening's.
+  // are then tried in the list's order, so the camera found is the one-at-a-time screening's (a
+  // screening reads only what the search made before round 3; the renderings it shares are
+  // behind RenderMatcher's locks, and OpenBLAS's OpenMP build makes concurrent calls wait).
   const size_t at_once = size_t(std::max(1, std::min(kScreenedAtOnce, default_thread_count())));
   double hypotheses_s = 0;
   upright_hypotheses(

@@ -57,7 +57,7 @@ struct MatchOptions {
   std::function<void(const std::string&)> on_stage;
   // pnp-dem, mast3r-pnp: the camera search stops once this many seconds have passed since `started`
   // (the registration's start; unset: the search's own) and fails, saying so (0: no limit). It is
-  // checked between seeds and hypotheses, so a search overruns it by at most one of those.
+  // checked between seeds and between pairs of hypotheses, so a search overruns it by at most one of those.
   double budget_s = 0;
   std::chrono::steady_clock::time_point started{};
   // pnp-dem: matches from elsewhere (mast3r-pnp: MASt3R's descriptors), in the query's and the
