@@ -1034,7 +1034,8 @@ void CameraSearch::screen_upright_hypotheses(const Correspondences& distinctive)
   // are then tried in the list's order, so the camera found is the one-at-a-time screening's (a
   // screening reads only what the search made before round 3; the renderings it shares are
   // behind RenderMatcher's locks, and OpenBLAS's OpenMP build makes concurrent calls wait).
-  const size_t at_once = size_t(std::max(1, std::min(kScreenedAtOnce, default_thread_count())));
+  const size_t at_once =
+      size_t(o_.screened_at_once > 0 ? o_.screened_at_once : std::max(1, std::min(kScreenedAtOnce, default_thread_count())));
   double hypotheses_s = 0;
   upright_hypotheses(
       distinctive,

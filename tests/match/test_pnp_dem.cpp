@@ -215,14 +215,30 @@ TEST(PnpDem, RecoversAFacadeViewWithFewRightMatches) {
 // the camera lies along the focal-distance ambiguity), whose global inliers, what makes the view
 // hard, must be fewer than `true_inliers_below`; its median error under 2 m.
 namespace {
+// `one_at_a_time_too`: the search again with its hypotheses screened one at a time must find the
+// very same camera (they are screened two at a time, and their seeds tried in order).
 void expect_third_search_finds_web_view(uint64_t seed, int scenes, int scene, int view, int true_inliers_below,
-                                        double max_offset_m = 3.0) {
+                                        double max_offset_m = 3.0, bool one_at_a_time_too = false) {
   const UrbanScene s(seed, scenes, true, "web");
   const recon::GeoReference ref = s.reference(scene);
   const std::string q = s.query(scene, view);
   const camera::PinholeCamera truth = io::read_eval_npz(q + ".npz").camera();
-  const match::PnpResult r =
-      match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), match::PreparedReference(ref), {}, &truth);
+  const match::PreparedReference prepared(ref);
+  match::MatchOptions two;
+  two.screened_at_once = 2;
+  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), prepared, two, &truth);
+  if (one_at_a_time_too) {
+    match::MatchOptions one;
+    one.screened_at_once = 1;
+    const match::PnpResult r1 = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), prepared, one);
+    ASSERT_EQ(r1.ok, r.ok) << r1.failure;
+    // (the pair of the hypothesis that found it was screened too: one or two renderings more)
+    EXPECT_GE(r.renderings, r1.renderings);
+    EXPECT_LE(r.renderings, r1.renderings + 2);
+    EXPECT_EQ(r1.inliers, r.inliers);
+    EXPECT_EQ(r1.camera.K, r.camera.K);
+    EXPECT_EQ(r1.camera.cam2world, r.camera.cam2world);
+  }
   ASSERT_TRUE(r.ok) << r.failure;
   ASSERT_TRUE(r.true_camera.has_value());
   const double ge =
@@ -258,7 +274,7 @@ TEST(PnpDem, FindsAViewFromTriplesOfMatchesCloseTogether) { expect_third_search_
 // hypothesis of the other lists needs (6). The last list, local triples whose cameras have 4 or 5
 // inliers, finds it (1.1 m off); it failed before.
 TEST(PnpDem, FindsAViewWhoseTrueCameraExplainsFourGlobalMatches) {
-  expect_third_search_finds_web_view(31337, 1, 0, 3, 6);
+  expect_third_search_finds_web_view(31337, 1, 0, 3, 6, 3.0, /*one_at_a_time_too=*/true);
 }
 
 // Urban 555 web, scene 0, view 0: the true camera explains 3 of the 168 global matches, too few for

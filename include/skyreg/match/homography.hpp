@@ -60,6 +60,9 @@ struct MatchOptions {
   // checked between seeds and between pairs of hypotheses, so a search overruns it by at most one of those.
   double budget_s = 0;
   std::chrono::steady_clock::time_point started{};
+  // pnp-dem's third round: hypotheses screened side by side, their seeds tried in the list's order,
+  // so that any count finds the same camera (0: one per core, at most two; 1: one at a time).
+  int screened_at_once = 0;
   // pnp-dem: matches from elsewhere (mast3r-pnp: MASt3R's descriptors), in the query's and the
   // reference's pixels, seed the search instead of the detector's ratio-test matches; the detector's
   // features still serve guided matching and the rendering tests.
