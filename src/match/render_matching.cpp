@@ -17,6 +17,17 @@ cv::Mat smoothed(const cv::Mat& bgr) {
   cv::GaussianBlur(bgr, out, cv::Size(0, 0), RenderMatcher::kSmoothingPx);
   return out;
 }
+// Features detected on `small`, with their positions and sizes moved to the pixels of `full`.
+Features detect_at_full_size(const cv::Mat& small, const cv::Mat& small_mask, cv::Size full, const MatchOptions& o) {
+  Features f = detect_features(small, o, small_mask);
+  const float sx = float(full.width) / float(small.cols), sy = float(full.height) / float(small.rows);
+  for (cv::KeyPoint& k : f.keypoints) {
+    k.pt.x = (k.pt.x + 0.5f) * sx - 0.5f;  // pixel centres to pixel centres
+    k.pt.y = (k.pt.y + 0.5f) * sy - 0.5f;
+    k.size *= sx;
+  }
+  return f;
+}
 // Keypoints of `bgr` (smoothed first for Mode::smoothed), detected on it at half size when `half`;
 // positions and sizes are `bgr`'s pixels.
 Features detect_for(const cv::Mat& bgr, RenderMatcher::Mode mode, bool half, const MatchOptions& o, const cv::Mat& mask) {
@@ -25,14 +36,7 @@ Features detect_for(const cv::Mat& bgr, RenderMatcher::Mode mode, bool half, con
   cv::Mat small, small_mask;
   cv::resize(image, small, cv::Size((bgr.cols + 1) / 2, (bgr.rows + 1) / 2), 0, 0, cv::INTER_AREA);
   if (!mask.empty()) cv::resize(mask, small_mask, small.size(), 0, 0, cv::INTER_NEAREST);
-  Features f = detect_features(small, o, small_mask);
-  const float sx = float(bgr.cols) / float(small.cols), sy = float(bgr.rows) / float(small.rows);
-  for (cv::KeyPoint& k : f.keypoints) {
-    k.pt.x = (k.pt.x + 0.5f) * sx - 0.5f;
-    k.pt.y = (k.pt.y + 0.5f) * sy - 0.5f;
-    k.size *= sx;
-  }
-  return f;
+  return detect_at_full_size(small, small_mask, bgr.size(), o);
 }
 // The same for a smoothed rendering ray-cast at half size (`small`, the image of a `full`-size
 // camera): blurred as smoothing at full size and INTER_AREA's 2 x 2 blocks would have (their
@@ -42,14 +46,7 @@ Features detect_on_half_rendering(const SurfaceView& small, cv::Size full, const
   const double sigma = std::sqrt(RenderMatcher::kSmoothingPx * RenderMatcher::kSmoothingPx + 0.25) / 2;
   cv::GaussianBlur(small.bgr, image, cv::Size(0, 0), sigma);
   cv::erode(small.mask, inside, cv::Mat(), cv::Point(-1, -1), 2);
-  Features f = detect_features(image, o, inside);
-  const float sx = float(full.width) / float(small.bgr.cols), sy = float(full.height) / float(small.bgr.rows);
-  for (cv::KeyPoint& k : f.keypoints) {
-    k.pt.x = (k.pt.x + 0.5f) * sx - 0.5f;
-    k.pt.y = (k.pt.y + 0.5f) * sy - 0.5f;
-    k.size *= sx;
-  }
-  return f;
+  return detect_at_full_size(image, inside, full, o);
 }
 // `c` at half size, as detect_for shrinks an image: (w + 1) / 2 x (h + 1) / 2, pixel centres to
 // pixel centres.
@@ -101,8 +98,7 @@ RenderMatcher::Pass RenderMatcher::render(const LocalCamera& camera, Mode mode, 
   const auto t0 = Clock::now();
   // (The exact matches stay at full size: at half, the polish's cameras came out 0.17 -> 0.35 m GE
   // on urban 42 ideal.)
-  const double magnification = mode == Mode::smoothed && !full_size ? surface_.reference_px_per_pixel(camera) : 0;
-  p.half = magnification > 0 && magnification <= kHalfBelow;
+  p.half = mode == Mode::smoothed && !full_size && detects_at_half(camera);
   p.rendered_half = p.half && screening;
   const SurfaceView view = view_from(p.rendered_half ? half_size(camera) : camera);
   const double raycast_s = seconds_since(t0);

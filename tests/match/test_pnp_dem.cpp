@@ -226,11 +226,12 @@ void expect_third_search_finds_web_view(uint64_t seed, int scenes, int scene, in
   const match::PreparedReference prepared(ref);
   match::MatchOptions two;
   two.screened_at_once = 2;
-  const match::PnpResult r = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), prepared, two, &truth);
+  const cv::Mat query = io::read_image_bgr(q + ".png");
+  const match::PnpResult r = match::estimate_pnp_unknown_focal(query, prepared, two, &truth);
   if (one_at_a_time_too) {
     match::MatchOptions one;
     one.screened_at_once = 1;
-    const match::PnpResult r1 = match::estimate_pnp_unknown_focal(io::read_image_bgr(q + ".png"), prepared, one);
+    const match::PnpResult r1 = match::estimate_pnp_unknown_focal(query, prepared, one);
     ASSERT_EQ(r1.ok, r.ok) << r1.failure;
     // (the pair of the hypothesis that found it was screened too: one or two renderings more)
     EXPECT_GE(r.renderings, r1.renderings);

@@ -42,13 +42,6 @@ class RenderMatcher {
   // matching detects on both at half size, a quarter of the pixels, and puts the keypoints back at
   // full size.
   static constexpr double kHalfBelow = 0.5;
-  // A screening's rendering (render's `screening`: pnp-dem's third round, which only asks whether a
-  // hypothesis seeds a search) that is detected at half size is also ray-cast at half size, a
-  // quarter of the rays, and smoothed as the full-size one would be once shrunk. On five urban web
-  // and ideal sets (512x384 and 1024x768) 27 views were registered against 24, none lost, and the
-  // failing views took 10-15% less. The search's other renderings stay full-size ones shrunk: with
-  // every rendering made so, the cameras found came out further off (urban 42 ideal at 1024x768,
-  // GE 0.12 -> 0.18 m) and two hard round-3 views of the tests were lost.
 
   enum class Mode {
     smoothed,  // the search's: both images smoothed, ratio kRatio
@@ -66,7 +59,13 @@ class RenderMatcher {
     std::vector<int> rendered_nearest;
   };
   // `full_size`: no half-size detection, whatever the magnification. `screening`: a quick look
-  // (rendered at half size where detected at half).
+  // (pnp-dem's third round, which only asks whether a hypothesis seeds a search): where detected at
+  // half size, it is also ray-cast at half size, a quarter of the rays, and smoothed as the
+  // full-size rendering would be once shrunk. On five urban web and ideal sets
+  // (512x384 and 1024x768) 27 views were registered against 24, none lost, and the failing views
+  // took 10-15% less. The search's other renderings stay full-size ones shrunk: with every
+  // rendering made so, the cameras found came out further off (urban 42 ideal at 1024x768, GE
+  // 0.12 -> 0.18 m) and two hard round-3 views of the tests were lost.
   Pass render(const LocalCamera& camera, Mode mode = Mode::smoothed, bool full_size = false, bool screening = false) const;
 
   // (query, rendered) keypoint index pairs that pass the ratio test (or are mutual nearest
