@@ -23,6 +23,7 @@
 #include "skyreg/io/drone_metadata.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/pipeline/outputs.hpp"
 #include "skyreg/pipeline/register.hpp"
 #include "skyreg/recon/tile_reference.hpp"
 
@@ -123,6 +124,7 @@ int run_register(RegisterCli c) {
     c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
+  pipeline::prepare_output_folder(c.out);  // a bad --out said now, not after the registration
   if (c.ref_npz.empty() && c.dem.empty() && !c.ground_alt && pipeline::needs_heights(c.o.method))
     fail(c.o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
                       "metres (homography and center need none)");

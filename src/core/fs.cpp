@@ -1,6 +1,9 @@
 #include "skyreg/core/fs.hpp"
 
+#include <cerrno>
+#include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <unistd.h>
 
 #include <algorithm>
@@ -32,8 +35,9 @@ void write_atomically(const std::string& path, const std::function<void(const st
   std::error_code ec;
   fs::rename(tmp, target, ec);
   if (ec) {
+    const std::string why = ec.message();  // before remove() overwrites ec
     fs::remove(tmp, ec);
-    fail(path, "cannot write: " + ec.message());
+    fail(path, "cannot write: " + why);
   }
 }
 
@@ -64,7 +68,10 @@ std::vector<std::string> list_files_recursive(const std::string& root, const std
     if (ec) break;
     const auto& p = it->path();
     const std::string name = p.filename().string();
-    if (is_temporary_name(name)) continue;  // a write cut short (SIGKILL): never an input
+    if (is_temporary_name(name)) {  // a write cut short (SIGKILL), or a staging folder: never an input
+      it.disable_recursion_pending();
+      continue;
+    }
     if (name.size() >= suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0 &&
         it->is_regular_file(ec))
       found.push_back(p.lexically_relative(root));  // not fs::relative: it resolves symlinks
@@ -82,8 +89,29 @@ std::vector<std::string> list_files_recursive(const std::string& root, const std
 
 void ensure_directory(const std::string& path) {
   std::error_code ec;
+  if (fs::is_directory(path, ec)) return;
+  // Name the part of the path that is in the way: "a/b/c" where "a/b" is a file says so of "a/b".
+  for (fs::path p = fs::path(path); !p.empty() && p != p.root_path(); p = p.parent_path())
+    if (fs::exists(fs::symlink_status(p, ec)) && !fs::is_directory(p, ec))
+      fail(path, "cannot create folder: " + p.string() + " is a file, not a folder");
   fs::create_directories(path, ec);
   if (ec || !fs::is_directory(path)) fail(path, "cannot create folder: " + (ec ? ec.message() : "not a folder"));
+}
+
+void remove_stale_temporaries(const std::string& dir) {
+  std::error_code ec;
+  for (auto it = fs::directory_iterator(dir, ec); !ec && it != fs::directory_iterator(); it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (!is_temporary_name(name)) continue;
+    // ".tmp-<pid>-<name>": the process that wrote it
+    const std::string rest = name.substr(std::string(kTemporaryPrefix).size());
+    char* end = nullptr;
+    const long pid = std::strtol(rest.c_str(), &end, 10);
+    if (pid <= 0 || end == rest.c_str() || *end != '-') continue;
+    if (::kill(pid_t(pid), 0) == 0 || errno != ESRCH) continue;  // still running (or not ours to judge)
+    std::error_code rm;
+    fs::remove_all(it->path(), rm);
+  }
 }
 
 std::string numbered_name(const char* prefix, size_t i) {

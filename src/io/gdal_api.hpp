@@ -22,7 +22,8 @@
   X(CPLGetLastErrorType) X(CSLSetNameValue) X(CSLDestroy) X(CSLAddString) X(GDALRasterIOEx)               \
   X(GDALGetOverviewCount) X(GDALGetRasterUnitType) X(GDALGetBlockSize) X(GDALGetDatasetDriver)         \
   X(GDALGetDriverShortName) X(GDALWarp) X(GDALWarpAppOptionsNew) X(GDALWarpAppOptionsFree)             \
-  X(OSRExportToWktEx) X(GDALSetRasterUnitType) X(GDALFillRaster) X(GDALGetRasterColorInterpretation)
+  X(OSRExportToWktEx) X(GDALSetRasterUnitType) X(GDALFillRaster) X(GDALGetRasterColorInterpretation) \
+  X(GDALSetMetadataItem)
 
 namespace skyreg::io::detail {
 

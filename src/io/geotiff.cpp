@@ -246,6 +246,7 @@ void write_with_driver(const std::string& path, const std::string& tmp, const Ge
     g.GDALSetGeoTransform(ds.h, gt.data());
   }
   if (!r.crs_wkt.empty() && !set_crs(ds.h, r.crs_wkt)) fail(path, "CRS not understood: " + r.crs_wkt.substr(0, 60));
+  for (const auto& [key, value] : r.metadata) g.GDALSetMetadataItem(ds.h, key.c_str(), value.c_str(), nullptr);
   for (size_t b = 0; b < r.bands.size(); ++b) {
     GDALRasterBandH band = g.GDALGetRasterBand(ds.h, int(b) + 1);
     cv::Mat m = r.bands[b].isContinuous() ? r.bands[b] : r.bands[b].clone();

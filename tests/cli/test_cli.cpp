@@ -364,7 +364,7 @@ TEST(Cli, APerspectiveReferencesMosaicIsAGeoTiffOnALatLonGrid) {
   ASSERT_EQ(m.bands.size(), 4u);
   const io::LatLonMap truth = io::read_ground_truth_npz((s / "GT_NPZ/drone_000.npz").string(), geo::EarthModel::sphere());
   const cv::Mat query = io::read_image_bgr((s / "GT_Images/drone_000.png").string());
-  int checked = 0, right = 0;
+  int checked = 0, right = 0, covered = 0;
   for (int v = 8; v < query.rows - 8; v += 11)
     for (int u = 8; u < query.cols - 8; u += 13) {
       if (!truth.valid(v, u)) continue;
@@ -372,15 +372,24 @@ TEST(Cli, APerspectiveReferencesMosaicIsAGeoTiffOnALatLonGrid) {
       const int x = int(std::lround(p.x)), y = int(std::lround(p.y));
       ASSERT_TRUE(x >= 0 && y >= 0 && x < m.width && y < m.height) << u << "," << v;
       ++checked;
-      // Covered there, by a colour of the query within 2 px of the pixel (neighbours share a cell).
+      // Covered there, by the query's colours within 2 px of the pixel: each channel within their range
+      // (the mosaic samples the photo bilinearly, and a cell spans about a query pixel).
       if (!m.bands[3].at<uint8_t>(y, x)) continue;
+      ++covered;
       const cv::Vec3b c(m.bands[2].at<uint8_t>(y, x), m.bands[1].at<uint8_t>(y, x), m.bands[0].at<uint8_t>(y, x));
-      bool found = false;
-      for (int dv = -2; dv <= 2 && !found; ++dv)
-        for (int du = -2; du <= 2 && !found; ++du) found = query.at<cv::Vec3b>(v + dv, u + du) == c;
-      right += found;
+      cv::Vec3b lo(255, 255, 255), hi(0, 0, 0);
+      for (int dv = -2; dv <= 2; ++dv)
+        for (int du = -2; du <= 2; ++du)
+          for (int k = 0; k < 3; ++k) {
+            lo[k] = std::min(lo[k], query.at<cv::Vec3b>(v + dv, u + du)[k]);
+            hi[k] = std::max(hi[k], query.at<cv::Vec3b>(v + dv, u + du)[k]);
+          }
+      bool within = true;
+      for (int k = 0; k < 3; ++k) within = within && c[k] + 1 >= lo[k] && c[k] <= hi[k] + 1;
+      right += within;
     }
   ASSERT_GT(checked, 40);
+  EXPECT_GT(covered, checked * 95 / 100) << covered << " of " << checked;  // no holes between the pixels
   EXPECT_GT(right, checked * 9 / 10) << right << " of " << checked;
 }
 
@@ -433,6 +442,40 @@ TEST(Cli, RegisterFromPointMapsComputedElsewhere) {
                          "/dsm.tif --method pointmap --pointmaps " + out.string() + ".npz --out " + out.string() + "_bad");
   EXPECT_EQ(bad.code, 1);
   EXPECT_NE(bad.err.find("query point map is 128x96"), std::string::npos) << bad.err;
+}
+
+static std::string read_file(const fs::path& p) { return read_text_file(p.string()); }
+
+// The output folder changes as a whole or not at all: a file that cannot be replaced stops the run
+// before anything is replaced, a write cut short (SIGKILL) leaves a temporary that the next run
+// clears, and an --out that cannot be a folder is said before the registration, with why.
+TEST(Cli, RegisterReplacesTheOutputFolderAsAWhole) {
+  const fs::path d = synth_data(), out = scratch() / "reg_whole";
+  const std::string q = (d / "scene_000/queries/query_00").string(), ref = (d / "scene_000/reference").string();
+  const std::string args = " --reference " + ref + "/tile.tif --dem " + ref + "/dsm.tif --method pointmap-anchored --out ";
+  const auto query = [&](const char* k) { return q + k + ".png --query-npz " + q + k + ".npz"; };
+  fs::remove_all(out);
+  ASSERT_EQ(run("register --query " + query("0") + args + out.string()).code, 0);
+  const std::string before = read_file(out / "latlon.npz"), summary_before = read_file(out / "summary.json");
+  // overlay.png is now a folder: the second query's run must not replace the first's latlon.npz.
+  fs::remove(out / "overlay.png");
+  fs::create_directory(out / "overlay.png");
+  const fs::path stale = out / ".tmp-99999999-latlon.tif";  // no such process
+  { std::ofstream(stale) << "cut short"; }
+  expect_one_error_line(run("register --query " + query("1") + args + out.string()), "overlay.png: is in the way");
+  EXPECT_EQ(read_file(out / "latlon.npz"), before);
+  EXPECT_EQ(read_file(out / "summary.json"), summary_before);
+  EXPECT_FALSE(fs::exists(stale));
+  for (const auto& e : fs::directory_iterator(out))
+    EXPECT_NE(e.path().filename().string().rfind(".tmp-", 0), 0u) << e.path();
+  fs::remove(out / "overlay.png");
+  ASSERT_EQ(run("register --query " + query("1") + args + out.string()).code, 0);
+  EXPECT_NE(read_file(out / "latlon.npz"), before);
+  // An --out below a file.
+  const auto t0 = std::chrono::steady_clock::now();
+  expect_one_error_line(run("register --query " + query("1") + args + (out / "summary.json" / "sub").string()),
+                        "summary.json is a file, not a folder");
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 20.0);
 }
 
 TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {

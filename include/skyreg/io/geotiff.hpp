@@ -3,6 +3,7 @@
 #include <array>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -25,6 +26,7 @@ struct GeoRaster {
   int block_width = 0, block_height = 0;
   int alpha_band = 0;  // 1-based band whose colour interpretation is alpha; 0: none
   std::string driver;
+  std::vector<std::pair<std::string, std::string>> metadata;  // dataset metadata items; written, not read
 
   // CRS coordinates (x, y) of the centre of pixel (col u, row v), per the project's pixel convention.
   cv::Point2d pixel_center_to_crs(double u, double v) const;

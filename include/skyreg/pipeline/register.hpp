@@ -1,6 +1,6 @@
 #pragma once
-// One drone image against one geodetic reference, by any method, with the files users keep:
-// latlon.npz (prediction format), latlon.tif, summary.json, overlay.png, mosaic.tif, footprint.geojson.
+// One drone image against one geodetic reference, by any method (the files `register` writes:
+// outputs.hpp).
 #include <memory>
 #include <string>
 
@@ -57,8 +57,5 @@ RegisterResult register_query(const cv::Mat& query_bgr, const match::PreparedRef
                               const io::LatLonMap* truth, const RegisterOptions& o,
                               const camera::PinholeCamera* truth_camera = nullptr);
 
-// Writes the output files into `dir` (created). The summary is written even for a failed run.
-void write_outputs(const RegisterResult& r, const cv::Mat& query_bgr, const recon::GeoReference& ref,
-                   const std::string& dir);
 
 }  // namespace skyreg::pipeline

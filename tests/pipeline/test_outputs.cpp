@@ -1,0 +1,178 @@
+// The photo drawn on a grid (mosaic.tif, overlay.png) and the footprint (footprint.geojson), on maps
+// whose answer is known.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include <opencv2/imgproc.hpp>
+
+#include "skyreg/pipeline/outputs.hpp"
+
+using namespace skyreg;
+
+namespace {
+cv::Mat texture(int w, int h, unsigned seed) {
+  cv::Mat noise(h / 4 + 1, w / 4 + 1, CV_8UC3);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
+  cv::Mat img;
+  cv::resize(noise, img, cv::Size(w, h), 0, 0, cv::INTER_CUBIC);  // smooth, so bilinear sampling is meaningful
+  return img;
+}
+
+io::LatLonMap all_valid(int w, int h) {
+  io::LatLonMap m = io::LatLonMap::unknown(w, h);
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      m.lat(v, u) = 40.0 - v * 1e-5;
+      m.lon(v, u) = -80.0 + u * 1e-5;
+      m.valid(v, u) = 1;
+    }
+  return m;
+}
+
+cv::Vec3d bilinear(const cv::Mat& img, double x, double y) {
+  const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+  const double fx = x - x0, fy = y - y0;
+  cv::Vec3d out(0, 0, 0);
+  for (int dy = 0; dy <= 1; ++dy)
+    for (int dx = 0; dx <= 1; ++dx) {
+      const cv::Vec3b p = img.at<cv::Vec3b>(std::min(y0 + dy, img.rows - 1), std::min(x0 + dx, img.cols - 1));
+      out += cv::Vec3d(p) * ((dx ? fx : 1 - fx) * (dy ? fy : 1 - fy));
+    }
+  return out;
+}
+}  // namespace
+
+// A grid 1.7x finer than the photo, turned by 20 degrees: every grid pixel inside the photo's image is
+// drawn (a splat of one grid pixel per photo pixel would leave two in three empty), each with the
+// photo's colour at the place the inverse map gives.
+TEST(WarpOntoGrid, AnAffineMapLeavesNoHolesAndSamplesThePhotoBack) {
+  const int w = 64, h = 48, W = 200, H = 180;
+  const cv::Mat q = texture(w, h, 7);
+  const io::LatLonMap m = all_valid(w, h);
+  const double s = 1.7, a = 20 * M_PI / 180, ox = 60, oy = 10;
+  std::vector<double> gx(size_t(w * h)), gy(gx.size());
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      gx[size_t(v * w + u)] = ox + s * (std::cos(a) * u - std::sin(a) * v);
+      gy[size_t(v * w + u)] = oy + s * (std::sin(a) * u + std::cos(a) * v);
+    }
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, W, H);
+  int inside = 0, drawn = 0, outside_drawn = 0;
+  double worst = 0, sum = 0;
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const double dx = (x - ox) / s, dy = (y - oy) / s;
+      const double u = std::cos(a) * dx + std::sin(a) * dy, v = -std::sin(a) * dx + std::cos(a) * dy;
+      const bool in = u >= 0.01 && v >= 0.01 && u <= w - 1.01 && v <= h - 1.01;
+      const bool covered = g.covered.at<uint8_t>(y, x) != 0;
+      if (!in) {
+        if (covered && (u < -0.01 || v < -0.01 || u > w - 0.99 || v > h - 0.99)) ++outside_drawn;
+        continue;
+      }
+      ++inside;
+      if (!covered) continue;
+      ++drawn;
+      const cv::Vec3d want = bilinear(q, u, v);
+      const cv::Vec3b got = g.bgr.at<cv::Vec3b>(y, x);
+      for (int c = 0; c < 3; ++c) {
+        worst = std::max(worst, std::abs(want[c] - got[c]));
+        sum += std::abs(want[c] - got[c]);
+      }
+    }
+  EXPECT_GT(inside, 5000);
+  EXPECT_EQ(drawn, inside);
+  EXPECT_EQ(outside_drawn, 0);
+  // OpenCV's remap places the sample to 1/32 px: within a few grey levels on this steep texture
+  EXPECT_LE(worst, 3.0);
+  EXPECT_LT(sum / (3.0 * drawn), 0.5);
+}
+
+// An occlusion edge: the right half of the photo lands 40 px further right (the ground behind a
+// building). The 40 px between the halves are not smeared with the pixels on either side.
+TEST(WarpOntoGrid, AnOcclusionEdgeIsLeftOpen) {
+  const int w = 60, h = 40;
+  const cv::Mat q = texture(w, h, 3);
+  const io::LatLonMap m = all_valid(w, h);
+  std::vector<double> gx(size_t(w * h)), gy(gx.size());
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      gx[size_t(v * w + u)] = 5 + u + (u >= 30 ? 40 : 0);
+      gy[size_t(v * w + u)] = 5 + v;
+    }
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, 120, 50);
+  for (int y = 6; y < 44; ++y) {
+    EXPECT_EQ(g.covered.at<uint8_t>(y, 20), 255) << y;  // the left half
+    EXPECT_EQ(g.covered.at<uint8_t>(y, 90), 255) << y;  // the right half
+    for (int x = 36; x <= 73; ++x) ASSERT_EQ(g.covered.at<uint8_t>(y, x), 0) << x << "," << y;
+  }
+}
+
+// Two sheets over the same ground: the higher one is what the mosaic shows, as from above.
+TEST(WarpOntoGrid, WhereSheetsOverlapTheHigherPointWins) {
+  const int w = 40, h = 20;
+  cv::Mat q(h, w, CV_8UC3, cv::Scalar(0, 0, 200));
+  q.colRange(20, 40).setTo(cv::Scalar(200, 0, 0));
+  io::LatLonMap m = all_valid(w, h);
+  std::vector<double> gx(size_t(w * h)), gy(gx.size());
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      // columns 0-19 and 20-39 land on the same 20 grid columns; the right half is 10 m higher
+      gx[size_t(v * w + u)] = 2 + (u % 20) * 1.0;
+      gy[size_t(v * w + u)] = 2 + v;
+      m.alt(v, u) = u >= 20 ? 110 : 100;
+    }
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, 30, 30);
+  const cv::Vec3b p = g.bgr.at<cv::Vec3b>(10, 10);
+  EXPECT_EQ(g.covered.at<uint8_t>(10, 10), 255);
+  EXPECT_GT(p[0], 150) << p;  // blue: the right half, 10 m higher
+  EXPECT_LT(p[2], 50) << p;
+}
+
+namespace {
+double ring_area_m2(const nlohmann::json& ring) {  // shoelace on a local plane, positive counter-clockwise
+  const double R = 6371008.8 * M_PI / 180, c = std::cos(ring[0][1].get<double>() * M_PI / 180);
+  double a = 0;
+  for (size_t k = 0; k + 1 < ring.size(); ++k)
+    a += ring[k][0].get<double>() * c * R * ring[k + 1][1].get<double>() * R -
+         ring[k + 1][0].get<double>() * c * R * ring[k][1].get<double>() * R;
+  return a / 2;
+}
+}  // namespace
+
+// The footprint is the outline of the registered pixels, wherever they are: here a region that
+// touches no image border (the old border walk found nothing), then two separate regions.
+TEST(Footprint, OutlinesTheRegisteredPixelsCounterClockwise) {
+  const int w = 100, h = 80;
+  io::LatLonMap m = all_valid(w, h);
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) m.valid(v, u) = (u >= 20 && u < 70 && v >= 10 && v < 50) ? 1 : 0;
+  auto fc = nlohmann::json::parse(pipeline::footprint_geojson(m, {{"method", "x"}}));
+  const auto& g = fc["features"][0]["geometry"];
+  ASSERT_EQ(g["type"], "Polygon") << g.dump();
+  const auto& ring = g["coordinates"][0];
+  EXPECT_EQ(ring.front(), ring.back());
+  // Pixel centres 20..69 x 10..49: a 49 x 39 pixel rectangle of 1e-5 degree pixels.
+  const double px_lat = 1e-5 * 6371008.8 * M_PI / 180, px_lon = px_lat * std::cos(40 * M_PI / 180);
+  EXPECT_NEAR(ring_area_m2(ring), 49 * px_lon * 39 * px_lat, 0.02 * 49 * px_lon * 39 * px_lat);
+  for (const auto& p : ring) {
+    EXPECT_GE(p[0].get<double>(), -80.0 + 20e-5 - 1e-9);
+    EXPECT_LE(p[0].get<double>(), -80.0 + 69e-5 + 1e-9);
+  }
+  EXPECT_EQ(fc["features"][0]["properties"]["method"], "x");
+
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) m.valid(v, u) = ((u < 30 || u >= 60) && v >= 5 && v < 75) ? 1 : 0;
+  m.valid(2, 45) = 1;  // a speck is left out
+  fc = nlohmann::json::parse(pipeline::footprint_geojson(m, {}));
+  const auto& mg = fc["features"][0]["geometry"];
+  ASSERT_EQ(mg["type"], "MultiPolygon") << mg.dump();
+  ASSERT_EQ(mg["coordinates"].size(), 2u);
+  for (const auto& poly : mg["coordinates"]) EXPECT_GT(ring_area_m2(poly[0]), 0.0);
+
+  m.valid = Raster<uint8_t>(h, w, 0);
+  fc = nlohmann::json::parse(pipeline::footprint_geojson(m, {}));
+  EXPECT_TRUE(fc["features"][0]["geometry"].is_null());
+}
