@@ -252,8 +252,15 @@ int info_raster(const std::string& path) {
   }
   const geo::CrsDescription d = describe_crs_of(g.crs_wkt, path);
   print_crs(d);
-  std::printf("pixel size: %.6g x %.6g (%s)\n", g.geotransform[1], g.geotransform[5],
-              d.geographic ? "degrees" : d.linear_unit.c_str());
+  const auto& gt = g.geotransform;
+  if (gt[2] == 0 && gt[4] == 0)
+    std::printf("pixel size: %.6g x %.6g (%s)\n", gt[1], gt[5], d.geographic ? "degrees" : d.linear_unit.c_str());
+  else  // a rotated grid: the lengths of a pixel's sides, and the turn of its rows from east
+    std::printf("pixel size: %.6g x %.6g (%s), rows turned %.2f degrees from east (counter-clockwise)\n",
+                std::hypot(gt[1], gt[4]), std::hypot(gt[2], gt[5]), d.geographic ? "degrees" : d.linear_unit.c_str(),
+                std::atan2(gt[4], gt[1]) * 180 / M_PI);
+  if (gt[1] * gt[5] - gt[2] * gt[4] > 0)
+    std::printf("grid: a mirror image of the ground (south-up or east to west); register reads it mirrored back\n");
   std::printf("corners and centre in lat/lon (WGS 84, through PROJ):\n");
   const auto at = [&](double u, double v) { return g.pixel_center_to_crs(u, v); };
   print_extent_latlon(d,

@@ -290,8 +290,12 @@ double length_unit_m(const std::string& unit_name) {
   for (const char c : unit_name)
     if (!std::isspace(static_cast<unsigned char>(c)) && c != '_' && c != '-' && c != '.') u += char(std::tolower(c));
   if (u == "m" || u == "metre" || u == "meter" || u == "metres" || u == "meters") return 1.0;
-  if (u == "ft" || u == "foot" || u == "feet" || u == "internationalfoot" || u == "intlfoot") return 0.3048;
-  if (u == "usft" || u == "ftus" || u == "ussurveyfoot" || u == "ussurveyfeet" || u == "usfoot" || u == "surveyfoot")
+  if (u == "ft" || u == "foot" || u == "feet" || u == "internationalfoot" || u == "intlfoot" || u == "footintl" ||
+      u == "intfoot")
+    return 0.3048;
+  // ESRI writes Foot_US; PROJ/EPSG "US survey foot", GDAL also "foot (US survey)"
+  if (u == "usft" || u == "ftus" || u == "ussurveyfoot" || u == "ussurveyfeet" || u == "usfoot" || u == "usfeet" ||
+      u == "surveyfoot" || u == "footus" || u == "foot(ussurvey)" || u == "ussurveyft")
     return 1200.0 / 3937.0;
   if (u == "cm" || u == "centimetre" || u == "centimeter") return 0.01;
   if (u == "mm" || u == "millimetre" || u == "millimeter") return 0.001;

@@ -23,7 +23,9 @@
   X(GDALGetOverviewCount) X(GDALGetRasterUnitType) X(GDALGetBlockSize) X(GDALGetDatasetDriver)         \
   X(GDALGetDriverShortName) X(GDALWarp) X(GDALWarpAppOptionsNew) X(GDALWarpAppOptionsFree)             \
   X(OSRExportToWktEx) X(GDALSetRasterUnitType) X(GDALFillRaster) X(GDALGetRasterColorInterpretation) \
-  X(GDALSetMetadataItem)
+  X(GDALSetMetadataItem) X(GDALGetRasterScale) X(GDALGetRasterOffset) X(GDALGetRasterColorTable)         \
+  X(GDALGetColorEntryCount) X(GDALGetColorEntry) X(GDALGetPaletteInterpretation) X(GDALGetGCPCount)    \
+  X(GDALGetMetadata)
 
 namespace skyreg::io::detail {
 
@@ -40,5 +42,8 @@ const GdalApi& gdal();
 std::string gdal_error(const GdalApi& g);
 // A GDAL in-memory file (/vsimem/...): not on the file system, so not checked there.
 inline bool is_in_memory(const std::string& path) { return path.rfind("/vsimem/", 0) == 0; }
+// A name GDAL resolves itself, not a file's path: a virtual file system (/vsizip/, /vsicurl/, ...) or a
+// driver's prefix (NETCDF:file:var, HDF5:..., GPKG:file:table, vrt://...). Not checked on the file system.
+bool is_gdal_name(const std::string& path);
 
 }  // namespace skyreg::io::detail

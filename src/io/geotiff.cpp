@@ -1,5 +1,9 @@
 #include "skyreg/io/geotiff.hpp"
 
+#include <algorithm>
+#include <array>
+#include <cctype>
+#include <cmath>
 #include <memory>
 
 #include "gdal_api.hpp"
@@ -80,9 +84,23 @@ cv::Point2d GeoRaster::crs_to_pixel_center(double x, double y) const {
   return {c - 0.5, r - 0.5};
 }
 
+namespace detail {
+bool is_gdal_name(const std::string& path) {
+  if (path.rfind("/vsi", 0) == 0 || path.rfind("vrt://", 0) == 0) return true;
+  // DRIVER:... (upper-case letters, digits, '_'), not a Windows drive letter
+  const size_t colon = path.find(':');
+  if (colon == std::string::npos || colon < 2) return false;
+  for (size_t i = 0; i < colon; ++i)
+    if (!(std::isupper(static_cast<unsigned char>(path[i])) || std::isdigit(static_cast<unsigned char>(path[i])) ||
+          path[i] == '_'))
+      return false;
+  return true;
+}
+}  // namespace detail
+
 namespace {
 Dataset open_raster(const std::string& path) {
-  if (!detail::is_in_memory(path) && !path_exists(path)) fail(path, "no such file");
+  if (!detail::is_in_memory(path) && !detail::is_gdal_name(path) && !path_exists(path)) fail(path, "no such file");
   const auto& g = gdal();
   g.CPLErrorReset();
   Dataset ds{g.GDALOpenEx(path.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)};
@@ -124,6 +142,16 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
     r.band_names.emplace_back(desc ? desc : "");
     if (g.GDALGetRasterColorInterpretation(band) == GCI_AlphaBand && !r.alpha_band) r.alpha_band = b;
     if (b != 1) continue;
+    r.scale = g.GDALGetRasterScale(band, nullptr);
+    r.offset = g.GDALGetRasterOffset(band, nullptr);
+    if (!(std::isfinite(r.scale) && r.scale != 0 && std::isfinite(r.offset)))
+      fail(path, "band 1 has an unusable scale/offset (" + std::to_string(r.scale) + ", " + std::to_string(r.offset) + ")");
+    if (count == 1 && g.GDALGetRasterColorInterpretation(band) == GCI_PaletteIndex) {
+      GDALColorTableH table = g.GDALGetRasterColorTable(band);
+      if (table && g.GDALGetPaletteInterpretation(table) != GPI_RGB)
+        fail(path, "has a colour table that is not RGB (CMYK, HLS or grey); expand it first, e.g. gdal_translate -expand rgb");
+      if (table) r.palette = true;
+    }
     int has_nodata = 0;
     const double nd = g.GDALGetRasterNoDataValue(band, &has_nodata);
     if (has_nodata) r.nodata = nd;
@@ -132,22 +160,66 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
     r.overviews = g.GDALGetOverviewCount(band);
     g.GDALGetBlockSize(band, &r.block_width, &r.block_height);
   }
+  r.gcp_count = g.GDALGetGCPCount(ds);
+  char** rpc = g.GDALGetMetadata(ds, "RPC");
+  r.has_rpc = rpc && rpc[0];
+  if (r.palette) {  // read as the table's colours: red, green, blue (+ alpha)
+    GDALColorTableH table = g.GDALGetRasterColorTable(g.GDALGetRasterBand(ds, 1));
+    bool transparent = false;
+    for (int k = 0; k < g.GDALGetColorEntryCount(table); ++k)
+      if (const GDALColorEntry* e = g.GDALGetColorEntry(table, k)) transparent = transparent || e->c4 < 255;
+    r.band_names = {"red", "green", "blue"};
+    if (transparent) {
+      r.band_names.push_back("alpha");
+      r.alpha_band = 4;
+    }
+  }
   return r;
+}
+
+// Colour-table indices (any integer type) as the table's colours, one CV_8U band per component.
+std::vector<cv::Mat> expand_palette(const std::string& path, GDALRasterBandH band, const cv::Mat& index, size_t bands) {
+  const auto& g = gdal();
+  GDALColorTableH table = g.GDALGetRasterColorTable(band);
+  const int n = g.GDALGetColorEntryCount(table);
+  std::vector<std::array<uint8_t, 4>> lut(size_t(std::max(n, 0)));
+  for (int k = 0; k < n; ++k)
+    if (const GDALColorEntry* e = g.GDALGetColorEntry(table, k))
+      lut[size_t(k)] = {uint8_t(std::clamp<int>(e->c1, 0, 255)), uint8_t(std::clamp<int>(e->c2, 0, 255)),
+                        uint8_t(std::clamp<int>(e->c3, 0, 255)), uint8_t(std::clamp<int>(e->c4, 0, 255))};
+  cv::Mat idx;
+  index.convertTo(idx, CV_32S);
+  std::vector<cv::Mat> out(bands);
+  for (auto& m : out) m = cv::Mat(index.rows, index.cols, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < idx.rows; ++y)
+    for (int x = 0; x < idx.cols; ++x) {
+      const int k = idx.at<int32_t>(y, x);
+      if (k < 0 || k >= n) fail(path, "a pixel's colour-table index " + std::to_string(k) + " is outside its " +
+                                          std::to_string(n) + "-colour table");
+      for (size_t c = 0; c < bands; ++c) out[c].at<uint8_t>(y, x) = lut[size_t(k)][c];
+    }
+  return out;
 }
 
 // Every band's pixels [x0, x0 + w) x [y0, y0 + h) into out_w x out_h (averaged when smaller).
 void read_bands(const std::string& path, GDALDatasetH ds, int x0, int y0, int w, int h, int out_w, int out_h,
                 GeoRaster& r) {
   const auto& g = gdal();
-  for (int b = 1; b <= int(r.band_names.size()); ++b) {
+  const int stored = r.palette ? 1 : int(r.band_names.size());
+  for (int b = 1; b <= stored; ++b) {
     GDALRasterBandH band = g.GDALGetRasterBand(ds, b);
     const int depth = cv_depth(g.GDALGetRasterDataType(band));
     cv::Mat m(out_h, out_w, CV_MAKETYPE(depth, 1));
     GDALRasterIOExtraArg extra;
     INIT_RASTERIO_EXTRA_ARG(extra);
-    extra.eResampleAlg = (out_w == w && out_h == h) ? GRIORA_NearestNeighbour : GRIORA_Average;
+    // Indices are not averaged: a smaller read of a palette takes the nearest pixel.
+    extra.eResampleAlg = (out_w == w && out_h == h) || r.palette ? GRIORA_NearestNeighbour : GRIORA_Average;
     if (g.GDALRasterIOEx(band, GF_Read, x0, y0, w, h, m.data, out_w, out_h, gdal_type(depth), 0, 0, &extra) != CE_None)
       fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
+    if (r.palette) {
+      r.bands = expand_palette(path, band, m, r.band_names.size());
+      return;
+    }
     r.bands.push_back(m);
   }
 }
@@ -180,6 +252,14 @@ GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, 
 cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling) {
   const auto& g = gdal();
   Dataset src = open_raster(path);
+  double scale = 1, offset = 0;
+  {
+    GDALRasterBandH b1 = g.GDALGetRasterBand(src.h, 1);
+    scale = g.GDALGetRasterScale(b1, nullptr);
+    offset = g.GDALGetRasterOffset(b1, nullptr);
+    if (!(std::isfinite(scale) && scale != 0 && std::isfinite(offset)))
+      fail(path, "band 1 has an unusable scale/offset");
+  }
   if (g.GDALGetRasterCount(src.h) > 1) {  // band 1 alone (GDAL 3.6's warper has no -srcband)
     const std::string first = "vrt://" + path + "?bands=1";
     g.CPLErrorReset();
@@ -216,11 +296,16 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
   if (g.GDALRasterIO(band, GF_Read, 0, 0, grid.width, grid.height, m.data, grid.width, grid.height, GDT_Float64, 0, 0) !=
       CE_None)
     fail(path, "cannot read the warped band: " + gdal_error(g));
+  if (scale != 1 || offset != 0) m = m * scale + offset;  // the warper moves stored numbers; NaN stays NaN
   return m;
 }
 
 GeoRaster read_georeferenced(const std::string& path, bool read_pixels, const std::string& hint) {
   GeoRaster r = read_georaster(path, read_pixels);
+  if (!r.has_geotransform && (r.gcp_count > 0 || r.has_rpc))
+    fail(path, std::string("is placed by ") + (r.has_rpc ? "RPCs" : std::to_string(r.gcp_count) + " ground control points") +
+                   ", not by a geotransform: orthorectify it onto a grid first, e.g. gdalwarp " +
+                   (r.has_rpc ? "-rpc" : "-tps") + " -t_srs EPSG:32616 in.tif ortho.tif");
   if (!r.has_geotransform || r.crs_wkt.empty())
     fail(path, std::string("has no georeferencing (") + (r.has_geotransform ? "no CRS" : "no geotransform") + ")" +
                    (hint.empty() ? "" : ": " + hint));

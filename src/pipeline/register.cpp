@@ -112,11 +112,13 @@ nlohmann::json surface_json(const recon::SurfaceSource& s) {
 }
 
 nlohmann::json tile_read_json(const recon::TileRead& t) {
-  return {{"crs", t.crs_name},
-          {"file_size", {t.file_width, t.file_height}},
-          {"window", {t.x0, t.y0, t.w, t.h}},
-          {"scale", t.scale},
-          {"overviews", t.overviews}};
+  nlohmann::json j = {{"crs", t.crs_name},
+                      {"file_size", {t.file_width, t.file_height}},
+                      {"window", {t.x0, t.y0, t.w, t.h}},
+                      {"scale", t.scale},
+                      {"overviews", t.overviews}};
+  if (!t.mirrored.empty()) j["mirrored"] = t.mirrored;
+  return j;
 }
 
 // Which features and matching homography or pnp-dem used: the detector, and where they are not

@@ -23,6 +23,17 @@ std::string fixed(double x, int digits) {
   return b;
 }
 
+// 255 where a float band is NaN. Not `m != m`: OpenCV's vectorised compare does not see NaN as
+// unequal to itself (a 10x10 CV_64F matrix of NaNs gives no 255).
+cv::Mat nan_mask(const cv::Mat& m) {
+  cv::Mat out(m.rows, m.cols, CV_8U, cv::Scalar(0));
+  if (m.depth() != CV_32F && m.depth() != CV_64F) return out;
+  for (int y = 0; y < m.rows; ++y)
+    for (int x = 0; x < m.cols; ++x)
+      if (m.depth() == CV_32F ? std::isnan(m.at<float>(y, x)) : std::isnan(m.at<double>(y, x))) out.at<uint8_t>(y, x) = 255;
+  return out;
+}
+
 // An 8-bit image of the tile's bands for matching and display. 8-bit bands are used as they are;
 // deeper ones (16-bit or float imagery, common for satellite products) get the stretch QGIS shows
 // them with by default: their 2nd-98th percentile over all bands (nodata and non-finite values left
@@ -66,7 +77,7 @@ cv::Mat to_8bit(const std::vector<cv::Mat>& bgr_bands, const std::optional<doubl
     const cv::Mat& band = bgr_bands[k];
     band.convertTo(eight[k], CV_8U, scale, -lo * scale);  // saturating
     if (band.depth() == CV_32F || band.depth() == CV_64F || nodata) {
-      cv::Mat bad = band != band;  // NaN
+      cv::Mat bad = nan_mask(band);
       if (nodata) bad |= band == *nodata;
       if (band.depth() == CV_32F || band.depth() == CV_64F) {
         cv::Mat inf = cv::abs(band) == std::numeric_limits<double>::infinity();
@@ -90,7 +101,7 @@ Raster<uint8_t> imagery_mask(const io::GeoRaster& tile) {
       if (alpha && int(b) + 1 == tile.alpha_band) continue;
       cv::Mat d;
       tile.bands[b].convertTo(d, CV_64F);
-      all_nodata &= d == *tile.nodata;
+      all_nodata &= std::isnan(*tile.nodata) ? nan_mask(d) : cv::Mat(d == *tile.nodata);
     }
     for (int v = 0; v < tile.height; ++v)
       for (int u = 0; u < tile.width; ++u)
@@ -281,6 +292,31 @@ struct Placed {
   io::GeoRaster header;
   geo::CrsDescription crs;
 };
+// A grid whose pixels are a mirror image of the ground (the geotransform's determinant is positive:
+// south-up, or east to west) is mirrored back, so that the tile looks like the photo (SIFT does not
+// match a mirror image). Returns "rows" or "columns", or "" for a grid left as it is.
+std::string unmirror(io::GeoRaster& r) {
+  auto& g = r.geotransform;
+  if (g[1] * g[5] - g[2] * g[4] <= 0) return "";
+  const bool rows = g[5] > 0;
+  if (rows)
+    g = {g[0] + r.height * g[2], g[1], -g[2], g[3] + r.height * g[5], g[4], -g[5]};
+  else
+    g = {g[0] + r.width * g[1], -g[1], g[2], g[3] + r.width * g[4], -g[4], g[5]};
+  for (cv::Mat& b : r.bands) {
+    cv::Mat f;
+    cv::flip(b, f, rows ? 0 : 1);
+    b = f;
+  }
+  return rows ? "rows" : "columns";
+}
+
+// The nodata value as the band stores it: a Float32 band's -9999.9 is float(-9999.9), not the double.
+double stored_nodata(double nodata, int depth) {
+  if (depth == CV_32F) return double(float(nodata));
+  return nodata;
+}
+
 Placed read_placed(const std::string& path, const std::string& hint) {
   Placed p{io::read_georeferenced(path, /*read_pixels=*/false, hint), {}};
   try {
@@ -369,6 +405,7 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
                            ? io::read_georaster_window(o.tile, read.x0, read.y0, read.w, read.h, out_w, out_h)
                            : io::read_georaster(o.tile);
   if (read.scale != 1) read.scale = double(read.w) / out_w;  // the scale the rounded size really has
+  read.mirrored = unmirror(tile);
 
   GeoReference r;
   r.earth = earth;
@@ -384,6 +421,7 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
   if (!o.dsm.empty()) {
     if (o.ground_alt_m) fail("give either --dem or --ground-alt, not both");
     const auto [dh, dcrs] = read_placed(o.dsm, "skyreg needs the DSM's CRS to place it on the tile");
+    if (dh.palette) fail(o.dsm, "is a colour-table image, not heights");
     s.kind = "dsm";
     s.path = o.dsm;
     s.unit_m = dsm_unit(o, dh, dcrs, s.unit, s.unit_from);
@@ -392,8 +430,11 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
                                   ? io::read_georaster_window(o.dsm, read.x0, read.y0, read.w, read.h, tile.width,
                                                               tile.height)
                                   : io::read_georaster(o.dsm);
-      d.bands.at(0).convertTo(alt, CV_64F);
-      if (dh.nodata) alt.setTo(kNaN, alt == *dh.nodata);
+      io::GeoRaster dm = d;
+      unmirror(dm);  // as the tile was
+      dm.bands.at(0).convertTo(alt, CV_64F);
+      if (dh.nodata && !std::isnan(*dh.nodata)) alt.setTo(kNaN, alt == stored_nodata(*dh.nodata, d.bands[0].depth()));
+      if (dh.scale != 1 || dh.offset != 0) alt = alt * dh.scale + dh.offset;  // NaN stays NaN
     } else {
       s.warped = true;
       io::GeoRaster target = tile;

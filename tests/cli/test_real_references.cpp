@@ -14,6 +14,7 @@
 #include <map>
 #include <sstream>
 
+#include "skyreg/core/fs.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -646,4 +647,130 @@ TEST(RealReferences, AnAlphaBandMasksTheTileAndANearInfraredOneDoesNot) {
   const std::string with_nodata = (scratch() / "nodata.tif").string();
   io::write_geotiff(with_nodata, nd);
   EXPECT_EQ(valid(with_nodata), all - 400);
+}
+
+namespace {
+recon::GeoReference load(const std::string& tile, const std::string& dsm) {
+  recon::TileOptions o;
+  o.tile = tile;
+  o.dsm = dsm;
+  return recon::load_tile_reference(o, geo::EarthModel::sphere());
+}
+double max_alt_difference(const recon::GeoReference& a, const recon::GeoReference& b) {
+  double worst = 0;
+  for (size_t i = 0; i < a.geodetic.alt.size(); ++i) {
+    const double x = a.geodetic.alt.data[i], y = b.geodetic.alt.data[i];
+    if (std::isfinite(x) != std::isfinite(y)) return INFINITY;
+    if (std::isfinite(x)) worst = std::max(worst, std::abs(x - y));
+  }
+  return worst;
+}
+}  // namespace
+
+// Files that store something else than what they mean, each read as what it means: a DSM of Int16
+// centimetres with a scale and offset (on the tile's grid, and warped from another CRS), a DSM
+// whose Float32 nodata is not a double, an orthophoto of colour-table indices, grids that are a
+// mirror image of the ground, a float tile with NaN nodata, a tile inside a tar archive; and a
+// raster placed only by ground control points, refused with what to do.
+TEST(RealReferences, StoredNumbersColourTablesAndMirroredGridsAreReadAsWhatTheyMean) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const fs::path r = ref_dir(d);
+  const std::string tile = (r / "tile.tif").string(), dsm = (r / "dsm.tif").string();
+  const recon::GeoReference plain = load(tile, dsm);
+  // Heights as Int16 centimetres above 100 m: value = stored * 0.01 + 100.
+  const std::string i16 = (scratch() / "dsm_i16.tif").string();
+  ASSERT_EQ(sh("gdal_translate -q -ot Int16 -scale 100 400 0 30000 -a_scale 0.01 -a_offset 100 " + dsm + " " + i16).code, 0);
+  EXPECT_LE(max_alt_difference(load(tile, i16), plain), 0.006);  // half a centimetre of rounding
+  const std::string dsm4326 = (scratch() / "dsm_4326.tif").string(), i16_4326 = (scratch() / "dsm_4326_i16.tif").string();
+  ASSERT_EQ(sh("gdalwarp -q -overwrite -t_srs EPSG:4326 -r bilinear " + dsm + " " + dsm4326).code, 0);
+  ASSERT_EQ(sh("gdal_translate -q -ot Int16 -scale 100 400 0 30000 -a_scale 0.01 -a_offset 100 " + dsm4326 + " " +
+               i16_4326).code, 0);
+  EXPECT_LE(max_alt_difference(load(tile, i16_4326), load(tile, dsm4326)), 0.006);
+  // Float32 heights with a hole of -9999.9, declared as nodata by a VRT (the double -9999.9 is not
+  // the float the band holds).
+  io::GeoRaster holed = io::read_georaster(dsm);
+  ASSERT_EQ(holed.bands[0].depth(), CV_32F);
+  holed.bands[0](cv::Rect(40, 40, 30, 30)).setTo(-9999.9f);
+  const std::string holed_tif = (scratch() / "dsm_holed.tif").string(), holed_vrt = (scratch() / "dsm_holed.vrt").string();
+  io::write_geotiff(holed_tif, holed);
+  ASSERT_EQ(sh("gdal_translate -q -of VRT -a_nodata -9999.9 " + holed_tif + " " + holed_vrt).code, 0);
+  const recon::GeoReference h = load(tile, holed_vrt);
+  EXPECT_EQ(h.surface.uncovered_pixels, 900u);
+  EXPECT_FALSE(h.valid(50, 50));
+  // A grey orthophoto stored as colour-table indices, with a table that maps index k to grey 255 - k.
+  const std::string grey = (scratch() / "grey.tif").string(), pal_vrt = (scratch() / "pal.vrt").string(),
+                    pal = (scratch() / "pal.tif").string();
+  ASSERT_EQ(sh("gdal_translate -q -b 1 " + tile + " " + grey).code, 0);
+  ASSERT_EQ(sh("gdal_translate -q -of VRT " + grey + " " + pal_vrt).code, 0);
+  {
+    std::string vrt = read_text_file(pal_vrt);
+    std::string table = "<ColorInterp>Palette</ColorInterp><ColorTable>";
+    for (int k = 0; k < 256; ++k) {
+      const std::string c = std::to_string(255 - k);
+      table += "<Entry c1=\"" + c + "\" c2=\"" + c + "\" c3=\"" + c + "\" c4=\"255\"/>";
+    }
+    table += "</ColorTable>";
+    const size_t at = vrt.find("<ColorInterp>"), end = vrt.find("</ColorInterp>");
+    ASSERT_TRUE(at != std::string::npos && end != std::string::npos) << vrt;
+    vrt.replace(at, end + std::string("</ColorInterp>").size() - at, table);
+    std::ofstream(pal_vrt) << vrt;
+  }
+  ASSERT_EQ(sh("gdal_translate -q " + pal_vrt + " " + pal).code, 0);
+  {
+    const io::GeoRaster g = io::read_georaster(grey), p = io::read_georaster(pal);
+    ASSERT_TRUE(p.palette);
+    ASSERT_EQ(p.bands.size(), 3u);
+    cv::Mat want = 255 - g.bands[0];
+    for (int c = 0; c < 3; ++c) EXPECT_EQ(cv::norm(p.bands[size_t(c)], want, cv::NORM_INF), 0.0) << c;
+  }
+  expect_one_error_line(run("register --query " + query_png(d) + " --reference " + tile + " --dem " + pal +
+                            " --method homography --out " + (scratch() / "pal_dsm").string()),
+                        "is a colour-table image, not heights");
+  // Mirror images of the ground: rows south to north, and columns west to east reversed. Read
+  // mirrored back, they are the tile itself, on its own grid.
+  for (const int flip : {0, 1}) {
+    io::GeoRaster m = io::read_georaster(tile);
+    auto& g = m.geotransform;
+    if (flip == 0)
+      g = {g[0] + m.height * g[2], g[1], -g[2], g[3] + m.height * g[5], g[4], -g[5]};
+    else
+      g = {g[0] + m.width * g[1], -g[1], g[2], g[3] + m.width * g[4], -g[4], g[5]};
+    for (auto& b : m.bands) cv::flip(b, b, flip);
+    const std::string mirrored = (scratch() / ("mirrored_" + std::to_string(flip) + ".tif")).string();
+    io::write_geotiff(mirrored, m);
+    const recon::GeoReference got = load(mirrored, dsm);
+    EXPECT_EQ(got.tile_read->mirrored, flip == 0 ? "rows" : "columns");
+    EXPECT_EQ(cv::norm(got.bgr, plain.bgr, cv::NORM_INF), 0.0) << flip;
+    for (int k = 0; k < 6; ++k)
+      EXPECT_NEAR(got.grid->geotransform[size_t(k)], plain.grid->geotransform[size_t(k)],
+                  1e-9 * (1 + std::abs(plain.grid->geotransform[size_t(k)])));
+    EXPECT_LE(max_alt_difference(got, plain), 1e-9);  // the DSM on the file's grid goes with it
+  }
+  // A Float32 orthophoto whose nodata is NaN: its NaN pixels have no imagery.
+  io::GeoRaster f = io::read_georaster(tile);
+  for (auto& b : f.bands) {
+    b.convertTo(b, CV_32F, 1 / 255.0);
+    b(cv::Rect(f.width / 2, f.height / 2, 25, 20)).setTo(std::nanf(""));  // amid the imagery
+  }
+  f.nodata = std::nan("");
+  const std::string float_tile = (scratch() / "float_nan.tif").string();
+  io::write_geotiff(float_tile, f);
+  size_t lost = 0;
+  const recon::GeoReference fr = load(float_tile, dsm);
+  for (size_t i = 0; i < fr.valid.size(); ++i) lost += plain.valid.data[i] && !fr.valid.data[i];
+  EXPECT_EQ(lost, 500u);
+  // A tile inside a tar archive, through GDAL's /vsitar/.
+  ASSERT_EQ(sh("tar -C " + r.string() + " -cf " + (scratch() / "tiles.tar").string() + " tile.tif").code, 0);
+  EXPECT_EQ(cv::norm(load("/vsitar/" + (scratch() / "tiles.tar").string() + "/tile.tif", dsm).bgr, plain.bgr,
+                     cv::NORM_INF), 0.0);
+  // Placed by ground control points only (a photo with three GCPs).
+  const std::string gcp = (scratch() / "gcp.tif").string();
+  ASSERT_EQ(sh("gdal_translate -q -a_srs EPSG:4326 -gcp 0 0 -87.6 41.9 -gcp 100 0 -87.5 41.9 -gcp 0 100 -87.6 41.8 " +
+               query_png(d) + " " + gcp).code, 0);
+  ASSERT_EQ(io::read_georaster(gcp, false).gcp_count, 3);
+  ASSERT_FALSE(io::read_georaster(gcp, false).has_geotransform);
+  expect_one_error_line(run("register --query " + query_png(d) + " --reference " + gcp + " --method homography --out " +
+                            (scratch() / "gcp_out").string()),
+                        "ground control points, not by a geotransform: orthorectify it");
 }

@@ -132,6 +132,8 @@ TEST(CrsDescription, LengthUnitNamesAsGdalWritesThem) {
   EXPECT_DOUBLE_EQ(length_unit_m("US survey foot"), 1200.0 / 3937.0);
   EXPECT_DOUBLE_EQ(length_unit_m("ftUS"), 1200.0 / 3937.0);
   EXPECT_DOUBLE_EQ(length_unit_m("us-ft"), 1200.0 / 3937.0);
+  EXPECT_DOUBLE_EQ(length_unit_m("Foot_US"), 1200.0 / 3937.0);          // ESRI's name
+  EXPECT_DOUBLE_EQ(length_unit_m("foot (US survey)"), 1200.0 / 3937.0);  // GDAL's
   EXPECT_EQ(length_unit_m(""), 0.0);
   EXPECT_EQ(length_unit_m("dn"), 0.0);
 }

@@ -25,6 +25,13 @@ struct GeoRaster {
   int overviews = 0;
   int block_width = 0, block_height = 0;
   int alpha_band = 0;  // 1-based band whose colour interpretation is alpha; 0: none
+  // Band 1's scale and offset (value = stored * scale + offset), as read; read_bands gives stored values.
+  double scale = 1, offset = 0;
+  // As read: the file is one band of colour-table indices, and its pixels were read as the table's
+  // red, green, blue (and alpha, when the table has any transparency) bands.
+  bool palette = false;
+  int gcp_count = 0;  // as read: ground control points (a raster placed by GCPs or RPCs has no geotransform)
+  bool has_rpc = false;
   std::string driver;
   std::vector<std::pair<std::string, std::string>> metadata;  // dataset metadata items; written, not read
 
@@ -49,7 +56,8 @@ GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, 
 
 // Band 1 of `path` resampled onto `grid` (its width, height, geotransform and CRS) with GDAL's warper:
 // from the file's own CRS, bilinear, nodata-aware (the source's nodata and NaN are left out), with no
-// vertical datum shift (heights keep their values and unit). CV_64F; NaN where the source has no data.
+// vertical datum shift (heights keep their unit). The band's scale and offset are applied (values, not
+// stored numbers). CV_64F; NaN where the source has no data.
 cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling = "bilinear");
 // Writes a (compressed, tiled) GeoTIFF atomically. All bands must share size and depth.
 void write_geotiff(const std::string& path, const GeoRaster& raster);

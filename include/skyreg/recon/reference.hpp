@@ -38,6 +38,9 @@ struct TileRead {
   int x0 = 0, y0 = 0, w = 0, h = 0;     // the window read, in the file's pixels (the whole file: 0, 0, W, H)
   double scale = 1;                     // file pixels per reference pixel (1: native resolution)
   int overviews = 0;                    // the file's overview levels
+  // "rows" or "columns" when the file's grid is a mirror image of the ground (south-up, or east to
+  // west) and was read mirrored back, so that it looks like the photo; "" otherwise.
+  std::string mirrored;
   bool windowed() const { return w != file_width || h != file_height; }
 };
 
