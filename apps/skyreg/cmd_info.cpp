@@ -202,7 +202,8 @@ void print_drone_metadata(const std::string& path, int width, int height) {
   }
   if (!m.make.empty() || !m.model.empty()) std::printf("camera: %s %s\n", m.make.c_str(), m.model.c_str());
   if (m.lat_deg) std::printf("GPS: lat %.7f, lon %.7f (%s)\n", *m.lat_deg, *m.lon_deg, m.position_from.c_str());
-  if (m.gps_alt_m) std::printf("GPS altitude: %.2f m (EXIF, above sea level)\n", *m.gps_alt_m);
+  if (m.gps_alt_m)
+    std::printf("GPS altitude: %.2f m (EXIF, %s sea level)\n", *m.gps_alt_m, *m.gps_alt_m < 0 ? "below" : "above");
   if (m.absolute_alt_m) std::printf("absolute altitude: %.2f m (XMP)\n", *m.absolute_alt_m);
   if (m.relative_alt_m) std::printf("relative altitude: %.2f m above take-off (XMP)\n", *m.relative_alt_m);
   const auto angle = [](const std::optional<double>& a) {
@@ -223,6 +224,14 @@ void print_drone_metadata(const std::string& path, int width, int height) {
   std::string how;
   if (const auto f = m.focal_px(width, height, &how))
     std::printf("focal in pixels: %.1f (from the %s; --focal exif)\n", *f, how.c_str());
+  if (m.gps_img_direction_deg) std::printf("image direction: %.2f deg (EXIF GPSImgDirection)\n", *m.gps_img_direction_deg);
+  if (m.exif_width > 0)
+    std::printf("EXIF size: %dx%d%s\n", m.exif_width, m.exif_height,
+                m.turned_against_exif_size(width, height) ? " (the pixels are turned against it: rotated after the shot)"
+                                                          : "");
+  if (m.orientation != 1)
+    std::printf("EXIF orientation: %d (viewers turn it; skyreg registers the pixels as stored)\n", m.orientation);
+  for (const std::string& p : m.problems) std::printf("unusable: %s\n", p.c_str());
 }
 
 int info_image(const std::string& path, const io::GeoRaster& header) {
@@ -294,7 +303,7 @@ int run_info(const std::string& path) {
     std::printf("%s: JSON document\n", path.c_str());
     return 0;
   }
-  if (ext == ".png" || ext == ".jpg" || ext == ".jpeg") {
+  if (ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".jpe" || ext == ".jfif") {
     io::GeoRaster header;
     try {
       header = io::read_georaster(path, /*read_pixels=*/false);

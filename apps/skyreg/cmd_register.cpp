@@ -59,7 +59,7 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, std::optional<recon::G
   if (!c.prior.empty()) {
     if (c.prior == "exif" || c.prior.rfind("exif,", 0) == 0) {
       const io::DroneMetadata& m = metadata();
-      if (!m.lat_deg) fail(c.query, "--prior exif: the photo has no GPS position in its EXIF or XMP");
+      if (!m.lat_deg) fail(c.query, "--prior exif: the photo has no GPS position in its EXIF or XMP" + m.problems_text());
       recon::GeoWindow w{*m.lat_deg, *m.lon_deg};
       if (c.prior != "exif")
         w.radius_m = recon::parse_geo_window("0,0," + c.prior.substr(5), "--prior exif,RADIUS_M").radius_m;
@@ -75,8 +75,15 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, std::optional<recon::G
   if (!c.focal.empty()) {
     if (c.focal == "exif") {
       std::string how;
-      const auto f = metadata().focal_px(query.cols, query.rows, &how);
-      if (!f) fail(c.query, "--focal exif: the photo's EXIF/XMP has no focal length (FocalLength, 35 mm equivalent)");
+      const io::DroneMetadata& m = metadata();
+      const auto f = m.focal_px(query.cols, query.rows, &how);
+      if (!f && m.focal_mm)
+        fail(c.query, "--focal exif: the photo's EXIF has its focal length (" + std::to_string(*m.focal_mm).substr(0, 5) +
+                          " mm) but no sensor size to make it pixels (FocalPlaneXResolution) and no 35 mm "
+                          "equivalent; give --focal PX" + m.problems_text());
+      if (!f)
+        fail(c.query, "--focal exif: the photo's EXIF/XMP has no focal length (FocalLength, 35 mm equivalent)" +
+                          m.problems_text());
       c.o.match.focal_prior_px = *f;
       priors["focal"] = {{"px", *f}, {"from", how}};
     } else {
@@ -87,8 +94,16 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, std::optional<recon::G
   }
   if (!c.heading.empty()) {
     if (c.heading == "exif") {
-      const auto h = metadata().heading_deg();
-      if (!h) fail(c.query, "--heading exif: the photo's XMP has no gimbal or aircraft yaw");
+      const io::DroneMetadata& m = metadata();
+      const auto h = m.heading_deg();
+      if (!h)
+        fail(c.query, "--heading exif: the photo's XMP has no gimbal or aircraft yaw (nor EXIF GPSImgDirection)" +
+                          m.problems_text());
+      if (m.turned_against_exif_size(query.cols, query.rows))
+        fail(c.query, "--heading exif: the photo is " + std::to_string(query.cols) + "x" + std::to_string(query.rows) +
+                          " but its EXIF size is " + std::to_string(m.exif_width) + "x" + std::to_string(m.exif_height) +
+                          ": it was turned after it was taken, so the camera's yaw is not its heading; give "
+                          "--heading DEG for the photo as it is, or none");
       c.o.match.heading_prior_deg = *h;
       priors["heading"] = {{"deg", *h}, {"from", metadata().orientation_from}};
     } else {
@@ -125,6 +140,16 @@ int run_register(RegisterCli c) {
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
   pipeline::prepare_output_folder(c.out);  // a bad --out said now, not after the registration
+  // Viewers turn a photo by its EXIF Orientation; skyreg registers the pixels as stored (the frame its
+  // EXIF/XMP describe), so the outputs are on that grid: said, so that nobody lines them up turned.
+  int orientation = 1;
+  try {
+    orientation = io::read_drone_metadata(c.query).orientation;
+  } catch (const Error&) {  // unreadable metadata matters only to the exif options, which say so
+  }
+  if (orientation != 1)
+    std::fprintf(stderr, "query: EXIF Orientation %d (viewers show it turned); registered as stored, the outputs "
+                         "are on its stored pixel grid (%dx%d)\n", orientation, q.cols, q.rows);
   if (c.ref_npz.empty() && c.dem.empty() && !c.ground_alt && pipeline::needs_heights(c.o.method))
     fail(c.o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
                       "metres (homography and center need none)");
@@ -150,6 +175,7 @@ int run_register(RegisterCli c) {
   pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o,
                                                         truth_camera ? &*truth_camera : nullptr);
   if (!priors.empty()) r.summary["priors"] = priors;
+  if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
   pipeline::write_outputs(r, q, ref, c.out);
   if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; see " + c.out + "/summary.json");
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),

@@ -184,6 +184,13 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
   r.gt_cols = gt.cols();
   r.pred_rows = pred_in.rows();
   r.pred_cols = pred_in.cols();
+  // Resizing is for a prediction made at another resolution; one turned a quarter (a transposed map,
+  // or a photo turned by its EXIF orientation) would be scored against the wrong pixels.
+  if (gt.rows() != gt.cols() && pred_in.rows() != pred_in.cols() &&
+      (gt.rows() > gt.cols()) != (pred_in.rows() > pred_in.cols()))
+    fail("the prediction is " + std::to_string(pred_in.cols()) + "x" + std::to_string(pred_in.rows()) +
+         " (width x height) and the ground truth " + std::to_string(gt.cols()) + "x" + std::to_string(gt.rows()) +
+         ": one is portrait, the other landscape, so it is not resized to it (a transposed map, or a turned photo?)");
   io::LatLonMap resized;
   const bool same = pred_in.lat.same_shape(gt.lat);
   if (!same) resized = resize_prediction(pred_in, gt.rows(), gt.cols());

@@ -5,6 +5,7 @@
 #include <exiv2/exiv2.hpp>
 
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <mutex>
 
@@ -41,10 +42,11 @@ std::optional<double> rational(const Exiv2::Exifdatum& d, long i = 0) {
 }
 
 // EXIF GPS degrees, minutes, seconds with its N/S or E/W reference.
+// Throws skyreg::Error (without the file's name) for a malformed one.
 double gps_angle(const Exiv2::ExifData& exif, const char* key, const char* ref_key, const char* negative,
-                 double limit, const std::string& path) {
+                 double limit) {
   const auto d = exif.findKey(Exiv2::ExifKey(key));
-  const auto bad = [&](const std::string& why) { fail(path, std::string("malformed EXIF ") + key + ": " + why); };
+  const auto bad = [&](const std::string& why) { fail(std::string("malformed EXIF ") + key + ": " + why); };
   if (d->count() != 3) bad("expected degrees, minutes, seconds, got " + std::to_string(d->count()) + " values");
   const auto deg = rational(*d, 0), min = rational(*d, 1), sec = rational(*d, 2);
   if (!deg || !min || !sec) bad("a value with a zero denominator");
@@ -63,31 +65,62 @@ double gps_angle(const Exiv2::ExifData& exif, const char* key, const char* ref_k
 
 bool DroneMetadata::empty() const {
   return make.empty() && model.empty() && !lat_deg && !gps_alt_m && !absolute_alt_m && !relative_alt_m &&
-         !gimbal_yaw_deg && !flight_yaw_deg && !focal_mm && !focal_35mm && !calibrated_focal_px;
+         !gimbal_yaw_deg && !flight_yaw_deg && !focal_mm && !focal_35mm && !calibrated_focal_px &&
+         !gps_img_direction_deg && problems.empty() && orientation == 1;
 }
 
 std::optional<double> DroneMetadata::heading_deg() const {
   if (gimbal_yaw_deg) return gimbal_yaw_deg;
-  return flight_yaw_deg;
+  if (flight_yaw_deg) return flight_yaw_deg;
+  return gps_img_direction_deg;
+}
+
+bool DroneMetadata::turned_against_exif_size(int width, int height) const {
+  return exif_width > 0 && exif_height > 0 && exif_width != exif_height && width != height &&
+         (exif_width > exif_height) != (width > height);
+}
+
+std::string DroneMetadata::problems_text() const {
+  std::string t;
+  for (const std::string& p : problems) t += "; " + p;
+  return t;
 }
 
 std::optional<double> DroneMetadata::focal_px(int width, int height, std::string* how) const {
-  const auto say = [&](const char* s) {
+  std::string said;
+  const auto say = [&](const std::string& s) {
     if (how) *how = s;
   };
-  if (calibrated_focal_px && *calibrated_focal_px > 0) {
-    say("calibrated focal length (XMP)");
-    // DJI calibrates the sensor's full image; a resized copy scales with its width.
-    return exif_width > 0 ? *calibrated_focal_px * width / exif_width : *calibrated_focal_px;
-  }
-  if (focal_mm && *focal_mm > 0 && focal_plane_px_per_mm && *focal_plane_px_per_mm > 0) {
-    say("FocalLength x FocalPlaneXResolution (EXIF)");
-    const double px = *focal_mm * *focal_plane_px_per_mm;
-    return exif_width > 0 ? px * width / exif_width : px;
-  }
-  if (focal_35mm && *focal_35mm > 0) {
+  const std::optional<double> from_35mm =
+      focal_35mm && *focal_35mm > 0
+          ? std::optional<double>(*focal_35mm * std::hypot(double(width), double(height)) / std::hypot(36.0, 24.0))
+          : std::nullopt;
+  // The camera's full image: to this image by the EXIF size. A copy turned a quarter (portrait of a
+  // landscape photo) compares its long side with the EXIF long side.
+  const auto to_this_image = [&](double px, const char* source) -> std::optional<double> {
+    if (exif_width > 0) {
+      const bool turned = turned_against_exif_size(width, height);
+      say(std::string(source) + (turned ? ", scaled by the long sides (the pixels are turned against the EXIF size)" : ""));
+      return px * (turned ? double(width) / exif_height : double(width) / exif_width);
+    }
+    // No EXIF size to tell a resized copy: the 35 mm equivalent, which does not depend on the size, checks it.
+    if (from_35mm && std::abs(std::log(px / *from_35mm)) > std::log(1.15)) {
+      char b[200];
+      std::snprintf(b, sizeof b, "35 mm equivalent focal length over the frame diagonal (EXIF); the %s gives %.0f px, "
+                    "for the camera's full size: the photo was resized?", source, px);
+      say(b);
+      return from_35mm;
+    }
+    say(source);
+    return px;
+  };
+  if (calibrated_focal_px && *calibrated_focal_px > 0)
+    return to_this_image(*calibrated_focal_px, "calibrated focal length (XMP)");
+  if (focal_mm && *focal_mm > 0 && focal_plane_px_per_mm && *focal_plane_px_per_mm > 0)
+    return to_this_image(*focal_mm * *focal_plane_px_per_mm, "FocalLength x FocalPlaneXResolution (EXIF)");
+  if (from_35mm) {
     say("35 mm equivalent focal length over the frame diagonal (EXIF)");
-    return *focal_35mm * std::hypot(double(width), double(height)) / std::hypot(36.0, 24.0);
+    return from_35mm;
   }
   return std::nullopt;
 }
@@ -116,12 +149,25 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     m.model = text("Exif.Image.Model");
     const bool has_lat = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLatitude")) != exif.end();
     const bool has_lon = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLongitude")) != exif.end();
-    if (has_lat != has_lon) fail(path, "malformed EXIF GPS: a latitude without a longitude or the reverse");
-    if (has_lat) {
-      m.lat_deg = gps_angle(exif, "Exif.GPSInfo.GPSLatitude", "Exif.GPSInfo.GPSLatitudeRef", "S", 90, path);
-      m.lon_deg = gps_angle(exif, "Exif.GPSInfo.GPSLongitude", "Exif.GPSInfo.GPSLongitudeRef", "W", 180, path);
-      m.position_from = "EXIF GPS";
+    const std::string status = text("Exif.GPSInfo.GPSStatus");
+    if (has_lat != has_lon) {
+      m.problems.push_back("malformed EXIF GPS: a latitude without a longitude or the reverse");
+    } else if (has_lat && !status.empty() && (status[0] == 'V' || status[0] == 'v')) {
+      m.problems.push_back("EXIF GPSStatus is V: the receiver had no fix (its position is not used)");
+    } else if (has_lat) {
+      try {
+        const double lat = gps_angle(exif, "Exif.GPSInfo.GPSLatitude", "Exif.GPSInfo.GPSLatitudeRef", "S", 90);
+        const double lon = gps_angle(exif, "Exif.GPSInfo.GPSLongitude", "Exif.GPSInfo.GPSLongitudeRef", "W", 180);
+        m.lat_deg = lat;
+        m.lon_deg = lon;
+        m.position_from = "EXIF GPS";
+      } catch (const Error& e) {
+        m.problems.push_back(e.what());
+      }
     }
+    if (const auto o = exif_number("Exif.Image.Orientation"); o && *o >= 1 && *o <= 8) m.orientation = int(*o);
+    if (const auto dir = exif_number("Exif.GPSInfo.GPSImgDirection"); dir && *dir >= 0 && *dir <= 360)
+      m.gps_img_direction_deg = *dir;
     if (const auto a = exif_number("Exif.GPSInfo.GPSAltitude")) {
       const auto ref = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSAltitudeRef"));
       m.gps_alt_m = (ref != exif.end() && ref->count() > 0 && ref->toLong(0) == 1) ? -*a : *a;
@@ -144,7 +190,7 @@ DroneMetadata read_drone_metadata(const std::string& path) {
         for (const char* n : names)
           if (d.tagName() == n) {
             const auto x = number(d.toString());
-            if (!x) fail(path, std::string("malformed XMP ") + prefix + ":" + n + ": '" + d.toString() + "'");
+            if (!x) m.problems.push_back(std::string("malformed XMP ") + prefix + ":" + n + ": '" + d.toString() + "'");
             return x;
           }
       }
@@ -158,8 +204,9 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     if (!m.lat_deg) {
       const auto lat = xmp_number("drone-dji", {"GpsLatitude", "Latitude"});
       const auto lon = xmp_number("drone-dji", {"GpsLongitude", "GpsLongtitude", "Longitude"});  // DJI's own typo
-      if (lat && lon) {
-        if (std::abs(*lat) > 90 || std::abs(*lon) > 180) fail(path, "malformed XMP drone-dji GPS: out of range");
+      if (lat && lon && (std::abs(*lat) > 90 || std::abs(*lon) > 180)) {
+        m.problems.push_back("malformed XMP drone-dji GPS: out of range");
+      } else if (lat && lon) {
         m.lat_deg = lat;
         m.lon_deg = lon;
         m.position_from = "XMP drone-dji";
@@ -176,15 +223,18 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     m.flight_roll_deg = xmp_number("drone-dji", {"FlightRollDegree"});
     if (m.gimbal_yaw_deg || m.flight_yaw_deg) m.orientation_from = "XMP drone-dji";
     if (!m.gimbal_yaw_deg) {
-      m.gimbal_yaw_deg = xmp_number("drone-parrot", {"CameraYawDegree"});
-      m.gimbal_pitch_deg = xmp_number("drone-parrot", {"CameraPitchDegree"});
-      m.gimbal_roll_deg = xmp_number("drone-parrot", {"CameraRollDegree"});
-      if (m.gimbal_yaw_deg) m.orientation_from = "XMP drone-parrot";
+      if (const auto yaw = xmp_number("drone-parrot", {"CameraYawDegree"})) {  // else DJI's pitch and roll stay
+        m.gimbal_yaw_deg = yaw;
+        m.gimbal_pitch_deg = xmp_number("drone-parrot", {"CameraPitchDegree"});
+        m.gimbal_roll_deg = xmp_number("drone-parrot", {"CameraRollDegree"});
+        m.orientation_from = "XMP drone-parrot";
+      }
     }
     if (!m.gimbal_yaw_deg && !m.flight_yaw_deg) {
       m.gimbal_yaw_deg = xmp_number("Camera", {"Yaw"});  // Pix4D's camera namespace (senseFly, Sequoia)
       if (m.gimbal_yaw_deg) m.orientation_from = "XMP Camera (Pix4D)";
     }
+    if (!m.gimbal_yaw_deg && !m.flight_yaw_deg && m.gps_img_direction_deg) m.orientation_from = "EXIF GPSImgDirection";
     if (m.make.empty()) m.make = xmp_text("tiff", "Make");
     if (m.model.empty()) m.model = xmp_text("tiff", "Model");
   } catch (const Error&) {

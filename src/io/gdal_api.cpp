@@ -29,6 +29,8 @@ const GdalApi& gdal() {
 #undef SKYREG_GDAL_LOAD
     api.GDALAllRegister();
     api.CPLSetErrorHandler(api.CPLQuietErrorHandler);
+    // A truncated or corrupt JPEG (a half-copied photo) is an error, not a warning under grey rows.
+    api.CPLSetConfigOption("GDAL_ERROR_ON_LIBJPEG_WARNING", "TRUE");
   });
   if (!load_error.empty()) fail(load_error);
   return api;

@@ -25,7 +25,7 @@
   X(OSRExportToWktEx) X(GDALSetRasterUnitType) X(GDALFillRaster) X(GDALGetRasterColorInterpretation) \
   X(GDALSetMetadataItem) X(GDALGetRasterScale) X(GDALGetRasterOffset) X(GDALGetRasterColorTable)         \
   X(GDALGetColorEntryCount) X(GDALGetColorEntry) X(GDALGetPaletteInterpretation) X(GDALGetGCPCount)    \
-  X(GDALGetMetadata)
+  X(GDALGetMetadata) X(CPLSetConfigOption)
 
 namespace skyreg::io::detail {
 

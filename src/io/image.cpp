@@ -43,15 +43,19 @@ cv::Mat read_image_bgr(const std::string& path) {
   try {
     r = read_georaster(path);
   } catch (const Error&) {
-    fail(path, "not a readable image (corrupt or unsupported format)");
+    fail(path, "not a readable image (corrupt, truncated or of an unsupported format)");
   }
   // 16-bit files often hold a 10-, 12- or 14-bit sensor's values: each is scaled by the range its
   // largest value implies (2^bits - 1), so a 12-bit photo is not shown 16x too dark; a full-range
   // 16-bit image becomes exactly its 8-bit version (v / 257). Float images in [0, 1] are scaled by 255.
   double max_value = 0;
-  for (const cv::Mat& b : r.bands) {
+  for (size_t i = 0; i < r.bands.size(); ++i) {
+    const cv::Mat& b = r.bands[i];
     if (b.depth() == CV_8U) continue;
-    if (b.depth() != CV_16U && b.depth() != CV_32F && b.depth() != CV_64F) fail(path, "not an 8- or 16-bit (or float) image");
+    if (b.depth() != CV_16U && b.depth() != CV_32F && b.depth() != CV_64F)
+      fail(path, std::string("not an 8- or 16-bit unsigned (or float) image: its pixels are ") +
+                     (b.depth() == CV_16S ? "signed 16-bit" : b.depth() == CV_32S ? "32-bit integers" : "of another type"));
+    if (int(i) + 1 == r.alpha_band) continue;  // an alpha band's 65535 says nothing of the colours' bit depth
     double hi = 0;
     cv::minMaxLoc(b, nullptr, &hi);
     max_value = std::max(max_value, hi);

@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 
 #include <exiv2/exiv2.hpp>
+#include <opencv2/core.hpp>
 
 #include <cmath>
 #include <cstdio>
@@ -15,6 +16,7 @@
 #include <sstream>
 
 #include "skyreg/core/fs.hpp"
+#include "skyreg/io/drone_metadata.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -445,6 +447,40 @@ void write_exif(const std::string& path, const TrueCamera& c, double f35, double
   image->writeMetadata();
 }
 
+void erase_metadata(const std::string& path, std::initializer_list<const char*> keys) {
+  auto image = Exiv2::ImageFactory::open(path);
+  ASSERT_TRUE(image.get() != nullptr);
+  image->readMetadata();
+  for (const char* k : keys) {
+    const std::string key = k;
+    if (key.rfind("Xmp.", 0) == 0) {
+      auto it = image->xmpData().findKey(Exiv2::XmpKey(key));
+      if (it != image->xmpData().end()) image->xmpData().erase(it);
+    } else {
+      auto it = image->exifData().findKey(Exiv2::ExifKey(key));
+      if (it != image->exifData().end()) image->exifData().erase(it);
+    }
+  }
+  image->writeMetadata();
+}
+
+template <typename T>
+void set_exif(const std::string& path, const char* key, const T& value) {
+  auto image = Exiv2::ImageFactory::open(path);
+  ASSERT_TRUE(image.get() != nullptr);
+  image->readMetadata();
+  image->exifData()[key] = value;
+  image->writeMetadata();
+}
+
+void set_xmp(const std::string& path, const char* key, const std::string& value) {
+  auto image = Exiv2::ImageFactory::open(path);
+  ASSERT_TRUE(image.get() != nullptr);
+  image->readMetadata();
+  image->xmpData()[key] = value;
+  image->writeMetadata();
+}
+
 double wrap180(double a) { return std::remainder(a, 360.0); }
 }  // namespace
 
@@ -573,11 +609,17 @@ TEST(RealReferences, BadReferencesAndMetadataGiveOneClearLineAndWriteNothing) {
   const std::string bad_gps = (scratch() / "bad_gps.jpg").string();
   io::write_image(bad_gps, img);
   write_exif(bad_gps, c, 24, 0, /*malformed_gps=*/true);
-  expect_one_error_line(run("info " + bad_gps), "malformed EXIF Exif.GPSInfo.GPSLatitude");
+  // A malformed tag hides none of the others: info lists it as unusable, and --prior exif, with the
+  // XMP position gone too, says why it has none.
+  const Result bad_info = run("info " + bad_gps);
+  EXPECT_EQ(bad_info.code, 0) << bad_info.err;
+  EXPECT_NE(bad_info.out.find("unusable: malformed EXIF Exif.GPSInfo.GPSLatitude"), std::string::npos) << bad_info.out;
+  EXPECT_NE(bad_info.out.find("(XMP drone-dji)"), std::string::npos) << bad_info.out;
+  erase_metadata(bad_gps, {"Xmp.drone-dji.GpsLatitude", "Xmp.drone-dji.GpsLongitude"});
   expect_one_error_line(
       run("register --query " + bad_gps + " --reference " + tile + " --dem " + dsm + " --method homography --prior exif --out " +
           out.string()),
-      "malformed EXIF");
+      "no GPS position in its EXIF or XMP; malformed EXIF Exif.GPSInfo.GPSLatitude");
   const std::string garbage = (scratch() / "garbage_exif.jpg").string();
   {
     io::write_image(garbage, img);
@@ -773,4 +815,95 @@ TEST(RealReferences, StoredNumbersColourTablesAndMirroredGridsAreReadAsWhatTheyM
   expect_one_error_line(run("register --query " + query_png(d) + " --reference " + gcp + " --method homography --out " +
                             (scratch() / "gcp_out").string()),
                         "ground control points, not by a geotransform: orthorectify it");
+}
+
+// Photos as they reach users after the camera: turned to portrait by a viewer (the EXIF size is
+// still the camera's), resized without their EXIF size, with a void GPS fix, with an EXIF
+// Orientation, a 12-bit TIFF with a 16-bit alpha band, a JPEG cut short. Each gives its true focal
+// or says what it cannot give.
+TEST(RealReferences, PhotosTurnedResizedOrCutShortGiveTheirTrueValuesOrSaySo) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const TrueCamera c = true_camera(d);
+  const cv::Mat img = io::read_image_bgr(query_png(d));
+  const double f35 = c.focal_px * std::hypot(36.0, 24.0) / std::hypot(double(img.cols), double(img.rows));
+  const std::string tile = (ref_dir(d) / "tile.tif").string(), dsm = (ref_dir(d) / "dsm.tif").string();
+  // Taken at 10x this size (the EXIF size and the calibrated focal are the camera's), then turned to
+  // portrait: the focal of these pixels is the true one, by the long sides.
+  cv::Mat portrait;
+  cv::rotate(img, portrait, cv::ROTATE_90_CLOCKWISE);
+  const std::string turned = (scratch() / "turned.jpg").string();
+  io::write_image(turned, portrait);
+  write_exif(turned, c, f35, c.heading_deg);
+  set_exif(turned, "Exif.Photo.PixelXDimension", uint32_t(10 * img.cols));
+  set_exif(turned, "Exif.Photo.PixelYDimension", uint32_t(10 * img.rows));
+  set_xmp(turned, "Xmp.drone-dji.CalibratedFocalLength", std::to_string(10 * c.focal_px));
+  {
+    const io::DroneMetadata m = io::read_drone_metadata(turned);
+    std::string how;
+    EXPECT_TRUE(m.turned_against_exif_size(portrait.cols, portrait.rows));
+    EXPECT_NEAR(*m.focal_px(portrait.cols, portrait.rows, &how), c.focal_px, 1e-3) << how;
+    EXPECT_NE(how.find("long sides"), std::string::npos) << how;
+  }
+  // Its yaw is the camera's, not these pixels' heading: refused rather than used 90 degrees off.
+  expect_one_error_line(run("register --query " + turned + " --reference " + tile + " --dem " + dsm +
+                            " --method pnp-dem --heading exif --out " + (scratch() / "turned_out").string()),
+                        "it was turned after it was taken");
+  // Resized to this size without an EXIF size: FocalLength x FocalPlaneXResolution is the full
+  // camera's (10x), the 35 mm equivalent is not, and it is the one used.
+  const std::string resized = (scratch() / "resized.jpg").string();
+  io::write_image(resized, img);
+  write_exif(resized, c, f35, c.heading_deg);
+  set_exif(resized, "Exif.Photo.FocalPlaneXResolution", Exiv2::URational(int(std::lround(10 * c.focal_px / 8.8 * 1000)), 1000));
+  set_exif(resized, "Exif.Photo.FocalPlaneResolutionUnit", uint16_t(4));  // per mm
+  {
+    const io::DroneMetadata m = io::read_drone_metadata(resized);
+    std::string how;
+    EXPECT_NEAR(*m.focal_px(img.cols, img.rows, &how), c.focal_px, 0.02 * c.focal_px) << how;
+    EXPECT_NE(how.find("resized"), std::string::npos) << how;
+  }
+  // A void fix (GPSStatus V): its EXIF position is not used, and info says why.
+  const std::string void_fix = (scratch() / "void_fix.jpg").string();
+  io::write_image(void_fix, img);
+  write_exif(void_fix, c, f35, c.heading_deg);
+  set_exif(void_fix, "Exif.GPSInfo.GPSStatus", std::string("V"));
+  {
+    const io::DroneMetadata m = io::read_drone_metadata(void_fix);
+    EXPECT_EQ(m.position_from, "XMP drone-dji");  // the XMP position stands
+    ASSERT_EQ(m.problems.size(), 1u);
+    EXPECT_NE(m.problems[0].find("no fix"), std::string::npos);
+  }
+  // EXIF Orientation 6: registered as stored, and said on stderr and in summary.json.
+  const std::string oriented = (scratch() / "oriented.jpg").string();
+  io::write_image(oriented, img);
+  write_exif(oriented, c, f35, c.heading_deg);
+  set_exif(oriented, "Exif.Image.Orientation", uint16_t(6));
+  const fs::path oriented_out = scratch() / "oriented_out";
+  const Result o = run("register --query " + oriented + " --reference " + tile + " --method homography --out " +
+                       oriented_out.string());
+  ASSERT_EQ(o.code, 0) << o.err;
+  EXPECT_NE(o.err.find("EXIF Orientation 6"), std::string::npos) << o.err;
+  EXPECT_EQ(io::read_json((oriented_out / "summary.json").string())["query_exif_orientation"], 6);
+  // 12-bit colours with a 16-bit alpha band: scaled by the colours' range, not the alpha's.
+  io::GeoRaster rgba;
+  rgba.width = img.cols;
+  rgba.height = img.rows;
+  std::vector<cv::Mat> ch;
+  cv::split(img, ch);
+  for (const int k : {2, 1, 0}) {
+    cv::Mat b;
+    ch[size_t(k)].convertTo(b, CV_16U, 16.0);
+    rgba.bands.push_back(b);
+  }
+  rgba.bands.push_back(cv::Mat(img.rows, img.cols, CV_16U, cv::Scalar(65535)));
+  const std::string four = (scratch() / "q12a_raw.tif").string(), q12a = (scratch() / "q12a.tif").string();
+  io::write_geotiff(four, rgba);
+  ASSERT_EQ(sh("gdal_translate -q -colorinterp red,green,blue,alpha " + four + " " + q12a).code, 0);
+  EXPECT_LE(cv::norm(io::read_image_bgr(q12a), img, cv::NORM_INF), 1.0);
+  // A JPEG cut short (a half-copied photo): an error, not grey rows.
+  const std::string full = read_text_file(oriented), cut = (scratch() / "cut.jpg").string();
+  std::ofstream(cut, std::ios::binary) << full.substr(0, full.size() / 2);
+  expect_one_error_line(run("register --query " + cut + " --reference " + tile + " --method homography --out " +
+                            (scratch() / "cut_out").string()),
+                        "not a readable image (corrupt, truncated");
 }

@@ -182,6 +182,18 @@ TEST(MedianGps, SelectionsFromTheDensePassGiveTheSameAnswer) {
   EXPECT_EQ(evaluate_median_gps(gt, small, geo::kSkyRegEarthRadiusM, &gs2, &ps2).pred_num_valid, 500);
 }
 
+// A prediction at another resolution is resized; one turned a quarter is refused, not scored.
+TEST(Dense, APredictionTurnedAQuarterIsRefusedNotResized) {
+  const io::LatLonMap gt = grid(8, 12, 40.0, -80.0, 1e-4);
+  EXPECT_NO_THROW(evaluate_dense(gt, grid(4, 6, 40.0, -80.0, 2e-4)));
+  try {
+    evaluate_dense(gt, grid(12, 8, 40.0, -80.0, 1e-4));
+    FAIL() << "a transposed prediction was scored";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("one is portrait, the other landscape"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Dense, EmptyGroundTruthIsAnErrorNotACrash) {
   io::LatLonMap empty;
   empty.lat = Raster<double>(0, 4);
