@@ -139,7 +139,6 @@ int run_register(RegisterCli c) {
     c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
-  pipeline::prepare_output_folder(c.out);  // a bad --out said now, not after the registration
   // Viewers turn a photo by its EXIF Orientation; skyreg registers the pixels as stored (the frame its
   // EXIF/XMP describe), so the outputs are on that grid: said, so that nobody lines them up turned.
   int orientation = 1;
@@ -164,9 +163,13 @@ int run_register(RegisterCli c) {
                  ref.tile_read->scale != 1 ? (", read at 1/" + std::to_string(ref.tile_read->scale).substr(0, 4) +
                                               " resolution (--max-ref-side)").c_str()
                                            : "");
+  if (ref.surface.unit_from.rfind("assumed like", 0) == 0)  // feet taken for heights: worth a line
+    std::fprintf(stderr, "reference: %s declares no height unit; its heights are taken in %s, like its axes "
+                         "(--dem-unit says otherwise)\n", ref.surface.path.c_str(), ref.surface.unit.c_str());
   if (ref.surface.uncovered_pixels > 0)
     std::fprintf(stderr, "reference: %zu tile pixels have no height in %s (left invalid)\n", ref.surface.uncovered_pixels,
                  ref.surface.path.c_str());
+  pipeline::prepare_output_folder(c.out);  // a bad --out said now, not after the registration
   io::LatLonMap truth;
   std::optional<camera::PinholeCamera> truth_camera;
   if (!c.query_npz.empty()) {
@@ -176,7 +179,12 @@ int run_register(RegisterCli c) {
                                                         truth_camera ? &*truth_camera : nullptr);
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
-  pipeline::write_outputs(r, q, ref, c.out);
+  try {
+    pipeline::write_outputs(r, q, ref, c.out);
+  } catch (const Error& e) {
+    if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; and its summary.json was not written: " + e.what());
+    throw;
+  }
   if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; see " + c.out + "/summary.json");
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
               size_t(r.summary["valid_pixels"]), double(r.summary["median_gps"]["lat_deg"]),

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -109,7 +110,11 @@ void remove_stale_temporaries(const std::string& dir) {
     const long pid = std::strtol(rest.c_str(), &end, 10);
     if (pid <= 0 || end == rest.c_str() || *end != '-') continue;
     if (::kill(pid_t(pid), 0) == 0 || errno != ESRCH) continue;  // still running (or not ours to judge)
+    // Ten minutes untouched too: a process of another host or PID namespace writing into a shared
+    // folder looks gone from here, but its temporaries are fresh (a write takes seconds).
     std::error_code rm;
+    const auto age = fs::file_time_type::clock::now() - fs::last_write_time(it->path(), rm);
+    if (rm || age < std::chrono::minutes(10)) continue;
     fs::remove_all(it->path(), rm);
   }
 }

@@ -186,8 +186,8 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
   r.pred_cols = pred_in.cols();
   // Resizing is for a prediction made at another resolution; one turned a quarter (a transposed map,
   // or a photo turned by its EXIF orientation) would be scored against the wrong pixels.
-  if (gt.rows() != gt.cols() && pred_in.rows() != pred_in.cols() &&
-      (gt.rows() > gt.cols()) != (pred_in.rows() > pred_in.cols()))
+  const double gt_aspect = std::log(double(gt.cols()) / gt.rows()), pred_aspect = std::log(double(pred_in.cols()) / pred_in.rows());
+  if (std::abs(pred_aspect - gt_aspect) > std::abs(pred_aspect + gt_aspect) + std::log(1.05))  // transposed fits better
     fail("the prediction is " + std::to_string(pred_in.cols()) + "x" + std::to_string(pred_in.rows()) +
          " (width x height) and the ground truth " + std::to_string(gt.cols()) + "x" + std::to_string(gt.rows()) +
          ": one is portrait, the other landscape, so it is not resized to it (a transposed map, or a turned photo?)");

@@ -4,6 +4,7 @@
 
 #include <exiv2/exiv2.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -101,7 +102,8 @@ std::optional<double> DroneMetadata::focal_px(int width, int height, std::string
     if (exif_width > 0) {
       const bool turned = turned_against_exif_size(width, height);
       say(std::string(source) + (turned ? ", scaled by the long sides (the pixels are turned against the EXIF size)" : ""));
-      return px * (turned ? double(width) / exif_height : double(width) / exif_width);
+      return px * (turned ? double(std::max(width, height)) / std::max(exif_width, exif_height)
+                          : double(width) / exif_width);
     }
     // No EXIF size to tell a resized copy: the 35 mm equivalent, which does not depend on the size, checks it.
     if (from_35mm && std::abs(std::log(px / *from_35mm)) > std::log(1.15)) {
@@ -166,8 +168,13 @@ DroneMetadata read_drone_metadata(const std::string& path) {
       }
     }
     if (const auto o = exif_number("Exif.Image.Orientation"); o && *o >= 1 && *o <= 8) m.orientation = int(*o);
-    if (const auto dir = exif_number("Exif.GPSInfo.GPSImgDirection"); dir && *dir >= 0 && *dir <= 360)
-      m.gps_img_direction_deg = *dir;
+    if (const auto dir = exif_number("Exif.GPSInfo.GPSImgDirection"); dir && *dir >= 0 && *dir <= 360) {
+      const std::string ref = text("Exif.GPSInfo.GPSImgDirectionRef");
+      if (ref.empty() || ref[0] == 'T' || ref[0] == 't')
+        m.gps_img_direction_deg = *dir;
+      else  // magnetic north is 10-20 degrees off true north in places
+        m.problems.push_back("EXIF GPSImgDirection is magnetic (GPSImgDirectionRef " + ref + "), not true north");
+    }
     if (const auto a = exif_number("Exif.GPSInfo.GPSAltitude")) {
       const auto ref = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSAltitudeRef"));
       m.gps_alt_m = (ref != exif.end() && ref->count() > 0 && ref->toLong(0) == 1) ? -*a : *a;

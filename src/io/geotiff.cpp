@@ -5,6 +5,7 @@
 #include <cctype>
 #include <cmath>
 #include <memory>
+#include <optional>
 
 #include "gdal_api.hpp"
 #include "skyreg/core/error.hpp"
@@ -163,22 +164,16 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
   r.gcp_count = g.GDALGetGCPCount(ds);
   char** rpc = g.GDALGetMetadata(ds, "RPC");
   r.has_rpc = rpc && rpc[0];
-  if (r.palette) {  // read as the table's colours: red, green, blue (+ alpha)
-    GDALColorTableH table = g.GDALGetRasterColorTable(g.GDALGetRasterBand(ds, 1));
-    bool transparent = false;
-    for (int k = 0; k < g.GDALGetColorEntryCount(table); ++k)
-      if (const GDALColorEntry* e = g.GDALGetColorEntry(table, k)) transparent = transparent || e->c4 < 255;
-    r.band_names = {"red", "green", "blue"};
-    if (transparent) {
-      r.band_names.push_back("alpha");
-      r.alpha_band = 4;
-    }
+  if (r.palette) {  // read as the table's colours and their alpha (the nodata index transparent)
+    r.band_names = {"red", "green", "blue", "alpha"};
+    r.alpha_band = 4;
   }
   return r;
 }
 
-// Colour-table indices (any integer type) as the table's colours, one CV_8U band per component.
-std::vector<cv::Mat> expand_palette(const std::string& path, GDALRasterBandH band, const cv::Mat& index, size_t bands) {
+// Colour-table indices (any integer type) as the table's red, green, blue and alpha (CV_8U each). The
+// nodata index, and an index past the table's end, are transparent black.
+std::vector<cv::Mat> expand_palette(GDALRasterBandH band, const cv::Mat& index, const std::optional<double>& nodata) {
   const auto& g = gdal();
   GDALColorTableH table = g.GDALGetRasterColorTable(band);
   const int n = g.GDALGetColorEntryCount(table);
@@ -189,14 +184,13 @@ std::vector<cv::Mat> expand_palette(const std::string& path, GDALRasterBandH ban
                         uint8_t(std::clamp<int>(e->c3, 0, 255)), uint8_t(std::clamp<int>(e->c4, 0, 255))};
   cv::Mat idx;
   index.convertTo(idx, CV_32S);
-  std::vector<cv::Mat> out(bands);
+  std::vector<cv::Mat> out(4);
   for (auto& m : out) m = cv::Mat(index.rows, index.cols, CV_8U, cv::Scalar(0));
   for (int y = 0; y < idx.rows; ++y)
     for (int x = 0; x < idx.cols; ++x) {
       const int k = idx.at<int32_t>(y, x);
-      if (k < 0 || k >= n) fail(path, "a pixel's colour-table index " + std::to_string(k) + " is outside its " +
-                                          std::to_string(n) + "-colour table");
-      for (size_t c = 0; c < bands; ++c) out[c].at<uint8_t>(y, x) = lut[size_t(k)][c];
+      if (k < 0 || k >= n || (nodata && double(k) == *nodata)) continue;
+      for (size_t c = 0; c < 4; ++c) out[c].at<uint8_t>(y, x) = lut[size_t(k)][c];
     }
   return out;
 }
@@ -217,7 +211,8 @@ void read_bands(const std::string& path, GDALDatasetH ds, int x0, int y0, int w,
     if (g.GDALRasterIOEx(band, GF_Read, x0, y0, w, h, m.data, out_w, out_h, gdal_type(depth), 0, 0, &extra) != CE_None)
       fail(path, "cannot read band " + std::to_string(b) + ": " + gdal_error(g));
     if (r.palette) {
-      r.bands = expand_palette(path, band, m, r.band_names.size());
+      r.bands = expand_palette(band, m, r.nodata);
+      r.nodata.reset();  // an index, now the alpha band's 0
       return;
     }
     r.bands.push_back(m);

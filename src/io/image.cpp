@@ -38,12 +38,15 @@ GeoRaster image_raster(const std::string& path, const cv::Mat& image) {
 // GDAL in at start-up anyway, is not linked at all.
 cv::Mat read_image_bgr(const std::string& path) {
   if (!detail::is_in_memory(path) && !path_exists(path)) fail(path, "no such file");
+  if (path_is_directory(path)) fail(path, "is a folder, not an image");
   detail::gdal();  // a missing GDAL is reported as such, not as a corrupt image
   GeoRaster r;
   try {
     r = read_georaster(path);
-  } catch (const Error&) {
-    fail(path, "not a readable image (corrupt, truncated or of an unsupported format)");
+  } catch (const Error& e) {
+    std::string why = e.what();  // "<path>: <GDAL's or skyreg's reason>"
+    if (why.rfind(path + ": ", 0) == 0) why = why.substr(path.size() + 2);
+    fail(path, "not a readable image (corrupt, truncated or of an unsupported format): " + why);
   }
   // 16-bit files often hold a 10-, 12- or 14-bit sensor's values: each is scaled by the range its
   // largest value implies (2^bits - 1), so a 12-bit photo is not shown 16x too dark; a full-range

@@ -125,12 +125,15 @@ GridImage warp_onto_grid(const cv::Mat& query, const io::LatLonMap& m, const std
     const double ax = gx[a], ay = gy[a], bx = gx[b], by = gy[b], cx = gx[c], cy = gy[c];
     const double area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
     if (std::abs(area) < 1e-12) return;
-    const int x0 = std::max(0, int(std::ceil(std::min({ax, bx, cx})))),
-              x1 = std::min(W - 1, int(std::floor(std::max({ax, bx, cx}))));
-    const int y0 = std::max(0, int(std::ceil(std::min({ay, by, cy})))),
-              y1 = std::min(H - 1, int(std::floor(std::max({ay, by, cy}))));
+    // Clamped as doubles first: a point far off the grid must not overflow an int.
+    const auto clamp_px = [](double x, int hi) { return int(std::clamp(x, -1.0, double(hi) + 1)); };
+    const int x0 = std::max(0, clamp_px(std::ceil(std::min({ax, bx, cx})), W)),
+              x1 = std::min(W - 1, clamp_px(std::floor(std::max({ax, bx, cx})), W));
+    const int y0 = std::max(0, clamp_px(std::ceil(std::min({ay, by, cy})), H)),
+              y1 = std::min(H - 1, clamp_px(std::floor(std::max({ay, by, cy})), H));
     const double za = with_alt ? m.alt.ptr()[a] : 0, zb = with_alt ? m.alt.ptr()[b] : 0, zc = with_alt ? m.alt.ptr()[c] : 0;
     const bool z_known = std::isfinite(za) && std::isfinite(zb) && std::isfinite(zc);
+    constexpr float kUnknown = -std::numeric_limits<float>::max();  // below any known height, above "nothing"
     constexpr double kEdge = -1e-9;  // pixel centres on a shared edge belong to both triangles
     for (int y = y0; y <= y1; ++y)
       for (int x = x0; x <= x1; ++x) {
@@ -138,12 +141,13 @@ GridImage warp_onto_grid(const cv::Mat& query, const io::LatLonMap& m, const std
         const double wb = ((cx - x) * (ay - y) - (cy - y) * (ax - x)) / area;
         const double wc = 1 - wa - wb;
         if (wa < kEdge || wb < kEdge || wc < kEdge) continue;
-        const float z = z_known ? float(wa * za + wb * zb + wc * zc) : 0.f;
+        const float z = z_known ? float(wa * za + wb * zb + wc * zc) : kUnknown;
         float& t = top.at<float>(y, x);
         if (z < t) continue;
         t = z;
-        map_x.at<float>(y, x) = float(wa * ua + wb * ub + wc * uc);
-        map_y.at<float>(y, x) = float(wa * va + wb * vb + wc * vc);
+        map_x.at<float>(y, x) = float(std::max(0.0, wa * ua + wb * ub + wc * uc));
+        map_y.at<float>(y, x) = float(std::max(0.0, wa * va + wb * vb + wc * vc));
+        out.covered.at<uint8_t>(y, x) = 255;
       }
   };
   for (int v = 0; v < qr; ++v)
@@ -171,7 +175,6 @@ GridImage warp_onto_grid(const cv::Mat& query, const io::LatLonMap& m, const std
       if (!k11 && k00 && k01 && k10) draw(i00, i01, i10, u, v, u + 1, v, u, v + 1);
     }
   cv::remap(query, out.bgr, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-  out.covered = map_x >= 0;
   out.bgr.setTo(cv::Scalar(0, 0, 0), ~out.covered);
   return out;
 }
@@ -217,6 +220,8 @@ std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& prop
 void prepare_output_folder(const std::string& dir) {
   ensure_directory(dir);
   remove_stale_temporaries(dir);
+  for (const char* f : kMaps) check_replaceable(fs::path(dir) / f);
+  check_replaceable(fs::path(dir) / "summary.json");
   // Can files be made here? (A read-only folder, or a full or read-only file system.)
   const fs::path probe = fs::path(dir) / (std::string(kTemporaryPrefix) + std::to_string(::getpid()) + "-probe");
   std::error_code ec;
@@ -319,23 +324,42 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
     fs::remove_all(stage, ec);
     throw;
   }
-  // Moved into place one after the other, the summary last; a failed registration removes the maps of
-  // an earlier run so that none of them is taken for this run's.
-  for (const char* f : kMaps) {
-    if (r.ok)
-      fs::rename(stage / f, d / f, ec);
-    else
-      fs::remove(d / f, ec);
+  // The earlier run's files are moved aside into the stage, then this run's into place, the summary
+  // last; if a move fails, this run's files are taken out and the earlier ones put back. A failed
+  // registration's maps are none: the earlier run's maps go with the stage, so that none is taken
+  // for this run's. (A kill in between leaves no summary.json: an incomplete folder says so.)
+  const fs::path previous = stage / "previous";
+  ensure_directory(previous.string());
+  std::vector<std::string> names(std::begin(kMaps), std::end(kMaps));
+  names.push_back("summary.json");
+  std::vector<std::string> aside, placed;
+  const auto undo = [&] {
+    std::error_code e;
+    for (const std::string& f : placed) fs::remove(d / f, e);
+    for (const std::string& f : aside) fs::rename(previous / f, d / f, e);
+    fs::remove_all(stage, e);
+  };
+  for (const std::string& f : names) {
+    if (!fs::exists(fs::symlink_status(d / f, ec))) continue;
+    fs::rename(d / f, previous / f, ec);
     if (ec) {
       const std::string why = ec.message();
-      fs::remove_all(stage, ec);
-      fail((d / f).string(), (r.ok ? "cannot move into place: " : "cannot remove: ") + why);
+      undo();
+      fail((d / f).string(), "cannot replace it: " + why + "; the output folder is as it was");
     }
+    aside.push_back(f);
   }
-  fs::rename(stage / "summary.json", d / "summary.json", ec);
-  const std::string why = ec ? ec.message() : "";
+  for (const std::string& f : names) {
+    if (!fs::exists(stage / f)) continue;  // a failed registration has its summary only
+    fs::rename(stage / f, d / f, ec);
+    if (ec) {
+      const std::string why = ec.message();
+      undo();
+      fail((d / f).string(), "cannot move into place: " + why + "; the output folder is as it was");
+    }
+    placed.push_back(f);
+  }
   fs::remove_all(stage, ec);
-  if (!why.empty()) fail((d / "summary.json").string(), "cannot move into place: " + why);
 }
 
 }  // namespace skyreg::pipeline

@@ -23,6 +23,12 @@ std::string fixed(double x, int digits) {
   return b;
 }
 
+// The nodata value as the band stores it: a Float32 band's -9999.9 is float(-9999.9), not the double.
+double stored_nodata(double nodata, int depth) {
+  if (depth == CV_32F) return double(float(nodata));
+  return nodata;
+}
+
 // 255 where a float band is NaN. Not `m != m`: OpenCV's vectorised compare does not see NaN as
 // unequal to itself (a 10x10 CV_64F matrix of NaNs gives no 255).
 cv::Mat nan_mask(const cv::Mat& m) {
@@ -47,7 +53,8 @@ cv::Mat to_8bit(const std::vector<cv::Mat>& bgr_bands, const std::optional<doubl
     return out;
   }
   const size_t pixels = bgr_bands.front().total(), stride = std::max<size_t>(1, 3 * pixels / 1000000);
-  const auto usable = [&](double x) { return std::isfinite(x) && !(nodata && x == *nodata); };
+  const double nd = nodata ? stored_nodata(*nodata, bgr_bands.front().depth()) : 0;
+  const auto usable = [&](double x) { return std::isfinite(x) && !(nodata && x == nd); };
   std::vector<double> sample;
   for (const cv::Mat& band : bgr_bands) {
     for (size_t i = 0; i < pixels; i += stride) {
@@ -78,7 +85,7 @@ cv::Mat to_8bit(const std::vector<cv::Mat>& bgr_bands, const std::optional<doubl
     band.convertTo(eight[k], CV_8U, scale, -lo * scale);  // saturating
     if (band.depth() == CV_32F || band.depth() == CV_64F || nodata) {
       cv::Mat bad = nan_mask(band);
-      if (nodata) bad |= band == *nodata;
+      if (nodata && !std::isnan(*nodata)) bad |= band == stored_nodata(*nodata, band.depth());
       if (band.depth() == CV_32F || band.depth() == CV_64F) {
         cv::Mat inf = cv::abs(band) == std::numeric_limits<double>::infinity();
         bad |= inf;
@@ -101,7 +108,8 @@ Raster<uint8_t> imagery_mask(const io::GeoRaster& tile) {
       if (alpha && int(b) + 1 == tile.alpha_band) continue;
       cv::Mat d;
       tile.bands[b].convertTo(d, CV_64F);
-      all_nodata &= std::isnan(*tile.nodata) ? nan_mask(d) : cv::Mat(d == *tile.nodata);
+      all_nodata &= std::isnan(*tile.nodata) ? nan_mask(d)
+                                             : cv::Mat(d == stored_nodata(*tile.nodata, tile.bands[b].depth()));
     }
     for (int v = 0; v < tile.height; ++v)
       for (int u = 0; u < tile.width; ++u)
@@ -309,12 +317,6 @@ std::string unmirror(io::GeoRaster& r) {
     b = f;
   }
   return rows ? "rows" : "columns";
-}
-
-// The nodata value as the band stores it: a Float32 band's -9999.9 is float(-9999.9), not the double.
-double stored_nodata(double nodata, int depth) {
-  if (depth == CV_32F) return double(float(nodata));
-  return nodata;
 }
 
 Placed read_placed(const std::string& path, const std::string& hint) {

@@ -460,12 +460,22 @@ TEST(Cli, RegisterReplacesTheOutputFolderAsAWhole) {
   // overlay.png is now a folder: the second query's run must not replace the first's latlon.npz.
   fs::remove(out / "overlay.png");
   fs::create_directory(out / "overlay.png");
-  const fs::path stale = out / ".tmp-99999999-latlon.tif";  // no such process
+  // Left by killed runs (no such process, an hour ago): a file, and a staging folder with a file.
+  const fs::path stale = out / ".tmp-99999999-latlon.tif", stale_stage = out / ".tmp-99999998-outputs";
   { std::ofstream(stale) << "cut short"; }
+  fs::create_directories(stale_stage / "previous");
+  { std::ofstream(stale_stage / "previous" / "latlon.npz") << "cut short"; }
+  for (const fs::path& p : {stale, stale_stage / "previous" / "latlon.npz", stale_stage / "previous", stale_stage})
+    fs::last_write_time(p, fs::file_time_type::clock::now() - std::chrono::hours(1));
+  const fs::path fresh = out / ".tmp-99999997-mosaic.tif";  // another host's write going on now
+  { std::ofstream(fresh) << "being written"; }
   expect_one_error_line(run("register --query " + query("1") + args + out.string()), "overlay.png: is in the way");
   EXPECT_EQ(read_file(out / "latlon.npz"), before);
   EXPECT_EQ(read_file(out / "summary.json"), summary_before);
   EXPECT_FALSE(fs::exists(stale));
+  EXPECT_FALSE(fs::exists(stale_stage));
+  EXPECT_TRUE(fs::exists(fresh));
+  fs::remove(fresh);
   for (const auto& e : fs::directory_iterator(out))
     EXPECT_NE(e.path().filename().string().rfind(".tmp-", 0), 0u) << e.path();
   fs::remove(out / "overlay.png");

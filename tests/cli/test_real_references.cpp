@@ -762,32 +762,71 @@ TEST(RealReferences, StoredNumbersColourTablesAndMirroredGridsAreReadAsWhatTheyM
   {
     const io::GeoRaster g = io::read_georaster(grey), p = io::read_georaster(pal);
     ASSERT_TRUE(p.palette);
-    ASSERT_EQ(p.bands.size(), 3u);
+    ASSERT_EQ(p.bands.size(), 4u);  // red, green, blue, alpha
     cv::Mat want = 255 - g.bands[0];
     for (int c = 0; c < 3; ++c) EXPECT_EQ(cv::norm(p.bands[size_t(c)], want, cv::NORM_INF), 0.0) << c;
+    EXPECT_EQ(p.alpha_band, 4);
+    EXPECT_EQ(cv::countNonZero(p.bands[3] != 255), 0);
+  }
+  // With an index as nodata (as a paletted mosaic's collar has): its pixels are transparent, not its colour.
+  {
+    const io::GeoRaster g = io::read_georaster(grey);
+    const int index = g.bands[0].at<uint8_t>(g.height / 2, g.width / 2);
+    const std::string pal_nd = (scratch() / "pal_nodata.tif").string();
+    ASSERT_EQ(sh("gdal_translate -q -a_nodata " + std::to_string(index) + " " + pal + " " + pal_nd).code, 0);
+    const io::GeoRaster p = io::read_georaster(pal_nd);
+    EXPECT_FALSE(p.nodata.has_value());
+    EXPECT_EQ(cv::countNonZero(p.bands[3] == 0), cv::countNonZero(g.bands[0] == index));
+    EXPECT_EQ(p.bands[3].at<uint8_t>(g.height / 2, g.width / 2), 0);
   }
   expect_one_error_line(run("register --query " + query_png(d) + " --reference " + tile + " --dem " + pal +
                             " --method homography --out " + (scratch() / "pal_dsm").string()),
                         "is a colour-table image, not heights");
-  // Mirror images of the ground: rows south to north, and columns west to east reversed. Read
-  // mirrored back, they are the tile itself, on its own grid.
-  for (const int flip : {0, 1}) {
-    io::GeoRaster m = io::read_georaster(tile);
+  // Mirror images of the ground: rows south to north, and columns west to east reversed, with the DSM
+  // mirrored alike (read on the tile's grid). Read mirrored back, they are the tile itself, on its
+  // own grid, whole and in a window around a prior.
+  const auto mirror = [&](const std::string& path, int flip, const std::string& to) {
+    io::GeoRaster m = io::read_georaster(path);
     auto& g = m.geotransform;
     if (flip == 0)
       g = {g[0] + m.height * g[2], g[1], -g[2], g[3] + m.height * g[5], g[4], -g[5]};
     else
       g = {g[0] + m.width * g[1], -g[1], g[2], g[3] + m.width * g[4], -g[4], g[5]};
     for (auto& b : m.bands) cv::flip(b, b, flip);
-    const std::string mirrored = (scratch() / ("mirrored_" + std::to_string(flip) + ".tif")).string();
-    io::write_geotiff(mirrored, m);
-    const recon::GeoReference got = load(mirrored, dsm);
+    io::write_geotiff(to, m);
+  };
+  for (const int flip : {0, 1}) {
+    const std::string mt = (scratch() / ("mirrored_" + std::to_string(flip) + ".tif")).string(),
+                      md = (scratch() / ("mirrored_dsm_" + std::to_string(flip) + ".tif")).string();
+    mirror(tile, flip, mt);
+    mirror(dsm, flip, md);
+    const recon::GeoReference got = load(mt, md);
     EXPECT_EQ(got.tile_read->mirrored, flip == 0 ? "rows" : "columns");
+    EXPECT_FALSE(got.surface.warped);
     EXPECT_EQ(cv::norm(got.bgr, plain.bgr, cv::NORM_INF), 0.0) << flip;
     for (int k = 0; k < 6; ++k)
       EXPECT_NEAR(got.grid->geotransform[size_t(k)], plain.grid->geotransform[size_t(k)],
                   1e-9 * (1 + std::abs(plain.grid->geotransform[size_t(k)])));
-    EXPECT_LE(max_alt_difference(got, plain), 1e-9);  // the DSM on the file's grid goes with it
+    EXPECT_LE(max_alt_difference(got, plain), 1e-9);
+    // A window: the plain tile's pixels at the same place.
+    recon::TileOptions o;
+    o.tile = mt;
+    o.dsm = md;
+    o.window = recon::GeoWindow{plain.geodetic.lat(200, 220), plain.geodetic.lon(200, 220), 60};
+    const recon::GeoReference w = recon::load_tile_reference(o, geo::EarthModel::sphere());
+    ASSERT_TRUE(w.tile_read->windowed());
+    const cv::Point2d c = w.grid->pixel_center_to_crs(0, 0), at = plain.grid->crs_to_pixel_center(c.x, c.y);
+    const int ox = int(std::lround(at.x)), oy = int(std::lround(at.y));
+    EXPECT_NEAR(at.x, ox, 1e-6);
+    EXPECT_NEAR(at.y, oy, 1e-6);
+    ASSERT_TRUE(ox >= 0 && oy >= 0 && ox + w.width() <= plain.width() && oy + w.height() <= plain.height());
+    EXPECT_EQ(cv::norm(w.bgr, plain.bgr(cv::Rect(ox, oy, w.width(), w.height())), cv::NORM_INF), 0.0) << flip;
+    double worst = 0;
+    for (int v = 0; v < w.height(); ++v)
+      for (int u = 0; u < w.width(); ++u)
+        if (std::isfinite(w.geodetic.alt(v, u)))
+          worst = std::max(worst, std::abs(w.geodetic.alt(v, u) - plain.geodetic.alt(oy + v, ox + u)));
+    EXPECT_LE(worst, 1e-6) << flip;  // the same heights, through ECEF and back
   }
   // A Float32 orthophoto whose nodata is NaN: its NaN pixels have no imagery.
   io::GeoRaster f = io::read_georaster(tile);

@@ -113,22 +113,26 @@ TEST(WarpOntoGrid, AnOcclusionEdgeIsLeftOpen) {
 // Two sheets over the same ground: the higher one is what the mosaic shows, as from above.
 TEST(WarpOntoGrid, WhereSheetsOverlapTheHigherPointWins) {
   const int w = 40, h = 20;
-  cv::Mat q(h, w, CV_8UC3, cv::Scalar(0, 0, 200));
-  q.colRange(20, 40).setTo(cv::Scalar(200, 0, 0));
+  // The left half (blue) is the higher one and drawn first, so "the last drawn wins" would show red.
+  cv::Mat q(h, w, CV_8UC3, cv::Scalar(200, 0, 0));
+  q.colRange(20, 40).setTo(cv::Scalar(0, 0, 200));
   io::LatLonMap m = all_valid(w, h);
   std::vector<double> gx(size_t(w * h)), gy(gx.size());
   for (int v = 0; v < h; ++v)
     for (int u = 0; u < w; ++u) {
-      // columns 0-19 and 20-39 land on the same 20 grid columns; the right half is 10 m higher
+      // columns 0-19 and 20-39 land on the same 20 grid columns; the left half is 10 m higher
       gx[size_t(v * w + u)] = 2 + (u % 20) * 1.0;
       gy[size_t(v * w + u)] = 2 + v;
-      m.alt(v, u) = u >= 20 ? 110 : 100;
+      m.alt(v, u) = u < 20 ? 110 : 100;
     }
   const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, 30, 30);
   const cv::Vec3b p = g.bgr.at<cv::Vec3b>(10, 10);
   EXPECT_EQ(g.covered.at<uint8_t>(10, 10), 255);
-  EXPECT_GT(p[0], 150) << p;  // blue: the right half, 10 m higher
+  EXPECT_GT(p[0], 150) << p;  // blue: the left half, 10 m higher
   EXPECT_LT(p[2], 50) << p;
+  // Without heights the last drawn shows (red): the order alone did not make it blue above.
+  m.alt = Raster<double>();
+  EXPECT_GT(pipeline::warp_onto_grid(q, m, gx, gy, 30, 30).bgr.at<cv::Vec3b>(10, 10)[2], 150);
 }
 
 namespace {

@@ -16,8 +16,8 @@ std::string read_text_file(const std::string& path);
 
 constexpr const char* kTemporaryPrefix = ".tmp-";
 bool is_temporary_name(const std::string& file_name);  // a write_atomically temporary (possibly stale)
-// Removes the temporaries in `dir` (files or folders) of processes that are gone: a write cut short
-// by SIGKILL leaves its temporary behind. Those of running processes are kept.
+// Removes the temporaries in `dir` (files or folders) of processes that are gone, untouched for ten
+// minutes: a write cut short by SIGKILL leaves its temporary behind. Those of running processes are kept.
 void remove_stale_temporaries(const std::string& dir);
 
 // Every regular file under `root` whose name ends in `suffix`, as paths relative to root, sorted like
