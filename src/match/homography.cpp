@@ -490,11 +490,41 @@ HomographyResult homography_of_one_turn(const cv::Mat& query_bgr, const Features
                 std::to_string(r.inliers) + " of " + std::to_string(r.matches) + " matches)";
     return r;
   }
+  cv::Point2d centre(0, 0);
+  for (int i = 0; i < inl.rows; ++i)
+    if (inl.at<uint8_t>(i)) centre += cv::Point2d(pq[size_t(i)]);
+  centre *= 1.0 / r.inliers;
+  if (const std::string why = implausible_homography(cv::Matx33d(H), centre); !why.empty()) {
+    r.failure = "the homography of " + std::to_string(r.inliers) + " inliers is no view of the ground: " + why;
+    return r;
+  }
   r.H = cv::Matx33d(H);
   r.ok = true;
   return r;
 }
 }  // namespace
+
+std::string implausible_homography(const cv::Matx33d& H, const cv::Point2d& p) {
+  const double w = H(2, 0) * p.x + H(2, 1) * p.y + H(2, 2);
+  if (!(std::abs(w) > 0)) return "it sends its inliers to infinity";
+  const double u = (H(0, 0) * p.x + H(0, 1) * p.y + H(0, 2)) / w, v = (H(1, 0) * p.x + H(1, 1) * p.y + H(1, 2)) / w;
+  // The Jacobian of the map at p: how a small step in the query moves in the reference.
+  const cv::Matx22d J((H(0, 0) - u * H(2, 0)) / w, (H(0, 1) - u * H(2, 1)) / w, (H(1, 0) - v * H(2, 0)) / w,
+                      (H(1, 1) - v * H(2, 1)) / w);
+  if (!(cv::determinant(J) > 0)) return "it mirrors the view";
+  cv::Vec2d s;
+  cv::SVD::compute(J, s, cv::SVD::NO_UV);
+  char b[96];
+  if (!(s[1] > 0) || s[0] / s[1] > 10) {
+    const double ratio = s[1] > 0 ? s[0] / s[1] : INFINITY;
+    if (ratio > 1000)
+      std::snprintf(b, sizeof b, "it squeezes the view onto a line (over 1000:1; no camera foreshortens over 10:1)");
+    else
+      std::snprintf(b, sizeof b, "it squeezes the view %.0f:1 (no camera foreshortens over 10:1)", ratio);
+    return b;
+  }
+  return "";
+}
 
 io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int w, int h, const recon::GeoReference& ref) {
   io::LatLonMap m = io::LatLonMap::unknown(w, h);

@@ -305,3 +305,18 @@ TEST(DetectorCombinations, DetectEachPartAndRefuseBinaryDescriptors) {
   EXPECT_FALSE(match::uses_mutual_matching(o));
 }
 }  // namespace combinations
+
+// A homography that mirrors the ground or squeezes it onto a line is no drone's view: refused, where
+// an oblique view's foreshortening is not.
+TEST(Homography, AViewThatMirrorsOrSqueezesTheGroundIsRefused) {
+  const cv::Point2d c(256, 192);
+  EXPECT_EQ(match::implausible_homography(cv::Matx33d::eye(), c), "");
+  // 0.4 px per query pixel, turned 30 degrees, with a perspective term of a ~45 degree oblique view.
+  const double a = 30 * M_PI / 180;
+  const cv::Matx33d oblique(0.4 * std::cos(a), -0.4 * std::sin(a), 100, 0.4 * std::sin(a), 0.4 * std::cos(a), 50, 0,
+                            -0.0012, 1);
+  EXPECT_EQ(match::implausible_homography(oblique, c), "");
+  EXPECT_NE(match::implausible_homography(cv::Matx33d(-1, 0, 500, 0, 1, 0, 0, 0, 1), c).find("mirrors"), std::string::npos);
+  const cv::Matx33d line(1, 0.98, 0, 1, 1, 0, 0, 0, 1);  // both axes onto nearly one direction
+  EXPECT_NE(match::implausible_homography(line, c).find("squeezes"), std::string::npos);
+}

@@ -90,6 +90,26 @@ TEST(WarpOntoGrid, AnAffineMapLeavesNoHolesAndSamplesThePhotoBack) {
   EXPECT_LT(sum / (3.0 * drawn), 0.5);
 }
 
+// A photo far finer than the grid (a 12 Mpx photo on a small tile): each grid pixel falls in a
+// block a fraction of a pixel wide, and is drawn all the same.
+TEST(WarpOntoGrid, APhotoFinerThanTheGridCoversItToo) {
+  const int w = 4000, h = 3000, W = 40, H = 30;
+  const cv::Mat q = texture(w, h, 5);
+  const io::LatLonMap m = all_valid(w, h);
+  std::vector<double> gx(size_t(w * h)), gy(gx.size());
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      gx[size_t(v * w + u)] = 2 + 0.008 * u;
+      gy[size_t(v * w + u)] = 2 + 0.008 * v;
+    }
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, W, H);
+  int drawn = 0;
+  for (int y = 2; y <= 25; ++y)
+    for (int x = 2; x <= 33; ++x) drawn += g.covered.at<uint8_t>(y, x) != 0;
+  EXPECT_EQ(drawn, 24 * 32);
+  EXPECT_EQ(g.covered.at<uint8_t>(0, 0), 0);
+}
+
 // An occlusion edge: the right half of the photo lands 40 px further right (the ground behind a
 // building). The 40 px between the halves are not smeared with the pixels on either side.
 TEST(WarpOntoGrid, AnOcclusionEdgeIsLeftOpen) {

@@ -172,6 +172,12 @@ HomographyResult estimate_homography(const cv::Mat& query_bgr, const cv::Mat& re
 // homography with the most inliers is kept.
 HomographyResult estimate_homography(const cv::Mat& query_bgr, const Features& ref_features, const MatchOptions& o);
 
+// Why H (query pixels to reference pixels) cannot be a drone's view of the ground at `query_point`
+// (the inliers' centroid), or "" when it can: a view from above never mirrors the ground (the
+// reference is read north-up, not mirrored), and its foreshortening stays under 10:1 (80 degrees
+// off nadir is 5.8:1); a homography fitted to matches on a line squeezes the view far more.
+std::string implausible_homography(const cv::Matx33d& H, const cv::Point2d& query_point);
+
 // lat/lon/alt of every query pixel through H (bilinear ECEF of the reference); invalid off the reference.
 io::LatLonMap transfer_by_homography(const cv::Matx33d& H, int query_width, int query_height,
                                      const recon::GeoReference& ref);
