@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates docs/results.md: every table in it comes from the commands printed above it, run here,
-# with the date, the commit and the machine. `bash bench/results.sh [BUILD]` (make results); about
-# 13 minutes on 2 cores (751 s here). The README's headline table is the first one.
+# with the date, the commit and the machine. `bash bench/results.sh [BUILD]` (make results); 2.5 to
+# 13 minutes on 2 cores (136 s on the 2026-12-21 machine, 751 s on an older one). The README's headline table is the first one.
 set -euo pipefail
 build=${1:-build}
 here=$(cd "$(dirname "$0")/.." && pwd)
