@@ -339,26 +339,21 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
     for (const std::string& f : aside) fs::rename(previous / f, d / f, e);
     fs::remove_all(stage, e);
   };
-  for (const std::string& f : names) {
-    if (!fs::exists(fs::symlink_status(d / f, ec))) continue;
-    fs::rename(d / f, previous / f, ec);
-    if (ec) {
-      const std::string why = ec.message();
-      undo();
-      fail((d / f).string(), "cannot replace it: " + why + "; the output folder is as it was");
+  // Each file of `names` in `from` to `to`, noted in `done`; a failure undoes everything first.
+  const auto move_all = [&](const fs::path& from, const fs::path& to, std::vector<std::string>& done, const char* what) {
+    for (const std::string& f : names) {
+      if (!fs::exists(fs::symlink_status(from / f, ec))) continue;  // a failed registration has its summary only
+      fs::rename(from / f, to / f, ec);
+      if (ec) {
+        const std::string why = ec.message();
+        undo();
+        fail((d / f).string(), what + why + "; the output folder is as it was");
+      }
+      done.push_back(f);
     }
-    aside.push_back(f);
-  }
-  for (const std::string& f : names) {
-    if (!fs::exists(stage / f)) continue;  // a failed registration has its summary only
-    fs::rename(stage / f, d / f, ec);
-    if (ec) {
-      const std::string why = ec.message();
-      undo();
-      fail((d / f).string(), "cannot move into place: " + why + "; the output folder is as it was");
-    }
-    placed.push_back(f);
-  }
+  };
+  move_all(d, previous, aside, "cannot replace it: ");
+  move_all(stage, d, placed, "cannot move into place: ");
   fs::remove_all(stage, ec);
 }
 
