@@ -2,6 +2,7 @@
 // SkyReg-format benchmark with several methods and the paper's two tables.
 #include <cstdio>
 #include <unistd.h>
+#include <exception>
 #include <filesystem>
 #include <functional>
 #include <algorithm>
@@ -47,13 +48,13 @@ double parse_number(const std::string& text, const std::string& option) {
   return x;
 }
 
-// --prior, --focal and --heading: values, or "exif" for the query photo's own metadata. Where the
-// priors came from goes into summary.json.
-void resolve_priors(RegisterCli& c, const cv::Mat& query, std::optional<recon::GeoWindow>& window,
+// --prior, --focal and --heading: values, or "exif" for the query photo's own metadata (`meta`, or
+// the error that reading it gave). Where the priors came from goes into summary.json.
+void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io::DroneMetadata>& meta,
+                    const std::exception_ptr& meta_error, std::optional<recon::GeoWindow>& window,
                     nlohmann::json& priors) {
-  std::optional<io::DroneMetadata> meta;
   const auto metadata = [&]() -> const io::DroneMetadata& {
-    if (!meta) meta = io::read_drone_metadata(c.query);
+    if (!meta) std::rethrow_exception(meta_error);
     return *meta;
   };
   if (!c.prior.empty()) {
@@ -105,7 +106,7 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, std::optional<recon::G
                           ": it was turned after it was taken, so the camera's yaw is not its heading; give "
                           "--heading DEG for the photo as it is, or none");
       c.o.match.heading_prior_deg = *h;
-      priors["heading"] = {{"deg", *h}, {"from", metadata().orientation_from}};
+      priors["heading"] = {{"deg", *h}, {"from", m.orientation_from}};
     } else {
       c.o.match.heading_prior_deg = parse_number(c.heading, "--heading");
       priors["heading"] = {{"deg", c.o.match.heading_prior_deg}, {"from", "--heading"}};
@@ -139,13 +140,17 @@ int run_register(RegisterCli c) {
     c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   const cv::Mat q = io::read_image_bgr(c.query);
+  // The photo's metadata, read once. Unreadable, it matters only to the exif options, which say why.
+  std::optional<io::DroneMetadata> meta;
+  std::exception_ptr meta_error;
+  try {
+    meta = io::read_drone_metadata(c.query);
+  } catch (const Error&) {
+    meta_error = std::current_exception();
+  }
   // Viewers turn a photo by its EXIF Orientation; skyreg registers the pixels as stored (the frame its
   // EXIF/XMP describe), so the outputs are on that grid: said, so that nobody lines them up turned.
-  int orientation = 1;
-  try {
-    orientation = io::read_drone_metadata(c.query).orientation;
-  } catch (const Error&) {  // unreadable metadata matters only to the exif options, which say so
-  }
+  const int orientation = meta ? meta->orientation : 1;
   if (orientation != 1)
     std::fprintf(stderr, "query: EXIF Orientation %d (viewers show it turned); registered as stored, the outputs "
                          "are on its stored pixel grid (%dx%d)\n", orientation, q.cols, q.rows);
@@ -154,7 +159,7 @@ int run_register(RegisterCli c) {
                       "metres (homography and center need none)");
   std::optional<recon::GeoWindow> window;
   nlohmann::json priors = nlohmann::json::object();
-  resolve_priors(c, q, window, priors);
+  resolve_priors(c, q, meta, meta_error, window, priors);
   pipeline::check_options(c.o);
   const recon::GeoReference ref = load_reference(c, window, earth);
   if (ref.tile_read && (ref.tile_read->windowed() || ref.tile_read->scale != 1))
@@ -179,13 +184,14 @@ int run_register(RegisterCli c) {
                                                         truth_camera ? &*truth_camera : nullptr);
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
+  const std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
   try {
     pipeline::write_outputs(r, q, ref, c.out);
   } catch (const Error& e) {
-    if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; and its summary.json was not written: " + e.what());
+    if (!r.ok) fail(c.query, failed + "; and its summary.json was not written: " + e.what());
     throw;
   }
-  if (!r.ok) fail(c.query, "registration failed (" + c.o.method + "): " + r.failure + "; see " + c.out + "/summary.json");
+  if (!r.ok) fail(c.query, failed + "; see " + c.out + "/summary.json");
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
               size_t(r.summary["valid_pixels"]), double(r.summary["median_gps"]["lat_deg"]),
               double(r.summary["median_gps"]["lon_deg"]), c.out.c_str());

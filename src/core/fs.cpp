@@ -23,9 +23,7 @@ void write_atomically(const std::string& path, const std::function<void(const st
   if (target.has_parent_path() && !fs::is_directory(target.parent_path()))
     fail(path, "output folder does not exist");
   // The suffix keeps the real extension last so format-sniffing writers (GDAL, OpenCV) still work.
-  const std::string tmp = (target.parent_path() / (std::string(kTemporaryPrefix) + std::to_string(::getpid()) + "-" +
-                                                   target.filename().string()))
-                              .string();
+  const std::string tmp = (target.parent_path() / temporary_name(target.filename().string())).string();
   try {
     writer(tmp);
   } catch (...) {
@@ -126,6 +124,10 @@ std::string numbered_name(const char* prefix, size_t i) {
 }
 
 bool is_temporary_name(const std::string& file_name) { return file_name.rfind(kTemporaryPrefix, 0) == 0; }
+
+std::string temporary_name(const std::string& name) {
+  return std::string(kTemporaryPrefix) + std::to_string(::getpid()) + "-" + name;
+}
 
 bool path_is_directory(const std::string& path) { return fs::is_directory(path); }
 bool path_exists(const std::string& path) { return fs::exists(path); }

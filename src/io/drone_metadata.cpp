@@ -88,7 +88,6 @@ std::string DroneMetadata::problems_text() const {
 }
 
 std::optional<double> DroneMetadata::focal_px(int width, int height, std::string* how) const {
-  std::string said;
   const auto say = [&](const std::string& s) {
     if (how) *how = s;
   };

@@ -6,6 +6,8 @@
 #include <cmath>
 #include <memory>
 #include <optional>
+#include <tuple>
+#include <utility>
 
 #include "gdal_api.hpp"
 #include "skyreg/core/error.hpp"
@@ -100,6 +102,15 @@ bool is_gdal_name(const std::string& path) {
 }  // namespace detail
 
 namespace {
+// A band's scale and offset (value = stored * scale + offset), refused when unusable.
+std::pair<double, double> scale_and_offset(const std::string& path, GDALRasterBandH band) {
+  const auto& g = gdal();
+  const double scale = g.GDALGetRasterScale(band, nullptr), offset = g.GDALGetRasterOffset(band, nullptr);
+  if (!(std::isfinite(scale) && scale != 0 && std::isfinite(offset)))
+    fail(path, "band 1 has an unusable scale/offset (" + std::to_string(scale) + ", " + std::to_string(offset) + ")");
+  return {scale, offset};
+}
+
 Dataset open_raster(const std::string& path) {
   if (!detail::is_in_memory(path) && !detail::is_gdal_name(path) && !path_exists(path)) fail(path, "no such file");
   const auto& g = gdal();
@@ -143,10 +154,7 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
     r.band_names.emplace_back(desc ? desc : "");
     if (g.GDALGetRasterColorInterpretation(band) == GCI_AlphaBand && !r.alpha_band) r.alpha_band = b;
     if (b != 1) continue;
-    r.scale = g.GDALGetRasterScale(band, nullptr);
-    r.offset = g.GDALGetRasterOffset(band, nullptr);
-    if (!(std::isfinite(r.scale) && r.scale != 0 && std::isfinite(r.offset)))
-      fail(path, "band 1 has an unusable scale/offset (" + std::to_string(r.scale) + ", " + std::to_string(r.offset) + ")");
+    std::tie(r.scale, r.offset) = scale_and_offset(path, band);
     if (count == 1 && g.GDALGetRasterColorInterpretation(band) == GCI_PaletteIndex) {
       GDALColorTableH table = g.GDALGetRasterColorTable(band);
       if (table && g.GDALGetPaletteInterpretation(table) != GPI_RGB)
@@ -247,14 +255,7 @@ GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, 
 cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling) {
   const auto& g = gdal();
   Dataset src = open_raster(path);
-  double scale = 1, offset = 0;
-  {
-    GDALRasterBandH b1 = g.GDALGetRasterBand(src.h, 1);
-    scale = g.GDALGetRasterScale(b1, nullptr);
-    offset = g.GDALGetRasterOffset(b1, nullptr);
-    if (!(std::isfinite(scale) && scale != 0 && std::isfinite(offset)))
-      fail(path, "band 1 has an unusable scale/offset");
-  }
+  const auto [scale, offset] = scale_and_offset(path, g.GDALGetRasterBand(src.h, 1));
   if (g.GDALGetRasterCount(src.h) > 1) {  // band 1 alone (GDAL 3.6's warper has no -srcband)
     const std::string first = "vrt://" + path + "?bands=1";
     g.CPLErrorReset();

@@ -1,7 +1,5 @@
 #include "skyreg/pipeline/outputs.hpp"
 
-#include <unistd.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -24,7 +22,9 @@ namespace fs = std::filesystem;
 namespace skyreg::pipeline {
 
 namespace {
-constexpr const char* kMaps[] = {"latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson"};
+// Every file register writes, the summary last (it is moved into place last).
+constexpr const char* kOutputs[] = {"latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson",
+                                    "summary.json"};
 
 // Reference pixel of a query pixel's predicted lat/lon/alt on a perspective reference.
 std::optional<Eigen::Vector2d> perspective_pixel(const recon::GeoReference& ref, double lat, double lon, double alt) {
@@ -74,8 +74,8 @@ double median_of(std::vector<float>& v) {
 // 1e-7 degrees is ~1 cm: finer digits are noise (RFC 7946 recommends about 6).
 double round7(double deg) { return std::round(deg * 1e7) / 1e7; }
 
-// The file a staged output replaces must be a file (or absent): checked for all of them before any
-// is moved, so that a folder in the way stops the run before it has replaced anything.
+// The file a staged output replaces must be a file (or absent): checked for all of them before the
+// registration (prepare_output_folder), so that a folder in the way stops the run before any work.
 void check_replaceable(const fs::path& target) {
   std::error_code ec;
   const fs::file_status s = fs::symlink_status(target, ec);
@@ -220,10 +220,9 @@ std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& prop
 void prepare_output_folder(const std::string& dir) {
   ensure_directory(dir);
   remove_stale_temporaries(dir);
-  for (const char* f : kMaps) check_replaceable(fs::path(dir) / f);
-  check_replaceable(fs::path(dir) / "summary.json");
+  for (const char* f : kOutputs) check_replaceable(fs::path(dir) / f);
   // Can files be made here? (A read-only folder, or a full or read-only file system.)
-  const fs::path probe = fs::path(dir) / (std::string(kTemporaryPrefix) + std::to_string(::getpid()) + "-probe");
+  const fs::path probe = fs::path(dir) / temporary_name("probe");
   std::error_code ec;
   fs::create_directory(probe, ec);
   if (ec) fail(dir, "cannot write into the output folder: " + ec.message());
@@ -234,7 +233,7 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
                    const std::string& dir) {
   prepare_output_folder(dir);
   const fs::path d(dir);
-  const fs::path stage = d / (std::string(kTemporaryPrefix) + std::to_string(::getpid()) + "-outputs");
+  const fs::path stage = d / temporary_name("outputs");
   std::error_code ec;
   fs::remove_all(stage, ec);
   ensure_directory(stage.string());
@@ -318,8 +317,6 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
       summary["timings"]["outputs_s"] = seconds_since(t0);
     }
     io::write_json((stage / "summary.json").string(), summary);
-    for (const char* f : kMaps) check_replaceable(d / f);
-    check_replaceable(d / "summary.json");
   } catch (...) {
     fs::remove_all(stage, ec);
     throw;
@@ -330,8 +327,6 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
   // for this run's. (A kill in between leaves no summary.json: an incomplete folder says so.)
   const fs::path previous = stage / "previous";
   ensure_directory(previous.string());
-  std::vector<std::string> names(std::begin(kMaps), std::end(kMaps));
-  names.push_back("summary.json");
   std::vector<std::string> aside, placed;
   const auto undo = [&] {
     std::error_code e;
@@ -339,9 +334,9 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
     for (const std::string& f : aside) fs::rename(previous / f, d / f, e);
     fs::remove_all(stage, e);
   };
-  // Each file of `names` in `from` to `to`, noted in `done`; a failure undoes everything first.
+  // Each output in `from` to `to`, noted in `done`; a failure undoes everything first.
   const auto move_all = [&](const fs::path& from, const fs::path& to, std::vector<std::string>& done, const char* what) {
-    for (const std::string& f : names) {
+    for (const char* f : kOutputs) {
       if (!fs::exists(fs::symlink_status(from / f, ec))) continue;  // a failed registration has its summary only
       fs::rename(from / f, to / f, ec);
       if (ec) {

@@ -428,13 +428,12 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
     s.path = o.dsm;
     s.unit_m = dsm_unit(o, dh, dcrs, s.unit, s.unit_from);
     if (same_grid(dh, header, dcrs, crs)) {  // the tile's own grid: the same pixels (window), read alike
-      const io::GeoRaster d = read.windowed() || read.scale != 1
+      io::GeoRaster d = read.windowed() || read.scale != 1
                                   ? io::read_georaster_window(o.dsm, read.x0, read.y0, read.w, read.h, tile.width,
                                                               tile.height)
                                   : io::read_georaster(o.dsm);
-      io::GeoRaster dm = d;
-      unmirror(dm);  // as the tile was
-      dm.bands.at(0).convertTo(alt, CV_64F);
+      unmirror(d);  // as the tile was
+      d.bands.at(0).convertTo(alt, CV_64F);
       if (dh.nodata && !std::isnan(*dh.nodata)) alt.setTo(kNaN, alt == stored_nodata(*dh.nodata, d.bands[0].depth()));
       if (dh.scale != 1 || dh.offset != 0) alt = alt * dh.scale + dh.offset;  // NaN stays NaN
     } else {

@@ -438,7 +438,7 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   auto save_checkpoint = [&](int64_t step) {
     const fs::path dir = out / "checkpoints";
     ensure_directory(dir.string());
-    const fs::path tmp = dir / (".tmp-" + std::to_string(::getpid()) + "-" + step_name(step));
+    const fs::path tmp = dir / temporary_name(step_name(step));
     fs::remove_all(tmp);
     fs::create_directories(tmp);
     save_weights(tmp / "model.safetensors", step, nullptr);

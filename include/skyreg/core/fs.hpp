@@ -16,6 +16,9 @@ std::string read_text_file(const std::string& path);
 
 constexpr const char* kTemporaryPrefix = ".tmp-";
 bool is_temporary_name(const std::string& file_name);  // a write_atomically temporary (possibly stale)
+// ".tmp-<this process's pid>-<name>": the name of this process's temporary for `name`, which
+// remove_stale_temporaries can tell from a live process's.
+std::string temporary_name(const std::string& name);
 // Removes the temporaries in `dir` (files or folders) of processes that are gone, untouched for ten
 // minutes: a write cut short by SIGKILL leaves its temporary behind. Those of running processes are kept.
 void remove_stale_temporaries(const std::string& dir);

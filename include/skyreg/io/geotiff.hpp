@@ -28,7 +28,7 @@ struct GeoRaster {
   // Band 1's scale and offset (value = stored * scale + offset), as read; read_bands gives stored values.
   double scale = 1, offset = 0;
   // As read: the file is one band of colour-table indices, and its pixels were read as the table's
-  // red, green, blue (and alpha, when the table has any transparency) bands.
+  // red, green, blue and alpha bands (the nodata index transparent; `nodata` then unset).
   bool palette = false;
   int gcp_count = 0;  // as read: ground control points (a raster placed by GCPs or RPCs has no geotransform)
   bool has_rpc = false;
