@@ -85,9 +85,10 @@ void check_replaceable(const fs::path& target) {
 }  // namespace
 
 GridImage warp_onto_grid(const cv::Mat& query, const io::LatLonMap& m, const std::vector<double>& gx,
-                         const std::vector<double>& gy, int W, int H) {
+                         const std::vector<double>& gy, const std::vector<double>& rank, int W, int H) {
   const int cols = m.cols(), rows = m.rows();
-  if (query.cols != cols || query.rows != rows || gx.size() != size_t(cols) * size_t(rows) || gy.size() != gx.size())
+  if (query.cols != cols || query.rows != rows || gx.size() != size_t(cols) * size_t(rows) || gy.size() != gx.size() ||
+      (!rank.empty() && rank.size() != gx.size()))
     fail("warp_onto_grid: the query, its lat/lon map and its grid positions differ in size");
   GridImage out;
   out.bgr = cv::Mat(H, W, CV_8UC3, cv::Scalar(0, 0, 0));
@@ -117,10 +118,10 @@ GridImage warp_onto_grid(const cv::Mat& query, const io::LatLonMap& m, const std
     }
   if (spans.empty()) return out;
   const double smear_px = std::max(2.0, 50.0 * median_of(spans));
-  // Where each grid pixel samples the photo, and the height of what it shows.
+  // Where each grid pixel samples the photo, and the rank of what it shows.
   cv::Mat map_x(H, W, CV_32F, cv::Scalar(-1)), map_y(H, W, CV_32F, cv::Scalar(-1));
   cv::Mat top(H, W, CV_32F, cv::Scalar(-std::numeric_limits<float>::infinity()));
-  const bool with_alt = !m.alt.empty();
+  const bool with_rank = !rank.empty();
   const auto draw = [&](size_t a, size_t b, size_t c, int ua, int va, int ub, int vb, int uc, int vc) {
     const double ax = gx[a], ay = gy[a], bx = gx[b], by = gy[b], cx = gx[c], cy = gy[c];
     const double area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
@@ -131,9 +132,9 @@ GridImage warp_onto_grid(const cv::Mat& query, const io::LatLonMap& m, const std
               x1 = std::min(W - 1, clamp_px(std::floor(std::max({ax, bx, cx})), W));
     const int y0 = std::max(0, clamp_px(std::ceil(std::min({ay, by, cy})), H)),
               y1 = std::min(H - 1, clamp_px(std::floor(std::max({ay, by, cy})), H));
-    const double za = with_alt ? m.alt.ptr()[a] : 0, zb = with_alt ? m.alt.ptr()[b] : 0, zc = with_alt ? m.alt.ptr()[c] : 0;
-    const bool z_known = std::isfinite(za) && std::isfinite(zb) && std::isfinite(zc);
-    constexpr float kUnknown = -std::numeric_limits<float>::max();  // below any known height, above "nothing"
+    const double za = with_rank ? rank[a] : 0, zb = with_rank ? rank[b] : 0, zc = with_rank ? rank[c] : 0;
+    const bool z_known = with_rank && std::isfinite(za) && std::isfinite(zb) && std::isfinite(zc);
+    constexpr float kUnknown = -std::numeric_limits<float>::max();  // below any known rank, above "nothing"
     constexpr double kEdge = -1e-9;  // pixel centres on a shared edge belong to both triangles
     for (int y = y0; y <= y1; ++y)
       for (int x = x0; x <= x1; ++x) {
@@ -177,6 +178,29 @@ GridImage warp_onto_grid(const cv::Mat& query, const io::LatLonMap& m, const std
   cv::remap(query, out.bgr, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
   out.bgr.setTo(cv::Scalar(0, 0, 0), ~out.covered);
   return out;
+}
+
+ReferencePlacement place_on_reference(const recon::GeoReference& ref, const io::LatLonMap& m) {
+  const size_t n = m.lat.size();
+  ReferencePlacement on;
+  on.x.assign(n, std::numeric_limits<double>::quiet_NaN());
+  on.y = on.x;
+  if (ref.grid) {  // one PROJ call for all pixels of a grid in another CRS
+    ref.tile_pixels(n, m.lat.ptr(), m.lon.ptr(), on.x.data(), on.y.data());
+    on.rank.assign(m.alt.ptr(), m.alt.ptr() + m.alt.size());
+    return on;
+  }
+  on.rank = on.x;
+  for (size_t i = 0; i < n; ++i) {
+    if (!m.valid.ptr()[i]) continue;
+    const double alt = m.alt.empty() ? 0 : m.alt.ptr()[i];
+    const auto p = perspective_pixel(ref, m.lat.ptr()[i], m.lon.ptr()[i], alt);
+    if (!p) continue;
+    on.x[i] = p->x();
+    on.y[i] = p->y();
+    if (std::isfinite(alt)) on.rank[i] = -(ref.earth.to_ecef({m.lat.ptr()[i], m.lon.ptr()[i], alt}) - ref.camera->center()).norm();
+  }
+  return on;
 }
 
 std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& props) {
@@ -260,20 +284,10 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
       // The query drawn on the reference's pixels (the overlay, and the mosaic of a tile) and, for a
       // perspective reference, on a lat/lon grid (its mosaic).
       const size_t n = r.latlon.lat.size();
-      std::vector<double> px(n), py(n);
-      if (ref.grid) {  // one PROJ call for all pixels of a grid in another CRS
-        ref.tile_pixels(n, r.latlon.lat.ptr(), r.latlon.lon.ptr(), px.data(), py.data());
-      } else {
-        for (size_t i = 0; i < n; ++i) {
-          const auto p = r.latlon.valid.ptr()[i]
-                             ? perspective_pixel(ref, r.latlon.lat.ptr()[i], r.latlon.lon.ptr()[i],
-                                                 r.latlon.alt.empty() ? 0 : r.latlon.alt.ptr()[i])
-                             : std::nullopt;
-          px[i] = p ? p->x() : std::numeric_limits<double>::quiet_NaN();
-          py[i] = p ? p->y() : std::numeric_limits<double>::quiet_NaN();
-        }
-      }
-      const GridImage on_ref = warp_onto_grid(query, r.latlon, px, py, ref.width(), ref.height());
+      ReferencePlacement on = place_on_reference(ref, r.latlon);
+      std::vector<double>& px = on.x;
+      std::vector<double>& py = on.y;
+      const GridImage on_ref = warp_onto_grid(query, r.latlon, px, py, on.rank, ref.width(), ref.height());
       // The warped query's brightness in the green channel over a dimmed reference: misalignment shows
       // as green edges that do not sit on the reference's edges.
       cv::Mat overlay = ref.bgr.clone(), q_gray, r_gray;
@@ -301,7 +315,8 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
           px[i] = r.latlon.valid.ptr()[i] ? p.x : std::numeric_limits<double>::quiet_NaN();
           py[i] = p.y;
         }
-        mosaic = warp_onto_grid(query, r.latlon, px, py, mg.width, mg.height);
+        const std::vector<double> height(r.latlon.alt.ptr(), r.latlon.alt.ptr() + r.latlon.alt.size());
+        mosaic = warp_onto_grid(query, r.latlon, px, py, height, mg.width, mg.height);
       } else {  // no lat/lon extent to grid: the mosaic in the reference's pixels, without georeferencing
         mg.width = ref.width();
         mg.height = ref.height();

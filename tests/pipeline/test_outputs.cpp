@@ -5,6 +5,7 @@
 #include <cmath>
 #include <random>
 
+#include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/pipeline/outputs.hpp"
@@ -59,7 +60,7 @@ TEST(WarpOntoGrid, AnAffineMapLeavesNoHolesAndSamplesThePhotoBack) {
       gx[size_t(v * w + u)] = ox + s * (std::cos(a) * u - std::sin(a) * v);
       gy[size_t(v * w + u)] = oy + s * (std::sin(a) * u + std::cos(a) * v);
     }
-  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, W, H);
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, {}, W, H);
   int inside = 0, drawn = 0, outside_drawn = 0;
   double worst = 0, sum = 0;
   for (int y = 0; y < H; ++y)
@@ -102,7 +103,7 @@ TEST(WarpOntoGrid, APhotoFinerThanTheGridCoversItToo) {
       gx[size_t(v * w + u)] = 2 + 0.008 * u;
       gy[size_t(v * w + u)] = 2 + 0.008 * v;
     }
-  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, W, H);
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, {}, W, H);
   int drawn = 0;
   for (int y = 2; y <= 25; ++y)
     for (int x = 2; x <= 33; ++x) drawn += g.covered.at<uint8_t>(y, x) != 0;
@@ -122,7 +123,7 @@ TEST(WarpOntoGrid, AnOcclusionEdgeIsLeftOpen) {
       gx[size_t(v * w + u)] = 5 + u + (u >= 30 ? 40 : 0);
       gy[size_t(v * w + u)] = 5 + v;
     }
-  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, 120, 50);
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, {}, 120, 50);
   for (int y = 6; y < 44; ++y) {
     EXPECT_EQ(g.covered.at<uint8_t>(y, 20), 255) << y;  // the left half
     EXPECT_EQ(g.covered.at<uint8_t>(y, 90), 255) << y;  // the right half
@@ -145,14 +146,57 @@ TEST(WarpOntoGrid, WhereSheetsOverlapTheHigherPointWins) {
       gy[size_t(v * w + u)] = 2 + v;
       m.alt(v, u) = u < 20 ? 110 : 100;
     }
-  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, 30, 30);
+  const std::vector<double> height(m.alt.ptr(), m.alt.ptr() + m.alt.size());
+  const pipeline::GridImage g = pipeline::warp_onto_grid(q, m, gx, gy, height, 30, 30);
   const cv::Vec3b p = g.bgr.at<cv::Vec3b>(10, 10);
   EXPECT_EQ(g.covered.at<uint8_t>(10, 10), 255);
   EXPECT_GT(p[0], 150) << p;  // blue: the left half, 10 m higher
   EXPECT_LT(p[2], 50) << p;
-  // Without heights the last drawn shows (red): the order alone did not make it blue above.
-  m.alt = Raster<double>();
-  EXPECT_GT(pipeline::warp_onto_grid(q, m, gx, gy, 30, 30).bgr.at<cv::Vec3b>(10, 10)[2], 150);
+  // Without ranks the last drawn shows (red): the order alone did not make it blue above.
+  EXPECT_GT(pipeline::warp_onto_grid(q, m, gx, gy, {}, 30, 30).bgr.at<cv::Vec3b>(10, 10)[2], 150);
+  // Ranked the other way (nearness to an oblique camera that sees the lower sheet first), red wins.
+  std::vector<double> nearness(height.size());
+  for (size_t i = 0; i < height.size(); ++i) nearness[i] = -height[i];
+  EXPECT_GT(pipeline::warp_onto_grid(q, m, gx, gy, nearness, 30, 30).bgr.at<cv::Vec3b>(10, 10)[2], 150);
+}
+
+// A perspective reference: two points on one ray of its camera land on the same reference pixel, and
+// the one its camera sees is the nearer. The camera looks up a slope here, so the nearer point is the
+// lower one: ranking by height (right for a map seen from above) would pick the hidden one.
+TEST(PlaceOnReference, APerspectiveViewRanksByNearnessToItsCamera) {
+  recon::GeoReference ref;
+  ref.earth = geo::EarthModel::sphere();
+  const double lat = 46.0, lon = 7.0;
+  const Eigen::Vector3d ground = ref.earth.to_ecef({lat, lon, 500});
+  const Eigen::Vector3d up = ground.normalized();
+  const Eigen::Vector3d east = Eigen::Vector3d::UnitZ().cross(up).normalized();
+  const Eigen::Vector3d north = up.cross(east);
+  // The camera 300 m south and 200 m BELOW the ground point (a slope below), looking north and up at it.
+  const Eigen::Vector3d centre = ground - 300 * north - 200 * up;
+  const Eigen::Vector3d z = (ground - centre).normalized(), x = east, y = z.cross(x);
+  Eigen::Matrix3d R;
+  R << x, y, z;
+  ref.camera = camera::PinholeCamera::from_vertical_fov(100, 80, 60, R, centre);
+  ref.ecef = Raster<Eigen::Vector3d>(80, 100, Eigen::Vector3d::Zero());
+  // The ground point, and one 100 m further along the same ray (higher up the view, further away).
+  const Eigen::Vector3d far = ground + 100 * z;
+  io::LatLonMap m = io::LatLonMap::unknown(3, 1);
+  for (int u = 0; u < 2; ++u) {
+    const geo::Geodetic g = ref.earth.to_geodetic(u == 0 ? ground : far);
+    m.lat(0, u) = g.lat_deg;
+    m.lon(0, u) = g.lon_deg;
+    m.alt(0, u) = g.alt_m;
+    m.valid(0, u) = 1;
+  }
+  ASSERT_GT(m.alt(0, 1), m.alt(0, 0));  // the far point is the higher one
+  const pipeline::ReferencePlacement on = pipeline::place_on_reference(ref, m);
+  ASSERT_EQ(on.x.size(), 3u);
+  EXPECT_NEAR(on.x[0], 50, 1e-6);  // on the optical axis: cx = W/2, the SkyReg frame convention
+  EXPECT_NEAR(on.x[0], on.x[1], 1e-6);
+  EXPECT_NEAR(on.y[0], on.y[1], 1e-6);
+  EXPECT_NEAR(on.rank[0], -(ground - centre).norm(), 1e-3);
+  EXPECT_GT(on.rank[0], on.rank[1]);  // nearer wins, though lower
+  EXPECT_TRUE(std::isnan(on.x[2]) && std::isnan(on.rank[2]));  // not registered
 }
 
 namespace {

@@ -28,14 +28,25 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query_bgr, const reco
 // convention, row-major like the query; NaN where unknown). Each 2x2 block of registered pixels is two
 // triangles whose colour is sampled back from the photo, so a continuous surface leaves no holes. A
 // block that spans over 3x its neighbours' (and over 2 grid pixels) is an occlusion edge and is not
-// drawn, nor one over 50x the image's median span (a photo pixel smeared across the grid); where drawn
-// triangles overlap, the higher point wins (alt, when known), as an orthophoto sees from above.
+// drawn, nor one over 50x the image's median span (a photo pixel smeared across the grid). Where drawn
+// triangles overlap, the larger `rank` wins (per query pixel, interpolated; NaN or an empty vector:
+// below any known rank, the later drawn wins): the height for a map seen from above, minus the
+// distance to the camera for a perspective view.
 struct GridImage {
   cv::Mat bgr;      // CV_8UC3, black where not covered
   cv::Mat covered;  // CV_8U, 255 where the photo was drawn
 };
 GridImage warp_onto_grid(const cv::Mat& query_bgr, const io::LatLonMap& m, const std::vector<double>& grid_x,
-                         const std::vector<double>& grid_y, int width, int height);
+                         const std::vector<double>& grid_y, const std::vector<double>& rank, int width,
+                         int height);
+
+// Each query pixel's place on the reference's pixels (NaN where not registered or, for a perspective
+// reference, behind its camera) and its rank there: the height on a map seen from above, minus the
+// distance to the camera for a perspective view, so that a facade's foot hides behind its roof.
+struct ReferencePlacement {
+  std::vector<double> x, y, rank;
+};
+ReferencePlacement place_on_reference(const recon::GeoReference& ref, const io::LatLonMap& m);
 
 // The outline of the registered pixels as a GeoJSON FeatureCollection (RFC 7946: lon/lat, exterior
 // rings counter-clockwise, 7 decimals): one Polygon, or a MultiPolygon for separate registered
