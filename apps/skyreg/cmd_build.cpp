@@ -32,13 +32,19 @@ int run_build_cli(BuildCli c) {
   c.o.progress = !c.quiet;
   c.o.compress = !c.uncompressed;
   const dataset::BuildSummary s = dataset::run_build(c.o);
+  for (const auto& n : s.notes) std::fprintf(stderr, "build: note: %s\n", n.c_str());
   for (const auto& k : s.skips)
     std::printf("skipped %s%s%s: %s\n", k.tile.c_str(), k.tile.empty() || k.query.empty() ? "" : " ", k.query.c_str(),
                 k.reason.c_str());
-  std::printf("build: %zu tile(s) in this shard (%zu already complete), %zu queries built, %zu existing skipped, "
-              "%zu skipped; %.1f s (surfaces %.1f s), %.2f M rays -> %s/manifest.json\n",
-              s.tiles, s.tiles_complete, s.queries_built, s.queries_existing, s.skips.size(), s.seconds,
+  const std::string rebuilt = s.tiles_rebuilt ? ", " + std::to_string(s.tiles_rebuilt) + " rebuilt: their inputs changed" : "";
+  std::printf("build: %zu tile(s) in this shard (%zu already complete%s), "
+              "%zu queries built, %zu existing kept, %zu skipped; %.1f s (surfaces %.1f s), %.2f M rays -> "
+              "%s/manifest.json\n",
+              s.tiles, s.tiles_complete, rebuilt.c_str(), s.queries_built, s.queries_existing, s.skips.size(), s.seconds,
               s.surface_seconds, double(s.rays) / 1e6, c.o.out.c_str());
+  // A shard may hold no usable tile while the others do; a whole run that built nothing is an error.
+  if (c.o.shard_count == 1 && s.queries_built + s.queries_existing == 0)
+    fail("nothing was built: every tile or camera was skipped (the reasons are above)");
   return 0;
 }
 }  // namespace
@@ -62,7 +68,10 @@ void add_build_command(CLI::App& app, Runner& run) {
   s->add_option("--margin", c->o.margin_m, "LiDAR used beyond each tile edge (m)")->capture_default_str();
   s->add_option("--gsd", c->o.gsd_m, "reference pixel size in metres (default: the tile's own)");
   s->add_option("--crop", c->crop, "only LAT_MIN,LON_MIN,LAT_MAX,LON_MAX of the tiles");
-  s->add_option("--las-crs", c->o.las_crs, "CRS of the LAS files when they state none (e.g. EPSG:6344)");
+  s->add_option("--las-crs", c->o.las_crs,
+                "CRS of the LAS files that state none, with a vertical part for their heights' unit (e.g. EPSG:2263+6360)");
+  s->add_option("--las-z-unit", c->o.las_z_unit,
+                "height unit of the LAS files that state no vertical unit: m, ft or ftUS (default: their horizontal unit)");
   s->add_option("--earth", c->earth, "earth model for ECEF and lat/lon: sphere (SkyReg) or wgs84")->capture_default_str();
   s->add_option("--threads", c->o.threads, "threads (default: all cores)");
   s->add_flag("--uncompressed", c->uncompressed, "store query NPZ files without deflate (larger, much faster to write)");

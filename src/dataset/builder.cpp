@@ -299,17 +299,35 @@ GeographicTile to_geographic_grid(const io::GeoRaster& tile, const std::string& 
   return out;
 }
 
-LasInfo read_las_info(const std::string& path, const std::string& crs_override) {
-  const LasReader r(path);  // checks the header and records
+LasInfo read_las_info(const std::string& path, const std::string& crs_if_none, double z_unit_m) {
+  LasReader r(path);  // checks the header and records
   LasInfo info;
   info.path = path;
   info.points = r.header().point_count;
-  info.crs = crs_override.empty() ? r.crs().horizontal : crs_override;
-  if (info.crs.empty())
+  info.crs_if_none = crs_if_none;
+  info.z_unit_m = z_unit_m;
+  if (r.crs().horizontal.empty() && crs_if_none.empty())
     fail(path, "LAS file has no usable CRS" + (r.crs().note.empty() ? std::string() : " (" + r.crs().note + ")") +
-                   "; give one with --las-crs");
+                   "; give one with --las-crs, with its vertical part for the heights' unit (e.g. EPSG:2263+6360)");
+  const LasCrs crs = resolve_las_crs(r.crs(), crs_if_none, z_unit_m);
+  info.crs = crs.horizontal;
+  info.crs_given = r.crs().horizontal.empty();
+  info.vertical_unit_m = crs.vertical_unit_m;
+  info.vertical_unit_assumed = crs.vertical_unit_assumed;
+  info.uncounted_records = r.header().uncounted_records;
   const geo::CrsTransform t = crs_transform(path, info.crs);
-  const Eigen::Vector3d lo = r.header().min, hi = r.header().max;
+  Eigen::Vector3d lo = r.header().min, hi = r.header().max;
+  if (info.points > 0 && lo.x() == hi.x() && lo.y() == hi.y()) {  // a writer that left the bounds unset
+    lo.setConstant(kInf);
+    hi.setConstant(-kInf);
+    std::vector<LasPoint> chunk;
+    while (r.read(chunk, 1u << 16))
+      for (const auto& p : chunk) {
+        lo = lo.cwiseMin(Eigen::Vector3d(p.x, p.y, p.z));
+        hi = hi.cwiseMax(Eigen::Vector3d(p.x, p.y, p.z));
+      }
+    info.bounds_from_points = true;
+  }
   std::vector<double> x, y;
   unit_square_edges(8, [&](double s, double u) {
     x.push_back(lo.x() + s * (hi.x() - lo.x()));
@@ -328,7 +346,8 @@ SurfaceMesh region_surface(const std::vector<LasInfo>& las, const GeoBox& region
     const geo::CrsTransform t = crs_transform(l.path, l.crs);
     LasSource src;
     src.path = l.path;
-    src.crs_override = l.crs;
+    src.crs_if_none = l.crs_if_none;
+    src.z_unit_m = l.z_unit_m;
     PointFilter& f = src.filter;
     f.x_min = f.y_min = kInf;
     f.x_max = f.y_max = -kInf;
@@ -354,10 +373,23 @@ SurfaceMesh region_surface(const std::vector<LasInfo>& las, const GeoBox& region
     f.y_max += pad_y;
     sources.push_back(std::move(src));
   }
-  if (sources.empty()) fail("no LAS file covers the tile and its margin");
+  if (sources.empty()) {
+    size_t empty = 0;
+    for (const auto& l : las) empty += l.points == 0;
+    fail("no LAS file covers the tile and its margin" +
+         (empty ? " (" + std::to_string(empty) + " of the " + std::to_string(las.size()) + " LAS files hold no points)"
+                : std::string()));
+  }
   const std::vector<PointTile> tiles = sample_las_files(sources, options.max_points, options.seed);
   size_t kept = 0;
-  for (const auto& t : tiles) kept += t.xyz.size();
+  uint64_t dropped = 0;
+  for (const auto& t : tiles) {
+    kept += t.xyz.size();
+    dropped += t.dropped;
+  }
+  if (kept == 0 && dropped > 0)
+    fail("all " + std::to_string(dropped) + " LiDAR points inside the tile and its margin are noise (class 7 or 18) "
+         "or withheld");
   if (kept == 0) fail("the LAS files around the tile hold no points inside it and its margin");
   return build_surface_mesh(tiles, earth, options);
 }
@@ -423,6 +455,16 @@ struct TileInput {
   GeoBox box;            // of the footprint, within the crop
 };
 
+// A file as it was when a tile was built from it: a re-run compares these to tell changed inputs.
+nlohmann::json file_identity(const std::string& path) {
+  std::error_code ec;
+  const fs::path p = fs::absolute(path, ec).lexically_normal();
+  const auto size = fs::file_size(path, ec);
+  const auto mtime = fs::last_write_time(path, ec);
+  return {{"path", p.string()}, {"bytes", ec ? 0 : uint64_t(size)},
+          {"modified", ec ? 0 : int64_t(mtime.time_since_epoch().count())}};
+}
+
 struct QueryOutcome {
   enum Kind { Built, Existing, Skipped } kind = Skipped;
   std::string reason;     // why it was skipped
@@ -452,9 +494,11 @@ class Builder {
                     camera::PinholeCamera& cam) const;
   std::string user_image(const std::string& camera_name) const;
   bool tile_complete(const nlohmann::json& rec) const;
+  nlohmann::json tile_inputs(const TileInput& t) const;
   void write_reference(const fs::path& dir, const GeographicTile& ref, const Raster<double>& dsm) const;
   GeographicTile load_reference(const fs::path& dir) const;
   void write_manifest() const;
+  void note_las_assumptions();
 
   const BuildOptions& o_;
   const nlohmann::json settings_;
@@ -473,7 +517,8 @@ nlohmann::json Builder::settings_json(const BuildOptions& o) {
           {"points", o.points},        {"per_tile", o.per_tile},  {"agl_m", o.agl_m},
           {"pitch_deg", o.pitch_deg},  {"images", o.images},      {"max_points", o.max_points},
           {"max_edge_m", o.max_edge_m}, {"margin_m", o.margin_m}, {"gsd_m", o.gsd_m},
-          {"crop", crop},              {"las_crs", o.las_crs}};
+          {"crop", crop},              {"las_crs", o.las_crs},
+          {"las_z_unit", o.las_z_unit}};
 }
 
 void Builder::check_options() const {
@@ -585,6 +630,19 @@ std::vector<Slot> Builder::protocol_slots(const TileInput& t, const SurfaceMesh&
   return slots;
 }
 
+// The files a tile is built from: its GeoTIFF and the LAS files whose bounds meet it and its margin.
+nlohmann::json Builder::tile_inputs(const TileInput& t) const {
+  const GeoBox region = t.box.expanded(o_.margin_m);
+  nlohmann::json las = nlohmann::json::array();
+  for (const auto& l : las_)
+    if (l.box.intersects(region)) {
+      nlohmann::json id = file_identity(l.path);
+      id["crs"] = l.crs;
+      las.push_back(std::move(id));
+    }
+  return {{"tile", file_identity(t.path)}, {"las", las}};
+}
+
 bool Builder::tile_complete(const nlohmann::json& rec) const {
   if (!rec.value("complete", false)) return false;
   if (rec.contains("skip_reason")) return true;
@@ -609,6 +667,7 @@ void Builder::write_reference(const fs::path& dir, const GeographicTile& ref, co
   cv::split(ref.bgr, ch);
   rgb.bands = {ch[2], ch[1], ch[0]};
   rgb.band_names = {"red", "green", "blue"};
+  rgb.metadata = {{"SKYREG_EARTH", o_.earth.name()}};
   io::LatLonMap gps;
   gps.lat = Raster<double>(ref.height(), ref.width());
   gps.lon = gps.lat;
@@ -627,6 +686,8 @@ void Builder::write_reference(const fs::path& dir, const GeographicTile& ref, co
   io::GeoRaster d = rgb;
   d.bands = {alt};
   d.band_names = {"surface altitude (m)"};
+  d.metadata = {{"SKYREG_EARTH", o_.earth.name()},
+                {"SKYREG_HEIGHTS", "over the LAS files' vertical datum, no geoid shift (NAVD88: orthometric)"}};
   d.nodata = std::nan("");
   io::write_latlon_npz((dir / "tile_gps.npz").string(), gps);
   io::write_geotiff((dir / "dsm.tif").string(), d);
@@ -718,21 +779,33 @@ void Builder::build_tile(const TileInput& t, const std::vector<QueryCamera>& cam
   const fs::path out(o_.out), dir = out / t.name;
   const std::string scene_json = (dir / "scene.json").string();
   const size_t units = 1 + (o_.cameras.empty() ? size_t(o_.per_tile) : cams.size());
+  const nlohmann::json inputs = tile_inputs(t);
   if (path_exists(scene_json)) {
     const nlohmann::json old = io::read_json(scene_json);
     if (old.value("settings", nlohmann::json()) != settings_)
       fail(scene_json, "was built with other settings; use another --out, or delete the folder to rebuild it");
-    if (tile_complete(old)) {
+    // A record from before inputs were recorded is taken as built from these.
+    const bool same_inputs = !old.contains("inputs") || old["inputs"] == inputs;
+    if (same_inputs && tile_complete(old)) {
       ++summary_.tiles_complete;
       summary_.queries_existing += old.value("queries", nlohmann::json::array()).size();
       progress.advance(units, t.name + " (complete)");
       return;
     }
+    if (!same_inputs) {  // LAS files added, removed or changed, or the tile itself: nothing of it still holds
+      std::error_code ec;
+      fs::remove_all(dir / "reference", ec);
+      fs::remove_all(dir / "queries", ec);
+      if (ec) fail((dir / "queries").string(), "cannot clear the tile's old files: " + ec.message());
+      ++summary_.tiles_rebuilt;
+    }
   }
   ensure_directory((dir / "reference").string());
   ensure_directory((dir / "queries").string());
-  nlohmann::json rec = {{"name", t.name}, {"source", t.path}, {"settings", settings_}, {"split", "test"},
-                        {"complete", false}, {"references", {t.name + "/reference/tile.tif"}}};
+  remove_stale_temporaries((dir / "reference").string());  // a killed run's partial writes
+  remove_stale_temporaries((dir / "queries").string());
+  nlohmann::json rec = {{"name", t.name}, {"source", t.path}, {"settings", settings_}, {"inputs", inputs},
+                        {"split", "test"}, {"complete", false}, {"references", {t.name + "/reference/tile.tif"}}};
   io::write_json(scene_json, rec);  // states the settings before any other file of the tile exists
 
   const auto t0 = std::chrono::steady_clock::now();
@@ -834,8 +907,45 @@ void Builder::write_manifest() const {
   }
   const nlohmann::json manifest = {{"tool", "skyreg build"}, {"earth", o_.earth.name()}, {"seed", o_.seed},
                                    {"size", {o_.width, o_.height}}, {"settings", settings_}, {"scenes", scenes},
-                                   {"pairs", pairs}, {"skipped", skipped}, {"incomplete", incomplete}};
+                                   {"pairs", pairs}, {"skipped", skipped}, {"incomplete", incomplete},
+                                   {"notes", summary_.notes}};
   io::write_json((fs::path(o_.out) / "manifest.json").string(), manifest);
+}
+
+// What was taken for the LAS files' CRS and heights, said once per kind with a count and an example.
+void Builder::note_las_assumptions() {
+  std::map<std::string, std::pair<size_t, std::string>> seen;  // message -> (files, first file)
+  for (const auto& l : las_) {
+    std::string m;
+    if (l.crs_given) {
+      m = "state no CRS: read in --las-crs " + l.crs_if_none;
+    } else if (!o_.las_crs.empty()) {
+      m = "state a CRS of their own (" + (l.crs.size() > 40 ? l.crs.substr(0, 40) + "..." : l.crs) +
+          "), used instead of --las-crs, which is for files that state none";
+    }
+    if (!m.empty()) {
+      auto& e = seen[m];
+      if (e.first++ == 0) e.second = l.path;
+    }
+    if (l.uncounted_records) {
+      auto& e = seen["hold more point records than their headers count: only the counted ones are read "
+                     "(rewrite the header, e.g. with `pdal translate`)"];
+      if (e.first++ == 0) e.second = l.path;
+    }
+    if (l.bounds_from_points) {
+      auto& e = seen["have empty x/y bounds in their headers: the bounds were read from the points"];
+      if (e.first++ == 0) e.second = l.path;
+    }
+    if (l.vertical_unit_assumed && std::abs(l.vertical_unit_m - 1) > 1e-9) {
+      char b[200];
+      std::snprintf(b, sizeof b, "state no vertical unit: heights taken in the horizontal CRS's unit (%.10g m); "
+                    "give --las-z-unit if that is wrong", l.vertical_unit_m);
+      auto& e = seen[b];
+      if (e.first++ == 0) e.second = l.path;
+    }
+  }
+  for (const auto& [m, e] : seen)
+    summary_.notes.push_back(std::to_string(e.first) + " LAS file(s) " + m + " (e.g. " + e.second + ")");
 }
 
 BuildSummary Builder::run() {
@@ -844,7 +954,11 @@ BuildSummary Builder::run() {
   // Every input is checked before anything is built, so bad input fails at once with one clear line.
   const std::vector<std::string> las_files = find_inputs(o_.las, {".las", ".laz"}, o_.out);
   if (las_files.empty()) fail(join(o_.las), "no LAS files found (looked for *.las and *.laz)");
-  for (const auto& f : las_files) las_.push_back(read_las_info(f, o_.las_crs));
+  double z_unit_m = 0;
+  if (!o_.las_z_unit.empty() && !((z_unit_m = geo::length_unit_m(o_.las_z_unit)) > 0))
+    fail("--las-z-unit must be m, ft or ftUS, got '" + o_.las_z_unit + "'");
+  for (const auto& f : las_files) las_.push_back(read_las_info(f, o_.las_crs, z_unit_m));
+  note_las_assumptions();
   const std::vector<std::string> tile_files = find_inputs(o_.tiles, {".tif", ".tiff"}, o_.out);
   if (tile_files.empty()) fail(join(o_.tiles), "no tile GeoTIFF found (looked for *.tif and *.tiff)");
   std::map<std::string, std::string> by_name;

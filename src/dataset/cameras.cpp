@@ -204,9 +204,12 @@ camera::PinholeCamera camera_from_attitude(const geo::Geodetic& position, double
                                            double roll_deg, double fov_vertical_deg, int width, int height,
                                            const geo::EarthModel& earth) {
   const geo::EnuFrame enu(position, earth);
-  return camera::PinholeCamera::from_vertical_fov(width, height, fov_vertical_deg,
-                                                  enu.enu_to_ecef_rotation() * attitude_to_enu(yaw_deg, pitch_deg, roll_deg),
-                                                  enu.origin_ecef());
+  camera::PinholeCamera cam = camera::PinholeCamera::from_vertical_fov(
+      width, height, fov_vertical_deg, enu.enu_to_ecef_rotation() * attitude_to_enu(yaw_deg, pitch_deg, roll_deg),
+      enu.origin_ecef());
+  cam.K(0, 2) = (width - 1) / 2.0;  // from_vertical_fov has the SkyReg frame files' W/2
+  cam.K(1, 2) = (height - 1) / 2.0;
+  return cam;
 }
 
 std::vector<QueryCamera> read_camera_file(const std::string& path, const geo::EarthModel& earth, int default_width,

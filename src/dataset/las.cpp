@@ -266,11 +266,22 @@ void crs_from_geokeys(const std::string& name, const std::string& keys, LasCrs& 
   } else {
     crs.note = "the GeoTIFF keys name no projected or geographic CRS (model type " + std::to_string(model) + ")";
   }
-  if (geotiff_unit_m(linear_units) > 0) {
+  const double code_unit = code ? unit_of_epsg(code, 0) : -1.0;
+  if (code_unit >= 0) {
+    crs.linear_unit_m = code_unit;
+    // PROJ places x/y by the EPSG code; a ProjLinearUnits key that says otherwise leaves it open
+    // whether x, y and z are in the code's unit or the key's, so the file's CRS is not used.
+    const double key_unit = geotiff_unit_m(linear_units);
+    if (key_unit > 0 && code_unit > 0 && std::abs(key_unit / code_unit - 1) > 1e-6) {
+      char b[240];
+      std::snprintf(b, sizeof b, "the GeoTIFF keys contradict each other (EPSG:%d is in %g m units, ProjLinearUnits says "
+                    "%g m)", code, code_unit, key_unit);
+      crs.note = b;
+      crs.horizontal.clear();
+      crs.horizontal_epsg = 0;
+    }
+  } else if (geotiff_unit_m(linear_units) > 0) {
     crs.linear_unit_m = geotiff_unit_m(linear_units);
-  } else if (code) {
-    const double u = unit_of_epsg(code, 0);
-    if (u >= 0) crs.linear_unit_m = u;
   }
   if (vertical >= 1 && vertical <= 32766) crs.vertical_epsg = vertical;
   if (geotiff_unit_m(vertical_units) > 0) {
@@ -304,6 +315,31 @@ LasCrs parse_crs(const std::string& name, const LasHeader& h, const std::vector<
   return crs;
 }
 
+}  // namespace
+
+LasCrs las_crs_from_text(const std::string& text) {
+  LasCrs crs;
+  crs_from_wkt(text, crs);
+  crs.wkt.clear();
+  crs.source = "given";
+  if (crs.horizontal.empty()) fail("--las-crs '" + text.substr(0, 80) + "': " + crs.note);
+  return crs;
+}
+
+LasCrs resolve_las_crs(const LasCrs& stated, const std::string& if_none, double z_unit_m) {
+  LasCrs crs = stated;
+  if (stated.horizontal.empty() && !if_none.empty()) {
+    crs = las_crs_from_text(if_none);
+    crs.note = stated.note;
+  }
+  if (crs.vertical_unit_assumed && z_unit_m > 0) {
+    crs.vertical_unit_m = z_unit_m;
+    crs.vertical_unit_assumed = false;
+  }
+  return crs;
+}
+
+namespace {
 // --- point records ---
 void decode_point(const uint8_t* r, int format, const LasHeader& h, LasPoint& p) {
   p = LasPoint{};
@@ -488,6 +524,10 @@ void LasReader::Impl::parse() {
                    std::to_string(H.offset_to_points) + " of " + std::to_string(size) + ")");
   parse_vlrs();
   crs = parse_crs(name, header, vlrs);
+  // Waveform packets stored in the file (global encoding bit 1) follow the points: not records.
+  const uint64_t end = (H.version_minor >= 4 && H.evlr_count) ? H.evlr_start : size;
+  if (!(H.global_encoding & 2) && end > H.offset_to_points && (end - H.offset_to_points) / H.record_length > H.point_count)
+    H.uncounted_records = (end - H.offset_to_points) / H.record_length - H.point_count;
 }
 
 void LasReader::Impl::parse_vlrs() {
@@ -899,19 +939,17 @@ std::string las_bytes(const std::vector<LasPoint>& points, const LasWriteOptions
 // Geodetic conversion
 
 namespace {
-std::string converter_crs(const LasCrs& crs, const std::string& name, const std::string& override_crs) {
-  if (!override_crs.empty()) return override_crs;
+std::string converter_crs(const LasCrs& crs, const std::string& name) {
   if (crs.horizontal.empty())
     fail(name, "LAS file has no usable CRS" + (crs.note.empty() ? std::string(" (no LASF_Projection record)") : ": " + crs.note));
   return crs.horizontal;
 }
 }  // namespace
 
-LasGeodeticConverter::LasGeodeticConverter(const LasCrs& crs, const std::string& name, const std::string& crs_override,
-                                           const std::string& target_crs)
+LasGeodeticConverter::LasGeodeticConverter(const LasCrs& crs, const std::string& name, const std::string& target_crs)
     : transform_([&]() -> geo::CrsTransform {
         try {
-          return geo::CrsTransform(converter_crs(crs, name, crs_override), target_crs);
+          return geo::CrsTransform(converter_crs(crs, name), target_crs);
         } catch (const Error& e) {
           if (std::string(e.what()).rfind(name + ":", 0) == 0) throw;
           fail(name, e.what());

@@ -48,9 +48,13 @@ void check_crs(const PointTile& t) {
 
 }  // namespace
 
+bool PointFilter::inside(const LasPoint& p) const {
+  return p.x >= x_min && p.x <= x_max && p.y >= y_min && p.y <= y_max;
+}
+
 bool PointFilter::keeps(const LasPoint& p) const {
   if (drop_withheld && (p.flags & LasPoint::kWithheld)) return false;
-  if (!(p.x >= x_min && p.x <= x_max && p.y >= y_min && p.y <= y_max)) return false;
+  if (!inside(p)) return false;
   return std::find(drop_classes.begin(), drop_classes.end(), p.classification) == drop_classes.end();
 }
 
@@ -75,13 +79,14 @@ std::vector<size_t> random_subset(size_t n, size_t k, uint64_t seed) {
 }
 
 PointTile point_tile(const LasFile& las, const std::string& name, const PointFilter& filter,
-                     const std::string& crs_override) {
+                     const std::string& crs_if_none) {
   PointTile t;
   t.name = name;
-  t.crs = crs_override.empty() ? las.crs.horizontal : crs_override;
+  const LasCrs crs = resolve_las_crs(las.crs, crs_if_none);
+  t.crs = crs.horizontal;
   if (t.crs.empty())
-    fail(name, "LAS file has no usable CRS" + (las.crs.note.empty() ? std::string() : ": " + las.crs.note));
-  t.vertical_unit_m = las.crs.vertical_unit_m;
+    fail(name, "LAS file has no usable CRS" + (crs.note.empty() ? std::string() : ": " + crs.note));
+  t.vertical_unit_m = crs.vertical_unit_m;
   t.xyz.reserve(las.points.size());
   for (const auto& p : las.points)
     if (filter.keeps(p)) t.xyz.emplace_back(p.x, p.y, p.z);
@@ -89,8 +94,8 @@ PointTile point_tile(const LasFile& las, const std::string& name, const PointFil
 }
 
 PointTile sample_las_file(const std::string& path, size_t max_points, uint64_t seed, const PointFilter& filter,
-                          const std::string& crs_override) {
-  return std::move(sample_las_files({{path, filter, crs_override}}, max_points, seed)[0]);
+                          const std::string& crs_if_none) {
+  return std::move(sample_las_files({{path, filter, crs_if_none}}, max_points, seed)[0]);
 }
 
 std::vector<PointTile> sample_las_files(const std::vector<LasSource>& sources, size_t max_points, uint64_t seed) {
@@ -109,15 +114,18 @@ std::vector<PointTile> sample_las_files(const std::vector<LasSource>& sources, s
     LasReader reader(src.path);
     PointTile& t = tiles[s];
     t.name = src.path;
-    t.crs = src.crs_override.empty() ? reader.crs().horizontal : src.crs_override;
+    const LasCrs crs = resolve_las_crs(reader.crs(), src.crs_if_none, src.z_unit_m);
+    t.crs = crs.horizontal;
     if (t.crs.empty())
-      fail(src.path,
-           "LAS file has no usable CRS" + (reader.crs().note.empty() ? std::string() : ": " + reader.crs().note));
-    t.vertical_unit_m = reader.crs().vertical_unit_m;
+      fail(src.path, "LAS file has no usable CRS" + (crs.note.empty() ? std::string() : ": " + crs.note));
+    t.vertical_unit_m = crs.vertical_unit_m;
     if (s == 0) reservoir.reserve(size_t(std::min<uint64_t>(max_points, reader.header().point_count)));
     while (reader.read(chunk, 1u << 16)) {
       for (const auto& p : chunk) {
-        if (!src.filter.keeps(p)) continue;
+        if (!src.filter.keeps(p)) {
+          t.dropped += src.filter.inside(p);
+          continue;
+        }
         const Kept k{uint32_t(s), Eigen::Vector3d(p.x, p.y, p.z)};
         if (reservoir.size() < max_points) {
           reservoir.push_back(k);

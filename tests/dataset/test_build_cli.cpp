@@ -68,7 +68,7 @@ TEST(BuildCli, ResumeRebuildsOnlyTheMissingQueryAndBenchReadsTheOutput) {
   fs::remove_all(out);
   test::CommandResult r = run(build_args(out));
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_TRUE(contains(r.out, "2 tile(s) in this shard (0 already complete), 4 queries built, 0 existing skipped, 0 skipped")) << r.out;
+  EXPECT_TRUE(contains(r.out, "2 tile(s) in this shard (0 already complete), 4 queries built, 0 existing kept, 0 skipped")) << r.out;
   const auto first = snapshot(out);
   ASSERT_TRUE(first.count("east/queries/query_001.npz"));
   std::map<std::string, fs::file_time_type> times;
@@ -77,7 +77,7 @@ TEST(BuildCli, ResumeRebuildsOnlyTheMissingQueryAndBenchReadsTheOutput) {
   fs::remove(out / "east/queries/query_001.npz");
   r = run(build_args(out));
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_TRUE(contains(r.out, "(1 already complete), 1 queries built, 3 existing skipped")) << r.out;
+  EXPECT_TRUE(contains(r.out, "(1 already complete), 1 queries built, 3 existing kept")) << r.out;
   const auto second = snapshot(out);
   EXPECT_TRUE(first == second) << "the rebuilt query has the same bytes, and nothing else changed";
   for (const auto& [rel, t] : times) {
@@ -87,7 +87,7 @@ TEST(BuildCli, ResumeRebuildsOnlyTheMissingQueryAndBenchReadsTheOutput) {
     }
   }
   r = run(build_args(out));
-  EXPECT_TRUE(contains(r.out, "(2 already complete), 0 queries built, 4 existing skipped")) << r.out;
+  EXPECT_TRUE(contains(r.out, "(2 already complete), 0 queries built, 4 existing kept")) << r.out;
 
   // The built folder is a benchmark: the oracle point-map registration recovers the ground truth.
   r = run("bench -q --data " + out.string() + " --split all --methods pointmap,center --out " + (root() / "bench").string());
@@ -118,8 +118,8 @@ TEST(BuildCli, KilledWithSigkillAndRestartedEqualsAnUninterruptedRun) {
   const test::CommandResult r = run(args(out));
   ASSERT_EQ(r.code, 0) << r.err;
   if (killed) {
-    EXPECT_TRUE(contains(r.out, "existing skipped")) << r.out;
-    EXPECT_FALSE(contains(r.out, " 0 existing skipped")) << "the restart rebuilt finished queries: " << r.out;
+    EXPECT_TRUE(contains(r.out, "existing kept")) << r.out;
+    EXPECT_FALSE(contains(r.out, " 0 existing kept")) << "the restart rebuilt finished queries: " << r.out;
   }
   auto without_temporaries = [](std::map<std::string, std::string> m) {
     for (auto it = m.begin(); it != m.end();)
@@ -159,7 +159,7 @@ TEST(BuildCli, ACameraLookingAtTheSkyIsACountedSkip) {
   const test::CommandResult r = run(args + out.string());
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(r.err.empty()) << r.err;
-  EXPECT_TRUE(contains(r.out, "1 queries built, 0 existing skipped, 2 skipped")) << r.out;
+  EXPECT_TRUE(contains(r.out, "1 queries built, 0 existing kept, 2 skipped")) << r.out;
   EXPECT_TRUE(contains(r.out, "(up): no ray hits the LiDAR surface (the camera looks at the sky")) << r.out;
   EXPECT_TRUE(contains(r.out, "far: outside every tile")) << r.out;
   const auto m = io::read_json((out / "manifest.json").string());
@@ -191,7 +191,7 @@ TEST(BuildCli, DroneImagesArePairedByCameraName) {
                                     (inputs() / "tiles").string() + " --size 96x64 --cameras " + cams.string() +
                                     " --images " + imgs.string() + " --out " + out.string());
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_TRUE(contains(r.out, "2 queries built, 0 existing skipped, 1 skipped")) << r.out;
+  EXPECT_TRUE(contains(r.out, "2 queries built, 0 existing kept, 1 skipped")) << r.out;
   EXPECT_TRUE(contains(r.out, "DJI_0002.png is 10x10 but the camera is 96x64")) << r.out;
   // The user's image (converted to PNG; a JPEG of one flat colour decodes to about that colour).
   const cv::Mat q0 = io::read_image_bgr((out / "west/queries/query_000.png").string());
@@ -243,4 +243,125 @@ TEST(BuildCli, BadInputGivesOneClearErrorLine) {
   expect_one_error_line(run("build --las " + (inputs() / "las").string() + tiles + " --cameras " + (d / "cams.csv").string()),
                         "cams.csv:2: column 'alt': 'abc' is not a number");
   EXPECT_FALSE(fs::exists(d / "out" / "manifest.json")) << "nothing is written for bad input";
+}
+
+namespace {
+// Band 1 of a DSM as floats, NaN where unknown.
+std::vector<float> dsm_heights(const fs::path& dsm) {
+  const io::GeoRaster r = io::read_georaster(dsm.string());
+  cv::Mat f;
+  r.bands.at(0).convertTo(f, CV_32F);
+  return std::vector<float>(f.begin<float>(), f.end<float>());
+}
+}  // namespace
+
+// A LAS file that states no CRS, in metres east/north but heights in US survey feet, next to one
+// that states its own (UTM, metres): `--las-crs EPSG:32616+6360` reads the first's heights in feet
+// (it read them as metres, 3.28x too high) and leaves the second's CRS alone (it replaced it).
+TEST(BuildCli, LasCrsIsForFilesThatStateNoneAndItsVerticalPartGivesTheirHeightUnit) {
+  const fs::path in = root() / "feet_inputs", ref = root() / "feet_ref", out = root() / "feet";
+  fs::remove_all(in);
+  fs::remove_all(ref);
+  fs::remove_all(out);
+  fs::create_directories(in);
+  fs::copy_file(inputs() / "las/west.las", in / "west.las");
+  const test::City c;
+  std::vector<dataset::LasPoint> east = test::survey(c, 130, 1.5, 0, [](double x, double) { return x >= 0; });
+  const double ft_us = 1200.0 / 3937.0;
+  for (auto& p : east) p.z /= ft_us;
+  dataset::LasWriteOptions o;  // no CRS
+  dataset::write_las((in / "east.las").string(), east, o);
+  const std::string common = " --tiles " + (inputs() / "tiles").string() + " --per-tile 2 --size 96x64 --seed 3 -q";
+  ASSERT_EQ(run("build --las " + (inputs() / "las").string() + " --out " + ref.string() + common).code, 0);
+  const test::CommandResult r = run("build --las " + in.string() + " --las-crs EPSG:32616+6360 --out " + out.string() + common);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.err, "1 LAS file(s) state no CRS: read in --las-crs EPSG:32616+6360")) << r.err;
+  EXPECT_TRUE(contains(r.err, "1 LAS file(s) state a CRS of their own (EPSG:32616)")) << r.err;
+  for (const char* tile : {"west", "east"}) {
+    const std::vector<float> want = dsm_heights(ref / tile / "reference/dsm.tif"),
+                             got = dsm_heights(out / tile / "reference/dsm.tif");
+    ASSERT_EQ(want.size(), got.size());
+    size_t known = 0;
+    double worst = 0;
+    for (size_t i = 0; i < want.size(); ++i) {
+      EXPECT_EQ(std::isnan(want[i]), std::isnan(got[i])) << tile << " " << i;
+      if (std::isnan(want[i]) || std::isnan(got[i])) continue;
+      ++known;
+      worst = std::max(worst, double(std::abs(want[i] - got[i])));
+    }
+    EXPECT_GT(known, want.size() / 2) << tile;
+    EXPECT_LT(worst, 0.05) << tile << ": the heights in feet were not read as feet";
+  }
+  // Without a vertical part the horizontal CRS's unit (metres here) is taken, and --las-z-unit says
+  // otherwise (for every file that states no vertical unit: the east one alone here).
+  const std::string east_only = "build --las " + (in / "east.las").string() + " --tiles " +
+                                (inputs() / "tiles/east.tif").string() + " --per-tile 1 --size 96x64 -q --las-crs ";
+  ASSERT_EQ(run(east_only + "EPSG:32616+6360 --out " + (root() / "feet_v").string()).code, 0);
+  const test::CommandResult z = run(east_only + "EPSG:32616 --las-z-unit ftUS --out " + (root() / "feet_z").string());
+  ASSERT_EQ(z.code, 0) << z.err;
+  const std::vector<float> v = dsm_heights(root() / "feet_v/east/reference/dsm.tif"),
+                           zu = dsm_heights(root() / "feet_z/east/reference/dsm.tif");
+  ASSERT_EQ(v.size(), zu.size());
+  for (size_t i = 0; i < v.size(); ++i)
+    if (!std::isnan(v[i]) || !std::isnan(zu[i])) {
+      ASSERT_NEAR(v[i], zu[i], 1e-3) << i;
+    }
+  expect_one_error_line(run("build --las " + in.string() + " --las-crs EPSG:32616 --las-z-unit yards --out " +
+                            (root() / "feet_bad").string() + common), "--las-z-unit must be m, ft or ftUS");
+}
+
+// A re-run after LAS files were added rebuilds the tiles they reach, a tile skipped for want of
+// LiDAR included, and ends as one run with all the files; a run that builds nothing is an error.
+TEST(BuildCli, AddedLasFilesRebuildTheTilesTheyReach) {
+  const fs::path out = root() / "added", ref = root() / "added_ref";
+  fs::remove_all(out);
+  fs::remove_all(ref);
+  const std::string tiles = " --tiles " + (inputs() / "tiles").string() + " --per-tile 2 --size 96x64 --seed 3 --margin 0 -q";
+  ASSERT_EQ(run("build --las " + (inputs() / "las").string() + " --out " + ref.string() + tiles).code, 0);
+  // The west file alone, with no margin: the east tile is skipped or built from a sliver.
+  test::CommandResult r = run("build --las " + (inputs() / "las/west.las").string() + " --out " + out.string() + tiles);
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = run("build --las " + (inputs() / "las").string() + " --out " + out.string() + tiles);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "rebuilt: their inputs changed")) << r.out;
+  EXPECT_TRUE(snapshot(out) == snapshot(ref)) << "the re-run differs from one run with all the LAS files";
+  // Nothing to build from: the east LAS file alone against the west tile, no margin.
+  const test::CommandResult none = run("build --las " + (inputs() / "las/east.las").string() + " --tiles " +
+                                       (inputs() / "tiles/west.tif").string() + " --out " + (root() / "added_none").string() +
+                                       " --per-tile 1 --size 96x64 --margin 0 -q");
+  EXPECT_EQ(none.code, 1) << none.out << none.err;
+  EXPECT_TRUE(contains(none.err, "nothing was built")) << none.err;
+  EXPECT_TRUE(contains(none.out, "skipped west")) << none.out;
+}
+
+// LAS headers that misstate their points: bounds left at zero (the bounds are read from the points,
+// and the tile is built as from a correct header) and a count below the records that follow (said).
+TEST(BuildCli, LasHeadersWithEmptyBoundsOrTooFewPointsAreReadOrSaid) {
+  const fs::path in = root() / "header_inputs";
+  fs::remove_all(in);
+  fs::create_directories(in / "zero");
+  fs::create_directories(in / "few");
+  std::string las = test::file_bytes((inputs() / "las/west.las").string());
+  const auto put_f64 = [](std::string& b, size_t at, double v) { std::memcpy(&b[at], &v, 8); };
+  std::string zero = las;
+  for (size_t at = 179; at < 227; at += 8) put_f64(zero, at, 0.0);  // max/min x, y, z
+  std::ofstream((in / "zero/west.las").string(), std::ios::binary) << zero;
+  std::string few = las;
+  uint64_t count = 0;
+  std::memcpy(&count, &few[247], 8);  // LAS 1.4: the 64-bit count
+  ASSERT_GT(count, 100u);
+  count /= 2;
+  std::memcpy(&few[247], &count, 8);
+  std::ofstream((in / "few/west.las").string(), std::ios::binary) << few;
+  const std::string rest = " --tiles " + (inputs() / "tiles/west.tif").string() + " --per-tile 1 --size 96x64 -q --out ";
+  ASSERT_EQ(run("build --las " + (inputs() / "las/west.las").string() + rest + (root() / "hdr_ref").string()).code, 0);
+  test::CommandResult r = run("build --las " + (in / "zero").string() + rest + (root() / "hdr_zero").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.err, "have empty x/y bounds in their headers")) << r.err;
+  const std::vector<float> z = dsm_heights(root() / "hdr_zero/west/reference/dsm.tif"),
+                           want = dsm_heights(root() / "hdr_ref/west/reference/dsm.tif");
+  ASSERT_EQ(z.size(), want.size());
+  for (size_t i = 0; i < z.size(); ++i) ASSERT_TRUE(z[i] == want[i] || (std::isnan(z[i]) && std::isnan(want[i]))) << i;
+  r = run("build --las " + (in / "few").string() + rest + (root() / "hdr_few").string());  // may build nothing
+  EXPECT_TRUE(contains(r.err, "1 LAS file(s) hold more point records than their headers count")) << r.err;
 }

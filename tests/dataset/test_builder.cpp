@@ -325,13 +325,13 @@ TEST(Builder, AttitudeConventionKnownAnswers) {
   EXPECT_NEAR(cam.K(1, 1), 240 / std::tan(30 * M_PI / 180), 1e-9);
   const auto below = cam.project(earth.to_ecef({41.9, -87.6, 200}));
   ASSERT_TRUE(below);
-  EXPECT_NEAR(below->x(), 320, 1e-6);
-  EXPECT_NEAR(below->y(), 240, 1e-6);
+  EXPECT_NEAR(below->x(), 319.5, 1e-6);  // the centre of a 640x480 image, pixel u the centre of column u
+  EXPECT_NEAR(below->y(), 239.5, 1e-6);
   const auto north = cam.project(earth.to_ecef({41.9001, -87.6, 200}));
   ASSERT_TRUE(north);
-  EXPECT_NEAR(north->x(), 320, 1e-3);
+  EXPECT_NEAR(north->x(), 319.5, 1e-3);
   // 0.0001 degree north is 11.12 m at 100 m below: 415.69 px * 0.1112 above the centre.
-  EXPECT_NEAR(north->y(), 240 - 240 / std::tan(30 * M_PI / 180) * (6371208.8 * 1e-4 * M_PI / 180) / 100, 0.01);
+  EXPECT_NEAR(north->y(), 239.5 - 240 / std::tan(30 * M_PI / 180) * (6371208.8 * 1e-4 * M_PI / 180) / 100, 0.01);
 }
 
 TEST(Builder, CameraFilesReadCsvAndJsonAndRefuseMalformedRows) {

@@ -40,6 +40,7 @@ LasFile read_bytes(const std::string& b, const std::string& name = "mem.las") {
 
 std::string read_error(const std::string& b) { return error_of([&] { (void)read_bytes(b); }); }
 
+uint16_t get_u16_at(const std::string& b, size_t at) { return uint16_t(uint8_t(b[at]) | (uint8_t(b[at + 1]) << 8)); }
 void put_u16(std::string& b, size_t at, uint16_t v) {
   b[at] = char(v & 0xff);
   b[at + 1] = char(v >> 8);
@@ -480,7 +481,32 @@ TEST(Las, NoCrsGivesAClearErrorOnConversion) {
   const LasFile f = read_bytes(las_bytes({LasPoint{}}, o));
   EXPECT_TRUE(f.crs.horizontal.empty());
   EXPECT_TRUE(contains(error_of([&] { LasGeodeticConverter c(f.crs, "a.las"); }), "a.las: LAS file has no usable CRS"));
-  EXPECT_EQ(LasGeodeticConverter(f.crs, "a.las", "EPSG:4326").to_geodetic(10, 20, 1).lat_deg, 20.0);
+  EXPECT_EQ(LasGeodeticConverter(resolve_las_crs(f.crs, "EPSG:4326"), "a.las").to_geodetic(10, 20, 1).lat_deg, 20.0);
+}
+
+// --las-crs for a file that states none: the heights' unit comes from the given CRS (a file of US
+// survey feet given as state plane + NAVD88 height in feet), not the metre of a missing record; a
+// file that states its own CRS keeps it.
+TEST(Las, AGivenCrsSetsTheHeightUnitAndLeavesStatedOnesAlone) {
+  const double ft_us = 1200.0 / 3937.0;
+  LasCrs none;
+  const LasCrs given = resolve_las_crs(none, "EPSG:2263+6360");
+  EXPECT_EQ(given.horizontal, "EPSG:2263");
+  EXPECT_NEAR(given.linear_unit_m, ft_us, 1e-12);
+  EXPECT_NEAR(given.vertical_unit_m, ft_us, 1e-12);
+  EXPECT_FALSE(given.vertical_unit_assumed);
+  EXPECT_NEAR(LasGeodeticConverter(given, "a.las").to_geodetic(1e6, 2e5, 100).alt_m, 100 * ft_us, 1e-9);
+  // Horizontal only: the heights are taken in its unit, and say so.
+  const LasCrs plane = resolve_las_crs(none, "EPSG:2263");
+  EXPECT_NEAR(plane.vertical_unit_m, ft_us, 1e-12);
+  EXPECT_TRUE(plane.vertical_unit_assumed);
+  EXPECT_NEAR(resolve_las_crs(none, "EPSG:26918+5703").vertical_unit_m, 1.0, 1e-12);
+  // A file's own CRS wins over the fallback.
+  LasCrs stated;
+  stated.horizontal = "EPSG:26918";
+  stated.vertical_unit_m = 1;
+  EXPECT_EQ(resolve_las_crs(stated, "EPSG:2263").horizontal, "EPSG:26918");
+  EXPECT_TRUE(contains(error_of([&] { (void)resolve_las_crs(none, "EPSG:5703"); }), "--las-crs 'EPSG:5703'"));
 }
 
 TEST(LasHostile, TruncatedFilesAndBadSignatures) {
@@ -522,6 +548,21 @@ TEST(LasHostile, TruncatedFilesAndBadSignatures) {
     const std::string e = read_error(good.substr(0, n));
     EXPECT_TRUE(contains(e, "mem.las: ")) << n << ": " << e;
   }
+}
+
+// GeoTIFF keys whose EPSG code (UTM, metres) and ProjLinearUnits (US survey feet) disagree: x/y
+// would be placed in metres while the heights took feet, so the file's CRS is not used at all.
+TEST(Las, ContradictoryGeoKeysAreNotUsed) {
+  std::string las = small_las();
+  const size_t keys = 227 + 54;  // the GeoKey VLR's payload: 4 header shorts, then 8 bytes a key
+  ASSERT_EQ(get_u16_at(las, keys + 8 + 3 * 8), 3076);
+  ASSERT_EQ(get_u16_at(las, keys + 8 + 3 * 8 + 6), 9001);
+  EXPECT_EQ(read_bytes(las).crs.horizontal, "EPSG:32616");
+  put_u16(las, keys + 8 + 3 * 8 + 6, 9003);
+  const LasFile f = read_bytes(las);
+  EXPECT_TRUE(f.crs.horizontal.empty());
+  EXPECT_TRUE(contains(f.crs.note, "contradict")) << f.crs.note;
+  EXPECT_EQ(resolve_las_crs(f.crs, "EPSG:32616+5703").horizontal, "EPSG:32616");  // --las-crs is then taken
 }
 
 TEST(LasHostile, VlrsRunningPastTheEnd) {

@@ -60,12 +60,20 @@ GeographicTile to_geographic_grid(const io::GeoRaster& tile, const std::string& 
 
 // What the header says about a LAS file, to choose the files around a tile.
 struct LasInfo {
-  std::string path, crs;  // crs: the file's horizontal CRS, or the override
-  GeoBox box;             // of the header's x/y bounds
+  std::string path;
+  std::string crs;          // the horizontal CRS used: the file's own, else `crs_if_none`'s
+  std::string crs_if_none;  // the user's CRS for files that state none (--las-crs), as given
+  double z_unit_m = 0;      // the user's height unit for files that state none (--las-z-unit); 0: none
+  bool crs_given = false;   // the file states none: crs_if_none's is used
+  double vertical_unit_m = 1;
+  bool vertical_unit_assumed = false;  // the heights' unit is the horizontal CRS's: no vertical one is stated
+  GeoBox box;               // of the header's x/y bounds (of the points, when the header's are all zero)
   uint64_t points = 0;
+  uint64_t uncounted_records = 0;  // records past the header's count, not read
+  bool bounds_from_points = false; // the header's bounds were empty: read from the points
 };
 // Throws "path: problem" for a corrupt header, or a CRS that is missing or unknown to PROJ.
-LasInfo read_las_info(const std::string& path, const std::string& crs_override = "");
+LasInfo read_las_info(const std::string& path, const std::string& crs_if_none = "", double z_unit_m = 0);
 
 // The surface over `region`: one uniform sample (at most options.max_points) of the points inside
 // the region of every file whose bounds meet it, meshed by build_surface_mesh. Throws when no file
@@ -105,7 +113,8 @@ struct BuildOptions {
   double margin_m = 250;                // LiDAR beyond the tile's edges, so oblique views near them are covered
   double gsd_m = 0;                     // reference pixel size; 0: the tile's own
   std::optional<GeoBox> crop;           // only this part of the tiles
-  std::string las_crs;                  // overrides the LAS files' CRS
+  std::string las_crs;                  // the CRS of LAS files that state none (with its vertical part: their heights' unit)
+  std::string las_z_unit;               // m, ft or ftUS: the heights' unit of LAS files that state no vertical unit
   geo::EarthModel earth = geo::EarthModel::sphere();
   bool compress = true;  // deflated query NPZ files, as published; stored ones are 1.7x larger but written 12x faster
   int threads = 0;
@@ -119,8 +128,10 @@ struct BuildSkip {
 struct BuildSummary {
   size_t tiles = 0;           // in this shard
   size_t tiles_complete = 0;  // found complete and left alone
+  size_t tiles_rebuilt = 0;   // found built from other inputs (LAS files or the tile changed) and rebuilt
   size_t queries_built = 0, queries_existing = 0;
   std::vector<BuildSkip> skips;  // this run's, with reasons
+  std::vector<std::string> notes;  // what was assumed about the inputs, one line each
   uint64_t rays = 0;
   double seconds = 0, surface_seconds = 0;
 };

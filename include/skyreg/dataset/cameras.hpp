@@ -17,8 +17,9 @@ namespace skyreg::dataset {
 // roll: about the optical axis, positive lowers the image's right side.
 Eigen::Matrix3d attitude_to_enu(double yaw_deg, double pitch_deg, double roll_deg);
 
-// A camera at `position` (height in metres on `earth`) with that attitude in the ENU frame there, and
-// the SkyReg frame intrinsics: fy = (H/2)/tan(fov/2), fx = fy, principal point (W/2, H/2).
+// A camera at `position` (height in metres on `earth`) with that attitude in the ENU frame there:
+// fy = (H/2)/tan(fov/2), fx = fy, principal point at the image centre ((W-1)/2, (H-1)/2 with pixel
+// u the centre of column u), as the protocol's cameras and the docs' example have it.
 camera::PinholeCamera camera_from_attitude(const geo::Geodetic& position, double yaw_deg, double pitch_deg,
                                            double roll_deg, double fov_vertical_deg, int width, int height,
                                            const geo::EarthModel& earth);

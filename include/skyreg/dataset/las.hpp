@@ -77,6 +77,9 @@ struct LasHeader {
   uint64_t waveform_start = 0;  // 1.3+
   uint64_t evlr_start = 0;      // 1.4
   uint32_t evlr_count = 0;      // 1.4
+  // Whole point records between the counted ones and the end of the point data (the EVLRs, or the
+  // file's end): a header that undercounts its points. Only the counted ones are read.
+  uint64_t uncounted_records = 0;
   static constexpr uint16_t kGpsAdjustedStandard = 1, kWkt = 16;  // global encoding bits
 };
 
@@ -102,6 +105,14 @@ struct LasCrs {
   std::string source;         // "wkt", "geotiff" or "" (none)
   std::string note;           // why `horizontal` is empty although the file has projection records
 };
+
+// A CRS the user gives for files that state none ("EPSG:2263+6360", "EPSG:6344", WKT), through PROJ:
+// its horizontal part, and the heights' unit from its vertical part (else the horizontal unit,
+// marked assumed). Throws when PROJ finds no horizontal CRS in it.
+LasCrs las_crs_from_text(const std::string& text);
+// The file's own CRS when it states a usable one; else the user's `if_none` (when not empty). Then,
+// when no vertical unit is stated, `z_unit_m` (metres per unit; 0: the horizontal unit, assumed).
+LasCrs resolve_las_crs(const LasCrs& stated, const std::string& if_none, double z_unit_m = 0);
 
 class LasReader {
  public:
@@ -174,10 +185,9 @@ std::string las_bytes(const std::vector<LasPoint>& points, const LasWriteOptions
 // (e.g. us_noaa_g2018u0.tif), which this project does not install or assume.
 class LasGeodeticConverter {
  public:
-  // Throws a skyreg::Error naming `name` when the CRS is missing or PROJ does not understand it.
-  // `crs_override` replaces the file's horizontal CRS when not empty.
-  LasGeodeticConverter(const LasCrs& crs, const std::string& name, const std::string& crs_override = "",
-                       const std::string& target_crs = "EPSG:4326");
+  // Throws a skyreg::Error naming `name` when the CRS is missing or PROJ does not understand it
+  // (resolve_las_crs first for a CRS given by the user).
+  LasGeodeticConverter(const LasCrs& crs, const std::string& name, const std::string& target_crs = "EPSG:4326");
   geo::Geodetic to_geodetic(double x, double y, double z) const;
   // Many points at once; failed points come out as NaN.
   std::vector<geo::Geodetic> to_geodetic(const std::vector<LasPoint>& points) const;

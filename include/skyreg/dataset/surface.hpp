@@ -26,6 +26,7 @@ struct PointTile {
   double vertical_unit_m = 1;
   std::vector<Eigen::Vector3d> xyz;
   std::string name;  // for error messages
+  uint64_t dropped = 0;  // points inside the filter's box dropped as noise or withheld (sample_las_files)
 };
 
 struct PointFilter {
@@ -35,20 +36,22 @@ struct PointFilter {
   double x_min = -std::numeric_limits<double>::infinity(), x_max = std::numeric_limits<double>::infinity();
   double y_min = -std::numeric_limits<double>::infinity(), y_max = std::numeric_limits<double>::infinity();
   bool keeps(const LasPoint& p) const;
+  bool inside(const LasPoint& p) const;  // the box alone
 };
 
-// The points of a LAS file that pass `filter`, in its CRS (`crs_override` replaces it when not empty).
+// The points of a LAS file that pass `filter`, in its CRS (`crs_if_none` when it states none).
 PointTile point_tile(const LasFile& las, const std::string& name, const PointFilter& filter = {},
-                     const std::string& crs_override = "");
+                     const std::string& crs_if_none = "");
 // The same from a file streamed in chunks, keeping a uniform random sample of at most `max_points`
 // (reservoir sampling, deterministic for a seed): memory stays O(max_points) for tiles of any size.
 PointTile sample_las_file(const std::string& path, size_t max_points, uint64_t seed = 0,
-                          const PointFilter& filter = {}, const std::string& crs_override = "");
+                          const PointFilter& filter = {}, const std::string& crs_if_none = "");
 // One file of a multi-file sample.
 struct LasSource {
   std::string path;
   PointFilter filter;
-  std::string crs_override;
+  std::string crs_if_none;
+  double z_unit_m = 0;  // the heights' unit (metres) when the file states none; 0: its horizontal unit
 };
 // The same over several files at once: one reservoir for all their points, so the sample stays
 // uniform across files of different densities. One PointTile per source, in order (maybe empty).
