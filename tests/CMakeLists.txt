@@ -19,7 +19,7 @@ skyreg_test(test_camera SOURCES camera/test_camera.cpp DEPS skyreg_camera)
 skyreg_test(test_io SOURCES io/test_npy.cpp io/test_npz.cpp io/test_safetensors.cpp io/test_geotiff.cpp
                             io/test_skyreg_formats.cpp io/test_checkpoint.cpp DEPS skyreg_io)
 skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp eval/test_order_statistics.cpp
-                              DEPS skyreg_eval)
+                              eval/test_eval_inputs.cpp DEPS skyreg_eval)
 skyreg_test(test_cli SOURCES cli/test_cli.cpp cli/test_kill_restart.cpp DEPS skyreg_eval)
 add_dependencies(test_cli skyreg)
 # Real-style references and drone photos made with GDAL's tools and exiv2 (gdal-bin, proj-bin).

@@ -1,4 +1,5 @@
 // skyreg eval / eval-merge: the SkyReg benchmark protocol (dense and median-GPS), sharding and merging.
+#include <cmath>
 #include <cstdio>
 
 #include "commands.hpp"
@@ -11,7 +12,7 @@ namespace skyreg::app {
 
 namespace {
 struct EvalCli {
-  std::string gt, pred, json, csv, shard = "0/1", earth = "sphere";
+  std::string gt, pred, json, csv, shard = "0/1", earth;  // earth empty: the sphere, not given
   double radius_m = geo::kSkyRegEarthRadiusM;
   long limit = -1;
   int threads = 0;
@@ -23,14 +24,24 @@ void write_outputs(const eval::EvalReport& r, const std::string& json, const std
   if (!csv.empty()) write_text_atomically(csv, eval::to_csv(r));
 }
 
+// A map over 1000 km from its ground truth is scored as it is, but is more likely a file in other
+// units (radians) or of another place than a registration: said, once per image.
+void note_far(const eval::ImageRow& row) {
+  if (row.dense && row.dense->median_m > 1e6)
+    std::fprintf(stderr, "note: %s is %.0f km from its ground truth (degrees expected: radians? another place?)\n",
+                 row.name.c_str(), row.dense->median_m / 1000);
+}
+
 int run_eval_cli(const EvalCli& c) {
   eval::EvalOptions o;
   o.gt = c.gt;
   o.pred = c.pred;
   o.radius_m = c.radius_m;
-  if (!(o.radius_m > 0)) fail("--radius-m must be positive");
-  o.earth = geo::EarthModel::parse(c.earth);
+  if (!(o.radius_m > 0 && std::isfinite(o.radius_m))) fail("--radius-m must be a positive number of metres");
+  o.earth = geo::EarthModel::parse(c.earth.empty() ? "sphere" : c.earth);
+  o.earth_given = !c.earth.empty();
   o.limit = c.limit;
+  if (c.limit != -1 && c.limit < 1) fail("--limit must be at least 1, got " + std::to_string(c.limit));
   o.threads = c.threads;
   o.progress = !c.quiet;
   eval::parse_shard(c.shard, o.shard_index, o.shard_count);
@@ -40,6 +51,7 @@ int run_eval_cli(const EvalCli& c) {
     else if (!row.dense_error.empty()) std::fprintf(stderr, "failed: %s: %s\n", row.name.c_str(), row.dense_error.c_str());
     else if (!row.median_gps_error.empty())
       std::fprintf(stderr, "failed (median-GPS): %s: %s\n", row.name.c_str(), row.median_gps_error.c_str());
+    note_far(row);
   };
   if (!folder) o.on_row = nullptr;
   const eval::EvalReport r = eval::run_eval(o);
@@ -52,12 +64,14 @@ int run_eval_cli(const EvalCli& c) {
   write_outputs(r, c.json, c.csv);
   std::printf("%s", eval::format_table(r).c_str());
   if (!folder) {
+    note_far(r.rows[0]);
     const auto& d = *r.rows[0].dense;
     std::printf("%s: %lld valid pixels, median %.3f m, mean %.3f m, p95 %.3f m, median-GPS %.3f m\n",
                 r.rows[0].name.c_str(), (long long)d.num_valid, d.median_m, d.mean_m, d.p95_m,
                 r.rows[0].median_gps->dist_m);
   }
-  if (folder && r.dense.evaluated == 0 && r.median_gps.evaluated == 0)
+  // A shard's part may hold no prediction while the others do (its JSON is written for the merge).
+  if (folder && o.shard_count == 1 && r.dense.evaluated == 0 && r.median_gps.evaluated == 0)
     fail(c.gt, "no image could be evaluated (" + std::to_string(r.dense.missing) + " missing, " +
                    std::to_string(r.dense.failed) + " failed)");
   return 0;

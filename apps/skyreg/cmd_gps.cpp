@@ -39,10 +39,12 @@ int run_gps(const GpsOptions& o) {
   }
   io::LatLonMap m;
   std::string earth_name;
+  std::optional<geo::EarthModel> on;
   if (kind == io::NpzKind::Frame) {
     const geo::EarthModel earth = geo::EarthModel::parse(o.earth.empty() ? "sphere" : o.earth);
     m = io::gps_from_frame(io::read_frame_npz(o.frame), earth, o.threads);
     earth_name = earth.name();
+    on = earth;
   } else if (kind == io::NpzKind::Eval) {
     const io::EvalNpz e = io::read_eval_npz(o.frame);
     const geo::EarthModel file_earth = e.earth();
@@ -51,10 +53,11 @@ int run_gps(const GpsOptions& o) {
                         " would silently mix Earth models (leave --earth out)");
     m = e.gps;
     earth_name = file_earth.name() + " (as stored)";
+    on = file_earth;
   } else {
     fail(o.frame, "not a SkyReg frame or eval NPZ (" + io::npz_kind_name(kind) + ")");
   }
-  io::write_latlon_npz(o.out, m, !o.store);
+  io::write_latlon_npz(o.out, m, !o.store, on ? &*on : nullptr);
   print_summary(o.out, m, earth_name);
   return 0;
 }

@@ -436,7 +436,7 @@ int run_bench(BenchCli c) {
         s["query"] = qrel;
         if (r.ok) {
           fs::create_directories(pred.parent_path());
-          io::write_latlon_npz(pred.string(), r.latlon);
+          io::write_latlon_npz(pred.string(), r.latlon, true, &earth);
         } else {
           ++failed;
           drop_stale_prediction();

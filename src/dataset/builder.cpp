@@ -689,7 +689,7 @@ void Builder::write_reference(const fs::path& dir, const GeographicTile& ref, co
   d.metadata = {{"SKYREG_EARTH", o_.earth.name()},
                 {"SKYREG_HEIGHTS", "over the LAS files' vertical datum, no geoid shift (NAVD88: orthometric)"}};
   d.nodata = std::nan("");
-  io::write_latlon_npz((dir / "tile_gps.npz").string(), gps);
+  io::write_latlon_npz((dir / "tile_gps.npz").string(), gps, true, &o_.earth);
   io::write_geotiff((dir / "dsm.tif").string(), d);
   io::write_image((dir / "tile.png").string(), ref.bgr);
   io::write_geotiff((dir / "tile.tif").string(), rgb);

@@ -2,6 +2,9 @@
 
 #include <exception>
 #include <filesystem>
+#include <map>
+#include <optional>
+#include <set>
 #include <new>
 #include <mutex>
 
@@ -9,6 +12,9 @@
 #include "skyreg/core/fs.hpp"
 #include "skyreg/core/parallel.hpp"
 #include "skyreg/core/progress.hpp"
+#include "skyreg/io/json.hpp"
+#include "skyreg/io/npz.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
 
 namespace fs = std::filesystem;
 
@@ -61,11 +67,36 @@ std::string failure_of(const std::string& what, const std::vector<std::string>& 
 }
 }  // namespace
 
+namespace {
+// Spherical and geodetic latitudes differ by up to 0.19 degrees (21 km): maps on a sphere and on
+// WGS84 are not compared. Spheres of any radius agree (a direction has one lat/lon on all of them).
+void check_same_earth(const std::string& gt_path, const std::string& pred_path, const EvalOptions& opt) {
+  std::optional<geo::EarthModel> gt_earth, pred_earth;
+  {
+    const io::NpzReader z(gt_path);
+    if (io::classify_npz(z) == io::NpzKind::Frame) {
+      gt_earth = opt.earth;
+    } else {
+      gt_earth = io::declared_earth(z, gt_path);
+      if (gt_earth && opt.earth_given && gt_earth->is_sphere() != opt.earth.is_sphere())
+        fail(gt_path, "stores lat/lon on " + gt_earth->name() + "; --earth " + opt.earth.name() +
+                          " is for frame NPZ ground truth (leave it out)");
+    }
+  }
+  pred_earth = io::declared_earth(io::NpzReader(pred_path), pred_path);
+  if (gt_earth && pred_earth && gt_earth->is_sphere() != pred_earth->is_sphere())
+    fail(pred_path, "its lat/lon are on " + pred_earth->name() + " and the ground truth's on " + gt_earth->name() +
+                        ": spherical and geodetic latitudes differ by up to 21 km, so they are not compared (make "
+                        "both on one model, e.g. register or gps with --earth " + gt_earth->name() + ")");
+}
+}  // namespace
+
 void evaluate_pair(const std::string& gt_path, const std::string& pred_path, const EvalOptions& opt, int threads,
                    ImageRow& row) {
   io::LatLonMap gt, pred;
   const std::vector<std::string> paths{gt_path, pred_path};
   const std::string load_error = failure_of(gt_path, paths, [&] {
+    check_same_earth(gt_path, pred_path, opt);
     gt = io::read_ground_truth_npz(gt_path, opt.earth);
     pred = io::read_prediction_npz(pred_path);
   });
@@ -85,27 +116,56 @@ EvalReport run_eval(const EvalOptions& opt) {
   const bool gt_dir = path_is_directory(opt.gt), pred_dir = path_is_directory(opt.pred);
   if (gt_dir && !pred_dir) fail(opt.pred, "--gt is a folder, so --pred must be a folder too");
 
-  struct Job { size_t index; std::string name, gt, pred; };
+  struct Job { size_t index; std::string name, gt, pred, error; };
   std::vector<Job> jobs;
   size_t all = 0;
   if (gt_dir) {
     std::vector<std::string> rel = opt.gt_files.empty() ? list_files_recursive(opt.gt, ".npz") : opt.gt_files;
+    // A benchmark folder (synth, build) holds its references' NPZ files beside the queries: its
+    // manifest says which are queries. The listing's order is kept.
+    const fs::path manifest = fs::path(opt.gt) / "manifest.json";
+    if (opt.gt_files.empty() && fs::is_regular_file(manifest)) {
+      const nlohmann::json m = io::read_json(manifest.string());
+      if (m.contains("pairs") && m["pairs"].is_array()) {
+        std::set<std::string> queries;
+        for (const auto& p : m["pairs"])
+          if (p.contains("query") && p["query"].is_string()) queries.insert(fs::path(p["query"].get<std::string>()).lexically_normal().string());
+        std::vector<std::string> kept;
+        for (auto& r : rel)
+          if (queries.count(fs::path(r).lexically_normal().string())) kept.push_back(std::move(r));
+        rel = std::move(kept);
+      }
+    }
     if (opt.limit >= 0 && size_t(opt.limit) < rel.size()) rel.resize(size_t(opt.limit));
     all = rel.size();
+    // A prediction found by file name alone (at the prediction root) for two ground-truth files of
+    // one name in different folders would be scored against both: those are not paired. Counted over
+    // every file, so that each shard decides alike.
+    std::vector<std::string> found(rel.size());
+    std::map<std::string, size_t> uses;
+    for (size_t i = 0; i < rel.size(); ++i)
+      if (!(found[i] = find_prediction(rel[i], opt.pred)).empty()) ++uses[found[i]];
     for (size_t i = 0; i < rel.size(); ++i) {
       if (int(i % size_t(opt.shard_count)) != opt.shard_index) continue;
-      jobs.push_back({i, rel[i], (fs::path(opt.gt) / rel[i]).string(), find_prediction(rel[i], opt.pred)});
+      Job j{i, rel[i], (fs::path(opt.gt) / rel[i]).string(), found[i], ""};
+      if (!found[i].empty() && uses[found[i]] > 1)
+        j.error = found[i] + ": matched by file name alone to " + std::to_string(uses[found[i]]) +
+                  " ground-truth files; lay the predictions out like the ground truth's folders";
+      jobs.push_back(std::move(j));
     }
     if (all == 0) fail(opt.gt, "no .npz files in the ground-truth folder");
   } else {
     const fs::path g(opt.gt);
     all = 1;
     jobs.push_back({0, g.filename().string(), opt.gt,
-                    pred_dir ? find_prediction(g.filename(), opt.pred) : opt.pred});
+                    pred_dir ? find_prediction(g.filename(), opt.pred) : opt.pred, ""});
   }
 
   EvalReport report;
   report.radius_m = opt.radius_m;
+  report.earth = opt.earth.name();
+  report.limit = opt.limit;
+  report.all = long(all);
   report.gt = opt.gt;
   report.pred = opt.pred;
   report.shard = std::to_string(opt.shard_index) + "/" + std::to_string(opt.shard_count);
@@ -124,6 +184,7 @@ EvalReport run_eval(const EvalOptions& opt) {
     row.name = job.name;
     row.pred = job.pred;
     if (job.pred.empty()) row.missing = true;
+    else if (!job.error.empty()) row.dense_error = row.median_gps_error = job.error;
     else evaluate_pair(job.gt, job.pred, opt, inner, row);
     if (opt.on_row) {
       std::lock_guard<std::mutex> lock(cb_mutex);

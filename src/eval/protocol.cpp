@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <opencv2/imgproc.hpp>
 
 #include "skyreg/core/error.hpp"
@@ -111,10 +112,18 @@ double numpy_percentile(std::vector<double>& v, double q) {
 
 io::LatLonMap resize_prediction(const io::LatLonMap& pred, int rows, int cols) {
   io::LatLonMap out;
-  out.lat = from_f32_mat(resize_linear(as_f32_mat(pred.lat), rows, cols));
+  // Invalid pixels as NaN first: a file may hold 0 (or anything) there, which interpolation would
+  // blend into its valid neighbours (a half-size map with 0 outside its mask gave a mean error of
+  // 11,000 km). A sample that touches one is then NaN and left out, as for a NaN-filled map.
+  const bool masked = pred.valid.same_shape(pred.lat);
+  const auto known = [&](size_t i) { return !masked || pred.valid.data[i] != 0; };
+  Raster<double> lat = pred.lat;
+  for (size_t i = 0; i < lat.size(); ++i)
+    if (!known(i)) lat.data[i] = std::numeric_limits<double>::quiet_NaN();
+  out.lat = from_f32_mat(resize_linear(as_f32_mat(lat), rows, cols));
   Raster<double> s(pred.lon.rows, pred.lon.cols), c(pred.lon.rows, pred.lon.cols);
   for (size_t i = 0; i < pred.lon.size(); ++i) {
-    const double r = pred.lon.data[i] * kDeg2Rad;
+    const double r = known(i) ? pred.lon.data[i] * kDeg2Rad : std::numeric_limits<double>::quiet_NaN();
     s.data[i] = std::sin(r);
     c.data[i] = std::cos(r);
   }
@@ -187,10 +196,16 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
   // Resizing is for a prediction made at another resolution; one turned a quarter (a transposed map,
   // or a photo turned by its EXIF orientation) would be scored against the wrong pixels.
   const double gt_aspect = std::log(double(gt.cols()) / gt.rows()), pred_aspect = std::log(double(pred_in.cols()) / pred_in.rows());
+  const std::string sizes = "the prediction is " + std::to_string(pred_in.cols()) + "x" + std::to_string(pred_in.rows()) +
+                            " (width x height) and the ground truth " + std::to_string(gt.cols()) + "x" +
+                            std::to_string(gt.rows());
   if (std::abs(pred_aspect - gt_aspect) > std::abs(pred_aspect + gt_aspect) + std::log(1.05))  // transposed fits better
-    fail("the prediction is " + std::to_string(pred_in.cols()) + "x" + std::to_string(pred_in.rows()) +
-         " (width x height) and the ground truth " + std::to_string(gt.cols()) + "x" + std::to_string(gt.rows()) +
-         ": one is portrait, the other landscape, so it is not resized to it (a transposed map, or a turned photo?)");
+    fail(sizes + ": one is portrait, the other landscape, so it is not resized to it (a transposed map, or a turned photo?)");
+  // Another resolution keeps the shape, to rounding (a 1920x1080 map at 481x271); a crop or a
+  // channels-first array read as an image does not, and stretched it would be scored on wrong pixels.
+  if (std::abs(pred_aspect - gt_aspect) > std::log(1.02))
+    fail(sizes + ": not the same shape at another resolution (a crop, or an array in another layout?), so it is "
+         "not resized to it");
   io::LatLonMap resized;
   const bool same = pred_in.lat.same_shape(gt.lat);
   if (!same) resized = resize_prediction(pred_in, gt.rows(), gt.cols());
@@ -304,7 +319,34 @@ size_t median_point(const io::LatLonMap& m, double& lat, double& lon, const Pixe
   if (!sel->count) return 0;
   const size_t n = m.lat.size();
   lat = masked_median(m.lat.ptr(), sel->mask.data(), n, sel->count, sel->lat_range);
-  lon = masked_median(m.lon.ptr(), sel->mask.data(), n, sel->count, sel->lon_range);
+  if (sel->lon_range[1] - sel->lon_range[0] <= 180) {
+    lon = masked_median(m.lon.ptr(), sel->mask.data(), n, sel->count, sel->lon_range);
+    return sel->count;
+  }
+  // Longitudes over 180 degrees apart: a map across the antimeridian (in -180..180) or across the
+  // prime meridian (in 0..360), whose raw median lands half the world away. The median is taken
+  // where the longitudes lie together: wrapped into whichever of the two ranges spans less.
+  std::vector<double> wrapped[2];
+  double span[2], range[2][2];
+  for (int k = 0; k < 2; ++k) {
+    const double lo = k == 0 ? -180.0 : 0.0;
+    wrapped[k].resize(n);
+    range[k][0] = std::numeric_limits<double>::infinity();
+    range[k][1] = -range[k][0];
+    for (size_t i = 0; i < n; ++i) {
+      double x = m.lon.ptr()[i];
+      if (!sel->mask.data()[i]) continue;
+      x = std::fmod(x - lo, 360.0);
+      x = (x < 0 ? x + 360.0 : x) + lo;
+      wrapped[k][i] = x;
+      range[k][0] = std::min(range[k][0], x);
+      range[k][1] = std::max(range[k][1], x);
+    }
+    span[k] = range[k][1] - range[k][0];
+  }
+  const int k = span[1] < span[0] ? 1 : 0;
+  lon = masked_median(wrapped[k].data(), sel->mask.data(), n, sel->count, range[k]);
+  if (lon > 180) lon -= 360;
   return sel->count;
 }
 

@@ -121,6 +121,9 @@ json to_json(const EvalReport& r) {
           {"gt", r.gt},
           {"pred", r.pred},
           {"shard", r.shard},
+          {"earth", r.earth},
+          {"limit", r.limit},
+          {"all", r.all},
           {"total", r.total},
           {"recall_thresholds_m", recall_thresholds_m()},
           {"dense", protocol_json(r.dense)},
@@ -138,6 +141,9 @@ EvalReport report_from_json(const json& j, const std::string& source) {
     r.gt = j.value("gt", "");
     r.pred = j.value("pred", "");
     r.shard = j.value("shard", "0/1");
+    r.earth = j.value("earth", "");
+    r.limit = long(get_int(j, "limit", -1, -1, int64_t(1) << 40));
+    r.all = long(get_int(j, "all", -1, -1, int64_t(1) << 40));
     r.total = size_t(get_int(j, "total", 0, 0, int64_t(1) << 40));
     for (const auto& row : j.at("per_image")) {
       ImageRow x;
@@ -202,10 +208,34 @@ EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector
   out.gt = parts[0].gt;
   out.pred = parts[0].pred;
   out.shard = "merged(" + std::to_string(parts.size()) + ")";
+  out.earth = parts[0].earth;
+  out.limit = parts[0].limit;
+  out.all = parts[0].all;
   std::set<size_t> seen;
+  std::set<int> shards;
+  int shard_count = 0;
+  bool all_sharded = true;
   for (size_t k = 0; k < parts.size(); ++k) {
     const EvalReport& p = parts[k];
     if (p.radius_m != out.radius_m) fail(src(k) + "computed with another --radius-m than the first input");
+    const auto differs = [&](const std::string& what, const std::string& a, const std::string& b) {
+      if (a != b) fail(src(k) + "another " + what + " than the first input ('" + a + "', not '" + b + "'): not one run's shards");
+    };
+    differs("--gt", p.gt, out.gt);
+    differs("--pred", p.pred, out.pred);
+    if (!p.earth.empty() && !out.earth.empty()) differs("--earth", p.earth, out.earth);
+    if (p.limit != out.limit) differs("--limit", std::to_string(p.limit), std::to_string(out.limit));
+    int i = 0, n = 0;
+    char extra = 0;
+    if (std::sscanf(p.shard.c_str(), "%d/%d%c", &i, &n, &extra) == 2 && n >= 1 && i >= 0 && i < n) {
+      if (shard_count && n != shard_count)
+        fail(src(k) + "shard " + p.shard + " is one of " + std::to_string(n) + ", the first input's one of " +
+             std::to_string(shard_count));
+      shard_count = n;
+      if (!shards.insert(i).second) fail(src(k) + "shard " + p.shard + " is given twice");
+    } else {
+      all_sharded = false;
+    }
     out.total += p.total;
     for (const auto& row : p.rows) {
       if (!seen.insert(row.index).second)
@@ -213,6 +243,12 @@ EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector
              ") appears in more than one input");
       out.rows.push_back(row);
     }
+  }
+  if (all_sharded && int(shards.size()) != shard_count) {
+    std::string lack;
+    for (int i = 0; i < shard_count; ++i)
+      if (!shards.count(i)) lack += (lack.empty() ? "" : ", ") + std::to_string(i) + "/" + std::to_string(shard_count);
+    fail("shard(s) " + lack + " not given: the merge would describe part of the benchmark as all of it");
   }
   out.summarise();
   return out;

@@ -16,7 +16,8 @@ nlohmann::json read_json(const std::string& path) {
 
 void write_json(const std::string& path, const nlohmann::json& j) {
   // nlohmann already writes non-finite floats as null.
-  write_text_atomically(path, j.dump(2) + "\n");
+  // Invalid UTF-8 (a file name in Latin-1, say) is written as U+FFFD rather than failing the whole write.
+  write_text_atomically(path, j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
 }  // namespace skyreg::io

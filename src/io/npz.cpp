@@ -7,6 +7,7 @@
 #include <cstring>
 #include <memory>
 #include <filesystem>
+#include <fstream>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/memory.hpp"
@@ -35,6 +36,14 @@ NpzReader::NpzReader(const std::string& path) : path_(path) {
   std::error_code ec;
   file_size_ = std::filesystem::file_size(path, ec);
   if (ec) fail(path, "cannot read: " + ec.message());
+  {
+    char magic[4] = {0, 0, 0, 0};
+    std::ifstream(path, std::ios::binary).read(magic, 4);
+    if ((std::memcmp(magic, "II*", 4) == 0 || std::memcmp(magic, "MM\0*", 4) == 0 ||
+         std::memcmp(magic, "II+", 4) == 0 || std::memcmp(magic, "MM\0+", 4) == 0))
+      fail(path, "is a TIFF, not an .npz file (for `eval`, give the latlon.npz that register writes beside "
+                 "latlon.tif: they hold the same maps)");
+  }
   zip_ = open_zip_or_fail(path, "not a valid .npz (zip) file");
   const zip_int64_t n = zip_get_num_entries(Z(zip_), 0);
   for (zip_int64_t i = 0; i < n; ++i) {
@@ -42,7 +51,10 @@ NpzReader::NpzReader(const std::string& path) : path_(path) {
     if (!name) continue;
     std::string key(name);
     if (key.size() > 4 && key.compare(key.size() - 4, 4, ".npy") == 0) key.resize(key.size() - 4);
-    if (index_.emplace(key, i).second) keys_.push_back(key);
+    // A second member of the same name (appended with zipfile's mode 'a') is what numpy reads; which
+    // of the two was meant cannot be told, so neither is taken.
+    if (!index_.emplace(key, i).second) fail(path, "holds two arrays named '" + key + "': rewrite it with one");
+    keys_.push_back(key);
   }
 }
 

@@ -62,10 +62,23 @@ Raster<uint8_t> read_mask(const NpzReader& z, const std::string& key) {
 }
 
 // (H, W, C>=2) array -> channels 0 and 1 as lat and lon.
+// Degrees of a prediction: float32 or float64 (float16 rounds them to kilometres near the poles and
+// to hundreds of metres anywhere; integers are whole degrees).
+void check_degree_dtype(const NpzReader& z, const std::string& key) {
+  const DType t = z.header(key).dtype;
+  if (t == DType::F32 || t == DType::F64) return;
+  fail(z.path(), "'" + key + "' is " + dtype_name(t) + ": lat/lon need float32 or float64 (" +
+                     (dtype_is_float(t) ? "16-bit floats round degrees to hundreds of metres" : "integers are whole degrees") + ")");
+}
+
 void split_gps(const NpzReader& z, const std::string& key, LatLonMap& m) {
+  check_degree_dtype(z, key);
   const NdArray a = z.read(key);
   if (a.ndim() != 3 || a.shape[2] < 2 || a.shape[0] > (1 << 30) || a.shape[1] > (1 << 30))
     fail(z.path(), "'" + key + "' must have shape (H, W, >=2) with lat, lon first, got " + a.shape_string());
+  if (a.shape[0] <= 3 && a.shape[2] > 3)  // (2, H, W): numpy's channels-first stack read as a 2-row image
+    fail(z.path(), "'" + key + "' has shape " + a.shape_string() + ", channels first; expected (H, W, 2) with lat, lon "
+                   "last (np.stack([lat, lon], axis=-1))");
   const int rows = int(a.shape[0]), cols = int(a.shape[1]);
   const size_t ch = size_t(a.shape[2]);
   m.lat = Raster<double>(rows, cols);
@@ -266,9 +279,13 @@ LatLonMap read_prediction_npz(const std::string& path) {
   NpzReader z(path);
   LatLonMap m;
   if (z.has("lat") && z.has("lon")) {
+    check_degree_dtype(z, "lat");
+    check_degree_dtype(z, "lon");
     m.lat = read_raster(z, "lat");
     m.lon = read_raster(z, "lon");
   } else if (z.has("lat_deg") && z.has("lon_deg")) {
+    check_degree_dtype(z, "lat_deg");
+    check_degree_dtype(z, "lon_deg");
     m.lat = read_raster(z, "lat_deg");
     m.lon = read_raster(z, "lon_deg");
   } else if (z.has("gps")) {
@@ -295,6 +312,17 @@ LatLonMap read_prediction_npz(const std::string& path) {
     for (size_t i = 0; i < m.valid.size(); ++i)
       m.valid.data[i] = std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
   }
+  // Degrees in range where valid: a latitude past the pole is no place (radians pass this, and are
+  // caught by their distance from the ground truth).
+  size_t bad_lat = 0, bad_lon = 0;
+  for (size_t i = 0; i < m.valid.size(); ++i) {
+    if (!m.valid.data[i] || !std::isfinite(m.lat.data[i]) || !std::isfinite(m.lon.data[i])) continue;
+    bad_lat += std::abs(m.lat.data[i]) > 90;
+    bad_lon += m.lon.data[i] < -180 || m.lon.data[i] > 360;
+  }
+  if (bad_lat || bad_lon)
+    fail(path, std::to_string(bad_lat) + " valid pixels have a latitude outside -90..90 and " + std::to_string(bad_lon) +
+                   " a longitude outside -180..360 degrees (lat and lon swapped, or not degrees?)");
   return m;
 }
 
@@ -366,13 +394,28 @@ ReprojectionCheck check_reprojection(const LatLonMap& gps, const camera::Pinhole
   return c;
 }
 
-void write_latlon_npz(const std::string& path, const LatLonMap& m, bool compress) {
+void write_latlon_npz(const std::string& path, const LatLonMap& m, bool compress, const geo::EarthModel* earth) {
   NpzWriter w(path, compress);
   w.add("lat_deg", NdArray::from_raster(m.lat));
   w.add("lon_deg", NdArray::from_raster(m.lon));
   if (!m.alt.empty()) w.add("alt_m", NdArray::from_raster(m.alt));
   w.add("valid_mask", mask_array(m.valid));
+  if (earth && earth->is_sphere()) {
+    w.add("mean_earth_radius_m", NdArray::scalar(earth->equatorial_radius_m()));
+  } else if (earth) {
+    NdArray flag(DType::Bool, {});
+    flag.bytes[0] = 1;
+    w.add("earth_wgs84", flag);
+  }
   w.close();
+}
+
+std::optional<geo::EarthModel> declared_earth(const NpzReader& z, const std::string& path) {
+  if (z.has("earth_wgs84") && read_scalar(z, "earth_wgs84") != 0) return geo::EarthModel::wgs84();
+  if (!z.has("mean_earth_radius_m")) return std::nullopt;
+  const double r = read_scalar(z, "mean_earth_radius_m");
+  if (!(std::isfinite(r) && r > 0)) fail(path, "mean_earth_radius_m must be a positive number");
+  return geo::EarthModel::sphere(r);
 }
 
 }  // namespace skyreg::io

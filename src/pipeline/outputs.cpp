@@ -266,7 +266,7 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
   try {
     if (r.ok) {
       const auto t0 = std::chrono::steady_clock::now();
-      io::write_latlon_npz((stage / "latlon.npz").string(), r.latlon);
+      io::write_latlon_npz((stage / "latlon.npz").string(), r.latlon, true, &ref.earth);
       io::GeoRaster t;
       t.width = r.latlon.cols();
       t.height = r.latlon.rows();

@@ -104,6 +104,33 @@ TEST(Dense, DatelineDifferencesTakeTheShortWay) {
   for (double lon : big.lon.data) EXPECT_GT(std::abs(lon), 179.99);
 }
 
+// A scene across the antimeridian: the raw median of its longitudes (half near +180, half near -180)
+// lands near 0, 11,000 km away. The median is taken where the longitudes lie together, for a map in
+// -180..180 and for one in 0..360 alike; a prediction 15 m north is then 15 m off.
+TEST(MedianGps, AMapAcrossTheAntimeridianHasItsMedianThere) {
+  io::LatLonMap gt = grid(20, 40, -16.5, 179.9990, 5e-5);  // 179.999 .. 180.00095
+  for (auto& x : gt.lon.data)
+    if (x > 180) x -= 360;
+  for (int v = 0; v < 20; ++v) gt.valid(v, 3) = 0;  // not symmetric: the median is not the middle column's
+  io::LatLonMap pred = gt;
+  const double dlat = 15.0 / (geo::kSkyRegEarthRadiusM * M_PI / 180);
+  for (auto& x : pred.lat.data) x += dlat;
+  const MedianGpsResult r = evaluate_median_gps(gt, pred);
+  EXPECT_NEAR(r.dist_m, 15.0, 1e-6);
+  EXPECT_GT(std::abs(r.gt_lon), 179.99);
+  for (auto& x : pred.lon.data)
+    if (x < 0) x += 360;  // the prediction in 0..360
+  EXPECT_NEAR(evaluate_median_gps(gt, pred).dist_m, 15.0, 1e-6);
+  // And one across the prime meridian, written in 0..360.
+  io::LatLonMap zero = grid(10, 10, 51.48, 359.9995, 1e-4), shifted = zero;
+  for (auto& x : zero.lon.data)
+    if (x >= 360) x -= 360;
+  for (auto& x : shifted.lat.data) x += dlat;
+  for (auto& x : shifted.lon.data)
+    if (x >= 360) x -= 360;
+  EXPECT_NEAR(evaluate_median_gps(zero, shifted).dist_m, 15.0, 1e-6);
+}
+
 TEST(Resize, FollowsOpenCvFloat32AndNearestMask) {
   io::LatLonMap p = grid(4, 6, 40.0, -80.0, 1e-3);
   p.valid(0, 0) = 0;
@@ -114,8 +141,19 @@ TEST(Resize, FollowsOpenCvFloat32AndNearestMask) {
   EXPECT_EQ(r.valid(1, 1), 0);
   EXPECT_EQ(r.valid(2, 2), 1);
   // Values are float32-rounded like the reference.
-  EXPECT_EQ(r.lat(0, 0), double(float(40.0)));
+  EXPECT_EQ(r.lat(0, 4), double(float(40.0)));
   EXPECT_NEAR(r.lat(7, 11), 40.003, 1e-5);
+  // A sample that touches the invalid pixel is NaN, whatever the file held there: 0 stored in the
+  // hole is not blended into its valid neighbours.
+  EXPECT_TRUE(std::isnan(r.lat(1, 2)) && std::isnan(r.lon(1, 2)));
+  p.lat(0, 0) = p.lon(0, 0) = 0;
+  const io::LatLonMap z = resize_prediction(p, 8, 12);
+  for (int v = 0; v < 8; ++v)
+    for (int u = 0; u < 12; ++u)
+      if (std::isfinite(z.lat(v, u))) {
+        EXPECT_NEAR(z.lat(v, u), 40.0015, 0.002) << v << "," << u;
+        EXPECT_NEAR(z.lon(v, u), -79.9975, 0.003) << v << "," << u;
+      }
 }
 
 TEST(KnownAnswers, EveryCaseMatchesTheNumpyReference) {

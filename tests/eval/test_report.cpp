@@ -70,6 +70,29 @@ TEST(Report, ShardsMergeExactlyIntoTheFullRun) {
   EXPECT_THROW(merge_reports({run(0, 2), run(0, 2)}), Error);  // the same shard twice
 }
 
+// Parts that are not one run's shards: merged, they would describe part of a benchmark, or two
+// runs, as one.
+TEST(Report, MergeRefusesPartsThatAreNotOneRunsShards) {
+  const auto error = [](const std::vector<EvalReport>& parts) {
+    try {
+      merge_reports(parts);
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(error({run(0, 2)}).find("shard(s) 1/2 not given"), std::string::npos) << error({run(0, 2)});
+  EXPECT_NE(error({run(0, 2), run(1, 4)}).find("is one of 4"), std::string::npos);
+  EvalReport other = run(1, 2);
+  other.pred = "elsewhere";
+  EXPECT_NE(error({run(0, 2), other}).find("another --pred"), std::string::npos);
+  other = run(1, 2);
+  other.earth = "wgs84";
+  EXPECT_NE(error({run(0, 2), other}).find("another --earth"), std::string::npos);
+  EXPECT_NE(error({run(0, 2, 5), run(1, 2)}).find("another --limit"), std::string::npos);
+  EXPECT_EQ(error({run(0, 2), run(1, 2)}), "");
+}
+
 TEST(Report, LimitTakesTheFirstSortedFiles) {
   const EvalReport r = run(0, 1, 3);
   ASSERT_EQ(r.total, 3u);

@@ -128,3 +128,28 @@ TEST(Npz, ShortVersion2HeaderIsRefused) {
   NpzReader z(p);
   EXPECT_NE(error_of([&] { z.header("x"); }).find("too short"), std::string::npos);
 }
+
+// Two members of one name (zipfile's mode 'a' appends a corrected array after the first): numpy
+// reads the last, this reader had read the first. Which was meant cannot be told: refused.
+TEST(Npz, TwoArraysOfOneNameAreRefused) {
+  const std::string p = tmp("dup_src.npz");
+  NpzWriter w(p, false);
+  w.add("lat", NdArray::scalar(1.0));
+  w.add("lau", NdArray::scalar(2.0));
+  w.close();
+  std::string bytes = slurp(p);
+  size_t at = 0, renamed = 0;
+  while ((at = bytes.find("lau.npy", at)) != std::string::npos) {  // the local header and the directory
+    bytes[at + 2] = 't';
+    ++renamed;
+  }
+  ASSERT_EQ(renamed, 2u);
+  spit(tmp("dup.npz"), bytes);
+  EXPECT_NE(error_of([] { NpzReader z(tmp("dup.npz")); }).find("holds two arrays named 'lat'"), std::string::npos)
+      << error_of([] { NpzReader z(tmp("dup.npz")); });
+}
+
+TEST(Npz, ATiffSaysWhatItIs) {
+  spit(tmp("latlon.tif"), std::string("II*\0", 4) + std::string(100, '\0'));
+  EXPECT_NE(error_of([] { NpzReader z(tmp("latlon.tif")); }).find("is a TIFF, not an .npz file"), std::string::npos);
+}

@@ -4,9 +4,10 @@ used only by the test suite and the benchmarks to check `skyreg eval`.
 
 Ground truth: SkyReg eval NPZ (lat_deg/lon_deg/valid_mask) or frame NPZ (depth + camera, lat/lon on
 the sphere). Predictions: lat+lon | lat_deg+lon_deg | gps | arr_0, mask valid_mask | valid | finite.
-A prediction of another size is resized to the GT size with OpenCV in float32 (lon via sin/cos),
-the mask with nearest neighbour. Dense GE = median Haversine distance over pixels valid in both;
-median-GPS = distance between the per-map median lat/lon points. Recall counts GE <= tau.
+A prediction of another size is resized to the GT size with OpenCV in float32 (lon via sin/cos,
+invalid pixels NaN first), the mask with nearest neighbour. Dense GE = median Haversine distance
+over pixels valid in both; median-GPS = distance between the per-map median lat/lon points (the
+longitudes' median taken where they lie together, across the antimeridian too). Recall counts GE <= tau.
 
 Usage: numpy_protocol.py GT_ROOT PRED_ROOT OUT.json
 """
@@ -90,6 +91,10 @@ def dense(gt, pred):
     plat, plon, pv = pred
     if plat.shape != glat.shape:
         hw = glat.shape
+        # invalid pixels as NaN first, so that numbers stored there (0, say) are not blended into the
+        # valid ones (the published tool resizes the raw arrays)
+        plat = np.where(pv, plat, np.nan)
+        plon = np.where(pv, plon, np.nan)
         rad = np.deg2rad(plon)
         s = resize(np.sin(rad), hw, cv2.INTER_LINEAR)
         c = resize(np.cos(rad), hw, cv2.INTER_LINEAR)
@@ -108,7 +113,16 @@ def median_point(lat, lon, valid):
     ok = valid & np.isfinite(lat) & np.isfinite(lon)
     if not ok.any():
         raise ValueError("no valid pixels")
-    return float(np.median(lat[ok])), float(np.median(lon[ok]))
+    lon = lon[ok]
+    if lon.max() - lon.min() > 180:
+        # across the antimeridian (or, in 0..360, the prime meridian): the median where the
+        # longitudes lie together, in whichever of -180..180 and 0..360 spans less (the published
+        # tool takes the raw median, half the world away)
+        a, b = (lon + 180) % 360 - 180, lon % 360
+        w = a if a.max() - a.min() <= b.max() - b.min() else b
+        m = float(np.median(w))
+        return float(np.median(lat[ok])), m - 360 if m > 180 else m
+    return float(np.median(lat[ok])), float(np.median(lon))
 
 
 def main(gt_root, pred_root, out):

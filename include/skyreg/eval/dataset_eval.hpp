@@ -13,6 +13,7 @@ struct EvalOptions {
   std::string gt, pred;  // files or folders
   double radius_m = geo::kSkyRegEarthRadiusM;
   geo::EarthModel earth = geo::EarthModel::sphere();  // for frame-NPZ ground truth
+  bool earth_given = false;  // --earth was given: an eval NPZ stored on the other model is refused
   std::vector<std::string> gt_files;                  // relative to gt (a folder): use these, not every *.npz
   long limit = -1;                                    // first N GT files, before sharding
   int shard_index = 0, shard_count = 1;

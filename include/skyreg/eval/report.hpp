@@ -37,6 +37,9 @@ struct ProtocolSummary {
 struct EvalReport {
   double radius_m = geo::kSkyRegEarthRadiusM;
   std::string gt, pred, shard = "0/1";
+  std::string earth;    // the Earth model given for frame ground truth ("" in files from before it was kept)
+  long limit = -1;      // --limit (-1: none)
+  long all = -1;        // GT images before sharding (-1: not known)
   size_t total = 0;  // GT images in this run (after --limit and --shard)
   std::vector<ImageRow> rows;
   ProtocolSummary dense, median_gps;
@@ -46,8 +49,10 @@ struct EvalReport {
 
 nlohmann::json to_json(const EvalReport& r);
 EvalReport report_from_json(const nlohmann::json& j, const std::string& source);
-// Concatenates shard reports: rows sorted by index (duplicates refused), totals recomputed.
-// `sources` (the inputs' file names) only label error messages.
+// Concatenates shard reports: rows sorted by index (duplicates refused), totals recomputed. Refused
+// unless the parts are one run's: the same ground truth, predictions, --radius-m, --earth and
+// --limit, and shards i/n of one n, each of 0..n-1 once. `sources` (the inputs' file names) only
+// label error messages.
 EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector<std::string>& sources = {});
 
 std::string format_table(const EvalReport& r);  // paper-style table

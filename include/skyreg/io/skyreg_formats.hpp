@@ -92,7 +92,14 @@ struct ReprojectionCheck {
 ReprojectionCheck check_reprojection(const LatLonMap& gps, const camera::PinholeCamera& cam,
                                      const geo::EarthModel& earth, int stride = 4);
 
-// Writes lat_deg, lon_deg, alt_m (when present) and valid_mask: a valid prediction file.
-void write_latlon_npz(const std::string& path, const LatLonMap& m, bool compress = true);
+// Writes lat_deg, lon_deg, alt_m (when present) and valid_mask: a valid prediction file; with
+// `earth`, also the Earth model its lat/lon/alt are on, as eval NPZ files say it ('earth_wgs84' or
+// 'mean_earth_radius_m'), so that `eval` can refuse to compare it with a map on the other model.
+void write_latlon_npz(const std::string& path, const LatLonMap& m, bool compress = true,
+                      const geo::EarthModel* earth = nullptr);
+
+// The Earth model a prediction or eval NPZ says its lat/lon are on ('earth_wgs84' true: WGS84;
+// 'mean_earth_radius_m': that sphere); nullopt when it says none.
+std::optional<geo::EarthModel> declared_earth(const NpzReader& z, const std::string& path);
 
 }  // namespace skyreg::io

@@ -1,0 +1,132 @@
+// What `eval` accepts as a prediction and how it pairs files: predictions as users write them with
+// numpy that would give a silently wrong number are refused, each with its reason.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "skyreg/eval/dataset_eval.hpp"
+#include "skyreg/io/npz.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+#include "test_util.hpp"
+
+using namespace skyreg;
+namespace fs = std::filesystem;
+
+namespace {
+bool contains(const std::string& s, const std::string& part) { return s.find(part) != std::string::npos; }
+std::string tmp(const std::string& name) { return test::temp_path("eval_inputs", name); }
+
+io::LatLonMap map_at(double lat0, double lon0, int rows = 12, int cols = 16) {
+  io::LatLonMap m = io::LatLonMap::unknown(cols, rows);
+  for (int v = 0; v < rows; ++v)
+    for (int u = 0; u < cols; ++u) {
+      m.lat(v, u) = lat0 - v * 1e-5;
+      m.lon(v, u) = lon0 + u * 1e-5;
+      m.valid(v, u) = 1;
+    }
+  m.alt = Raster<double>();
+  return m;
+}
+
+// One GT/prediction pair through the folder-less path: the row's error, "" when it was evaluated.
+std::string error_of_pair(const std::string& gt, const std::string& pred, const std::string& earth = "") {
+  eval::EvalOptions o;
+  o.gt = gt;
+  o.pred = pred;
+  o.progress = false;
+  if (!earth.empty()) {
+    o.earth = geo::EarthModel::parse(earth);
+    o.earth_given = true;
+  }
+  const eval::EvalReport r = eval::run_eval(o);
+  return r.rows.at(0).dense_error;
+}
+
+void write_pred(const std::string& path, const io::NdArray& lat, const io::NdArray& lon) {
+  io::NpzWriter w(path, false);
+  w.add("lat", lat);
+  w.add("lon", lon);
+  w.close();
+}
+}  // namespace
+
+// Lat/lon on WGS84 against a ground truth on the sphere (21 km apart at mid latitudes) is refused,
+// from the Earth model each file states; spheres of other radii agree and are compared.
+TEST(EvalInputs, MapsOnTheSphereAndOnWgs84AreNotCompared) {
+  const io::LatLonMap m = map_at(47.6, -122.3);
+  const auto sphere = geo::EarthModel::sphere(), wgs84 = geo::EarthModel::wgs84(), big = geo::EarthModel::sphere(6378137);
+  io::write_latlon_npz(tmp("gt_sphere.npz"), m, false, &sphere);
+  io::write_latlon_npz(tmp("pred_wgs84.npz"), m, false, &wgs84);
+  io::write_latlon_npz(tmp("pred_big.npz"), m, false, &big);
+  io::write_latlon_npz(tmp("pred_none.npz"), m, false);
+  EXPECT_TRUE(contains(error_of_pair(tmp("gt_sphere.npz"), tmp("pred_wgs84.npz")), "are not compared"))
+      << error_of_pair(tmp("gt_sphere.npz"), tmp("pred_wgs84.npz"));
+  EXPECT_EQ(error_of_pair(tmp("gt_sphere.npz"), tmp("pred_big.npz")), "");
+  EXPECT_EQ(error_of_pair(tmp("gt_sphere.npz"), tmp("pred_none.npz")), "");  // says none: cannot be checked
+  // --earth is for frame ground truth; one stored on the other model is refused, not silently kept.
+  EXPECT_TRUE(contains(error_of_pair(tmp("gt_sphere.npz"), tmp("pred_none.npz"), "wgs84"), "leave it out"));
+}
+
+// Predictions that would be scored as something they are not.
+TEST(EvalInputs, PredictionsInAnotherLayoutOrTypeAreRefused) {
+  const io::LatLonMap m = map_at(47.6, -122.3);
+  const auto sphere = geo::EarthModel::sphere();
+  io::write_latlon_npz(tmp("gt.npz"), m, false, &sphere);
+  const io::NdArray lat = io::NdArray::from_raster(m.lat), lon = io::NdArray::from_raster(m.lon);
+  EXPECT_EQ(error_of_pair(tmp("gt.npz"), tmp("gt.npz")), "");
+  // float16 degrees
+  io::NdArray lat16(io::DType::F16, {12, 16}), lon16(io::DType::F16, {12, 16});
+  write_pred(tmp("f16.npz"), lat16, lon16);
+  EXPECT_TRUE(contains(error_of_pair(tmp("gt.npz"), tmp("f16.npz")), "'lat' is float16")) << error_of_pair(tmp("gt.npz"), tmp("f16.npz"));
+  // lat and lon swapped: latitudes of -122
+  write_pred(tmp("swapped.npz"), lon, lat);
+  EXPECT_TRUE(contains(error_of_pair(tmp("gt.npz"), tmp("swapped.npz")), "latitude outside -90..90"));
+  // numpy's channels-first stack: (2, H, W)
+  io::NdArray chw(io::DType::F64, {2, 12, 16});
+  for (size_t i = 0; i < 192; ++i) {
+    chw.data<double>()[i] = m.lat.data[i];
+    chw.data<double>()[192 + i] = m.lon.data[i];
+  }
+  {
+    io::NpzWriter w(tmp("chw.npz"), false);
+    w.add("gps", chw);
+    w.close();
+  }
+  EXPECT_TRUE(contains(error_of_pair(tmp("gt.npz"), tmp("chw.npz")), "channels first"));
+  // A centre crop: another shape, not another resolution.
+  io::LatLonMap crop = map_at(47.6, -122.3, 12, 12);
+  io::write_latlon_npz(tmp("crop.npz"), crop, false);
+  EXPECT_TRUE(contains(error_of_pair(tmp("gt.npz"), tmp("crop.npz")), "not the same shape at another resolution"));
+  // Half resolution is fine.
+  io::write_latlon_npz(tmp("half.npz"), map_at(47.6, -122.3, 6, 8), false);
+  EXPECT_EQ(error_of_pair(tmp("gt.npz"), tmp("half.npz")), "");
+}
+
+// Folder mode: two ground-truth files of one name in different folders and one prediction of that
+// name at the root are not both scored against it; a benchmark root's manifest says which NPZ
+// files are queries (its references' are not).
+TEST(EvalInputs, FolderPairingIsUnambiguousAndFollowsTheManifest) {
+  const fs::path gt = tmp("bench"), pred = tmp("flat");
+  fs::remove_all(gt);
+  fs::remove_all(pred);
+  for (const char* d : {"scene_000/queries", "scene_001/queries", "scene_000/reference"}) fs::create_directories(gt / d);
+  fs::create_directories(pred);
+  const auto sphere = geo::EarthModel::sphere();
+  io::write_latlon_npz((gt / "scene_000/queries/query_000.npz").string(), map_at(47.6, -122.3), false, &sphere);
+  io::write_latlon_npz((gt / "scene_001/queries/query_000.npz").string(), map_at(41.9, -87.6), false, &sphere);
+  io::write_latlon_npz((gt / "scene_000/reference/tile_gps.npz").string(), map_at(47.6, -122.3), false, &sphere);
+  io::write_latlon_npz((pred / "query_000.npz").string(), map_at(47.6, -122.3), false, &sphere);
+  std::ofstream((gt / "manifest.json").string()) << R"({"pairs": [{"query": "scene_000/queries/query_000.npz"},
+                                                                  {"query": "scene_001/queries/query_000.npz"}]})";
+  eval::EvalOptions o;
+  o.gt = gt.string();
+  o.pred = pred.string();
+  o.progress = false;
+  const eval::EvalReport r = eval::run_eval(o);
+  ASSERT_EQ(r.rows.size(), 2u);  // the reference's tile_gps.npz is not a query
+  for (const auto& row : r.rows) {
+    EXPECT_FALSE(row.dense) << row.name;
+    EXPECT_TRUE(contains(row.dense_error, "matched by file name alone to 2 ground-truth files")) << row.dense_error;
+  }
+}
