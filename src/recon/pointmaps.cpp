@@ -58,14 +58,57 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
   Transfer t;
   t.latlon = io::LatLonMap::unknown(p.query_width, p.query_height);
   const double cx = ref.width() / 2.0, cy = ref.height() / 2.0;
+  // A perspective view does not see everything the query sees: a query point further along its ray
+  // than the reference's own surface there is hidden (behind a roof, say) and would take the roof's
+  // lat/lon; across a depth edge, blending the near and far sides' lat/lon gives a place on neither.
+  // Depths are the point maps' own z (the reference camera's axis, in the network's units), so the
+  // tolerance is relative.
+  constexpr double kDepthTolerance = 0.02;
+  const auto visible_sample = [&](const Eigen::Vector3f& X, double u, double v, size_t i) {
+    const int W = p.ref_width, H = p.ref_height;
+    if (!(u >= 0 && v >= 0 && u <= W - 1 && v <= H - 1)) return false;
+    const int u0 = std::max(0, std::min(int(u), W - 2)), v0 = std::max(0, std::min(int(v), H - 2));
+    double z_lo = INFINITY, z_hi = -INFINITY, best = INFINITY;
+    int bu = -1, bv = -1;
+    for (int dv = 0; dv <= 1; ++dv)
+      for (int du = 0; du <= 1; ++du) {
+        const int uu = std::min(u0 + du, W - 1), vv = std::min(v0 + dv, H - 1);
+        const Eigen::Vector3f& R = p.ref_points[size_t(vv) * size_t(W) + size_t(uu)];
+        if (!finite3(R) || !(R.z() > 0) || !ref.valid(vv, uu)) return false;  // as the bilinear sample needs
+        z_lo = std::min(z_lo, double(R.z()));
+        z_hi = std::max(z_hi, double(R.z()));
+        const double gap = std::abs(double(X.z()) - R.z());
+        if (gap < best) {
+          best = gap;
+          bu = uu;
+          bv = vv;
+        }
+      }
+    const double zq = X.z();
+    if (z_hi <= z_lo * (1 + kDepthTolerance)) {  // one surface: hidden if behind it, else the bilinear sample
+      if (zq > z_hi * (1 + kDepthTolerance)) return false;
+      return ref.geodetic_at(u, v, t.latlon.lat.data[i], t.latlon.lon.data[i], t.latlon.alt.data[i]);
+    }
+    // A depth edge: the side at the query point's depth, if it is on one; hidden if behind the nearer.
+    const double zb = p.ref_points[size_t(bv) * size_t(W) + size_t(bu)].z();
+    if (best > kDepthTolerance * zb) {
+      if (zq > zb) return false;
+    }
+    t.latlon.lat.data[i] = ref.geodetic.lat(bv, bu);
+    t.latlon.lon.data[i] = ref.geodetic.lon(bv, bu);
+    t.latlon.alt.data[i] = ref.geodetic.alt(bv, bu);
+    return true;
+  };
   // The per-pixel warp, inlined for each model (a std::function here cost a third of the path).
-  auto warp_all = [&](auto project) {
+  auto warp_all = [&](auto project, bool perspective) {
     for (size_t i = 0; i < p.query_points.size(); ++i) {
       const Eigen::Vector3f& X = p.query_points[i];
       if (!finite3(X) || conf_at(p.query_conf, i) < min_conf) continue;
       double u, v;
       if (!project(X, u, v)) continue;
-      if (!ref.geodetic_at(u, v, t.latlon.lat.data[i], t.latlon.lon.data[i], t.latlon.alt.data[i])) continue;
+      if (perspective ? !visible_sample(X, u, v, i)
+                      : !ref.geodetic_at(u, v, t.latlon.lat.data[i], t.latlon.lon.data[i], t.latlon.alt.data[i]))
+        continue;
       t.latlon.valid.data[i] = 1;
       ++t.valid;
     }
@@ -137,22 +180,26 @@ Transfer transfer_by_projection(const PointMaps& p, const GeoReference& ref, dou
     t.ref_inliers = f.inliers;
     std::snprintf(buf, sizeof buf, "pinhole f=%.2f px (median residual %.2f px)", f.focal, f.residual_px);
     t.model = buf;
-    warp_all([fo = f.focal, cx, cy](const Eigen::Vector3f& X, double& u, double& v) {
-      if (!(X.z() > 0)) return false;
-      u = fo * X.x() / X.z() + cx;
-      v = fo * X.y() / X.z() + cy;
-      return true;
-    });
+    warp_all(
+        [fo = f.focal, cx, cy](const Eigen::Vector3f& X, double& u, double& v) {
+          if (!(X.z() > 0)) return false;
+          u = fo * X.x() / X.z() + cx;
+          v = fo * X.y() / X.z() + cy;
+          return true;
+        },
+        /*perspective=*/!ref.grid);
   } else {
     t.ref_inliers = ortho_inliers;
     const double scale = std::sqrt(std::abs(ortho.leftCols<2>().determinant()));
     std::snprintf(buf, sizeof buf, "orthographic %.4f px/unit (median residual %.2f px)", scale, ortho_residual);
     t.model = buf;
-    warp_all([m = ortho](const Eigen::Vector3f& X, double& u, double& v) {
-      u = m(0, 0) * X.x() + m(0, 1) * X.y() + m(0, 2);
-      v = m(1, 0) * X.x() + m(1, 1) * X.y() + m(1, 2);
-      return true;
-    });
+    warp_all(
+        [m = ortho](const Eigen::Vector3f& X, double& u, double& v) {
+          u = m(0, 0) * X.x() + m(0, 1) * X.y() + m(0, 2);
+          v = m(1, 0) * X.x() + m(1, 1) * X.y() + m(1, 2);
+          return true;
+        },
+        /*perspective=*/false);
   }
   return t;
 }

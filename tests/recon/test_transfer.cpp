@@ -86,6 +86,28 @@ TEST(Transfer, OracleOnPerspectiveReferencesIsExactOnBothPaths) {
   EXPECT_LT(ge(c.truth, anch), 0.5);
 }
 
+// Another drone view as the perspective reference: it does not see all the query sees (ground
+// behind buildings from its side). A hidden query point took the lat/lon of what hides it, marked
+// valid (p95 19 m at 512x384); it is now invalid, and one at a depth edge takes the side at its depth.
+TEST(Transfer, PointsHiddenFromAPerspectiveReferenceAreNotGivenItsLatLon) {
+  const std::string d = make_data("suburban");
+  const auto m = io::read_json(d + "/manifest.json");
+  const std::string q = d + "/" + m["pairs"][0]["query"].get<std::string>(), r = d + "/" + m["pairs"][1]["query"].get<std::string>();
+  Case c;
+  c.ref = load_frame_reference(d + "/" + m["pairs"][1]["query_image"].get<std::string>(), r, geo::EarthModel::sphere());
+  c.truth = io::gps_from_frame(io::read_frame_npz(q), geo::EarthModel::sphere());
+  c.query = io::read_image_bgr(d + "/" + m["pairs"][0]["query_image"].get<std::string>());
+  const PointMaps p = make_backbone("oracle")->predict({c.query, &c.ref, &c.truth});
+  const Transfer t = transfer_by_projection(p, c.ref);
+  const eval::DenseResult e = eval::evaluate_dense(c.truth, t.latlon);
+  std::printf("drone view as reference: %zu of %zu pixels valid, median %.3f m, p95 %.3f m, max %.1f m\n", t.valid,
+              c.truth.lat.size(), e.median_m, e.p95_m, e.max_m);
+  EXPECT_LT(e.median_m, 0.1);
+  EXPECT_LT(e.p95_m, 3.0);  // 13.6 m when hidden points took the lat/lon of what hides them
+  EXPECT_LT(e.max_m, 5.0);  // 32.5 m
+  EXPECT_GT(t.valid, 400u);  // the views overlap on 5% of the query
+}
+
 TEST(Transfer, NoisyBackboneDegradesSmoothlyAndScaleDoesNotMatter) {
   const Case c = load_case("demo", 0);
   double last = -1;
