@@ -192,6 +192,16 @@ int run_register(RegisterCli c) {
     throw;
   }
   if (!r.ok) fail(c.query, failed + "; see " + c.out + "/summary.json");
+  // The point-map methods take the lat/lon the maps give; a camera that explains them is the sign they
+  // are a view of this place. A network that does not fit the pair gives maps no camera explains.
+  if (r.summary.contains("camera_fit")) {
+    const nlohmann::json& f = r.summary["camera_fit"];
+    const double rms = f.value("reprojection_px", 0.0), diag = std::hypot(double(q.cols), double(q.rows));
+    if (f.contains("failure") || rms > 0.02 * diag)
+      std::fprintf(stderr, "warning: %s: the registered lat/lon are unverified (%s)\n", c.query.c_str(),
+                   f.contains("failure") ? "no pinhole camera explains them: are the point maps a view of this place?"
+                                         : ("a camera explains them only to " + std::to_string(int(rms)) + " px").c_str());
+  }
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
               size_t(r.summary["valid_pixels"]), double(r.summary["median_gps"]["lat_deg"]),
               double(r.summary["median_gps"]["lon_deg"]), c.out.c_str());

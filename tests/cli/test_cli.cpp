@@ -4,6 +4,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <random>
 #include <fstream>
 
 #include "skyreg/core/fs.hpp"
@@ -437,6 +438,9 @@ TEST(Cli, RegisterFromPointMapsComputedElsewhere) {
   const auto nan_summary = io::read_json((out.string() + "_nan/summary.json"));
   EXPECT_TRUE(nan_summary["ok"].get<bool>());
   EXPECT_NE(nan_summary.value("relative_pose_failure", "").find("X^{q,q}"), std::string::npos) << nan_summary.dump();
+  // The flat plane is no view of the city's roofs and streets: no camera explains what it registers,
+  // and that is said (a network that does not fit the pair gives such maps).
+  EXPECT_NE(r.err.find("the registered lat/lon are unverified"), std::string::npos) << r.err;
   // A point map of the wrong size is refused with the file named.
   const Result bad = run("register --query " + ref + "/tile.png --reference " + ref + "/tile.tif --dem " + ref +
                          "/dsm.tif --method pointmap --pointmaps " + out.string() + ".npz --out " + out.string() + "_bad");
