@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <filesystem>
 #include <cstring>
 #include <fstream>
 
@@ -70,6 +71,8 @@ bool looks_like_zip(const std::string& path) {
 CheckpointReader::CheckpointReader(const std::string& path) {
   if (!path_exists(path)) fail(path, "no such file");
   if (path_is_directory(path)) fail(path, "is a folder, not a checkpoint file");
+  std::error_code ec;
+  if (std::filesystem::file_size(path, ec) == 0 && !ec) fail(path, "is empty (0 bytes): an interrupted download?");
   if (looks_like_zip(path)) {
     impl_ = open_torch_checkpoint(path);
   } else if (starts_with_bytes(path, "\x80\x02\x8a\x0a\x6c\xfc\x9c\x46\xf9\x20\x6a\xa8\x50\x19", 14)) {

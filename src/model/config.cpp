@@ -310,8 +310,8 @@ Mast3rConfig parse_mast3r_config(const std::string& constructor, const std::stri
 Mast3rConfig config_from_metadata(const std::map<std::string, std::string>& metadata, const std::string& path) {
   const auto m = metadata.find("model");
   if (m == metadata.end())
-    fail(path, "no 'model' entry in the safetensors metadata (the reference constructor string); convert the "
-               "checkpoint with tools/convert_checkpoint.py");
+    fail(path, "says no model configuration (a .pth's args.model, a .safetensors' 'model' metadata): give its "
+               "constructor string, e.g. skyreg model convert IN OUT --model \"AsymmetricMASt3R(...)\"");
   const auto h = metadata.find("head_overrides");
   Mast3rConfig c;
   try {

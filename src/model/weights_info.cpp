@@ -37,6 +37,9 @@ WeightsInfo describe_weights(const std::string& path) {
 }
 
 ConvertReport convert_checkpoint(const std::string& in, const std::string& out, const ConvertOptions& o) {
+  std::error_code ec;
+  if (std::filesystem::equivalent(in, out, ec))
+    fail(out, "is the checkpoint being converted: write the safetensors file to another name");
   const io::CheckpointReader r(in);
   std::map<std::string, std::string> meta = r.metadata();
   meta.erase("format");

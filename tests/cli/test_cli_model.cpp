@@ -65,7 +65,7 @@ TEST(CliModel, RunReproducesTheReferenceFixtureAndInfoDescribesIt) {
   // Bad input: one error line, exit 1.
   r = run("model run --weights " + kDir + "io.safetensors --inputs " + kDir + "io.safetensors --out " + out.string());
   EXPECT_EQ(r.code, 1);
-  EXPECT_NE(r.err.find("no 'model' entry"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("says no model configuration"), std::string::npos) << r.err;
   r = run("model run --weights " + kDir + "weights.safetensors --inputs " + kDir + "weights.safetensors --out " +
           out.string());
   EXPECT_EQ(r.code, 1);

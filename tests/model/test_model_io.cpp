@@ -149,7 +149,7 @@ TEST(Mast3rWeights, BadCheckpointsGiveClearErrors) {
   EXPECT_NE(test::error_of([&] { Mast3rNet::load(unknown); }).find("unknown architecture 'SuperGlue'"), std::string::npos);
 
   const std::string nometa = variant("nometa.safetensors", [](auto&, auto& m) { m.clear(); });
-  EXPECT_NE(test::error_of([&] { Mast3rNet::load(nometa); }).find("convert_checkpoint.py"), std::string::npos);
+  EXPECT_NE(test::error_of([&] { Mast3rNet::load(nometa); }).find("says no model configuration"), std::string::npos);
 
   const std::string nan = variant("nan.safetensors", [](auto& t, auto&) { t["enc_norm.weight"][0] = NAN; });
   EXPECT_NE(test::error_of([&] { Mast3rNet::load(nan); }).find("NaN"), std::string::npos);
@@ -160,6 +160,16 @@ TEST(Mast3rWeights, BadCheckpointsGiveClearErrors) {
   fs::resize_file(cut, fs::file_size(cut) / 2);
   EXPECT_FALSE(test::error_of([&] { Mast3rNet::load(cut.string()); }).empty());
   EXPECT_FALSE(test::error_of([&] { describe_weights(cut.string()); }).empty());
+  // Empty (an interrupted download), and converted onto itself (which would overwrite it).
+  const fs::path empty = scratch() / "empty.pth";
+  std::ofstream(empty.string()).close();
+  EXPECT_NE(test::error_of([&] { describe_weights(empty.string()); }).find("is empty (0 bytes)"), std::string::npos);
+  const fs::path self = scratch() / "self.safetensors";
+  fs::copy_file(kWeights, self, fs::copy_options::overwrite_existing);
+  const auto before = fs::file_size(self);
+  EXPECT_NE(test::error_of([&] { convert_checkpoint(self.string(), self.string(), {}); }).find("is the checkpoint being converted"),
+            std::string::npos);
+  EXPECT_EQ(fs::file_size(self), before);
 }
 
 TEST(Mast3rConfigParser, RefusesMalformedStrings) {
