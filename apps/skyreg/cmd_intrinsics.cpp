@@ -1,4 +1,5 @@
 // skyreg intrinsics: the focal length a camera-frame point map implies.
+#include <cmath>
 #include <cstdio>
 #include <algorithm>
 #include <filesystem>
@@ -89,12 +90,31 @@ int run_intrinsics(const IntrinsicsCli& c) {
   const std::string weighted = conf_used.empty() ? "" : ", weighted by '" + conf_used + "'";
   if (!c.pp.empty() && c.pp.size() != 2) fail("--pp takes two numbers: cx cy");
   const Eigen::Vector2d pp = c.pp.size() == 2 ? Eigen::Vector2d(c.pp[0], c.pp[1]) : Eigen::Vector2d(W / 2.0, H / 2.0);
+  // A camera-frame point map looks down +z (OpenCV). Mirrored through the camera (-P) it projects to
+  // the same pixels, so the estimators alone would give a focal for it.
+  size_t finite = 0, behind = 0;
+  for (size_t i = 0; i + 2 < pts.size(); i += 3)
+    if (std::isfinite(pts[i]) && std::isfinite(pts[i + 1]) && std::isfinite(pts[i + 2])) {
+      ++finite;
+      behind += !(pts[i + 2] > 0);
+    }
+  if (finite && behind * 2 > finite)
+    fail(c.pointmap, std::to_string(behind) + " of its " + std::to_string(finite) + " points are behind the camera "
+                     "(z <= 0): not a point map in the camera's frame (x right, y down, z forward)");
+  // The reference estimators return whatever their arithmetic gives: NaN for no usable point, 0 for
+  // points all behind the camera. Neither is a focal length.
+  const auto checked = [&](double f) {
+    if (!(std::isfinite(f) && f > 0))
+      fail(c.pointmap, "no focal length fits the point map (" + std::string(std::isfinite(f) ? "the estimate is " +
+                       std::to_string(f) : "no finite point in front of the camera") + ")");
+    return f;
+  };
   if (c.mode == "weiszfeld") {
     std::printf("%s[%s] %dx%d: focal %.4f px (weiszfeld, the reference estimator)\n", c.pointmap.c_str(), used.c_str(),
-                W, H, recon::focal_weiszfeld(p, pp));
+                W, H, checked(recon::focal_weiszfeld(p, pp)));
   } else if (c.mode == "median") {
     std::printf("%s[%s] %dx%d: focal %.4f px (median of votes)\n", c.pointmap.c_str(), used.c_str(), W, H,
-                recon::focal_median(p, pp));
+                checked(recon::focal_median(p, pp)));
   } else if (c.mode == "robust") {
     const recon::FocalEstimate e = recon::focal_robust(weighted_p, pp);
     std::printf("%s[%s] %dx%d: focal %.4f px (robust: %zu of %zu sampled pixels inliers, median residual %.3f px%s)\n",

@@ -260,6 +260,32 @@ TEST(Cli, IntrinsicsPrintsTheFocalOfAPointMap) {
   EXPECT_NE(r.out.find("focal 41"), std::string::npos) << r.out;  // 419.1 for a true 420; the reference says 22.2
   expect_one_error_line(run("intrinsics --pointmap " + f + " --key nope"), "no array 'nope'");
   expect_one_error_line(run("intrinsics --pointmap " + f + " --key case2.pts3d --mode best"), "--mode");
+  // Every point behind the camera (a map mirrored through it projects to the same pixels, so every
+  // estimator found a focal for it): refused.
+  io::NdArray behind(io::DType::F32, {24, 32, 3});
+  for (int i = 0; i < 24 * 32; ++i) {
+    behind.data<float>()[3 * i] = float(-(i % 32 - 16) * 0.1);
+    behind.data<float>()[3 * i + 1] = float(-(i / 32 - 12) * 0.1);
+    behind.data<float>()[3 * i + 2] = -8;
+  }
+  const std::string b = (scratch() / "behind.npz").string();
+  {
+    io::NpzWriter w(b);
+    w.add("pts3d", behind);
+    w.close();
+  }
+  for (const char* mode : {"weiszfeld", "median", "robust"}) {
+    const Result e = run("intrinsics --pointmap " + b + " --mode " + mode);
+    EXPECT_EQ(e.code, 1) << mode << ": " << e.out;
+  }
+  expect_one_error_line(run("intrinsics --pointmap " + b + " --mode weiszfeld"), "768 of its 768 points are behind the camera");
+  for (int i = 0; i < 24 * 32 * 3; ++i) behind.data<float>()[i] = std::nanf("");  // no point at all: "focal -nan" was printed
+  {
+    io::NpzWriter w(b);
+    w.add("pts3d", behind);
+    w.close();
+  }
+  expect_one_error_line(run("intrinsics --pointmap " + b + " --mode weiszfeld"), "no focal length fits the point map");
 }
 
 // The robust mode weighs by the confidences stored beside the point map (view1.pts3d -> view1.conf),
