@@ -127,7 +127,8 @@ recon::GeoReference load_reference(const RegisterCli& c, const std::optional<rec
   t.ground_alt_m = c.ground_alt;
   t.dsm_unit = c.dem_unit;
   t.window = window;
-  if (c.max_ref_side < 0) fail("--max-ref-side must be at least 0 (0: native resolution)");
+  if (c.max_ref_side != 0 && c.max_ref_side < 64)
+    fail("--max-ref-side must be 0 (native resolution) or at least 64 px, got " + std::to_string(c.max_ref_side));
   t.max_side = c.max_ref_side;
   return recon::load_tile_reference(t, earth);
 }
@@ -161,7 +162,18 @@ int run_register(RegisterCli c) {
   nlohmann::json priors = nlohmann::json::object();
   resolve_priors(c, q, meta, meta_error, window, priors);
   pipeline::check_options(c.o);
-  const recon::GeoReference ref = load_reference(c, window, earth);
+  const recon::GeoReference ref = [&] {
+    try {
+      return load_reference(c, window, earth);
+    } catch (const Error& e) {  // a prior from the photo's metadata: say so, it is not one the user typed
+      const std::string m = e.what();
+      if (priors.contains("position") && priors["position"].value("from", "") != "--prior" &&
+          m.find("is outside the tile") != std::string::npos)
+        throw Error(m + "; the prior is the photo's own GPS (" + priors["position"].value("from", "") +
+                    "), so the photo was taken elsewhere or the tile is of another place");
+      throw;
+    }
+  }();
   if (ref.tile_read && (ref.tile_read->windowed() || ref.tile_read->scale != 1))
     std::fprintf(stderr, "reference: %dx%d px of %s's %dx%d%s\n", ref.width(), ref.height(), c.reference.c_str(),
                  ref.tile_read->file_width, ref.tile_read->file_height,

@@ -242,6 +242,7 @@ std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& prop
 }
 
 void prepare_output_folder(const std::string& dir) {
+  if (dir.empty()) fail("no output folder given (--out is empty)");
   ensure_directory(dir);
   remove_stale_temporaries(dir);
   for (const char* f : kOutputs) check_replaceable(fs::path(dir) / f);

@@ -560,6 +560,12 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
                         "--budget-s must be seconds, at least 0");
   expect_one_error_line(run("bench --data " + d.string() + " --methods pointmap --min-conf -1 --out " + out.string()),
                         "--min-conf must be at least 0");
+  expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                            "/dsm.tif --method homography --max-ref-side 3 --out " + out.string()),
+                        "--max-ref-side must be 0 (native resolution) or at least 64 px");
+  expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                            "/dsm.tif --method homography --out ''"),
+                        "no output folder given");
 }
 
 TEST(Cli, BenchPrintsBothTablesAndGoesOnAfterAFailingQuery) {

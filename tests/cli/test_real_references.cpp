@@ -528,6 +528,15 @@ TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
   EXPECT_EQ(r.code, 1) << r.err;
   EXPECT_NE(r.err.find("registration failed"), std::string::npos) << r.err;
   EXPECT_FALSE(io::read_json((out / "summary.json").string())["ok"].get<bool>());
+  // A photo whose GPS is off the tile: the error says the prior is the photo's own.
+  const std::string far = (scratch() / "DJI_0044.JPG").string();
+  io::write_image(far, img);
+  auto elsewhere = c;
+  elsewhere.lat += 0.5;
+  write_exif(far, elsewhere, f35, c.heading_deg);
+  expect_one_error_line(run("register --query " + far + " --reference " + tile + " --dem " + dsm +
+                            " --method homography --prior exif --out " + (scratch() / "far").string()),
+                        "the prior is the photo's own GPS (EXIF GPS)");
   // Without metadata nothing changes; asking for it from a photo that has none is a clear error.
   expect_one_error_line(run("register --query " + query_png(d) + " --reference " + tile + " --dem " + dsm +
                             " --method homography --prior exif --out " + (scratch() / "no_exif").string()),
