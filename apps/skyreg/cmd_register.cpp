@@ -389,6 +389,11 @@ int run_bench(BenchCli c) {
   for (const auto& m : methods)
     if (std::find(pipeline::method_names().begin(), pipeline::method_names().end(), m) == pipeline::method_names().end())
       fail("unknown method '" + m + "' (use pointmap, pointmap-anchored, homography, pnp-dem, mast3r-pnp or center)");
+  // Said before the first query rather than as the same failure for every one of them.
+  const bool no_descriptors = c.o.backbone == "oracle" || c.o.backbone.rfind("noisy", 0) == 0;
+  if (no_descriptors && std::find(methods.begin(), methods.end(), "mast3r-pnp") != methods.end())
+    fail("mast3r-pnp needs a backbone with descriptors (oracle-desc[:noise=..] or mast3r); --backbone " +
+         c.o.backbone + " gives none");
   // Shards share --out (their predictions are different files) but each writes its own tables,
   // summaries and evaluation, which `skyreg eval-merge` joins exactly.
   const std::string suffix = shard_n > 1 ? ".shard-" + std::to_string(shard_i) + "-of-" + std::to_string(shard_n) : "";

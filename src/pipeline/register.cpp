@@ -249,6 +249,8 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       if (pr.true_camera) timings["true_camera_check_s"] = check_s;
       for (const auto& [stage, seconds] : pr.stage_seconds) timings["pnp_" + stage] = seconds;  // its parts
       describe_matching(o.match, r.summary);
+      if (o.method == "mast3r-pnp")  // the detector then finds only the renderings' check matches
+        r.summary["seed_matches"] = "reciprocal nearest neighbours of the backbone's descriptors";
       r.summary["keypoints"] = {pr.query_keypoints, pr.ref_keypoints};
       r.summary["matches"] = pr.matches;
       r.summary["lifted"] = pr.lifted;

@@ -560,6 +560,8 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
                         "--budget-s must be seconds, at least 0");
   expect_one_error_line(run("bench --data " + d.string() + " --methods pointmap --min-conf -1 --out " + out.string()),
                         "--min-conf must be at least 0");
+  expect_one_error_line(run("bench --data " + d.string() + " --split all --methods mast3r-pnp --out " + out.string()),
+                        "mast3r-pnp needs a backbone with descriptors");
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method homography --max-ref-side 3 --out " + out.string()),
                         "--max-ref-side must be 0 (native resolution) or at least 64 px");
