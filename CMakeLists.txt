@@ -56,7 +56,7 @@ skyreg_module(camera SOURCES src/camera/rotation.cpp src/camera/pinhole.cpp
 skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io/safetensors.cpp
                          src/io/pickle.cpp src/io/checkpoint.cpp src/io/torch_checkpoint.cpp src/io/zip_util.cpp
                          src/io/image.cpp src/io/geotiff.cpp src/io/json.cpp src/io/skyreg_formats.cpp
-                         src/io/skyreg_folder.cpp src/io/gdal_api.cpp src/io/drone_metadata.cpp
+                         src/io/skyreg_folder.cpp src/io/gdal_api.cpp src/io/drone_metadata.cpp src/io/polygons.cpp
               DEPS skyreg_camera nlohmann_json::nlohmann_json opencv_core opencv_imgproc)
 # GDAL is opened with dlopen on first use (src/io/gdal_api.hpp): headers only at build time.
 target_include_directories(skyreg_io PRIVATE $<TARGET_PROPERTY:GDAL::GDAL,INTERFACE_INCLUDE_DIRECTORIES>)

@@ -9,6 +9,7 @@
 #include <cpl_vsi.h>
 #include <gdal.h>
 #include <gdal_utils.h>
+#include <ogr_api.h>
 #include <ogr_srs_api.h>
 
 #define SKYREG_GDAL_FUNCTIONS(X)                                                                          \
@@ -25,7 +26,8 @@
   X(OSRExportToWktEx) X(GDALSetRasterUnitType) X(GDALFillRaster) X(GDALGetRasterColorInterpretation) \
   X(GDALSetMetadataItem) X(GDALGetRasterScale) X(GDALGetRasterOffset) X(GDALGetRasterColorTable)         \
   X(GDALGetColorEntryCount) X(GDALGetColorEntry) X(GDALGetPaletteInterpretation) X(GDALGetGCPCount)    \
-  X(GDALGetMetadata) X(CPLSetConfigOption)
+  X(GDALGetMetadata) X(CPLSetConfigOption) X(OGR_G_CreateFromWkt) X(OGR_G_DestroyGeometry) X(OGR_G_IsValid) \
+  X(OGR_G_MakeValidEx) X(OGR_G_ExportToJsonEx)
 
 namespace skyreg::io::detail {
 

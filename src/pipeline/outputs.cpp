@@ -16,6 +16,7 @@
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/io/polygons.hpp"
 
 namespace fs = std::filesystem;
 
@@ -210,29 +211,60 @@ std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& prop
   cv::findContours(mask, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
   double largest = 0;
   for (const auto& c : contours) largest = std::max(largest, cv::contourArea(c) + double(c.size()));
-  const double epsilon_px = std::max(1.0, std::max(m.cols(), m.rows()) / 200.0);
   nlohmann::json polygons = nlohmann::json::array();
+  std::vector<io::Ring> rings;
+  std::optional<cv::Point2d> point;  // everything registered on one place (the centre method)
   for (const auto& c : contours) {
     if (cv::contourArea(c) + double(c.size()) < 0.01 * largest) continue;  // a speck
-    std::vector<cv::Point> simple;
-    cv::approxPolyDP(c, simple, epsilon_px, /*closed=*/true);
-    if (simple.size() < 3) continue;
     // Contour points are registered pixels (findContours walks the region's own boundary pixels).
-    nlohmann::json ring = nlohmann::json::array();
-    double twice_area = 0;
-    const double cos_lat = std::cos(m.lat(simple[0].y, simple[0].x) * M_PI / 180);
-    for (size_t k = 0; k < simple.size(); ++k) {
-      const cv::Point& p = simple[k];
-      const cv::Point& q = simple[(k + 1) % simple.size()];
-      twice_area += (m.lon(p.y, p.x) * cos_lat) * m.lat(q.y, q.x) - (m.lon(q.y, q.x) * cos_lat) * m.lat(p.y, p.x);
-      ring.push_back({round7(m.lon(p.y, p.x)), round7(m.lat(p.y, p.x))});
+    // They are simplified on the ground, in metres east and north of the first: simplified in the
+    // image, a straight image edge became a straight ground edge, though relief bends it (9-15% of
+    // an oblique view's pixels fell outside, up to 22 m).
+    const double lat0 = m.lat(c[0].y, c[0].x), lon0 = m.lon(c[0].y, c[0].x);
+    const double m_per_deg = geo::kSkyRegEarthRadiusM * M_PI / 180, cos_lat = std::cos(lat0 * M_PI / 180);
+    std::vector<cv::Point2f> ground(c.size());
+    std::vector<float> steps;
+    for (size_t k = 0; k < c.size(); ++k) {
+      double dlon = m.lon(c[k].y, c[k].x) - lon0;
+      dlon -= 360 * std::round(dlon / 360);  // across the antimeridian
+      ground[k] = cv::Point2f(float(dlon * cos_lat * m_per_deg), float((m.lat(c[k].y, c[k].x) - lat0) * m_per_deg));
+      if (k) steps.push_back(float(cv::norm(ground[k] - ground[k - 1])));
     }
-    if (twice_area < 0) std::reverse(ring.begin(), ring.end());  // RFC 7946: exterior rings counter-clockwise
-    ring.push_back(ring[0]);
-    polygons.push_back({ring});
+    const double step_m = steps.empty() ? 0.0 : median_of(steps);
+    std::vector<cv::Point2f> simple;
+    cv::approxPolyDP(ground, simple, std::max(1e-3, 1.5 * step_m), /*closed=*/true);
+    if (simple.size() < 3 || std::abs(cv::contourArea(simple)) < 1e-4) {
+      if (!point) point = cv::Point2d(lon0, lat0);
+      continue;
+    }
+    io::Ring ring;
+    for (const cv::Point2f& g : simple) {
+      double lon = lon0 + g.x / (cos_lat * m_per_deg);
+      lon -= 360 * std::round(lon / 360);
+      ring.push_back({round7(lon), round7(lat0 + g.y / m_per_deg)});
+    }
+    rings.push_back(std::move(ring));
+  }
+  // The outline of an oblique view can cross itself where relief folds it: GEOS makes it the area
+  // it encloses, and orients the rings as RFC 7946 asks (exteriors counter-clockwise).
+  for (const io::Polygon& poly : io::valid_polygons(rings)) {
+    nlohmann::json rs = nlohmann::json::array();
+    for (const io::Ring* r : [&] {
+           std::vector<const io::Ring*> all{&poly.exterior};
+           for (const auto& h : poly.holes) all.push_back(&h);
+           return all;
+         }()) {
+      nlohmann::json ring = nlohmann::json::array();
+      for (const auto& p : *r) ring.push_back({round7(p[0]), round7(p[1])});
+      ring.push_back(ring[0]);
+      rs.push_back(std::move(ring));
+    }
+    polygons.push_back(std::move(rs));
   }
   nlohmann::json f = {{"type", "Feature"}, {"properties", props}};
-  if (polygons.empty())
+  if (polygons.empty() && point)
+    f["geometry"] = {{"type", "Point"}, {"coordinates", {round7(point->x), round7(point->y)}}};
+  else if (polygons.empty())
     f["geometry"] = nullptr;
   else if (polygons.size() == 1)
     f["geometry"] = {{"type", "Polygon"}, {"coordinates", polygons[0]}};

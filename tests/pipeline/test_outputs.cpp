@@ -8,6 +8,7 @@
 #include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
 
+#include "skyreg/io/polygons.hpp"
 #include "skyreg/pipeline/outputs.hpp"
 
 using namespace skyreg;
@@ -243,4 +244,65 @@ TEST(Footprint, OutlinesTheRegisteredPixelsCounterClockwise) {
   m.valid = Raster<uint8_t>(h, w, 0);
   fc = nlohmann::json::parse(pipeline::footprint_geojson(m, {}));
   EXPECT_TRUE(fc["features"][0]["geometry"].is_null());
+}
+
+// An all-valid view whose top edge lands on the ground as a wave (relief along an oblique view's far
+// edge): the outline follows the ground, within a pixel's ground size of every edge pixel, where
+// an outline simplified in the image was the four corners (up to 22 m off on real views). And a
+// map of one place (the centre method) is a Point, not a zero-area polygon.
+TEST(Footprint, FollowsTheGroundAndAMapOfOnePlaceIsAPoint) {
+  const int w = 400, h = 300;
+  io::LatLonMap m = all_valid(w, h);
+  const double step = 1e-5;  // degrees per pixel
+  for (int u = 0; u < w; ++u)
+    for (int v = 0; v < h; ++v) m.lat(v, u) += (1.0 - double(v) / h) * 30 * step * std::sin(u * 2 * M_PI / 100);
+  const auto fc = nlohmann::json::parse(pipeline::footprint_geojson(m, {}));
+  const auto& g = fc["features"][0]["geometry"];
+  ASSERT_EQ(g["type"], "Polygon") << g.dump().substr(0, 200);
+  const auto& ring = g["coordinates"][0];
+  EXPECT_GT(ring.size(), 10u);
+  // Every top-edge pixel within 1.5 pixels of the ring (distance to its segments, in degrees).
+  double worst = 0;
+  for (int u = 0; u < w; ++u) {
+    const double x = m.lon(0, u), y = m.lat(0, u);
+    double best = 1e9;
+    for (size_t k = 0; k + 1 < ring.size(); ++k) {
+      const double ax = ring[k][0], ay = ring[k][1], bx = ring[k + 1][0], by = ring[k + 1][1];
+      const double t = std::clamp(((x - ax) * (bx - ax) + (y - ay) * (by - ay)) / ((bx - ax) * (bx - ax) + (by - ay) * (by - ay) + 1e-30), 0.0, 1.0);
+      best = std::min(best, std::hypot(x - ax - t * (bx - ax), y - ay - t * (by - ay)));
+    }
+    worst = std::max(worst, best);
+  }
+  EXPECT_LT(worst, 2.5 * step) << worst / step << " pixels";
+  io::LatLonMap one = all_valid(w, h);
+  for (auto& x : one.lat.data) x = 40.0;
+  for (auto& x : one.lon.data) x = -80.0;
+  const auto p = nlohmann::json::parse(pipeline::footprint_geojson(one, {}))["features"][0]["geometry"];
+  EXPECT_EQ(p["type"], "Point") << p.dump();
+  EXPECT_EQ(p["coordinates"][0].get<double>(), -80.0);
+}
+
+// A ring that crosses itself (a bow tie: an oblique view's outline folded by relief) becomes the
+// area it encloses, two triangles, oriented counter-clockwise; a valid ring comes back as it was.
+TEST(Footprint, ASelfCrossingOutlineIsMadeValid) {
+  const std::vector<io::Polygon> bow = io::valid_polygons({{{0, 0}, {1e-3, 1e-3}, {1e-3, 0}, {0, 1e-3}}});
+  double area = 0;
+  for (const auto& p : bow) {
+    double a = 0;
+    for (size_t k = 0; k < p.exterior.size(); ++k) {
+      const auto& u = p.exterior[k];
+      const auto& v = p.exterior[(k + 1) % p.exterior.size()];
+      a += 0.5 * (u[0] * v[1] - v[0] * u[1]);
+    }
+    EXPECT_GT(a, 0);  // counter-clockwise
+    area += a;
+  }
+  EXPECT_EQ(bow.size(), 2u);
+  EXPECT_NEAR(area, 0.5e-6, 1e-12);
+  const io::Ring square = {{0, 0}, {0, 1e-3}, {1e-3, 1e-3}, {1e-3, 0}};  // clockwise
+  const std::vector<io::Polygon> same = io::valid_polygons({square});
+  ASSERT_EQ(same.size(), 1u);
+  EXPECT_EQ(same[0].exterior.size(), 4u);
+  EXPECT_EQ(same[0].exterior[0][1], 0.0);  // reversed to counter-clockwise: (1e-3, 0) follows (0, 0)
+  EXPECT_EQ(same[0].exterior[1][0], 1e-3);
 }
