@@ -180,7 +180,7 @@ TEST(Cli, ShardsThenEvalMergeEqualTheFullRun) {
   EXPECT_EQ(a["median_gps"].dump(), b["median_gps"].dump());
   EXPECT_EQ(a["per_image"].dump(), b["per_image"].dump());
   expect_one_error_line(run("eval-merge " + (d / "s0.json").string() + " " + (d / "s0.json").string()),
-                        "more than one input");
+                        "shard 0/2 is given twice");
 }
 
 TEST(Cli, SymlinkedFilesAreMatchedByTheirOwnNames) {
