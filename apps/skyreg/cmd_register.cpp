@@ -161,6 +161,14 @@ int run_register(RegisterCli c) {
   std::optional<recon::GeoWindow> window;
   nlohmann::json priors = nlohmann::json::object();
   resolve_priors(c, q, meta, meta_error, window, priors);
+  {  // priors the method does not use: said, so that a result is not read as one that used them
+    const std::string& m = c.o.method;
+    const bool pnp = m == "pnp-dem" || m == "mast3r-pnp", pointmaps = m == "pointmap" || m == "pointmap-anchored";
+    if (priors.contains("focal") && !pnp)
+      std::fprintf(stderr, "note: --focal is for pnp-dem and mast3r-pnp; %s does not use it\n", m.c_str());
+    if (priors.contains("heading") && (pointmaps || m == "center"))
+      std::fprintf(stderr, "note: --heading is for the matching methods; %s does not use it\n", m.c_str());
+  }
   pipeline::check_options(c.o);
   const recon::GeoReference ref = [&] {
     try {
@@ -206,7 +214,7 @@ int run_register(RegisterCli c) {
   if (!r.ok) fail(c.query, failed + "; see " + c.out + "/summary.json");
   // The point-map methods take the lat/lon the maps give; a camera that explains them is the sign they
   // are a view of this place. A network that does not fit the pair gives maps no camera explains.
-  if (r.summary.contains("camera_fit")) {
+  if ((c.o.method == "pointmap" || c.o.method == "pointmap-anchored") && r.summary.contains("camera_fit")) {
     const nlohmann::json& f = r.summary["camera_fit"];
     const double rms = f.value("reprojection_px", 0.0), diag = std::hypot(double(q.cols), double(q.rows));
     if (f.contains("failure") || rms > 0.02 * diag)

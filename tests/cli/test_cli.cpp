@@ -562,6 +562,10 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
                         "--min-conf must be at least 0");
   expect_one_error_line(run("bench --data " + d.string() + " --split all --methods mast3r-pnp --out " + out.string()),
                         "mast3r-pnp needs a backbone with descriptors");
+  const Result unused = run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
+                            "/dsm.tif --method homography --focal 400 --out " + (out / "unused").string());
+  EXPECT_NE(unused.err.find("note: --focal is for pnp-dem and mast3r-pnp; homography does not use it"), std::string::npos)
+      << unused.err;
   expect_one_error_line(run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method homography --max-ref-side 3 --out " + out.string()),
                         "--max-ref-side must be 0 (native resolution) or at least 64 px");
