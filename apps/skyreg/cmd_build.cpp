@@ -70,6 +70,7 @@ void add_build_command(CLI::App& app, Runner& run) {
   s->add_option("--crop", c->crop, "only LAT_MIN,LON_MIN,LAT_MAX,LON_MAX of the tiles");
   s->add_option("--las-crs", c->o.las_crs,
                 "CRS of the LAS files that state none, with a vertical part for their heights' unit (e.g. EPSG:2263+6360)");
+  s->add_flag("--las-crs-force", c->o.las_crs_force, "--las-crs for every LAS file, over the CRS it states (a wrong one)");
   s->add_option("--las-z-unit", c->o.las_z_unit,
                 "height unit of the LAS files that state no vertical unit: m, ft or ftUS (default: their horizontal unit)");
   s->add_option("--earth", c->earth, "earth model for ECEF and lat/lon: sphere (SkyReg) or wgs84")->capture_default_str();

@@ -471,7 +471,7 @@ int run_bench(BenchCli c) {
         s["query"] = qrel;
         if (r.ok) {
           fs::create_directories(pred.parent_path());
-          io::write_latlon_npz(pred.string(), r.latlon, true, &earth);
+          io::write_latlon_npz(pred.string(), r.latlon, true, ref->grid ? nullptr : &earth);  // as register does
         } else {
           ++failed;
           drop_stale_prediction();

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <map>
 #include <random>
@@ -299,7 +300,7 @@ GeographicTile to_geographic_grid(const io::GeoRaster& tile, const std::string& 
   return out;
 }
 
-LasInfo read_las_info(const std::string& path, const std::string& crs_if_none, double z_unit_m) {
+LasInfo read_las_info(const std::string& path, const std::string& crs_if_none, double z_unit_m, bool force) {
   LasReader r(path);  // checks the header and records
   LasInfo info;
   info.path = path;
@@ -309,9 +310,11 @@ LasInfo read_las_info(const std::string& path, const std::string& crs_if_none, d
   if (r.crs().horizontal.empty() && crs_if_none.empty())
     fail(path, "LAS file has no usable CRS" + (r.crs().note.empty() ? std::string() : " (" + r.crs().note + ")") +
                    "; give one with --las-crs, with its vertical part for the heights' unit (e.g. EPSG:2263+6360)");
-  const LasCrs crs = resolve_las_crs(r.crs(), crs_if_none, z_unit_m);
+  const LasCrs crs = resolve_las_crs(r.crs(), crs_if_none, z_unit_m, force);
   info.crs = crs.horizontal;
-  info.crs_given = r.crs().horizontal.empty();
+  info.crs_given = r.crs().horizontal.empty() || (force && !crs_if_none.empty());
+  info.crs_forced = force && !crs_if_none.empty() && !r.crs().horizontal.empty();
+  info.z_unit_stated = !resolve_las_crs(r.crs(), crs_if_none, 0, force).vertical_unit_assumed;
   info.vertical_unit_m = crs.vertical_unit_m;
   info.vertical_unit_assumed = crs.vertical_unit_assumed;
   info.uncounted_records = r.header().uncounted_records;
@@ -348,6 +351,7 @@ SurfaceMesh region_surface(const std::vector<LasInfo>& las, const GeoBox& region
     src.path = l.path;
     src.crs_if_none = l.crs_if_none;
     src.z_unit_m = l.z_unit_m;
+    src.crs_force = l.crs_forced;
     PointFilter& f = src.filter;
     f.x_min = f.y_min = kInf;
     f.x_max = f.y_max = -kInf;
@@ -377,7 +381,8 @@ SurfaceMesh region_surface(const std::vector<LasInfo>& las, const GeoBox& region
     size_t empty = 0;
     for (const auto& l : las) empty += l.points == 0;
     fail("no LAS file covers the tile and its margin" +
-         (empty ? " (" + std::to_string(empty) + " of the " + std::to_string(las.size()) + " LAS files hold no points)"
+         (empty ? " (" + std::to_string(empty) + " of the " + std::to_string(las.size()) +
+                      " LAS files given hold no points at all)"
                 : std::string()));
   }
   const std::vector<PointTile> tiles = sample_las_files(sources, options.max_points, options.seed);
@@ -456,13 +461,25 @@ struct TileInput {
 };
 
 // A file as it was when a tile was built from it: a re-run compares these to tell changed inputs.
+// By name, size and a hash of its first and last 64 KiB (a LAS header's counts, bounds and date; a
+// GeoTIFF's header and tile index): not by path or modification time, which moving or copying the
+// files (another mount on a cluster node, cp without -p) changes without changing them.
 nlohmann::json file_identity(const std::string& path) {
   std::error_code ec;
-  const fs::path p = fs::absolute(path, ec).lexically_normal();
-  const auto size = fs::file_size(path, ec);
-  const auto mtime = fs::last_write_time(path, ec);
-  return {{"path", p.string()}, {"bytes", ec ? 0 : uint64_t(size)},
-          {"modified", ec ? 0 : int64_t(mtime.time_since_epoch().count())}};
+  const uint64_t size = fs::file_size(path, ec);
+  if (ec) fail(path, "cannot read: " + ec.message());
+  std::ifstream in(path, std::ios::binary);
+  const size_t part = size_t(std::min<uint64_t>(size, 1 << 16));
+  std::string bytes(2 * part, '\0');
+  in.read(bytes.data(), std::streamsize(part));
+  in.seekg(std::streamoff(size - part));
+  in.read(bytes.data() + part, std::streamsize(part));
+  if (!in) fail(path, "cannot read");
+  uint64_t h = 1469598103934665603ull;  // FNV-1a: a fingerprint, not a security hash
+  for (const char c : bytes) h = (h ^ uint8_t(c)) * 1099511628211ull;
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)h);
+  return {{"name", fs::path(path).filename().string()}, {"bytes", size}, {"fnv1a_ends", hex}};
 }
 
 struct QueryOutcome {
@@ -512,13 +529,16 @@ class Builder {
 nlohmann::json Builder::settings_json(const BuildOptions& o) {
   nlohmann::json crop = nullptr;
   if (o.crop) crop = {o.crop->lat_min, o.crop->lon_min, o.crop->lat_max, o.crop->lon_max};
-  return {{"earth", o.earth.name()},   {"seed", o.seed},          {"size", {o.width, o.height}},
+  nlohmann::json j = {{"earth", o.earth.name()},   {"seed", o.seed},          {"size", {o.width, o.height}},
           {"cameras", o.cameras},      {"protocol", o.cameras.empty() ? o.protocol : ""},
           {"points", o.points},        {"per_tile", o.per_tile},  {"agl_m", o.agl_m},
           {"pitch_deg", o.pitch_deg},  {"images", o.images},      {"max_points", o.max_points},
           {"max_edge_m", o.max_edge_m}, {"margin_m", o.margin_m}, {"gsd_m", o.gsd_m},
-          {"crop", crop},              {"las_crs", o.las_crs},
-          {"las_z_unit", o.las_z_unit}};
+          {"crop", crop},              {"las_crs", o.las_crs}};
+  // Settings added later are recorded only when set, so that folders built before still resume.
+  if (!o.las_z_unit.empty()) j["las_z_unit"] = o.las_z_unit;
+  if (o.las_crs_force) j["las_crs_force"] = true;
+  return j;
 }
 
 void Builder::check_options() const {
@@ -687,9 +707,9 @@ void Builder::write_reference(const fs::path& dir, const GeographicTile& ref, co
   d.bands = {alt};
   d.band_names = {"surface altitude (m)"};
   d.metadata = {{"SKYREG_EARTH", o_.earth.name()},
-                {"SKYREG_HEIGHTS", "over the LAS files' vertical datum, no geoid shift (NAVD88: orthometric)"}};
+                {"SKYREG_HEIGHTS", "over the LAS files' own vertical datum, no geoid shift applied"}};
   d.nodata = std::nan("");
-  io::write_latlon_npz((dir / "tile_gps.npz").string(), gps, true, &o_.earth);
+  io::write_latlon_npz((dir / "tile_gps.npz").string(), gps);  // the grid's lat/lon: no Earth model of their own
   io::write_geotiff((dir / "dsm.tif").string(), d);
   io::write_image((dir / "tile.png").string(), ref.bgr);
   io::write_geotiff((dir / "tile.tif").string(), rgb);
@@ -917,14 +937,20 @@ void Builder::note_las_assumptions() {
   std::map<std::string, std::pair<size_t, std::string>> seen;  // message -> (files, first file)
   for (const auto& l : las_) {
     std::string m;
-    if (l.crs_given) {
+    if (l.crs_forced) {
+      m = "state a CRS of their own, replaced by --las-crs " + l.crs_if_none + " (--las-crs-force)";
+    } else if (l.crs_given) {
       m = "state no CRS: read in --las-crs " + l.crs_if_none;
     } else if (!o_.las_crs.empty()) {
       m = "state a CRS of their own (" + (l.crs.size() > 40 ? l.crs.substr(0, 40) + "..." : l.crs) +
-          "), used instead of --las-crs, which is for files that state none";
+          "), used instead of --las-crs, which is for files that state none (--las-crs-force replaces it)";
     }
     if (!m.empty()) {
       auto& e = seen[m];
+      if (e.first++ == 0) e.second = l.path;
+    }
+    if (l.z_unit_stated && !o_.las_z_unit.empty()) {
+      auto& e = seen["state their heights' unit, used instead of --las-z-unit"];
       if (e.first++ == 0) e.second = l.path;
     }
     if (l.uncounted_records) {
@@ -957,7 +983,8 @@ BuildSummary Builder::run() {
   double z_unit_m = 0;
   if (!o_.las_z_unit.empty() && !((z_unit_m = geo::length_unit_m(o_.las_z_unit)) > 0))
     fail("--las-z-unit must be m, ft or ftUS, got '" + o_.las_z_unit + "'");
-  for (const auto& f : las_files) las_.push_back(read_las_info(f, o_.las_crs, z_unit_m));
+  if (o_.las_crs_force && o_.las_crs.empty()) fail("--las-crs-force needs --las-crs");
+  for (const auto& f : las_files) las_.push_back(read_las_info(f, o_.las_crs, z_unit_m, o_.las_crs_force));
   note_las_assumptions();
   const std::vector<std::string> tile_files = find_inputs(o_.tiles, {".tif", ".tiff"}, o_.out);
   if (tile_files.empty()) fail(join(o_.tiles), "no tile GeoTIFF found (looked for *.tif and *.tiff)");

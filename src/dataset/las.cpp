@@ -271,11 +271,12 @@ void crs_from_geokeys(const std::string& name, const std::string& keys, LasCrs& 
     crs.linear_unit_m = code_unit;
     // PROJ places x/y by the EPSG code; a ProjLinearUnits key that says otherwise leaves it open
     // whether x, y and z are in the code's unit or the key's, so the file's CRS is not used.
+    // The foot and the US survey foot (2 ppm apart) are one unit here: writers mix them up.
     const double key_unit = geotiff_unit_m(linear_units);
-    if (key_unit > 0 && code_unit > 0 && std::abs(key_unit / code_unit - 1) > 1e-6) {
+    if (key_unit > 0 && code_unit > 0 && std::abs(key_unit / code_unit - 1) > 1e-5) {
       char b[240];
-      std::snprintf(b, sizeof b, "the GeoTIFF keys contradict each other (EPSG:%d is in %g m units, ProjLinearUnits says "
-                    "%g m)", code, code_unit, key_unit);
+      std::snprintf(b, sizeof b, "the GeoTIFF keys contradict each other (EPSG:%d is in %.10g m units, ProjLinearUnits "
+                    "says %.10g m)", code, code_unit, key_unit);
       crs.note = b;
       crs.horizontal.clear();
       crs.horizontal_epsg = 0;
@@ -322,13 +323,15 @@ LasCrs las_crs_from_text(const std::string& text) {
   crs_from_wkt(text, crs);
   crs.wkt.clear();
   crs.source = "given";
-  if (crs.horizontal.empty()) fail("--las-crs '" + text.substr(0, 80) + "': " + crs.note);
+  if (crs.horizontal.empty())
+    fail("--las-crs '" + text.substr(0, 80) + "': " +
+         (crs.note.find("not understood") != std::string::npos ? "PROJ does not know this CRS" : "it has no horizontal part"));
   return crs;
 }
 
-LasCrs resolve_las_crs(const LasCrs& stated, const std::string& if_none, double z_unit_m) {
+LasCrs resolve_las_crs(const LasCrs& stated, const std::string& if_none, double z_unit_m, bool force) {
   LasCrs crs = stated;
-  if (stated.horizontal.empty() && !if_none.empty()) {
+  if ((stated.horizontal.empty() || force) && !if_none.empty()) {
     crs = las_crs_from_text(if_none);
     crs.note = stated.note;
   }

@@ -114,7 +114,7 @@ std::vector<PointTile> sample_las_files(const std::vector<LasSource>& sources, s
     LasReader reader(src.path);
     PointTile& t = tiles[s];
     t.name = src.path;
-    const LasCrs crs = resolve_las_crs(reader.crs(), src.crs_if_none, src.z_unit_m);
+    const LasCrs crs = resolve_las_crs(reader.crs(), src.crs_if_none, src.z_unit_m, src.crs_force);
     t.crs = crs.horizontal;
     if (t.crs.empty())
       fail(src.path, "LAS file has no usable CRS" + (crs.note.empty() ? std::string() : ": " + crs.note));

@@ -121,20 +121,27 @@ EvalReport run_eval(const EvalOptions& opt) {
   size_t all = 0;
   if (gt_dir) {
     std::vector<std::string> rel = opt.gt_files.empty() ? list_files_recursive(opt.gt, ".npz") : opt.gt_files;
-    // A benchmark folder (synth, build) holds its references' NPZ files beside the queries: its
-    // manifest says which are queries. The listing's order is kept.
+    // A benchmark folder (synth, build) holds its references' NPZ files beside the queries: those its
+    // manifest names as references are not queries. (Only those: a manifest that shards left
+    // incomplete must not drop queries.) The listing's order is kept.
     const fs::path manifest = fs::path(opt.gt) / "manifest.json";
+    size_t references = 0;
     if (opt.gt_files.empty() && fs::is_regular_file(manifest)) {
       const nlohmann::json m = io::read_json(manifest.string());
-      if (m.contains("pairs") && m["pairs"].is_array()) {
-        std::set<std::string> queries;
-        for (const auto& p : m["pairs"])
-          if (p.contains("query") && p["query"].is_string()) queries.insert(fs::path(p["query"].get<std::string>()).lexically_normal().string());
-        std::vector<std::string> kept;
-        for (auto& r : rel)
-          if (queries.count(fs::path(r).lexically_normal().string())) kept.push_back(std::move(r));
-        rel = std::move(kept);
-      }
+      std::set<std::string> refs;
+      if (m.contains("pairs") && m["pairs"].is_array())
+        for (const auto& p : m["pairs"]) {
+          if (p.contains("reference") && p["reference"].is_string()) {
+            fs::path r = fs::path(p["reference"].get<std::string>()).lexically_normal();
+            refs.insert(r.string());
+            refs.insert(r.replace_filename("tile_gps.npz").string());  // a tile's lat/lon map beside it
+          }
+        }
+      std::vector<std::string> kept;
+      for (auto& r : rel)
+        if (!refs.count(fs::path(r).lexically_normal().string())) kept.push_back(std::move(r));
+      references = rel.size() - kept.size();
+      rel = std::move(kept);
     }
     if (opt.limit >= 0 && size_t(opt.limit) < rel.size()) rel.resize(size_t(opt.limit));
     all = rel.size();
@@ -142,18 +149,22 @@ EvalReport run_eval(const EvalOptions& opt) {
     // one name in different folders would be scored against both: those are not paired. Counted over
     // every file, so that each shard decides alike.
     std::vector<std::string> found(rel.size());
-    std::map<std::string, size_t> uses;
+    std::map<std::string, size_t> uses;  // of predictions found by name alone
     for (size_t i = 0; i < rel.size(); ++i)
-      if (!(found[i] = find_prediction(rel[i], opt.pred)).empty()) ++uses[found[i]];
+      if (!(found[i] = find_prediction(rel[i], opt.pred)).empty() && !fs::is_regular_file(fs::path(opt.pred) / rel[i]))
+        ++uses[found[i]];
     for (size_t i = 0; i < rel.size(); ++i) {
       if (int(i % size_t(opt.shard_count)) != opt.shard_index) continue;
       Job j{i, rel[i], (fs::path(opt.gt) / rel[i]).string(), found[i], ""};
-      if (!found[i].empty() && uses[found[i]] > 1)
+      if (!found[i].empty() && !fs::is_regular_file(fs::path(opt.pred) / rel[i]) && uses[found[i]] > 1)
         j.error = found[i] + ": matched by file name alone to " + std::to_string(uses[found[i]]) +
                   " ground-truth files; lay the predictions out like the ground truth's folders";
       jobs.push_back(std::move(j));
     }
-    if (all == 0) fail(opt.gt, "no .npz files in the ground-truth folder");
+    if (all == 0)
+      fail(opt.gt, references ? "no query .npz files in the ground-truth folder (" + std::to_string(references) +
+                                    " are references its manifest.json names)"
+                              : std::string("no .npz files in the ground-truth folder"));
   } else {
     const fs::path g(opt.gt);
     all = 1;

@@ -203,7 +203,7 @@ DenseResult evaluate_dense(const io::LatLonMap& gt, const io::LatLonMap& pred_in
     fail(sizes + ": one is portrait, the other landscape, so it is not resized to it (a transposed map, or a turned photo?)");
   // Another resolution keeps the shape, to rounding (a 1920x1080 map at 481x271); a crop or a
   // channels-first array read as an image does not, and stretched it would be scored on wrong pixels.
-  if (std::abs(pred_aspect - gt_aspect) > std::log(1.02))
+  if (std::abs(pred_aspect - gt_aspect) > std::log(1.02) + std::log(1 + 1.0 / pred_in.rows() + 1.0 / pred_in.cols()))
     fail(sizes + ": not the same shape at another resolution (a crop, or an array in another layout?), so it is "
          "not resized to it");
   io::LatLonMap resized;

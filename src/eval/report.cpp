@@ -1,5 +1,6 @@
 #include "skyreg/eval/report.hpp"
 
+#include <filesystem>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -221,10 +222,14 @@ EvalReport merge_reports(const std::vector<EvalReport>& parts, const std::vector
     const auto differs = [&](const std::string& what, const std::string& a, const std::string& b) {
       if (a != b) fail(src(k) + "another " + what + " than the first input ('" + a + "', not '" + b + "'): not one run's shards");
     };
-    differs("--gt", p.gt, out.gt);
-    differs("--pred", p.pred, out.pred);
+    const auto normal = [](const std::string& s) { return std::filesystem::path(s).lexically_normal().string(); };
+    differs("--gt", normal(p.gt), normal(out.gt));
+    differs("--pred", normal(p.pred), normal(out.pred));
     if (!p.earth.empty() && !out.earth.empty()) differs("--earth", p.earth, out.earth);
     if (p.limit != out.limit) differs("--limit", std::to_string(p.limit), std::to_string(out.limit));
+    if (p.all >= 0 && out.all >= 0 && p.all != out.all)
+      fail(src(k) + "was run over " + std::to_string(p.all) + " ground-truth files, the first input over " +
+           std::to_string(out.all) + ": not one run's shards");
     int i = 0, n = 0;
     char extra = 0;
     if (std::sscanf(p.shard.c_str(), "%d/%d%c", &i, &n, &extra) == 2 && n >= 1 && i >= 0 && i < n) {

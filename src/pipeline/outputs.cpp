@@ -238,11 +238,8 @@ std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& prop
       continue;
     }
     io::Ring ring;
-    for (const cv::Point2f& g : simple) {
-      double lon = lon0 + g.x / (cos_lat * m_per_deg);
-      lon -= 360 * std::round(lon / 360);
-      ring.push_back({round7(lon), round7(lat0 + g.y / m_per_deg)});
-    }
+    for (const cv::Point2f& g : simple)  // continuous across the antimeridian (past +-180) until written
+      ring.push_back({lon0 + g.x / (cos_lat * m_per_deg), lat0 + g.y / m_per_deg});
     rings.push_back(std::move(ring));
   }
   // The outline of an oblique view can cross itself where relief folds it: GEOS makes it the area
@@ -254,8 +251,16 @@ std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& prop
            for (const auto& h : poly.holes) all.push_back(&h);
            return all;
          }()) {
+      // A ring wholly past +-180 is wrapped back; one across it keeps its longitudes continuous (past
+      // 180), which GIS tools draw in place, where wrapping each vertex would span the globe.
+      double lo = INFINITY, hi = -INFINITY;
+      for (const auto& p : *r) {
+        lo = std::min(lo, p[0]);
+        hi = std::max(hi, p[0]);
+      }
+      const double shift = lo > 180 ? -360 : hi < -180 ? 360 : 0;
       nlohmann::json ring = nlohmann::json::array();
-      for (const auto& p : *r) ring.push_back({round7(p[0]), round7(p[1])});
+      for (const auto& p : *r) ring.push_back({round7(p[0] + shift), round7(p[1])});
       ring.push_back(ring[0]);
       rs.push_back(std::move(ring));
     }
@@ -299,7 +304,9 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
   try {
     if (r.ok) {
       const auto t0 = std::chrono::steady_clock::now();
-      io::write_latlon_npz((stage / "latlon.npz").string(), r.latlon, true, &ref.earth);
+      // The Earth model is stated where the lat/lon came from ECEF on it (a perspective reference's depth);
+      // a tile's lat/lon are its grid's, whatever --earth is.
+      io::write_latlon_npz((stage / "latlon.npz").string(), r.latlon, true, ref.grid ? nullptr : &ref.earth);
       io::GeoRaster t;
       t.width = r.latlon.cols();
       t.height = r.latlon.rows();

@@ -277,6 +277,10 @@ TEST(BuildCli, LasCrsIsForFilesThatStateNoneAndItsVerticalPartGivesTheirHeightUn
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(contains(r.err, "1 LAS file(s) state no CRS: read in --las-crs EPSG:32616+6360")) << r.err;
   EXPECT_TRUE(contains(r.err, "1 LAS file(s) state a CRS of their own (EPSG:32616)")) << r.err;
+  const test::CommandResult forced = run("build --las " + in.string() + " --las-crs EPSG:32616+6360 --las-crs-force --out " +
+                                         (root() / "feet_forced").string() + common);
+  ASSERT_EQ(forced.code, 0) << forced.err;
+  EXPECT_TRUE(contains(forced.err, "1 LAS file(s) state a CRS of their own, replaced by --las-crs")) << forced.err;
   for (const char* tile : {"west", "east"}) {
     const std::vector<float> want = dsm_heights(ref / tile / "reference/dsm.tif"),
                              got = dsm_heights(out / tile / "reference/dsm.tif");
@@ -325,6 +329,23 @@ TEST(BuildCli, AddedLasFilesRebuildTheTilesTheyReach) {
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(contains(r.out, "rebuilt: their inputs changed")) << r.out;
   EXPECT_TRUE(snapshot(out) == snapshot(ref)) << "the re-run differs from one run with all the LAS files";
+  // The same files elsewhere (another mount, a copy with new times) are the same inputs: kept.
+  const fs::path moved = root() / "added_moved_las";
+  fs::remove_all(moved);
+  fs::copy(inputs() / "las", moved);
+  r = run("build --las " + moved.string() + " --out " + out.string() + tiles);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "(2 already complete)")) << r.out;
+  // A folder built before inputs were recorded resumes as built from these.
+  for (const char* tile : {"west", "east"}) {
+    const std::string sj = (out / tile / "scene.json").string();
+    nlohmann::json rec = io::read_json(sj);
+    rec.erase("inputs");
+    io::write_json(sj, rec);
+  }
+  r = run("build --las " + (inputs() / "las").string() + " --out " + out.string() + tiles);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "(2 already complete)")) << r.out;
   // Nothing to build from: the east LAS file alone against the west tile, no margin.
   const test::CommandResult none = run("build --las " + (inputs() / "las/east.las").string() + " --tiles " +
                                        (inputs() / "tiles/west.tif").string() + " --out " + (root() / "added_none").string() +

@@ -563,6 +563,18 @@ TEST(Las, ContradictoryGeoKeysAreNotUsed) {
   EXPECT_TRUE(f.crs.horizontal.empty());
   EXPECT_TRUE(contains(f.crs.note, "contradict")) << f.crs.note;
   EXPECT_EQ(resolve_las_crs(f.crs, "EPSG:32616+5703").horizontal, "EPSG:32616");  // --las-crs is then taken
+  // The foot against the US survey foot (2 ppm apart, mixed up by writers) is no contradiction.
+  LasWriteOptions o;
+  o.version_minor = 2;
+  o.point_format = 1;
+  o.crs = "EPSG:2263";
+  std::string ft = las_bytes({LasPoint{}}, o);
+  ASSERT_EQ(get_u16_at(ft, keys + 8 + 3 * 8), 3076);
+  ASSERT_EQ(get_u16_at(ft, keys + 8 + 3 * 8 + 6), 9003);  // US survey foot
+  put_u16(ft, keys + 8 + 3 * 8 + 6, 9002);                // the foot
+  EXPECT_EQ(read_bytes(ft).crs.horizontal, "EPSG:2263") << read_bytes(ft).crs.note;
+  // --las-crs-force: the given CRS over the file's own.
+  EXPECT_EQ(resolve_las_crs(read_bytes(small_las()).crs, "EPSG:26916", 0, true).horizontal, "EPSG:26916");
 }
 
 TEST(LasHostile, VlrsRunningPastTheEnd) {

@@ -105,7 +105,7 @@ TEST(EvalInputs, PredictionsInAnotherLayoutOrTypeAreRefused) {
 
 // Folder mode: two ground-truth files of one name in different folders and one prediction of that
 // name at the root are not both scored against it; a benchmark root's manifest says which NPZ
-// files are queries (its references' are not).
+// files are references (not queries), and a query it does not list (shards wrote it) still counts.
 TEST(EvalInputs, FolderPairingIsUnambiguousAndFollowsTheManifest) {
   const fs::path gt = tmp("bench"), pred = tmp("flat");
   fs::remove_all(gt);
@@ -117,16 +117,38 @@ TEST(EvalInputs, FolderPairingIsUnambiguousAndFollowsTheManifest) {
   io::write_latlon_npz((gt / "scene_001/queries/query_000.npz").string(), map_at(41.9, -87.6), false, &sphere);
   io::write_latlon_npz((gt / "scene_000/reference/tile_gps.npz").string(), map_at(47.6, -122.3), false, &sphere);
   io::write_latlon_npz((pred / "query_000.npz").string(), map_at(47.6, -122.3), false, &sphere);
-  std::ofstream((gt / "manifest.json").string()) << R"({"pairs": [{"query": "scene_000/queries/query_000.npz"},
-                                                                  {"query": "scene_001/queries/query_000.npz"}]})";
+  std::ofstream((gt / "manifest.json").string())
+      << R"({"pairs": [{"query": "scene_000/queries/query_000.npz", "reference": "scene_000/reference/tile.tif"}]})";
   eval::EvalOptions o;
   o.gt = gt.string();
   o.pred = pred.string();
   o.progress = false;
   const eval::EvalReport r = eval::run_eval(o);
-  ASSERT_EQ(r.rows.size(), 2u);  // the reference's tile_gps.npz is not a query
+  ASSERT_EQ(r.rows.size(), 2u);  // the reference's tile_gps.npz is not a query; scene_001's, not in the manifest, is
   for (const auto& row : r.rows) {
     EXPECT_FALSE(row.dense) << row.name;
     EXPECT_TRUE(contains(row.dense_error, "matched by file name alone to 2 ground-truth files")) << row.dense_error;
   }
+}
+
+// A prediction at the ground truth's own relative path is its own, whatever shares its name elsewhere.
+TEST(EvalInputs, AnExactPathIsNotAmbiguous) {
+  const fs::path gt = tmp("exact_gt"), pred = tmp("exact_pred");
+  fs::remove_all(gt);
+  fs::remove_all(pred);
+  fs::create_directories(gt / "a");
+  fs::create_directories(pred);
+  const auto sphere = geo::EarthModel::sphere();
+  io::write_latlon_npz((gt / "x.npz").string(), map_at(47.6, -122.3), false, &sphere);
+  io::write_latlon_npz((gt / "a/x.npz").string(), map_at(47.6, -122.3), false, &sphere);
+  io::write_latlon_npz((pred / "x.npz").string(), map_at(47.6, -122.3), false, &sphere);
+  eval::EvalOptions o;
+  o.gt = gt.string();
+  o.pred = pred.string();
+  o.progress = false;
+  const eval::EvalReport r = eval::run_eval(o);
+  ASSERT_EQ(r.rows.size(), 2u);
+  size_t scored = 0;
+  for (const auto& row : r.rows) scored += bool(row.dense);
+  EXPECT_EQ(scored, 2u);  // x.npz exactly, a/x.npz by name (the only one found by name alone)
 }

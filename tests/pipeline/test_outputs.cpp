@@ -261,7 +261,8 @@ TEST(Footprint, FollowsTheGroundAndAMapOfOnePlaceIsAPoint) {
   ASSERT_EQ(g["type"], "Polygon") << g.dump().substr(0, 200);
   const auto& ring = g["coordinates"][0];
   EXPECT_GT(ring.size(), 10u);
-  // Every top-edge pixel within 1.5 pixels of the ring (distance to its segments, in degrees).
+  // Every top-edge pixel within 2.5 pixels of the ring (distance to its segments, in degrees; the
+  // simplification allows 1.5 ground spacings, which the wave stretches).
   double worst = 0;
   for (int u = 0; u < w; ++u) {
     const double x = m.lon(0, u), y = m.lat(0, u);
@@ -305,4 +306,26 @@ TEST(Footprint, ASelfCrossingOutlineIsMadeValid) {
   EXPECT_EQ(same[0].exterior.size(), 4u);
   EXPECT_EQ(same[0].exterior[0][1], 0.0);  // reversed to counter-clockwise: (1e-3, 0) follows (0, 0)
   EXPECT_EQ(same[0].exterior[1][0], 1e-3);
+}
+
+// A view across the antimeridian: its outline keeps continuous longitudes (past 180) rather than
+// vertices wrapped to -180, which would make a polygon around the globe.
+TEST(Footprint, AViewAcrossTheAntimeridianStaysInPlace) {
+  const int w = 100, h = 80;
+  io::LatLonMap m = all_valid(w, h);
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      double lon = 179.9995 + u * 1e-5;
+      m.lon(v, u) = lon > 180 ? lon - 360 : lon;
+    }
+  const auto g = nlohmann::json::parse(pipeline::footprint_geojson(m, {}))["features"][0]["geometry"];
+  ASSERT_EQ(g["type"], "Polygon") << g.dump();
+  double lo = 1e9, hi = -1e9;
+  for (const auto& p : g["coordinates"][0]) {
+    lo = std::min(lo, p[0].get<double>());
+    hi = std::max(hi, p[0].get<double>());
+  }
+  EXPECT_LT(hi - lo, 0.01) << lo << " .. " << hi;
+  EXPECT_NEAR(ring_area_m2(g["coordinates"][0]), 99 * 79 * std::pow(1e-5 * 6371008.8 * M_PI / 180, 2) * std::cos(40 * M_PI / 180),
+              0.03 * 99 * 79 * 1.2);
 }

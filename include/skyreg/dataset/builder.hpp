@@ -64,6 +64,8 @@ struct LasInfo {
   std::string crs;          // the horizontal CRS used: the file's own, else `crs_if_none`'s
   std::string crs_if_none;  // the user's CRS for files that state none (--las-crs), as given
   double z_unit_m = 0;      // the user's height unit for files that state none (--las-z-unit); 0: none
+  bool crs_forced = false;  // crs_if_none over the file's own (--las-crs-force)
+  bool z_unit_stated = false;  // the file states its heights' unit (--las-z-unit is not used for it)
   bool crs_given = false;   // the file states none: crs_if_none's is used
   double vertical_unit_m = 1;
   bool vertical_unit_assumed = false;  // the heights' unit is the horizontal CRS's: no vertical one is stated
@@ -73,7 +75,8 @@ struct LasInfo {
   bool bounds_from_points = false; // the header's bounds were empty: read from the points
 };
 // Throws "path: problem" for a corrupt header, or a CRS that is missing or unknown to PROJ.
-LasInfo read_las_info(const std::string& path, const std::string& crs_if_none = "", double z_unit_m = 0);
+LasInfo read_las_info(const std::string& path, const std::string& crs_if_none = "", double z_unit_m = 0,
+                      bool force = false);
 
 // The surface over `region`: one uniform sample (at most options.max_points) of the points inside
 // the region of every file whose bounds meet it, meshed by build_surface_mesh. Throws when no file
@@ -115,6 +118,7 @@ struct BuildOptions {
   std::optional<GeoBox> crop;           // only this part of the tiles
   std::string las_crs;                  // the CRS of LAS files that state none (with its vertical part: their heights' unit)
   std::string las_z_unit;               // m, ft or ftUS: the heights' unit of LAS files that state no vertical unit
+  bool las_crs_force = false;           // las_crs for every LAS file, over the CRS it states (a wrong one)
   geo::EarthModel earth = geo::EarthModel::sphere();
   bool compress = true;  // deflated query NPZ files, as published; stored ones are 1.7x larger but written 12x faster
   int threads = 0;

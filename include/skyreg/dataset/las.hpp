@@ -110,9 +110,10 @@ struct LasCrs {
 // its horizontal part, and the heights' unit from its vertical part (else the horizontal unit,
 // marked assumed). Throws when PROJ finds no horizontal CRS in it.
 LasCrs las_crs_from_text(const std::string& text);
-// The file's own CRS when it states a usable one; else the user's `if_none` (when not empty). Then,
-// when no vertical unit is stated, `z_unit_m` (metres per unit; 0: the horizontal unit, assumed).
-LasCrs resolve_las_crs(const LasCrs& stated, const std::string& if_none, double z_unit_m = 0);
+// The file's own CRS when it states a usable one; else (or always, with `force`: the file's is
+// wrong) the user's `if_none` (when not empty). Then, when no vertical unit is stated, `z_unit_m`
+// (metres per unit; 0: the horizontal unit, assumed).
+LasCrs resolve_las_crs(const LasCrs& stated, const std::string& if_none, double z_unit_m = 0, bool force = false);
 
 class LasReader {
  public:

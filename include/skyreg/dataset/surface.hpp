@@ -52,6 +52,7 @@ struct LasSource {
   PointFilter filter;
   std::string crs_if_none;
   double z_unit_m = 0;  // the heights' unit (metres) when the file states none; 0: its horizontal unit
+  bool crs_force = false;  // crs_if_none over the file's own CRS
 };
 // The same over several files at once: one reservoir for all their points, so the sample stays
 // uniform across files of different densities. One PointTile per source, in order (maybe empty).

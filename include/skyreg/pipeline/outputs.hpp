@@ -49,8 +49,9 @@ struct ReferencePlacement {
 ReferencePlacement place_on_reference(const recon::GeoReference& ref, const io::LatLonMap& m);
 
 // The outline of the registered pixels as a GeoJSON FeatureCollection (RFC 7946: lon/lat, exterior
-// rings counter-clockwise, 7 decimals): one Polygon, or a MultiPolygon for separate registered
-// regions (specks under 1% of the largest are left out); a null geometry when nothing is registered.
+// rings counter-clockwise, 7 decimals), simplified on the ground and made valid: one Polygon, or a
+// MultiPolygon for separate registered regions (specks under 1% of the largest are left out); a
+// Point when every registered pixel is one place; a null geometry when nothing is registered.
 std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& properties);
 
 }  // namespace skyreg::pipeline
