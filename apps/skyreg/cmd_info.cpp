@@ -171,11 +171,22 @@ int info_las(const std::string& path) {
   const dataset::LasHeader& h = r.header();
   std::printf("%s: LAS %d.%d, point format %d (%d-byte records), %llu points\n", path.c_str(), h.version_major,
               h.version_minor, h.point_format, h.record_length, static_cast<unsigned long long>(h.point_count));
-  std::printf("CRS: %s (from %s)%s\n", r.crs().horizontal.empty() ? "none usable" : r.crs().horizontal.c_str(),
-              r.crs().source.empty() ? "no projection records" : r.crs().source.c_str(),
+  // A CRS without an EPSG code by its name, not its whole WKT (43 lines for a compound WKT2).
+  std::string shown = r.crs().horizontal.empty() ? "none usable" : r.crs().horizontal;
+  std::optional<geo::CrsDescription> d;
+  if (!r.crs().horizontal.empty()) {
+    try {
+      d = geo::describe_crs(r.crs().horizontal);
+    } catch (const Error&) {
+    }
+    if (r.crs().horizontal.rfind("EPSG:", 0) != 0 && d) shown = "'" + d->name + "' (no EPSG code)";
+  }
+  const std::string source = r.crs().source.empty() ? "the file has no projection records" : "from " + r.crs().source;
+  std::printf("CRS: %s (%s)%s\n", shown.c_str(), source.c_str(),
               r.crs().vertical_epsg ? (", vertical EPSG:" + std::to_string(r.crs().vertical_epsg)).c_str() : "");
-  std::printf("bounds: x %.3f .. %.3f, y %.3f .. %.3f, z %.3f .. %.3f\n", h.min.x(), h.max.x(), h.min.y(), h.max.y(),
-              h.min.z(), h.max.z());
+  const int digits = d && d->geographic ? 7 : 3;  // degrees to a centimetre, like metres and feet
+  std::printf("bounds: x %.*f .. %.*f, y %.*f .. %.*f, z %.3f .. %.3f\n", digits, h.min.x(), digits, h.max.x(), digits,
+              h.min.y(), digits, h.max.y(), h.min.z(), h.max.z());
   if (r.crs().horizontal.empty()) {
     std::printf("extent in lat/lon: unknown (no usable CRS%s)\n",
                 r.crs().note.empty() ? "" : (": " + r.crs().note).c_str());

@@ -386,3 +386,34 @@ TEST(BuildCli, LasHeadersWithEmptyBoundsOrTooFewPointsAreReadOrSaid) {
   r = run("build --las " + (in / "few").string() + rest + (root() / "hdr_few").string());  // may build nothing
   EXPECT_TRUE(contains(r.err, "1 LAS file(s) hold more point records than their headers count")) << r.err;
 }
+
+// `info` on LAS files: a CRS without an EPSG code by its name (not 43 lines of WKT), degrees to 7
+// decimals (3 were 100 m), and a file without projection records said plainly.
+TEST(BuildCli, InfoNamesALasFilesCrsAndGivesDegreesInFull) {
+  const fs::path d = root() / "info_las";
+  fs::create_directories(d);
+  dataset::LasPoint p;
+  p.x = -87.6298765;
+  p.y = 41.8781234;
+  p.z = 180;
+  dataset::LasWriteOptions o;
+  o.scale = Eigen::Vector3d::Constant(1e-7);
+  o.crs = "EPSG:4326";
+  dataset::write_las((d / "geo.las").string(), {p}, o);
+  o.scale = Eigen::Vector3d::Constant(0.01);
+  o.crs = "+proj=tmerc +lat_0=0 +lon_0=-87 +k=0.9996 +x_0=500000 +y_0=0 +ellps=WGS84 +units=m +type=crs";
+  p.x = 500000;
+  p.y = 4600000;
+  dataset::write_las((d / "custom.las").string(), {p}, o);
+  o.crs.clear();
+  dataset::write_las((d / "none.las").string(), {p}, o);
+  test::CommandResult r = run("info " + (d / "geo.las").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "bounds: x -87.6298765 .. -87.6298765, y 41.8781234")) << r.out;
+  r = run("info " + (d / "custom.las").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "(no EPSG code) (from wkt)")) << r.out;
+  EXPECT_LT(std::count(r.out.begin(), r.out.end(), '\n'), 12) << r.out;
+  r = run("info " + (d / "none.las").string());
+  EXPECT_TRUE(contains(r.out, "CRS: none usable (the file has no projection records)")) << r.out;
+}
