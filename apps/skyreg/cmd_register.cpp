@@ -198,6 +198,10 @@ int run_register(RegisterCli c) {
   io::LatLonMap truth;
   std::optional<camera::PinholeCamera> truth_camera;
   if (!c.query_npz.empty()) {
+    const std::optional<geo::EarthModel> on = io::declared_earth(io::NpzReader(c.query_npz), c.query_npz);
+    if (on && on->is_sphere() != earth.is_sphere())
+      fail(c.query_npz, "stores its lat/lon on " + on->name() + "; --earth " + earth.name() +
+                            " would mix Earth models (give --earth " + on->name() + ")");
     truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true, &truth_camera);
   }
   pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o,
@@ -389,6 +393,12 @@ int run_bench(BenchCli c) {
   for (const auto& p : manifest.at("pairs"))
     if (whole || p.value("split", "") == c.split) pairs.push_back(p);
   if (pairs.empty()) fail(c.data, "no query -> reference pairs in split '" + c.split + "'");
+  if (manifest.contains("earth") && manifest["earth"].is_string()) {  // synth and build say which model their files use
+    const geo::EarthModel data_earth = geo::EarthModel::parse(manifest["earth"].get<std::string>());
+    if (data_earth.is_sphere() != earth.is_sphere())
+      fail(c.data, "its files are on " + data_earth.name() + "; --earth " + earth.name() +
+                       " would mix Earth models (give --earth " + data_earth.name() + ")");
+  }
   const std::vector<std::string> methods = split_list(c.methods);
   c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
   for (const auto& m : methods)

@@ -562,6 +562,11 @@ TEST(Cli, RegisterBadInputIsAClearErrorOrACountedFailure) {
                         "--min-conf must be at least 0");
   expect_one_error_line(run("bench --data " + d.string() + " --split all --methods mast3r-pnp --out " + out.string()),
                         "mast3r-pnp needs a backbone with descriptors");
+  expect_one_error_line(run("register --query " + q + ".png --query-npz " + q + ".npz --reference " + ref +
+                            "/tile.tif --dem " + ref + "/dsm.tif --method pointmap --earth wgs84 --out " + out.string()),
+                        "would mix Earth models");
+  expect_one_error_line(run("bench --data " + d.string() + " --split all --methods center --earth wgs84 --out " + out.string()),
+                        "would mix Earth models");
   const Result unused = run("register --query " + q + ".png --reference " + ref + "/tile.tif --dem " + ref +
                             "/dsm.tif --method homography --focal 400 --out " + (out / "unused").string());
   EXPECT_NE(unused.err.find("note: --focal is for pnp-dem and mast3r-pnp; homography does not use it"), std::string::npos)
