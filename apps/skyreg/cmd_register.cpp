@@ -419,6 +419,15 @@ int run_bench(BenchCli c) {
   for (size_t i = 0; i < pairs.size(); ++i) in_shard += int(i % size_t(shard_n)) == shard_i;
   if (in_shard == 0) fail("shard " + c.shard + " has no pairs (the split has " + std::to_string(pairs.size()) + ")");
   fs::create_directories(c.out);
+  // An earlier run's tables and evaluations go first: a run cut short then leaves predictions and no
+  // evaluation, never new predictions beside tables that describe the old ones.
+  {
+    std::error_code ec;
+    for (const std::string& f : {"tables" + suffix + ".txt", "error_cdf" + suffix + ".png"}) fs::remove(fs::path(c.out) / f, ec);
+    for (const auto& method : methods)
+      for (const std::string& f : {"eval" + suffix + ".json", "per_image" + suffix + ".csv", "summaries" + suffix + ".json"})
+        fs::remove(fs::path(c.out) / method / f, ec);
+  }
   // The reference of the pairs at hand, and what matching derives from it (keypoints, surface mesh),
   // shared by its queries. Only the last one is kept: a benchmark lists a reference's queries
   // together, and a real-size tile with its derived data takes hundreds of MB (SkyReg's urban split

@@ -95,5 +95,18 @@ TEST(KillRestart, SynthBenchAndEvalSurviveSigkill) {
   const auto e = io::read_json((b / "center/eval.json").string());
   EXPECT_EQ(e["dense"]["total"].get<int>(), 8);
   EXPECT_EQ(e["dense"]["evaluated"].get<int>(), 8);
+  // Killed again, once it has written a new prediction: no table or evaluation of the finished run
+  // is left to describe a folder whose predictions are now partly the new run's.
+  const auto finished = fs::last_write_time(b / "homography/eval.json");
+  const bool killed_again = kill_when(bench, [&] {
+    std::error_code ec;
+    for (const auto& f : fs::directory_iterator(b / "homography/predictions", ec))
+      if (!is_temporary_name(f.path().filename().string()) && fs::last_write_time(f.path(), ec) > finished) return true;
+    return false;
+  });
+  if (killed_again) {
+    EXPECT_FALSE(fs::exists(b / "homography/eval.json"));
+    EXPECT_FALSE(fs::exists(b / "tables.txt"));
+  }
   fs::remove_all(scratch());
 }
