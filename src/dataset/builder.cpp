@@ -310,11 +310,14 @@ LasInfo read_las_info(const std::string& path, const std::string& crs_if_none, d
   if (r.crs().horizontal.empty() && crs_if_none.empty())
     fail(path, "LAS file has no usable CRS" + (r.crs().note.empty() ? std::string() : " (" + r.crs().note + ")") +
                    "; give one with --las-crs, with its vertical part for the heights' unit (e.g. EPSG:2263+6360)");
-  const LasCrs crs = resolve_las_crs(r.crs(), crs_if_none, z_unit_m, force);
+  // Resolved without the height unit first, to tell whether the file (or --las-crs) states one; the
+  // second call only applies --las-z-unit (its CRS is set, so --las-crs is not parsed again).
+  const LasCrs stated = resolve_las_crs(r.crs(), crs_if_none, 0, force);
+  const LasCrs crs = resolve_las_crs(stated, "", z_unit_m);
   info.crs = crs.horizontal;
   info.crs_given = r.crs().horizontal.empty() || (force && !crs_if_none.empty());
   info.crs_forced = force && !crs_if_none.empty() && !r.crs().horizontal.empty();
-  info.z_unit_stated = !resolve_las_crs(r.crs(), crs_if_none, 0, force).vertical_unit_assumed;
+  info.z_unit_stated = !stated.vertical_unit_assumed;
   info.vertical_unit_m = crs.vertical_unit_m;
   info.vertical_unit_assumed = crs.vertical_unit_assumed;
   info.uncounted_records = r.header().uncounted_records;
@@ -935,6 +938,10 @@ void Builder::write_manifest() const {
 // What was taken for the LAS files' CRS and heights, said once per kind with a count and an example.
 void Builder::note_las_assumptions() {
   std::map<std::string, std::pair<size_t, std::string>> seen;  // message -> (files, first file)
+  const auto note = [&](const std::string& message, const std::string& path) {
+    auto& e = seen[message];
+    if (e.first++ == 0) e.second = path;
+  };
   for (const auto& l : las_) {
     std::string m;
     if (l.crs_forced) {
@@ -945,29 +952,18 @@ void Builder::note_las_assumptions() {
       m = "state a CRS of their own (" + (l.crs.size() > 40 ? l.crs.substr(0, 40) + "..." : l.crs) +
           "), used instead of --las-crs, which is for files that state none (--las-crs-force replaces it)";
     }
-    if (!m.empty()) {
-      auto& e = seen[m];
-      if (e.first++ == 0) e.second = l.path;
-    }
-    if (l.z_unit_stated && !o_.las_z_unit.empty()) {
-      auto& e = seen["state their heights' unit, used instead of --las-z-unit"];
-      if (e.first++ == 0) e.second = l.path;
-    }
-    if (l.uncounted_records) {
-      auto& e = seen["hold more point records than their headers count: only the counted ones are read "
-                     "(rewrite the header, e.g. with `pdal translate`)"];
-      if (e.first++ == 0) e.second = l.path;
-    }
-    if (l.bounds_from_points) {
-      auto& e = seen["have empty x/y bounds in their headers: the bounds were read from the points"];
-      if (e.first++ == 0) e.second = l.path;
-    }
+    if (!m.empty()) note(m, l.path);
+    if (l.z_unit_stated && !o_.las_z_unit.empty()) note("state their heights' unit, used instead of --las-z-unit", l.path);
+    if (l.uncounted_records)
+      note("hold more point records than their headers count: only the counted ones are read (rewrite the header, "
+           "e.g. with `pdal translate`)",
+           l.path);
+    if (l.bounds_from_points) note("have empty x/y bounds in their headers: the bounds were read from the points", l.path);
     if (l.vertical_unit_assumed && std::abs(l.vertical_unit_m - 1) > 1e-9) {
       char b[200];
       std::snprintf(b, sizeof b, "state no vertical unit: heights taken in the horizontal CRS's unit (%.10g m); "
                     "give --las-z-unit if that is wrong", l.vertical_unit_m);
-      auto& e = seen[b];
-      if (e.first++ == 0) e.second = l.path;
+      note(b, l.path);
     }
   }
   for (const auto& [m, e] : seen)

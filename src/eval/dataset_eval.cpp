@@ -149,14 +149,17 @@ EvalReport run_eval(const EvalOptions& opt) {
     // one name in different folders would be scored against both: those are not paired. Counted over
     // every file, so that each shard decides alike.
     std::vector<std::string> found(rel.size());
+    std::vector<uint8_t> by_name(rel.size(), 0);  // found by name alone, not at the same relative path
     std::map<std::string, size_t> uses;  // of predictions found by name alone
-    for (size_t i = 0; i < rel.size(); ++i)
-      if (!(found[i] = find_prediction(rel[i], opt.pred)).empty() && !fs::is_regular_file(fs::path(opt.pred) / rel[i]))
-        ++uses[found[i]];
+    for (size_t i = 0; i < rel.size(); ++i) {
+      found[i] = find_prediction(rel[i], opt.pred);
+      by_name[i] = !found[i].empty() && found[i] != (fs::path(opt.pred) / rel[i]).string();
+      if (by_name[i]) ++uses[found[i]];
+    }
     for (size_t i = 0; i < rel.size(); ++i) {
       if (int(i % size_t(opt.shard_count)) != opt.shard_index) continue;
       Job j{i, rel[i], (fs::path(opt.gt) / rel[i]).string(), found[i], ""};
-      if (!found[i].empty() && !fs::is_regular_file(fs::path(opt.pred) / rel[i]) && uses[found[i]] > 1)
+      if (by_name[i] && uses[found[i]] > 1)
         j.error = found[i] + ": matched by file name alone to " + std::to_string(uses[found[i]]) +
                   " ground-truth files; lay the predictions out like the ground truth's folders";
       jobs.push_back(std::move(j));

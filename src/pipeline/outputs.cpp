@@ -244,26 +244,23 @@ std::string footprint_geojson(const io::LatLonMap& m, const nlohmann::json& prop
   }
   // The outline of an oblique view can cross itself where relief folds it: GEOS makes it the area
   // it encloses, and orients the rings as RFC 7946 asks (exteriors counter-clockwise).
-  for (const io::Polygon& poly : io::valid_polygons(rings)) {
-    nlohmann::json rs = nlohmann::json::array();
-    for (const io::Ring* r : [&] {
-           std::vector<const io::Ring*> all{&poly.exterior};
-           for (const auto& h : poly.holes) all.push_back(&h);
-           return all;
-         }()) {
-      // A ring wholly past +-180 is wrapped back; one across it keeps its longitudes continuous (past
-      // 180), which GIS tools draw in place, where wrapping each vertex would span the globe.
-      double lo = INFINITY, hi = -INFINITY;
-      for (const auto& p : *r) {
-        lo = std::min(lo, p[0]);
-        hi = std::max(hi, p[0]);
-      }
-      const double shift = lo > 180 ? -360 : hi < -180 ? 360 : 0;
-      nlohmann::json ring = nlohmann::json::array();
-      for (const auto& p : *r) ring.push_back({round7(p[0] + shift), round7(p[1])});
-      ring.push_back(ring[0]);
-      rs.push_back(std::move(ring));
+  // A ring wholly past +-180 is wrapped back; one across it keeps its longitudes continuous (past
+  // 180), which GIS tools draw in place, where wrapping each vertex would span the globe.
+  const auto ring_json = [](const io::Ring& r) {
+    double lo = INFINITY, hi = -INFINITY;
+    for (const auto& p : r) {
+      lo = std::min(lo, p[0]);
+      hi = std::max(hi, p[0]);
     }
+    const double shift = lo > 180 ? -360 : hi < -180 ? 360 : 0;
+    nlohmann::json ring = nlohmann::json::array();
+    for (const auto& p : r) ring.push_back({round7(p[0] + shift), round7(p[1])});
+    ring.push_back(ring[0]);
+    return ring;
+  };
+  for (const io::Polygon& poly : io::valid_polygons(rings)) {
+    nlohmann::json rs = nlohmann::json::array({ring_json(poly.exterior)});
+    for (const io::Ring& hole : poly.holes) rs.push_back(ring_json(hole));
     polygons.push_back(std::move(rs));
   }
   nlohmann::json f = {{"type", "Feature"}, {"properties", props}};

@@ -482,14 +482,27 @@ void set_xmp(const std::string& path, const char* key, const std::string& value)
 }
 
 double wrap180(double a) { return std::remainder(a, 360.0); }
+// The UTM scene's first query as a drone photo: its folder, true camera, pixels, and the 35 mm
+// equivalent focal length of that camera.
+struct Photo {
+  fs::path dir;
+  TrueCamera camera;
+  cv::Mat image;
+  double f35;
+};
+Photo utm_photo() {
+  Photo p;
+  p.dir = scene(kUtm);
+  p.camera = true_camera(p.dir);
+  p.image = io::read_image_bgr(query_png(p.dir));
+  p.f35 = p.camera.focal_px * std::hypot(36.0, 24.0) / std::hypot(double(p.image.cols), double(p.image.rows));
+  return p;
+}
 }  // namespace
 
 TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
   if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
-  const fs::path d = scene(kUtm);
-  const TrueCamera c = true_camera(d);
-  const cv::Mat img = io::read_image_bgr(query_png(d));
-  const double f35 = c.focal_px * std::hypot(36.0, 24.0) / std::hypot(double(img.cols), double(img.rows));
+  const auto [d, c, img, f35] = utm_photo();
   const std::string jpg = (scratch() / "DJI_0042.JPG").string();
   io::write_image(jpg, img);
   write_exif(jpg, c, f35, c.heading_deg);
@@ -871,10 +884,7 @@ TEST(RealReferences, StoredNumbersColourTablesAndMirroredGridsAreReadAsWhatTheyM
 // or says what it cannot give.
 TEST(RealReferences, PhotosTurnedResizedOrCutShortGiveTheirTrueValuesOrSaySo) {
   if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
-  const fs::path d = scene(kUtm);
-  const TrueCamera c = true_camera(d);
-  const cv::Mat img = io::read_image_bgr(query_png(d));
-  const double f35 = c.focal_px * std::hypot(36.0, 24.0) / std::hypot(double(img.cols), double(img.rows));
+  const auto [d, c, img, f35] = utm_photo();
   const std::string tile = (ref_dir(d) / "tile.tif").string(), dsm = (ref_dir(d) / "dsm.tif").string();
   // Taken at 10x this size (the EXIF size and the calibrated focal are the camera's), then turned to
   // portrait: the focal of these pixels is the true one, by the long sides.
