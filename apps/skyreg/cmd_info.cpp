@@ -245,8 +245,16 @@ void print_drone_metadata(const std::string& path, int width, int height) {
   for (const std::string& p : m.problems) std::printf("unusable: %s\n", p.c_str());
 }
 
+// The file's bands as stored: read_georaster adds a mask of the file's own as a band, and reads
+// colour-table indices as four colour bands.
+std::string stored_bands(const io::GeoRaster& g) {
+  if (g.palette) return "1 band of colour-table indices";
+  return std::to_string(g.band_names.size() - (g.mask_band ? 1 : 0)) + " band(s)" +
+         (g.mask_band ? " and a mask (no data where 0)" : "");
+}
+
 int info_image(const std::string& path, const io::GeoRaster& header) {
-  std::printf("%s: image %dx%d, %zu band(s)%s\n", path.c_str(), header.width, header.height, header.band_names.size(),
+  std::printf("%s: image %dx%d, %s%s\n", path.c_str(), header.width, header.height, stored_bands(header).c_str(),
               header.driver.empty() ? "" : (", " + header.driver).c_str());
   print_drone_metadata(path, header.width, header.height);
   return 0;
@@ -260,7 +268,7 @@ int info_raster(const std::string& path) {
     std::printf("georeferencing: none (%s)\n", g.has_geotransform ? "no CRS" : "no geotransform");
     return info_image(path, g);
   }
-  std::printf("%s: raster %dx%d, %zu band(s)%s\n", path.c_str(), g.width, g.height, g.band_names.size(),
+  std::printf("%s: raster %dx%d, %s%s\n", path.c_str(), g.width, g.height, stored_bands(g).c_str(),
               g.driver.empty() ? "" : (", " + g.driver).c_str());
   if (g.block_width > 0)
     std::printf("blocks: %dx%d, %d overview level(s)%s%s\n", g.block_width, g.block_height, g.overviews,

@@ -23,6 +23,7 @@
 #include "skyreg/dataset/cameras.hpp"
 #include "skyreg/geo/crs.hpp"
 #include "skyreg/geo/enu.hpp"
+#include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 
@@ -249,14 +250,14 @@ GeographicTile to_geographic_grid(const io::GeoRaster& tile, const std::string& 
   // Red, green, blue at 8 bits, shrunk by area averaging when the grid is much coarser.
   std::vector<cv::Mat> rgb;
   for (size_t b = 0; b < 3; ++b) rgb.push_back(band_to_8bit(tile.bands[tile.bands.size() >= 3 ? b : 0], tile.nodata));
-  cv::Mat has_data;  // 255 where the first band is not the nodata value (a tile's collar, say)
-  if (tile.nodata) cv::compare(tile.bands[0], cv::Scalar(*tile.nodata), has_data, cv::CMP_NE);
+  // 255 where the tile has imagery: not its collar (nodata), opaque in its alpha band, colour table or mask.
+  cv::Mat has_data = io::imagery_mask(tile);
   std::array<double, 6> sg = g;
   int sw = tile.width, sh = tile.height;
   if (const int k = int(std::floor(out_gsd / src_gsd + 1e-9)); k >= 2) {
     const int nw = std::max(1, int(std::lround(double(sw) / k))), nh = std::max(1, int(std::lround(double(sh) / k)));
     for (auto& b : rgb) cv::resize(b, b, cv::Size(nw, nh), 0, 0, cv::INTER_AREA);
-    if (!has_data.empty()) cv::resize(has_data, has_data, cv::Size(nw, nh), 0, 0, cv::INTER_NEAREST);
+    cv::resize(has_data, has_data, cv::Size(nw, nh), 0, 0, cv::INTER_NEAREST);
     const double fx = double(sw) / nw, fy = double(sh) / nh;
     sg = {g[0], g[1] * fx, g[2] * fy, g[3], g[4] * fx, g[5] * fy};
     sw = nw;
@@ -291,10 +292,10 @@ GeographicTile to_geographic_grid(const io::GeoRaster& tile, const std::string& 
     cv::remap(rgb[size_t(2 - c)], bgr[size_t(c)], map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
   cv::merge(bgr, out.bgr);
   cv::Mat data;
-  if (!has_data.empty()) cv::remap(has_data, data, map_x, map_y, cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::remap(has_data, data, map_x, map_y, cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
   for (int v = 0; v < H; ++v)
     for (int u = 0; u < W; ++u) {
-      if (!data.empty() && !data.at<uint8_t>(v, u)) out.inside(v, u) = 0;
+      if (!data.at<uint8_t>(v, u)) out.inside(v, u) = 0;
       if (!out.inside(v, u)) out.bgr.at<cv::Vec3b>(v, u) = cv::Vec3b(0, 0, 0);
     }
   return out;

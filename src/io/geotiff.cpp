@@ -169,6 +169,15 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
     r.overviews = g.GDALGetOverviewCount(band);
     g.GDALGetBlockSize(band, &r.block_width, &r.block_height);
   }
+  if (!r.palette && !r.alpha_band) {
+    // A mask of the file's own (not one GDAL derives from nodata or an alpha band, nor "all valid").
+    const int flags = g.GDALGetMaskFlags(g.GDALGetRasterBand(ds, 1));
+    if ((flags & GMF_PER_DATASET) && !(flags & (GMF_ALPHA | GMF_NODATA | GMF_ALL_VALID))) {
+      r.mask_band = true;
+      r.band_names.emplace_back("mask");
+      r.alpha_band = int(r.band_names.size());
+    }
+  }
   r.gcp_count = g.GDALGetGCPCount(ds);
   char** rpc = g.GDALGetMetadata(ds, "RPC");
   r.has_rpc = rpc && rpc[0];
@@ -207,7 +216,7 @@ std::vector<cv::Mat> expand_palette(GDALRasterBandH band, const cv::Mat& index, 
 void read_bands(const std::string& path, GDALDatasetH ds, int x0, int y0, int w, int h, int out_w, int out_h,
                 GeoRaster& r) {
   const auto& g = gdal();
-  const int stored = r.palette ? 1 : int(r.band_names.size());
+  const int stored = r.palette ? 1 : int(r.band_names.size()) - (r.mask_band ? 1 : 0);
   for (int b = 1; b <= stored; ++b) {
     GDALRasterBandH band = g.GDALGetRasterBand(ds, b);
     const int depth = cv_depth(g.GDALGetRasterDataType(band));
@@ -225,8 +234,56 @@ void read_bands(const std::string& path, GDALDatasetH ds, int x0, int y0, int w,
     }
     r.bands.push_back(m);
   }
+  if (r.mask_band) {
+    GDALRasterBandH mask = g.GDALGetMaskBand(g.GDALGetRasterBand(ds, 1));
+    cv::Mat m(out_h, out_w, CV_8U);
+    GDALRasterIOExtraArg extra;
+    INIT_RASTERIO_EXTRA_ARG(extra);
+    extra.eResampleAlg = out_w == w && out_h == h ? GRIORA_NearestNeighbour : GRIORA_Average;
+    if (g.GDALRasterIOEx(mask, GF_Read, x0, y0, w, h, m.data, out_w, out_h, GDT_Byte, 0, 0, &extra) != CE_None)
+      fail(path, "cannot read its mask: " + gdal_error(g));
+    // A smaller read averages the mask: a pixel partly outside it blends in the black it hides, so
+    // only pixels wholly inside have imagery.
+    r.bands.push_back(m == 255);
+  }
 }
 }  // namespace
+
+cv::Mat no_data(const cv::Mat& band, const std::optional<double>& nodata) {
+  cv::Mat out(band.rows, band.cols, CV_8U, cv::Scalar(0));
+  const bool is_float = band.depth() == CV_32F || band.depth() == CV_64F;
+  if (!is_float && (!nodata || std::isnan(*nodata))) return out;
+  // As the band stores it: a Float32 band's -9999.9 is float(-9999.9), not the double.
+  const double nd = !nodata ? 0 : band.depth() == CV_32F ? double(float(*nodata)) : *nodata;
+  cv::Mat d;
+  band.convertTo(d, CV_64F);
+  // Element by element: OpenCV's vectorised compare does not see NaN as unequal to itself.
+  for (int y = 0; y < d.rows; ++y) {
+    const double* row = d.ptr<double>(y);
+    uint8_t* o = out.ptr<uint8_t>(y);
+    for (int x = 0; x < d.cols; ++x)
+      if (!std::isfinite(row[x]) || (nodata && row[x] == nd)) o[x] = 255;
+  }
+  return out;
+}
+
+cv::Mat imagery_mask(const GeoRaster& r) {
+  if (r.bands.empty()) fail("imagery_mask: the raster's pixels were not read");
+  cv::Mat none(r.height, r.width, CV_8U, cv::Scalar(255));  // no band has data
+  bool any_colour = false;
+  for (size_t b = 0; b < r.bands.size(); ++b) {
+    if (int(b) + 1 == r.alpha_band) continue;
+    none &= no_data(r.bands[b], r.nodata);
+    any_colour = true;
+  }
+  cv::Mat m = any_colour ? cv::Mat(none == 0) : cv::Mat(r.height, r.width, CV_8U, cv::Scalar(255));
+  if (r.alpha_band > 0 && size_t(r.alpha_band) <= r.bands.size()) {
+    cv::Mat opaque;
+    cv::compare(r.bands[size_t(r.alpha_band - 1)], cv::Scalar(0), opaque, cv::CMP_GT);
+    m &= opaque;
+  }
+  return m;
+}
 
 GeoRaster read_georaster(const std::string& path, bool read_pixels) {
   Dataset ds = open_raster(path);
@@ -252,18 +309,10 @@ GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, 
   return r;
 }
 
-cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling) {
+namespace {
+// Band 1 of `src` warped onto `grid` (NaN where it has no data).
+cv::Mat warp_first_band(const std::string& path, GDALDatasetH src, const GeoRaster& grid, const std::string& resampling) {
   const auto& g = gdal();
-  Dataset src = open_raster(path);
-  const auto [scale, offset] = scale_and_offset(path, g.GDALGetRasterBand(src.h, 1));
-  if (g.GDALGetRasterCount(src.h) > 1) {  // band 1 alone (GDAL 3.6's warper has no -srcband)
-    const std::string first = "vrt://" + path + "?bands=1";
-    g.CPLErrorReset();
-    src = Dataset{g.GDALOpenEx(first.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)};
-    if (!src.h) fail(path, "cannot open its first band: " + gdal_error(g));
-  }
-  if (grid.width <= 0 || grid.height <= 0 || !grid.has_geotransform || grid.crs_wkt.empty())
-    fail(path, "warp_band_onto: the target grid needs a size, a geotransform and a CRS");
   GDALDriverH mem = g.GDALGetDriverByName("MEM");
   if (!mem) fail("GDAL has no MEM driver");
   Dataset dst{g.GDALCreate(mem, "", grid.width, grid.height, 1, GDT_Float64, nullptr)};
@@ -284,7 +333,7 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
   if (!opts) fail(path, "cannot set up GDAL's warper: " + gdal_error(g));
   g.CPLErrorReset();
   int usage_error = 0;
-  GDALDatasetH srcs[] = {src.h};
+  GDALDatasetH srcs[] = {src};
   GDALDatasetH out = g.GDALWarp(nullptr, dst.h, 1, srcs, opts, &usage_error);
   g.GDALWarpAppOptionsFree(opts);
   if (!out || usage_error) fail(path, "GDAL could not warp it onto the grid: " + gdal_error(g));
@@ -292,6 +341,38 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
   if (g.GDALRasterIO(band, GF_Read, 0, 0, grid.width, grid.height, m.data, grid.width, grid.height, GDT_Float64, 0, 0) !=
       CE_None)
     fail(path, "cannot read the warped band: " + gdal_error(g));
+  return m;
+}
+
+Dataset open_band(const std::string& path, const char* band) {
+  const auto& g = gdal();
+  const std::string name = "vrt://" + path + "?bands=" + band;
+  g.CPLErrorReset();
+  Dataset d{g.GDALOpenEx(name.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr)};
+  if (!d.h) fail(path, std::string("cannot open its ") + (std::string(band) == "mask" ? "mask" : "first band") + ": " + gdal_error(g));
+  return d;
+}
+}  // namespace
+
+cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling) {
+  const auto& g = gdal();
+  Dataset src = open_raster(path);
+  GDALRasterBandH first = g.GDALGetRasterBand(src.h, 1);
+  const auto [scale, offset] = scale_and_offset(path, first);
+  const int flags = g.GDALGetMaskFlags(first);
+  const bool own_mask = (flags & GMF_PER_DATASET) && !(flags & (GMF_ALPHA | GMF_NODATA | GMF_ALL_VALID));
+  if (grid.width <= 0 || grid.height <= 0 || !grid.has_geotransform || grid.crs_wkt.empty())
+    fail(path, "warp_band_onto: the target grid needs a size, a geotransform and a CRS");
+  // Band 1 alone (GDAL 3.6's warper has no -srcband).
+  if (g.GDALGetRasterCount(src.h) > 1) src = open_band(path, "1");
+  cv::Mat m = warp_first_band(path, src.h, grid, resampling);
+  if (own_mask) {
+    // The warper honours a mask of the file's own only when the band has no nodata value; warped
+    // alike, a pixel is kept where every source pixel it was interpolated from is unmasked (255).
+    const cv::Mat inside = warp_first_band(path, open_band(path, "mask").h, grid, resampling);
+    for (size_t i = 0; i < m.total(); ++i)
+      if (!(inside.at<double>(int(i)) >= 255 - 1e-6)) m.at<double>(int(i)) = std::nan("");
+  }
   if (scale != 1 || offset != 0) m = m * scale + offset;  // the warper moves stored numbers; NaN stays NaN
   return m;
 }

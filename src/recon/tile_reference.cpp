@@ -29,17 +29,6 @@ double stored_nodata(double nodata, int depth) {
   return nodata;
 }
 
-// 255 where a float band is NaN. Not `m != m`: OpenCV's vectorised compare does not see NaN as
-// unequal to itself (a 10x10 CV_64F matrix of NaNs gives no 255).
-cv::Mat nan_mask(const cv::Mat& m) {
-  cv::Mat out(m.rows, m.cols, CV_8U, cv::Scalar(0));
-  if (m.depth() != CV_32F && m.depth() != CV_64F) return out;
-  for (int y = 0; y < m.rows; ++y)
-    for (int x = 0; x < m.cols; ++x)
-      if (m.depth() == CV_32F ? std::isnan(m.at<float>(y, x)) : std::isnan(m.at<double>(y, x))) out.at<uint8_t>(y, x) = 255;
-  return out;
-}
-
 // An 8-bit image of the tile's bands for matching and display. 8-bit bands are used as they are;
 // deeper ones (16-bit or float imagery, common for satellite products) get the stretch QGIS shows
 // them with by default: their 2nd-98th percentile over all bands (nodata and non-finite values left
@@ -83,46 +72,10 @@ cv::Mat to_8bit(const std::vector<cv::Mat>& bgr_bands, const std::optional<doubl
   for (size_t k = 0; k < bgr_bands.size(); ++k) {
     const cv::Mat& band = bgr_bands[k];
     band.convertTo(eight[k], CV_8U, scale, -lo * scale);  // saturating
-    if (band.depth() == CV_32F || band.depth() == CV_64F || nodata) {
-      cv::Mat bad = nan_mask(band);
-      if (nodata && !std::isnan(*nodata)) bad |= band == stored_nodata(*nodata, band.depth());
-      if (band.depth() == CV_32F || band.depth() == CV_64F) {
-        cv::Mat inf = cv::abs(band) == std::numeric_limits<double>::infinity();
-        bad |= inf;
-      }
-      eight[k].setTo(0, bad);
-    }
+    if (band.depth() == CV_32F || band.depth() == CV_64F || nodata) eight[k].setTo(0, io::no_data(band, nodata));
   }
   cv::merge(eight, out);
   return out;
-}
-
-// Pixels with imagery: not nodata in every band, and opaque where the tile has an alpha band (by
-// GDAL's colour interpretation: a 4th band may as well be near infrared, as NAIP's is).
-Raster<uint8_t> imagery_mask(const io::GeoRaster& tile) {
-  Raster<uint8_t> m(tile.height, tile.width, 1);
-  const bool alpha = tile.alpha_band > 0 && size_t(tile.alpha_band) <= tile.bands.size();
-  if (tile.nodata) {
-    cv::Mat all_nodata(tile.height, tile.width, CV_8U, cv::Scalar(255));
-    for (size_t b = 0; b < tile.bands.size(); ++b) {
-      if (alpha && int(b) + 1 == tile.alpha_band) continue;
-      cv::Mat d;
-      tile.bands[b].convertTo(d, CV_64F);
-      all_nodata &= std::isnan(*tile.nodata) ? nan_mask(d)
-                                             : cv::Mat(d == stored_nodata(*tile.nodata, tile.bands[b].depth()));
-    }
-    for (int v = 0; v < tile.height; ++v)
-      for (int u = 0; u < tile.width; ++u)
-        if (all_nodata.at<uint8_t>(v, u)) m(v, u) = 0;
-  }
-  if (alpha) {
-    cv::Mat a;
-    tile.bands[size_t(tile.alpha_band - 1)].convertTo(a, CV_64F);
-    for (int v = 0; v < tile.height; ++v)
-      for (int u = 0; u < tile.width; ++u)
-        if (!(a.at<double>(v, u) > 0)) m(v, u) = 0;
-  }
-  return m;
 }
 
 // WGS84 lon/lat of every pixel centre of `grid`. Through PROJ on a lattice every 8 pixels and
@@ -413,7 +366,7 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
   r.earth = earth;
   r.bgr = tile.bands.size() >= 3 ? to_8bit({tile.bands[2], tile.bands[1], tile.bands[0]}, tile.nodata, o.tile)
                                  : to_8bit({tile.bands[0], tile.bands[0], tile.bands[0]}, tile.nodata, o.tile);
-  const Raster<uint8_t> imagery = imagery_mask(tile);
+  const cv::Mat imagery = io::imagery_mask(tile);
   Raster<double> lat, lon;
   grid_lonlat(tile, to_lonlat.get(), lat, lon);
 
@@ -434,7 +387,8 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
                                   : io::read_georaster(o.dsm);
       unmirror(d);  // as the tile was
       d.bands.at(0).convertTo(alt, CV_64F);
-      if (dh.nodata && !std::isnan(*dh.nodata)) alt.setTo(kNaN, alt == stored_nodata(*dh.nodata, d.bands[0].depth()));
+      alt.setTo(kNaN, io::no_data(d.bands[0], dh.nodata));
+      if (d.mask_band) alt.setTo(kNaN, d.bands.back() == 0);  // the DSM's own mask (the warper honours it too)
       if (dh.scale != 1 || dh.offset != 0) alt = alt * dh.scale + dh.offset;  // NaN stays NaN
     } else {
       s.warped = true;
@@ -446,7 +400,7 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
     size_t with_imagery = 0, covered = 0;
     for (int v = 0; v < tile.height; ++v)
       for (int u = 0; u < tile.width; ++u) {
-        if (!imagery(v, u)) continue;
+        if (!imagery.at<uint8_t>(v, u)) continue;
         ++with_imagery;
         if (std::isfinite(alt.at<double>(v, u))) ++covered;
       }
@@ -471,7 +425,7 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
   for (int v = 0; v < tile.height; ++v)
     for (int u = 0; u < tile.width; ++u) {
       const double h = alt.at<double>(v, u);
-      const bool ok = imagery(v, u) && std::isfinite(h) && std::isfinite(lat(v, u)) && std::isfinite(lon(v, u));
+      const bool ok = imagery.at<uint8_t>(v, u) && std::isfinite(h) && std::isfinite(lat(v, u)) && std::isfinite(lon(v, u));
       r.valid(v, u) = ok;
       if (ok) r.ecef(v, u) = earth.to_ecef({lat(v, u), lon(v, u), h});
     }

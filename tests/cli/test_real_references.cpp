@@ -675,8 +675,10 @@ TEST(RealReferences, InfoGivesALasFilesExtentAndCentreInLatLon) {
 }
 
 // An RGBA orthophoto's alpha band masks its imagery; a fourth band that is not alpha (near
-// infrared, as NAIP's) masks nothing; nodata in every colour band masks a pixel.
-TEST(RealReferences, AnAlphaBandMasksTheTileAndANearInfraredOneDoesNot) {
+// infrared, as NAIP's) masks nothing; nodata in every colour band masks a pixel. A JPEG-compressed
+// orthophoto keeps its collar in an internal mask (its pixels there are JPEG's near-black): the mask
+// masks it, at full resolution and read smaller from the mask's overviews, in a COG too.
+TEST(RealReferences, AnAlphaBandOrInternalMaskMasksTheTileAndANearInfraredBandDoesNot) {
   if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
   const fs::path d = scene(kUtm);
   io::GeoRaster t = io::read_georaster((ref_dir(d) / "tile.tif").string());
@@ -702,8 +704,55 @@ TEST(RealReferences, AnAlphaBandMasksTheTileAndANearInfraredOneDoesNot) {
     return n;
   };
   const size_t all = valid((ref_dir(d) / "tile.tif").string());
+  const size_t quarter = size_t(t.width / 4) * size_t(t.height);
   EXPECT_EQ(valid(rgbn), all);
-  EXPECT_EQ(valid(rgba), all - size_t(t.width / 4) * size_t(t.height));
+  EXPECT_EQ(valid(rgba), all - quarter);
+  // The same transparency as a JPEG GeoTIFF's internal mask, and in a JPEG COG with overviews.
+  const std::string masked = (scratch() / "masked_jpeg.tif").string(), cog = (scratch() / "masked_cog.tif").string();
+  ASSERT_EQ(sh("gdal_translate -q -b 1 -b 2 -b 3 -mask 4 -co COMPRESS=JPEG -co PHOTOMETRIC=YCBCR " + four + " " +
+               masked).code, 0);
+  ASSERT_EQ(sh("gdal_translate -q -of COG -co COMPRESS=JPEG -co OVERVIEW_RESAMPLING=AVERAGE " + masked + " " + cog).code, 0);
+  for (const std::string& f : {masked, cog}) {
+    const io::GeoRaster h = io::read_georaster(f, false);
+    EXPECT_TRUE(h.mask_band) << f;
+    EXPECT_EQ(h.alpha_band, 4) << f;
+    const Result info = run("info " + f);
+    EXPECT_NE(info.out.find("raster 500x500, 3 band(s) and a mask"), std::string::npos) << info.out;
+    EXPECT_EQ(valid(f), all - quarter) << f;
+    // Read at half size: the masked quarter and the column that straddles its edge have no imagery.
+    recon::TileOptions o;
+    o.tile = f;
+    o.dsm = dsm;
+    o.max_side = std::max(t.width, t.height) / 2;
+    const recon::GeoReference half = recon::load_tile_reference(o, geo::EarthModel::sphere());
+    int left = 0, right = 0;
+    for (int v = 0; v < half.valid.rows; ++v) {
+      for (int u = 0; u < half.valid.cols; ++u) (u < t.width / 8 ? left : right) += half.valid(v, u);
+    }
+    EXPECT_EQ(left, 0) << f;
+    EXPECT_GT(right, 0) << f;
+  }
+  EXPECT_FALSE(io::read_georaster(rgba, false).mask_band);  // an alpha band is not a mask of its own
+  EXPECT_FALSE(io::read_georaster(rgbn, false).mask_band);
+  // A DSM's internal mask leaves its masked heights out, on the tile's grid and warped from another CRS.
+  io::GeoRaster h = io::read_georaster(dsm);
+  cv::Mat keep;
+  fourth.convertTo(keep, h.bands[0].depth());
+  h.bands.push_back(keep);
+  h.band_names.push_back("");
+  const std::string two = (scratch() / "dsm_two.tif").string(), two_3857 = (scratch() / "dsm_two_3857.tif").string();
+  io::write_geotiff(two, h);
+  ASSERT_EQ(sh("gdalwarp -q -overwrite -r near -t_srs EPSG:3857 " + two + " " + two_3857).code, 0);
+  for (const std::string& f : {two, two_3857}) {
+    const std::string m = f.substr(0, f.size() - 4) + "_masked.tif";
+    ASSERT_EQ(sh("gdal_translate -q -b 1 -mask 2 " + f + " " + m).code, 0);
+    recon::TileOptions o;
+    o.tile = (ref_dir(d) / "tile.tif").string();
+    o.dsm = m;
+    size_t n = 0;
+    for (const uint8_t v : recon::load_tile_reference(o, geo::EarthModel::sphere()).valid.data) n += v;
+    EXPECT_NEAR(double(n), double(all - quarter), f == two ? 0.0 : 0.02 * double(all)) << m;
+  }
   // Nodata 0 in the three colour bands of a black square: those pixels are invalid.
   io::GeoRaster nd = io::read_georaster((ref_dir(d) / "tile.tif").string());
   for (auto& b : nd.bands) b(cv::Rect(10, 10, 20, 20)).setTo(0);

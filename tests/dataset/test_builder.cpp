@@ -287,15 +287,29 @@ TEST(Builder, ProjectedTilesAreResampledOntoALatLonGridThroughProj) {
   const GeographicTile coarse = to_geographic_grid(r, "utm.tif", nullptr, 4.0);
   EXPECT_NEAR(coarse.width(), full.width() / 4.0, 1.0);
   check(coarse, 2.5, "4 m pixels");
-  // Pixels holding the nodata value (a collar) are outside the tile too.
+  // Pixels holding the nodata value in every band (a collar) are outside the tile too; one band's
+  // 0 (a pure blue, say) is a colour. So are pixels transparent in an alpha band (an RGBA
+  // orthophoto, a colour table's, a GeoTIFF's internal mask: read_georaster gives them all so).
+  const auto kept = [&](const io::GeoRaster& t) {
+    size_t n = 0;
+    for (const uint8_t m : to_geographic_grid(t, "collar.tif").inside.data) n += m;
+    return double(n);
+  };
   io::GeoRaster collar = r;
-  collar.bands[0] = red.clone();
+  for (auto& b : collar.bands) b = b.clone();
   collar.bands[0](cv::Rect(0, 0, 50, 200)).setTo(0);
   collar.nodata = 0;
-  const GeographicTile without = to_geographic_grid(collar, "collar.tif");
-  size_t kept = 0;
-  for (const uint8_t m : without.inside.data) kept += m;
-  EXPECT_NEAR(double(kept), double(inside) - 50 * 200, 300);
+  EXPECT_NEAR(kept(collar), double(inside), 1);
+  for (auto& b : collar.bands) b(cv::Rect(0, 0, 50, 200)).setTo(0);
+  EXPECT_NEAR(kept(collar), double(inside) - 50 * 200, 300);
+  io::GeoRaster rgba = r;
+  cv::Mat alpha(200, 300, CV_8U, cv::Scalar(255));
+  alpha(cv::Rect(250, 0, 50, 200)).setTo(0);
+  rgba.bands.push_back(alpha);
+  rgba.band_names.assign(4, "");
+  EXPECT_NEAR(kept(rgba), double(inside), 1);  // a fourth band that is not alpha (near infrared)
+  rgba.alpha_band = 4;
+  EXPECT_NEAR(kept(rgba), double(inside) - 50 * 200, 300);
   // 16-bit bands are stretched into 8 bits.
   io::GeoRaster r16 = r;
   for (auto& b : r16.bands) b.convertTo(b, CV_16U, 100);

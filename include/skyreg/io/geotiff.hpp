@@ -25,6 +25,10 @@ struct GeoRaster {
   int overviews = 0;
   int block_width = 0, block_height = 0;
   int alpha_band = 0;  // 1-based band whose colour interpretation is alpha; 0: none
+  // As read: the file has a per-dataset mask of its own (a GeoTIFF's internal mask, as JPEG-compressed
+  // orthophotos carry, or a .msk file), read as a last band named "mask" (0 = no data) and taken as
+  // the alpha band. GDAL's masks from nodata or an alpha band are not this (they are read as such).
+  bool mask_band = false;
   // Band 1's scale and offset (value = stored * scale + offset), as read; read_bands gives stored values.
   double scale = 1, offset = 0;
   // As read: the file is one band of colour-table indices, and its pixels were read as the table's
@@ -40,6 +44,12 @@ struct GeoRaster {
   // Inverse of the above (fractional pixel coordinates, centre convention).
   cv::Point2d crs_to_pixel_center(double x, double y) const;
 };
+
+// 255 where a band holds no value (CV_8U): the nodata value as the band stores it, NaN or infinity.
+cv::Mat no_data(const cv::Mat& band, const std::optional<double>& nodata);
+// 255 where a pixel has imagery, 0 where not: no value in every band but the alpha band (no_data),
+// or transparent (0) in the alpha band or mask. Needs the pixels.
+cv::Mat imagery_mask(const GeoRaster& r);
 
 // Reads all bands as stored. Throws a clear error for a missing or unreadable file. Without
 // `read_pixels`, only the size, georeferencing and band names (`bands` stays empty).
