@@ -274,6 +274,10 @@ int info_raster(const std::string& path) {
     std::printf("blocks: %dx%d, %d overview level(s)%s%s\n", g.block_width, g.block_height, g.overviews,
                 g.nodata ? (", nodata " + std::to_string(*g.nodata)).c_str() : "",
                 g.unit.empty() ? "" : (", unit " + g.unit).c_str());
+  const int colours = int(g.band_names.size()) - (g.alpha_band ? 1 : 0);
+  if (g.rgb_from == "band names" || (g.rgb_from == "first three" && colours > 3))
+    std::printf("colour: bands %d, %d, %d as red, green, blue (%s)\n", g.rgb_bands[0] + 1, g.rgb_bands[1] + 1,
+                g.rgb_bands[2] + 1, g.rgb_from == "band names" ? "by their names" : "the first three: nothing says which");
   if (!georeferenced) {
     std::printf("georeferencing: none (%s)\n", g.has_geotransform ? "no CRS" : "no geotransform");
     return 0;

@@ -188,6 +188,10 @@ int run_register(RegisterCli c) {
                  ref.tile_read->scale != 1 ? (", read at 1/" + std::to_string(ref.tile_read->scale).substr(0, 4) +
                                               " resolution (--max-ref-side)").c_str()
                                            : "");
+  if (ref.tile_read && ref.tile_read->colour_bands > 3 && ref.tile_read->rgb_from == "first three")
+    std::fprintf(stderr, "reference: %s has %d bands and says not which are red, green and blue (no colour "
+                         "interpretation or band names): bands 1-3 are taken as such\n",
+                 c.reference.c_str(), ref.tile_read->colour_bands);
   if (ref.surface.unit_from.rfind("assumed like", 0) == 0)  // feet taken for heights: worth a line
     std::fprintf(stderr, "reference: %s declares no height unit; its heights are taken in %s, like its axes "
                          "(--dem-unit says otherwise)\n", ref.surface.path.c_str(), ref.surface.unit.c_str());

@@ -249,7 +249,7 @@ GeographicTile to_geographic_grid(const io::GeoRaster& tile, const std::string& 
 
   // Red, green, blue at 8 bits, shrunk by area averaging when the grid is much coarser.
   std::vector<cv::Mat> rgb;
-  for (size_t b = 0; b < 3; ++b) rgb.push_back(band_to_8bit(tile.bands[tile.bands.size() >= 3 ? b : 0], tile.nodata));
+  for (size_t b = 0; b < 3; ++b) rgb.push_back(band_to_8bit(tile.bands[size_t(tile.rgb_bands[b])], tile.nodata));
   // 255 where the tile has imagery: not its collar (nodata), opaque in its alpha band, colour table or mask.
   cv::Mat has_data = io::imagery_mask(tile);
   std::array<double, 6> sg = g;

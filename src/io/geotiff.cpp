@@ -120,6 +120,52 @@ Dataset open_raster(const std::string& path) {
   return ds;
 }
 
+// Which bands are red, green and blue: by GDAL's colour interpretation when it names all three, else
+// by the bands' names (a five-band multispectral mosaic is often blue, green, red, red edge, near
+// infrared), else the first three; band 1 alone for a grey tile (with or without alpha).
+void find_colour_bands(GDALDatasetH ds, GeoRaster& r) {
+  const auto& g = gdal();
+  if (r.palette) {
+    r.rgb_bands = {0, 1, 2};
+    r.rgb_from = "colour table";
+    return;
+  }
+  const int count = g.GDALGetRasterCount(ds);
+  const int colours = count - (r.alpha_band > 0 && r.alpha_band <= count ? 1 : 0);
+  if (colours < 3) {
+    r.rgb_bands = {0, 0, 0};
+    r.rgb_from = "grey";
+    return;
+  }
+  std::array<int, 3> by_interp{-1, -1, -1}, by_name{-1, -1, -1};
+  for (int b = 0; b < count; ++b) {
+    GDALRasterBandH band = g.GDALGetRasterBand(ds, b + 1);
+    const GDALColorInterp ci = g.GDALGetRasterColorInterpretation(band);
+    const int k = ci == GCI_RedBand ? 0 : ci == GCI_GreenBand ? 1 : ci == GCI_BlueBand ? 2 : -1;
+    if (k >= 0 && by_interp[size_t(k)] < 0) by_interp[size_t(k)] = b;
+    std::string name = r.band_names[size_t(b)];
+    std::transform(name.begin(), name.end(), name.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    if (name.find("edge") != std::string::npos) continue;  // red edge is not red
+    for (int c = 0; c < 3; ++c) {
+      const std::string colour = c == 0 ? "red" : c == 1 ? "green" : "blue";
+      if (name.rfind(colour, 0) == 0 && (name.size() == colour.size() || !std::isalpha(static_cast<unsigned char>(name[colour.size()]))) &&
+          by_name[size_t(c)] < 0)
+        by_name[size_t(c)] = b;
+    }
+  }
+  const auto all = [](const std::array<int, 3>& a) { return a[0] >= 0 && a[1] >= 0 && a[2] >= 0; };
+  if (all(by_interp)) {
+    r.rgb_bands = by_interp;
+    r.rgb_from = "colour interpretation";
+  } else if (all(by_name)) {
+    r.rgb_bands = by_name;
+    r.rgb_from = "band names";
+  } else {
+    r.rgb_bands = {0, 1, 2};
+    r.rgb_from = "first three";
+  }
+}
+
 // Size, georeferencing, band names, nodata, unit, overviews and driver: no pixels.
 GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
   const auto& g = gdal();
@@ -178,6 +224,7 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
       r.alpha_band = int(r.band_names.size());
     }
   }
+  find_colour_bands(ds, r);
   r.gcp_count = g.GDALGetGCPCount(ds);
   char** rpc = g.GDALGetMetadata(ds, "RPC");
   r.has_rpc = rpc && rpc[0];

@@ -80,8 +80,8 @@ cv::Mat read_image_bgr(const std::string& path) {
     bands.push_back(m);
   }
   cv::Mat out;
-  if (bands.size() < 3) cv::merge(std::vector<cv::Mat>{bands[0], bands[0], bands[0]}, out);  // grey (+alpha)
-  else cv::merge(std::vector<cv::Mat>{bands[2], bands[1], bands[0]}, out);                   // RGB(A) -> BGR
+  const auto& c = r.rgb_bands;  // band 1 thrice for grey (+alpha)
+  cv::merge(std::vector<cv::Mat>{bands[size_t(c[2])], bands[size_t(c[1])], bands[size_t(c[0])]}, out);  // -> BGR
   return out;
 }
 

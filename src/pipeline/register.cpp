@@ -118,6 +118,8 @@ nlohmann::json tile_read_json(const recon::TileRead& t) {
                       {"scale", t.scale},
                       {"overviews", t.overviews}};
   if (!t.mirrored.empty()) j["mirrored"] = t.mirrored;
+  j["rgb_bands"] = {t.rgb_bands[0] + 1, t.rgb_bands[1] + 1, t.rgb_bands[2] + 1};  // 1-based, as GDAL counts
+  j["rgb_from"] = t.rgb_from;
   return j;
 }
 

@@ -330,6 +330,9 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
   read.file_width = header.width;
   read.file_height = header.height;
   read.overviews = header.overviews;
+  read.colour_bands = int(header.band_names.size()) - (header.alpha_band ? 1 : 0);
+  read.rgb_bands = header.rgb_bands;
+  read.rgb_from = header.rgb_from;
   read.w = header.width;
   read.h = header.height;
   if (o.window) {
@@ -364,8 +367,8 @@ GeoReference load_tile_reference(const TileOptions& o, const geo::EarthModel& ea
 
   GeoReference r;
   r.earth = earth;
-  r.bgr = tile.bands.size() >= 3 ? to_8bit({tile.bands[2], tile.bands[1], tile.bands[0]}, tile.nodata, o.tile)
-                                 : to_8bit({tile.bands[0], tile.bands[0], tile.bands[0]}, tile.nodata, o.tile);
+  const auto& c = tile.rgb_bands;
+  r.bgr = to_8bit({tile.bands[size_t(c[2])], tile.bands[size_t(c[1])], tile.bands[size_t(c[0])]}, tile.nodata, o.tile);
   const cv::Mat imagery = io::imagery_mask(tile);
   Raster<double> lat, lon;
   grid_lonlat(tile, to_lonlat.get(), lat, lon);

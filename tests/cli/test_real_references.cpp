@@ -762,6 +762,46 @@ TEST(RealReferences, AnAlphaBandOrInternalMaskMasksTheTileAndANearInfraredBandDo
   EXPECT_EQ(valid(with_nodata), all - 400);
 }
 
+// A five-band multispectral mosaic (blue, green, red, red edge, near infrared): its red, green and
+// blue are found by GDAL's colour interpretation, else by the bands' names, and the tile looks as
+// its RGB twin does; with neither, bands 1-3 are taken and register says so.
+TEST(RealReferences, AMultispectralTilesColoursAreFoundByInterpretationOrName) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const fs::path d = scene(kUtm);
+  const std::string rgb = (ref_dir(d) / "tile.tif").string(), dsm = (ref_dir(d) / "dsm.tif").string();
+  io::GeoRaster t = io::read_georaster(rgb);
+  ASSERT_EQ(t.bands.size(), 3u);
+  io::GeoRaster ms = t;
+  ms.bands = {t.bands[2], t.bands[1], t.bands[0], t.bands[0] / 2, t.bands[1] / 2};
+  ms.band_names = {"Blue", "Green", "Red", "Red edge", "NIR"};
+  const std::string named = (scratch() / "ms_named.tif").string(), plain = (scratch() / "ms_plain.tif").string(),
+                    interp = (scratch() / "ms_interp.tif").string();
+  io::write_geotiff(named, ms);
+  ms.band_names.assign(5, "");
+  io::write_geotiff(plain, ms);
+  ASSERT_EQ(sh("gdal_translate -q -colorinterp blue,green,red,undefined,undefined " + plain + " " + interp).code, 0);
+  EXPECT_EQ(io::read_georaster(rgb, false).rgb_bands, (std::array<int, 3>{0, 1, 2}));
+  const auto bgr = [&](const std::string& tile) {
+    recon::TileOptions o;
+    o.tile = tile;
+    o.dsm = dsm;
+    return recon::load_tile_reference(o, geo::EarthModel::sphere()).bgr;
+  };
+  const cv::Mat want = bgr(rgb);
+  for (const auto& [f, from] : {std::pair<std::string, std::string>{named, "band names"}, {interp, "colour interpretation"}}) {
+    const io::GeoRaster h = io::read_georaster(f, false);
+    EXPECT_EQ(h.rgb_bands, (std::array<int, 3>{2, 1, 0})) << f;
+    EXPECT_EQ(h.rgb_from, from) << f;
+    EXPECT_EQ(cv::norm(bgr(f), want, cv::NORM_INF), 0.0) << f;
+  }
+  EXPECT_EQ(io::read_georaster(plain, false).rgb_from, "first three");
+  EXPECT_GT(cv::norm(bgr(plain), want, cv::NORM_INF), 0.0);
+  const Result r = run("register --query " + query_png(d) + " --reference " + plain + " --dem " + dsm +
+                       " --method homography --out " + (scratch() / "ms_out").string());
+  EXPECT_NE(r.err.find("has 5 bands and says not which are red, green and blue"), std::string::npos) << r.err;
+  EXPECT_NE(run("info " + named).out.find("colour: bands 3, 2, 1 as red, green, blue (by their names)"), std::string::npos);
+}
+
 namespace {
 recon::GeoReference load(const std::string& tile, const std::string& dsm) {
   recon::TileOptions o;

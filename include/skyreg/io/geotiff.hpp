@@ -25,6 +25,12 @@ struct GeoRaster {
   int overviews = 0;
   int block_width = 0, block_height = 0;
   int alpha_band = 0;  // 1-based band whose colour interpretation is alpha; 0: none
+  // As read: the 0-based bands that hold red, green and blue, and how that was known: "colour
+  // interpretation" (GDAL's, all three), "band names" (descriptions red/green/blue, as multispectral
+  // mosaics name theirs, blue first), "first three" (neither says), "grey" (fewer than three colour
+  // bands: band 1 for all three), "colour table".
+  std::array<int, 3> rgb_bands{0, 1, 2};
+  std::string rgb_from = "first three";
   // As read: the file has a per-dataset mask of its own (a GeoTIFF's internal mask, as JPEG-compressed
   // orthophotos carry, or a .msk file), read as a last band named "mask" (0 = no data) and taken as
   // the alpha band. GDAL's masks from nodata or an alpha band are not this (they are read as such).

@@ -3,6 +3,7 @@
 // orthorectified tile (GeoTIFF on a lat/lon grid + surface model) or a perspective view (frame NPZ:
 // depth + ECEF camera). Query pixels take their lat/lon from it (Sec. 3.3 and 5.1 of the paper).
 #include <memory>
+#include <array>
 #include <optional>
 #include <string>
 
@@ -41,6 +42,11 @@ struct TileRead {
   // "rows" or "columns" when the file's grid is a mirror image of the ground (south-up, or east to
   // west) and was read mirrored back, so that it looks like the photo; "" otherwise.
   std::string mirrored;
+  // The file's bands of colour (alpha and mask left out), the 0-based ones taken as red, green and
+  // blue, and how that was known (io::GeoRaster::rgb_from).
+  int colour_bands = 0;
+  std::array<int, 3> rgb_bands{0, 1, 2};
+  std::string rgb_from;
   bool windowed() const { return w != file_width || h != file_height; }
 };
 
