@@ -223,9 +223,12 @@ void print_drone_metadata(const std::string& path, int width, int height) {
     std::snprintf(b, sizeof b, "%.2f", *a);
     return std::string(b);
   };
+  std::string gimbal_from = m.orientation_from;  // the heading's source, less which of the maker's yaws it is
+  if (const size_t k = gimbal_from.find(" ("); k != std::string::npos && gimbal_from.rfind("XMP drone-dji", 0) == 0)
+    gimbal_from.resize(k);
   if (m.gimbal_yaw_deg || m.gimbal_pitch_deg || m.gimbal_roll_deg)
     std::printf("gimbal: yaw %s, pitch %s, roll %s deg (%s)\n", angle(m.gimbal_yaw_deg).c_str(),
-                angle(m.gimbal_pitch_deg).c_str(), angle(m.gimbal_roll_deg).c_str(), m.orientation_from.c_str());
+                angle(m.gimbal_pitch_deg).c_str(), angle(m.gimbal_roll_deg).c_str(), gimbal_from.c_str());
   if (m.flight_yaw_deg || m.flight_pitch_deg || m.flight_roll_deg)
     std::printf("aircraft: yaw %s, pitch %s, roll %s deg\n", angle(m.flight_yaw_deg).c_str(),
                 angle(m.flight_pitch_deg).c_str(), angle(m.flight_roll_deg).c_str());

@@ -5,10 +5,12 @@
 #include <exiv2/exiv2.hpp>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <mutex>
+#include <set>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
@@ -35,11 +37,27 @@ std::optional<double> number(const std::string& text) {
   return x;
 }
 
+// An EXIF rational as a number. Unsigned ones (GPS, focal lengths) are read as unsigned: exiv2
+// 0.27's toRational() makes them signed, so a numerator over 2^31 (3372340000/200000000 seconds, a
+// valid way to write them) turned negative.
 std::optional<double> rational(const Exiv2::Exifdatum& d, long i = 0) {
   if (d.count() <= i) return std::nullopt;
+  if (const auto* u = dynamic_cast<const Exiv2::URationalValue*>(&d.value())) {
+    const Exiv2::URational r = u->value_.at(size_t(i));
+    if (r.second == 0) return std::nullopt;
+    return double(r.first) / double(r.second);
+  }
   const Exiv2::Rational r = d.toRational(i);
   if (r.second == 0) return std::nullopt;
   return double(r.first) / double(r.second);
+}
+
+// 0/0, which some writers put in a GPS field they leave unused (the seconds of decimal minutes).
+bool zero_over_zero(const Exiv2::Exifdatum& d, long i) {
+  if (d.count() <= i) return false;
+  if (const auto* u = dynamic_cast<const Exiv2::URationalValue*>(&d.value()))
+    return u->value_.at(size_t(i)) == Exiv2::URational(0, 0);
+  return d.toRational(i) == Exiv2::Rational(0, 0);
 }
 
 // EXIF GPS degrees, minutes, seconds with its N/S or E/W reference.
@@ -49,16 +67,19 @@ double gps_angle(const Exiv2::ExifData& exif, const char* key, const char* ref_k
   const auto d = exif.findKey(Exiv2::ExifKey(key));
   const auto bad = [&](const std::string& why) { fail(std::string("malformed EXIF ") + key + ": " + why); };
   if (d->count() != 3) bad("expected degrees, minutes, seconds, got " + std::to_string(d->count()) + " values");
-  const auto deg = rational(*d, 0), min = rational(*d, 1), sec = rational(*d, 2);
+  const auto deg = rational(*d, 0);
+  const auto min = zero_over_zero(*d, 1) ? std::optional<double>(0) : rational(*d, 1);
+  const auto sec = zero_over_zero(*d, 2) ? std::optional<double>(0) : rational(*d, 2);
   if (!deg || !min || !sec) bad("a value with a zero denominator");
-  if (*deg < 0 || *min < 0 || *min >= 60 || *sec < 0 || *sec >= 60) bad("minutes or seconds out of range");
+  // 60 (a rounded 59.9999) is taken as the next minute or degree; more is no angle.
+  if (*deg < 0 || *min < 0 || *min > 60 || *sec < 0 || *sec > 60) bad("minutes or seconds out of range");
   double a = *deg + *min / 60 + *sec / 3600;
   const auto r = exif.findKey(Exiv2::ExifKey(ref_key));
   if (r == exif.end()) bad(std::string("no ") + ref_key);
   const std::string ref = r->toString();
-  if (ref.empty() || (ref[0] != negative[0] && ref[0] != (negative[0] == 'S' ? 'N' : 'E')))
-    bad(std::string(ref_key) + " is '" + ref + "'");
-  if (ref[0] == negative[0]) a = -a;
+  const char first = ref.empty() ? '\0' : char(std::toupper(static_cast<unsigned char>(ref[0])));
+  if (first != negative[0] && first != (negative[0] == 'S' ? 'N' : 'E')) bad(std::string(ref_key) + " is '" + ref + "'");
+  if (first == negative[0]) a = -a;
   if (std::abs(a) > limit) bad("outside +-" + std::to_string(int(limit)) + " degrees");
   return a;
 }
@@ -96,24 +117,27 @@ std::optional<double> DroneMetadata::focal_px(int width, int height, std::string
           ? std::optional<double>(*focal_35mm * std::hypot(double(width), double(height)) / std::hypot(36.0, 24.0))
           : std::nullopt;
   // The camera's full image: to this image by the EXIF size. A copy turned a quarter (portrait of a
-  // landscape photo) compares its long side with the EXIF long side.
+  // landscape photo) compares its long side with the EXIF long side. The 35 mm equivalent, which does
+  // not depend on the size, checks the result: a copy resized without an EXIF size, or with one its
+  // exporter updated, gives a focal off by the resize factor.
   const auto to_this_image = [&](double px, const char* source) -> std::optional<double> {
+    std::string note = source;
+    double here = px;
     if (exif_width > 0) {
       const bool turned = turned_against_exif_size(width, height);
-      say(std::string(source) + (turned ? ", scaled by the long sides (the pixels are turned against the EXIF size)" : ""));
-      return px * (turned ? double(std::max(width, height)) / std::max(exif_width, exif_height)
-                          : double(width) / exif_width);
+      if (turned) note += ", scaled by the long sides (the pixels are turned against the EXIF size)";
+      here = px * (turned ? double(std::max(width, height)) / std::max(exif_width, exif_height) : double(width) / exif_width);
     }
-    // No EXIF size to tell a resized copy: the 35 mm equivalent, which does not depend on the size, checks it.
-    if (from_35mm && std::abs(std::log(px / *from_35mm)) > std::log(1.15)) {
-      char b[200];
-      std::snprintf(b, sizeof b, "35 mm equivalent focal length over the frame diagonal (EXIF); the %s gives %.0f px, "
-                    "for the camera's full size: the photo was resized?", source, px);
+    if (from_35mm && std::abs(std::log(here / *from_35mm)) > std::log(1.15)) {
+      char b[300];
+      std::snprintf(b, sizeof b, "35 mm equivalent focal length over the frame diagonal (EXIF); the %s gives %.0f px%s: "
+                    "the photo was resized or cropped?", source, here,
+                    exif_width > 0 ? " by the EXIF size" : ", for the camera's full size");
       say(b);
       return from_35mm;
     }
-    say(source);
-    return px;
+    say(note);
+    return here;
   };
   if (calibrated_focal_px && *calibrated_focal_px > 0)
     return to_this_image(*calibrated_focal_px, "calibrated focal length (XMP)");
@@ -134,7 +158,24 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     auto image = Exiv2::ImageFactory::open(path);
     if (!image.get()) fail(path, "exiv2 cannot open it");
     image->readMetadata();
-    const Exiv2::ExifData& exif = image->exifData();
+    // The EXIF, with what XMP's exif: and tiff: properties add where the EXIF itself has nothing (a
+    // Lightroom or Photoshop export, a PNG with XMP only: exif:GPSLatitude "47,36.281028N"), through
+    // exiv2's own XMP to EXIF conversion.
+    Exiv2::ExifData exif = image->exifData();
+    std::set<std::string> from_xmp;
+    if (!image->xmpData().empty()) {
+      Exiv2::ExifData converted;
+      try {
+        Exiv2::copyXmpToExif(image->xmpData(), converted);
+      } catch (const std::exception&) {
+        converted.clear();  // XMP that does not convert adds nothing
+      }
+      for (const auto& d : converted)
+        if (exif.findKey(Exiv2::ExifKey(d.key())) == exif.end()) {
+          exif.add(d);
+          from_xmp.insert(d.key());
+        }
+    }
     const auto text = [&](const char* key) {
       const auto d = exif.findKey(Exiv2::ExifKey(key));
       return d == exif.end() ? std::string() : d->toString();
@@ -151,19 +192,28 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     const bool has_lat = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLatitude")) != exif.end();
     const bool has_lon = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLongitude")) != exif.end();
     const std::string status = text("Exif.GPSInfo.GPSStatus");
+    const bool no_fix = !status.empty() && (status[0] == 'V' || status[0] == 'v');
+    const std::string gps_source = from_xmp.count("Exif.GPSInfo.GPSLatitude") ? "XMP exif:GPS" : "EXIF GPS";
     if (has_lat != has_lon) {
-      m.problems.push_back("malformed EXIF GPS: a latitude without a longitude or the reverse");
-    } else if (has_lat && !status.empty() && (status[0] == 'V' || status[0] == 'v')) {
-      m.problems.push_back("EXIF GPSStatus is V: the receiver had no fix (its position is not used)");
+      m.problems.push_back("malformed " + gps_source + ": a latitude without a longitude or the reverse");
+    } else if (no_fix) {
+      // The maker's XMP position (below), from its own record of the flight, stands; info shows which.
+      m.problems.push_back("EXIF GPSStatus is V: the receiver had no fix (its EXIF position is not used)");
     } else if (has_lat) {
       try {
         const double lat = gps_angle(exif, "Exif.GPSInfo.GPSLatitude", "Exif.GPSInfo.GPSLatitudeRef", "S", 90);
         const double lon = gps_angle(exif, "Exif.GPSInfo.GPSLongitude", "Exif.GPSInfo.GPSLongitudeRef", "W", 180);
-        m.lat_deg = lat;
-        m.lon_deg = lon;
-        m.position_from = "EXIF GPS";
+        if (lat == 0 && lon == 0) {
+          m.problems.push_back(gps_source + " is 0, 0: what cameras write before the receiver has a fix (not used)");
+        } else {
+          m.lat_deg = lat;
+          m.lon_deg = lon;
+          m.position_from = gps_source;
+        }
       } catch (const Error& e) {
-        m.problems.push_back(e.what());
+        std::string why = e.what();
+        if (gps_source != "EXIF GPS" && why.rfind("malformed EXIF ", 0) == 0) why.replace(0, 15, "malformed (from XMP) EXIF ");
+        m.problems.push_back(why);
       }
     }
     if (const auto o = exif_number("Exif.Image.Orientation"); o && *o >= 1 && *o <= 8) m.orientation = int(*o);
@@ -212,6 +262,8 @@ DroneMetadata read_drone_metadata(const std::string& path) {
       const auto lon = xmp_number("drone-dji", {"GpsLongitude", "GpsLongtitude", "Longitude"});  // DJI's own typo
       if (lat && lon && (std::abs(*lat) > 90 || std::abs(*lon) > 180)) {
         m.problems.push_back("malformed XMP drone-dji GPS: out of range");
+      } else if (lat && lon && *lat == 0 && *lon == 0) {
+        m.problems.push_back("XMP drone-dji GPS is 0, 0: what cameras write before the receiver has a fix (not used)");
       } else if (lat && lon) {
         m.lat_deg = lat;
         m.lon_deg = lon;
@@ -227,7 +279,8 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     m.flight_yaw_deg = xmp_number("drone-dji", {"FlightYawDegree"});
     m.flight_pitch_deg = xmp_number("drone-dji", {"FlightPitchDegree"});
     m.flight_roll_deg = xmp_number("drone-dji", {"FlightRollDegree"});
-    if (m.gimbal_yaw_deg || m.flight_yaw_deg) m.orientation_from = "XMP drone-dji";
+    if (m.gimbal_yaw_deg) m.orientation_from = "XMP drone-dji (gimbal)";
+    else if (m.flight_yaw_deg) m.orientation_from = "XMP drone-dji (aircraft)";
     if (!m.gimbal_yaw_deg) {
       if (const auto yaw = xmp_number("drone-parrot", {"CameraYawDegree"})) {  // else DJI's pitch and roll stay
         m.gimbal_yaw_deg = yaw;

@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <sstream>
 
@@ -530,7 +531,7 @@ TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
   EXPECT_EQ(p.summary["priors"]["position"]["from"], "EXIF GPS") << p.summary.dump();
   EXPECT_NEAR(p.summary["priors"]["focal"]["px"].get<double>(), c.focal_px, 0.02 * c.focal_px);
   EXPECT_NEAR(p.summary["focal_px"].get<double>(), c.focal_px, 0.05 * c.focal_px);
-  EXPECT_EQ(p.summary["priors"]["heading"]["from"], "XMP drone-dji");
+  EXPECT_EQ(p.summary["priors"]["heading"]["from"], "XMP drone-dji (gimbal)");
   EXPECT_LT(p.summary["reference_grid"]["window"][2].get<int>(), 500);  // a 400 m window of the 500 m tile
   const std::string wrong = (scratch() / "DJI_0043.JPG").string();
   io::write_image(wrong, img);
@@ -965,6 +966,108 @@ TEST(RealReferences, StoredNumbersColourTablesAndMirroredGridsAreReadAsWhatTheyM
   expect_one_error_line(run("register --query " + query_png(d) + " --reference " + gcp + " --method homography --out " +
                             (scratch() / "gcp_out").string()),
                         "ground control points, not by a geotransform: orthorectify it");
+}
+
+// GPS and focal as cameras and exporters write them, each read as what it means: unsigned rationals
+// past 2^31, a rounded 60 seconds, 0/0 in an unused seconds field, lower-case N/S/E/W, the 0, 0 a
+// camera writes before its fix, GPS only in XMP (a Lightroom export), and a resized copy whose
+// exporter updated the EXIF size beside the camera's calibrated focal.
+TEST(RealReferences, GpsAndFocalAsCamerasAndExportersWriteThemAreReadAsTheyMean) {
+  if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
+  const auto [d, c, img, f35] = utm_photo();
+  const std::string base = (scratch() / "gps_base.jpg").string();
+  io::write_image(base, img);
+  write_exif(base, c, f35, c.heading_deg);
+  erase_metadata(base, {"Xmp.drone-dji.GpsLatitude", "Xmp.drone-dji.GpsLongitude"});  // EXIF's position alone
+  const auto variant = [&](const std::string& name, const std::function<void(const std::string&)>& edit) {
+    const std::string f = (scratch() / name).string();
+    fs::copy_file(base, f, fs::copy_options::overwrite_existing);
+    edit(f);
+    return io::read_drone_metadata(f);
+  };
+  const auto big_dms = [](double a) {  // degrees, minutes, and seconds as a numerator of about 4e9 (over 2^31)
+    a = std::abs(a);
+    const long deg = long(a), min = long((a - double(deg)) * 60);
+    const double sec = ((a - double(deg)) * 60 - double(min)) * 60;
+    const long long den = std::llround(4.0e9 / std::max(sec, 1.0));
+    Exiv2::URationalValue v;
+    v.read(std::to_string(deg) + "/1 " + std::to_string(min) + "/1 " + std::to_string(std::llround(sec * double(den))) +
+           "/" + std::to_string(den));
+    return v;
+  };
+  {  // seconds of about 4e9 / 1e8, an altitude of 3232400000 / 2e7
+    const io::DroneMetadata m = variant("big.jpg", [&](const std::string& f) {
+      set_exif(f, "Exif.GPSInfo.GPSLatitude", big_dms(c.lat));
+      set_exif(f, "Exif.GPSInfo.GPSAltitude", Exiv2::URational(3232400000u, 20000000u));
+    });
+    ASSERT_TRUE(m.lat_deg) << m.problems_text();
+    EXPECT_NEAR(*m.lat_deg, c.lat, 1e-8);
+    EXPECT_NEAR(*m.gps_alt_m, 161.62, 1e-9);
+  }
+  {  // 41 deg 59' 60.00" is 42 deg; 0/0 seconds after decimal minutes; a lower-case reference
+    const io::DroneMetadata m = variant("lenient.jpg", [&](const std::string& f) {
+      Exiv2::URationalValue lat, lon;
+      lat.read("41/1 59/1 6000/100");
+      const double a = std::abs(c.lon), minutes = (a - std::floor(a)) * 60;
+      lon.read(std::to_string(long(a)) + "/1 " + std::to_string(std::llround(minutes * 1e6)) + "/1000000 0/0");
+      set_exif(f, "Exif.GPSInfo.GPSLatitude", lat);
+      set_exif(f, "Exif.GPSInfo.GPSLongitude", lon);
+      set_exif(f, "Exif.GPSInfo.GPSLongitudeRef", std::string(c.lon < 0 ? "w" : "e"));
+    });
+    ASSERT_TRUE(m.lat_deg) << m.problems_text();
+    EXPECT_NEAR(*m.lat_deg, 42.0, 1e-12);
+    EXPECT_NEAR(*m.lon_deg, c.lon, 1e-8);
+  }
+  {  // before the fix: 0, 0 is no place to look
+    const io::DroneMetadata m = variant("zero.jpg", [&](const std::string& f) {
+      Exiv2::URationalValue z;
+      z.read("0/1 0/1 0/1");
+      set_exif(f, "Exif.GPSInfo.GPSLatitude", z);
+      set_exif(f, "Exif.GPSInfo.GPSLongitude", z);
+    });
+    EXPECT_FALSE(m.lat_deg);
+    ASSERT_EQ(m.problems.size(), 1u);
+    EXPECT_NE(m.problems[0].find("0, 0"), std::string::npos) << m.problems[0];
+  }
+  {  // XMP only: EXIF's GPS and 35 mm focal gone, XMP's exif: properties as Lightroom writes them
+    const io::DroneMetadata m = variant("xmp_gps.jpg", [&](const std::string& f) {
+      erase_metadata(f, {"Exif.GPSInfo.GPSLatitude", "Exif.GPSInfo.GPSLatitudeRef", "Exif.GPSInfo.GPSLongitude",
+                         "Exif.GPSInfo.GPSLongitudeRef", "Exif.Photo.FocalLengthIn35mmFilm"});
+      char lat[64], lon[64];
+      std::snprintf(lat, sizeof lat, "%d,%.6f%c", int(std::abs(c.lat)), (std::abs(c.lat) - int(std::abs(c.lat))) * 60,
+                    c.lat < 0 ? 'S' : 'N');
+      std::snprintf(lon, sizeof lon, "%d,%.6f%c", int(std::abs(c.lon)), (std::abs(c.lon) - int(std::abs(c.lon))) * 60,
+                    c.lon < 0 ? 'W' : 'E');
+      set_xmp(f, "Xmp.exif.GPSLatitude", lat);
+      set_xmp(f, "Xmp.exif.GPSLongitude", lon);
+      set_xmp(f, "Xmp.exif.FocalLengthIn35mmFilm", std::to_string(std::lround(f35)));
+    });
+    ASSERT_TRUE(m.lat_deg) << m.problems_text();
+    EXPECT_EQ(m.position_from, "XMP exif:GPS");
+    EXPECT_NEAR(*m.lat_deg, c.lat, 1e-7);  // 1e-6 minutes
+    EXPECT_NEAR(*m.lon_deg, c.lon, 1e-7);
+    ASSERT_TRUE(m.focal_35mm);
+    EXPECT_EQ(*m.focal_35mm, double(std::lround(f35)));
+  }
+  {  // resized to this size from 2x, the EXIF size updated, the calibrated focal the camera's
+    const io::DroneMetadata m = variant("resized_updated.jpg", [&](const std::string& f) {
+      set_exif(f, "Exif.Photo.PixelXDimension", uint32_t(img.cols));
+      set_exif(f, "Exif.Photo.PixelYDimension", uint32_t(img.rows));
+      set_xmp(f, "Xmp.drone-dji.CalibratedFocalLength", std::to_string(2 * c.focal_px));
+    });
+    std::string how;
+    EXPECT_NEAR(*m.focal_px(img.cols, img.rows, &how), c.focal_px, 0.02 * c.focal_px) << how;
+    EXPECT_NE(how.find("resized"), std::string::npos) << how;
+  }
+  // The same EXIF size with the calibrated focal of these pixels: that one is used, as it is exact.
+  const io::DroneMetadata same = variant("calibrated.jpg", [&](const std::string& f) {
+    set_exif(f, "Exif.Photo.PixelXDimension", uint32_t(img.cols));
+    set_exif(f, "Exif.Photo.PixelYDimension", uint32_t(img.rows));
+    set_xmp(f, "Xmp.drone-dji.CalibratedFocalLength", std::to_string(c.focal_px));
+  });
+  std::string how;
+  EXPECT_NEAR(*same.focal_px(img.cols, img.rows, &how), c.focal_px, 1e-3) << how;
+  EXPECT_EQ(how, "calibrated focal length (XMP)");
 }
 
 // Photos as they reach users after the camera: turned to portrait by a viewer (the EXIF size is

@@ -14,7 +14,7 @@ struct DroneMetadata {
   std::optional<double> gps_alt_m;       // EXIF GPSAltitude (above sea level, negative below)
   std::optional<double> absolute_alt_m;  // the maker's absolute altitude (DJI AbsoluteAltitude)
   std::optional<double> relative_alt_m;  // above the take-off point (DJI RelativeAltitude)
-  std::string position_from;             // "EXIF GPS", "XMP drone-dji", ...
+  std::string position_from;             // "EXIF GPS", "XMP exif:GPS", "XMP drone-dji", ...
   // Camera orientation, degrees: yaw clockwise from north, pitch (-90 looks straight down), roll.
   std::optional<double> gimbal_yaw_deg, gimbal_pitch_deg, gimbal_roll_deg;
   std::optional<double> flight_yaw_deg, flight_pitch_deg, flight_roll_deg;  // the aircraft's
@@ -40,8 +40,8 @@ struct DroneMetadata {
   // calibrated focal, else FocalLength x FocalPlaneXResolution, else the 35 mm equivalent over the
   // 35 mm frame's diagonal (43.27 mm); `how` says which. The first two are for the camera's full
   // image: scaled to this one by the EXIF size (by the long sides, for pixels turned against it);
-  // without an EXIF size, a 35 mm equivalent that disagrees by over 15% (a resized copy) is used
-  // instead. nullopt without any of them.
+  // a 35 mm equivalent that disagrees by over 15% (a copy resized without an EXIF size, or with one
+  // its exporter updated) is used instead. nullopt without any of them.
   std::optional<double> focal_px(int width, int height, std::string* how = nullptr) const;
   // The pixels are turned a quarter against the EXIF size (a portrait copy of a landscape photo,
   // rotated after it was taken): the camera's yaw is then not the heading of these pixels.
