@@ -75,6 +75,10 @@ void add_train_command(CLI::App& app, Runner& run) {
       o->progress = !*quiet;
       const train::TrainReport r = torch_plugin().train(*o);
       if (r.rank != 0) return 0;
+      if (r.steps_done == 0) {
+        std::printf("nothing trained: the run is at step %lld already -> %s\n", (long long)r.start_step, r.model_path.c_str());
+        return 0;
+      }
       std::printf("trained steps %lld..%lld in %.1f s (%.2f steps/s, %d process%s), loss %.4f -> %.4f", (long long)r.start_step,
                   (long long)(r.start_step + r.steps_done), r.seconds, r.steps_per_s, r.world_size,
                   r.world_size > 1 ? "es" : "", r.first_loss, r.last_loss);

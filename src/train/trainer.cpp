@@ -283,6 +283,13 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   if (o.steps <= 0 || o.batch <= 0 || o.accum <= 0) fail("--steps, --batch and --accum must be positive");
   if (o.long_side < 32 || o.long_side % 16) fail("--size must be a multiple of 16, at least 32");
   if (!(o.lr > 0) || !std::isfinite(o.lr)) fail("--lr must be a positive number");
+  if (o.checkpoint_every < 1) fail("--checkpoint-every must be at least 1 (steps)");
+  if (o.warmup < 0 || o.val_every < 0 || o.epoch_pairs < 0 || o.val_max < 0)
+    fail("--warmup, --val-every, --epoch-pairs and --val-max must not be negative");
+  if (!(o.crop_min > 0 && o.crop_min <= 1)) fail("--crop-min must be in (0, 1]");
+  if (!(o.jitter >= 0 && o.jitter < 1)) fail("--jitter must be in [0, 1)");
+  if (!(o.clip >= 0) || !(o.weight_decay >= 0) || !(o.beta1 >= 0 && o.beta1 < 1) || !(o.beta2 >= 0 && o.beta2 < 1))
+    fail("--clip and --weight-decay must not be negative, and the betas must be in [0, 1)");
   const torch::Device device = model::parse_device(o.device);
   if (o.amp && !device.is_cuda()) fail("--amp (bfloat16 autocast) needs a CUDA device (--device cuda)");
   model::set_torch_threads(o.threads);
@@ -291,6 +298,12 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   const bool lead = rank == 0;
   const fs::path out(o.out);
   ensure_directory(out.string());
+  if (fs::is_directory(out / "checkpoints")) remove_stale_temporaries((out / "checkpoints").string());  // a killed save's
+  if (lead && !o.resume && (fs::exists(out / "train_log.csv") || newest_checkpoint(out)))
+    fail(out.string(), "holds a training run already" +
+                           (newest_checkpoint(out) ? " (" + newest_checkpoint(out)->filename().string() + ")" : std::string()) +
+                           ": give --resume to go on with it, or another --out (a new run would overwrite its logs and "
+                           "checkpoints)");
   const geo::EarthModel earth = geo::EarthModel::parse(o.earth);
 
   // ---- data
@@ -342,6 +355,10 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     } catch (const Error&) {
       if (!o.val_data.empty()) throw;  // no held-out split in the training data: no validation
     }
+    if (o.val_data.empty() && !vp.empty() && (o.split == "all" || o.split == o.val_split || o.val_split == "all"))
+      std::fprintf(stderr, "train: the validation pairs (split '%s') are among the training pairs (split '%s'): its "
+                           "GE measures fitting, not generalisation (give --val-data or --val-split)\n",
+                   o.val_split.c_str(), o.split.c_str());
     if (o.val_max > 0 && int(vp.size()) > o.val_max) vp.resize(size_t(o.val_max));
     std::map<std::string, std::shared_ptr<const recon::GeoReference>> refs;
     for (const PairFiles& f : vp) {
@@ -373,6 +390,11 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     (t.dim() >= 2 ? decay : no_decay).push_back(t);  // no weight decay on biases and norms (as DUSt3R)
     trainable.push_back(t);
   }
+  for (const std::string& f : o.freeze) {
+    bool any = false;
+    for (const auto& [name, t] : net->parameters()) any = any || frozen(name, {f});
+    if (!any) fail("--freeze " + f + ": no parameter is named so or starts so (encoder, decoder, heads, or a prefix)");
+  }
   if (trainable.empty()) fail("--freeze leaves nothing to train");
   std::vector<torch::optim::OptimizerParamGroup> groups;
   groups.emplace_back(decay, std::make_unique<torch::optim::AdamWOptions>(
@@ -381,6 +403,15 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
                                     torch::optim::AdamWOptions(o.lr).betas({o.beta1, o.beta2}).weight_decay(0.0)));
   torch::optim::AdamW optimizer(groups, torch::optim::AdamWOptions(o.lr).betas({o.beta1, o.beta2}));
 
+  nlohmann::json meta_options = {
+      {"config", o.config},  {"init", o.init},     {"split", o.split},       {"steps", o.steps},
+      {"batch", o.batch},    {"accum", o.accum},   {"world_size", world},    {"lr", o.lr},
+      {"warmup", o.warmup},  {"weight_decay", o.weight_decay}, {"clip", o.clip}, {"size", o.long_side},
+      {"alpha", o.alpha},    {"norm", o.norm},     {"seed", o.seed},         {"crop_min", o.crop_min},
+      {"jitter", o.jitter}};
+  nlohmann::json sources = nlohmann::json::array();
+  for (const auto& s : o.data) sources.push_back({{"dir", s.dir}, {"weight", s.weight}});
+  meta_options["data"] = sources;
   int64_t start = 0;
   TrainReport rep;
   rep.world_size = world;
@@ -389,6 +420,38 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     if (const auto ck = newest_checkpoint(out)) {
       const auto state = io::read_json((*ck / "state.json").string());
       start = state.at("step").get<int64_t>();
+      if (start > o.steps)
+        fail(ck->string(), "is at step " + std::to_string(start) + ", past --steps " + std::to_string(o.steps) +
+                               " (give --steps above it to train on)");
+      // The run's own options (checkpoints since they were recorded): another value would change the
+      // run halfway without a word in its metadata. --steps may grow; the schedule follows it.
+      if (state.contains("options")) {
+        std::string changed;
+        const auto same_dirs = [](nlohmann::json j) {  // data folders as paths, however they were spelt
+          if (j.is_array())
+            for (auto& d : j)
+              if (d.contains("dir") && d["dir"].is_string())
+                d["dir"] = fs::weakly_canonical(fs::absolute(d["dir"].get<std::string>())).string();
+          return j;
+        };
+        for (const auto& [key, was_given] : state["options"].items()) {
+          if (key == "steps" || key == "init") continue;
+          const nlohmann::json was = key == "data" ? same_dirs(was_given) : was_given;
+          const nlohmann::json now = key == "data" ? same_dirs(meta_options.value(key, nlohmann::json()))
+                                                   : meta_options.value(key, nlohmann::json());
+          if (now != was) changed += (changed.empty() ? "" : "; ") + key + " " + was.dump() + " -> " + now.dump();
+        }
+        if (!changed.empty())
+          fail(ck->string(), "was trained with other options than these: " + changed +
+                                 " (give the run's own to resume it, or start a new --out with --init " +
+                                 (*ck / "model.safetensors").string() + ")");
+        const int64_t was_steps = state["options"].value("steps", o.steps);
+        if (was_steps != o.steps && lead)
+          std::fprintf(stderr, "train: --steps %lld instead of the run's %lld: the learning-rate schedule is now "
+                               "the one for %lld steps (at step %lld: %.3g instead of %.3g)\n",
+                       (long long)o.steps, (long long)was_steps, (long long)o.steps, (long long)start,
+                       learning_rate(o, start), [&] { TrainOptions w = o; w.steps = was_steps; return learning_rate(w, start); }());
+      }
       const model::Mast3rNet saved = model::Mast3rNet::load((*ck / "model.safetensors").string(), device);
       if (saved.config().constructor_string() != net->config().constructor_string())
         fail(ck->string(), "checkpoint has another network configuration than this run");
@@ -403,6 +466,8 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
       }
       rep.skipped_steps = state.value("skipped_steps", int64_t(0));
       if (lead) std::fprintf(stderr, "train: resuming from %s (step %lld)\n", ck->string().c_str(), (long long)start);
+    } else if (lead) {
+      std::fprintf(stderr, "train: no checkpoint in %s to resume: starting from step 0\n", out.string().c_str());
     }
   }
   if (dp) dp->broadcast(net->parameter_list());  // every process starts from rank 0's weights
@@ -419,15 +484,6 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   std::ofstream log, vlog;  // rank 0 only: another rank opening them could create them header-less
   if (lead) log.open(log_path, std::ios::app), vlog.open(val_path, std::ios::app);
 
-  nlohmann::json meta_options = {
-      {"config", o.config},  {"init", o.init},     {"split", o.split},       {"steps", o.steps},
-      {"batch", o.batch},    {"accum", o.accum},   {"world_size", world},    {"lr", o.lr},
-      {"warmup", o.warmup},  {"weight_decay", o.weight_decay}, {"clip", o.clip}, {"size", o.long_side},
-      {"alpha", o.alpha},    {"norm", o.norm},     {"seed", o.seed},         {"crop_min", o.crop_min},
-      {"jitter", o.jitter}};
-  nlohmann::json sources = nlohmann::json::array();
-  for (const auto& s : o.data) sources.push_back({{"dir", s.dir}, {"weight", s.weight}});
-  meta_options["data"] = sources;
   auto save_weights = [&](const fs::path& path, int64_t step, const Validation* v) {
     std::map<std::string, std::string> meta{{"train_long_side", std::to_string(o.long_side)},
                                             {"train_step", std::to_string(step)},
@@ -444,17 +500,34 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     save_weights(tmp / "model.safetensors", step, nullptr);
     torch::serialize::OutputArchive archive;
     optimizer.save(archive);
-    archive.save_to((tmp / "optimizer.pt").string());
-    io::write_json((tmp / "state.json").string(), {{"step", step}, {"skipped_steps", rep.skipped_steps}});
+    // Into memory, then to the file with its errors checked: libtorch's file writer reports a full
+    // disk from a destructor, which aborts the process.
+    std::ostringstream bytes;
+    archive.save_to(bytes);
+    write_text_atomically((tmp / "optimizer.pt").string(), bytes.str());
+    io::write_json((tmp / "state.json").string(),
+                   {{"step", step}, {"skipped_steps", rep.skipped_steps}, {"options", meta_options}});
     const fs::path final_dir = dir / step_name(step);
     fs::remove_all(final_dir);
     fs::rename(tmp, final_dir);
-    std::vector<fs::path> old;  // keep the newest two
-    for (const auto& e : fs::directory_iterator(dir))
-      if (e.path().filename().string().rfind("step_", 0) == 0) old.push_back(e.path());
+    std::vector<std::pair<int64_t, fs::path>> old;  // keep the newest two by step, this one always
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const std::string n = e.path().filename().string();
+      if (n.rfind("step_", 0) != 0 || e.path() == final_dir) continue;
+      try {
+        old.emplace_back(std::stoll(n.substr(5)), e.path());
+      } catch (const std::logic_error&) {
+      }
+    }
     std::sort(old.begin(), old.end());
-    for (size_t i = 0; i + 2 < old.size(); ++i) fs::remove_all(old[i]);
+    for (size_t i = 0; i + 1 < old.size(); ++i) fs::remove_all(old[i].second);
   };
+
+  if (start == o.steps) {  // a finished run resumed: its files stay as they are
+    if (lead) std::fprintf(stderr, "train: the run is at step %lld = --steps already; nothing to train\n", (long long)start);
+    rep.model_path = (out / "model.safetensors").string();
+    return rep;
+  }
 
   // ---- the loop
   auto make_micro = [&](int64_t micro) {

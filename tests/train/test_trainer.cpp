@@ -142,6 +142,49 @@ TEST(Trainer, FrozenEncoderDoesNotMove) {
   EXPECT_GT(moved_decoder, 10u);
 }
 
+// A run's folder is the run's: a new run without --resume does not overwrite it, a resume with other
+// options is refused (the run would change halfway without a word in its metadata), one at its
+// --steps trains nothing and changes nothing, one past them is refused, and --steps may grow.
+TEST(Trainer, ARunsFolderKeepsItsRunAndItsOptions) {
+  const train::TrainOptions a = small_run("owned");
+  train::run_training(a);
+  const std::string model = a.out + "/model.safetensors";
+  const auto before = weights(model);
+  const auto file_bytes = [](const std::string& f) {
+    std::ifstream in(f, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  const std::string bytes = file_bytes(model);
+  train::TrainOptions o = a;
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("holds a training run already (step_00000006)"),
+            std::string::npos);
+  o.resume = true;
+  o.lr = 2e-3;
+  o.batch = 1;
+  const std::string e = test::error_of([&] { train::run_training(o); });
+  EXPECT_NE(e.find("other options than these: batch 2 -> 1; lr 0.001 -> 0.002"), std::string::npos) << e;
+  o = a;
+  o.resume = true;
+  EXPECT_EQ(train::run_training(o).steps_done, 0);  // at its --steps: nothing to do
+  EXPECT_EQ(file_bytes(model), bytes);
+  o.steps = 3;
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("is at step 6, past --steps 3"), std::string::npos);
+  o.steps = 8;
+  const train::TrainReport r = train::run_training(o);
+  EXPECT_EQ(r.start_step, 6);
+  EXPECT_EQ(r.steps_done, 2);
+  EXPECT_NE(weights(model), before);
+  EXPECT_EQ(csv(a.out + "/train_log.csv").size(), 9u);  // the header and steps 0..7 once each
+  // The newest two checkpoints by step are kept.
+  EXPECT_FALSE(fs::exists(a.out + "/checkpoints/step_00000003"));
+  EXPECT_TRUE(fs::exists(a.out + "/checkpoints/step_00000006/optimizer.pt"));
+  EXPECT_TRUE(fs::exists(a.out + "/checkpoints/step_00000008/optimizer.pt"));
+  // A folder spelt otherwise is the same data.
+  o.steps = 9;
+  o.data = {{data_folder() + "/.", 1.0}};
+  EXPECT_EQ(train::run_training(o).start_step, 8);
+}
+
 TEST(Trainer, BadInputGivesClearErrors) {
   train::TrainOptions o = small_run("bad");
   o.split = "nosuchsplit";
@@ -162,6 +205,18 @@ TEST(Trainer, BadInputGivesClearErrors) {
   o = small_run("bad5");
   o.freeze = {"encoder", "decoder", "heads"};
   EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("nothing to train"), std::string::npos);
+  o = small_run("bad6");
+  o.freeze = {"enocder"};
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("--freeze enocder: no parameter"), std::string::npos);
+  o = small_run("bad7");
+  o.checkpoint_every = 0;
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("--checkpoint-every must be at least 1"), std::string::npos);
+  o = small_run("bad8");
+  o.crop_min = -1;
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("--crop-min must be in (0, 1]"), std::string::npos);
+  o = small_run("bad9");
+  o.warmup = -5;
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("must not be negative"), std::string::npos);
 }
 
 // End to end: a network trained on one pair registers that pair through the same path `register`
