@@ -289,6 +289,26 @@ DroneMetadata read_drone_metadata(const std::string& path) {
         m.orientation_from = "XMP drone-parrot";
       }
     }
+    // Skydio's drone-skydio: its position, and the camera's orientation (yaw clockwise from north,
+    // as DJI's) in a CameraOrientationNED structure.
+    if (!m.lat_deg) {
+      const auto lat = xmp_number("drone-skydio", {"Latitude"}), lon = xmp_number("drone-skydio", {"Longitude"});
+      if (lat && lon && std::abs(*lat) <= 90 && std::abs(*lon) <= 180 && !(*lat == 0 && *lon == 0)) {
+        m.lat_deg = lat;
+        m.lon_deg = lon;
+        m.position_from = "XMP drone-skydio";
+      }
+    }
+    if (!m.absolute_alt_m) m.absolute_alt_m = xmp_number("drone-skydio", {"AbsoluteAltitude"});
+    if (!m.relative_alt_m) m.relative_alt_m = xmp_number("drone-skydio", {"RelativeAltitude"});
+    if (!m.gimbal_yaw_deg && !m.flight_yaw_deg) {
+      if (const auto yaw = xmp_number("drone-skydio", {"CameraOrientationNED/drone-skydio:Yaw"})) {
+        m.gimbal_yaw_deg = yaw;
+        m.gimbal_pitch_deg = xmp_number("drone-skydio", {"CameraOrientationNED/drone-skydio:Pitch"});
+        m.gimbal_roll_deg = xmp_number("drone-skydio", {"CameraOrientationNED/drone-skydio:Roll"});
+        m.orientation_from = "XMP drone-skydio";
+      }
+    }
     if (!m.gimbal_yaw_deg && !m.flight_yaw_deg) {
       m.gimbal_yaw_deg = xmp_number("Camera", {"Yaw"});  // Pix4D's camera namespace (senseFly, Sequoia)
       if (m.gimbal_yaw_deg) m.orientation_from = "XMP Camera (Pix4D)";

@@ -971,7 +971,7 @@ TEST(RealReferences, StoredNumbersColourTablesAndMirroredGridsAreReadAsWhatTheyM
 // GPS and focal as cameras and exporters write them, each read as what it means: unsigned rationals
 // past 2^31, a rounded 60 seconds, 0/0 in an unused seconds field, lower-case N/S/E/W, the 0, 0 a
 // camera writes before its fix, GPS only in XMP (a Lightroom export), and a resized copy whose
-// exporter updated the EXIF size beside the camera's calibrated focal.
+// exporter updated the EXIF size beside the camera's calibrated focal; Skydio's own XMP.
 TEST(RealReferences, GpsAndFocalAsCamerasAndExportersWriteThemAreReadAsTheyMean) {
   if (!have_gdal_tools()) GTEST_SKIP() << "needs gdal-bin and proj-bin";
   const auto [d, c, img, f35] = utm_photo();
@@ -1058,6 +1058,33 @@ TEST(RealReferences, GpsAndFocalAsCamerasAndExportersWriteThemAreReadAsTheyMean)
     std::string how;
     EXPECT_NEAR(*m.focal_px(img.cols, img.rows, &how), c.focal_px, 0.02 * c.focal_px) << how;
     EXPECT_NE(how.find("resized"), std::string::npos) << how;
+  }
+  {  // Skydio: its own XMP namespace, the camera's orientation in a structure
+    const std::string f = (scratch() / "skydio.jpg").string();
+    io::write_image(f, img);
+    char packet[1200];
+    std::snprintf(packet, sizeof packet,
+                  "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\">"
+                  "<rdf:Description rdf:about=\"\" xmlns:drone-skydio=\"https://www.skydio.com/drone-skydio/1.0/\" "
+                  "drone-skydio:Latitude=\"%.9f\" drone-skydio:Longitude=\"%.9f\" drone-skydio:AbsoluteAltitude=\"161.62\">"
+                  "<drone-skydio:CameraOrientationNED rdf:parseType=\"Resource\"><drone-skydio:Yaw>%.2f</drone-skydio:Yaw>"
+                  "<drone-skydio:Pitch>-45.00</drone-skydio:Pitch><drone-skydio:Roll>0.00</drone-skydio:Roll>"
+                  "</drone-skydio:CameraOrientationNED></rdf:Description></rdf:RDF></x:xmpmeta>",
+                  c.lat, c.lon, c.heading_deg);
+    auto image = Exiv2::ImageFactory::open(f);
+    ASSERT_TRUE(image.get() != nullptr);
+    image->setXmpPacket(packet);
+    image->writeXmpFromPacket(true);
+    image->writeMetadata();
+    const io::DroneMetadata m = io::read_drone_metadata(f);
+    ASSERT_TRUE(m.lat_deg) << m.problems_text();
+    EXPECT_EQ(m.position_from, "XMP drone-skydio");
+    EXPECT_NEAR(*m.lat_deg, c.lat, 1e-9);
+    EXPECT_NEAR(*m.lon_deg, c.lon, 1e-9);
+    ASSERT_TRUE(m.heading_deg());
+    EXPECT_NEAR(*m.heading_deg(), c.heading_deg, 0.006);
+    EXPECT_NEAR(*m.gimbal_pitch_deg, -45.0, 1e-12);
+    EXPECT_NEAR(*m.absolute_alt_m, 161.62, 1e-12);
   }
   // The same EXIF size with the calibrated focal of these pixels: that one is used, as it is exact.
   const io::DroneMetadata same = variant("calibrated.jpg", [&](const std::string& f) {
