@@ -212,7 +212,19 @@ int run_register(RegisterCli c) {
                                                         truth_camera ? &*truth_camera : nullptr);
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
-  const std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
+  std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
+  // Priors narrow the search to cameras they allow: a wrong one (a yaw that is not these pixels'
+  // heading, a resized photo's focal) hides the right camera, so a failure names them.
+  if (!r.ok && (priors.contains("heading") || priors.contains("focal"))) {
+    std::string which;
+    for (const char* k : {"heading", "focal"})
+      if (priors.contains(k))
+        which += std::string(which.empty() ? "" : " and ") + "--" + k + " " +
+                 std::to_string(int(std::lround(priors[k].value(std::string(k) == "heading" ? "deg" : "px", 0.0)))) +
+                 (std::string(k) == "heading" ? " deg" : " px") + " (" + priors[k].value("from", std::string()) + ")";
+    failed += "; the search kept to cameras that " + which + " allow" + (which.find(" and ") == std::string::npos ? "s" : "") +
+              ": if that is not this photo's, try without it";
+  }
   try {
     pipeline::write_outputs(r, q, ref, c.out);
   } catch (const Error& e) {

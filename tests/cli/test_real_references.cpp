@@ -541,6 +541,10 @@ TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
                        " --method pnp-dem --heading exif --out " + out.string());
   EXPECT_EQ(r.code, 1) << r.err;
   EXPECT_NE(r.err.find("registration failed"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("the search kept to cameras that --heading " +
+                       std::to_string(int(std::lround(wrap180(c.heading_deg + 180)))) +
+                       " deg (XMP drone-dji (gimbal)) allows: if that is not this photo's, try without it"),
+            std::string::npos) << r.err;
   EXPECT_FALSE(io::read_json((out / "summary.json").string())["ok"].get<bool>());
   // A photo whose GPS is off the tile: the error says the prior is the photo's own.
   const std::string far = (scratch() / "DJI_0044.JPG").string();
