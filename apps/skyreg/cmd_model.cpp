@@ -1,6 +1,8 @@
 // skyreg model run | info: the native MASt3R network on saved tensors, and what a checkpoint holds.
 #include <cstdio>
 
+#include <nlohmann/json.hpp>
+
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/model/runner.hpp"
@@ -61,6 +63,19 @@ void add_model_command(CLI::App& app, Runner& run) {
                   (long long)w.encoder_parameters, (long long)w.decoder_parameters, (long long)w.head_parameters);
       std::printf("memory         %.1f MB of float32 weights\n", 4.0 * double(w.parameters) * mb);
       std::printf("layout         every tensor present with the expected shape\n");
+      // What skyreg train recorded: the step, the input size it runs at, the last validation.
+      const nlohmann::json meta = nlohmann::json::parse(w.metadata_json.empty() ? "{}" : w.metadata_json, nullptr, false);
+      if (meta.is_object() && meta.contains("train_step") && meta["train_step"].is_string()) {
+        std::string line = "trained        " + meta["train_step"].get<std::string>() + " steps";
+        if (meta.contains("train_long_side") && meta["train_long_side"].is_string())
+          line += ", at " + meta["train_long_side"].get<std::string>() + " px (--backbone mast3r runs it so)";
+        if (meta.contains("train_val") && meta["train_val"].is_string()) {
+          const nlohmann::json v = nlohmann::json::parse(meta["train_val"].get<std::string>(), nullptr, false);
+          if (v.is_object() && v.contains("ge_mean_m") && v["ge_mean_m"].is_number())
+            line += ", validation GE " + std::to_string(v["ge_mean_m"].get<double>()).substr(0, 6) + " m";
+        }
+        std::printf("%s\n", line.c_str());
+      }
       return 0;
     };
   });

@@ -9,6 +9,7 @@
 #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
 #endif
 
+#include <cstdio>
 #include <cstdlib>
 #include <string>
 
@@ -93,6 +94,9 @@ std::unique_ptr<DataParallel> DataParallel::from_environment() {
   if (backend == "nccl") fail("SKYREG_DIST_BACKEND=nccl: this build's libtorch has no NCCL (Debian's has none; use gloo)");
 #endif
   auto impl = std::make_unique<Impl>();
+  // The rendezvous waits for every process (up to 120 s): say so, or a missing peer looks like a hang.
+  std::fprintf(stderr, "train: rank %d of %d: meeting the other process%s at %s:%d (%s)\n", rank, world,
+               world > 2 ? "es" : "", host.c_str(), port, backend.c_str());
   try {
     c10d::TCPStoreOptions so;
     so.port = uint16_t(port);

@@ -92,6 +92,17 @@ TEST(TrainCli, SigkillThenResumeEqualsAnUninterruptedRun) {
     if (e.path().filename().string().rfind("step_", 0) == 0) {
       EXPECT_TRUE(fs::exists(e.path() / "state.json"));
     }
+  // model info says what training recorded; a resume at --steps trains nothing and says so.
+  const std::string info = test::temp_path("cli_train", "info.txt");
+  ASSERT_EQ(std::system((std::string(SKYREG_BINARY) + " model info " + killed + "/model.safetensors >" + info).c_str()), 0);
+  std::ifstream in(info);
+  const std::string text((std::istreambuf_iterator<char>(in)), {});
+  EXPECT_NE(text.find("trained        12 steps, at 64 px"), std::string::npos) << text;
+  const std::string again = test::temp_path("cli_train", "again.txt");
+  ASSERT_EQ(std::system((train_cmd(killed, args + " --resume") + " >" + again + " 2>&1").c_str()), 0);
+  std::ifstream in2(again);
+  const std::string said((std::istreambuf_iterator<char>(in2)), {});
+  EXPECT_NE(said.find("nothing trained: the run is at step 12 already"), std::string::npos) << said;
 }
 
 TEST(TrainCli, BadInputGivesOneErrorLine) {
