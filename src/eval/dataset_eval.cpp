@@ -37,9 +37,13 @@ void parse_shard(const std::string& s, int& index, int& count) {
 
 namespace {
 std::string find_prediction(const fs::path& gt_rel, const fs::path& pred_root) {
+  // The ground truth's own name, then with .npz, then as a GeoTIFF (a prediction in another format).
+  fs::path tif = gt_rel;
+  tif.replace_extension(".tif");
   const fs::path candidates[] = {pred_root / gt_rel, pred_root / gt_rel.filename(),
                                  pred_root / fs::path(gt_rel.filename()).replace_extension(".npz"),
-                                 pred_root / (gt_rel.stem().string() + ".npz")};
+                                 pred_root / (gt_rel.stem().string() + ".npz"), pred_root / tif,
+                                 pred_root / tif.filename()};
   for (const auto& c : candidates)
     if (fs::is_regular_file(c)) return c.string();
   return "";
@@ -83,7 +87,7 @@ void check_same_earth(const std::string& gt_path, const std::string& pred_path, 
                           " is for frame NPZ ground truth (leave it out)");
     }
   }
-  pred_earth = io::declared_earth(io::NpzReader(pred_path), pred_path);
+  pred_earth = io::prediction_earth(pred_path);
   if (gt_earth && pred_earth && gt_earth->is_sphere() != pred_earth->is_sphere())
     fail(pred_path, "its lat/lon are on " + pred_earth->name() + " and the ground truth's on " + gt_earth->name() +
                         ": spherical and geodetic latitudes differ by up to 21 km, so they are not compared (make "
@@ -98,7 +102,7 @@ void evaluate_pair(const std::string& gt_path, const std::string& pred_path, con
   const std::string load_error = failure_of(gt_path, paths, [&] {
     check_same_earth(gt_path, pred_path, opt);
     gt = io::read_ground_truth_npz(gt_path, opt.earth);
-    pred = io::read_prediction_npz(pred_path);
+    pred = io::read_prediction(pred_path);
   });
   if (!load_error.empty()) {
     row.dense_error = row.median_gps_error = load_error;

@@ -27,7 +27,7 @@
   X(GDALSetMetadataItem) X(GDALGetRasterScale) X(GDALGetRasterOffset) X(GDALGetRasterColorTable)         \
   X(GDALGetColorEntryCount) X(GDALGetColorEntry) X(GDALGetPaletteInterpretation) X(GDALGetGCPCount)    \
   X(GDALGetMetadata) X(CPLSetConfigOption) X(OGR_G_CreateFromWkt) X(OGR_G_DestroyGeometry) X(OGR_G_IsValid) \
-  X(OGR_G_MakeValidEx) X(OGR_G_ExportToJsonEx) X(GDALGetMaskFlags) X(GDALGetMaskBand)
+  X(OGR_G_MakeValidEx) X(OGR_G_ExportToJsonEx) X(GDALGetMaskFlags) X(GDALGetMaskBand) X(GDALGetMetadataItem)
 
 namespace skyreg::io::detail {
 

@@ -332,6 +332,12 @@ cv::Mat imagery_mask(const GeoRaster& r) {
   return m;
 }
 
+std::string read_metadata_item(const std::string& path, const std::string& key) {
+  Dataset ds = open_raster(path);
+  const char* v = gdal().GDALGetMetadataItem(ds.h, key.c_str(), nullptr);
+  return v ? v : "";
+}
+
 GeoRaster read_georaster(const std::string& path, bool read_pixels) {
   Dataset ds = open_raster(path);
   GeoRaster r = read_header(path, ds.h);

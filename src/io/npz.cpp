@@ -41,8 +41,8 @@ NpzReader::NpzReader(const std::string& path) : path_(path) {
     std::ifstream(path, std::ios::binary).read(magic, 4);
     if ((std::memcmp(magic, "II*", 4) == 0 || std::memcmp(magic, "MM\0*", 4) == 0 ||
          std::memcmp(magic, "II+", 4) == 0 || std::memcmp(magic, "MM\0+", 4) == 0))
-      fail(path, "is a TIFF, not an .npz file (for `eval`, give the latlon.npz that register writes beside "
-                 "latlon.tif: they hold the same maps)");
+      fail(path, "is a TIFF, not an .npz file (`eval` reads GeoTIFF predictions such as latlon.tif, not ground truth: "
+                 "that is an .npz)");
   }
   zip_ = open_zip_or_fail(path, "not a valid .npz (zip) file");
   const zip_int64_t n = zip_get_num_entries(Z(zip_), 0);

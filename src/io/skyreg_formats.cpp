@@ -2,11 +2,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <cstring>
 #include <limits>
 
 #include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
+#include "skyreg/core/fs.hpp"
+#include "skyreg/io/geotiff.hpp"
 
 namespace skyreg::io {
 
@@ -275,6 +279,32 @@ LatLonMap gps_from_frame(const FrameNpz& f, const geo::EarthModel& earth, int th
   return m;
 }
 
+namespace {
+// A prediction's checks after its lat/lon are read: the mask's shape, and degrees in range where valid.
+void check_prediction(const std::string& path, LatLonMap& m) {
+  if (!m.lon.same_shape(m.lat))
+    fail(path, "prediction lat/lon shapes differ: (" + std::to_string(m.lat.rows) + ", " + std::to_string(m.lat.cols) +
+                   ") vs (" + std::to_string(m.lon.rows) + ", " + std::to_string(m.lon.cols) + ")");
+  // Degrees in range where valid: a latitude past the pole is no place (radians pass this, and are
+  // caught by their distance from the ground truth).
+  size_t bad_lat = 0, bad_lon = 0;
+  for (size_t i = 0; i < m.valid.size(); ++i) {
+    if (!m.valid.data[i] || !std::isfinite(m.lat.data[i]) || !std::isfinite(m.lon.data[i])) continue;
+    bad_lat += std::abs(m.lat.data[i]) > 90;
+    bad_lon += m.lon.data[i] < -180 || m.lon.data[i] > 360;
+  }
+  if (bad_lat || bad_lon)
+    fail(path, std::to_string(bad_lat) + " valid pixels have a latitude outside -90..90 and " + std::to_string(bad_lon) +
+                   " a longitude outside -180..360 degrees (lat and lon swapped, or not degrees?)");
+}
+
+Raster<uint8_t> finite_mask(const LatLonMap& m) {
+  Raster<uint8_t> v(m.lat.rows, m.lat.cols);
+  for (size_t i = 0; i < v.size(); ++i) v.data[i] = std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
+  return v;
+}
+}  // namespace
+
 LatLonMap read_prediction_npz(const std::string& path) {
   NpzReader z(path);
   LatLonMap m;
@@ -297,9 +327,7 @@ LatLonMap read_prediction_npz(const std::string& path) {
     for (const auto& k : z.keys()) keys += (keys.empty() ? "" : ", ") + k;
     fail(path, "no lat/lon: expected lat+lon, lat_deg+lon_deg, gps or arr_0 (H,W,>=2); found [" + keys + "]");
   }
-  if (!m.lon.same_shape(m.lat))
-    fail(path, "prediction lat/lon shapes differ: (" + std::to_string(m.lat.rows) + ", " + std::to_string(m.lat.cols) +
-                   ") vs (" + std::to_string(m.lon.rows) + ", " + std::to_string(m.lon.cols) + ")");
+  if (!m.lon.same_shape(m.lat)) check_prediction(path, m);  // says how they differ
   const char* mask_key = z.has("valid_mask") ? "valid_mask" : z.has("valid") ? "valid" : nullptr;
   if (mask_key) {
     m.valid = read_mask(z, mask_key);
@@ -308,22 +336,86 @@ LatLonMap read_prediction_npz(const std::string& path) {
                      std::to_string(m.valid.cols) + ") does not match lat/lon (" + std::to_string(m.lat.rows) + ", " +
                      std::to_string(m.lat.cols) + ")");
   } else {
-    m.valid = Raster<uint8_t>(m.lat.rows, m.lat.cols);
-    for (size_t i = 0; i < m.valid.size(); ++i)
-      m.valid.data[i] = std::isfinite(m.lat.data[i]) && std::isfinite(m.lon.data[i]);
+    m.valid = finite_mask(m);
   }
-  // Degrees in range where valid: a latitude past the pole is no place (radians pass this, and are
-  // caught by their distance from the ground truth).
-  size_t bad_lat = 0, bad_lon = 0;
-  for (size_t i = 0; i < m.valid.size(); ++i) {
-    if (!m.valid.data[i] || !std::isfinite(m.lat.data[i]) || !std::isfinite(m.lon.data[i])) continue;
-    bad_lat += std::abs(m.lat.data[i]) > 90;
-    bad_lon += m.lon.data[i] < -180 || m.lon.data[i] > 360;
-  }
-  if (bad_lat || bad_lon)
-    fail(path, std::to_string(bad_lat) + " valid pixels have a latitude outside -90..90 and " + std::to_string(bad_lon) +
-                   " a longitude outside -180..360 degrees (lat and lon swapped, or not degrees?)");
+  check_prediction(path, m);
   return m;
+}
+
+bool is_tiff_file(const std::string& path) {
+  char magic[4] = {0, 0, 0, 0};
+  std::ifstream(path, std::ios::binary).read(magic, 4);
+  return std::memcmp(magic, "II*", 4) == 0 || std::memcmp(magic, "MM\0*", 4) == 0 || std::memcmp(magic, "II+", 4) == 0 ||
+         std::memcmp(magic, "MM\0+", 4) == 0;
+}
+
+LatLonMap read_prediction_raster(const std::string& path) {
+  const GeoRaster r = read_georaster(path);
+  const auto band_named = [&](std::initializer_list<const char*> names) -> int {
+    for (size_t b = 0; b < r.band_names.size(); ++b) {
+      std::string n = r.band_names[b];
+      std::transform(n.begin(), n.end(), n.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+      for (const char* want : names)
+        if (n == want) return int(b);
+    }
+    return -1;
+  };
+  const int lat = band_named({"lat", "lat_deg", "latitude", "latitude_deg"});
+  const int lon = band_named({"lon", "lon_deg", "longitude", "longitude_deg", "lng"});
+  if (lat < 0 || lon < 0) {
+    std::string names;
+    for (const auto& n : r.band_names) names += (names.empty() ? "'" : ", '") + n + "'";
+    fail(path, "no bands named lat and lon (band descriptions: " + names + "); which band is which would be a guess "
+               "(name them, e.g. with rasterio's set_band_description, or give an .npz with lat and lon)");
+  }
+  for (const int b : {lat, lon}) {
+    const int depth = r.bands[size_t(b)].depth();
+    if (depth != CV_32F && depth != CV_64F)
+      fail(path, "band '" + r.band_names[size_t(b)] + "' holds integers: lat/lon need float32 or float64 (integers are "
+                 "whole degrees)");
+  }
+  LatLonMap m;
+  const auto to_raster = [&](int b) {
+    cv::Mat d;
+    r.bands[size_t(b)].convertTo(d, CV_64F);
+    if (r.nodata) d.setTo(std::numeric_limits<double>::quiet_NaN(), no_data(r.bands[size_t(b)], r.nodata));
+    Raster<double> out(r.height, r.width);
+    for (int v = 0; v < r.height; ++v)
+      std::copy(d.ptr<double>(v), d.ptr<double>(v) + r.width, out.data.begin() + ptrdiff_t(v) * r.width);
+    return out;
+  };
+  m.lat = to_raster(lat);
+  m.lon = to_raster(lon);
+  m.valid = finite_mask(m);
+  if (const int valid = band_named({"valid", "valid_mask", "mask"}); valid >= 0) {
+    cv::Mat v;
+    r.bands[size_t(valid)].convertTo(v, CV_64F);
+    for (int y = 0; y < r.height; ++y)
+      for (int x = 0; x < r.width; ++x) {
+        const double a = v.at<double>(y, x);
+        if (!(std::isfinite(a) && a != 0)) m.valid(y, x) = 0;
+      }
+  }
+  check_prediction(path, m);
+  return m;
+}
+
+LatLonMap read_prediction(const std::string& path) {
+  if (path_exists(path) && !path_is_directory(path) && is_tiff_file(path)) return read_prediction_raster(path);
+  return read_prediction_npz(path);
+}
+
+std::optional<geo::EarthModel> prediction_earth(const std::string& path) {
+  if (path_exists(path) && !path_is_directory(path) && is_tiff_file(path)) {
+    const std::string e = read_metadata_item(path, "SKYREG_LATLON_EARTH");
+    if (e.empty()) return std::nullopt;
+    try {
+      return geo::EarthModel::parse(e);
+    } catch (const Error&) {
+      fail(path, "SKYREG_LATLON_EARTH is '" + e + "', not sphere or wgs84");
+    }
+  }
+  return declared_earth(NpzReader(path), path);
 }
 
 LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& earth, bool with_alt,

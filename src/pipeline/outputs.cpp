@@ -317,6 +317,8 @@ void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::G
       t.band_names = {"lat_deg", "lon_deg", "valid", "alt_m"};
       t.nodata = std::numeric_limits<double>::quiet_NaN();
       t.metadata = {{"SKYREG_EARTH", ref.earth.name()}, {"SKYREG_METHOD", r.summary.value("method", "")}};
+      // As latlon.npz states it: the model the lat/lon were computed on, where they came from ECEF.
+      if (!ref.grid) t.metadata.emplace_back("SKYREG_LATLON_EARTH", ref.earth.name());
       io::write_geotiff((stage / "latlon.tif").string(), t);
       // The query drawn on the reference's pixels (the overlay, and the mosaic of a tile) and, for a
       // perspective reference, on a lat/lon grid (its mosaic).

@@ -364,7 +364,14 @@ TEST(Cli, RegisterWritesEveryOutputAndTheOracleIsExact) {
   EXPECT_LT(s["relative_pose"]["t"][2].get<double>(), 950.0);
   r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.npz").string() + " --json " + (out / "e.json").string());
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_LT(io::read_json((out / "e.json").string())["dense"]["mean_ge_m"].get<double>(), 0.5);
+  const auto npz_eval = io::read_json((out / "e.json").string());
+  EXPECT_LT(npz_eval["dense"]["mean_ge_m"].get<double>(), 0.5);
+  // latlon.tif is the same prediction: eval reads it by its band names and gives the same numbers.
+  r = run("eval -q --gt " + q + ".npz --pred " + (out / "latlon.tif").string() + " --json " + (out / "t.json").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto tif_eval = io::read_json((out / "t.json").string());
+  EXPECT_EQ(tif_eval["dense"], npz_eval["dense"]);
+  EXPECT_EQ(tif_eval["median_gps"], npz_eval["median_gps"]);
   const auto geo = io::read_json((out / "footprint.geojson").string());
   EXPECT_EQ(geo["features"][0]["geometry"]["type"], "Polygon");
   EXPECT_NE(run("info " + (out / "mosaic.tif").string()).out.find("WGS 84"), std::string::npos);

@@ -4,8 +4,11 @@
 
 #include <filesystem>
 #include <fstream>
+#include <optional>
+#include <vector>
 
 #include "skyreg/eval/dataset_eval.hpp"
+#include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/npz.hpp"
 #include "skyreg/io/skyreg_formats.hpp"
 #include "test_util.hpp"
@@ -101,6 +104,76 @@ TEST(EvalInputs, PredictionsInAnotherLayoutOrTypeAreRefused) {
   // Half resolution is fine.
   io::write_latlon_npz(tmp("half.npz"), map_at(47.6, -122.3, 6, 8), false);
   EXPECT_EQ(error_of_pair(tmp("gt.npz"), tmp("half.npz")), "");
+}
+
+// GeoTIFF predictions (another tool's, or skyreg's latlon.tif): bands found by their names, float32
+// accepted, nodata left out, the Earth model skyreg states checked; unnamed or integer bands refused.
+TEST(EvalInputs, GeoTiffPredictionsAreReadByTheirBandNames) {
+  const io::LatLonMap m = map_at(47.6, -122.3);
+  const auto sphere = geo::EarthModel::sphere();
+  io::write_latlon_npz(tmp("tgt.npz"), m, false, &sphere);
+  const auto raster = [&](std::vector<std::string> names, int depth, std::optional<double> nodata = std::nullopt) {
+    io::GeoRaster r;
+    r.width = 16;
+    r.height = 12;
+    r.geotransform = {-122.3, 1e-5, 0, 47.6, 0, -1e-5};
+    r.has_geotransform = true;
+    r.crs_wkt = "EPSG:4326";
+    cv::Mat lon(12, 16, CV_64F), lat(12, 16, CV_64F);
+    for (int v = 0; v < 12; ++v)
+      for (int u = 0; u < 16; ++u) lat.at<double>(v, u) = m.lat(v, u), lon.at<double>(v, u) = m.lon(v, u);
+    lon.convertTo(lon, depth);
+    lat.convertTo(lat, depth);
+    r.bands = {lon, lat};  // longitude first: only the names say which is which
+    r.band_names = std::move(names);
+    r.nodata = nodata;
+    return r;
+  };
+  io::write_geotiff(tmp("named.tif"), raster({"Longitude", "Latitude"}, CV_64F));
+  EXPECT_EQ(error_of_pair(tmp("tgt.npz"), tmp("named.tif")), "");
+  {
+    eval::EvalOptions o;
+    o.gt = tmp("tgt.npz");
+    o.pred = tmp("named.tif");
+    o.progress = false;
+    const eval::EvalReport r = eval::run_eval(o);
+    ASSERT_TRUE(r.rows.at(0).dense);
+    EXPECT_LT(r.rows.at(0).dense->mean_m, 1e-6);  // the same map
+  }
+  // float32 degrees (0.4 m steps at this latitude) with a nodata value: those pixels are left out.
+  io::GeoRaster f32 = raster({"lon", "lat"}, CV_32F, -9999.0);
+  f32.bands[1](cv::Rect(0, 0, 4, 12)).setTo(-9999.0);
+  io::write_geotiff(tmp("f32.tif"), f32);
+  const io::LatLonMap got = io::read_prediction(tmp("f32.tif"));
+  size_t valid = 0;
+  for (const uint8_t v : got.valid.data) valid += v;
+  EXPECT_EQ(valid, size_t(12 * 12));
+  EXPECT_NEAR(got.lat(5, 5), m.lat(5, 5), 1e-5);
+  EXPECT_EQ(error_of_pair(tmp("tgt.npz"), tmp("f32.tif")), "");
+  // Unnamed bands are a guess, integers are whole degrees.
+  io::write_geotiff(tmp("unnamed.tif"), raster({"", ""}, CV_64F));
+  EXPECT_TRUE(contains(error_of_pair(tmp("tgt.npz"), tmp("unnamed.tif")), "no bands named lat and lon"));
+  io::write_geotiff(tmp("int.tif"), raster({"lon", "lat"}, CV_32S));
+  EXPECT_TRUE(contains(error_of_pair(tmp("tgt.npz"), tmp("int.tif")), "holds integers"));
+  // skyreg's statement of the model, as latlon.tif carries it from a perspective reference.
+  io::GeoRaster on_wgs84 = raster({"lon_deg", "lat_deg"}, CV_64F);
+  on_wgs84.metadata = {{"SKYREG_LATLON_EARTH", "wgs84"}};
+  io::write_geotiff(tmp("wgs84.tif"), on_wgs84);
+  EXPECT_TRUE(contains(error_of_pair(tmp("tgt.npz"), tmp("wgs84.tif")), "are not compared"));
+  // Folder mode: NAME.tif is the prediction of NAME.npz.
+  const fs::path gt = tmp("tif_gt"), pred = tmp("tif_pred");
+  fs::create_directories(gt);
+  fs::create_directories(pred);
+  fs::copy_file(tmp("tgt.npz"), gt / "view_7.npz", fs::copy_options::overwrite_existing);
+  fs::copy_file(tmp("named.tif"), pred / "view_7.tif", fs::copy_options::overwrite_existing);
+  eval::EvalOptions o;
+  o.gt = gt.string();
+  o.pred = pred.string();
+  o.progress = false;
+  const eval::EvalReport r = eval::run_eval(o);
+  ASSERT_EQ(r.rows.size(), 1u);
+  EXPECT_FALSE(r.rows[0].missing);
+  EXPECT_EQ(r.rows[0].dense_error, "");
 }
 
 // Folder mode: two ground-truth files of one name in different folders and one prediction of that

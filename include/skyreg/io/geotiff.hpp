@@ -57,6 +57,9 @@ cv::Mat no_data(const cv::Mat& band, const std::optional<double>& nodata);
 // or transparent (0) in the alpha band or mask. Needs the pixels.
 cv::Mat imagery_mask(const GeoRaster& r);
 
+// A dataset metadata item of the file ("" when it has none), e.g. the SKYREG_EARTH skyreg writes.
+std::string read_metadata_item(const std::string& path, const std::string& key);
+
 // Reads all bands as stored. Throws a clear error for a missing or unreadable file. Without
 // `read_pixels`, only the size, georeferencing and band names (`bands` stays empty).
 GeoRaster read_georaster(const std::string& path, bool read_pixels = true);

@@ -75,6 +75,18 @@ LatLonMap gps_from_frame(const FrameNpz& f, const geo::EarthModel& earth, int th
 // Prediction layouts, in the reference evaluator's order: lat+lon | lat_deg+lon_deg | gps (H,W,>=2) |
 // arr_0 (H,W,>=2); mask from valid_mask | valid | finite lat & lon.
 LatLonMap read_prediction_npz(const std::string& path);
+// A prediction as a GeoTIFF (or any raster GDAL reads): bands named lat and lon by their descriptions
+// (lat_deg, latitude, ... as skyreg's latlon.tif and most writers name them; unnamed bands are refused,
+// since their order is a guess), float32 or float64; the mask from a band named valid, else finite
+// values that are not the nodata value.
+LatLonMap read_prediction_raster(const std::string& path);
+// A TIFF by its first bytes (classic or BigTIFF).
+bool is_tiff_file(const std::string& path);
+// Either of the above, by the file's content: a TIFF is read as a raster, anything else as an NPZ.
+LatLonMap read_prediction(const std::string& path);
+// The Earth model a prediction file states its lat/lon on (an NPZ's earth_wgs84 / mean_earth_radius_m,
+// a GeoTIFF's SKYREG_LATLON_EARTH), or nullopt when it states none.
+std::optional<geo::EarthModel> prediction_earth(const std::string& path);
 // Ground truth for the evaluator: frame NPZ (lat/lon computed on `earth`; valid where depth is finite
 // and > 0 and lat/lon finite) or eval NPZ (valid_mask & finite lat/lon). alt is left empty unless
 // `with_alt` (then an eval NPZ is read whole, camera included, and must have alt_m).
