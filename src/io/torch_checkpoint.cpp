@@ -5,6 +5,7 @@
 #include <zip.h>
 
 #include <algorithm>
+#include <filesystem>
 #include <cstring>
 
 #include "checkpoint_impl.hpp"
@@ -208,6 +209,9 @@ class TorchCheckpoint : public CheckpointReader::Impl {
         prefix_ = slash == std::string::npos ? "" : n.substr(0, slash + 1);
       }
     }
+    if (torchscript && std::filesystem::path(path).filename() == "optimizer.pt")
+      throw Error("skyreg train's optimiser state, not weights: the checkpoint's weights are the model.safetensors "
+                  "beside it");
     if (torchscript)
       throw Error("a TorchScript archive (torch.jit.save), not a checkpoint; save the model's state_dict() with "
                   "torch.save");

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "skyreg/io/checkpoint.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/train/trainer.hpp"
 #include "train/train_fixture.hpp"
@@ -179,6 +180,9 @@ TEST(Trainer, ARunsFolderKeepsItsRunAndItsOptions) {
   EXPECT_FALSE(fs::exists(a.out + "/checkpoints/step_00000003"));
   EXPECT_TRUE(fs::exists(a.out + "/checkpoints/step_00000006/optimizer.pt"));
   EXPECT_TRUE(fs::exists(a.out + "/checkpoints/step_00000008/optimizer.pt"));
+  EXPECT_NE(test::error_of([&] { io::CheckpointReader c(a.out + "/checkpoints/step_00000008/optimizer.pt"); })
+                .find("optimiser state, not weights"),
+            std::string::npos);  // as --weights or to model info: where the weights are
   // A folder spelt otherwise is the same data.
   o.steps = 9;
   o.data = {{data_folder() + "/.", 1.0}};
