@@ -258,21 +258,27 @@ Validation validate(const std::vector<std::unique_ptr<ValPair>>& pairs, std::sha
 }
 
 // The CSV logs keep only rows before `step` on resume (a crash may have logged steps past the
-// checkpoint, or half a line).
-void truncate_log(const fs::path& path, int64_t step) {
-  if (!fs::exists(path)) return;
+// checkpoint, or half a line). Returns the last kept row's last column (the training log's seconds,
+// which a resumed run goes on from), 0 when there is none.
+double truncate_log(const fs::path& path, int64_t step) {
+  if (!fs::exists(path)) return 0;
   std::ifstream in(path);
   std::string line, kept;
+  double last = 0;
   if (std::getline(in, line)) kept = line + "\n";  // the header
   while (std::getline(in, line)) {
     const auto comma = line.find(',');
     if (comma == std::string::npos) continue;
     try {
-      if (std::stoll(line.substr(0, comma)) < step && std::count(line.begin(), line.end(), ',') >= 3) kept += line + "\n";
+      if (std::stoll(line.substr(0, comma)) < step && std::count(line.begin(), line.end(), ',') >= 3) {
+        kept += line + "\n";
+        last = std::stod(line.substr(line.rfind(',') + 1));
+      }
     } catch (const std::logic_error&) {
     }
   }
   write_text_atomically(path.string(), kept);
+  return last;
 }
 
 }  // namespace
@@ -474,8 +480,9 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   rep.start_step = start;
 
   const fs::path log_path = out / "train_log.csv", val_path = out / "val_log.csv";
+  double seconds_before = 0;  // the training time the log holds already (a resumed run's)
   if (lead) {
-    truncate_log(log_path, start);
+    seconds_before = truncate_log(log_path, start);
     truncate_log(val_path, start + 1);
     if (!fs::exists(log_path)) write_text_atomically(log_path.string(), "step,epoch,lr,loss,regression,grad_norm,skipped,seconds\n");
     if (!fs::exists(val_path))
@@ -604,7 +611,7 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     if (lead) {
       char line[256];
       std::snprintf(line, sizeof line, "%lld,%lld,%.6g,%.6g,%.6g,%.6g,%d,%.2f\n", (long long)step, (long long)epoch, lr,
-                    loss_value, regression, norm, finite ? 0 : 1, secs);
+                    loss_value, regression, norm, finite ? 0 : 1, seconds_before + secs);
       log << line << std::flush;
       char note[96];
       std::snprintf(note, sizeof note, "loss %.4f  %.2f steps/s", loss_n ? loss_sum / loss_n : 0.0,

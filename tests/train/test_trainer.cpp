@@ -175,7 +175,9 @@ TEST(Trainer, ARunsFolderKeepsItsRunAndItsOptions) {
   EXPECT_EQ(r.start_step, 6);
   EXPECT_EQ(r.steps_done, 2);
   EXPECT_NE(weights(model), before);
-  EXPECT_EQ(csv(a.out + "/train_log.csv").size(), 9u);  // the header and steps 0..7 once each
+  const auto log = csv(a.out + "/train_log.csv");
+  ASSERT_EQ(log.size(), 9u);  // the header and steps 0..7 once each
+  EXPECT_GE(std::stod(log[7][7]), std::stod(log[6][7]));  // the seconds go on from the first run's
   // The newest two checkpoints by step are kept.
   EXPECT_FALSE(fs::exists(a.out + "/checkpoints/step_00000003"));
   EXPECT_TRUE(fs::exists(a.out + "/checkpoints/step_00000006/optimizer.pt"));
