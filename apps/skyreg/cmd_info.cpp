@@ -251,7 +251,7 @@ void print_drone_metadata(const std::string& path, int width, int height) {
 // The file's bands as stored: read_georaster adds a mask of the file's own as a band, and reads
 // colour-table indices as four colour bands.
 std::string stored_bands(const io::GeoRaster& g) {
-  if (g.palette) return "1 band of colour-table indices";
+  if (g.palette) return std::string("1 band of colour-table indices") + (g.mask_band ? " and a mask (no data where 0)" : "");
   return std::to_string(g.band_names.size() - (g.mask_band ? 1 : 0)) + " band(s)" +
          (g.mask_band ? " and a mask (no data where 0)" : "");
 }

@@ -221,7 +221,8 @@ int run_register(RegisterCli c) {
       if (priors.contains(k))
         which += std::string(which.empty() ? "" : " and ") + "--" + k + " " +
                  std::to_string(int(std::lround(priors[k].value(std::string(k) == "heading" ? "deg" : "px", 0.0)))) +
-                 (std::string(k) == "heading" ? " deg" : " px") + " (" + priors[k].value("from", std::string()) + ")";
+                 (std::string(k) == "heading" ? " deg" : " px") +
+                 (priors[k].value("from", std::string()).rfind("--", 0) == 0 ? "" : " (" + priors[k].value("from", std::string()) + ")");
     failed += "; the search kept to cameras that " + which + " allow" + (which.find(" and ") == std::string::npos ? "s" : "") +
               ": if that is not this photo's, try without it";
   }

@@ -170,11 +170,17 @@ DroneMetadata read_drone_metadata(const std::string& path) {
       } catch (const std::exception&) {
         converted.clear();  // XMP that does not convert adds nothing
       }
-      for (const auto& d : converted)
+      // The GPS tags as a whole, and only when the EXIF has no position: a latitude of one and a
+      // longitude of the other would be no one's position.
+      const bool exif_has_position = exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLatitude")) != exif.end() ||
+                                     exif.findKey(Exiv2::ExifKey("Exif.GPSInfo.GPSLongitude")) != exif.end();
+      for (const auto& d : converted) {
+        if (d.groupName() == "GPSInfo" && exif_has_position) continue;
         if (exif.findKey(Exiv2::ExifKey(d.key())) == exif.end()) {
           exif.add(d);
           from_xmp.insert(d.key());
         }
+      }
     }
     const auto text = [&](const char* key) {
       const auto d = exif.findKey(Exiv2::ExifKey(key));
@@ -196,7 +202,7 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     const std::string gps_source = from_xmp.count("Exif.GPSInfo.GPSLatitude") ? "XMP exif:GPS" : "EXIF GPS";
     if (has_lat != has_lon) {
       m.problems.push_back("malformed " + gps_source + ": a latitude without a longitude or the reverse");
-    } else if (no_fix) {
+    } else if (has_lat && no_fix) {
       // The maker's XMP position (below), from its own record of the flight, stands; info shows which.
       m.problems.push_back("EXIF GPSStatus is V: the receiver had no fix (its EXIF position is not used)");
     } else if (has_lat) {

@@ -215,13 +215,15 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
     r.overviews = g.GDALGetOverviewCount(band);
     g.GDALGetBlockSize(band, &r.block_width, &r.block_height);
   }
-  if (!r.palette && !r.alpha_band) {
+  if (!r.alpha_band) {
     // A mask of the file's own (not one GDAL derives from nodata or an alpha band, nor "all valid").
     const int flags = g.GDALGetMaskFlags(g.GDALGetRasterBand(ds, 1));
     if ((flags & GMF_PER_DATASET) && !(flags & (GMF_ALPHA | GMF_NODATA | GMF_ALL_VALID))) {
       r.mask_band = true;
-      r.band_names.emplace_back("mask");
-      r.alpha_band = int(r.band_names.size());
+      if (!r.palette) {  // a colour table's goes into the alpha band its colours are read with
+        r.band_names.emplace_back("mask");
+        r.alpha_band = int(r.band_names.size());
+      }
     }
   }
   find_colour_bands(ds, r);
@@ -264,6 +266,18 @@ void read_bands(const std::string& path, GDALDatasetH ds, int x0, int y0, int w,
                 GeoRaster& r) {
   const auto& g = gdal();
   const int stored = r.palette ? 1 : int(r.band_names.size()) - (r.mask_band ? 1 : 0);
+  const auto read_mask = [&] {
+    GDALRasterBandH mask = g.GDALGetMaskBand(g.GDALGetRasterBand(ds, 1));
+    cv::Mat m(out_h, out_w, CV_8U);
+    GDALRasterIOExtraArg extra;
+    INIT_RASTERIO_EXTRA_ARG(extra);
+    extra.eResampleAlg = out_w == w && out_h == h ? GRIORA_NearestNeighbour : GRIORA_Average;
+    if (g.GDALRasterIOEx(mask, GF_Read, x0, y0, w, h, m.data, out_w, out_h, GDT_Byte, 0, 0, &extra) != CE_None)
+      fail(path, "cannot read its mask: " + gdal_error(g));
+    // A smaller read averages the mask: a pixel partly outside it blends in the black it hides, so
+    // only pixels wholly inside have imagery.
+    return cv::Mat(m == 255);
+  };
   for (int b = 1; b <= stored; ++b) {
     GDALRasterBandH band = g.GDALGetRasterBand(ds, b);
     const int depth = cv_depth(g.GDALGetRasterDataType(band));
@@ -277,22 +291,12 @@ void read_bands(const std::string& path, GDALDatasetH ds, int x0, int y0, int w,
     if (r.palette) {
       r.bands = expand_palette(band, m, r.nodata);
       r.nodata.reset();  // an index, now the alpha band's 0
+      if (r.mask_band) r.bands[3].setTo(0, read_mask() == 0);
       return;
     }
     r.bands.push_back(m);
   }
-  if (r.mask_band) {
-    GDALRasterBandH mask = g.GDALGetMaskBand(g.GDALGetRasterBand(ds, 1));
-    cv::Mat m(out_h, out_w, CV_8U);
-    GDALRasterIOExtraArg extra;
-    INIT_RASTERIO_EXTRA_ARG(extra);
-    extra.eResampleAlg = out_w == w && out_h == h ? GRIORA_NearestNeighbour : GRIORA_Average;
-    if (g.GDALRasterIOEx(mask, GF_Read, x0, y0, w, h, m.data, out_w, out_h, GDT_Byte, 0, 0, &extra) != CE_None)
-      fail(path, "cannot read its mask: " + gdal_error(g));
-    // A smaller read averages the mask: a pixel partly outside it blends in the black it hides, so
-    // only pixels wholly inside have imagery.
-    r.bands.push_back(m == 255);
-  }
+  if (r.mask_band) r.bands.push_back(read_mask());
 }
 }  // namespace
 

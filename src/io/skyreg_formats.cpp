@@ -396,6 +396,10 @@ LatLonMap read_prediction_raster(const std::string& path) {
         if (!(std::isfinite(a) && a != 0)) m.valid(y, x) = 0;
       }
   }
+  if (r.mask_band)  // the file's own mask hides pixels too
+    for (int y = 0; y < r.height; ++y)
+      for (int x = 0; x < r.width; ++x)
+        if (!r.bands.back().at<uint8_t>(y, x)) m.valid(y, x) = 0;
   check_prediction(path, m);
   return m;
 }
@@ -412,7 +416,7 @@ std::optional<geo::EarthModel> prediction_earth(const std::string& path) {
     try {
       return geo::EarthModel::parse(e);
     } catch (const Error&) {
-      fail(path, "SKYREG_LATLON_EARTH is '" + e + "', not sphere or wgs84");
+      fail(path, "SKYREG_LATLON_EARTH is '" + e + "', not an Earth model skyreg knows (sphere, sphere:R, wgs84)");
     }
   }
   return declared_earth(NpzReader(path), path);

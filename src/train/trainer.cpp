@@ -305,7 +305,9 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   const fs::path out(o.out);
   ensure_directory(out.string());
   if (fs::is_directory(out / "checkpoints")) remove_stale_temporaries((out / "checkpoints").string());  // a killed save's
-  if (lead && !o.resume && (fs::exists(out / "train_log.csv") || newest_checkpoint(out)))
+  // Every rank checks (each would otherwise wait for rank 0 at the rendezvous); rank 0 writes the log
+  // only after every rank has passed this, at the first broadcast.
+  if (!o.resume && (fs::exists(out / "train_log.csv") || newest_checkpoint(out)))
     fail(out.string(), "holds a training run already" +
                            (newest_checkpoint(out) ? " (" + newest_checkpoint(out)->filename().string() + ")" : std::string()) +
                            ": give --resume to go on with it, or another --out (a new run would overwrite its logs and "
@@ -414,9 +416,11 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
       {"batch", o.batch},    {"accum", o.accum},   {"world_size", world},    {"lr", o.lr},
       {"warmup", o.warmup},  {"weight_decay", o.weight_decay}, {"clip", o.clip}, {"size", o.long_side},
       {"alpha", o.alpha},    {"norm", o.norm},     {"seed", o.seed},         {"crop_min", o.crop_min},
-      {"jitter", o.jitter}};
+      {"jitter", o.jitter},  {"freeze", o.freeze}, {"beta1", o.beta1}, {"beta2", o.beta2},
+      {"min_lr_ratio", o.min_lr_ratio}, {"epoch_pairs", o.epoch_pairs}};
   nlohmann::json sources = nlohmann::json::array();
-  for (const auto& s : o.data) sources.push_back({{"dir", s.dir}, {"weight", s.weight}});
+  for (const auto& s : o.data)  // as absolute paths: a resume from another working folder is the same data
+    sources.push_back({{"dir", fs::weakly_canonical(fs::absolute(s.dir)).string()}, {"weight", s.weight}});
   meta_options["data"] = sources;
   int64_t start = 0;
   TrainReport rep;
@@ -428,7 +432,7 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
       start = state.at("step").get<int64_t>();
       if (start > o.steps)
         fail(ck->string(), "is at step " + std::to_string(start) + ", past --steps " + std::to_string(o.steps) +
-                               " (give --steps above it to train on)");
+                               " (give --steps of at least that)");
       // The run's own options (checkpoints since they were recorded): another value would change the
       // run halfway without a word in its metadata. --steps may grow; the schedule follows it.
       if (state.contains("options")) {
@@ -507,11 +511,20 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     save_weights(tmp / "model.safetensors", step, nullptr);
     torch::serialize::OutputArchive archive;
     optimizer.save(archive);
-    // Into memory, then to the file with its errors checked: libtorch's file writer reports a full
-    // disk from a destructor, which aborts the process.
-    std::ostringstream bytes;
-    archive.save_to(bytes);
-    write_text_atomically((tmp / "optimizer.pt").string(), bytes.str());
+    // Through a writer of our own whose errors are checked after: libtorch's file writer reports a
+    // full disk from a destructor, which aborts the process. (Not through memory: the full network's
+    // optimiser state is gigabytes.)
+    const std::string opt_path = (tmp / "optimizer.pt").string();
+    std::FILE* f = std::fopen(opt_path.c_str(), "wb");
+    if (!f) fail(opt_path, "cannot create it");
+    bool write_failed = false;
+    archive.save_to([&](const void* data, size_t n) -> size_t {
+      if (!write_failed && std::fwrite(data, 1, n, f) != n) write_failed = true;
+      return n;  // a short count would make libtorch throw from its destructor
+    });
+    if (std::fflush(f) != 0 || std::ferror(f)) write_failed = true;
+    if (std::fclose(f) != 0) write_failed = true;
+    if (write_failed) fail(opt_path, "write failed (disk full?)");
     io::write_json((tmp / "state.json").string(),
                    {{"step", step}, {"skipped_steps", rep.skipped_steps}, {"options", meta_options}});
     const fs::path final_dir = dir / step_name(step);
@@ -530,9 +543,11 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
     for (size_t i = 0; i + 1 < old.size(); ++i) fs::remove_all(old[i].second);
   };
 
-  if (start == o.steps) {  // a finished run resumed: its files stay as they are
+  if (start == o.steps) {  // a finished run resumed: nothing to train
     if (lead) std::fprintf(stderr, "train: the run is at step %lld = --steps already; nothing to train\n", (long long)start);
     rep.model_path = (out / "model.safetensors").string();
+    // Killed after its last checkpoint and before the final weights: they are the checkpoint's.
+    if (lead && !fs::exists(rep.model_path)) save_weights(rep.model_path, o.steps, nullptr);
     return rep;
   }
 

@@ -895,6 +895,27 @@ TEST(RealReferences, StoredNumbersColourTablesAndMirroredGridsAreReadAsWhatTheyM
     EXPECT_EQ(cv::countNonZero(p.bands[3] == 0), cv::countNonZero(g.bands[0] == index));
     EXPECT_EQ(p.bands[3].at<uint8_t>(g.height / 2, g.width / 2), 0);
   }
+  // With a mask of its own (the left quarter masked): those pixels are transparent too.
+  {
+    const std::string two = (scratch() / "pal_and_mask.vrt").string(), masked = (scratch() / "pal_masked.tif").string();
+    const io::GeoRaster g = io::read_georaster(grey);
+    io::GeoRaster m = g;
+    m.bands[0] = cv::Mat(g.height, g.width, CV_8U, cv::Scalar(255));
+    m.bands[0](cv::Rect(0, 0, g.width / 4, g.height)).setTo(0);
+    const std::string mask_tif = (scratch() / "pal_mask_values.tif").string();
+    io::write_geotiff(mask_tif, m);
+    std::string vrt = read_text_file(pal_vrt);  // the colour table's VRT with the mask's values as band 2
+    const size_t end = vrt.rfind("</VRTDataset>");
+    ASSERT_NE(end, std::string::npos);
+    vrt.insert(end, "<VRTRasterBand dataType=\"Byte\" band=\"2\"><SimpleSource><SourceFilename relativeToVRT=\"0\">" +
+                        mask_tif + "</SourceFilename><SourceBand>1</SourceBand></SimpleSource></VRTRasterBand>");
+    std::ofstream(two) << vrt;
+    ASSERT_EQ(sh("gdal_translate -q -b 1 -mask 2 " + two + " " + masked).code, 0);
+    const io::GeoRaster p = io::read_georaster(masked);
+    ASSERT_TRUE(p.palette && p.mask_band);
+    ASSERT_EQ(p.bands.size(), 4u);
+    EXPECT_EQ(cv::countNonZero(p.bands[3] == 0), (g.width / 4) * g.height);
+  }
   expect_one_error_line(run("register --query " + query_png(d) + " --reference " + tile + " --dem " + pal +
                             " --method homography --out " + (scratch() / "pal_dsm").string()),
                         "is a colour-table image, not heights");
@@ -1052,6 +1073,24 @@ TEST(RealReferences, GpsAndFocalAsCamerasAndExportersWriteThemAreReadAsTheyMean)
     EXPECT_NEAR(*m.lon_deg, c.lon, 1e-7);
     ASSERT_TRUE(m.focal_35mm);
     EXPECT_EQ(*m.focal_35mm, double(std::lround(f35)));
+  }
+  {  // EXIF's latitude without a longitude, XMP's longitude: one position is not made of two
+    const io::DroneMetadata m = variant("half_and_half.jpg", [&](const std::string& f) {
+      erase_metadata(f, {"Exif.GPSInfo.GPSLongitude", "Exif.GPSInfo.GPSLongitudeRef"});
+      set_xmp(f, "Xmp.exif.GPSLongitude", "8,30.5W");
+    });
+    EXPECT_FALSE(m.lat_deg);
+    ASSERT_EQ(m.problems.size(), 1u);
+    EXPECT_NE(m.problems[0].find("a latitude without a longitude"), std::string::npos) << m.problems[0];
+  }
+  {  // a void fix and no position at all: nothing unusable to report
+    const io::DroneMetadata m = variant("void_no_gps.jpg", [&](const std::string& f) {
+      erase_metadata(f, {"Exif.GPSInfo.GPSLatitude", "Exif.GPSInfo.GPSLatitudeRef", "Exif.GPSInfo.GPSLongitude",
+                         "Exif.GPSInfo.GPSLongitudeRef"});
+      set_exif(f, "Exif.GPSInfo.GPSStatus", std::string("V"));
+    });
+    EXPECT_FALSE(m.lat_deg);
+    EXPECT_TRUE(m.problems.empty()) << m.problems_text();
   }
   {  // resized to this size from 2x, the EXIF size updated, the calibrated focal the camera's
     const io::DroneMetadata m = variant("resized_updated.jpg", [&](const std::string& f) {

@@ -189,6 +189,12 @@ TEST(Trainer, ARunsFolderKeepsItsRunAndItsOptions) {
   o.steps = 9;
   o.data = {{data_folder() + "/.", 1.0}};
   EXPECT_EQ(train::run_training(o).start_step, 8);
+  // Killed after its last checkpoint, before the final weights: a resume at --steps writes them.
+  fs::remove(model);
+  EXPECT_EQ(train::run_training(o).steps_done, 0);
+  EXPECT_EQ(weights(model), weights(a.out + "/checkpoints/step_00000009/model.safetensors"));
+  o.freeze = {"heads"};
+  EXPECT_NE(test::error_of([&] { train::run_training(o); }).find("freeze [] -> [\"heads\"]"), std::string::npos);
 }
 
 TEST(Trainer, BadInputGivesClearErrors) {

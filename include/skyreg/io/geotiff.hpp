@@ -33,7 +33,8 @@ struct GeoRaster {
   std::string rgb_from = "first three";
   // As read: the file has a per-dataset mask of its own (a GeoTIFF's internal mask, as JPEG-compressed
   // orthophotos carry, or a .msk file), read as a last band named "mask" (0 = no data) and taken as
-  // the alpha band. GDAL's masks from nodata or an alpha band are not this (they are read as such).
+  // the alpha band (a colour table's is taken into the alpha band its colours are read with). GDAL's
+  // masks from nodata or an alpha band are not this (they are read as such).
   bool mask_band = false;
   // Band 1's scale and offset (value = stored * scale + offset), as read; read_bands gives stored values.
   double scale = 1, offset = 0;
