@@ -60,7 +60,9 @@ void print_camera(const camera::PinholeCamera& cam, const geo::EarthModel& earth
   }
   print_geodetic(("camera centre (" + earth.name() + ")").c_str(), earth.to_geodetic(cam.center()));
   const Eigen::Vector3d c = cam.center(), up = c.normalized(), axis = cam.optical_axis_world();
-  std::printf("optical axis: %.1f deg below the horizon\n", std::asin(-axis.dot(up)) * 180 / M_PI);
+  const double below = std::asin(std::clamp(-axis.dot(up), -1.0, 1.0)) * 180 / M_PI;
+  if (below >= 0) std::printf("optical axis: %.1f deg below the horizon\n", below);
+  else std::printf("optical axis: %.1f deg ABOVE the horizon (no view of the ground: another rotation convention?)\n", -below);
 }
 
 int info_npz(const std::string& path) {

@@ -79,6 +79,9 @@ void check_same_earth(const std::string& gt_path, const std::string& pred_path, 
   {
     const io::NpzReader z(gt_path);
     if (io::classify_npz(z) == io::NpzKind::Frame) {
+      // Its lat/lon are computed on --earth: one its ECEF is not on (if it says) would move them.
+      if (const auto on = io::declared_earth(z, gt_path); on && on->is_sphere() != opt.earth.is_sphere())
+        fail(gt_path, "is a frame whose camera is in ECEF on " + on->name() + ": give --earth " + on->name());
       gt_earth = opt.earth;
     } else {
       gt_earth = io::declared_earth(z, gt_path);

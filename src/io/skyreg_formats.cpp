@@ -153,7 +153,10 @@ camera::PinholeCamera EvalNpz::camera() const {
 FrameNpz read_frame_npz(const std::string& path) {
   NpzReader z(path);
   for (const char* k : {"depth", "fov_vertical", "pos_ecef", "rot_euler_xyz_deg"})
-    if (!z.has(k)) fail(path, std::string("not a SkyReg frame NPZ: missing array '") + k + "'");
+    if (!z.has(k))
+      fail(path, std::string("not a SkyReg frame NPZ: missing array '") + k + "' (a frame holds depth (H, W) in metres "
+                 "along the optical axis, fov_vertical in degrees, pos_ecef (3) in metres and rot_euler_xyz_deg (3), "
+                 "camera-to-world, OpenCV axes; its principal point is the image centre)");
   FrameNpz f;
   f.depth = read_raster(z, "depth");
   f.fov_vertical_deg = read_scalar(z, "fov_vertical");
@@ -171,6 +174,29 @@ FrameNpz read_frame_npz(const std::string& path) {
     fail(path, "fov_vertical must be in (0, 180) degrees, got " + std::to_string(f.fov_vertical_deg));
   if (!f.pos_ecef.allFinite()) fail(path, "pos_ecef contains NaN or infinity");
   if (!f.rot_euler_xyz_deg.allFinite()) fail(path, "rot_euler_xyz_deg contains NaN or infinity");
+  f.earth = declared_earth(z, path);
+  // A camera stated twice must agree: K and cam2world are not read (the camera is fov_vertical,
+  // pos_ecef and rot_euler_xyz_deg, principal point at the centre), so another principal point, say
+  // of a cropped view, would be silently replaced.
+  const camera::PinholeCamera cam = f.camera();
+  for (const char* k : {"intrinsics", "K"}) {
+    if (!z.has(k)) continue;
+    const Eigen::Matrix3d K = read_matrix<3, 3>(z, k);
+    if (!((K - cam.K).cwiseAbs().maxCoeff() <= 0.5))
+      fail(path, std::string("its '") + k + "' (fx " + std::to_string(K(0, 0)) + ", cx " + std::to_string(K(0, 2)) +
+                     ", cy " + std::to_string(K(1, 2)) + ") is not the camera its fov_vertical gives (fx " +
+                     std::to_string(cam.K(0, 0)) + ", cx " + std::to_string(cam.K(0, 2)) + ", cy " +
+                     std::to_string(cam.K(1, 2)) + "): a frame's principal point is the image centre, so this view "
+                     "cannot be described by one (crop or pad it to centre its principal point)");
+  }
+  if (z.has("cam2world")) {
+    const Eigen::Matrix4d P = read_matrix<4, 4>(z, "cam2world");
+    const double dr = (P.topLeftCorner<3, 3>() - cam.cam2world.topLeftCorner<3, 3>()).cwiseAbs().maxCoeff();
+    const double dt = (P.topRightCorner<3, 1>() - cam.cam2world.topRightCorner<3, 1>()).norm();
+    if (!(dr <= 1e-4 && dt <= 0.01))
+      fail(path, "its 'cam2world' is not the camera of pos_ecef and rot_euler_xyz_deg (" + std::to_string(dt) +
+                     " m and a rotation apart): world-to-camera, or another convention?");
+  }
   return f;
 }
 
@@ -185,6 +211,13 @@ void write_frame_npz(const std::string& path, const FrameNpz& f, bool compress) 
   w.add("rot_euler_xyz_deg", NdArray::from_vector(std::vector<double>{f.rot_euler_xyz_deg.x(), f.rot_euler_xyz_deg.y(),
                                                                        f.rot_euler_xyz_deg.z()},
                                                    {3}));
+  if (f.earth && f.earth->is_sphere()) {
+    w.add("mean_earth_radius_m", NdArray::scalar(f.earth->equatorial_radius_m()));
+  } else if (f.earth) {
+    NdArray flag(DType::Bool, {});
+    flag.bytes[0] = 1;
+    w.add("earth_wgs84", flag);
+  }
   w.close();
 }
 

@@ -100,6 +100,38 @@ void GeoReference::tile_pixels(size_t n, const double* lat, const double* lon, d
   }
 }
 
+namespace {
+// Depths that are not metres along the optical axis put the points where no ground is: millimetres
+// tens of km under the surface, a nodata sentinel (65535, 1e10) far off, inverse depth at the camera.
+// Refused, rather than lat/lon of places that are not there.
+void check_depth_is_metres(const GeoReference& r, const io::FrameNpz& f, const std::string& path) {
+  std::vector<double> depths;
+  size_t off_earth = 0, valid = 0;
+  double worst = 0;
+  for (size_t i = 0; i < r.valid.size(); ++i) {
+    if (!r.valid.data[i]) continue;
+    ++valid;
+    depths.push_back(f.depth.data[i]);
+    const double a = r.geodetic.alt.data[i];
+    if (!(a > -1000 && a < 10000)) {  // the Dead Sea shore to above Everest, with room
+      ++off_earth;
+      if (!(std::abs(a) <= std::abs(worst))) worst = a;
+    }
+  }
+  if (valid == 0) return;
+  std::nth_element(depths.begin(), depths.begin() + long(depths.size() / 2), depths.end());
+  const double median = depths[depths.size() / 2];
+  if (median < 1)
+    fail(path, "its median depth is " + std::to_string(median) + " m: depth is metres along the optical axis, "
+               "not inverse depth or another unit");
+  if (off_earth > valid / 100)
+    fail(path, std::to_string(off_earth) + " of " + std::to_string(valid) + " pixels' depths put their points up to " +
+                   std::to_string(int(std::lround(std::abs(worst) / 1000))) + " km " + (worst < 0 ? "below" : "above") +
+                   " the Earth's surface: depth is metres along the optical axis (millimetres? a nodata value? "
+                   "give those pixels 0 or NaN)");
+}
+}  // namespace
+
 GeoReference load_frame_reference(const std::string& image, const std::string& frame_npz,
                                   const geo::EarthModel& earth) {
   const io::FrameNpz f = io::read_frame_npz(frame_npz);
@@ -109,8 +141,18 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
   if (r.bgr.cols != f.width() || r.bgr.rows != f.height())
     fail(image, "image is " + std::to_string(r.bgr.cols) + "x" + std::to_string(r.bgr.rows) + " but " + frame_npz +
                     " describes " + std::to_string(f.width()) + "x" + std::to_string(f.height()));
+  if (f.earth && f.earth->is_sphere() != earth.is_sphere())
+    fail(frame_npz, "stores its camera in ECEF on " + f.earth->name() + "; --earth " + earth.name() +
+                        " would put its points tens of km off (give --earth " + f.earth->name() + ")");
   const camera::PinholeCamera cam = f.camera();
   if (const std::string p = cam.problem(); !p.empty()) fail(frame_npz, p);
+  // A view of the ground looks down: an axis above the horizon is a camera read in another
+  // convention (radians for degrees, OpenGL axes, world-to-camera).
+  const Eigen::Vector3d up = cam.center().normalized(), axis = cam.rotation().col(2);
+  if (const double elevation = std::asin(std::clamp(axis.dot(up), -1.0, 1.0)) * 180 / M_PI; elevation > 0)
+    fail(frame_npz, "its camera looks " + std::to_string(int(std::lround(elevation))) +
+                        " deg above the horizon, which no view of the ground does (rot_euler_xyz_deg is in degrees, "
+                        "camera-to-world, OpenCV axes: x right, y down, z forward)");
   r.ecef = Raster<Eigen::Vector3d>(f.height(), f.width(), Eigen::Vector3d::Constant(std::nan("")));
   r.valid = Raster<uint8_t>(f.height(), f.width(), 0);
   for (int v = 0; v < f.height(); ++v)
@@ -125,6 +167,7 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
   r.surface.kind = "depth";
   r.surface.path = frame_npz;
   r.update_geodetic();
+  check_depth_is_metres(r, f, frame_npz);
   return r;
 }
 

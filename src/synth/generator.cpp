@@ -179,6 +179,7 @@ SynthSummary run_synth(const SynthOptions& o) {
       fr.fov_vertical_deg = fov_v;
       fr.pos_ecef = cam.center();
       fr.rot_euler_xyz_deg = camera::euler_xyz_intrinsic_deg_from_rotation(cam.rotation());
+      fr.earth = o.earth;  // the model its ECEF is on, stated
       io::write_frame_npz((dir / "GT_Sat_NPZ" / "sat_000.npz").string(), fr);
       io::write_image((dir / "GT_Sat_Images" / "sat_000.png").string(), v.bgr);
       reference_image = v.bgr;
@@ -216,6 +217,7 @@ SynthSummary run_synth(const SynthOptions& o) {
         fr.fov_vertical_deg = fov_v;
         fr.pos_ecef = cam.center();
         fr.rot_euler_xyz_deg = camera::euler_xyz_intrinsic_deg_from_rotation(cam.rotation());
+        fr.earth = o.earth;  // the model its ECEF is on, stated
         npz_rel = name + "/GT_NPZ/" + qn + ".npz";
         png_rel = name + "/GT_Images/" + qn + ".png";
         io::write_frame_npz((fs::path(o.out) / npz_rel).string(), fr);

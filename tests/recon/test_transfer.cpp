@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <filesystem>
+#include <functional>
 #include <random>
 
 #include "skyreg/core/error.hpp"
@@ -11,6 +12,8 @@
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/io/skyreg_formats.hpp"
+#include "skyreg/io/npz.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/synth/generator.hpp"
 #include "test_util.hpp"
@@ -106,6 +109,68 @@ TEST(Transfer, PointsHiddenFromAPerspectiveReferenceAreNotGivenItsLatLon) {
   EXPECT_LT(e.p95_m, 3.0);  // 13.6 m when hidden points took the lat/lon of what hides them
   EXPECT_LT(e.max_m, 5.0);  // 32.5 m
   EXPECT_GT(t.valid, 400u);  // the views overlap on 5% of the query
+}
+
+// A perspective reference whose file means something else than a frame does is refused, not used:
+// depth in millimetres, inverse depth, a nodata sentinel, a camera that looks up (radians for
+// degrees), a K that is not the frame's centred one, a cam2world of another camera, another Earth.
+TEST(Reference, PerspectiveFramesThatMeanSomethingElseAreRefused) {
+  const std::string d = make_data("suburban");
+  const auto m = io::read_json(d + "/manifest.json");
+  const std::string ref = d + "/" + m["pairs"][0]["reference"].get<std::string>();
+  const std::string img = std::filesystem::path(ref).parent_path().parent_path().string() + "/GT_Sat_Images/" +
+                          std::filesystem::path(ref).stem().string() + ".png";
+  const io::FrameNpz f = io::read_frame_npz(ref);
+  ASSERT_TRUE(f.earth && f.earth->is_sphere());  // synth states its model
+  EXPECT_NO_THROW(load_frame_reference(img, ref, geo::EarthModel::sphere()));
+  EXPECT_NE(test::error_of([&] { load_frame_reference(img, ref, geo::EarthModel::wgs84()); }).find("give --earth sphere"),
+            std::string::npos);
+  const auto matrix = [](const auto& M) {  // row-major, as numpy stores it
+    std::vector<double> v;
+    for (int r = 0; r < M.rows(); ++r)
+      for (int c = 0; c < M.cols(); ++c) v.push_back(M(r, c));
+    return io::NdArray::from_vector(v, {int64_t(M.rows()), int64_t(M.cols())});
+  };
+  const auto variant = [&](const std::string& name, const std::function<void(io::FrameNpz&)>& edit,
+                           const std::function<void(io::NpzWriter&)>& extra = nullptr) {
+    io::FrameNpz g = f;
+    edit(g);
+    const std::string path = test::temp_path("transfer", name + ".npz");
+    io::write_frame_npz(path, g, false);
+    if (extra) {  // the frame's arrays and more
+      io::NpzReader z(path);
+      io::NpzWriter w(path, false);
+      for (const auto& k : z.keys()) w.add(k, z.read(k));
+      extra(w);
+      w.close();
+    }
+    return test::error_of([&] { load_frame_reference(img, path, geo::EarthModel::sphere()); });
+  };
+  EXPECT_NE(variant("mm", [](io::FrameNpz& g) { for (double& z : g.depth.data) z *= 1000; }).find("km below the Earth's surface"),
+            std::string::npos);
+  EXPECT_NE(variant("inverse", [](io::FrameNpz& g) { for (double& z : g.depth.data) z = 1 / z; }).find("median depth"),
+            std::string::npos);
+  EXPECT_NE(variant("sentinel", [](io::FrameNpz& g) {
+              for (size_t i = 0; i < g.depth.size() / 10; ++i) g.depth.data[i] = 1e10;
+            }).find("a nodata value?"),
+            std::string::npos);
+  EXPECT_EQ(variant("zero_nodata", [](io::FrameNpz& g) {
+              for (size_t i = 0; i < g.depth.size() / 10; ++i) g.depth.data[i] = 0;
+            }), "");
+  EXPECT_NE(variant("radians", [](io::FrameNpz& g) { g.rot_euler_xyz_deg *= M_PI / 180; }).find("above the horizon"),
+            std::string::npos);
+  const camera::PinholeCamera cam = f.camera();
+  Eigen::Matrix3d off = cam.K;
+  off(0, 2) += 40;  // a crop's principal point
+  EXPECT_NE(variant("off_centre", [](io::FrameNpz&) {}, [&](io::NpzWriter& w) { w.add("intrinsics", matrix(off)); })
+                .find("principal point is the image centre"),
+            std::string::npos);
+  EXPECT_EQ(variant("same_K", [](io::FrameNpz&) {}, [&](io::NpzWriter& w) { w.add("intrinsics", matrix(cam.K)); }),
+            "");
+  const Eigen::Matrix4d w2c = cam.cam2world.inverse();
+  EXPECT_NE(variant("w2c", [](io::FrameNpz&) {}, [&](io::NpzWriter& w) { w.add("cam2world", matrix(w2c)); })
+                .find("world-to-camera"),
+            std::string::npos);
 }
 
 TEST(Transfer, NoisyBackboneDegradesSmoothlyAndScaleDoesNotMatter) {

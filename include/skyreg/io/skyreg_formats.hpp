@@ -42,6 +42,9 @@ struct FrameNpz {  // Landmark/Suburban GT_NPZ and GT_Sat_NPZ
   double fov_vertical_deg = 0;
   Eigen::Vector3d pos_ecef = Eigen::Vector3d::Zero();
   Eigen::Vector3d rot_euler_xyz_deg = Eigen::Vector3d::Zero();
+  // The model its ECEF is on when the file states it (skyreg's own, as its eval NPZ do: earth_wgs84 /
+  // mean_earth_radius_m); SkyReg-Bench's frames state none (they are on the sphere).
+  std::optional<geo::EarthModel> earth;
   int width() const { return depth.cols; }
   int height() const { return depth.rows; }
   camera::PinholeCamera camera() const;
