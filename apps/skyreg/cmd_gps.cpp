@@ -41,9 +41,15 @@ int run_gps(const GpsOptions& o) {
   std::string earth_name;
   std::optional<geo::EarthModel> on;
   if (kind == io::NpzKind::Frame) {
-    const geo::EarthModel earth = geo::EarthModel::parse(o.earth.empty() ? "sphere" : o.earth);
-    m = io::gps_from_frame(io::read_frame_npz(o.frame), earth, o.threads);
-    earth_name = earth.name();
+    const io::FrameNpz f = io::read_frame_npz(o.frame);
+    // The model the frame states (skyreg's own do), else --earth, else SkyReg's sphere.
+    const geo::EarthModel earth =
+        !o.earth.empty() ? geo::EarthModel::parse(o.earth) : f.earth ? *f.earth : geo::EarthModel::sphere();
+    if (f.earth && f.earth->is_sphere() != earth.is_sphere())
+      fail(o.frame, "its camera is in ECEF on " + f.earth->name() + "; --earth " + o.earth +
+                        " would put its lat/lon tens of km off (leave --earth out)");
+    m = io::gps_from_frame(f, earth, o.threads);
+    earth_name = earth.name() + (f.earth && o.earth.empty() ? " (as the frame states)" : "");
     on = earth;
   } else if (kind == io::NpzKind::Eval) {
     const io::EvalNpz e = io::read_eval_npz(o.frame);

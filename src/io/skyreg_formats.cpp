@@ -466,6 +466,9 @@ LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& 
   LatLonMap m;
   if (kind == NpzKind::Frame) {
     const FrameNpz f = read_frame_npz(path);
+    if (f.earth && f.earth->is_sphere() != earth.is_sphere())  // its lat/lon would be tens of km off
+      fail(path, "is a frame whose camera is in ECEF on " + f.earth->name() + ", not on " + earth.name() +
+                     " (give --earth " + f.earth->name() + ")");
     m = gps_from_frame(f, earth, 1);
     if (!with_alt) m.alt = Raster<double>();
     if (camera) *camera = f.camera();

@@ -53,6 +53,21 @@ TEST(Cli, GpsOfTheRealFrameEvaluatesToZero) {
   expect_one_error_line(r, "silently mix");
 }
 
+// A frame made on WGS84 says so: gps takes its model, refuses another, and eval asks for it.
+TEST(Cli, AFrameOnWgs84IsReadOnWgs84) {
+  const fs::path d = scratch() / "s84";
+  ASSERT_EQ(run("synth -q --preset suburban --scenes 1 --views 1 --size 96x64 --earth wgs84 --out " + d.string()).code, 0);
+  const std::string frame = (d / "scene_000/GT_NPZ/drone_000.npz").string(), out = (scratch() / "g84.npz").string();
+  Result r = run("gps --frame " + frame + " --out " + out);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("earth model wgs84 (as the frame states)"), std::string::npos) << r.out;
+  expect_one_error_line(run("gps --frame " + frame + " --earth sphere --out " + out), "tens of km off");
+  expect_one_error_line(run("eval --gt " + frame + " --pred " + out), "give --earth wgs84");
+  r = run("eval -q --earth wgs84 --gt " + frame + " --pred " + out + " --json " + (scratch() / "e84.json").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(io::read_json((scratch() / "e84.json").string())["dense"]["mean_ge_m"].get<double>(), 0.0);
+}
+
 TEST(Cli, InfoFlagsWgs84AsInconsistentForTheRealFrame) {
   const Result r = run("info " + kReal);
   ASSERT_EQ(r.code, 0) << r.err;
