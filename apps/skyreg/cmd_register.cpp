@@ -62,11 +62,29 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io
       const io::DroneMetadata& m = metadata();
       if (!m.lat_deg) fail(c.query, "--prior exif: the photo has no GPS position in its EXIF or XMP" + m.problems_text());
       recon::GeoWindow w{*m.lat_deg, *m.lon_deg};
-      if (c.prior != "exif")
+      std::string radius_from = "default";
+      if (c.prior != "exif") {
         w.radius_m = recon::parse_geo_window("0,0," + c.prior.substr(5), "--prior exif,RADIUS_M").radius_m;
+        radius_from = "--prior";
+      } else if (m.relative_alt_m && *m.relative_alt_m > 0 && m.gimbal_pitch_deg) {
+        // An oblique view sees further than the default radius: as far as its top edge reaches, from
+        // the height above take-off (about the ground's) and the gimbal's pitch (the vertical field
+        // of view from the photo's focal, else 60 degrees). Up to 1500 m, for views near the horizon.
+        const auto f = m.focal_px(query.cols, query.rows);
+        const double half_fov = f ? std::atan(query.rows / (2 * *f)) : 30 * M_PI / 180;
+        const double top = std::abs(*m.gimbal_pitch_deg) * M_PI / 180 - half_fov;  // below the horizon
+        const double reach = top > 0.05 ? *m.relative_alt_m / std::tan(top) : 1e9;
+        if (1.25 * reach > w.radius_m) {
+          w.radius_m = std::min(1500.0, 1.25 * reach);
+          char b[160];
+          std::snprintf(b, sizeof b, "the view's reach: %.0f m above take-off, pitch %.0f deg", *m.relative_alt_m,
+                        *m.gimbal_pitch_deg);
+          radius_from = b;
+        }
+      }
       window = w;
       priors["position"] = {{"lat_deg", w.lat_deg}, {"lon_deg", w.lon_deg}, {"radius_m", w.radius_m},
-                            {"from", m.position_from}};
+                            {"from", m.position_from}, {"radius_from", radius_from}};
     } else {
       window = recon::parse_geo_window(c.prior);
       priors["position"] = {{"lat_deg", window->lat_deg}, {"lon_deg", window->lon_deg},

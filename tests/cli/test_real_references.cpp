@@ -533,6 +533,23 @@ TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
   EXPECT_NEAR(p.summary["focal_px"].get<double>(), c.focal_px, 0.05 * c.focal_px);
   EXPECT_EQ(p.summary["priors"]["heading"]["from"], "XMP drone-dji (gimbal)");
   EXPECT_LT(p.summary["reference_grid"]["window"][2].get<int>(), 500);  // a 400 m window of the 500 m tile
+  // Without a radius, an oblique view's window reaches as far as its top edge sees: from the height
+  // above take-off and the gimbal's pitch, with a quarter more. At -62.3 deg from 110.2 m that is
+  // within the default 250 m; at -40 deg it is not.
+  for (const double pitch : {-62.3, -40.0}) {
+    const std::string oblique = (scratch() / "DJI_oblique.JPG").string();
+    fs::copy_file(jpg, oblique, fs::copy_options::overwrite_existing);
+    set_xmp(oblique, "Xmp.drone-dji.GimbalPitchDegree", std::to_string(pitch));
+    const fs::path out = scratch() / "exif_reach";
+    run("register --query " + oblique + " --reference " + tile + " --dem " + dsm +
+        " --prior exif --method homography --out " + out.string());
+    const nlohmann::json pos = io::read_json((out / "summary.json").string())["priors"]["position"];
+    const double top = -pitch * M_PI / 180 - std::atan(img.rows / (2 * c.focal_px));
+    const double reach = 1.25 * 110.2 / std::tan(top);
+    EXPECT_NEAR(pos["radius_m"].get<double>(), std::max(250.0, reach), 0.03 * reach) << pos.dump();
+    EXPECT_EQ(pos["radius_from"].get<std::string>().find("the view's reach") != std::string::npos, reach > 250)
+        << pitch << ": " << pos.dump();
+  }
   const std::string wrong = (scratch() / "DJI_0043.JPG").string();
   io::write_image(wrong, img);
   write_exif(wrong, c, f35, wrap180(c.heading_deg + 180));
