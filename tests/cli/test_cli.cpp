@@ -387,6 +387,7 @@ TEST(Cli, RegisterWritesEveryOutputAndTheOracleIsExact) {
   const auto tif_eval = io::read_json((out / "t.json").string());
   EXPECT_EQ(tif_eval["dense"], npz_eval["dense"]);
   EXPECT_EQ(tif_eval["median_gps"], npz_eval["median_gps"]);
+  EXPECT_EQ(io::read_metadata_item((out / "latlon.tif").string(), "SKYREG_LATLON_EARTH"), "");  // a tile's grid lat/lon
   const auto geo = io::read_json((out / "footprint.geojson").string());
   EXPECT_EQ(geo["features"][0]["geometry"]["type"], "Polygon");
   EXPECT_NE(run("info " + (out / "mosaic.tif").string()).out.find("WGS 84"), std::string::npos);
@@ -408,6 +409,8 @@ TEST(Cli, APerspectiveReferencesMosaicIsAGeoTiffOnALatLonGrid) {
   const auto summary = io::read_json((out / "summary.json").string());
   ASSERT_TRUE(summary.contains("relative_pose")) << summary.dump();
   EXPECT_NEAR(summary["relative_pose"]["scale"].get<double>(), 1.0, 1e-5);
+  // Its lat/lon came from ECEF on the sphere: latlon.tif says so as latlon.npz does (a tile's do not).
+  EXPECT_EQ(io::read_metadata_item((out / "latlon.tif").string(), "SKYREG_LATLON_EARTH"), "sphere");
   const io::GeoRaster m = io::read_georeferenced((out / "mosaic.tif").string());
   EXPECT_NE(run("info " + (out / "mosaic.tif").string()).out.find("WGS 84"), std::string::npos);
   ASSERT_EQ(m.bands.size(), 4u);
