@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <mutex>
 #include <set>
+#include <utility>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
@@ -40,24 +41,25 @@ std::optional<double> number(const std::string& text) {
 // An EXIF rational as a number. Unsigned ones (GPS, focal lengths) are read as unsigned: exiv2
 // 0.27's toRational() makes them signed, so a numerator over 2^31 (3372340000/200000000 seconds, a
 // valid way to write them) turned negative.
-std::optional<double> rational(const Exiv2::Exifdatum& d, long i = 0) {
-  if (d.count() <= i) return std::nullopt;
+std::pair<double, double> rational_parts(const Exiv2::Exifdatum& d, long i) {
   if (const auto* u = dynamic_cast<const Exiv2::URationalValue*>(&d.value())) {
     const Exiv2::URational r = u->value_.at(size_t(i));
-    if (r.second == 0) return std::nullopt;
-    return double(r.first) / double(r.second);
+    return {double(r.first), double(r.second)};
   }
   const Exiv2::Rational r = d.toRational(i);
-  if (r.second == 0) return std::nullopt;
-  return double(r.first) / double(r.second);
+  return {double(r.first), double(r.second)};
+}
+
+std::optional<double> rational(const Exiv2::Exifdatum& d, long i = 0) {
+  if (d.count() <= i) return std::nullopt;
+  const auto [num, den] = rational_parts(d, i);
+  if (den == 0) return std::nullopt;
+  return num / den;
 }
 
 // 0/0, which some writers put in a GPS field they leave unused (the seconds of decimal minutes).
 bool zero_over_zero(const Exiv2::Exifdatum& d, long i) {
-  if (d.count() <= i) return false;
-  if (const auto* u = dynamic_cast<const Exiv2::URationalValue*>(&d.value()))
-    return u->value_.at(size_t(i)) == Exiv2::URational(0, 0);
-  return d.toRational(i) == Exiv2::Rational(0, 0);
+  return d.count() > i && rational_parts(d, i) == std::pair<double, double>(0, 0);
 }
 
 // EXIF GPS degrees, minutes, seconds with its N/S or E/W reference.

@@ -4,6 +4,8 @@
 #include <array>
 #include <cctype>
 #include <cmath>
+#include <fstream>
+#include <cstring>
 #include <memory>
 #include <optional>
 #include <tuple>
@@ -120,6 +122,13 @@ Dataset open_raster(const std::string& path) {
   return ds;
 }
 
+// The band has a mask of the file's own (an internal or .msk mask), not one GDAL derives from nodata
+// or an alpha band, nor "all valid".
+bool has_own_mask(GDALRasterBandH band) {
+  const int flags = gdal().GDALGetMaskFlags(band);
+  return (flags & GMF_PER_DATASET) && !(flags & (GMF_ALPHA | GMF_NODATA | GMF_ALL_VALID));
+}
+
 // Which bands are red, green and blue: by GDAL's colour interpretation when it names all three, else
 // by the bands' names (a five-band multispectral mosaic is often blue, green, red, red edge, near
 // infrared), else the first three; band 1 alone for a grey tile (with or without alpha).
@@ -215,15 +224,11 @@ GeoRaster read_header(const std::string& path, GDALDatasetH ds) {
     r.overviews = g.GDALGetOverviewCount(band);
     g.GDALGetBlockSize(band, &r.block_width, &r.block_height);
   }
-  if (!r.alpha_band) {
-    // A mask of the file's own (not one GDAL derives from nodata or an alpha band, nor "all valid").
-    const int flags = g.GDALGetMaskFlags(g.GDALGetRasterBand(ds, 1));
-    if ((flags & GMF_PER_DATASET) && !(flags & (GMF_ALPHA | GMF_NODATA | GMF_ALL_VALID))) {
-      r.mask_band = true;
-      if (!r.palette) {  // a colour table's goes into the alpha band its colours are read with
-        r.band_names.emplace_back("mask");
-        r.alpha_band = int(r.band_names.size());
-      }
+  if (!r.alpha_band && has_own_mask(g.GDALGetRasterBand(ds, 1))) {
+    r.mask_band = true;
+    if (!r.palette) {  // a colour table's goes into the alpha band its colours are read with
+      r.band_names.emplace_back("mask");
+      r.alpha_band = int(r.band_names.size());
     }
   }
   find_colour_bands(ds, r);
@@ -336,6 +341,13 @@ cv::Mat imagery_mask(const GeoRaster& r) {
   return m;
 }
 
+bool is_tiff_file(const std::string& path) {
+  char magic[4] = {0, 0, 0, 0};
+  std::ifstream(path, std::ios::binary).read(magic, 4);
+  return std::memcmp(magic, "II*", 4) == 0 || std::memcmp(magic, "MM\0*", 4) == 0 || std::memcmp(magic, "II+", 4) == 0 ||
+         std::memcmp(magic, "MM\0+", 4) == 0;
+}
+
 std::string read_metadata_item(const std::string& path, const std::string& key) {
   Dataset ds = open_raster(path);
   const char* v = gdal().GDALGetMetadataItem(ds.h, key.c_str(), nullptr);
@@ -416,8 +428,7 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
   Dataset src = open_raster(path);
   GDALRasterBandH first = g.GDALGetRasterBand(src.h, 1);
   const auto [scale, offset] = scale_and_offset(path, first);
-  const int flags = g.GDALGetMaskFlags(first);
-  const bool own_mask = (flags & GMF_PER_DATASET) && !(flags & (GMF_ALPHA | GMF_NODATA | GMF_ALL_VALID));
+  const bool own_mask = has_own_mask(first);
   if (grid.width <= 0 || grid.height <= 0 || !grid.has_geotransform || grid.crs_wkt.empty())
     fail(path, "warp_band_onto: the target grid needs a size, a geotransform and a CRS");
   // Band 1 alone (GDAL 3.6's warper has no -srcband).
@@ -427,8 +438,7 @@ cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std
     // The warper honours a mask of the file's own only when the band has no nodata value; warped
     // alike, a pixel is kept where every source pixel it was interpolated from is unmasked (255).
     const cv::Mat inside = warp_first_band(path, open_band(path, "mask").h, grid, resampling);
-    for (size_t i = 0; i < m.total(); ++i)
-      if (!(inside.at<double>(int(i)) >= 255 - 1e-6)) m.at<double>(int(i)) = std::nan("");
+    m.setTo(std::nan(""), ~(inside >= 255 - 1e-6));  // NaN (outside the mask's warp) compares false
   }
   if (scale != 1 || offset != 0) m = m * scale + offset;  // the warper moves stored numbers; NaN stays NaN
   return m;

@@ -7,11 +7,11 @@
 #include <cstring>
 #include <memory>
 #include <filesystem>
-#include <fstream>
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/memory.hpp"
 #include "skyreg/core/fs.hpp"
+#include "skyreg/io/geotiff.hpp"
 #include "zip_util.hpp"
 
 namespace skyreg::io {
@@ -36,14 +36,9 @@ NpzReader::NpzReader(const std::string& path) : path_(path) {
   std::error_code ec;
   file_size_ = std::filesystem::file_size(path, ec);
   if (ec) fail(path, "cannot read: " + ec.message());
-  {
-    char magic[4] = {0, 0, 0, 0};
-    std::ifstream(path, std::ios::binary).read(magic, 4);
-    if ((std::memcmp(magic, "II*", 4) == 0 || std::memcmp(magic, "MM\0*", 4) == 0 ||
-         std::memcmp(magic, "II+", 4) == 0 || std::memcmp(magic, "MM\0+", 4) == 0))
-      fail(path, "is a TIFF, not an .npz file (`eval` reads GeoTIFF predictions such as latlon.tif, not ground truth: "
-                 "that is an .npz)");
-  }
+  if (is_tiff_file(path))
+    fail(path, "is a TIFF, not an .npz file (`eval` reads GeoTIFF predictions such as latlon.tif, not ground truth: "
+               "that is an .npz)");
   zip_ = open_zip_or_fail(path, "not a valid .npz (zip) file");
   const zip_int64_t n = zip_get_num_entries(Z(zip_), 0);
   for (zip_int64_t i = 0; i < n; ++i) {

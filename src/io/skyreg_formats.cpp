@@ -2,14 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
-#include <fstream>
-#include <cstring>
 #include <limits>
 
 #include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/parallel.hpp"
-#include "skyreg/core/fs.hpp"
 #include "skyreg/io/geotiff.hpp"
 
 namespace skyreg::io {
@@ -150,6 +147,25 @@ camera::PinholeCamera EvalNpz::camera() const {
   return c;
 }
 
+namespace {
+// The Earth model a file's lat/lon or ECEF are on, as declared_earth reads it back.
+void add_declared_earth(NpzWriter& w, const geo::EarthModel& earth) {
+  if (earth.is_sphere()) {
+    w.add("mean_earth_radius_m", NdArray::scalar(earth.equatorial_radius_m()));
+  } else {
+    NdArray flag(DType::Bool, {});
+    flag.bytes[0] = 1;
+    w.add("earth_wgs84", flag);
+  }
+}
+}  // namespace
+
+void check_frame_earth(const FrameNpz& f, const std::string& path, const geo::EarthModel& earth) {
+  if (f.earth && f.earth->is_sphere() != earth.is_sphere())
+    fail(path, "stores its camera in ECEF on " + f.earth->name() + "; --earth " + earth.name() +
+                   " would put its points tens of km off (give --earth " + f.earth->name() + ")");
+}
+
 FrameNpz read_frame_npz(const std::string& path) {
   NpzReader z(path);
   for (const char* k : {"depth", "fov_vertical", "pos_ecef", "rot_euler_xyz_deg"})
@@ -211,13 +227,7 @@ void write_frame_npz(const std::string& path, const FrameNpz& f, bool compress) 
   w.add("rot_euler_xyz_deg", NdArray::from_vector(std::vector<double>{f.rot_euler_xyz_deg.x(), f.rot_euler_xyz_deg.y(),
                                                                        f.rot_euler_xyz_deg.z()},
                                                    {3}));
-  if (f.earth && f.earth->is_sphere()) {
-    w.add("mean_earth_radius_m", NdArray::scalar(f.earth->equatorial_radius_m()));
-  } else if (f.earth) {
-    NdArray flag(DType::Bool, {});
-    flag.bytes[0] = 1;
-    w.add("earth_wgs84", flag);
-  }
+  if (f.earth) add_declared_earth(w, *f.earth);
   w.close();
 }
 
@@ -268,13 +278,7 @@ void write_eval_npz(const std::string& path, const EvalNpz& e, bool compress, co
   w.add("valid_mask", mask_array(e.gps.valid));
   w.add("intrinsics", matrix_array(e.K));
   w.add("cam2world", matrix_array(e.cam2world));
-  if (e.wgs84) {
-    NdArray flag(DType::Bool, {});
-    flag.bytes[0] = 1;
-    w.add("earth_wgs84", flag);
-  } else {
-    w.add("mean_earth_radius_m", NdArray::scalar(e.mean_earth_radius_m));
-  }
+  add_declared_earth(w, e.earth());
   if (depth) {
     std::vector<float> d(depth->data.begin(), depth->data.end());
     w.add("depth", NdArray::from_vector(d, {depth->rows, depth->cols}));
@@ -375,13 +379,6 @@ LatLonMap read_prediction_npz(const std::string& path) {
   return m;
 }
 
-bool is_tiff_file(const std::string& path) {
-  char magic[4] = {0, 0, 0, 0};
-  std::ifstream(path, std::ios::binary).read(magic, 4);
-  return std::memcmp(magic, "II*", 4) == 0 || std::memcmp(magic, "MM\0*", 4) == 0 || std::memcmp(magic, "II+", 4) == 0 ||
-         std::memcmp(magic, "MM\0+", 4) == 0;
-}
-
 LatLonMap read_prediction_raster(const std::string& path) {
   const GeoRaster r = read_georaster(path);
   const auto band_named = [&](std::initializer_list<const char*> names) -> int {
@@ -438,12 +435,12 @@ LatLonMap read_prediction_raster(const std::string& path) {
 }
 
 LatLonMap read_prediction(const std::string& path) {
-  if (path_exists(path) && !path_is_directory(path) && is_tiff_file(path)) return read_prediction_raster(path);
+  if (is_tiff_file(path)) return read_prediction_raster(path);
   return read_prediction_npz(path);
 }
 
 std::optional<geo::EarthModel> prediction_earth(const std::string& path) {
-  if (path_exists(path) && !path_is_directory(path) && is_tiff_file(path)) {
+  if (is_tiff_file(path)) {
     const std::string e = read_metadata_item(path, "SKYREG_LATLON_EARTH");
     if (e.empty()) return std::nullopt;
     try {
@@ -466,9 +463,7 @@ LatLonMap read_ground_truth_npz(const std::string& path, const geo::EarthModel& 
   LatLonMap m;
   if (kind == NpzKind::Frame) {
     const FrameNpz f = read_frame_npz(path);
-    if (f.earth && f.earth->is_sphere() != earth.is_sphere())  // its lat/lon would be tens of km off
-      fail(path, "is a frame whose camera is in ECEF on " + f.earth->name() + ", not on " + earth.name() +
-                     " (give --earth " + f.earth->name() + ")");
+    check_frame_earth(f, path, earth);
     m = gps_from_frame(f, earth, 1);
     if (!with_alt) m.alt = Raster<double>();
     if (camera) *camera = f.camera();
@@ -532,13 +527,7 @@ void write_latlon_npz(const std::string& path, const LatLonMap& m, bool compress
   w.add("lon_deg", NdArray::from_raster(m.lon));
   if (!m.alt.empty()) w.add("alt_m", NdArray::from_raster(m.alt));
   w.add("valid_mask", mask_array(m.valid));
-  if (earth && earth->is_sphere()) {
-    w.add("mean_earth_radius_m", NdArray::scalar(earth->equatorial_radius_m()));
-  } else if (earth) {
-    NdArray flag(DType::Bool, {});
-    flag.bytes[0] = 1;
-    w.add("earth_wgs84", flag);
-  }
+  if (earth) add_declared_earth(w, *earth);
   w.close();
 }
 

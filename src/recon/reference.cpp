@@ -141,9 +141,7 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
   if (r.bgr.cols != f.width() || r.bgr.rows != f.height())
     fail(image, "image is " + std::to_string(r.bgr.cols) + "x" + std::to_string(r.bgr.rows) + " but " + frame_npz +
                     " describes " + std::to_string(f.width()) + "x" + std::to_string(f.height()));
-  if (f.earth && f.earth->is_sphere() != earth.is_sphere())
-    fail(frame_npz, "stores its camera in ECEF on " + f.earth->name() + "; --earth " + earth.name() +
-                        " would put its points tens of km off (give --earth " + f.earth->name() + ")");
+  io::check_frame_earth(f, frame_npz, earth);
   const camera::PinholeCamera cam = f.camera();
   if (const std::string p = cam.problem(); !p.empty()) fail(frame_npz, p);
   // A view of the ground looks down: an axis above the horizon is a camera read in another

@@ -307,9 +307,9 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
   if (fs::is_directory(out / "checkpoints")) remove_stale_temporaries((out / "checkpoints").string());  // a killed save's
   // Every rank checks (each would otherwise wait for rank 0 at the rendezvous); rank 0 writes the log
   // only after every rank has passed this, at the first broadcast.
-  if (!o.resume && (fs::exists(out / "train_log.csv") || newest_checkpoint(out)))
+  if (const auto existing = newest_checkpoint(out); !o.resume && (existing || fs::exists(out / "train_log.csv")))
     fail(out.string(), "holds a training run already" +
-                           (newest_checkpoint(out) ? " (" + newest_checkpoint(out)->filename().string() + ")" : std::string()) +
+                           (existing ? " (" + existing->filename().string() + ")" : std::string()) +
                            ": give --resume to go on with it, or another --out (a new run would overwrite its logs and "
                            "checkpoints)");
   const geo::EarthModel earth = geo::EarthModel::parse(o.earth);
@@ -437,7 +437,8 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
       // run halfway without a word in its metadata. --steps may grow; the schedule follows it.
       if (state.contains("options")) {
         std::string changed;
-        const auto same_dirs = [](nlohmann::json j) {  // data folders as paths, however they were spelt
+        // Data folders as absolute paths, as meta_options has them (older checkpoints kept them as typed).
+        const auto same_dirs = [](nlohmann::json j) {
           if (j.is_array())
             for (auto& d : j)
               if (d.contains("dir") && d["dir"].is_string())
@@ -447,8 +448,7 @@ TrainReport run_training(const TrainOptions& o, const TrainHooks& hooks) {
         for (const auto& [key, was_given] : state["options"].items()) {
           if (key == "steps" || key == "init") continue;
           const nlohmann::json was = key == "data" ? same_dirs(was_given) : was_given;
-          const nlohmann::json now = key == "data" ? same_dirs(meta_options.value(key, nlohmann::json()))
-                                                   : meta_options.value(key, nlohmann::json());
+          const nlohmann::json now = meta_options.value(key, nlohmann::json());
           if (now != was) changed += (changed.empty() ? "" : "; ") + key + " " + was.dump() + " -> " + now.dump();
         }
         if (!changed.empty())

@@ -32,8 +32,8 @@ io::LatLonMap map_at(double lat0, double lon0, int rows = 12, int cols = 16) {
   return m;
 }
 
-// One GT/prediction pair through the folder-less path: the row's error, "" when it was evaluated.
-std::string error_of_pair(const std::string& gt, const std::string& pred, const std::string& earth = "") {
+// eval of files or folders, quietly; `earth` as --earth when not empty.
+eval::EvalReport eval_quietly(const std::string& gt, const std::string& pred, const std::string& earth = "") {
   eval::EvalOptions o;
   o.gt = gt;
   o.pred = pred;
@@ -42,8 +42,12 @@ std::string error_of_pair(const std::string& gt, const std::string& pred, const 
     o.earth = geo::EarthModel::parse(earth);
     o.earth_given = true;
   }
-  const eval::EvalReport r = eval::run_eval(o);
-  return r.rows.at(0).dense_error;
+  return eval::run_eval(o);
+}
+
+// One GT/prediction pair through the folder-less path: the row's error, "" when it was evaluated.
+std::string error_of_pair(const std::string& gt, const std::string& pred, const std::string& earth = "") {
+  return eval_quietly(gt, pred, earth).rows.at(0).dense_error;
 }
 
 void write_pred(const std::string& path, const io::NdArray& lat, const io::NdArray& lon) {
@@ -132,11 +136,7 @@ TEST(EvalInputs, GeoTiffPredictionsAreReadByTheirBandNames) {
   io::write_geotiff(tmp("named.tif"), raster({"Longitude", "Latitude"}, CV_64F));
   EXPECT_EQ(error_of_pair(tmp("tgt.npz"), tmp("named.tif")), "");
   {
-    eval::EvalOptions o;
-    o.gt = tmp("tgt.npz");
-    o.pred = tmp("named.tif");
-    o.progress = false;
-    const eval::EvalReport r = eval::run_eval(o);
+    const eval::EvalReport r = eval_quietly(tmp("tgt.npz"), tmp("named.tif"));
     ASSERT_TRUE(r.rows.at(0).dense);
     EXPECT_LT(r.rows.at(0).dense->mean_m, 1e-6);  // the same map
   }
@@ -166,11 +166,7 @@ TEST(EvalInputs, GeoTiffPredictionsAreReadByTheirBandNames) {
   fs::create_directories(pred);
   fs::copy_file(tmp("tgt.npz"), gt / "view_7.npz", fs::copy_options::overwrite_existing);
   fs::copy_file(tmp("named.tif"), pred / "view_7.tif", fs::copy_options::overwrite_existing);
-  eval::EvalOptions o;
-  o.gt = gt.string();
-  o.pred = pred.string();
-  o.progress = false;
-  const eval::EvalReport r = eval::run_eval(o);
+  const eval::EvalReport r = eval_quietly(gt.string(), pred.string());
   ASSERT_EQ(r.rows.size(), 1u);
   EXPECT_FALSE(r.rows[0].missing);
   EXPECT_EQ(r.rows[0].dense_error, "");
@@ -192,11 +188,7 @@ TEST(EvalInputs, FolderPairingIsUnambiguousAndFollowsTheManifest) {
   io::write_latlon_npz((pred / "query_000.npz").string(), map_at(47.6, -122.3), false, &sphere);
   std::ofstream((gt / "manifest.json").string())
       << R"({"pairs": [{"query": "scene_000/queries/query_000.npz", "reference": "scene_000/reference/tile.tif"}]})";
-  eval::EvalOptions o;
-  o.gt = gt.string();
-  o.pred = pred.string();
-  o.progress = false;
-  const eval::EvalReport r = eval::run_eval(o);
+  const eval::EvalReport r = eval_quietly(gt.string(), pred.string());
   ASSERT_EQ(r.rows.size(), 2u);  // the reference's tile_gps.npz is not a query; scene_001's, not in the manifest, is
   for (const auto& row : r.rows) {
     EXPECT_FALSE(row.dense) << row.name;
@@ -215,11 +207,7 @@ TEST(EvalInputs, AnExactPathIsNotAmbiguous) {
   io::write_latlon_npz((gt / "x.npz").string(), map_at(47.6, -122.3), false, &sphere);
   io::write_latlon_npz((gt / "a/x.npz").string(), map_at(47.6, -122.3), false, &sphere);
   io::write_latlon_npz((pred / "x.npz").string(), map_at(47.6, -122.3), false, &sphere);
-  eval::EvalOptions o;
-  o.gt = gt.string();
-  o.pred = pred.string();
-  o.progress = false;
-  const eval::EvalReport r = eval::run_eval(o);
+  const eval::EvalReport r = eval_quietly(gt.string(), pred.string());
   ASSERT_EQ(r.rows.size(), 2u);
   size_t scored = 0;
   for (const auto& row : r.rows) scored += bool(row.dense);

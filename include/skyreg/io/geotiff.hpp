@@ -58,6 +58,9 @@ cv::Mat no_data(const cv::Mat& band, const std::optional<double>& nodata);
 // or transparent (0) in the alpha band or mask. Needs the pixels.
 cv::Mat imagery_mask(const GeoRaster& r);
 
+// A TIFF by its first bytes (classic or BigTIFF); false for a file that cannot be read.
+bool is_tiff_file(const std::string& path);
+
 // A dataset metadata item of the file ("" when it has none), e.g. the SKYREG_EARTH skyreg writes.
 std::string read_metadata_item(const std::string& path, const std::string& key);
 

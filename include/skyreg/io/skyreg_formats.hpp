@@ -66,6 +66,8 @@ struct EvalNpz {  // Urban Eval_NPZ
 };
 
 FrameNpz read_frame_npz(const std::string& path);
+// Refuses a frame that states another Earth model than `earth` (its points would be tens of km off).
+void check_frame_earth(const FrameNpz& f, const std::string& path, const geo::EarthModel& earth);
 void write_frame_npz(const std::string& path, const FrameNpz& f, bool compress = true);
 EvalNpz read_eval_npz(const std::string& path, bool with_alt = true);
 // `depth` (metres along the optical axis), when given, is stored too as float32 'depth'.
@@ -83,8 +85,6 @@ LatLonMap read_prediction_npz(const std::string& path);
 // since their order is a guess), float32 or float64; the mask from a band named valid, else finite
 // values that are not the nodata value.
 LatLonMap read_prediction_raster(const std::string& path);
-// A TIFF by its first bytes (classic or BigTIFF).
-bool is_tiff_file(const std::string& path);
 // Either of the above, by the file's content: a TIFF is read as a raster, anything else as an NPZ.
 LatLonMap read_prediction(const std::string& path);
 // The Earth model a prediction file states its lat/lon on (an NPZ's earth_wgs84 / mean_earth_radius_m,
