@@ -18,6 +18,8 @@ if(SKYREG_FUZZ)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+include(GNUInstallDirs)
+
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d calib3d)
@@ -41,8 +43,10 @@ target_compile_options(skyreg_warnings INTERFACE -Wall -Wextra -Wpedantic)
 function(skyreg_module name)
   cmake_parse_arguments(M "" "" "SOURCES;DEPS" ${ARGN})
   add_library(skyreg_${name} ${M_SOURCES})
-  target_include_directories(skyreg_${name} PUBLIC ${PROJECT_SOURCE_DIR}/include)
-  target_link_libraries(skyreg_${name} PUBLIC ${M_DEPS} PRIVATE skyreg_warnings)
+  target_include_directories(skyreg_${name} PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+                                                   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  target_link_libraries(skyreg_${name} PUBLIC ${M_DEPS} PRIVATE $<BUILD_INTERFACE:skyreg_warnings>)
+  set_target_properties(skyreg_${name} PROPERTIES EXPORT_NAME ${name})  # skyreg::<name> when installed
 endfunction()
 
 skyreg_module(core SOURCES src/core/error.cpp src/core/fs.cpp src/core/progress.cpp src/core/memory.cpp
@@ -118,7 +122,11 @@ if(SKYREG_WITH_TORCH)
                 DEPS skyreg_model_config skyreg_recon ${TORCH_LIBRARIES})
   # Learned local features (ALIKED) on the shipped weights, for homography and pnp-dem.
   skyreg_module(features SOURCES src/features/aliked.cpp src/features/hardtfeat.cpp src/features/patches.cpp src/features/learned_detectors.cpp DEPS skyreg_model skyreg_match)
-  target_compile_definitions(skyreg_features PRIVATE SKYREG_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
+  # The weights: the source tree's models/, or an installed copy found from the plugin's own folder.
+  file(RELATIVE_PATH SKYREG_MODELS_FROM_LIB "${CMAKE_INSTALL_FULL_LIBDIR}/skyreg"
+       "${CMAKE_INSTALL_FULL_DATADIR}/skyreg/models")
+  target_compile_definitions(skyreg_features PRIVATE SKYREG_MODELS_DIR="${PROJECT_SOURCE_DIR}/models"
+                                                     SKYREG_MODELS_FROM_LIB="${SKYREG_MODELS_FROM_LIB}")
   # Training: loss, schedule, loop, checkpoints, c10d (Gloo) data parallelism.
   skyreg_module(train SOURCES src/train/loss.cpp src/train/trainer.cpp src/train/distributed.cpp
                 DEPS skyreg_model skyreg_train_data skyreg_pipeline)
@@ -129,6 +137,13 @@ if(SKYREG_WITH_TORCH)
   set_target_properties(skyreg_torch PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}
                                                 CXX_VISIBILITY_PRESET hidden)
   target_link_options(skyreg_torch PRIVATE -Wl,--exclude-libs,ALL)
+  # Opens the plugin (torch-free): the CLI's, and programs' of their own that link skyreg.
+  skyreg_module(torch_loader SOURCES src/model/plugin_loader.cpp DEPS skyreg_match ${CMAKE_DL_LIBS})
+  file(RELATIVE_PATH SKYREG_PLUGIN_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}" "${CMAKE_INSTALL_FULL_LIBDIR}/skyreg")
+  target_compile_definitions(skyreg_torch_loader PRIVATE
+      SKYREG_PLUGIN_FROM_BIN="${SKYREG_PLUGIN_FROM_BIN}"
+      SKYREG_PLUGIN_INSTALLED="${CMAKE_INSTALL_FULL_LIBDIR}/skyreg/libskyreg_torch.so"
+      SKYREG_PLUGIN_BUILT="$<TARGET_FILE:skyreg_torch>")
 endif()
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
@@ -136,12 +151,13 @@ add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/c
                apps/skyreg/cmd_register.cpp apps/skyreg/cmd_build.cpp apps/skyreg/options.cpp)
 target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyreg_pipeline skyreg_dataset CLI11::CLI11 skyreg_warnings)
 if(SKYREG_WITH_TORCH)
-  target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp apps/skyreg/cmd_train.cpp apps/skyreg/torch_plugin.cpp)
-  target_link_libraries(skyreg PRIVATE skyreg_model_config ${CMAKE_DL_LIBS})
-  target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH SKYREG_TORCH_PLUGIN="$<TARGET_FILE:skyreg_torch>")
+  target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp apps/skyreg/cmd_train.cpp)
+  target_link_libraries(skyreg PRIVATE skyreg_model_config skyreg_torch_loader)
+  target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH)
   add_dependencies(skyreg skyreg_torch)
 endif()
 set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+target_compile_definitions(skyreg PRIVATE SKYREG_VERSION="${PROJECT_VERSION}")
 
 if(SKYREG_BUILD_TESTS)
   enable_testing()
@@ -151,6 +167,34 @@ if(SKYREG_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 add_subdirectory(fuzz)
+
+# cmake --install (make install): the CLI and its plugin, the weights, the libraries with their
+# headers and a CMake package, find_package(skyreg) (docs/library.md). Libraries are static; the
+# package finds what they link. The torch modules stay inside the plugin (skyreg::torch_loader opens it).
+set(SKYREG_LIBRARIES core geo camera io eval recon raycast match pipeline synth dataset train_data model_config)
+if(SKYREG_WITH_TORCH)
+  list(APPEND SKYREG_LIBRARIES torch_loader)
+  install(TARGETS skyreg_torch LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/skyreg)
+endif()
+list(TRANSFORM SKYREG_LIBRARIES PREPEND skyreg_ OUTPUT_VARIABLE SKYREG_LIBRARY_TARGETS)
+add_library(skyreg_all INTERFACE)  # skyreg::skyreg, every library
+target_link_libraries(skyreg_all INTERFACE ${SKYREG_LIBRARY_TARGETS})
+set_target_properties(skyreg_all PROPERTIES EXPORT_NAME skyreg)
+install(TARGETS skyreg RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS ${SKYREG_LIBRARY_TARGETS} skyreg_all EXPORT skyregTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/skyreg DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+        # the headers of the torch modules, which are not installed
+        PATTERN aliked.hpp EXCLUDE PATTERN hardtfeat.hpp EXCLUDE PATTERN mast3r.hpp EXCLUDE
+        PATTERN preprocess.hpp EXCLUDE PATTERN tensor_io.hpp EXCLUDE PATTERN trainer.hpp EXCLUDE)
+install(DIRECTORY models/ DESTINATION ${CMAKE_INSTALL_DATADIR}/skyreg/models)
+install(PROGRAMS tools/convert_checkpoint.py DESTINATION ${CMAKE_INSTALL_DATADIR}/skyreg/tools)
+install(EXPORT skyregTargets NAMESPACE skyreg:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/skyreg)
+include(CMakePackageConfigHelpers)
+configure_package_config_file(cmake/skyregConfig.cmake.in ${PROJECT_BINARY_DIR}/skyregConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/skyreg)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/skyregConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/skyregConfig.cmake ${PROJECT_BINARY_DIR}/skyregConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/skyreg)
 
 # The batched Haversine kernel is written to vectorise: -O3 turns the vectoriser fully on and
 # -fno-math-errno lets sqrt become one instruction (nothing in skyreg reads errno); no FMA contraction,

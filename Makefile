@@ -3,7 +3,7 @@ BUILD ?= build
 JOBS  ?= $(shell nproc)
 CMAKE_FLAGS ?= -DCMAKE_BUILD_TYPE=Release
 
-.PHONY: all deps configure build test demo bench results fuzz clean
+.PHONY: all deps configure build test demo bench results fuzz install clean
 
 all: build
 
@@ -29,6 +29,11 @@ bench: build
 
 results: build
 	@bash bench/results.sh $(BUILD)
+
+# The CLI, its network plugin and weights, the libraries and the CMake package (docs/library.md).
+PREFIX ?= /usr/local
+install: build
+	cmake --install $(BUILD) --prefix $(PREFIX)
 
 fuzz: deps
 	@bash scripts/fuzz.sh

@@ -73,3 +73,12 @@ if(SKYREG_WITH_TORCH)
   skyreg_test(test_cli_train SOURCES cli/test_cli_train.cpp DEPS skyreg_io skyreg_synth)
   add_dependencies(test_cli_train skyreg)
 endif()
+
+if(SKYREG_WITH_TORCH)
+  # cmake --install into a prefix that is then moved: the installed CLI uses the prefix's plugin and
+  # weights, and a program of one's own builds against find_package(skyreg) and registers a view.
+  add_test(NAME install_and_consume
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.sh ${PROJECT_BINARY_DIR}
+                        ${PROJECT_BINARY_DIR}/install-check)
+  set_tests_properties(install_and_consume PROPERTIES TIMEOUT 600)
+endif()

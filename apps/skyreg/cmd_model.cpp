@@ -6,7 +6,7 @@
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
 #include "skyreg/model/runner.hpp"
-#include "torch_plugin.hpp"
+#include "skyreg/model/plugin_loader.hpp"
 
 namespace skyreg::app {
 
@@ -37,7 +37,7 @@ void add_model_command(CLI::App& app, Runner& run) {
   r->add_option("--threads", c->threads, "torch threads (0: every core)")->capture_default_str();
   r->callback([c, &run] {
     run = [c] {
-      const model::TorchPlugin& torch = torch_plugin();
+      const model::TorchPlugin& torch = model::torch_plugin();
       torch.set_threads(c->threads);
       const model::RunReport rep = torch.run_on_tensors(c->weights, c->inputs, c->out, c->device);
       std::printf("img1 %s, img2 %s: loaded in %.2f s, forward %.3f s -> %s\n", dims(rep.shape1).c_str(),

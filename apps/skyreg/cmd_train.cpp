@@ -4,7 +4,7 @@
 
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
-#include "torch_plugin.hpp"
+#include "skyreg/model/plugin_loader.hpp"
 
 namespace skyreg::app {
 
@@ -73,7 +73,7 @@ void add_train_command(CLI::App& app, Runner& run) {
       for (std::string f; std::getline(ss, f, ',');)
         if (!f.empty()) o->freeze.push_back(f);
       o->progress = !*quiet;
-      const train::TrainReport r = torch_plugin().train(*o);
+      const train::TrainReport r = model::torch_plugin().train(*o);
       if (r.rank != 0) return 0;
       if (r.steps_done == 0) {
         std::printf("nothing trained: the run is at step %lld already -> %s\n", (long long)r.start_step, r.model_path.c_str());

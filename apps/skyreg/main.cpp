@@ -8,7 +8,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/memory.hpp"
 #ifdef SKYREG_WITH_TORCH
-#include "torch_plugin.hpp"
+#include "skyreg/model/plugin_loader.hpp"
 #endif
 
 int main(int argc, char** argv) {
@@ -16,7 +16,19 @@ int main(int argc, char** argv) {
   skyreg::tune_heap_for_large_arrays(std::min<size_t>(4096, 192 * std::max(1u, std::thread::hardware_concurrency())));
   CLI::App app{"skyreg: pixel-wise geo-registration of drone images against satellite references"};
   app.require_subcommand(1);
-  app.set_version_flag("--version", "skyreg 0.1.0");
+  app.set_version_flag("--version", [] {
+    std::string v = "skyreg " SKYREG_VERSION;
+#ifdef SKYREG_WITH_TORCH
+    // Which plugin and weights an installed or moved skyreg uses (this opens libtorch: 0.6 s).
+    bool found = false;
+    const std::string plugin = skyreg::model::torch_plugin_location(&found);
+    v += "\nnetwork plugin: " + (found ? plugin : "none (" + plugin + ")");
+    if (found) v += "\nlearned-feature weights: " + skyreg::model::torch_plugin().models_dir();
+#else
+    v += "\nnetwork plugin: none (built without libtorch)";
+#endif
+    return v;
+  });
   skyreg::app::Runner run;
   skyreg::app::add_gps_command(app, run);
   skyreg::app::add_eval_command(app, run);
@@ -30,8 +42,7 @@ int main(int argc, char** argv) {
 #ifdef SKYREG_WITH_TORCH
   skyreg::app::add_model_command(app, run);
   skyreg::app::add_train_command(app, run);
-  skyreg::app::register_lazy_torch_backbones();  // libtorch opens only when a network is used
-  skyreg::app::register_lazy_torch_detectors();
+  skyreg::model::use_torch_plugin();  // libtorch opens only when a network is used
 #endif
   try {
     app.parse(argc, argv);

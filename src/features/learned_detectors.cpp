@@ -1,5 +1,7 @@
 #include "skyreg/features/learned_detectors.hpp"
 
+#include <dlfcn.h>
+
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -19,6 +21,15 @@ namespace skyreg::features {
 
 std::string models_dir() {
   if (const char* env = std::getenv("SKYREG_MODELS"); env && *env) return env;
+  // An installed skyreg: share/skyreg/models beside the file this code is in (the plugin in
+  // lib/skyreg/, or a program of one's own), wherever the prefix was moved; else the source tree's.
+  Dl_info self{};
+  if (dladdr(reinterpret_cast<void*>(&models_dir), &self) && self.dli_fname) {
+    std::error_code ec;
+    const std::filesystem::path installed =
+        (std::filesystem::path(self.dli_fname).parent_path() / SKYREG_MODELS_FROM_LIB).lexically_normal();
+    if (std::filesystem::is_directory(installed, ec)) return installed.string();
+  }
   return SKYREG_MODELS_DIR;
 }
 

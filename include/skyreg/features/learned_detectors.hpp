@@ -15,7 +15,8 @@ namespace skyreg::features {
 class Aliked;
 class HardTFeat;
 
-// $SKYREG_MODELS if set, else the models/ folder of the source tree this was built from.
+// $SKYREG_MODELS if set; else an installed skyreg's share/skyreg/models (found from the library
+// file this code is in); else the models/ folder of the source tree this was built from.
 std::string models_dir();
 
 // One network per variant and process, loaded on first use (thread-safe). Throws skyreg::Error for

@@ -13,7 +13,7 @@
 namespace skyreg::model {
 
 struct TorchPlugin {
-  int version = 3;
+  int version = 4;
   RunReport (*run_on_tensors)(const std::string& weights, const std::string& inputs, const std::string& out,
                               const std::string& device);
   void (*set_threads)(int threads);
@@ -22,6 +22,7 @@ struct TorchPlugin {
   train::TrainReport (*train)(const train::TrainOptions& options);  // `skyreg train`
   // A learned detector's features (features::detect_learned: "aliked-n16rot", ...).
   match::Features (*detect_features)(const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap);
+  std::string (*models_dir)();  // where the learned detectors' weights are looked for
 };
 
 }  // namespace skyreg::model
