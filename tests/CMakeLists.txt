@@ -20,7 +20,7 @@ skyreg_test(test_io SOURCES io/test_npy.cpp io/test_npz.cpp io/test_safetensors.
                             io/test_skyreg_formats.cpp io/test_checkpoint.cpp DEPS skyreg_io)
 skyreg_test(test_eval SOURCES eval/test_protocol.cpp eval/test_report.cpp eval/test_order_statistics.cpp
                               eval/test_eval_inputs.cpp DEPS skyreg_eval)
-skyreg_test(test_cli SOURCES cli/test_cli.cpp cli/test_kill_restart.cpp DEPS skyreg_eval)
+skyreg_test(test_cli SOURCES cli/test_cli.cpp cli/test_kill_restart.cpp cli/test_register_folder.cpp DEPS skyreg_eval)
 add_dependencies(test_cli skyreg)
 # Real-style references and drone photos made with GDAL's tools and exiv2 (gdal-bin, proj-bin).
 skyreg_test(test_real_refs SOURCES cli/test_real_references.cpp DEPS skyreg_recon exiv2lib)

@@ -22,6 +22,7 @@
 #include "skyreg/eval/report.hpp"
 #include "skyreg/geo/enu.hpp"
 #include "skyreg/io/drone_metadata.hpp"
+#include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
 #include "skyreg/pipeline/outputs.hpp"
@@ -39,6 +40,7 @@ struct RegisterCli {
   std::optional<double> ground_alt;
   int max_ref_side = recon::TileOptions{}.max_side;
   pipeline::RegisterOptions o;
+  std::string settings;  // every option as CLI11 prints a configuration (a folder run records it)
 };
 
 double parse_number(const std::string& text, const std::string& option) {
@@ -151,55 +153,9 @@ recon::GeoReference load_reference(const RegisterCli& c, const std::optional<rec
   return recon::load_tile_reference(t, earth);
 }
 
-// Option values are checked here, not by CLI11, so that a bad one is one `skyreg: error:` line.
-int run_register(RegisterCli c) {
-  pipeline::check_options(c.o);
-  c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
-  if (::isatty(2))  // at a terminal: what a long pnp-dem search is doing (logs and pipes stay clean)
-    c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
-  const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
-  const cv::Mat q = io::read_image_bgr(c.query);
-  // The photo's metadata, read once. Unreadable, it matters only to the exif options, which say why.
-  std::optional<io::DroneMetadata> meta;
-  std::exception_ptr meta_error;
-  try {
-    meta = io::read_drone_metadata(c.query);
-  } catch (const Error&) {
-    meta_error = std::current_exception();
-  }
-  // Viewers turn a photo by its EXIF Orientation; skyreg registers the pixels as stored (the frame its
-  // EXIF/XMP describe), so the outputs are on that grid: said, so that nobody lines them up turned.
-  const int orientation = meta ? meta->orientation : 1;
-  if (orientation != 1)
-    std::fprintf(stderr, "query: EXIF Orientation %d (viewers show it turned); registered as stored, the outputs "
-                         "are on its stored pixel grid (%dx%d)\n", orientation, q.cols, q.rows);
-  if (c.ref_npz.empty() && c.dem.empty() && !c.ground_alt && pipeline::needs_heights(c.o.method))
-    fail(c.o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
-                      "metres (homography and center need none)");
-  std::optional<recon::GeoWindow> window;
-  nlohmann::json priors = nlohmann::json::object();
-  resolve_priors(c, q, meta, meta_error, window, priors);
-  {  // priors the method does not use: said, so that a result is not read as one that used them
-    const std::string& m = c.o.method;
-    const bool pnp = m == "pnp-dem" || m == "mast3r-pnp", pointmaps = m == "pointmap" || m == "pointmap-anchored";
-    if (priors.contains("focal") && !pnp)
-      std::fprintf(stderr, "note: --focal is for pnp-dem and mast3r-pnp; %s does not use it\n", m.c_str());
-    if (priors.contains("heading") && (pointmaps || m == "center"))
-      std::fprintf(stderr, "note: --heading is for the matching methods; %s does not use it\n", m.c_str());
-  }
-  pipeline::check_options(c.o);
-  const recon::GeoReference ref = [&] {
-    try {
-      return load_reference(c, window, earth);
-    } catch (const Error& e) {  // a prior from the photo's metadata: say so, it is not one the user typed
-      const std::string m = e.what();
-      if (priors.contains("position") && priors["position"].value("from", "") != "--prior" &&
-          m.find("is outside the tile") != std::string::npos)
-        throw Error(m + "; the prior is the photo's own GPS (" + priors["position"].value("from", "") +
-                    "), so the photo was taken elsewhere or the tile is of another place");
-      throw;
-    }
-  }();
+// What register says about a reference as it was read (a window, a coarser read, guessed bands or
+// units, tile pixels without a height).
+void note_reference(const RegisterCli& c, const recon::GeoReference& ref) {
   if (ref.tile_read && (ref.tile_read->windowed() || ref.tile_read->scale != 1))
     std::fprintf(stderr, "reference: %dx%d px of %s's %dx%d%s\n", ref.width(), ref.height(), c.reference.c_str(),
                  ref.tile_read->file_width, ref.tile_read->file_height,
@@ -216,6 +172,65 @@ int run_register(RegisterCli c) {
   if (ref.surface.uncovered_pixels > 0)
     std::fprintf(stderr, "reference: %zu tile pixels have no height in %s (left invalid)\n", ref.surface.uncovered_pixels,
                  ref.surface.path.c_str());
+}
+
+// The options every photo shares, checked once: a bad one is one `skyreg: error:` line (not CLI11's).
+void prepare_options(RegisterCli& c) {
+  pipeline::check_options(c.o);
+  c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
+  if (::isatty(2))  // at a terminal: what a long pnp-dem search is doing (logs and pipes stay clean)
+    c.o.match.on_stage = [](const std::string& stage) { std::fprintf(stderr, "pnp-dem: %s\n", stage.c_str()); };
+  if (c.ref_npz.empty() && c.dem.empty() && !c.ground_alt && pipeline::needs_heights(c.o.method))
+    fail(c.o.method + " needs the reference's heights: give --dem DSM.tif, or --ground-alt H for flat ground at H "
+                      "metres (homography and center need none)");
+}
+
+// One photo into c.out: its outputs written, the registration's summary returned. A registration that
+// fails (or a photo that cannot be used) throws skyreg::Error saying why, its summary.json written
+// where there was one. `shared`: the reference a folder's photos share (null: read for this photo).
+nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const match::PreparedReference* shared) {
+  const cv::Mat q = io::read_image_bgr(c.query);
+  // The photo's metadata, read once. Unreadable, it matters only to the exif options, which say why.
+  std::optional<io::DroneMetadata> meta;
+  std::exception_ptr meta_error;
+  try {
+    meta = io::read_drone_metadata(c.query);
+  } catch (const Error&) {
+    meta_error = std::current_exception();
+  }
+  // Viewers turn a photo by its EXIF Orientation; skyreg registers the pixels as stored (the frame its
+  // EXIF/XMP describe), so the outputs are on that grid: said, so that nobody lines them up turned.
+  const int orientation = meta ? meta->orientation : 1;
+  if (orientation != 1)
+    std::fprintf(stderr, "query: EXIF Orientation %d (viewers show it turned); registered as stored, the outputs "
+                         "are on its stored pixel grid (%dx%d)\n", orientation, q.cols, q.rows);
+  std::optional<recon::GeoWindow> window;
+  nlohmann::json priors = nlohmann::json::object();
+  resolve_priors(c, q, meta, meta_error, window, priors);
+  {  // priors the method does not use: said, so that a result is not read as one that used them
+    const std::string& m = c.o.method;
+    const bool pnp = m == "pnp-dem" || m == "mast3r-pnp", pointmaps = m == "pointmap" || m == "pointmap-anchored";
+    if (priors.contains("focal") && !pnp)
+      std::fprintf(stderr, "note: --focal is for pnp-dem and mast3r-pnp; %s does not use it\n", m.c_str());
+    if (priors.contains("heading") && (pointmaps || m == "center"))
+      std::fprintf(stderr, "note: --heading is for the matching methods; %s does not use it\n", m.c_str());
+  }
+  pipeline::check_options(c.o);
+  std::optional<recon::GeoReference> own;  // this photo's reference, when it shares none
+  if (!shared) own = [&] {
+    try {
+      return load_reference(c, window, earth);
+    } catch (const Error& e) {  // a prior from the photo's metadata: say so, it is not one the user typed
+      const std::string m = e.what();
+      if (priors.contains("position") && priors["position"].value("from", "") != "--prior" &&
+          m.find("is outside the tile") != std::string::npos)
+        throw Error(m + "; the prior is the photo's own GPS (" + priors["position"].value("from", "") +
+                    "), so the photo was taken elsewhere or the tile is of another place");
+      throw;
+    }
+  }();
+  if (own) note_reference(c, *own);
+  const recon::GeoReference& ref = own ? *own : shared->reference();
   pipeline::prepare_output_folder(c.out);  // a bad --out said now, not after the registration
   io::LatLonMap truth;
   std::optional<camera::PinholeCamera> truth_camera;
@@ -226,8 +241,10 @@ int run_register(RegisterCli c) {
                             " would mix Earth models (give --earth " + on->name() + ")");
     truth = io::read_ground_truth_npz(c.query_npz, earth, /*with_alt=*/true, &truth_camera);
   }
-  pipeline::RegisterResult r = pipeline::register_query(q, ref, c.query_npz.empty() ? nullptr : &truth, c.o,
-                                                        truth_camera ? &*truth_camera : nullptr);
+  const io::LatLonMap* gt = c.query_npz.empty() ? nullptr : &truth;
+  const camera::PinholeCamera* gt_camera = truth_camera ? &*truth_camera : nullptr;
+  pipeline::RegisterResult r = shared ? pipeline::register_query(q, *shared, gt, c.o, gt_camera)
+                                      : pipeline::register_query(q, ref, gt, c.o, gt_camera);
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
   std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
@@ -264,6 +281,214 @@ int run_register(RegisterCli c) {
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
               size_t(r.summary["valid_pixels"]), double(r.summary["median_gps"]["lat_deg"]),
               double(r.summary["median_gps"]["lon_deg"]), c.out.c_str());
+  return r.summary;
+}
+
+// --query FOLDER: its photos, as paths relative to it (sorted), in its subfolders too, and --out left
+// out when it is inside. Other files are counted by extension in `left_out` (a flight folder holds
+// videos, subtitles with telemetry, raw DNGs).
+std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
+  std::vector<fs::path> photos;
+  std::map<std::string, int> skipped;
+  const fs::path root = fs::weakly_canonical(c.query), out = fs::weakly_canonical(c.out);
+  if (root == out) fail("--out " + c.out + " is the --query folder: give the outputs a folder of their own");
+  for (auto it = fs::recursive_directory_iterator(root, fs::directory_options::skip_permission_denied);
+       it != fs::recursive_directory_iterator(); ++it) {
+    if (it->is_directory() && fs::weakly_canonical(it->path()) == out) {
+      it.disable_recursion_pending();
+      continue;
+    }
+    if (!it->is_regular_file() || is_temporary_name(it->path().filename().string())) continue;
+    std::string ext = it->path().extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return char(std::tolower(ch)); });
+    if (ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".tif" || ext == ".tiff")
+      photos.push_back(fs::relative(it->path(), root));
+    else if (it->path().filename().string()[0] != '.')
+      ++skipped[ext.empty() ? "(none)" : ext];
+  }
+  std::sort(photos.begin(), photos.end());
+  if (photos.empty()) fail(c.query, "holds no photos (.jpg, .jpeg, .png, .tif or .tiff, in it or its subfolders)");
+  for (const auto& [ext, n] : skipped) left_out += (left_out.empty() ? "" : ", ") + std::to_string(n) + " " + ext;
+  // Each photo's outputs go to --out/<its path without the extension>/: two photos must not share one.
+  std::map<fs::path, fs::path> folder_of;
+  for (const fs::path& p : photos) {
+    const fs::path f = fs::path(p).replace_extension();
+    if (const auto [it, fresh] = folder_of.emplace(f, p); !fresh)
+      fail(c.query, "holds " + it->second.string() + " and " + p.string() + ", whose outputs would share " +
+                        (fs::path(c.out) / f).string() + "/: give them other names or register them apart");
+  }
+  return photos;
+}
+
+// The options of a folder run as lines "name=value" (--query and --out aside), to compare a rerun's.
+std::vector<std::string> folder_settings(const RegisterCli& c) {
+  std::vector<std::string> lines;
+  std::stringstream ss(c.settings);
+  for (std::string line; std::getline(ss, line);)
+    if (!line.empty() && line.rfind("query=", 0) != 0 && line.rfind("out=", 0) != 0) lines.push_back(line);
+  // Files by their full paths: a rerun from another folder names the same files otherwise.
+  for (std::string& line : lines)
+    for (const auto& [name, path] : {std::pair<std::string, const std::string*>{"reference", &c.reference},
+                                     {"dem", &c.dem}, {"ref-npz", &c.ref_npz}, {"weights", &c.weights}})
+      if (line.rfind(name + "=", 0) == 0 && !path->empty()) line = name + "=" + fs::weakly_canonical(*path).string();
+  std::sort(lines.begin(), lines.end());
+  return lines;
+}
+
+std::string csv_field(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char ch : s) q += ch == '"' ? std::string("\"\"") : std::string(1, ch == '\n' ? ' ' : ch);
+  return q + "\"";
+}
+
+// skyreg register --query FOLDER: every photo in it into --out/NAME/, against one reference (read
+// once, with what matching derives from it, unless each photo's own GPS picks its window). A photo
+// that fails is recorded and the run goes on; a rerun of the same command registers only what is not
+// registered yet. --out gets index.csv (one line per photo), footprints.geojson (every registered
+// photo's outline, one layer), mosaic.vrt (their mosaics as one raster, later photos on top) and
+// register.json (the options, for the rerun's check).
+int run_register_folder(RegisterCli c) {
+  if (!c.query_npz.empty()) fail("--query-npz is the ground truth of one photo; a --query folder takes none");
+  if (!c.o.pointmaps.empty()) fail("--pointmaps are one pair's; a --query folder takes none");
+  prepare_options(c);
+  const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
+  std::string left_out;
+  const std::vector<fs::path> photos = list_photos(c, left_out);
+  const fs::path out(c.out);
+  const fs::path record = out / "register.json";
+  const std::vector<std::string> settings = folder_settings(c);
+  bool resuming = false;
+  {
+    std::error_code ec;
+    if (fs::exists(out, ec) && !fs::is_directory(out, ec)) fail(c.out, "--out exists and is not a folder");
+    if (fs::exists(record, ec)) {
+      const nlohmann::json was = io::read_json(record.string());
+      const std::vector<std::string> before = was.value("options", std::vector<std::string>());
+      std::vector<std::string> changed;
+      for (const std::string& line : settings)
+        if (!std::binary_search(before.begin(), before.end(), line)) changed.push_back(line);
+      for (const std::string& line : before)
+        if (!std::binary_search(settings.begin(), settings.end(), line)) changed.push_back("was " + line);
+      if (!changed.empty()) {
+        std::string what;
+        for (const std::string& l : changed) what += (what.empty() ? "" : "; ") + l;
+        fail(c.out, "holds a folder run with other options (" + what +
+                        "): its photos would mix two registrations; give another --out, or remove it");
+      }
+      resuming = true;
+    } else if (fs::is_directory(out, ec) && !fs::is_empty(out, ec)) {
+      fail(c.out, "--out holds files but no register.json of a folder run: give an empty or new folder");
+    }
+    fs::create_directories(out);
+    io::write_json(record.string(), {{"query", fs::weakly_canonical(c.query).string()}, {"options", settings}});
+  }
+  if (!left_out.empty())
+    std::fprintf(stderr, "register: %zu photos in %s; left out: %s\n", photos.size(), c.query.c_str(), left_out.c_str());
+  // One reference for all, unless each photo's GPS is its prior (then each reads its own window).
+  const bool own_windows = c.prior.rfind("exif", 0) == 0;
+  // Read when a photo first needs it (a rerun with every photo registered reads none).
+  std::optional<recon::GeoReference> ref;
+  std::unique_ptr<match::PreparedReference> prepared;
+  const auto shared_reference = [&]() -> const match::PreparedReference* {
+    if (own_windows || prepared) return prepared.get();
+    std::optional<recon::GeoWindow> window;
+    if (!c.prior.empty()) window = recon::parse_geo_window(c.prior);
+    ref = load_reference(c, window, earth);  // a reference that cannot be read stops the run: it is every photo's
+    note_reference(c, *ref);
+    prepared = std::make_unique<match::PreparedReference>(*ref);
+    return prepared.get();
+  };
+  std::string index = "photo,status,folder,method,valid_pixels,median_lat_deg,median_lon_deg,seconds,message\n";
+  nlohmann::json features = nlohmann::json::array();
+  std::vector<std::string> mosaics;
+  size_t registered = 0, skipped = 0;
+  Progress progress("register", photos.size());
+  for (const fs::path& photo : photos) {
+    const fs::path folder = fs::path(photo).replace_extension();
+    RegisterCli pc = c;
+    pc.query = (fs::path(c.query) / photo).string();
+    pc.out = (out / folder).string();
+    nlohmann::json summary;
+    std::string message;
+    bool ok = false;
+    const fs::path done = out / folder / "summary.json";
+    std::error_code ec;
+    if (resuming && fs::exists(done, ec)) {  // an earlier run of these options registered it: kept
+      try {
+        summary = io::read_json(done.string());
+        ok = summary.value("ok", false);
+      } catch (const Error&) {
+      }
+      skipped += ok;
+    }
+    if (!ok) {
+      const match::PreparedReference* shared = shared_reference();
+      try {
+        summary = register_photo(pc, earth, shared);
+        ok = true;
+      } catch (const std::exception& e) {  // a bad photo (or a filesystem error): recorded, and the run goes on
+        message = e.what();
+        std::fprintf(stderr, "failed: %s\n", message.c_str());
+        summary = nlohmann::json::object();
+        try {  // the failed registration's summary, for its method and time
+          if (fs::exists(done, ec)) summary = io::read_json(done.string());
+        } catch (const Error&) {
+        }
+      }
+    }
+    registered += ok;
+    const auto num = [&](const nlohmann::json& j, const char* a, const char* b) {
+      return j.contains(a) && j[a].contains(b) && j[a][b].is_number() ? std::to_string(j[a][b].get<double>()) : "";
+    };
+    index += csv_field(photo.string()) + "," + (ok ? "registered" : "failed") + "," + csv_field(folder.string()) + "," +
+             summary.value("method", c.o.method) + "," +
+             (summary.contains("valid_pixels") ? std::to_string(summary["valid_pixels"].get<size_t>()) : "") + "," +
+             num(summary, "median_gps", "lat_deg") + "," + num(summary, "median_gps", "lon_deg") + "," +
+             num(summary, "timings", "total_s") + "," + csv_field(message) + "\n";
+    write_text_atomically((out / "index.csv").string(), index);  // after each photo: a kill loses none
+    if (ok) {
+      try {
+        const nlohmann::json fp = io::read_json((out / folder / "footprint.geojson").string());
+        for (nlohmann::json f : fp.value("features", nlohmann::json::array())) {
+          f["properties"]["photo"] = photo.string();
+          features.push_back(std::move(f));
+        }
+      } catch (const Error&) {  // a photo registered by an older skyreg, without a footprint
+      }
+      if (fs::exists(out / folder / "mosaic.tif", ec)) mosaics.push_back((out / folder / "mosaic.tif").string());
+    }
+    progress.advance(1, photo.filename().string());
+  }
+  progress.finish();
+  write_text_atomically((out / "footprints.geojson").string(),
+                        nlohmann::json{{"type", "FeatureCollection"}, {"features", features}}.dump(1) + "\n");
+  std::error_code ec;
+  fs::remove(out / "mosaic.vrt", ec);  // an earlier run's, which may list photos no longer registered
+  std::string mosaic_note;
+  if (!mosaics.empty()) {
+    try {
+      io::write_mosaic_vrt((out / "mosaic.vrt").string(), mosaics);
+      mosaic_note = ", mosaic.vrt";
+    } catch (const Error& e) {  // the photos' own outputs stand; only the one layer over them is missing
+      std::fprintf(stderr, "note: no mosaic.vrt: %s\n", e.what());
+    }
+  }
+  const size_t n = photos.size();
+  std::printf("registered %zu of %zu photos%s -> %s/ (index.csv, footprints.geojson%s)\n", registered, n,
+              skipped ? (" (" + std::to_string(skipped) + " by an earlier run)").c_str() : "", c.out.c_str(),
+              mosaic_note.c_str());
+  if (registered < n)
+    fail(std::to_string(n - registered) + " of " + std::to_string(n) + " photos were not registered: see " +
+         (out / "index.csv").string() + " (a rerun of the same command retries them)");
+  return 0;
+}
+
+int run_register(RegisterCli c) {
+  std::error_code ec;
+  if (fs::is_directory(c.query, ec)) return run_register_folder(std::move(c));
+  prepare_options(c);
+  register_photo(c, geo::EarthModel::parse(c.earth), nullptr);
   return 0;
 }
 
@@ -621,7 +846,10 @@ void add_min_conf_option(CLI::App* s, double& min_conf) {
 void add_register_command(CLI::App& app, Runner& run) {
   auto c = std::make_shared<RegisterCli>();
   CLI::App* s = app.add_subcommand("register", "Per-pixel lat/lon of a drone image against a geodetic reference");
-  s->add_option("--query", c->query, "drone image (PNG/JPEG/TIFF)")->required();
+  s->add_option("--query", c->query,
+                "drone image (PNG/JPEG/TIFF), or a folder of them: each into --out/NAME/, with index.csv and "
+                "footprints.geojson; a rerun registers what is not yet")
+      ->required();
   s->add_option("--reference", c->reference,
                 "reference: orthophoto (GeoTIFF, COG, VRT, ...; 8-bit, 16-bit or float) in any CRS, or the image "
                 "of --ref-npz")
@@ -656,7 +884,10 @@ void add_register_command(CLI::App& app, Runner& run) {
   add_matching_options(s, c->o.match);
   s->add_option("--earth", c->earth, "earth model: sphere (SkyReg) or wgs84")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();
-  s->callback([c, &run] { run = [c] { return run_register(*c); }; });
+  s->callback([c, s, &run] {
+    c->settings = s->config_to_str(/*default_also=*/true);
+    run = [c] { return run_register(*c); };
+  });
 }
 
 void add_bench_command(CLI::App& app, Runner& run) {

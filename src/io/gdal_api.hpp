@@ -27,7 +27,8 @@
   X(GDALSetMetadataItem) X(GDALGetRasterScale) X(GDALGetRasterOffset) X(GDALGetRasterColorTable)         \
   X(GDALGetColorEntryCount) X(GDALGetColorEntry) X(GDALGetPaletteInterpretation) X(GDALGetGCPCount)    \
   X(GDALGetMetadata) X(CPLSetConfigOption) X(OGR_G_CreateFromWkt) X(OGR_G_DestroyGeometry) X(OGR_G_IsValid) \
-  X(OGR_G_MakeValidEx) X(OGR_G_ExportToJsonEx) X(GDALGetMaskFlags) X(GDALGetMaskBand) X(GDALGetMetadataItem)
+  X(OGR_G_MakeValidEx) X(OGR_G_ExportToJsonEx) X(GDALGetMaskFlags) X(GDALGetMaskBand) X(GDALGetMetadataItem) \
+  X(GDALBuildVRT) X(GDALBuildVRTOptionsNew) X(GDALBuildVRTOptionsFree)
 
 namespace skyreg::io::detail {
 

@@ -523,4 +523,23 @@ void write_geotiff(const std::string& path, const GeoRaster& r) {
   g.CSLDestroy(opts);
 }
 
+void write_mosaic_vrt(const std::string& vrt_path, const std::vector<std::string>& rasters) {
+  if (rasters.empty()) fail(vrt_path, "a mosaic needs at least one raster");
+  const auto& g = gdal();
+  std::vector<const char*> names;
+  for (const std::string& r : rasters) names.push_back(r.c_str());
+  write_atomically(vrt_path, [&](const std::string& tmp) {
+    char** argv = nullptr;
+    for (const char* a : {"-q"}) argv = g.CSLAddString(argv, a);
+    GDALBuildVRTOptions* opts = g.GDALBuildVRTOptionsNew(argv, nullptr);
+    g.CSLDestroy(argv);
+    if (!opts) fail(vrt_path, "cannot set up GDAL's VRT builder: " + gdal_error(g));
+    g.CPLErrorReset();
+    int usage_error = 0;
+    Dataset vrt{g.GDALBuildVRT(tmp.c_str(), int(names.size()), nullptr, names.data(), opts, &usage_error)};
+    g.GDALBuildVRTOptionsFree(opts);
+    if (!vrt.h || usage_error) fail(vrt_path, "GDAL could not build the mosaic: " + gdal_error(g));
+  });
+}
+
 }  // namespace skyreg::io

@@ -576,6 +576,24 @@ TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
   expect_one_error_line(run("register --query " + query_png(d) + " --reference " + tile + " --dem " + dsm +
                             " --method homography --prior exif --out " + (scratch() / "no_exif").string()),
                         "no GPS position");
+  // A flight folder of both photos: each reads its own window around its own GPS; the far one fails
+  // as it does alone, and the run goes on.
+  const fs::path flight = scratch() / "flight", flight_out = scratch() / "flight_out";
+  fs::create_directories(flight);
+  fs::copy_file(jpg, flight / "DJI_0042.JPG", fs::copy_options::overwrite_existing);
+  fs::copy_file(far, flight / "DJI_0044.JPG", fs::copy_options::overwrite_existing);
+  fs::remove_all(flight_out);
+  const Result batch = run("register --query " + flight.string() + " --reference " + tile + " --dem " + dsm +
+                           " --prior exif,200 --focal exif --heading exif --method pnp-dem --out " + flight_out.string());
+  EXPECT_EQ(batch.code, 1) << batch.err;
+  const std::string index = read_text_file((flight_out / "index.csv").string());
+  EXPECT_NE(index.find("DJI_0042.JPG,registered,DJI_0042,pnp-dem,"), std::string::npos) << index;
+  EXPECT_NE(index.find("DJI_0044.JPG,failed,DJI_0044,"), std::string::npos) << index;
+  EXPECT_NE(index.find("the prior is the photo's own GPS (EXIF GPS)"), std::string::npos) << index;
+  const nlohmann::json s42 = io::read_json((flight_out / "DJI_0042/summary.json").string());
+  EXPECT_EQ(s42["priors"]["position"]["from"], "EXIF GPS");
+  EXPECT_EQ(s42["reference_grid"]["window"], p.summary["reference_grid"]["window"]);  // as it was alone
+  EXPECT_NEAR(s42["median_gps"]["lat_deg"].get<double>(), p.summary["median_gps"]["lat_deg"].get<double>(), 1e-7);
 }
 
 TEST(RealReferences, SixteenBitAndTwelveBitQueriesRegisterLikeTheirEightBitImage) {

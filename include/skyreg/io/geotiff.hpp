@@ -84,5 +84,9 @@ GeoRaster read_georaster_window(const std::string& path, int x0, int y0, int w, 
 cv::Mat warp_band_onto(const std::string& path, const GeoRaster& grid, const std::string& resampling = "bilinear");
 // Writes a (compressed, tiled) GeoTIFF atomically. All bands must share size and depth.
 void write_geotiff(const std::string& path, const GeoRaster& raster);
+// One GDAL VRT over `rasters` (in one CRS), as gdalbuildvrt makes it: each source drawn through its
+// own mask or alpha (so a photo's uncovered pixels do not hide another's), later ones on top; the
+// sources are referenced relative to the VRT where they are below its folder. Written atomically.
+void write_mosaic_vrt(const std::string& vrt_path, const std::vector<std::string>& rasters);
 
 }  // namespace skyreg::io

@@ -1,0 +1,148 @@
+// skyreg register --query FOLDER: a flight's photos against one reference, as a user runs it.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "cli/cli_util.hpp"
+#include "skyreg/core/fs.hpp"
+#include "skyreg/io/geotiff.hpp"
+#include "skyreg/io/json.hpp"
+#include "test_util.hpp"
+
+namespace fs = std::filesystem;
+using namespace skyreg;
+
+namespace {
+fs::path scratch() { return test::scratch_dir("skyreg_test_register_folder"); }
+
+test::CliResult run(const std::string& args) {
+  return test::run_shell(std::string(SKYREG_BINARY) + " " + args, (scratch() / "stderr.txt").string());
+}
+
+std::vector<std::vector<std::string>> read_csv(const fs::path& p) {  // no quoted commas but the message's
+  std::vector<std::vector<std::string>> rows;
+  std::ifstream in(p);
+  for (std::string line; std::getline(in, line);) {
+    std::vector<std::string> f;
+    std::string cur;
+    bool quoted = false;
+    for (char ch : line) {
+      if (ch == '"') quoted = !quoted;
+      else if (ch == ',' && !quoted) f.push_back(cur), cur.clear();
+      else cur += ch;
+    }
+    f.push_back(cur);
+    rows.push_back(f);
+  }
+  return rows;
+}
+}  // namespace
+
+TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
+  const fs::path d = scratch() / "synth", flight = scratch() / "flight", out = scratch() / "out";
+  ASSERT_EQ(run("synth -q --preset demo --views 3 --seed 20261222 --out " + d.string()).code, 0);
+  const fs::path q = d / "scene_000/queries", ref = d / "scene_000/reference";
+  fs::create_directories(flight / "100MEDIA");
+  fs::copy_file(q / "query_000.png", flight / "DJI_0001.png");
+  fs::copy_file(q / "query_001.png", flight / "DJI_0002.png");
+  fs::copy_file(q / "query_002.png", flight / "100MEDIA/DJI_0003.png");
+  write_text_atomically((flight / "DJI_0004.JPG").string(), "not a JPEG");  // a photo cut short
+  write_text_atomically((flight / "DJI_0005.MP4").string(), "video");        // not a photo
+  const std::string cmd = "register --query " + flight.string() + " --reference " + (ref / "tile.tif").string() +
+                          " --dem " + (ref / "dsm.tif").string() + " --method pnp-dem --out " + out.string();
+  test::CliResult r = run(cmd);
+  EXPECT_EQ(r.code, 1) << r.err;  // one photo was not registered
+  EXPECT_NE(r.err.find("left out: 1 .mp4"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("1 of 4 photos were not registered"), std::string::npos) << r.err;
+  EXPECT_NE(r.out.find("registered 3 of 4 photos"), std::string::npos) << r.out;
+
+  // index.csv: one line per photo, in order, with its place.
+  const auto rows = read_csv(out / "index.csv");
+  ASSERT_EQ(rows.size(), 5u);
+  EXPECT_EQ(rows[0][0], "photo");
+  const std::vector<std::pair<std::string, std::string>> want = {
+      {"100MEDIA/DJI_0003.png", "query_002"}, {"DJI_0001.png", "query_000"}, {"DJI_0002.png", "query_001"}};
+  for (size_t i = 0; i < want.size(); ++i) {
+    SCOPED_TRACE(want[i].first);
+    ASSERT_EQ(rows[i + 1].size(), 9u);
+    EXPECT_EQ(rows[i + 1][0], want[i].first);
+    EXPECT_EQ(rows[i + 1][1], "registered");
+    const fs::path folder = out / rows[i + 1][2];
+    EXPECT_EQ(folder, out / fs::path(want[i].first).replace_extension());
+    for (const char* f : {"latlon.npz", "latlon.tif", "mosaic.tif", "footprint.geojson", "summary.json"})
+      EXPECT_TRUE(fs::exists(folder / f)) << f;
+    // The photo's own registration: near its truth (the synthetic view it is a copy of).
+    const fs::path js = scratch() / (want[i].second + ".json");
+    ASSERT_EQ(run("eval -q --gt " + (q / (want[i].second + ".npz")).string() + " --pred " + (folder / "latlon.npz").string() +
+                  " --json " + js.string()).code, 0);
+    EXPECT_LT(io::read_json(js.string())["dense"]["mean_ge_m"].get<double>(), 2.0);
+    const auto s = io::read_json((folder / "summary.json").string());
+    EXPECT_NEAR(std::stod(rows[i + 1][5]), s["median_gps"]["lat_deg"].get<double>(), 1e-6);
+  }
+  EXPECT_EQ(rows[4][0], "DJI_0004.JPG");
+  EXPECT_EQ(rows[4][1], "failed");
+  EXPECT_NE(rows[4][8].find("not a readable image"), std::string::npos) << rows[4][8];
+
+  // footprints.geojson: every registered photo's outline, named.
+  const auto fc = io::read_json((out / "footprints.geojson").string());
+  ASSERT_EQ(fc["features"].size(), 3u);
+  EXPECT_EQ(fc["features"][1]["properties"]["photo"], "DJI_0001.png");
+  EXPECT_EQ(fc["features"][1]["geometry"], io::read_json((out / "DJI_0001/footprint.geojson").string())["features"][0]["geometry"]);
+  // mosaic.vrt: the three mosaics as one raster, each drawn only where it has pixels.
+  const io::GeoRaster vrt = io::read_georaster((out / "mosaic.vrt").string());
+  ASSERT_EQ(vrt.bands.size(), 4u);
+  cv::Mat covered = cv::Mat::zeros(vrt.height, vrt.width, CV_8U);
+  for (const char* m : {"DJI_0001", "DJI_0002", "100MEDIA/DJI_0003"}) {
+    const io::GeoRaster one = io::read_georaster((out / m / "mosaic.tif").string());
+    ASSERT_EQ(one.width, vrt.width);  // all on the tile's grid
+    covered |= one.bands[3] > 0;
+  }
+  EXPECT_GT(cv::countNonZero(covered), 1000);
+  EXPECT_EQ(cv::countNonZero((vrt.bands[3] > 0) != covered), 0);
+  const io::GeoRaster last = io::read_georaster((out / "DJI_0002/mosaic.tif").string());  // the last photo is on top
+  const cv::Mat top = last.bands[3] > 0;
+  cv::Mat diff;
+  cv::compare(vrt.bands[0], last.bands[0], diff, cv::CMP_NE);
+  EXPECT_EQ(cv::countNonZero(diff & top), 0);
+
+  // The bad photo removed, the same command again: only what is not registered is done.
+  const auto before = fs::last_write_time(out / "DJI_0001/summary.json");
+  fs::remove(flight / "DJI_0004.JPG");
+  r = run(cmd);
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("registered 3 of 3 photos (3 by an earlier run)"), std::string::npos) << r.out;
+  EXPECT_EQ(fs::last_write_time(out / "DJI_0001/summary.json"), before);
+  EXPECT_EQ(read_csv(out / "index.csv").size(), 4u);
+
+  // Other options into the same --out would mix two registrations: refused, naming the change.
+  r = run("register --query " + flight.string() + " --reference " + (ref / "tile.tif").string() + " --dem " +
+          (ref / "dsm.tif").string() + " --method homography --out " + out.string());
+  test::expect_one_error_line(r, "other options (method=\"homography\"; was method=\"pnp-dem\")");
+}
+
+TEST(RegisterFolder, BadFoldersAreRefusedBeforeAnyWork) {
+  const fs::path flight = scratch() / "bad_flight", empty = scratch() / "empty_flight";
+  fs::create_directories(flight);
+  fs::create_directories(empty);
+  write_text_atomically((empty / "notes.txt").string(), "x");
+  write_text_atomically((flight / "a.png").string(), "x");
+  write_text_atomically((flight / "a.jpg").string(), "x");
+  const std::string tail = " --reference tile.tif --method homography --out ";
+  test::expect_one_error_line(run("register --query " + empty.string() + tail + (scratch() / "o1").string()),
+                              "holds no photos");
+  test::expect_one_error_line(run("register --query " + flight.string() + tail + (scratch() / "o2").string()),
+                              "holds a.jpg and a.png, whose outputs would share");
+  test::expect_one_error_line(run("register --query " + flight.string() + " --query-npz x.npz" + tail +
+                                  (scratch() / "o3").string()), "--query-npz is the ground truth of one photo");
+  test::expect_one_error_line(run("register --query " + empty.string() + tail + empty.string()),
+                              "is the --query folder");
+  const fs::path used = scratch() / "used";
+  fs::create_directories(used);
+  write_text_atomically((used / "mine.txt").string(), "x");
+  fs::remove(flight / "a.jpg");
+  test::expect_one_error_line(run("register --query " + flight.string() + tail + used.string()),
+                              "holds files but no register.json");
+  EXPECT_TRUE(fs::exists(used / "mine.txt"));
+}
