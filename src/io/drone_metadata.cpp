@@ -265,19 +265,21 @@ DroneMetadata read_drone_metadata(const std::string& path) {
         if (d.groupName() == prefix && d.tagName() == name) return d.toString();
       return std::string();
     };
-    if (!m.lat_deg) {
-      const auto lat = xmp_number("drone-dji", {"GpsLatitude", "Latitude"});
-      const auto lon = xmp_number("drone-dji", {"GpsLongitude", "GpsLongtitude", "Longitude"});  // DJI's own typo
-      if (lat && lon && (std::abs(*lat) > 90 || std::abs(*lon) > 180)) {
-        m.problems.push_back("malformed XMP drone-dji GPS: out of range");
-      } else if (lat && lon && *lat == 0 && *lon == 0) {
-        m.problems.push_back("XMP drone-dji GPS is 0, 0: what cameras write before the receiver has a fix (not used)");
-      } else if (lat && lon) {
+    // A maker's XMP position, where EXIF has none: used when it is one, said when it is not.
+    const auto take_xmp_position = [&](const char* ns, const std::optional<double>& lat, const std::optional<double>& lon) {
+      if (m.lat_deg || !lat || !lon) return;
+      if (std::abs(*lat) > 90 || std::abs(*lon) > 180)
+        m.problems.push_back(std::string("malformed XMP ") + ns + " GPS: out of range");
+      else if (*lat == 0 && *lon == 0)
+        m.problems.push_back(std::string("XMP ") + ns + " GPS is 0, 0: what cameras write before the receiver has a fix (not used)");
+      else {
         m.lat_deg = lat;
         m.lon_deg = lon;
-        m.position_from = "XMP drone-dji";
+        m.position_from = std::string("XMP ") + ns;
       }
-    }
+    };
+    take_xmp_position("drone-dji", xmp_number("drone-dji", {"GpsLatitude", "Latitude"}),
+                      xmp_number("drone-dji", {"GpsLongitude", "GpsLongtitude", "Longitude"}));  // DJI's own typo
     m.absolute_alt_m = xmp_number("drone-dji", {"AbsoluteAltitude"});
     m.relative_alt_m = xmp_number("drone-dji", {"RelativeAltitude"});
     m.calibrated_focal_px = xmp_number("drone-dji", {"CalibratedFocalLength"});
@@ -299,14 +301,7 @@ DroneMetadata read_drone_metadata(const std::string& path) {
     }
     // Skydio's drone-skydio: its position, and the camera's orientation (yaw clockwise from north,
     // as DJI's) in a CameraOrientationNED structure.
-    if (!m.lat_deg) {
-      const auto lat = xmp_number("drone-skydio", {"Latitude"}), lon = xmp_number("drone-skydio", {"Longitude"});
-      if (lat && lon && std::abs(*lat) <= 90 && std::abs(*lon) <= 180 && !(*lat == 0 && *lon == 0)) {
-        m.lat_deg = lat;
-        m.lon_deg = lon;
-        m.position_from = "XMP drone-skydio";
-      }
-    }
+    take_xmp_position("drone-skydio", xmp_number("drone-skydio", {"Latitude"}), xmp_number("drone-skydio", {"Longitude"}));
     if (!m.absolute_alt_m) m.absolute_alt_m = xmp_number("drone-skydio", {"AbsoluteAltitude"});
     if (!m.relative_alt_m) m.relative_alt_m = xmp_number("drone-skydio", {"RelativeAltitude"});
     if (!m.gimbal_yaw_deg && !m.flight_yaw_deg) {

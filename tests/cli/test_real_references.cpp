@@ -1163,6 +1163,18 @@ TEST(RealReferences, GpsAndFocalAsCamerasAndExportersWriteThemAreReadAsTheyMean)
     EXPECT_NEAR(*m.heading_deg(), c.heading_deg, 0.006);
     EXPECT_NEAR(*m.gimbal_pitch_deg, -45.0, 1e-12);
     EXPECT_NEAR(*m.absolute_alt_m, 161.62, 1e-12);
+    // Before a fix, 0, 0: not used, and said (as for DJI's XMP and EXIF).
+    std::string unfixed = packet;
+    for (const std::string key : {"Latitude=\"", "Longitude=\""}) {
+      const size_t at = unfixed.find("drone-skydio:" + key) + key.size() + 13;
+      unfixed.replace(at, unfixed.find('"', at) - at, "0.000000000");
+    }
+    image->setXmpPacket(unfixed);
+    image->writeXmpFromPacket(true);
+    image->writeMetadata();
+    const io::DroneMetadata z = io::read_drone_metadata(f);
+    EXPECT_FALSE(z.lat_deg);
+    EXPECT_NE(z.problems_text().find("XMP drone-skydio GPS is 0, 0"), std::string::npos) << z.problems_text();
   }
   // The same EXIF size with the calibrated focal of these pixels: that one is used, as it is exact.
   const io::DroneMetadata same = variant("calibrated.jpg", [&](const std::string& f) {
