@@ -4,6 +4,9 @@
 #include <zip.h>
 
 #include <algorithm>
+#include <atomic>
+#include <mutex>
+#include <thread>
 #include <cstring>
 #include <memory>
 #include <filesystem>
@@ -234,15 +237,105 @@ void NpzWriter::add_raw_member_for_tests(const std::string& name, const std::str
   members_.emplace_back(name, std::vector<uint8_t>(bytes.begin(), bytes.end()));
 }
 
+namespace {
+// A member deflated ahead of libzip, which then copies it as it is (its stat gives the method, sizes
+// and CRC, as for a member copied compressed from another archive).
+struct Deflated {
+  const std::vector<uint8_t>* raw = nullptr;
+  std::vector<uint8_t> packed;
+  uint32_t crc = 0;
+  size_t read_at = 0;
+  zip_error_t error{};
+};
+
+zip_int64_t deflated_source(void* ud, void* data, zip_uint64_t len, zip_source_cmd_t cmd) {
+  auto& d = *static_cast<Deflated*>(ud);
+  switch (cmd) {
+    case ZIP_SOURCE_OPEN:
+      d.read_at = 0;
+      return 0;
+    case ZIP_SOURCE_READ: {
+      const size_t n = std::min<size_t>(len, d.packed.size() - d.read_at);
+      std::memcpy(data, d.packed.data() + d.read_at, n);
+      d.read_at += n;
+      return zip_int64_t(n);
+    }
+    case ZIP_SOURCE_CLOSE:
+    case ZIP_SOURCE_FREE:
+      return 0;
+    case ZIP_SOURCE_STAT: {
+      auto* st = static_cast<zip_stat_t*>(data);
+      zip_stat_init(st);
+      st->size = d.raw->size();
+      st->comp_size = d.packed.size();
+      st->comp_method = ZIP_CM_DEFLATE;
+      st->crc = d.crc;
+      st->valid |= ZIP_STAT_SIZE | ZIP_STAT_COMP_SIZE | ZIP_STAT_COMP_METHOD | ZIP_STAT_CRC;
+      return sizeof(zip_stat_t);
+    }
+    case ZIP_SOURCE_ERROR:
+      return zip_error_to_data(&d.error, data, len);
+    case ZIP_SOURCE_SUPPORTS:
+      return zip_source_make_command_bitmap(ZIP_SOURCE_OPEN, ZIP_SOURCE_READ, ZIP_SOURCE_CLOSE, ZIP_SOURCE_STAT,
+                                            ZIP_SOURCE_ERROR, ZIP_SOURCE_FREE, -1);
+    default:
+      zip_error_set(&d.error, ZIP_ER_INVAL, 0);
+      return -1;
+  }
+}
+
+// Each member deflated (level 1) with its CRC, on every core. libdeflate rather than libzip's own
+// zlib: 1.8x its speed here (79 vs 43 MB/s on float64 lat/lon, the same ratio), and the members in
+// parallel; a 12 Mpx photo's latlon.npz took 5.5 s.
+std::vector<Deflated> deflate_members(const std::vector<std::pair<std::string, std::vector<uint8_t>>>& members) {
+  std::vector<Deflated> out(members.size());
+  std::atomic<size_t> next{0};
+  std::mutex failed_lock;
+  std::string failed;
+  const auto work = [&] {
+    struct Free { void operator()(libdeflate_compressor* c) const { libdeflate_free_compressor(c); } };
+    std::unique_ptr<libdeflate_compressor, Free> c(libdeflate_alloc_compressor(1));
+    for (size_t i; (i = next++) < members.size();) {
+      const std::vector<uint8_t>& raw = members[i].second;
+      Deflated& d = out[i];
+      d.raw = &raw;
+      d.crc = libdeflate_crc32(0, raw.data(), raw.size());
+      size_t n = 0;
+      if (c) {
+        d.packed.resize(libdeflate_deflate_compress_bound(c.get(), raw.size()));
+        n = libdeflate_deflate_compress(c.get(), raw.data(), raw.size(), d.packed.data(), d.packed.size());
+      }
+      if (n == 0) {
+        const std::lock_guard<std::mutex> hold(failed_lock);
+        failed = members[i].first;
+      }
+      d.packed.resize(n);
+      d.packed.shrink_to_fit();
+    }
+  };
+  const size_t threads = std::min<size_t>(members.size(), std::max(1u, std::thread::hardware_concurrency()));
+  std::vector<std::thread> pool;
+  for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+  if (!failed.empty()) fail("cannot deflate '" + failed + "' (out of memory?)");
+  return out;
+}
+}  // namespace
+
 void NpzWriter::close() {
   // libzip deletes an archive without members on close; an empty .npz is never what a caller meant.
   if (members_.empty()) fail(path_, "refusing to write an .npz without arrays");
+  std::vector<Deflated> deflated;
+  if (compress_) deflated = deflate_members(members_);
   write_atomically(path_, [&](const std::string& tmp) {
     int err = 0;
     zip_t* z = zip_open(tmp.c_str(), ZIP_CREATE | ZIP_TRUNCATE, &err);
     if (!z) fail(path_, "cannot create archive");
-    for (const auto& [name, bytes] : members_) {
-      zip_source_t* src = zip_source_buffer(z, bytes.data(), bytes.size(), 0);
+    for (size_t k = 0; k < members_.size(); ++k) {
+      const auto& [name, bytes] = members_[k];
+      zip_source_t* src = compress_ ? zip_source_function(z, deflated_source, &deflated[k])
+                                    : zip_source_buffer(z, bytes.data(), bytes.size(), 0);
       const zip_int64_t i = src ? zip_file_add(z, name.c_str(), src, ZIP_FL_OVERWRITE | ZIP_FL_ENC_UTF_8) : -1;
       if (i < 0) {
         if (src) zip_source_free(src);
@@ -250,9 +343,10 @@ void NpzWriter::close() {
         zip_discard(z);
         fail(path_, "cannot add '" + name + "': " + msg);
       }
-      // Level 1: on float64 lat/lon/alt rasters it compresses as well as zlib's default 6 (measured
-      // on a 1920x1080 query: 9 vs 10 MB for lat, 8 vs 8 MB for alt) at 3.5x the speed.
-      zip_set_file_compression(z, zip_uint64_t(i), compress_ ? ZIP_CM_DEFLATE : ZIP_CM_STORE, compress_ ? 1 : 0);
+      // Stored members stay stored (np.savez); deflated ones are copied as deflated above. Level 1:
+      // on float64 lat/lon/alt rasters it compresses as well as zlib's default 6 (measured on a
+      // 1920x1080 query: 9 vs 10 MB for lat, 8 vs 8 MB for alt) at 3.5x the speed.
+      if (!compress_) zip_set_file_compression(z, zip_uint64_t(i), ZIP_CM_STORE, 0);
       // A fixed timestamp (1980-01-01, the zip epoch) makes the same arrays give the same bytes.
       zip_file_set_mtime(z, zip_uint64_t(i), 315532800, 0);
     }
