@@ -46,6 +46,7 @@ function(skyreg_module name)
   target_include_directories(skyreg_${name} PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
                                                    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   target_link_libraries(skyreg_${name} PUBLIC ${M_DEPS} PRIVATE $<BUILD_INTERFACE:skyreg_warnings>)
+  target_compile_features(skyreg_${name} PUBLIC cxx_std_17)
   set_target_properties(skyreg_${name} PROPERTIES EXPORT_NAME ${name})  # skyreg::<name> when installed
 endfunction()
 
@@ -54,7 +55,7 @@ skyreg_module(core SOURCES src/core/error.cpp src/core/fs.cpp src/core/progress.
 skyreg_module(geo SOURCES src/geo/earth_model.cpp src/geo/distance.cpp src/geo/enu.cpp src/geo/crs.cpp
               DEPS skyreg_core Eigen3::Eigen PROJ::proj)
 target_include_directories(skyreg_geo PRIVATE ${GeographicLib_INCLUDE_DIRS})
-target_link_libraries(skyreg_geo PRIVATE ${GeographicLib_LIBRARIES})
+target_link_libraries(skyreg_geo PRIVATE $<BUILD_INTERFACE:${GeographicLib_LIBRARIES}> $<INSTALL_INTERFACE:GeographicLib>)
 skyreg_module(camera SOURCES src/camera/rotation.cpp src/camera/pinhole.cpp
               DEPS skyreg_geo Eigen3::Eigen)
 skyreg_module(io SOURCES src/io/ndarray.cpp src/io/npy.cpp src/io/npz.cpp src/io/safetensors.cpp
@@ -140,10 +141,7 @@ if(SKYREG_WITH_TORCH)
   # Opens the plugin (torch-free): the CLI's, and programs' of their own that link skyreg.
   skyreg_module(torch_loader SOURCES src/model/plugin_loader.cpp DEPS skyreg_match ${CMAKE_DL_LIBS})
   file(RELATIVE_PATH SKYREG_PLUGIN_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}" "${CMAKE_INSTALL_FULL_LIBDIR}/skyreg")
-  target_compile_definitions(skyreg_torch_loader PRIVATE
-      SKYREG_PLUGIN_FROM_BIN="${SKYREG_PLUGIN_FROM_BIN}"
-      SKYREG_PLUGIN_INSTALLED="${CMAKE_INSTALL_FULL_LIBDIR}/skyreg/libskyreg_torch.so"
-      SKYREG_PLUGIN_BUILT="$<TARGET_FILE:skyreg_torch>")
+  target_compile_definitions(skyreg_torch_loader PRIVATE SKYREG_PLUGIN_FROM_BIN="${SKYREG_PLUGIN_FROM_BIN}")
 endif()
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
@@ -153,7 +151,7 @@ target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyre
 if(SKYREG_WITH_TORCH)
   target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp apps/skyreg/cmd_train.cpp)
   target_link_libraries(skyreg PRIVATE skyreg_model_config skyreg_torch_loader)
-  target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH)
+  target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH SKYREG_PLUGIN_BUILT="$<TARGET_FILE:skyreg_torch>")
   add_dependencies(skyreg skyreg_torch)
 endif()
 set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
@@ -183,11 +181,13 @@ set_target_properties(skyreg_all PROPERTIES EXPORT_NAME skyreg)
 install(TARGETS skyreg RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(TARGETS ${SKYREG_LIBRARY_TARGETS} skyreg_all EXPORT skyregTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/skyreg DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
-        # the headers of the torch modules, which are not installed
+        # the torch modules' own headers (those modules are in the plugin, not installed)
         PATTERN aliked.hpp EXCLUDE PATTERN hardtfeat.hpp EXCLUDE PATTERN mast3r.hpp EXCLUDE
-        PATTERN preprocess.hpp EXCLUDE PATTERN tensor_io.hpp EXCLUDE PATTERN trainer.hpp EXCLUDE)
+        PATTERN preprocess.hpp EXCLUDE PATTERN tensor_io.hpp EXCLUDE PATTERN trainer.hpp EXCLUDE
+        PATTERN backbones.hpp EXCLUDE PATTERN runner.hpp EXCLUDE PATTERN learned_detectors.hpp EXCLUDE
+        PATTERN patches.hpp EXCLUDE)
 install(DIRECTORY models/ DESTINATION ${CMAKE_INSTALL_DATADIR}/skyreg/models)
-install(PROGRAMS tools/convert_checkpoint.py DESTINATION ${CMAKE_INSTALL_DATADIR}/skyreg/tools)
+install(PROGRAMS tools/convert_checkpoint.py scripts/install-deps.sh DESTINATION ${CMAKE_INSTALL_DATADIR}/skyreg/tools)
 install(EXPORT skyregTargets NAMESPACE skyreg:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/skyreg)
 include(CMakePackageConfigHelpers)
 configure_package_config_file(cmake/skyregConfig.cmake.in ${PROJECT_BINARY_DIR}/skyregConfig.cmake

@@ -5,7 +5,7 @@
 
 #include "commands.hpp"
 #include "skyreg/core/error.hpp"
-#include "skyreg/model/runner.hpp"
+#include "skyreg/model/checkpoints.hpp"
 #include "skyreg/model/plugin_loader.hpp"
 
 namespace skyreg::app {

@@ -284,31 +284,65 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   return r.summary;
 }
 
-// --query FOLDER: its photos, as paths relative to it (sorted), in its subfolders too, and --out left
-// out when it is inside. Other files are counted by extension in `left_out` (a flight folder holds
-// videos, subtitles with telemetry, raw DNGs).
+// --query FOLDER: its photos, as paths relative to it (sorted), in its subfolders too (symlinked ones
+// followed, each folder once), each named by its own path (a link by the link's). Left out, and
+// counted by kind in `left_out`: other files (a flight folder holds videos, subtitles with telemetry,
+// raw DNGs), hidden ones (macOS's ._ copies, thumbnail folders), --out and any earlier folder run's
+// outputs (a folder holding a register.json), folders and links that cannot be read.
 std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
   std::vector<fs::path> photos;
   std::map<std::string, int> skipped;
-  const fs::path root = fs::weakly_canonical(c.query), out = fs::weakly_canonical(c.out);
-  if (root == out) fail("--out " + c.out + " is the --query folder: give the outputs a folder of their own");
-  for (auto it = fs::recursive_directory_iterator(root, fs::directory_options::skip_permission_denied);
-       it != fs::recursive_directory_iterator(); ++it) {
-    if (it->is_directory() && fs::weakly_canonical(it->path()) == out) {
-      it.disable_recursion_pending();
-      continue;
+  const fs::path out = fs::weakly_canonical(c.out);
+  if (fs::weakly_canonical(c.query) == out)
+    fail("--out " + c.out + " is the --query folder: give the outputs a folder of their own");
+  std::vector<fs::path> seen;  // canonical folders walked: a link back up is walked once
+  const std::function<void(const fs::path&, const fs::path&)> walk = [&](const fs::path& dir, const fs::path& rel) {
+    std::error_code ec;
+    const fs::path canonical = fs::canonical(dir, ec);
+    if (ec) return void(++skipped["unreadable folders"]);
+    if (std::find(seen.begin(), seen.end(), canonical) != seen.end()) return;
+    seen.push_back(canonical);
+    std::vector<fs::directory_entry> entries;
+    for (auto it = fs::directory_iterator(dir, ec); !ec && it != fs::directory_iterator(); it.increment(ec))
+      entries.push_back(*it);
+    if (ec) return void(++skipped["unreadable folders"]);
+    for (const fs::directory_entry& e : entries) {
+      const std::string name = e.path().filename().string();
+      if (name.empty() || name[0] == '.') {
+        ++skipped["hidden"];
+        continue;
+      }
+      std::error_code st;
+      const fs::file_status status = e.status(st);  // through links
+      if (st) {
+        ++skipped["unreadable links"];
+        continue;
+      }
+      if (fs::is_directory(status)) {
+        std::error_code q;
+        if (fs::weakly_canonical(e.path(), q) == out) continue;
+        if (fs::exists(e.path() / "register.json", q)) {
+          ++skipped["earlier outputs"];
+          continue;
+        }
+        walk(e.path(), rel / name);
+        continue;
+      }
+      if (!fs::is_regular_file(status)) continue;
+      std::string ext = e.path().extension().string();
+      std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return char(std::tolower(ch)); });
+      if (ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".tif" || ext == ".tiff")
+        photos.push_back(rel / name);
+      else
+        ++skipped[ext.empty() ? "(no extension)" : ext];
     }
-    if (!it->is_regular_file() || is_temporary_name(it->path().filename().string())) continue;
-    std::string ext = it->path().extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return char(std::tolower(ch)); });
-    if (ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".tif" || ext == ".tiff")
-      photos.push_back(fs::relative(it->path(), root));
-    else if (it->path().filename().string()[0] != '.')
-      ++skipped[ext.empty() ? "(none)" : ext];
-  }
+  };
+  walk(c.query, fs::path());
   std::sort(photos.begin(), photos.end());
-  if (photos.empty()) fail(c.query, "holds no photos (.jpg, .jpeg, .png, .tif or .tiff, in it or its subfolders)");
-  for (const auto& [ext, n] : skipped) left_out += (left_out.empty() ? "" : ", ") + std::to_string(n) + " " + ext;
+  for (const auto& [kind, n] : skipped) left_out += (left_out.empty() ? "" : ", ") + std::to_string(n) + " " + kind;
+  if (photos.empty())
+    fail(c.query, "holds no photos (.jpg, .jpeg, .png, .tif or .tiff, in it or its subfolders)" +
+                      (left_out.empty() ? std::string() : "; left out: " + left_out));
   // Each photo's outputs go to --out/<its path without the extension>/: two photos must not share one.
   std::map<fs::path, fs::path> folder_of;
   for (const fs::path& p : photos) {
@@ -321,25 +355,72 @@ std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
 }
 
 // The options of a folder run as lines "name=value" (--query and --out aside), to compare a rerun's.
+// A value as CLI11 prints it ('"0.80"', '[1, 1.41421, 2]'), written one way: numbers (lists of them
+// too) by their value, text without its quotes.
+std::string normalised_value(std::string v) {
+  const auto strip = [&](char open, char close) {
+    if (v.size() >= 2 && v.front() == open && v.back() == close) v = v.substr(1, v.size() - 2);
+  };
+  strip('"', '"');
+  strip('\'', '\'');
+  strip('[', ']');
+  std::string numbers;
+  std::stringstream ss(v);
+  for (std::string token; std::getline(ss, token, ',');) {
+    token.erase(0, token.find_first_not_of(" \t"));
+    token.erase(token.find_last_not_of(" \t") + 1);
+    char* end = nullptr;
+    const double x = std::strtod(token.c_str(), &end);
+    if (token.empty() || *end != '\0') return v;
+    char b[40];
+    std::snprintf(b, sizeof b, "%.15g", x);
+    numbers += (numbers.empty() ? "" : ",") + std::string(b);
+  }
+  return numbers;
+}
+
+// The options of a folder run as lines "name=value" (--out aside; files by their full paths), to
+// compare a rerun's: a rerun from another folder, or with a default written out, is the same run.
 std::vector<std::string> folder_settings(const RegisterCli& c) {
   std::vector<std::string> lines;
   std::stringstream ss(c.settings);
-  for (std::string line; std::getline(ss, line);)
-    if (!line.empty() && line.rfind("query=", 0) != 0 && line.rfind("out=", 0) != 0) lines.push_back(line);
-  // Files by their full paths: a rerun from another folder names the same files otherwise.
-  for (std::string& line : lines)
-    for (const auto& [name, path] : {std::pair<std::string, const std::string*>{"reference", &c.reference},
-                                     {"dem", &c.dem}, {"ref-npz", &c.ref_npz}, {"weights", &c.weights}})
-      if (line.rfind(name + "=", 0) == 0 && !path->empty()) line = name + "=" + fs::weakly_canonical(*path).string();
+  for (std::string line; std::getline(ss, line);) {
+    const size_t eq = line.find('=');
+    if (eq == std::string::npos) continue;
+    std::string name = line.substr(0, eq);
+    name.erase(name.find_last_not_of(' ') + 1);
+    if (name == "out") continue;
+    std::string value = normalised_value(line.substr(line.find_first_not_of(' ', eq + 1) == std::string::npos
+                                                         ? line.size() : line.find_first_not_of(' ', eq + 1)));
+    for (const auto& [file_option, path] : {std::pair<std::string, const std::string*>{"query", &c.query},
+                                            {"reference", &c.reference}, {"dem", &c.dem}, {"ref-npz", &c.ref_npz},
+                                            {"weights", &c.weights}})
+      if (name == file_option && !path->empty()) value = fs::weakly_canonical(*path).string();
+    lines.push_back(name + "=" + value);
+  }
   std::sort(lines.begin(), lines.end());
   return lines;
 }
 
-std::string csv_field(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+std::string csv_field(const std::string& s) {  // RFC 4180: quoted, with its quotes doubled, where needed
+  if (s.find_first_of(",\"\r\n") == std::string::npos) return s;
   std::string q = "\"";
-  for (char ch : s) q += ch == '"' ? std::string("\"\"") : std::string(1, ch == '\n' ? ' ' : ch);
+  for (char ch : s) q += ch == '"' ? std::string("\"\"") : std::string(1, ch);
   return q + "\"";
+}
+
+// Whether a folder run's --out holds any photo's registration (a summary.json that says ok).
+bool holds_a_registration(const fs::path& out) {
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(out, ec); !ec && it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    if (it->path().filename() != "summary.json") continue;
+    try {
+      if (io::read_json(it->path().string()).value("ok", false)) return true;
+    } catch (const std::exception&) {
+    }
+  }
+  return false;
 }
 
 // skyreg register --query FOLDER: every photo in it into --out/NAME/, against one reference (read
@@ -358,30 +439,49 @@ int run_register_folder(RegisterCli c) {
   const fs::path out(c.out);
   const fs::path record = out / "register.json";
   const std::vector<std::string> settings = folder_settings(c);
+  // A photo an earlier run of these options registered, and that has not changed since: kept.
+  const auto registered_before = [&](const fs::path& photo) {
+    const fs::path done = out / fs::path(photo).replace_extension() / "summary.json";
+    std::error_code ec;
+    if (!fs::exists(done, ec)) return false;
+    try {
+      if (!io::read_json(done.string()).value("ok", false)) return false;
+    } catch (const std::exception&) {  // unreadable, or not a summary: done again
+      return false;
+    }
+    return fs::last_write_time(fs::path(c.query) / photo, ec) <= fs::last_write_time(done, ec) && !ec;
+  };
   bool resuming = false;
   {
     std::error_code ec;
     if (fs::exists(out, ec) && !fs::is_directory(out, ec)) fail(c.out, "--out exists and is not a folder");
     if (fs::exists(record, ec)) {
-      const nlohmann::json was = io::read_json(record.string());
-      const std::vector<std::string> before = was.value("options", std::vector<std::string>());
+      std::vector<std::string> before;
+      try {
+        before = io::read_json(record.string()).at("options").get<std::vector<std::string>>();
+      } catch (const std::exception& e) {
+        fail(record.string(), std::string("is not the register.json of a folder run (") + e.what() +
+                                  "): give another --out, or remove it");
+      }
       std::vector<std::string> changed;
       for (const std::string& line : settings)
         if (!std::binary_search(before.begin(), before.end(), line)) changed.push_back(line);
       for (const std::string& line : before)
         if (!std::binary_search(settings.begin(), settings.end(), line)) changed.push_back("was " + line);
-      if (!changed.empty()) {
+      // Other options are refused only where they would mix with photos registered before (an earlier
+      // run that registered none, a misspelt --reference say, is simply done again).
+      if (!changed.empty() && holds_a_registration(out)) {
         std::string what;
         for (const std::string& l : changed) what += (what.empty() ? "" : "; ") + l;
         fail(c.out, "holds a folder run with other options (" + what +
                         "): its photos would mix two registrations; give another --out, or remove it");
       }
-      resuming = true;
+      resuming = changed.empty();
     } else if (fs::is_directory(out, ec) && !fs::is_empty(out, ec)) {
       fail(c.out, "--out holds files but no register.json of a folder run: give an empty or new folder");
     }
     fs::create_directories(out);
-    io::write_json(record.string(), {{"query", fs::weakly_canonical(c.query).string()}, {"options", settings}});
+    io::write_json(record.string(), {{"options", settings}});
   }
   if (!left_out.empty())
     std::fprintf(stderr, "register: %zu photos in %s; left out: %s\n", photos.size(), c.query.c_str(), left_out.c_str());
@@ -414,13 +514,11 @@ int run_register_folder(RegisterCli c) {
     bool ok = false;
     const fs::path done = out / folder / "summary.json";
     std::error_code ec;
-    if (resuming && fs::exists(done, ec)) {  // an earlier run of these options registered it: kept
-      try {
-        summary = io::read_json(done.string());
-        ok = summary.value("ok", false);
-      } catch (const Error&) {
-      }
-      skipped += ok;
+    if (resuming && registered_before(photo)) {
+      summary = io::read_json(done.string());
+      ok = true;
+      ++skipped;
+      remove_stale_temporaries((out / folder).string());  // a run killed while writing it again
     }
     if (!ok) {
       const match::PreparedReference* shared = shared_reference();
@@ -429,24 +527,30 @@ int run_register_folder(RegisterCli c) {
         ok = true;
       } catch (const std::exception& e) {  // a bad photo (or a filesystem error): recorded, and the run goes on
         message = e.what();
+        if (message.rfind(pc.query, 0) != 0) message = pc.query + ": " + message;  // (a reference's error)
         std::fprintf(stderr, "failed: %s\n", message.c_str());
         summary = nlohmann::json::object();
         try {  // the failed registration's summary, for its method and time
           if (fs::exists(done, ec)) summary = io::read_json(done.string());
-        } catch (const Error&) {
+        } catch (const std::exception&) {
         }
       }
     }
     registered += ok;
-    const auto num = [&](const nlohmann::json& j, const char* a, const char* b) {
-      return j.contains(a) && j[a].contains(b) && j[a][b].is_number() ? std::to_string(j[a][b].get<double>()) : "";
+    const auto num = [&](const nlohmann::json& j, const char* a, const char* b, const char* format) {
+      if (!j.contains(a) || !j[a].is_object() || !j[a].contains(b) || !j[a][b].is_number()) return std::string();
+      char text[40];
+      std::snprintf(text, sizeof text, format, j[a][b].get<double>());
+      return std::string(text);
     };
     index += csv_field(photo.string()) + "," + (ok ? "registered" : "failed") + "," + csv_field(folder.string()) + "," +
              summary.value("method", c.o.method) + "," +
-             (summary.contains("valid_pixels") ? std::to_string(summary["valid_pixels"].get<size_t>()) : "") + "," +
-             num(summary, "median_gps", "lat_deg") + "," + num(summary, "median_gps", "lon_deg") + "," +
-             num(summary, "timings", "total_s") + "," + csv_field(message) + "\n";
+             (summary.contains("valid_pixels") && summary["valid_pixels"].is_number_unsigned()
+                  ? std::to_string(summary["valid_pixels"].get<size_t>()) : "") + "," +
+             num(summary, "median_gps", "lat_deg", "%.8f") + "," + num(summary, "median_gps", "lon_deg", "%.8f") + "," +
+             num(summary, "timings", "total_s", "%.3f") + "," + csv_field(message) + "\n";
     write_text_atomically((out / "index.csv").string(), index);  // after each photo: a kill loses none
+    std::fflush(stdout);
     if (ok) {
       try {
         const nlohmann::json fp = io::read_json((out / folder / "footprint.geojson").string());
@@ -454,7 +558,7 @@ int run_register_folder(RegisterCli c) {
           f["properties"]["photo"] = photo.string();
           features.push_back(std::move(f));
         }
-      } catch (const Error&) {  // a photo registered by an older skyreg, without a footprint
+      } catch (const std::exception&) {  // a photo registered by an older skyreg, without a footprint
       }
       if (fs::exists(out / folder / "mosaic.tif", ec)) mosaics.push_back((out / folder / "mosaic.tif").string());
     }

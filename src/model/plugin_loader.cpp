@@ -21,6 +21,11 @@ struct Opened {
   std::string problem;  // why none opened
 };
 
+std::string& given_plugin() {  // use_torch_plugin's
+  static std::string path;
+  return path;
+}
+
 std::vector<std::string> candidates() {
   // One the user names is the only one: another found instead would hide the mistake.
   if (const char* env = std::getenv("SKYREG_TORCH_PLUGIN"); env && *env) return {env};
@@ -32,8 +37,7 @@ std::vector<std::string> candidates() {
     // SKYREG_PLUGIN_FROM_BIN: the installed plugin folder relative to the installed binary's.
     paths.push_back((self.parent_path() / SKYREG_PLUGIN_FROM_BIN / "libskyreg_torch.so").lexically_normal().string());
   }
-  paths.emplace_back(SKYREG_PLUGIN_INSTALLED);
-  paths.emplace_back(SKYREG_PLUGIN_BUILT);
+  if (!given_plugin().empty()) paths.push_back(given_plugin());
   return paths;
 }
 
@@ -87,7 +91,8 @@ std::string torch_plugin_location(bool* found) {
   return o.plugin ? o.path : o.problem;
 }
 
-void use_torch_plugin() {
+void use_torch_plugin(const std::string& plugin) {
+  given_plugin() = plugin;
   features::register_learned_detectors_with([](const std::string& name, const cv::Mat& bgr, const cv::Mat& mask, int cap) {
     return torch_plugin().detect_features(name, bgr, mask, cap);
   });

@@ -7,7 +7,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/io/checkpoint.hpp"
 #include "skyreg/io/safetensors.hpp"
-#include "skyreg/model/runner.hpp"
+#include "skyreg/model/checkpoints.hpp"
 
 namespace skyreg::model {
 

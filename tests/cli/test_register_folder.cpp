@@ -1,6 +1,7 @@
 // skyreg register --query FOLDER: a flight's photos against one reference, as a user runs it.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -50,17 +51,21 @@ TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
   fs::copy_file(q / "query_002.png", flight / "100MEDIA/DJI_0003.png");
   write_text_atomically((flight / "DJI_0004.JPG").string(), "not a JPEG");  // a photo cut short
   write_text_atomically((flight / "DJI_0005.MP4").string(), "video");        // not a photo
+  write_text_atomically((flight / "._DJI_0001.png").string(), "AppleDouble");  // macOS's copy of its metadata
+  fs::create_symlink(fs::absolute(q / "query_000.png"), flight / "LINK.png");   // named by the link, not its target
   const std::string cmd = "register --query " + flight.string() + " --reference " + (ref / "tile.tif").string() +
                           " --dem " + (ref / "dsm.tif").string() + " --method pnp-dem --out " + out.string();
   test::CliResult r = run(cmd);
   EXPECT_EQ(r.code, 1) << r.err;  // one photo was not registered
-  EXPECT_NE(r.err.find("left out: 1 .mp4"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("1 of 4 photos were not registered"), std::string::npos) << r.err;
-  EXPECT_NE(r.out.find("registered 3 of 4 photos"), std::string::npos) << r.out;
+  EXPECT_NE(r.err.find("left out: 1 .mp4, 1 hidden"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("1 of 5 photos were not registered"), std::string::npos) << r.err;
+  EXPECT_NE(r.out.find("registered 4 of 5 photos"), std::string::npos) << r.out;
+  EXPECT_TRUE(fs::is_directory(out / "LINK"));
+  EXPECT_FALSE(fs::exists(scratch() / "synth/scene_000/queries/query_000"));  // nothing beside the link's target
 
   // index.csv: one line per photo, in order, with its place.
   const auto rows = read_csv(out / "index.csv");
-  ASSERT_EQ(rows.size(), 5u);
+  ASSERT_EQ(rows.size(), 6u);
   EXPECT_EQ(rows[0][0], "photo");
   const std::vector<std::pair<std::string, std::string>> want = {
       {"100MEDIA/DJI_0003.png", "query_002"}, {"DJI_0001.png", "query_000"}, {"DJI_0002.png", "query_001"}};
@@ -84,42 +89,79 @@ TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
   EXPECT_EQ(rows[4][0], "DJI_0004.JPG");
   EXPECT_EQ(rows[4][1], "failed");
   EXPECT_NE(rows[4][8].find("not a readable image"), std::string::npos) << rows[4][8];
+  EXPECT_EQ(rows[5][0], "LINK.png");
+  EXPECT_EQ(rows[5][1], "registered");
 
   // footprints.geojson: every registered photo's outline, named.
   const auto fc = io::read_json((out / "footprints.geojson").string());
-  ASSERT_EQ(fc["features"].size(), 3u);
+  ASSERT_EQ(fc["features"].size(), 4u);
   EXPECT_EQ(fc["features"][1]["properties"]["photo"], "DJI_0001.png");
   EXPECT_EQ(fc["features"][1]["geometry"], io::read_json((out / "DJI_0001/footprint.geojson").string())["features"][0]["geometry"]);
   // mosaic.vrt: the three mosaics as one raster, each drawn only where it has pixels.
   const io::GeoRaster vrt = io::read_georaster((out / "mosaic.vrt").string());
   ASSERT_EQ(vrt.bands.size(), 4u);
   cv::Mat covered = cv::Mat::zeros(vrt.height, vrt.width, CV_8U);
-  for (const char* m : {"DJI_0001", "DJI_0002", "100MEDIA/DJI_0003"}) {
+  for (const char* m : {"DJI_0001", "DJI_0002", "100MEDIA/DJI_0003", "LINK"}) {
     const io::GeoRaster one = io::read_georaster((out / m / "mosaic.tif").string());
     ASSERT_EQ(one.width, vrt.width);  // all on the tile's grid
     covered |= one.bands[3] > 0;
   }
   EXPECT_GT(cv::countNonZero(covered), 1000);
   EXPECT_EQ(cv::countNonZero((vrt.bands[3] > 0) != covered), 0);
-  const io::GeoRaster last = io::read_georaster((out / "DJI_0002/mosaic.tif").string());  // the last photo is on top
+  const io::GeoRaster last = io::read_georaster((out / "DJI_0002/mosaic.tif").string());  // a later photo is on top
   const cv::Mat top = last.bands[3] > 0;
   cv::Mat diff;
   cv::compare(vrt.bands[0], last.bands[0], diff, cv::CMP_NE);
-  EXPECT_EQ(cv::countNonZero(diff & top), 0);
+  cv::Mat link_covered = io::read_georaster((out / "LINK/mosaic.tif").string()).bands[3] > 0;
+  EXPECT_EQ(cv::countNonZero(diff & top & ~link_covered), 0);
 
-  // The bad photo removed, the same command again: only what is not registered is done.
+  // The bad photo removed, the same command again (a default written out is the same option): only
+  // what is not registered is done.
   const auto before = fs::last_write_time(out / "DJI_0001/summary.json");
   fs::remove(flight / "DJI_0004.JPG");
-  r = run(cmd);
+  r = run(cmd + " --ratio 0.80");
   EXPECT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("registered 3 of 3 photos (3 by an earlier run)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("registered 4 of 4 photos (4 by an earlier run)"), std::string::npos) << r.out;
   EXPECT_EQ(fs::last_write_time(out / "DJI_0001/summary.json"), before);
-  EXPECT_EQ(read_csv(out / "index.csv").size(), 4u);
+  EXPECT_EQ(read_csv(out / "index.csv").size(), 5u);
+  // A photo changed since it was registered is registered again.
+  fs::last_write_time(flight / "DJI_0002.png", fs::last_write_time(out / "DJI_0002/summary.json") + std::chrono::seconds(5));
+  r = run(cmd);
+  EXPECT_NE(r.out.find("registered 4 of 4 photos (3 by an earlier run)"), std::string::npos) << r.out;
 
-  // Other options into the same --out would mix two registrations: refused, naming the change.
+  // Other options, or another folder of photos, into the same --out would mix two registrations.
   r = run("register --query " + flight.string() + " --reference " + (ref / "tile.tif").string() + " --dem " +
           (ref / "dsm.tif").string() + " --method homography --out " + out.string());
-  test::expect_one_error_line(r, "other options (method=\"homography\"; was method=\"pnp-dem\")");
+  test::expect_one_error_line(r, "other options (method=homography; was method=pnp-dem)");
+  const fs::path other = scratch() / "other_flight";
+  fs::create_directories(other);
+  fs::copy_file(q / "query_001.png", other / "DJI_0001.png");
+  r = run("register --query " + other.string() + " --reference " + (ref / "tile.tif").string() + " --dem " +
+          (ref / "dsm.tif").string() + " --method pnp-dem --out " + out.string());
+  test::expect_one_error_line(r, "query=" + fs::weakly_canonical(other).string());
+}
+
+// What a folder run leaves out, and an earlier run that registered nothing (a misspelt reference).
+TEST(RegisterFolder, EarlierOutputsAreNoPhotosAndAFailedStartCanBeCorrected) {
+  const fs::path d = scratch() / "synth_center", flight = scratch() / "flight_center";
+  ASSERT_EQ(run("synth -q --preset demo --views 1 --size 128x96 --tile-px 200 --seed 4 --out " + d.string()).code, 0);
+  fs::create_directories(flight);
+  fs::copy_file(d / "scene_000/queries/query_000.png", flight / "A.png");
+  const std::string tile = (d / "scene_000/reference/tile.tif").string();
+  const std::string typo = " --reference " + tile + "x --method center --out " + (flight / "res").string();
+  test::CliResult r = run("register --query " + flight.string() + typo);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("no such file"), std::string::npos) << r.err;
+  r = run("register --query " + flight.string() + " --reference " + tile + " --method center --out " +
+          (flight / "res").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("registered 1 of 1 photos"), std::string::npos) << r.out;
+  // A second run into another folder: the first run's outputs (inside the photos' folder) are none of them.
+  r = run("register --query " + flight.string() + " --reference " + tile + " --method center --out " +
+          (flight / "res2").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("registered 1 of 1 photos"), std::string::npos) << r.out;
+  EXPECT_NE(r.err.find("left out: 1 earlier outputs"), std::string::npos) << r.err;
 }
 
 TEST(RegisterFolder, BadFoldersAreRefusedBeforeAnyWork) {

@@ -4,7 +4,7 @@
 # user's own must build against the package (find_package(skyreg)) and register with it.
 # Usage: check_install.sh BUILD_DIR WORK_DIR
 set -euo pipefail
-build=$1 work=$2
+build=$(cd "$1" && pwd) work=$2
 here=$(cd "$(dirname "$0")" && pwd)
 rm -rf "$work" && mkdir -p "$work"
 cmake --install "$build" --prefix "$work/installed" >"$work/install.log"
@@ -21,6 +21,12 @@ for f in include/skyreg/pipeline/register.hpp lib/cmake/skyreg/skyregConfig.cmak
   [[ -f $prefix/$f ]] || fail "$f not installed"
 done
 if grep -rlq "include <torch" "$prefix/include"; then fail "a header that needs libtorch is installed"; fi
+# Every skyreg header an installed header includes is installed too.
+missing=$(grep -rhoE '#include "skyreg/[^"]+"' "$prefix/include" | sed -E 's/#include "(.*)"/\1/' | sort -u |
+          while read -r h; do [[ -f $prefix/include/$h ]] || echo "$h"; done)
+[[ -z $missing ]] || fail "installed headers include headers that are not installed: $missing"
+# The installed libraries name no build-tree file (a consumer would use it while it lasts).
+if grep -lq -- "$build" "$prefix"/lib/libskyreg_*.a; then fail "a library names the build tree: $(grep -l -- "$build" "$prefix"/lib/libskyreg_*.a)"; fi
 # A plugin the user names is the only one tried.
 none=$(SKYREG_TORCH_PLUGIN=$work/absent.so "$prefix/bin/skyreg" --version | grep "^network plugin")
 [[ $none == "network plugin: none (the network needs libskyreg_torch.so"*"$work/absent.so: absent)" ]] || fail "$none"
@@ -36,7 +42,7 @@ scene=$work/synth/scene_000
 # A program of one's own against the package.
 cmake -S "$here/consumer" -B "$work/consumer" -DCMAKE_PREFIX_PATH="$prefix" -DCMAKE_BUILD_TYPE=Release >"$work/consumer.log"
 cmake --build "$work/consumer" -j "$(nproc)" >>"$work/consumer.log" || { tail -30 "$work/consumer.log"; fail "the consumer did not build"; }
-out=$(SKYREG_TORCH_PLUGIN=$prefix/lib/skyreg/libskyreg_torch.so "$work/consumer/register_demo" "$work/consumer_synth")
+out=$("$work/consumer/register_demo" "$work/consumer_synth")  # the package names its plugin
 echo "$out"
 grep -qx "plugin: $prefix/lib/skyreg/libskyreg_torch.so" <<<"$out" || fail "the consumer did not use the prefix's plugin"
 awk '/median error/ { if ($NF + 0 > 5) bad = 1; n++ } END { exit (bad || n != 2) }' <<<"$out" || fail "a registration is off"

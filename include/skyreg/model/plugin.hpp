@@ -6,7 +6,7 @@
 #include <string>
 
 #include "skyreg/match/homography.hpp"
-#include "skyreg/model/runner.hpp"
+#include "skyreg/model/checkpoints.hpp"
 #include "skyreg/recon/pointmaps.hpp"
 #include "skyreg/train/options.hpp"
 

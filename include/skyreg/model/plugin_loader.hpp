@@ -5,18 +5,25 @@
 
 #include "skyreg/model/plugin.hpp"
 
+// A program of one's own built against the installed package gets the installed plugin's path
+// here (skyregConfig.cmake defines it on skyreg::torch_loader, for wherever the prefix now is).
+#ifndef SKYREG_INSTALLED_TORCH_PLUGIN
+#define SKYREG_INSTALLED_TORCH_PLUGIN ""
+#endif
+
 namespace skyreg::model {
 
-// The plugin, opened on the first call: $SKYREG_TORCH_PLUGIN if set, else the first of: next to the
-// running program (a build tree); <program>/../lib/skyreg/ (an installed skyreg, wherever its prefix
-// was moved to); the configured install prefix's lib/skyreg/ (a program of your own linked with an
-// installed skyreg); the build tree it was built in. Throws skyreg::Error listing what was tried.
+// Registers the backbones "mast3r" and "torchscript" (recon::make_backbone) and the learned
+// detectors (match::register_detector) with this program; the plugin opens when one is first used.
+// The plugin is $SKYREG_TORCH_PLUGIN if set, else the first that opens of: libskyreg_torch.so next
+// to the running program (a build tree); <program>/../lib/skyreg/ (an installed skyreg, wherever its
+// prefix was moved to); `plugin` (by default the installed package's, in a program of one's own).
+void use_torch_plugin(const std::string& plugin = SKYREG_INSTALLED_TORCH_PLUGIN);
+// The plugin, opened on the first call (looked for as above). Throws skyreg::Error listing what was
+// tried.
 const TorchPlugin& torch_plugin();
 // Where torch_plugin() found the plugin, opening it if it is not yet open; or why it found none
 // (then `found` is false). For `skyreg --version`.
 std::string torch_plugin_location(bool* found = nullptr);
-// Registers the backbones "mast3r" and "torchscript" (recon::make_backbone) and the learned
-// detectors (match::register_detector) with this program; the plugin opens when one is first used.
-void use_torch_plugin();
 
 }  // namespace skyreg::model
