@@ -261,6 +261,23 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
     failed += "; the search kept to cameras that " + which + " allow" + (which.find(" and ") == std::string::npos ? "s" : "") +
               ": if that is not this photo's, try without it";
   }
+  // The point-map methods and homography take the lat/lon their maps give, found by no camera; a camera
+  // that explains them is the sign they are a view of this place. A network that does not fit the
+  // pair, or a homography of matches that agree by chance, gives lat/lon no camera explains (on four
+  // fresh synthetic sets the 11 homographies no camera explained were 5.5-317 m off, the 34 others
+  // 0.3-33 m). Said in summary.json `unverified`, on stderr and in a folder run's index.
+  const bool camera_free = c.o.method == "pointmap" || c.o.method == "pointmap-anchored" || c.o.method == "homography";
+  if (r.ok && camera_free && r.summary.contains("camera_fit")) {
+    const nlohmann::json& f = r.summary["camera_fit"];
+    const double rms = f.value("reprojection_px", 0.0), diag = std::hypot(double(q.cols), double(q.rows));
+    if (f.contains("failure") || rms > 0.02 * diag)
+      r.summary["unverified"] =
+          f.contains("failure")
+              ? std::string("no pinhole camera explains them: ") +
+                    (c.o.method == "homography" ? "a homography of matches that agree by chance?"
+                                                : "are the point maps a view of this place?")
+              : "a camera explains them only to " + std::to_string(int(rms)) + " px";
+  }
   try {
     pipeline::write_outputs(r, q, ref, c.out);
   } catch (const Error& e) {
@@ -268,16 +285,9 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
     throw;
   }
   if (!r.ok) fail(c.query, failed + "; see " + c.out + "/summary.json");
-  // The point-map methods take the lat/lon the maps give; a camera that explains them is the sign they
-  // are a view of this place. A network that does not fit the pair gives maps no camera explains.
-  if ((c.o.method == "pointmap" || c.o.method == "pointmap-anchored") && r.summary.contains("camera_fit")) {
-    const nlohmann::json& f = r.summary["camera_fit"];
-    const double rms = f.value("reprojection_px", 0.0), diag = std::hypot(double(q.cols), double(q.rows));
-    if (f.contains("failure") || rms > 0.02 * diag)
-      std::fprintf(stderr, "warning: %s: the registered lat/lon are unverified (%s)\n", c.query.c_str(),
-                   f.contains("failure") ? "no pinhole camera explains them: are the point maps a view of this place?"
-                                         : ("a camera explains them only to " + std::to_string(int(rms)) + " px").c_str());
-  }
+  if (r.summary.contains("unverified"))
+    std::fprintf(stderr, "warning: %s: the registered lat/lon are unverified (%s)\n", c.query.c_str(),
+                 r.summary["unverified"].get<std::string>().c_str());
   std::printf("%s: %s, %zu pixels registered, median GPS %.7f %.7f -> %s/\n", c.query.c_str(), c.o.method.c_str(),
               size_t(r.summary["valid_pixels"]), double(r.summary["median_gps"]["lat_deg"]),
               double(r.summary["median_gps"]["lon_deg"]), c.out.c_str());
@@ -543,12 +553,14 @@ int run_register_folder(RegisterCli c) {
       std::snprintf(text, sizeof text, format, j[a][b].get<double>());
       return std::string(text);
     };
-    index += csv_field(photo.string()) + "," + (ok ? "registered" : "failed") + "," + csv_field(folder.string()) + "," +
+    const std::string status = !ok ? "failed" : summary.contains("unverified") ? "unverified" : "registered";
+    index += csv_field(photo.string()) + "," + status + "," + csv_field(folder.string()) + "," +
              summary.value("method", c.o.method) + "," +
              (summary.contains("valid_pixels") && summary["valid_pixels"].is_number_unsigned()
                   ? std::to_string(summary["valid_pixels"].get<size_t>()) : "") + "," +
              num(summary, "median_gps", "lat_deg", "%.8f") + "," + num(summary, "median_gps", "lon_deg", "%.8f") + "," +
-             num(summary, "timings", "total_s", "%.3f") + "," + csv_field(message) + "\n";
+             num(summary, "timings", "total_s", "%.3f") + "," +
+             csv_field(!message.empty() ? message : summary.value("unverified", std::string())) + "\n";
     write_text_atomically((out / "index.csv").string(), index);  // after each photo: a kill loses none
     std::fflush(stdout);
     if (ok) {

@@ -188,3 +188,37 @@ TEST(RegisterFolder, BadFoldersAreRefusedBeforeAnyWork) {
                               "holds files but no register.json");
   EXPECT_TRUE(fs::exists(used / "mine.txt"));
 }
+
+// A homography no camera explains is said to be unverified (summary.json, stderr, index.csv): on this
+// fresh urban set those were the ones far off. Seed 20261224, made after the rule was written.
+TEST(RegisterFolder, HomographiesNoCameraExplainsAreMarkedUnverified) {
+  const fs::path d = scratch() / "urban", flight = d / "scene_000/queries", out = scratch() / "urban_out";
+  ASSERT_EQ(run("synth -q --preset urban --views 5 --seed 20261224 --out " + d.string()).code, 0);
+  const fs::path ref = d / "scene_000/reference";
+  const test::CliResult r = run("register --query " + flight.string() + " --reference " + (ref / "tile.tif").string() +
+                                " --dem " + (ref / "dsm.tif").string() + " --method homography --out " + out.string());
+  EXPECT_EQ(r.code, 0) << r.err;  // unverified is registered, with a warning
+  int unverified = 0;
+  for (const auto& row : read_csv(out / "index.csv")) {
+    if (row[0] == "photo") continue;
+    SCOPED_TRACE(row[0]);
+    const fs::path folder = out / row[2];
+    const nlohmann::json s = io::read_json((folder / "summary.json").string());
+    EXPECT_EQ(row[1] == "unverified", s.contains("unverified"));
+    const fs::path js = scratch() / "urban_eval.json";
+    ASSERT_EQ(run("eval -q --gt " + (flight / (row[2] + ".npz")).string() + " --pred " + (folder / "latlon.npz").string() +
+                  " --json " + js.string()).code, 0);
+    const double ge = io::read_json(js.string())["dense"]["mean_ge_m"].get<double>();
+    if (row[1] == "unverified") {
+      ++unverified;
+      EXPECT_GT(ge, 5.0);
+      EXPECT_NE(r.err.find("warning: " + (flight / row[0]).string() + ": the registered lat/lon are unverified"),
+                std::string::npos) << r.err;
+      EXPECT_NE(row[8].find("no pinhole camera explains them"), std::string::npos) << row[8];
+    } else {
+      EXPECT_EQ(row[1], "registered");
+      EXPECT_LT(ge, 35.0);
+    }
+  }
+  EXPECT_EQ(unverified, 2);  // views 3 and 4 (317 m and 15 m off)
+}
