@@ -41,6 +41,7 @@ struct RegisterCli {
   int max_ref_side = recon::TileOptions{}.max_side;
   pipeline::RegisterOptions o;
   std::string settings;  // every option as CLI11 prints a configuration (a folder run records it)
+  bool quiet = false;    // a folder run: no progress bar
 };
 
 double parse_number(const std::string& text, const std::string& option) {
@@ -513,7 +514,7 @@ int run_register_folder(RegisterCli c) {
   nlohmann::json features = nlohmann::json::array();
   std::vector<std::string> mosaics;
   size_t registered = 0, skipped = 0;
-  Progress progress("register", photos.size());
+  Progress progress("register", photos.size(), !c.quiet);
   for (const fs::path& photo : photos) {
     const fs::path folder = fs::path(photo).replace_extension();
     RegisterCli pc = c;
@@ -1000,6 +1001,7 @@ void add_register_command(CLI::App& app, Runner& run) {
   add_matching_options(s, c->o.match);
   s->add_option("--earth", c->earth, "earth model: sphere (SkyReg) or wgs84")->capture_default_str();
   s->add_option("--out", c->out, "output folder")->required();
+  s->add_flag("-q,--quiet", c->quiet, "a --query folder: no progress bar");
   s->callback([c, s, &run] {
     c->settings = s->config_to_str(/*default_also=*/true);
     run = [c] { return run_register(*c); };

@@ -1,8 +1,12 @@
 #include "skyreg/io/image.hpp"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <opencv2/core.hpp>
 
@@ -39,6 +43,11 @@ GeoRaster image_raster(const std::string& path, const cv::Mat& image) {
 cv::Mat read_image_bgr(const std::string& path) {
   if (!detail::is_in_memory(path) && !path_exists(path)) fail(path, "no such file");
   if (path_is_directory(path)) fail(path, "is a folder, not an image");
+  if (!detail::is_in_memory(path)) {  // said as such, not as GDAL's "unknown error"
+    std::error_code ec;
+    if (std::filesystem::file_size(path, ec) == 0 && !ec) fail(path, "is empty (0 bytes): a copy cut short?");
+    if (::access(path.c_str(), R_OK) != 0) fail(path, std::string("cannot be read: ") + std::strerror(errno));
+  }
   detail::gdal();  // a missing GDAL is reported as such, not as a corrupt image
   GeoRaster r;
   try {
