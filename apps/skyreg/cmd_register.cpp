@@ -496,6 +496,10 @@ int run_register_folder(RegisterCli c) {
   }
   if (!left_out.empty())
     std::fprintf(stderr, "register: %zu photos in %s; left out: %s\n", photos.size(), c.query.c_str(), left_out.c_str());
+  // The network, if the method has one, loaded once for every photo (the official one takes seconds
+  // and gigabytes). Made lazily too: a rerun with every photo registered loads none.
+  const std::string& m = c.o.method;
+  const bool uses_backbone = (m == "pointmap" || m == "pointmap-anchored" || m == "mast3r-pnp") && c.o.pointmaps.empty();
   // One reference for all, unless each photo's GPS is its prior (then each reads its own window).
   const bool own_windows = c.prior.rfind("exif", 0) == 0;
   // Read when a photo first needs it (a rerun with every photo registered reads none).
@@ -533,6 +537,8 @@ int run_register_folder(RegisterCli c) {
     }
     if (!ok) {
       const match::PreparedReference* shared = shared_reference();
+      if (uses_backbone && !c.o.backbone_instance) c.o.backbone_instance = recon::make_backbone(c.o.backbone);
+      pc.o.backbone_instance = c.o.backbone_instance;
       try {
         summary = register_photo(pc, earth, shared);
         ok = true;
