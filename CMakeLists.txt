@@ -96,7 +96,8 @@ set_source_files_properties(src/match/descriptor_matching.cpp src/match/knn.cpp 
 find_package(OpenMP REQUIRED)
 target_link_libraries(skyreg_match PRIVATE OpenMP::OpenMP_CXX)
 
-skyreg_module(pipeline SOURCES src/pipeline/register.cpp src/pipeline/outputs.cpp DEPS skyreg_match skyreg_eval)
+skyreg_module(pipeline SOURCES src/pipeline/register.cpp src/pipeline/outputs.cpp src/pipeline/metadata_check.cpp
+              DEPS skyreg_match skyreg_eval)
 
 skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/render.cpp src/synth/cameras.cpp
                             src/synth/generator.cpp src/synth/sensor.cpp src/synth/epoch.cpp

@@ -47,7 +47,7 @@ endif()
 skyreg_test(test_match SOURCES match/test_pnp_dem.cpp match/test_features.cpp match/test_knn.cpp match/test_reference_surface.cpp match/test_render_matching.cpp match/test_p3p.cpp
                                match/test_descriptor_matching.cpp DEPS skyreg_match skyreg_pipeline skyreg_synth skyreg_eval)
 # What register writes: the photo drawn on a grid, the footprint.
-skyreg_test(test_pipeline SOURCES pipeline/test_outputs.cpp DEPS skyreg_pipeline)
+skyreg_test(test_pipeline SOURCES pipeline/test_outputs.cpp pipeline/test_metadata_check.cpp DEPS skyreg_pipeline)
 if(SKYREG_WITH_TORCH)
   skyreg_test(test_cli_model SOURCES cli/test_cli_model.cpp DEPS skyreg_io opencv_imgproc)
   add_dependencies(test_cli_model skyreg)

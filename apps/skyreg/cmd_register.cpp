@@ -25,6 +25,7 @@
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
+#include "skyreg/pipeline/metadata_check.hpp"
 #include "skyreg/pipeline/outputs.hpp"
 #include "skyreg/pipeline/register.hpp"
 #include "skyreg/recon/tile_reference.hpp"
@@ -278,6 +279,13 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
                     (c.o.method == "homography" ? "a homography of matches that agree by chance?"
                                                 : "are the point maps a view of this place?")
               : "a camera explains them only to " + std::to_string(int(rms)) + " px";
+  }
+  if (r.ok && meta) {  // the camera found against the photo's own GPS, focal and yaw
+    std::string disagreement;
+    const nlohmann::json check = pipeline::check_against_metadata(r.summary, *meta, q.cols, q.rows, earth, disagreement);
+    if (!check.empty()) r.summary["metadata_check"] = check;
+    if (!disagreement.empty() && !r.summary.contains("unverified"))
+      r.summary["unverified"] = "the camera found disagrees with the photo's metadata: " + disagreement;
   }
   try {
     pipeline::write_outputs(r, q, ref, c.out);

@@ -563,6 +563,19 @@ TEST(RealReferences, ADronePhotosExifAndDjiXmpAreShownAndUsedAsPriors) {
                        " deg (XMP drone-dji (gimbal)) allows: if that is not this photo's, try without it"),
             std::string::npos) << r.err;
   EXPECT_FALSE(io::read_json((out / "summary.json").string())["ok"].get<bool>());
+  // The camera found agrees with a right photo's metadata; without the wrong yaw as a prior the camera
+  // is found, and faces away from that yaw: said, as the metadata or the registration is wrong.
+  EXPECT_LT(p.summary["metadata_check"]["gps_offset_m"].get<double>(), 5.0) << p.summary.dump();
+  EXPECT_LT(std::abs(p.summary["metadata_check"]["heading_difference_deg"].get<double>()), 5.0);
+  EXPECT_FALSE(p.summary.contains("unverified")) << p.summary["unverified"];
+  const fs::path no_prior = scratch() / "exif_wrong_heading_no_prior";
+  const Result unprimed = run("register --query " + wrong + " --reference " + tile + " --dem " + dsm +
+                              " --method pnp-dem --out " + no_prior.string());
+  ASSERT_EQ(unprimed.code, 0) << unprimed.err;
+  const nlohmann::json u = io::read_json((no_prior / "summary.json").string());
+  EXPECT_NEAR(std::abs(u["metadata_check"]["heading_difference_deg"].get<double>()), 180, 5) << u.dump();
+  EXPECT_NE(u.value("unverified", "").find("from the photo's yaw (XMP drone-dji (gimbal))"), std::string::npos) << u.dump();
+  EXPECT_NE(unprimed.err.find("unverified"), std::string::npos) << unprimed.err;
   // A photo whose GPS is off the tile: the error says the prior is the photo's own.
   const std::string far = (scratch() / "DJI_0044.JPG").string();
   io::write_image(far, img);
