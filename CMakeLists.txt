@@ -128,7 +128,8 @@ if(SKYREG_WITH_TORCH)
   file(RELATIVE_PATH SKYREG_MODELS_FROM_LIB "${CMAKE_INSTALL_FULL_LIBDIR}/skyreg"
        "${CMAKE_INSTALL_FULL_DATADIR}/skyreg/models")
   target_compile_definitions(skyreg_features PRIVATE SKYREG_MODELS_DIR="${PROJECT_SOURCE_DIR}/models"
-                                                     SKYREG_MODELS_FROM_LIB="${SKYREG_MODELS_FROM_LIB}")
+                                                     SKYREG_MODELS_FROM_LIB="${SKYREG_MODELS_FROM_LIB}"
+                                                     SKYREG_PLUGIN_BUILT_FILE="${PROJECT_BINARY_DIR}/libskyreg_torch.so")
   # Training: loss, schedule, loop, checkpoints, c10d (Gloo) data parallelism.
   skyreg_module(train SOURCES src/train/loss.cpp src/train/trainer.cpp src/train/distributed.cpp
                 DEPS skyreg_model skyreg_train_data skyreg_pipeline)
@@ -142,7 +143,20 @@ if(SKYREG_WITH_TORCH)
   # Opens the plugin (torch-free): the CLI's, and programs' of their own that link skyreg.
   skyreg_module(torch_loader SOURCES src/model/plugin_loader.cpp DEPS skyreg_match ${CMAKE_DL_LIBS})
   file(RELATIVE_PATH SKYREG_PLUGIN_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}" "${CMAKE_INSTALL_FULL_LIBDIR}/skyreg")
-  target_compile_definitions(skyreg_torch_loader PRIVATE SKYREG_PLUGIN_FROM_BIN="${SKYREG_PLUGIN_FROM_BIN}")
+  # The plugin and its loader must be one build: the same version, compiler and interface headers.
+  set(SKYREG_PLUGIN_HEADERS include/skyreg/model/plugin.hpp include/skyreg/model/checkpoints.hpp
+      include/skyreg/model/config.hpp include/skyreg/match/homography.hpp include/skyreg/recon/pointmaps.hpp
+      include/skyreg/recon/reference.hpp include/skyreg/train/options.hpp include/skyreg/io/skyreg_formats.hpp)
+  set(SKYREG_PLUGIN_BUILD "${PROJECT_VERSION} ${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}")
+  foreach(h ${SKYREG_PLUGIN_HEADERS})
+    file(SHA1 ${PROJECT_SOURCE_DIR}/${h} sha)
+    string(SUBSTRING ${sha} 0 8 sha)
+    string(APPEND SKYREG_PLUGIN_BUILD " ${sha}")
+    set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${h})  # an edit reconfigures
+  endforeach()
+  target_compile_definitions(skyreg_torch PRIVATE SKYREG_PLUGIN_BUILD="${SKYREG_PLUGIN_BUILD}")
+  target_compile_definitions(skyreg_torch_loader PRIVATE SKYREG_PLUGIN_FROM_BIN="${SKYREG_PLUGIN_FROM_BIN}"
+                                                         SKYREG_PLUGIN_BUILD="${SKYREG_PLUGIN_BUILD}")
 endif()
 
 add_executable(skyreg apps/skyreg/main.cpp apps/skyreg/cmd_gps.cpp apps/skyreg/cmd_eval.cpp
@@ -152,7 +166,7 @@ target_link_libraries(skyreg PRIVATE skyreg_eval skyreg_synth skyreg_recon skyre
 if(SKYREG_WITH_TORCH)
   target_sources(skyreg PRIVATE apps/skyreg/cmd_model.cpp apps/skyreg/cmd_train.cpp)
   target_link_libraries(skyreg PRIVATE skyreg_model_config skyreg_torch_loader)
-  target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH SKYREG_PLUGIN_BUILT="$<TARGET_FILE:skyreg_torch>")
+  target_compile_definitions(skyreg PRIVATE SKYREG_WITH_TORCH)
   add_dependencies(skyreg skyreg_torch)
 endif()
 set_target_properties(skyreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

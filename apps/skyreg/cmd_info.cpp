@@ -22,11 +22,7 @@
 namespace skyreg::app {
 
 namespace {
-std::string lower_ext(const std::string& path) {
-  std::string e = std::filesystem::path(path).extension().string();
-  std::transform(e.begin(), e.end(), e.begin(), ::tolower);
-  return e;
-}
+std::string lower_ext(const std::string& path) { return lower_extension(path); }
 
 void print_geodetic(const char* label, const geo::Geodetic& g) {
   std::printf("%s: lat %.7f, lon %.7f, alt %.2f m\n", label, g.lat_deg, g.lon_deg, g.alt_m);

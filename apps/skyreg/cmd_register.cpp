@@ -52,6 +52,9 @@ double parse_number(const std::string& text, const std::string& option) {
   return x;
 }
 
+// --prior exif[,RADIUS_M]: the photo's own GPS picks the window.
+bool is_exif_prior(const std::string& prior) { return prior == "exif" || prior.rfind("exif,", 0) == 0; }
+
 // --prior, --focal and --heading: values, or "exif" for the query photo's own metadata (`meta`, or
 // the error that reading it gave). Where the priors came from goes into summary.json.
 void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io::DroneMetadata>& meta,
@@ -62,7 +65,7 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io
     return *meta;
   };
   if (!c.prior.empty()) {
-    if (c.prior == "exif" || c.prior.rfind("exif,", 0) == 0) {
+    if (is_exif_prior(c.prior)) {
       const io::DroneMetadata& m = metadata();
       if (!m.lat_deg) fail(c.query, "--prior exif: the photo has no GPS position in its EXIF or XMP" + m.problems_text());
       recon::GeoWindow w{*m.lat_deg, *m.lon_deg};
@@ -319,12 +322,19 @@ std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
     std::error_code ec;
     const fs::path canonical = fs::canonical(dir, ec);
     if (ec) return void(++skipped["unreadable folders"]);
-    if (std::find(seen.begin(), seen.end(), canonical) != seen.end()) return;
+    if (std::find(seen.begin(), seen.end(), canonical) != seen.end()) return void(++skipped["folders seen already (links)"]);
     seen.push_back(canonical);
     std::vector<fs::directory_entry> entries;
     for (auto it = fs::directory_iterator(dir, ec); !ec && it != fs::directory_iterator(); it.increment(ec))
       entries.push_back(*it);
     if (ec) return void(++skipped["unreadable folders"]);
+    // In name order, real folders before links: a folder and a link to it name its photos the same
+    // way on every copy of the tree (by the folder), whatever order the file system lists them in.
+    std::sort(entries.begin(), entries.end(), [](const fs::directory_entry& a, const fs::directory_entry& b) {
+      std::error_code x, y;
+      const bool la = a.is_symlink(x), lb = b.is_symlink(y);
+      return la != lb ? lb : a.path().filename() < b.path().filename();
+    });
     for (const fs::directory_entry& e : entries) {
       const std::string name = e.path().filename().string();
       if (name.empty() || name[0] == '.') {
@@ -348,12 +358,12 @@ std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
         continue;
       }
       if (!fs::is_regular_file(status)) continue;
-      std::string ext = e.path().extension().string();
-      std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return char(std::tolower(ch)); });
-      if (ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".tif" || ext == ".tiff")
+      if (io::is_image_path(name)) {
         photos.push_back(rel / name);
-      else
+      } else {
+        const std::string ext = lower_extension(name);
         ++skipped[ext.empty() ? "(no extension)" : ext];
+      }
     }
   };
   walk(c.query, fs::path());
@@ -364,6 +374,8 @@ std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
                       (left_out.empty() ? std::string() : "; left out: " + left_out));
   // Each photo's outputs go to --out/<its path without the extension>/: two photos must not share one.
   std::map<fs::path, fs::path> folder_of;
+  for (const char* own : {"index.csv", "footprints.geojson", "mosaic.vrt", "register.json"})
+    folder_of.emplace(own, std::string("the run's own ") + own);
   for (const fs::path& p : photos) {
     const fs::path f = fs::path(p).replace_extension();
     if (const auto [it, fresh] = folder_of.emplace(f, p); !fresh)
@@ -408,7 +420,7 @@ std::vector<std::string> folder_settings(const RegisterCli& c) {
     if (eq == std::string::npos) continue;
     std::string name = line.substr(0, eq);
     name.erase(name.find_last_not_of(' ') + 1);
-    if (name == "out") continue;
+    if (name == "out" || name == "quiet") continue;  // where the outputs go and what is shown, not what they hold
     std::string value = normalised_value(line.substr(line.find_first_not_of(' ', eq + 1) == std::string::npos
                                                          ? line.size() : line.find_first_not_of(' ', eq + 1)));
     for (const auto& [file_option, path] : {std::pair<std::string, const std::string*>{"query", &c.query},
@@ -451,6 +463,11 @@ bool holds_a_registration(const fs::path& out) {
 int run_register_folder(RegisterCli c) {
   if (!c.query_npz.empty()) fail("--query-npz is the ground truth of one photo; a --query folder takes none");
   if (!c.o.pointmaps.empty()) fail("--pointmaps are one pair's; a --query folder takes none");
+  const std::string method = c.o.method;
+  if ((method == "pointmap" || method == "pointmap-anchored" || method == "mast3r-pnp") &&
+      (c.o.backbone.rfind("oracle", 0) == 0 || c.o.backbone.rfind("noisy", 0) == 0))
+    fail("--backbone " + c.o.backbone + " makes its point maps from each photo's ground truth (--query-npz), which a "
+         "--query folder has none of: give --backbone mast3r --weights W, or another method");
   prepare_options(c);
   const geo::EarthModel earth = geo::EarthModel::parse(c.earth);
   std::string left_out;
@@ -468,7 +485,10 @@ int run_register_folder(RegisterCli c) {
     } catch (const std::exception&) {  // unreadable, or not a summary: done again
       return false;
     }
-    return fs::last_write_time(fs::path(c.query) / photo, ec) <= fs::last_write_time(done, ec) && !ec;
+    std::error_code taken, written;
+    const auto photo_time = fs::last_write_time(fs::path(c.query) / photo, taken);
+    const auto summary_time = fs::last_write_time(done, written);
+    return !taken && !written && photo_time <= summary_time;
   };
   bool resuming = false;
   {
@@ -506,10 +526,9 @@ int run_register_folder(RegisterCli c) {
     std::fprintf(stderr, "register: %zu photos in %s; left out: %s\n", photos.size(), c.query.c_str(), left_out.c_str());
   // The network, if the method has one, loaded once for every photo (the official one takes seconds
   // and gigabytes). Made lazily too: a rerun with every photo registered loads none.
-  const std::string& m = c.o.method;
-  const bool uses_backbone = (m == "pointmap" || m == "pointmap-anchored" || m == "mast3r-pnp") && c.o.pointmaps.empty();
+  const bool uses_backbone = method == "pointmap" || method == "pointmap-anchored" || method == "mast3r-pnp";
   // One reference for all, unless each photo's GPS is its prior (then each reads its own window).
-  const bool own_windows = c.prior.rfind("exif", 0) == 0;
+  const bool own_windows = is_exif_prior(c.prior);
   // Read when a photo first needs it (a rerun with every photo registered reads none).
   std::optional<recon::GeoReference> ref;
   std::unique_ptr<match::PreparedReference> prepared;
@@ -525,6 +544,7 @@ int run_register_folder(RegisterCli c) {
   std::string index = "photo,status,folder,method,valid_pixels,median_lat_deg,median_lon_deg,seconds,message\n";
   nlohmann::json features = nlohmann::json::array();
   std::vector<std::string> mosaics;
+  size_t unverified_mosaics = 0;  // the first ones in `mosaics`
   size_t registered = 0, skipped = 0;
   Progress progress("register", photos.size(), !c.quiet);
   for (const fs::path& photo : photos) {
@@ -544,6 +564,7 @@ int run_register_folder(RegisterCli c) {
       remove_stale_temporaries((out / folder).string());  // a run killed while writing it again
     }
     if (!ok) {
+      const auto attempt = fs::file_time_type::clock::now();
       const match::PreparedReference* shared = shared_reference();
       if (uses_backbone && !c.o.backbone_instance) c.o.backbone_instance = recon::make_backbone(c.o.backbone);
       pc.o.backbone_instance = c.o.backbone_instance;
@@ -555,9 +576,17 @@ int run_register_folder(RegisterCli c) {
         if (message.rfind(pc.query, 0) != 0) message = pc.query + ": " + message;  // (a reference's error)
         std::fprintf(stderr, "failed: %s\n", message.c_str());
         summary = nlohmann::json::object();
-        try {  // the failed registration's summary, for its method and time
-          if (fs::exists(done, ec)) summary = io::read_json(done.string());
-        } catch (const std::exception&) {
+        std::error_code t;
+        if (fs::exists(done, ec) && fs::last_write_time(done, t) >= attempt && !t) {
+          try {  // this registration's summary, for its method and time
+            summary = io::read_json(done.string());
+          } catch (const std::exception&) {
+          }
+        } else if (fs::exists(done, ec)) {
+          // An earlier run's outputs, of a photo that has now failed before its own were written (it
+          // cannot be read, say): they describe another file, and go.
+          for (const char* f : {"summary.json", "latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson"})
+            fs::remove(out / folder / f, ec);
         }
       }
     }
@@ -583,11 +612,16 @@ int run_register_folder(RegisterCli c) {
         const nlohmann::json fp = io::read_json((out / folder / "footprint.geojson").string());
         for (nlohmann::json f : fp.value("features", nlohmann::json::array())) {
           f["properties"]["photo"] = photo.string();
+          f["properties"]["status"] = status;
+          if (summary.contains("unverified")) f["properties"]["unverified"] = summary["unverified"];
           features.push_back(std::move(f));
         }
       } catch (const std::exception&) {  // a photo registered by an older skyreg, without a footprint
       }
-      if (fs::exists(out / folder / "mosaic.tif", ec)) mosaics.push_back((out / folder / "mosaic.tif").string());
+      // Unverified photos go underneath: where one overlaps a registered photo, that one is seen.
+      if (fs::exists(out / folder / "mosaic.tif", ec))
+        mosaics.insert(status == "unverified" ? mosaics.begin() + long(unverified_mosaics++) : mosaics.end(),
+                       (out / folder / "mosaic.tif").string());
     }
     progress.advance(1, photo.filename().string());
   }

@@ -42,8 +42,7 @@ int main(int argc, char** argv) {
 #ifdef SKYREG_WITH_TORCH
   skyreg::app::add_model_command(app, run);
   skyreg::app::add_train_command(app, run);
-  // libtorch opens only when a network is used; the build tree's plugin for a binary copied elsewhere
-  skyreg::model::use_torch_plugin(SKYREG_PLUGIN_BUILT);
+  skyreg::model::use_torch_plugin("");  // libtorch opens only when a network is used
 #endif
   try {
     app.parse(argc, argv);

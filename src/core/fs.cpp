@@ -1,5 +1,6 @@
 #include "skyreg/core/fs.hpp"
 
+#include <cctype>
 #include <cerrno>
 #include <csignal>
 #include <cstdio>
@@ -116,6 +117,13 @@ void remove_stale_temporaries(const std::string& dir) {
     fs::remove_all(it->path(), rm);
   }
 }
+
+std::string lower_case(std::string s) {
+  for (char& c : s) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+std::string lower_extension(const std::string& path) { return lower_case(fs::path(path).extension().string()); }
 
 std::string numbered_name(const char* prefix, size_t i) {
   char b[64];

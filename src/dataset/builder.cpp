@@ -115,11 +115,6 @@ uint64_t tile_seed(uint64_t seed, const std::string& name) {  // FNV-1a of the n
 
 double uniform01(std::mt19937_64& rng) { return double(rng() >> 11) / 9007199254740992.0; }  // 53 bits, portable
 
-std::string lower_extension(const fs::path& p) {
-  std::string e = p.extension().string();
-  for (char& c : e) c = char(std::tolower(static_cast<unsigned char>(c)));
-  return e;
-}
 
 // Files named directly, and the files with one of `exts` under folders (but not under `skip`, the
 // output folder, whose own tile.tif files must not become inputs); sorted, without repeats.

@@ -19,10 +19,6 @@ namespace skyreg::dataset {
 namespace {
 constexpr double kDeg = M_PI / 180;
 
-std::string lower(std::string s) {
-  for (char& c : s) c = char(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 std::string trim(const std::string& s) {
   const size_t b = s.find_first_not_of(" \t\r\n"), e = s.find_last_not_of(" \t\r\n");
@@ -151,7 +147,7 @@ std::vector<QueryCamera> read_csv_cameras(const std::string& path, const geo::Ea
   const auto lines = data_lines(path);
   if (lines.empty()) fail(path, "no cameras (the file is empty)");
   std::vector<std::string> header = split_csv(lines[0].second);
-  for (auto& h : header) h = lower(h);
+  for (auto& h : header) h = lower_case(h);
   const std::set<std::string> known = {"name", "lat", "lon", "alt", "yaw", "pitch", "roll", "fov", "width", "height", "tile"};
   for (const auto& h : header)
     if (!known.count(h))
@@ -215,7 +211,7 @@ camera::PinholeCamera camera_from_attitude(const geo::Geodetic& position, double
 std::vector<QueryCamera> read_camera_file(const std::string& path, const geo::EarthModel& earth, int default_width,
                                           int default_height) {
   if (!path_exists(path)) fail(path, "no such file");
-  const bool json = lower(path).size() > 5 && lower(path).substr(path.size() - 5) == ".json";
+  const bool json = lower_case(path).size() > 5 && lower_case(path).substr(path.size() - 5) == ".json";
   std::vector<QueryCamera> cams = json ? read_json_cameras(path, earth, default_width, default_height)
                                        : read_csv_cameras(path, earth, default_width, default_height);
   std::set<std::string> names;
@@ -241,7 +237,7 @@ std::vector<geo::Geodetic> read_points_csv(const std::string& path) {
     start = 0;
   } else {
     for (size_t k = 0; k < first.size(); ++k) {
-      const std::string h = lower(first[k]);
+      const std::string h = lower_case(first[k]);
       if (h == "lat" || h == "latitude") lat_col = int(k);
       if (h == "lon" || h == "lng" || h == "longitude") lon_col = int(k);
     }

@@ -91,10 +91,7 @@ std::string version_text(int major, int minor) { return std::to_string(major) + 
 }
 
 bool ends_with_laz(const std::string& path) {
-  const std::string ext = std::filesystem::path(path).extension().string();
-  std::string lower;
-  for (char c : ext) lower.push_back(char(std::tolower(static_cast<unsigned char>(c))));
-  return lower == ".laz";
+  return lower_extension(path) == ".laz";
 }
 
 // --- PROJ helpers: one context per thread (PROJ objects are not shared between threads), kept for

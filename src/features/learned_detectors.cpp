@@ -21,14 +21,17 @@ namespace skyreg::features {
 
 std::string models_dir() {
   if (const char* env = std::getenv("SKYREG_MODELS"); env && *env) return env;
-  // An installed skyreg: share/skyreg/models beside the file this code is in (the plugin in
-  // lib/skyreg/, or a program of one's own), wherever the prefix was moved; else the source tree's.
+  // An installed plugin (in lib/skyreg/): share/skyreg/models beside it, wherever the prefix was
+  // moved, when it holds the weights' folders. The build tree's plugin: the source tree's, even with
+  // an installed copy two folders up.
   Dl_info self{};
   if (dladdr(reinterpret_cast<void*>(&models_dir), &self) && self.dli_fname) {
+    namespace fs = std::filesystem;
     std::error_code ec;
-    const std::filesystem::path installed =
-        (std::filesystem::path(self.dli_fname).parent_path() / SKYREG_MODELS_FROM_LIB).lexically_normal();
-    if (std::filesystem::is_directory(installed, ec)) return installed.string();
+    const fs::path file = fs::weakly_canonical(self.dli_fname, ec);
+    const fs::path installed = (file.parent_path() / SKYREG_MODELS_FROM_LIB).lexically_normal();
+    if (file != fs::weakly_canonical(SKYREG_PLUGIN_BUILT_FILE, ec) && fs::is_directory(installed / "aliked", ec))
+      return installed.string();
   }
   return SKYREG_MODELS_DIR;
 }

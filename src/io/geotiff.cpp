@@ -152,8 +152,7 @@ void find_colour_bands(GDALDatasetH ds, GeoRaster& r) {
     const GDALColorInterp ci = g.GDALGetRasterColorInterpretation(band);
     const int k = ci == GCI_RedBand ? 0 : ci == GCI_GreenBand ? 1 : ci == GCI_BlueBand ? 2 : -1;
     if (k >= 0 && by_interp[size_t(k)] < 0) by_interp[size_t(k)] = b;
-    std::string name = r.band_names[size_t(b)];
-    std::transform(name.begin(), name.end(), name.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    const std::string name = lower_case(r.band_names[size_t(b)]);
     if (name.find("edge") != std::string::npos) continue;  // red edge is not red
     for (int c = 0; c < 3; ++c) {
       const std::string colour = c == 0 ? "red" : c == 1 ? "green" : "blue";

@@ -94,10 +94,14 @@ cv::Mat read_image_bgr(const std::string& path) {
   return out;
 }
 
+bool is_image_path(const std::string& path) {
+  const std::string ext = lower_extension(path);
+  return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".tif" || ext == ".tiff";
+}
+
 void write_image(const std::string& path, const cv::Mat& image) {
   if (image.empty()) fail(path, "refusing to write an empty image");
-  std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+  const std::string ext = lower_extension(path);
   const char* driver = ext == ".png" ? "PNG" : (ext == ".jpg" || ext == ".jpeg") ? "JPEG"
                                                 : (ext == ".tif" || ext == ".tiff") ? "GTiff" : nullptr;
   if (!driver) fail(path, "unsupported image extension (use .png, .jpg or .tif)");

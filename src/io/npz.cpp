@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <atomic>
 #include <mutex>
+#include <system_error>
 #include <thread>
 #include <cstring>
 #include <memory>
@@ -292,10 +293,10 @@ std::vector<Deflated> deflate_members(const std::vector<std::pair<std::string, s
   std::atomic<size_t> next{0};
   std::mutex failed_lock;
   std::string failed;
-  const auto work = [&] {
+  const auto work = [&]() noexcept {  // an allocation that fails is said, not a terminate in a thread
     struct Free { void operator()(libdeflate_compressor* c) const { libdeflate_free_compressor(c); } };
     std::unique_ptr<libdeflate_compressor, Free> c(libdeflate_alloc_compressor(1));
-    for (size_t i; (i = next++) < members.size();) {
+    for (size_t i; (i = next++) < members.size();) try {
       const std::vector<uint8_t>& raw = members[i].second;
       Deflated& d = out[i];
       d.raw = &raw;
@@ -311,11 +312,17 @@ std::vector<Deflated> deflate_members(const std::vector<std::pair<std::string, s
       }
       d.packed.resize(n);
       d.packed.shrink_to_fit();
+    } catch (const std::exception&) {
+      const std::lock_guard<std::mutex> hold(failed_lock);
+      failed = members[i].first;
     }
   };
   const size_t threads = std::min<size_t>(members.size(), std::max(1u, std::thread::hardware_concurrency()));
   std::vector<std::thread> pool;
-  for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  try {
+    for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  } catch (const std::system_error&) {  // no more threads: the ones made, and this one, do the rest
+  }
   work();
   for (auto& t : pool) t.join();
   if (!failed.empty()) fail("cannot deflate '" + failed + "' (out of memory?)");

@@ -6,6 +6,7 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
+#include "skyreg/io/image.hpp"
 
 namespace fs = std::filesystem;
 
@@ -17,9 +18,7 @@ std::vector<SkyRegView> pair_views(const fs::path& npz_dir, const std::vector<fs
   for (const auto& dir : image_dirs) {
     if (!fs::is_directory(dir)) continue;
     for (const auto& e : fs::directory_iterator(dir)) {
-      std::string ext = e.path().extension().string();
-      std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-      if (e.is_regular_file() && !is_temporary_name(e.path().filename().string()) && (ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".tif" || ext == ".tiff"))
+      if (e.is_regular_file() && !is_temporary_name(e.path().filename().string()) && is_image_path(e.path().string()))
         images.emplace(e.path().stem().string(), e.path().string());
     }
   }

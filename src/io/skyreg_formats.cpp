@@ -6,6 +6,7 @@
 
 #include "skyreg/camera/rotation.hpp"
 #include "skyreg/core/error.hpp"
+#include "skyreg/core/fs.hpp"
 #include "skyreg/core/parallel.hpp"
 #include "skyreg/io/geotiff.hpp"
 
@@ -383,8 +384,7 @@ LatLonMap read_prediction_raster(const std::string& path) {
   const GeoRaster r = read_georaster(path);
   const auto band_named = [&](std::initializer_list<const char*> names) -> int {
     for (size_t b = 0; b < r.band_names.size(); ++b) {
-      std::string n = r.band_names[b];
-      std::transform(n.begin(), n.end(), n.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+      const std::string n = lower_case(r.band_names[b]);
       for (const char* want : names)
         if (n == want) return int(b);
     }

@@ -12,7 +12,7 @@ std::unique_ptr<skyreg::recon::Backbone> make(const std::string& name, const std
   return skyreg::recon::make_backbone(options.empty() ? name : name + ":" + options);
 }
 skyreg::train::TrainReport train(const skyreg::train::TrainOptions& o) { return skyreg::train::run_training(o); }
-const skyreg::model::TorchPlugin kPlugin{4,      &skyreg::model::run_on_tensors, &skyreg::model::set_torch_threads, &make,
+const skyreg::model::TorchPlugin kPlugin{5,      SKYREG_PLUGIN_BUILD, &skyreg::model::run_on_tensors, &skyreg::model::set_torch_threads, &make,
                                          &train, &skyreg::features::detect_learned, &skyreg::features::models_dir};
 }  // namespace
 

@@ -30,6 +30,7 @@ std::vector<std::string> candidates() {
   // One the user names is the only one: another found instead would hide the mistake.
   if (const char* env = std::getenv("SKYREG_TORCH_PLUGIN"); env && *env) return {env};
   std::vector<std::string> paths;
+  if (!given_plugin().empty()) paths.push_back(given_plugin());  // before guesses from the program's folder
   std::error_code ec;
   const fs::path self = fs::read_symlink("/proc/self/exe", ec);
   if (!ec) {
@@ -37,7 +38,6 @@ std::vector<std::string> candidates() {
     // SKYREG_PLUGIN_FROM_BIN: the installed plugin folder relative to the installed binary's.
     paths.push_back((self.parent_path() / SKYREG_PLUGIN_FROM_BIN / "libskyreg_torch.so").lexically_normal().string());
   }
-  if (!given_plugin().empty()) paths.push_back(given_plugin());
   return paths;
 }
 
@@ -57,21 +57,25 @@ const Opened& opened() {
         tried += (tried.empty() ? "" : "; ") + path + ": absent";
         continue;
       }
-      // RTLD_LOCAL: the plugin keeps its own copies of the skyreg libraries it was linked with.
-      void* h = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
+      // RTLD_LOCAL: the plugin keeps its own copies of the skyreg libraries it was linked with. By its
+      // full path: a bare name would be looked for on the library path, not where it was found.
+      void* h = dlopen(fs::absolute(path, ec).c_str(), RTLD_NOW | RTLD_LOCAL);
       if (!h) {
         tried += std::string(tried.empty() ? "" : "; ") + dlerror();
         continue;
       }
       using Entry = const TorchPlugin* (*)();
       const auto entry = reinterpret_cast<Entry>(dlsym(h, "skyreg_torch_plugin"));
-      if (entry && entry()->version == 4) {
+      // The same interface, built by the same compiler from the same headers (std::string, cv::Mat and
+      // skyreg's structs cross between the two): a plugin of another build is not opened.
+      if (entry && entry()->version == 5 && std::string(entry()->build) == SKYREG_PLUGIN_BUILD) {
         o.plugin = entry();
         o.path = fs::weakly_canonical(path, ec).string();
         if (ec) o.path = path;
         return;
       }
-      tried += (tried.empty() ? "" : "; ") + path + ": not a skyreg torch plugin of this version";
+      tried += (tried.empty() ? "" : "; ") + path + ": not the skyreg torch plugin of this build" +
+               (entry && entry()->version == 5 ? std::string(" (it is of ") + entry()->build + ", this is " + SKYREG_PLUGIN_BUILD + ")" : "");
     }
     o.problem = "the network needs libskyreg_torch.so (built with libtorch; set SKYREG_TORCH_PLUGIN to it): " + tried;
   });

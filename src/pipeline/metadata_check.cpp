@@ -31,8 +31,14 @@ nlohmann::json check_against_metadata(const nlohmann::json& summary, const io::D
       add(b);
     }
   }
+  // A view near straight down over near-flat ground fixes only focal over height, so its focal is not
+  // the camera's to compare (an oblique one's foreshortening fixes it).
+  const geo::EnuFrame enu(at, earth);
+  const Eigen::Matrix3d to_enu = enu.enu_to_ecef_rotation().transpose();
+  const Eigen::Vector3d forward = to_enu * Eigen::Vector3d(pose[8], pose[9], pose[10]);
+  const bool near_nadir = -forward.z() > std::sin(70 * M_PI / 180);
   std::string how;
-  if (const auto f = m.focal_px(width, height, &how)) {
+  if (const auto f = m.focal_px(width, height, &how); f && !near_nadir) {
     const double ratio = summary["focal_px"].get<double>() / *f;
     out["focal_ratio"] = ratio;
     out["focal_from"] = how;
@@ -47,8 +53,6 @@ nlohmann::json check_against_metadata(const nlohmann::json& summary, const io::D
   const auto h = m.heading_deg();
   const bool rolled = m.gimbal_roll_deg && std::abs(*m.gimbal_roll_deg) > 45;
   if (h && !rolled && !m.turned_against_exif_size(width, height)) {
-    const geo::EnuFrame enu(at, earth);
-    const Eigen::Matrix3d to_enu = enu.enu_to_ecef_rotation().transpose();
     const Eigen::Vector3d y(pose[4], pose[5], pose[6]), z(pose[8], pose[9], pose[10]);
     const Eigen::Vector3d top = to_enu * (z - y);
     if (std::hypot(top.x(), top.y()) > 1e-6) {

@@ -96,6 +96,7 @@ TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
   const auto fc = io::read_json((out / "footprints.geojson").string());
   ASSERT_EQ(fc["features"].size(), 4u);
   EXPECT_EQ(fc["features"][1]["properties"]["photo"], "DJI_0001.png");
+  EXPECT_EQ(fc["features"][1]["properties"]["status"], "registered");
   EXPECT_EQ(fc["features"][1]["geometry"], io::read_json((out / "DJI_0001/footprint.geojson").string())["features"][0]["geometry"]);
   // mosaic.vrt: the three mosaics as one raster, each drawn only where it has pixels.
   const io::GeoRaster vrt = io::read_georaster((out / "mosaic.vrt").string());
@@ -119,7 +120,7 @@ TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
   // what is not registered is done.
   const auto before = fs::last_write_time(out / "DJI_0001/summary.json");
   fs::remove(flight / "DJI_0004.JPG");
-  r = run(cmd + " --ratio 0.80");
+  r = run(cmd + " --ratio 0.80 -q");
   EXPECT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.out.find("registered 4 of 4 photos (4 by an earlier run)"), std::string::npos) << r.out;
   EXPECT_EQ(fs::last_write_time(out / "DJI_0001/summary.json"), before);
@@ -128,6 +129,19 @@ TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
   fs::last_write_time(flight / "DJI_0002.png", fs::last_write_time(out / "DJI_0002/summary.json") + std::chrono::seconds(5));
   r = run(cmd);
   EXPECT_NE(r.out.find("registered 4 of 4 photos (3 by an earlier run)"), std::string::npos) << r.out;
+  // One replaced by a file that cannot be read: failed, and its earlier outputs (another file's) go.
+  write_text_atomically((flight / "DJI_0002.png").string(), "not a PNG");
+  fs::last_write_time(flight / "DJI_0002.png", fs::last_write_time(out / "DJI_0002/summary.json") + std::chrono::seconds(5));
+  r = run(cmd);
+  EXPECT_EQ(r.code, 1) << r.err;
+  const auto after = read_csv(out / "index.csv");
+  ASSERT_EQ(after.size(), 5u);
+  EXPECT_EQ(after[3][0], "DJI_0002.png");
+  EXPECT_EQ(after[3][1], "failed");
+  EXPECT_EQ(after[3][4], "");  // no pixels of the earlier registration
+  EXPECT_FALSE(fs::exists(out / "DJI_0002/summary.json"));
+  EXPECT_FALSE(fs::exists(out / "DJI_0002/latlon.npz"));
+  fs::copy_file(q / "query_001.png", flight / "DJI_0002.png", fs::copy_options::overwrite_existing);
 
   // Other options, or another folder of photos, into the same --out would mix two registrations.
   r = run("register --query " + flight.string() + " --reference " + (ref / "tile.tif").string() + " --dem " +
@@ -180,6 +194,14 @@ TEST(RegisterFolder, BadFoldersAreRefusedBeforeAnyWork) {
                                   (scratch() / "o3").string()), "--query-npz is the ground truth of one photo");
   test::expect_one_error_line(run("register --query " + empty.string() + tail + empty.string()),
                               "is the --query folder");
+  // Point maps from the ground truth, which a folder has none of: refused before any photo.
+  test::expect_one_error_line(run("register --query " + flight.string() + " --reference tile.tif --method pointmap --out " +
+                                  (scratch() / "o4").string()), "--backbone oracle makes its point maps from");
+  // A photo whose outputs would be named like the run's own files.
+  write_text_atomically((empty / "index.csv.jpg").string(), "x");
+  test::expect_one_error_line(run("register --query " + empty.string() + tail + (scratch() / "o5").string()),
+                              "whose outputs would share");
+  fs::remove(empty / "index.csv.jpg");
   const fs::path used = scratch() / "used";
   fs::create_directories(used);
   write_text_atomically((used / "mine.txt").string(), "x");
@@ -221,4 +243,10 @@ TEST(RegisterFolder, HomographiesNoCameraExplainsAreMarkedUnverified) {
     }
   }
   EXPECT_EQ(unverified, 2);  // views 3 and 4 (317 m and 15 m off)
+  // In mosaic.vrt they are drawn first, under the registered ones.
+  const std::string vrt = read_text_file((out / "mosaic.vrt").string());
+  EXPECT_LT(vrt.find("query_004/mosaic.tif"), vrt.find("query_000/mosaic.tif"));
+  EXPECT_LT(vrt.find("query_003/mosaic.tif"), vrt.find("query_000/mosaic.tif"));
+  const auto fc = io::read_json((out / "footprints.geojson").string());
+  EXPECT_EQ(fc["features"][3]["properties"]["status"], "unverified");
 }

@@ -9,14 +9,15 @@ here=$(cd "$(dirname "$0")" && pwd)
 rm -rf "$work" && mkdir -p "$work"
 cmake --install "$build" --prefix "$work/installed" >"$work/install.log"
 mv "$work/installed" "$work/moved"  # an installed tree stays usable wherever it is put
-prefix=$work/moved
+prefix=$(realpath "$work/moved")
+libdir=$(sed -n 's/^CMAKE_INSTALL_LIBDIR:[A-Z]*=//p' "$build/CMakeCache.txt")
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
 version=$("$prefix/bin/skyreg" --version)
 echo "$version"
-grep -qx "network plugin: $prefix/lib/skyreg/libskyreg_torch.so" <<<"$version" || fail "the plugin is not the prefix's"
+grep -qx "network plugin: $prefix/$libdir/skyreg/libskyreg_torch.so" <<<"$version" || fail "the plugin is not the prefix's"
 grep -qx "learned-feature weights: $prefix/share/skyreg/models" <<<"$version" || fail "the weights are not the prefix's"
-for f in include/skyreg/pipeline/register.hpp lib/cmake/skyreg/skyregConfig.cmake share/skyreg/models/aliked/LICENSE \
+for f in include/skyreg/pipeline/register.hpp $libdir/cmake/skyreg/skyregConfig.cmake share/skyreg/models/aliked/LICENSE \
          share/skyreg/tools/convert_checkpoint.py; do
   [[ -f $prefix/$f ]] || fail "$f not installed"
 done
@@ -25,8 +26,10 @@ if grep -rlq "include <torch" "$prefix/include"; then fail "a header that needs 
 missing=$(grep -rhoE '#include "skyreg/[^"]+"' "$prefix/include" | sed -E 's/#include "(.*)"/\1/' | sort -u |
           while read -r h; do [[ -f $prefix/include/$h ]] || echo "$h"; done)
 [[ -z $missing ]] || fail "installed headers include headers that are not installed: $missing"
-# The installed libraries name no build-tree file (a consumer would use it while it lasts).
-if grep -lq -- "$build" "$prefix"/lib/libskyreg_*.a; then fail "a library names the build tree: $(grep -l -- "$build" "$prefix"/lib/libskyreg_*.a)"; fi
+# The installed CLI and libraries name no build-tree file (they would use it while it lasts).
+if grep -lq -- "$build" "$prefix/bin/skyreg" "$prefix"/$libdir/libskyreg_*.a; then
+  fail "names the build tree: $(grep -l -- "$build" "$prefix/bin/skyreg" "$prefix"/$libdir/libskyreg_*.a)"
+fi
 # A plugin the user names is the only one tried.
 none=$(SKYREG_TORCH_PLUGIN=$work/absent.so "$prefix/bin/skyreg" --version | grep "^network plugin")
 [[ $none == "network plugin: none (the network needs libskyreg_torch.so"*"$work/absent.so: absent)" ]] || fail "$none"
@@ -44,6 +47,6 @@ cmake -S "$here/consumer" -B "$work/consumer" -DCMAKE_PREFIX_PATH="$prefix" -DCM
 cmake --build "$work/consumer" -j "$(nproc)" >>"$work/consumer.log" || { tail -30 "$work/consumer.log"; fail "the consumer did not build"; }
 out=$("$work/consumer/register_demo" "$work/consumer_synth")  # the package names its plugin
 echo "$out"
-grep -qx "plugin: $prefix/lib/skyreg/libskyreg_torch.so" <<<"$out" || fail "the consumer did not use the prefix's plugin"
+grep -qx "plugin: $prefix/$libdir/skyreg/libskyreg_torch.so" <<<"$out" || fail "the consumer did not use the prefix's plugin"
 awk '/median error/ { if ($NF + 0 > 5) bad = 1; n++ } END { exit (bad || n != 2) }' <<<"$out" || fail "a registration is off"
 echo "install: ok"

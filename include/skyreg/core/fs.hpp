@@ -32,6 +32,9 @@ std::vector<std::string> list_files_recursive(const std::string& root, const std
 void ensure_directory(const std::string& path);
 // "prefix_007": the zero-padded names of generated scenes and queries.
 std::string numbered_name(const char* prefix, size_t i);
+// ASCII lower case (file extensions, band and option names), and a path's extension so (".jpg").
+std::string lower_case(std::string s);
+std::string lower_extension(const std::string& path);
 
 bool path_is_directory(const std::string& path);
 bool path_exists(const std::string& path);

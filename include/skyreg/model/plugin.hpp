@@ -13,7 +13,8 @@
 namespace skyreg::model {
 
 struct TorchPlugin {
-  int version = 4;
+  int version = 5;
+  const char* build;  // SKYREG_PLUGIN_BUILD: the version, compiler and interface headers it was built with
   RunReport (*run_on_tensors)(const std::string& weights, const std::string& inputs, const std::string& out,
                               const std::string& device);
   void (*set_threads)(int threads);

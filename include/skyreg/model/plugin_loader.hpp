@@ -15,9 +15,10 @@ namespace skyreg::model {
 
 // Registers the backbones "mast3r" and "torchscript" (recon::make_backbone) and the learned
 // detectors (match::register_detector) with this program; the plugin opens when one is first used.
-// The plugin is $SKYREG_TORCH_PLUGIN if set, else the first that opens of: libskyreg_torch.so next
-// to the running program (a build tree); <program>/../lib/skyreg/ (an installed skyreg, wherever its
-// prefix was moved to); `plugin` (by default the installed package's, in a program of one's own).
+// The plugin is $SKYREG_TORCH_PLUGIN if set, else the first that opens of: `plugin` (by default the
+// installed package's, in a program of one's own); libskyreg_torch.so next to the running program (a
+// build tree); <program>/../lib/skyreg/ (an installed skyreg, wherever its prefix was moved to).
+// Only a plugin of the same build opens. Call it before the first use: the plugin opens once.
 void use_torch_plugin(const std::string& plugin = SKYREG_INSTALLED_TORCH_PLUGIN);
 // The plugin, opened on the first call (looked for as above). Throws skyreg::Error listing what was
 // tried.

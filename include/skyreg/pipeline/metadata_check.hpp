@@ -21,7 +21,8 @@ constexpr double kGpsOffsetBeyondM = 50, kFocalRatioBeyond = 1.25, kHeadingBeyon
 // `earth`); `width` x `height` the photo's pixels. Returns what summary.json calls metadata_check:
 // gps_offset_m (horizontal), focal_ratio (the camera's over the metadata's), heading_difference_deg
 // (signed, the camera's minus the metadata's), each with where the metadata's value came from; an
-// empty object when there is no camera or no metadata. `disagreement` says what is beyond the
+// empty object when there is no camera or no metadata. No focal for a view within 20 deg of straight
+// down (over flat ground its focal and height trade off), no heading for a camera rolled on its side. `disagreement` says what is beyond the
 // limits above ("" when nothing).
 nlohmann::json check_against_metadata(const nlohmann::json& summary, const io::DroneMetadata& m, int width, int height,
                                       const geo::EarthModel& earth, std::string& disagreement);
