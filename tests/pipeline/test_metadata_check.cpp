@@ -57,7 +57,10 @@ TEST(MetadataCheck, AgreesWithTheMetadataOfTheSameCameraAndSaysHowFarItIsOtherwi
                                                                    photo(lat, lon, -160, 24), 1000, 750, earth, why);
       EXPECT_EQ(why, "");
       EXPECT_LT(same["gps_offset_m"].get<double>(), 0.01);
-      EXPECT_NEAR(same["focal_ratio"].get<double>(), 1.0, 1e-6);
+      if (pitch == -90)  // straight down: focal and height trade off over flat ground, not compared
+        EXPECT_FALSE(same.contains("focal_ratio"));
+      else
+        EXPECT_NEAR(same["focal_ratio"].get<double>(), 1.0, 1e-6);
       EXPECT_NEAR(same["heading_difference_deg"].get<double>(), 0.0, 1e-6) << pitch;
       EXPECT_EQ(same["heading_from"], "XMP drone-dji (gimbal)");
     }
