@@ -1,6 +1,8 @@
 // skyreg register / skyreg bench: one drone image against a reference, or a whole synthetic or
 // SkyReg-format benchmark with several methods and the paper's two tables.
 #include <cstdio>
+#include <tuple>
+#include <cstring>
 #include <unistd.h>
 #include <exception>
 #include <filesystem>
@@ -59,7 +61,7 @@ bool is_exif_prior(const std::string& prior) { return prior == "exif" || prior.r
 // the error that reading it gave). Where the priors came from goes into summary.json.
 void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io::DroneMetadata>& meta,
                     const std::exception_ptr& meta_error, std::optional<recon::GeoWindow>& window,
-                    nlohmann::json& priors) {
+                    nlohmann::json& priors, bool unturned) {
   const auto metadata = [&]() -> const io::DroneMetadata& {
     if (!meta) std::rethrow_exception(meta_error);
     return *meta;
@@ -125,7 +127,7 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io
       if (!h)
         fail(c.query, "--heading exif: the photo's XMP has no gimbal or aircraft yaw (nor EXIF GPSImgDirection)" +
                           m.problems_text());
-      if (m.turned_against_exif_size(query.cols, query.rows))
+      if (!unturned && m.turned_against_exif_size(query.cols, query.rows))
         fail(c.query, "--heading exif: the photo is " + std::to_string(query.cols) + "x" + std::to_string(query.rows) +
                           " but its EXIF size is " + std::to_string(m.exif_width) + "x" + std::to_string(m.exif_height) +
                           ": it was turned after it was taken, so the camera's yaw is not its heading; give "
@@ -137,6 +139,40 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io
       priors["heading"] = {{"deg", c.o.match.heading_prior_deg}, {"from", "--heading"}};
     }
   }
+}
+
+// Whether a registration's camera (summary.json cam2world_colmajor) has its image upside down: the
+// top facing over 90 deg from the photo's yaw, or without a yaw, the image's down axis pointing up.
+bool upside_down(const nlohmann::json& summary, const io::DroneMetadata& m, const geo::EarthModel& earth) {
+  const std::vector<double> p = summary["cam2world_colmajor"].get<std::vector<double>>();
+  const Eigen::Vector3d centre(p[12], p[13], p[14]);
+  const Eigen::Matrix3d to_enu = geo::EnuFrame(earth.to_geodetic(centre), earth).enu_to_ecef_rotation().transpose();
+  const Eigen::Vector3d down = to_enu * Eigen::Vector3d(p[4], p[5], p[6]);
+  if (const auto yaw = m.heading_deg(); yaw && std::hypot(down.x(), down.y()) > 0.1) {
+    const double top = std::atan2(-down.x(), -down.y()) * 180 / M_PI;
+    return std::abs(std::remainder(top - *yaw, 360.0)) > 90;
+  }
+  return down.z() > 0;
+}
+
+// A map turned as cv::rotate turns an image (`code`: cv::ROTATE_90_CLOCKWISE, ...).
+template <class T>
+Raster<T> rotated(const Raster<T>& r, int code) {
+  if (r.empty()) return r;
+  const cv::Mat in(r.rows, r.cols, cv::DataType<T>::type, const_cast<T*>(r.data.data()));
+  cv::Mat out;
+  cv::rotate(in, out, code);
+  Raster<T> t(out.rows, out.cols);
+  std::memcpy(t.data.data(), out.data, t.size() * sizeof(T));
+  return t;
+}
+io::LatLonMap rotated(const io::LatLonMap& m, int code) {
+  io::LatLonMap t;
+  t.lat = rotated(m.lat, code);
+  t.lon = rotated(m.lon, code);
+  t.alt = rotated(m.alt, code);
+  t.valid = rotated(m.valid, code);
+  return t;
 }
 
 recon::GeoReference load_reference(const RegisterCli& c, const std::optional<recon::GeoWindow>& window,
@@ -209,9 +245,15 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   if (orientation != 1)
     std::fprintf(stderr, "query: EXIF Orientation %d (viewers show it turned); registered as stored, the outputs "
                          "are on its stored pixel grid (%dx%d)\n", orientation, q.cols, q.rows);
+  // Turned a quarter after it was taken (its pixels against its EXIF size: a portrait copy of a
+  // landscape photo): registered as taken, turned back, for the matching and the camera search
+  // expect a camera without roll, and its yaw is the heading of the photo as taken. Which way it was
+  // turned no tag says: both are tried. The outputs are on its pixels as stored.
+  const bool unturn = meta && meta->turned_against_exif_size(q.cols, q.rows) && c.query_npz.empty() &&
+                      c.o.pointmaps.empty();
   std::optional<recon::GeoWindow> window;
   nlohmann::json priors = nlohmann::json::object();
-  resolve_priors(c, q, meta, meta_error, window, priors);
+  resolve_priors(c, q, meta, meta_error, window, priors, unturn);
   {  // priors the method does not use: said, so that a result is not read as one that used them
     const std::string& m = c.o.method;
     const bool pnp = m == "pnp-dem" || m == "mast3r-pnp", pointmaps = m == "pointmap" || m == "pointmap-anchored";
@@ -248,11 +290,48 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   }
   const io::LatLonMap* gt = c.query_npz.empty() ? nullptr : &truth;
   const camera::PinholeCamera* gt_camera = truth_camera ? &*truth_camera : nullptr;
-  pipeline::RegisterResult r = shared ? pipeline::register_query(q, *shared, gt, c.o, gt_camera)
-                                      : pipeline::register_query(q, ref, gt, c.o, gt_camera);
+  const auto registration = [&](const cv::Mat& image) {
+    return shared ? pipeline::register_query(image, *shared, gt, c.o, gt_camera)
+                  : pipeline::register_query(image, ref, gt, c.o, gt_camera);
+  };
+  pipeline::RegisterResult r;
+  cv::Size as_taken = q.size();  // the image the camera found is of
+  if (!unturn) {
+    r = registration(q);
+  } else {
+    for (const auto& [undo, redo, name] : {std::tuple{cv::ROTATE_90_COUNTERCLOCKWISE, cv::ROTATE_90_CLOCKWISE, "counter-clockwise"},
+                                           std::tuple{cv::ROTATE_90_CLOCKWISE, cv::ROTATE_90_COUNTERCLOCKWISE, "clockwise"}}) {
+      cv::Mat taken;
+      cv::rotate(q, taken, undo);
+      pipeline::RegisterResult t = registration(taken);
+      const bool first = !r.summary.is_object();
+      if (t.ok || first) {
+        r = std::move(t);
+        as_taken = taken.size();
+        if (r.ok) r.latlon = rotated(r.latlon, redo);
+        // The camera search takes a view upside down too (the lat/lon are the same): a camera found
+        // with its image's top facing away from the yaw (else: pointing down) was turned the other
+        // way. Its pose is then turned half a turn about its axis, to be the photo's as taken.
+        std::string way = name;
+        if (r.ok && r.summary.contains("cam2world_colmajor") && upside_down(r.summary, *meta, earth)) {
+          std::vector<double> pose = r.summary["cam2world_colmajor"].get<std::vector<double>>();
+          for (int k = 0; k < 8; ++k) pose[size_t(k)] = -pose[size_t(k)];  // x and y axes
+          r.summary["cam2world_colmajor"] = pose;
+          way = std::string(name) == "clockwise" ? "counter-clockwise" : "clockwise";
+        }
+        char b[320];
+        std::snprintf(b, sizeof b, "the photo is %dx%d and its EXIF size %dx%d (turned after it was taken): registered "
+                                   "turned back, as taken (90 deg %s); its camera (focal_px, cam2world_colmajor) is of "
+                                   "that image", q.cols, q.rows, meta->exif_width, meta->exif_height, way.c_str());
+        r.summary["registered_unturned"] = b;
+      }
+      if (r.ok) break;
+    }
+  }
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
   std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
+  if (unturn && !r.ok) failed += " (turned back either way, as its EXIF size says it was turned after it was taken)";
   // Priors narrow the search to cameras they allow: a wrong one (a yaw that is not these pixels'
   // heading, a resized photo's focal) hides the right camera, so a failure names them.
   if (!r.ok && (priors.contains("heading") || priors.contains("focal"))) {
@@ -285,7 +364,8 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   }
   if (r.ok && meta) {  // the camera found against the photo's own GPS, focal and yaw
     std::string disagreement;
-    const nlohmann::json check = pipeline::check_against_metadata(r.summary, *meta, q.cols, q.rows, earth, disagreement);
+    const nlohmann::json check =
+        pipeline::check_against_metadata(r.summary, *meta, as_taken.width, as_taken.height, earth, disagreement);
     if (!check.empty()) r.summary["metadata_check"] = check;
     if (!disagreement.empty() && !r.summary.contains("unverified"))
       r.summary["unverified"] = "the camera found disagrees with the photo's metadata: " + disagreement;

@@ -18,6 +18,7 @@
 
 #include "skyreg/core/fs.hpp"
 #include "skyreg/io/drone_metadata.hpp"
+#include "skyreg/geo/distance.hpp"
 #include "skyreg/io/geotiff.hpp"
 #include "skyreg/io/image.hpp"
 #include "skyreg/io/json.hpp"
@@ -1225,10 +1226,47 @@ TEST(RealReferences, PhotosTurnedResizedOrCutShortGiveTheirTrueValuesOrSaySo) {
     EXPECT_NEAR(*m.focal_px(portrait.cols, portrait.rows, &how), c.focal_px, 1e-3) << how;
     EXPECT_NE(how.find("long sides"), std::string::npos) << how;
   }
-  // Its yaw is the camera's, not these pixels' heading: refused rather than used 90 degrees off.
-  expect_one_error_line(run("register --query " + turned + " --reference " + tile + " --dem " + dsm +
-                            " --method pnp-dem --heading exif --out " + (scratch() / "turned_out").string()),
-                        "it was turned after it was taken");
+  // Registered as it was taken (turned back; which way no tag says: a camera found upside down says
+  // it was the other), so the camera search has no roll to face and the yaw is its heading; the
+  // outputs are on the pixels as stored, and right there.
+  for (const auto& [turn, first] : {std::pair{cv::ROTATE_90_CLOCKWISE, false}, std::pair{cv::ROTATE_90_COUNTERCLOCKWISE, true}}) {
+    cv::Mat stored;
+    cv::rotate(img, stored, turn);
+    const std::string photo = (scratch() / (first ? "turned_ccw.jpg" : "turned_cw.jpg")).string();
+    io::write_image(photo, stored);
+    write_exif(photo, c, f35, c.heading_deg);
+    set_exif(photo, "Exif.Photo.PixelXDimension", uint32_t(img.cols));  // the camera's landscape size
+    set_exif(photo, "Exif.Photo.PixelYDimension", uint32_t(img.rows));
+    const fs::path out = scratch() / (first ? "turned_ccw_out" : "turned_cw_out");
+    const Result t = run("register --query " + photo + " --reference " + tile + " --dem " + dsm +
+                         " --method pnp-dem --heading exif --focal exif --out " + out.string());
+    ASSERT_EQ(t.code, 0) << t.err;
+    const nlohmann::json s = io::read_json((out / "summary.json").string());
+    EXPECT_NE(s.value("registered_unturned", "").find(first ? "(90 deg clockwise)" : "(90 deg counter-clockwise)"),
+              std::string::npos) << s.value("registered_unturned", "");
+    EXPECT_LT(std::abs(s["metadata_check"]["heading_difference_deg"].get<double>()), 5.0) << s.dump();
+    cv::Mat truth_lat, pred_lat;
+    const io::LatLonMap truth = io::read_ground_truth_npz(query_npz(d), geo::EarthModel::sphere());
+    const io::LatLonMap pred = io::read_prediction((out / "latlon.npz").string());
+    ASSERT_EQ(pred.cols(), stored.cols);
+    ASSERT_EQ(pred.rows(), stored.rows);
+    // The truth turned as the photo was: the pixel-wise error on the stored grid.
+    cv::Mat lat(truth.rows(), truth.cols(), CV_64F, const_cast<double*>(truth.lat.data.data()));
+    cv::Mat lon(truth.rows(), truth.cols(), CV_64F, const_cast<double*>(truth.lon.data.data()));
+    cv::Mat ok(truth.rows(), truth.cols(), CV_8U, const_cast<uint8_t*>(truth.valid.data.data()));
+    cv::Mat tlat, tlon, tok;
+    cv::rotate(lat, tlat, turn);
+    cv::rotate(lon, tlon, turn);
+    cv::rotate(ok, tok, turn);
+    std::vector<double> errors;
+    for (int v = 0; v < stored.rows; ++v)
+      for (int u = 0; u < stored.cols; ++u)
+        if (tok.at<uint8_t>(v, u) && pred.valid(v, u))
+          errors.push_back(geo::haversine_m(tlat.at<double>(v, u), tlon.at<double>(v, u), pred.lat(v, u), pred.lon(v, u)));
+    ASSERT_GT(errors.size(), size_t(stored.total() / 2));
+    std::nth_element(errors.begin(), errors.begin() + long(errors.size() / 2), errors.end());
+    EXPECT_LT(errors[errors.size() / 2], 1.0) << (first ? "counter-clockwise" : "clockwise");
+  }
   // Resized to this size without an EXIF size: FocalLength x FocalPlaneXResolution is the full
   // camera's (10x), the 35 mm equivalent is not, and it is the one used.
   const std::string resized = (scratch() / "resized.jpg").string();
