@@ -144,16 +144,18 @@ if(SKYREG_WITH_TORCH)
   skyreg_module(torch_loader SOURCES src/model/plugin_loader.cpp DEPS skyreg_match ${CMAKE_DL_LIBS})
   file(RELATIVE_PATH SKYREG_PLUGIN_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}" "${CMAKE_INSTALL_FULL_LIBDIR}/skyreg")
   # The plugin and its loader must be one build: the same version, compiler and interface headers.
-  set(SKYREG_PLUGIN_HEADERS include/skyreg/model/plugin.hpp include/skyreg/model/checkpoints.hpp
-      include/skyreg/model/config.hpp include/skyreg/match/homography.hpp include/skyreg/recon/pointmaps.hpp
-      include/skyreg/recon/reference.hpp include/skyreg/train/options.hpp include/skyreg/io/skyreg_formats.hpp)
-  set(SKYREG_PLUGIN_BUILD "${PROJECT_VERSION} ${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}")
+  # Every header (the structs that cross reach far), and the libraries whose types cross.
+  file(GLOB_RECURSE SKYREG_PLUGIN_HEADERS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/include/skyreg/*.hpp)
+  list(SORT SKYREG_PLUGIN_HEADERS)
+  set(headers_text "")
   foreach(h ${SKYREG_PLUGIN_HEADERS})
-    file(SHA1 ${PROJECT_SOURCE_DIR}/${h} sha)
-    string(SUBSTRING ${sha} 0 8 sha)
-    string(APPEND SKYREG_PLUGIN_BUILD " ${sha}")
+    file(SHA1 ${h} sha)
+    string(APPEND headers_text "${sha}")
     set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${h})  # an edit reconfigures
   endforeach()
+  string(SHA1 headers_sha "${headers_text}")
+  string(SUBSTRING ${headers_sha} 0 12 headers_sha)
+  set(SKYREG_PLUGIN_BUILD "skyreg ${PROJECT_VERSION}, ${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}, OpenCV ${OpenCV_VERSION}, Eigen ${Eigen3_VERSION}, headers ${headers_sha}")
   target_compile_definitions(skyreg_torch PRIVATE SKYREG_PLUGIN_BUILD="${SKYREG_PLUGIN_BUILD}")
   target_compile_definitions(skyreg_torch_loader PRIVATE SKYREG_PLUGIN_FROM_BIN="${SKYREG_PLUGIN_FROM_BIN}"
                                                          SKYREG_PLUGIN_BUILD="${SKYREG_PLUGIN_BUILD}")

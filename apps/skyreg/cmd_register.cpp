@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <tuple>
 #include <cstring>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <exception>
 #include <filesystem>
@@ -80,7 +81,8 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io
         // the height above take-off (about the ground's) and the gimbal's pitch (the vertical field
         // of view from the photo's focal, else 60 degrees). Up to 1500 m, for views near the horizon.
         const auto f = m.focal_px(query.cols, query.rows);
-        const double half_fov = f ? std::atan(query.rows / (2 * *f)) : 30 * M_PI / 180;
+        const int rows_as_taken = unturned ? query.cols : query.rows;
+        const double half_fov = f ? std::atan(rows_as_taken / (2 * *f)) : 30 * M_PI / 180;
         const double top = std::abs(*m.gimbal_pitch_deg) * M_PI / 180 - half_fov;  // below the horizon
         const double reach = top > 0.05 ? *m.relative_alt_m / std::tan(top) : 1e9;
         if (1.25 * reach > w.radius_m) {
@@ -143,16 +145,26 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io
 
 // Whether a registration's camera (summary.json cam2world_colmajor) has its image upside down: the
 // top facing over 90 deg from the photo's yaw, or without a yaw, the image's down axis pointing up.
-bool upside_down(const nlohmann::json& summary, const io::DroneMetadata& m, const geo::EarthModel& earth) {
+// By gravity where the view is tilted (the image's down axis points down, or up when it is upside
+// down); for a view near straight down, by the photo's yaw (`by` says which: "gravity", "yaw", or
+// "" when neither can tell, and it is then taken as found).
+bool upside_down(const nlohmann::json& summary, const io::DroneMetadata& m, const geo::EarthModel& earth,
+                 std::string& by) {
   const std::vector<double> p = summary["cam2world_colmajor"].get<std::vector<double>>();
   const Eigen::Vector3d centre(p[12], p[13], p[14]);
   const Eigen::Matrix3d to_enu = geo::EnuFrame(earth.to_geodetic(centre), earth).enu_to_ecef_rotation().transpose();
   const Eigen::Vector3d down = to_enu * Eigen::Vector3d(p[4], p[5], p[6]);
-  if (const auto yaw = m.heading_deg(); yaw && std::hypot(down.x(), down.y()) > 0.1) {
+  if (std::abs(down.z()) > std::sin(15 * M_PI / 180)) {
+    by = "gravity";
+    return down.z() > 0;
+  }
+  if (const auto yaw = m.heading_deg(); yaw && std::hypot(down.x(), down.y()) > 0.5) {
+    by = "yaw";
     const double top = std::atan2(-down.x(), -down.y()) * 180 / M_PI;
     return std::abs(std::remainder(top - *yaw, 360.0)) > 90;
   }
-  return down.z() > 0;
+  by.clear();
+  return false;
 }
 
 // A map turned as cv::rotate turns an image (`code`: cv::ROTATE_90_CLOCKWISE, ...).
@@ -249,7 +261,8 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   // landscape photo): registered as taken, turned back, for the matching and the camera search
   // expect a camera without roll, and its yaw is the heading of the photo as taken. Which way it was
   // turned no tag says: both are tried. The outputs are on its pixels as stored.
-  const bool unturn = meta && meta->turned_against_exif_size(q.cols, q.rows) && c.query_npz.empty() &&
+  const bool rolled = meta && meta->gimbal_roll_deg && std::abs(*meta->gimbal_roll_deg) > 45;  // portrait gimbal
+  const bool unturn = meta && meta->turned_against_exif_size(q.cols, q.rows) && !rolled && c.query_npz.empty() &&
                       c.o.pointmaps.empty();
   std::optional<recon::GeoWindow> window;
   nlohmann::json priors = nlohmann::json::object();
@@ -296,6 +309,7 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   };
   pipeline::RegisterResult r;
   cv::Size as_taken = q.size();  // the image the camera found is of
+  std::string direction_by;      // how a turned photo's direction was told
   if (!unturn) {
     r = registration(q);
   } else {
@@ -313,7 +327,7 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
         // with its image's top facing away from the yaw (else: pointing down) was turned the other
         // way. Its pose is then turned half a turn about its axis, to be the photo's as taken.
         std::string way = name;
-        if (r.ok && r.summary.contains("cam2world_colmajor") && upside_down(r.summary, *meta, earth)) {
+        if (r.ok && r.summary.contains("cam2world_colmajor") && upside_down(r.summary, *meta, earth, direction_by)) {
           std::vector<double> pose = r.summary["cam2world_colmajor"].get<std::vector<double>>();
           for (int k = 0; k < 8; ++k) pose[size_t(k)] = -pose[size_t(k)];  // x and y axes
           r.summary["cam2world_colmajor"] = pose;
@@ -324,14 +338,31 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
                                    "turned back, as taken (90 deg %s); its camera (focal_px, cam2world_colmajor) is of "
                                    "that image", q.cols, q.rows, meta->exif_width, meta->exif_height, way.c_str());
         r.summary["registered_unturned"] = b;
+        r.summary["registered_unturned_deg"] = way == "clockwise" ? 90 : -90;  // the stored pixels turned so
+        r.summary["registered_unturned_from"] = direction_by.empty() ? "the search (neither gravity nor a yaw tells)"
+                                                                     : direction_by;
+      } else {
+        r.failure += "; turned back the other way: " + t.failure;
       }
       if (r.ok) break;
+    }
+    if (!r.ok) {  // not turned after all (a portrait crop that kept the EXIF size, say): as stored
+      pipeline::RegisterResult stored = registration(q);
+      if (stored.ok) {
+        r = std::move(stored);
+        as_taken = q.size();
+        r.summary["registered_unturned"] = "tried turned back either way (its EXIF size says it was turned), "
+                                           "which failed; registered as stored";
+      } else {
+        r.failure += "; as stored: " + stored.failure;
+        for (const char* k : {"registered_unturned", "registered_unturned_deg", "registered_unturned_from"}) r.summary.erase(k);
+      }
     }
   }
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
   std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
-  if (unturn && !r.ok) failed += " (turned back either way, as its EXIF size says it was turned after it was taken)";
+  if (unturn && !r.ok) failed += " (tried turned back either way, as its EXIF size says it was turned after it was taken, and as stored)";
   // Priors narrow the search to cameras they allow: a wrong one (a yaw that is not these pixels'
   // heading, a resized photo's focal) hides the right camera, so a failure names them.
   if (!r.ok && (priors.contains("heading") || priors.contains("focal"))) {
@@ -364,8 +395,14 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   }
   if (r.ok && meta) {  // the camera found against the photo's own GPS, focal and yaw
     std::string disagreement;
+    io::DroneMetadata against = *meta;
+    if (direction_by == "yaw") {  // it decided the direction, so it checks nothing: left out
+      against.gimbal_yaw_deg.reset();
+      against.flight_yaw_deg.reset();
+      against.gps_img_direction_deg.reset();
+    }
     const nlohmann::json check =
-        pipeline::check_against_metadata(r.summary, *meta, as_taken.width, as_taken.height, earth, disagreement);
+        pipeline::check_against_metadata(r.summary, against, as_taken.width, as_taken.height, earth, disagreement);
     if (!check.empty()) r.summary["metadata_check"] = check;
     if (!disagreement.empty() && !r.summary.contains("unverified"))
       r.summary["unverified"] = "the camera found disagrees with the photo's metadata: " + disagreement;
@@ -458,6 +495,9 @@ std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
     folder_of.emplace(own, std::string("the run's own ") + own);
   for (const fs::path& p : photos) {
     const fs::path f = fs::path(p).replace_extension();
+    if (const auto own = folder_of.find(*f.begin()); own != folder_of.end() && std::distance(f.begin(), f.end()) > 1)
+      fail(c.query, "holds " + p.string() + ", whose outputs would go into a folder named like " + own->second.string() +
+                        ": give it another name");
     if (const auto [it, fresh] = folder_of.emplace(f, p); !fresh)
       fail(c.query, "holds " + it->second.string() + " and " + p.string() + ", whose outputs would share " +
                         (fs::path(c.out) / f).string() + "/: give them other names or register them apart");
@@ -644,7 +684,10 @@ int run_register_folder(RegisterCli c) {
       remove_stale_temporaries((out / folder).string());  // a run killed while writing it again
     }
     if (!ok) {
-      const auto attempt = fs::file_time_type::clock::now();
+      // The summary there before this attempt (its inode: a new one is renamed into place), to tell
+      // an earlier run's from this one's (clocks, a file server's above all, are no guide).
+      struct stat before_attempt{};
+      const bool had_summary = ::stat(done.c_str(), &before_attempt) == 0;
       const match::PreparedReference* shared = shared_reference();
       if (uses_backbone && !c.o.backbone_instance) c.o.backbone_instance = recon::make_backbone(c.o.backbone);
       pc.o.backbone_instance = c.o.backbone_instance;
@@ -656,13 +699,16 @@ int run_register_folder(RegisterCli c) {
         if (message.rfind(pc.query, 0) != 0) message = pc.query + ": " + message;  // (a reference's error)
         std::fprintf(stderr, "failed: %s\n", message.c_str());
         summary = nlohmann::json::object();
-        std::error_code t;
-        if (fs::exists(done, ec) && fs::last_write_time(done, t) >= attempt && !t) {
+        struct stat now{};
+        const bool has_summary = ::stat(done.c_str(), &now) == 0;
+        const bool earlier = has_summary && had_summary && now.st_ino == before_attempt.st_ino &&
+                             now.st_dev == before_attempt.st_dev && now.st_mtime == before_attempt.st_mtime;
+        if (has_summary && !earlier) {
           try {  // this registration's summary, for its method and time
             summary = io::read_json(done.string());
           } catch (const std::exception&) {
           }
-        } else if (fs::exists(done, ec)) {
+        } else if (earlier) {
           // An earlier run's outputs, of a photo that has now failed before its own were written (it
           // cannot be read, say): they describe another file, and go.
           for (const char* f : {"summary.json", "latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson"})

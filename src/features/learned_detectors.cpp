@@ -30,7 +30,9 @@ std::string models_dir() {
     std::error_code ec;
     const fs::path file = fs::weakly_canonical(self.dli_fname, ec);
     const fs::path installed = (file.parent_path() / SKYREG_MODELS_FROM_LIB).lexically_normal();
-    if (file != fs::weakly_canonical(SKYREG_PLUGIN_BUILT_FILE, ec) && fs::is_directory(installed / "aliked", ec))
+    std::error_code built_ec, dir_ec;
+    if (!ec && file.is_absolute() && file != fs::weakly_canonical(SKYREG_PLUGIN_BUILT_FILE, built_ec) &&
+        fs::is_directory(installed / "aliked", dir_ec))
       return installed.string();
   }
   return SKYREG_MODELS_DIR;

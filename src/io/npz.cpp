@@ -320,8 +320,9 @@ std::vector<Deflated> deflate_members(const std::vector<std::pair<std::string, s
   const size_t threads = std::min<size_t>(members.size(), std::max(1u, std::thread::hardware_concurrency()));
   std::vector<std::thread> pool;
   try {
+    pool.reserve(threads);
     for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
-  } catch (const std::system_error&) {  // no more threads: the ones made, and this one, do the rest
+  } catch (...) {  // no more threads: the ones made, and this one, do the rest
   }
   work();
   for (auto& t : pool) t.join();

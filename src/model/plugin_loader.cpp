@@ -76,6 +76,7 @@ const Opened& opened() {
       }
       tried += (tried.empty() ? "" : "; ") + path + ": not the skyreg torch plugin of this build" +
                (entry && entry()->version == 5 ? std::string(" (it is of ") + entry()->build + ", this is " + SKYREG_PLUGIN_BUILD + ")" : "");
+      dlclose(h);  // not left for the next candidate's libraries to bind to
     }
     o.problem = "the network needs libskyreg_torch.so (built with libtorch; set SKYREG_TORCH_PLUGIN to it): " + tried;
   });

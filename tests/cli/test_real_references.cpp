@@ -1244,6 +1244,8 @@ TEST(RealReferences, PhotosTurnedResizedOrCutShortGiveTheirTrueValuesOrSaySo) {
     const nlohmann::json s = io::read_json((out / "summary.json").string());
     EXPECT_NE(s.value("registered_unturned", "").find(first ? "(90 deg clockwise)" : "(90 deg counter-clockwise)"),
               std::string::npos) << s.value("registered_unturned", "");
+    EXPECT_EQ(s["registered_unturned_deg"].get<int>(), first ? 90 : -90);
+    EXPECT_EQ(s["registered_unturned_from"], "gravity");  // an oblique view: its yaw stays a check
     EXPECT_LT(std::abs(s["metadata_check"]["heading_difference_deg"].get<double>()), 5.0) << s.dump();
     cv::Mat truth_lat, pred_lat;
     const io::LatLonMap truth = io::read_ground_truth_npz(query_npz(d), geo::EarthModel::sphere());

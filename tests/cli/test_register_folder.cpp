@@ -202,6 +202,11 @@ TEST(RegisterFolder, BadFoldersAreRefusedBeforeAnyWork) {
   test::expect_one_error_line(run("register --query " + empty.string() + tail + (scratch() / "o5").string()),
                               "whose outputs would share");
   fs::remove(empty / "index.csv.jpg");
+  fs::create_directories(empty / "mosaic.vrt");
+  write_text_atomically((empty / "mosaic.vrt/a.jpg").string(), "x");
+  test::expect_one_error_line(run("register --query " + empty.string() + tail + (scratch() / "o6").string()),
+                              "into a folder named like the run's own mosaic.vrt");
+  fs::remove_all(empty / "mosaic.vrt");
   const fs::path used = scratch() / "used";
   fs::create_directories(used);
   write_text_atomically((used / "mine.txt").string(), "x");
