@@ -143,17 +143,12 @@ void resolve_priors(RegisterCli& c, const cv::Mat& query, const std::optional<io
   }
 }
 
-// Whether a registration's camera (summary.json cam2world_colmajor) has its image upside down: the
-// top facing over 90 deg from the photo's yaw, or without a yaw, the image's down axis pointing up.
-// By gravity where the view is tilted (the image's down axis points down, or up when it is upside
+// Whether a registration's camera has its image upside down. By
+// gravity where the view is tilted (the image's down axis points down, or up when it is upside
 // down); for a view near straight down, by the photo's yaw (`by` says which: "gravity", "yaw", or
 // "" when neither can tell, and it is then taken as found).
-bool upside_down(const nlohmann::json& summary, const io::DroneMetadata& m, const geo::EarthModel& earth,
-                 std::string& by) {
-  const std::vector<double> p = summary["cam2world_colmajor"].get<std::vector<double>>();
-  const Eigen::Vector3d centre(p[12], p[13], p[14]);
-  const Eigen::Matrix3d to_enu = geo::EnuFrame(earth.to_geodetic(centre), earth).enu_to_ecef_rotation().transpose();
-  const Eigen::Vector3d down = to_enu * Eigen::Vector3d(p[4], p[5], p[6]);
+bool upside_down(const pipeline::CameraInEnu& camera, const io::DroneMetadata& m, std::string& by) {
+  const Eigen::Vector3d& down = camera.down;
   if (std::abs(down.z()) > std::sin(15 * M_PI / 180)) {
     by = "gravity";
     return down.z() > 0;
@@ -261,9 +256,8 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   // landscape photo): registered as taken, turned back, for the matching and the camera search
   // expect a camera without roll, and its yaw is the heading of the photo as taken. Which way it was
   // turned no tag says: both are tried. The outputs are on its pixels as stored.
-  const bool rolled = meta && meta->gimbal_roll_deg && std::abs(*meta->gimbal_roll_deg) > 45;  // portrait gimbal
-  const bool unturn = meta && meta->turned_against_exif_size(q.cols, q.rows) && !rolled && c.query_npz.empty() &&
-                      c.o.pointmaps.empty();
+  const bool unturn = meta && meta->turned_against_exif_size(q.cols, q.rows) && !meta->rolled_on_side() &&
+                      c.query_npz.empty() && c.o.pointmaps.empty();
   std::optional<recon::GeoWindow> window;
   nlohmann::json priors = nlohmann::json::object();
   resolve_priors(c, q, meta, meta_error, window, priors, unturn);
@@ -313,21 +307,22 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   if (!unturn) {
     r = registration(q);
   } else {
+    bool first = true;  // its result is kept even when it fails (the second's only when it works)
     for (const auto& [undo, redo, name] : {std::tuple{cv::ROTATE_90_COUNTERCLOCKWISE, cv::ROTATE_90_CLOCKWISE, "counter-clockwise"},
                                            std::tuple{cv::ROTATE_90_CLOCKWISE, cv::ROTATE_90_COUNTERCLOCKWISE, "clockwise"}}) {
       cv::Mat taken;
       cv::rotate(q, taken, undo);
       pipeline::RegisterResult t = registration(taken);
-      const bool first = !r.summary.is_object();
       if (t.ok || first) {
         r = std::move(t);
         as_taken = taken.size();
         if (r.ok) r.latlon = rotated(r.latlon, redo);
         // The camera search takes a view upside down too (the lat/lon are the same): a camera found
-        // with its image's top facing away from the yaw (else: pointing down) was turned the other
-        // way. Its pose is then turned half a turn about its axis, to be the photo's as taken.
+        // upside down (by gravity, or the yaw near straight down) was turned the other way. Its pose
+        // is then turned half a turn about its axis, to be the photo's as taken.
         std::string way = name;
-        if (r.ok && r.summary.contains("cam2world_colmajor") && upside_down(r.summary, *meta, earth, direction_by)) {
+        const std::optional<pipeline::CameraInEnu> camera = r.ok ? pipeline::camera_in_enu(r.summary, earth) : std::nullopt;
+        if (camera && upside_down(*camera, *meta, direction_by)) {
           std::vector<double> pose = r.summary["cam2world_colmajor"].get<std::vector<double>>();
           for (int k = 0; k < 8; ++k) pose[size_t(k)] = -pose[size_t(k)];  // x and y axes
           r.summary["cam2world_colmajor"] = pose;
@@ -344,6 +339,7 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
       } else {
         r.failure += "; turned back the other way: " + t.failure;
       }
+      first = false;
       if (r.ok) break;
     }
     if (!r.ok) {  // not turned after all (a portrait crop that kept the EXIF size, say): as stored
@@ -505,7 +501,6 @@ std::vector<fs::path> list_photos(const RegisterCli& c, std::string& left_out) {
   return photos;
 }
 
-// The options of a folder run as lines "name=value" (--query and --out aside), to compare a rerun's.
 // A value as CLI11 prints it ('"0.80"', '[1, 1.41421, 2]'), written one way: numbers (lists of them
 // too) by their value, text without its quotes.
 std::string normalised_value(std::string v) {
@@ -584,8 +579,7 @@ int run_register_folder(RegisterCli c) {
   if (!c.query_npz.empty()) fail("--query-npz is the ground truth of one photo; a --query folder takes none");
   if (!c.o.pointmaps.empty()) fail("--pointmaps are one pair's; a --query folder takes none");
   const std::string method = c.o.method;
-  if ((method == "pointmap" || method == "pointmap-anchored" || method == "mast3r-pnp") &&
-      (c.o.backbone.rfind("oracle", 0) == 0 || c.o.backbone.rfind("noisy", 0) == 0))
+  if (pipeline::uses_backbone(method) && (c.o.backbone.rfind("oracle", 0) == 0 || c.o.backbone.rfind("noisy", 0) == 0))
     fail("--backbone " + c.o.backbone + " makes its point maps from each photo's ground truth (--query-npz), which a "
          "--query folder has none of: give --backbone mast3r --weights W, or another method");
   prepare_options(c);
@@ -595,20 +589,24 @@ int run_register_folder(RegisterCli c) {
   const fs::path out(c.out);
   const fs::path record = out / "register.json";
   const std::vector<std::string> settings = folder_settings(c);
-  // A photo an earlier run of these options registered, and that has not changed since: kept.
-  const auto registered_before = [&](const fs::path& photo) {
+  // A photo an earlier run of these options registered, and that has not changed since: its
+  // summary, kept.
+  const auto registered_before = [&](const fs::path& photo) -> std::optional<nlohmann::json> {
     const fs::path done = out / fs::path(photo).replace_extension() / "summary.json";
     std::error_code ec;
-    if (!fs::exists(done, ec)) return false;
+    if (!fs::exists(done, ec)) return std::nullopt;
+    nlohmann::json summary;
     try {
-      if (!io::read_json(done.string()).value("ok", false)) return false;
+      summary = io::read_json(done.string());
+      if (!summary.value("ok", false)) return std::nullopt;
     } catch (const std::exception&) {  // unreadable, or not a summary: done again
-      return false;
+      return std::nullopt;
     }
     std::error_code taken, written;
     const auto photo_time = fs::last_write_time(fs::path(c.query) / photo, taken);
     const auto summary_time = fs::last_write_time(done, written);
-    return !taken && !written && photo_time <= summary_time;
+    if (taken || written || photo_time > summary_time) return std::nullopt;
+    return summary;
   };
   bool resuming = false;
   {
@@ -644,9 +642,6 @@ int run_register_folder(RegisterCli c) {
   }
   if (!left_out.empty())
     std::fprintf(stderr, "register: %zu photos in %s; left out: %s\n", photos.size(), c.query.c_str(), left_out.c_str());
-  // The network, if the method has one, loaded once for every photo (the official one takes seconds
-  // and gigabytes). Made lazily too: a rerun with every photo registered loads none.
-  const bool uses_backbone = method == "pointmap" || method == "pointmap-anchored" || method == "mast3r-pnp";
   // One reference for all, unless each photo's GPS is its prior (then each reads its own window).
   const bool own_windows = is_exif_prior(c.prior);
   // Read when a photo first needs it (a rerun with every photo registered reads none).
@@ -677,8 +672,8 @@ int run_register_folder(RegisterCli c) {
     bool ok = false;
     const fs::path done = out / folder / "summary.json";
     std::error_code ec;
-    if (resuming && registered_before(photo)) {
-      summary = io::read_json(done.string());
+    if (std::optional<nlohmann::json> kept = resuming ? registered_before(photo) : std::nullopt) {
+      summary = std::move(*kept);
       ok = true;
       ++skipped;
       remove_stale_temporaries((out / folder).string());  // a run killed while writing it again
@@ -689,7 +684,9 @@ int run_register_folder(RegisterCli c) {
       struct stat before_attempt{};
       const bool had_summary = ::stat(done.c_str(), &before_attempt) == 0;
       const match::PreparedReference* shared = shared_reference();
-      if (uses_backbone && !c.o.backbone_instance) c.o.backbone_instance = recon::make_backbone(c.o.backbone);
+      // The network, if the method has one, loaded once for every photo (the official one takes seconds
+      // and gigabytes), when a photo first needs it (a rerun with every photo registered loads none).
+      if (pipeline::uses_backbone(method) && !c.o.backbone_instance) c.o.backbone_instance = recon::make_backbone(c.o.backbone);
       pc.o.backbone_instance = c.o.backbone_instance;
       try {
         summary = register_photo(pc, earth, shared);
@@ -711,8 +708,7 @@ int run_register_folder(RegisterCli c) {
         } else if (earlier) {
           // An earlier run's outputs, of a photo that has now failed before its own were written (it
           // cannot be read, say): they describe another file, and go.
-          for (const char* f : {"summary.json", "latlon.npz", "latlon.tif", "overlay.png", "mosaic.tif", "footprint.geojson"})
-            fs::remove(out / folder / f, ec);
+          pipeline::remove_outputs(pc.out);
         }
       }
     }
@@ -953,7 +949,7 @@ int run_bench(BenchCli c) {
   const std::vector<std::string> methods = split_list(c.methods);
   c.o.backbone = pipeline::backbone_spec(c.o.backbone, c.weights, c.device);
   for (const auto& m : methods)
-    if ((m == "pointmap" || m == "pointmap-anchored" || m == "mast3r-pnp") && c.o.pointmaps.empty() && !c.o.backbone_instance)
+    if (pipeline::uses_backbone(m) && c.o.pointmaps.empty() && !c.o.backbone_instance)
       c.o.backbone_instance = recon::make_backbone(c.o.backbone);  // loaded once for every query
   for (const auto& m : methods)
     if (std::find(pipeline::method_names().begin(), pipeline::method_names().end(), m) == pipeline::method_names().end())

@@ -104,6 +104,8 @@ bool DroneMetadata::turned_against_exif_size(int width, int height) const {
          (exif_width > exif_height) != (width > height);
 }
 
+bool DroneMetadata::rolled_on_side() const { return gimbal_roll_deg && std::abs(*gimbal_roll_deg) > 45; }
+
 std::string DroneMetadata::problems_text() const {
   std::string t;
   for (const std::string& p : problems) t += "; " + p;

@@ -11,15 +11,26 @@
 
 namespace skyreg::pipeline {
 
+std::optional<CameraInEnu> camera_in_enu(const nlohmann::json& summary, const geo::EarthModel& earth) {
+  if (!summary.contains("cam2world_colmajor")) return std::nullopt;
+  const std::vector<double> p = summary["cam2world_colmajor"].get<std::vector<double>>();
+  if (p.size() != 16) return std::nullopt;
+  CameraInEnu c;
+  c.at = earth.to_geodetic(Eigen::Vector3d(p[12], p[13], p[14]));
+  const Eigen::Matrix3d to_enu = geo::EnuFrame(c.at, earth).enu_to_ecef_rotation().transpose();
+  c.right = to_enu * Eigen::Vector3d(p[0], p[1], p[2]);
+  c.down = to_enu * Eigen::Vector3d(p[4], p[5], p[6]);
+  c.forward = to_enu * Eigen::Vector3d(p[8], p[9], p[10]);
+  return c;
+}
+
 nlohmann::json check_against_metadata(const nlohmann::json& summary, const io::DroneMetadata& m, int width, int height,
                                       const geo::EarthModel& earth, std::string& disagreement) {
   disagreement.clear();
   nlohmann::json out = nlohmann::json::object();
-  if (!summary.contains("cam2world_colmajor") || !summary.contains("focal_px")) return out;
-  const std::vector<double> pose = summary["cam2world_colmajor"].get<std::vector<double>>();
-  if (pose.size() != 16) return out;
-  const Eigen::Vector3d centre(pose[12], pose[13], pose[14]);
-  const geo::Geodetic at = earth.to_geodetic(centre);
+  const std::optional<CameraInEnu> camera = camera_in_enu(summary, earth);
+  if (!camera || !summary.contains("focal_px")) return out;
+  const geo::Geodetic& at = camera->at;
   const auto add = [&](const std::string& what) { disagreement += (disagreement.empty() ? "" : "; ") + what; };
   char b[160];
   if (m.lat_deg && m.lon_deg) {
@@ -33,10 +44,7 @@ nlohmann::json check_against_metadata(const nlohmann::json& summary, const io::D
   }
   // A view near straight down over near-flat ground fixes only focal over height, so its focal is not
   // the camera's to compare (an oblique one's foreshortening fixes it).
-  const geo::EnuFrame enu(at, earth);
-  const Eigen::Matrix3d to_enu = enu.enu_to_ecef_rotation().transpose();
-  const Eigen::Vector3d forward = to_enu * Eigen::Vector3d(pose[8], pose[9], pose[10]);
-  const bool near_nadir = -forward.z() > std::sin(70 * M_PI / 180);
+  const bool near_nadir = -camera->forward.z() > std::sin(70 * M_PI / 180);
   std::string how;
   if (const auto f = m.focal_px(width, height, &how); f && !near_nadir) {
     const double ratio = summary["focal_px"].get<double>() / *f;
@@ -51,10 +59,8 @@ nlohmann::json check_against_metadata(const nlohmann::json& summary, const io::D
   // down has one too) against the yaw; not where the pixels were turned after the photo was taken,
   // nor for a camera rolled on its side (a gimbal turned for portrait photos): its yaw is not its top's.
   const auto h = m.heading_deg();
-  const bool rolled = m.gimbal_roll_deg && std::abs(*m.gimbal_roll_deg) > 45;
-  if (h && !rolled && !m.turned_against_exif_size(width, height)) {
-    const Eigen::Vector3d y(pose[4], pose[5], pose[6]), z(pose[8], pose[9], pose[10]);
-    const Eigen::Vector3d top = to_enu * (z - y);
+  if (h && !m.rolled_on_side() && !m.turned_against_exif_size(width, height)) {
+    const Eigen::Vector3d top = camera->forward - camera->down;
     if (std::hypot(top.x(), top.y()) > 1e-6) {
       const double heading = std::atan2(top.x(), top.y()) * 180 / M_PI;
       const double diff = std::remainder(heading - *h, 360.0);

@@ -288,6 +288,11 @@ void prepare_output_folder(const std::string& dir) {
   fs::remove(probe, ec);
 }
 
+void remove_outputs(const std::string& dir) {
+  std::error_code ec;
+  for (const char* f : kOutputs) fs::remove(fs::path(dir) / f, ec);
+}
+
 void write_outputs(const RegisterResult& r, const cv::Mat& query, const recon::GeoReference& ref,
                    const std::string& dir) {
   prepare_output_folder(dir);

@@ -33,6 +33,10 @@ const std::vector<std::string>& method_names() {
 
 bool needs_heights(const std::string& method) { return method != "homography" && method != "center"; }
 
+bool uses_backbone(const std::string& method) {
+  return method == "pointmap" || method == "pointmap-anchored" || method == "mast3r-pnp";
+}
+
 namespace {
 using Clock = std::chrono::steady_clock;
 

@@ -46,6 +46,9 @@ struct DroneMetadata {
   // The pixels are turned a quarter against the EXIF size (a portrait copy of a landscape photo,
   // rotated after it was taken): the camera's yaw is then not the heading of these pixels.
   bool turned_against_exif_size(int width, int height) const;
+  // The gimbal is rolled on its side (over 45 deg: turned for portrait photos), so its yaw is not the
+  // heading of the image's top.
+  bool rolled_on_side() const;
   // "; " + the problems, or "" when there are none: for an error that says a value is missing.
   std::string problems_text() const;
 };

@@ -19,6 +19,10 @@ namespace skyreg::pipeline {
 // reason when not: called before a registration, so that a bad --out is said before the work.
 void prepare_output_folder(const std::string& dir);
 
+// Removes every file write_outputs writes from `dir` (a folder run's photo that now fails before its
+// own are written: they describe another file).
+void remove_outputs(const std::string& dir);
+
 // Writes every output into `dir`. The summary is written even for a failed run; the maps of an earlier
 // run into the folder are then removed, so that nothing in it describes another run.
 void write_outputs(const RegisterResult& r, const cv::Mat& query_bgr, const recon::GeoReference& ref,

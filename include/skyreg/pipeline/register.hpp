@@ -21,6 +21,9 @@ namespace skyreg::pipeline {
 const std::vector<std::string>& method_names();
 // Whether a method needs the reference's heights (a DSM or flat ground): all but homography and center.
 bool needs_heights(const std::string& method);
+// Whether a method takes point maps from a backbone (or a --pointmaps file): pointmap,
+// pointmap-anchored, mast3r-pnp.
+bool uses_backbone(const std::string& method);
 
 struct RegisterOptions {
   std::string method = "pointmap";
