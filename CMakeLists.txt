@@ -106,7 +106,7 @@ skyreg_module(synth SOURCES src/synth/world.cpp src/synth/texture.cpp src/synth/
 # LAS reading/writing and LiDAR surface meshes. CGAL (header-only, with its -frounding-math) stays
 # private to this module: only src/dataset/surface.cpp includes it.
 find_package(CGAL REQUIRED)
-skyreg_module(dataset SOURCES src/dataset/las.cpp src/dataset/surface.cpp src/dataset/cameras.cpp src/dataset/builder.cpp
+skyreg_module(dataset SOURCES src/dataset/las.cpp src/dataset/laz.cpp src/dataset/surface.cpp src/dataset/cameras.cpp src/dataset/builder.cpp
               DEPS skyreg_raycast skyreg_geo skyreg_io)
 target_link_libraries(skyreg_dataset PRIVATE CGAL::CGAL PROJ::proj)
 

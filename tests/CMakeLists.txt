@@ -36,7 +36,7 @@ skyreg_test(test_raycast SOURCES raycast/test_scene.cpp DEPS skyreg_raycast)
 find_package(OpenCV REQUIRED COMPONENTS calib3d)
 skyreg_test(test_synth SOURCES synth/test_synth.cpp DEPS skyreg_synth skyreg_eval opencv_calib3d)
 skyreg_test(test_recon SOURCES recon/test_recon.cpp recon/test_transfer.cpp DEPS skyreg_recon skyreg_io skyreg_synth skyreg_eval)
-skyreg_test(test_dataset SOURCES dataset/test_las.cpp dataset/test_surface.cpp dataset/test_builder.cpp
+skyreg_test(test_dataset SOURCES dataset/test_las.cpp dataset/test_laz.cpp dataset/test_surface.cpp dataset/test_builder.cpp
                                  dataset/test_build_cli.cpp DEPS skyreg_dataset skyreg_synth)
 add_dependencies(test_dataset skyreg)
 # The configuration against the released checkpoint's layout (torch-free).

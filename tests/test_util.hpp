@@ -2,6 +2,7 @@
 // Helpers shared by the test suites.
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -11,6 +12,7 @@
 #include <thread>
 
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <string>
 
@@ -65,6 +67,50 @@ inline std::string error_of(const std::function<void()>& f) {
     return e.what();
   }
   return "";
+}
+
+inline size_t vm_size_bytes() {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind("VmSize:", 0) == 0) return size_t(std::stoull(line.substr(7))) * 1024;
+  return 0;
+}
+
+// Runs f in a forked child whose address space may grow by only `headroom` bytes; returns the
+// skyreg::Error message f throws there, or what went wrong instead ("no error", "bad_alloc", a signal).
+inline std::string error_under_memory_limit(const std::function<void()>& f, size_t headroom = 200u << 20) {
+  int fds[2];
+  if (pipe(fds) != 0) return "pipe failed";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    close(fds[0]);
+    rlimit rl{};
+    rl.rlim_cur = rl.rlim_max = vm_size_bytes() + headroom;
+    setrlimit(RLIMIT_AS, &rl);
+    std::string msg;
+    try {
+      f();
+      msg = "no error";
+    } catch (const skyreg::Error& e) {
+      msg = std::string("Error: ") + e.what();
+    } catch (const std::bad_alloc&) {
+      msg = "bad_alloc";
+    } catch (...) {
+      msg = "another exception";
+    }
+    (void)!write(fds[1], msg.data(), msg.size());
+    _exit(0);
+  }
+  close(fds[1]);
+  std::string msg;
+  char buf[512];
+  for (ssize_t k; (k = read(fds[0], buf, sizeof buf)) > 0;) msg.append(buf, size_t(k));
+  close(fds[0]);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  if (WIFSIGNALED(status)) return "killed by signal " + std::to_string(WTERMSIG(status));
+  return msg;
 }
 
 // Runs `command` (through /bin/sh, output discarded), waits until `ready()` holds, then SIGKILLs it,

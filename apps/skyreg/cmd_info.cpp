@@ -167,8 +167,10 @@ void print_crs(const geo::CrsDescription& d) {
 int info_las(const std::string& path) {
   const dataset::LasReader r(path);  // header, (E)VLRs and CRS; the point count is checked against the size
   const dataset::LasHeader& h = r.header();
-  std::printf("%s: LAS %d.%d, point format %d (%d-byte records), %llu points\n", path.c_str(), h.version_major,
-              h.version_minor, h.point_format, h.record_length, static_cast<unsigned long long>(h.point_count));
+  std::printf("%s: %s %d.%d, point format %d (%d-byte records), %llu points\n", path.c_str(),
+              h.compressed ? "LAZ (compressed LAS)" : "LAS", h.version_major, h.version_minor, h.point_format,
+              h.record_length, static_cast<unsigned long long>(h.point_count));
+  if (h.compressed) std::printf("compression: %s\n", h.compression.c_str());
   // A CRS without an EPSG code by its name, not its whole WKT (43 lines for a compound WKT2).
   std::string shown = r.crs().horizontal.empty() ? "none usable" : r.crs().horizontal;
   std::optional<geo::CrsDescription> d;
@@ -343,7 +345,7 @@ int run_info(const std::string& path) {
 void add_info_command(CLI::App& app, Runner& run) {
   auto path = std::make_shared<std::string>();
   CLI::App* s = app.add_subcommand("info", "Say what a file is (format, shapes, camera, footprint) or why not");
-  s->add_option("file", *path, "NPZ, NPY, safetensors, PyTorch .pth, GeoTIFF, LAS, image or JSON file")->required();
+  s->add_option("file", *path, "NPZ, NPY, safetensors, PyTorch .pth, GeoTIFF, LAS/LAZ, image or JSON file")->required();
   s->callback([path, &run] { run = [path] { return run_info(*path); }; });
 }
 

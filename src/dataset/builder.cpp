@@ -143,6 +143,31 @@ std::vector<std::string> find_inputs(const std::vector<std::string>& items, cons
   return {out.begin(), out.end()};
 }
 
+// X.laz beside X.las holding as many points is the same survey twice (a decompressed copy kept next
+// to its original): only X.las, which reads faster, is used, and that is said.
+std::vector<std::string> without_decompressed_twins(const std::vector<std::string>& files,
+                                                   std::vector<std::string>& notes) {
+  std::map<std::string, std::string> las_by_stem;
+  for (const auto& f : files)
+    if (lower_extension(f) == ".las") las_by_stem[(fs::path(f).parent_path() / fs::path(f).stem()).string()] = f;
+  std::vector<std::string> kept;
+  size_t twins = 0;
+  std::string example;
+  for (const auto& f : files) {
+    const auto it = las_by_stem.find((fs::path(f).parent_path() / fs::path(f).stem()).string());
+    if (lower_extension(f) == ".laz" && it != las_by_stem.end() &&
+        LasReader(f).header().point_count == LasReader(it->second).header().point_count) {
+      if (twins++ == 0) example = f;
+      continue;
+    }
+    kept.push_back(f);
+  }
+  if (twins)
+    notes.push_back(std::to_string(twins) + " LAZ file(s) have an uncompressed copy with as many points beside them, "
+                    "which is read instead (e.g. " + example + ")");
+  return kept;
+}
+
 std::string join(const std::vector<std::string>& v) {
   std::string s;
   for (const auto& x : v) s += (s.empty() ? "" : ", ") + x;
@@ -970,7 +995,8 @@ BuildSummary Builder::run() {
   const auto t0 = std::chrono::steady_clock::now();
   check_options();
   // Every input is checked before anything is built, so bad input fails at once with one clear line.
-  const std::vector<std::string> las_files = find_inputs(o_.las, {".las", ".laz"}, o_.out);
+  const std::vector<std::string> las_files =
+      without_decompressed_twins(find_inputs(o_.las, {".las", ".laz"}, o_.out), summary_.notes);
   if (las_files.empty()) fail(join(o_.las), "no LAS files found (looked for *.las and *.laz)");
   double z_unit_m = 0;
   if (!o_.las_z_unit.empty() && !((z_unit_m = geo::length_unit_m(o_.las_z_unit)) > 0))

@@ -14,6 +14,7 @@
 
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
+#include "laz.hpp"
 
 namespace skyreg::dataset {
 
@@ -84,15 +85,6 @@ std::string fixed_text(const uint8_t* p, size_t n) {
 }
 
 std::string version_text(int major, int minor) { return std::to_string(major) + "." + std::to_string(minor); }
-
-[[noreturn]] void fail_laz(const std::string& name) {
-  fail(name, "is LAZ (compressed LAS), which skyreg does not read: convert it to LAS first, e.g. "
-             "`laszip -i in.laz -o out.las` or `pdal translate in.laz out.las`");
-}
-
-bool ends_with_laz(const std::string& path) {
-  return lower_extension(path) == ".laz";
-}
 
 // --- PROJ helpers: one context per thread (PROJ objects are not shared between threads), kept for
 // the thread's life because a fresh context reopens proj.db, which costs milliseconds per file ---
@@ -430,6 +422,7 @@ struct LasReader::Impl {
   std::vector<LasVlr> vlrs;
   uint64_t next = 0;
   std::vector<uint8_t> buffer;
+  std::unique_ptr<laz::Decoder> laz;  // compressed point records
 
   // Exactly n bytes at `offset`, or a clear error: callers check bounds first, so this failing
   // means the file changed or could not be read.
@@ -498,13 +491,15 @@ void LasReader::Impl::parse() {
     H.point_count_64 = get_u64(h + 247);
     for (int i = 0; i < 15; ++i) H.points_by_return[size_t(i)] = get_u64(h + 255 + 8 * i);
   }
-  if (raw_format & 0xC0) fail_laz(name);  // LASzip marks compressed files by setting bit 7 (and 6)
-  if (raw_format > 10)
-    fail(name, "unsupported point data format " + std::to_string(raw_format) + " (LAS defines formats 0 to 10)");
-  H.point_format = raw_format;
-  if (H.record_length < kRecordLength[raw_format])
+  // LASzip marks compressed records by setting bit 7 of the format (older versions bit 6 too).
+  H.compressed = (raw_format & 0xC0) != 0;
+  const uint8_t format = raw_format & (H.compressed ? 0x3F : 0xFF);
+  if (format > 10)
+    fail(name, "unsupported point data format " + std::to_string(format) + " (LAS defines formats 0 to 10)");
+  H.point_format = format;
+  if (H.record_length < kRecordLength[format])
     fail(name, "point record length " + std::to_string(H.record_length) + " is shorter than point data format " +
-                   std::to_string(raw_format) + "'s " + std::to_string(kRecordLength[raw_format]) + " bytes");
+                   std::to_string(format) + "'s " + std::to_string(kRecordLength[format]) + " bytes");
   for (int a = 0; a < 3; ++a) {
     if (!std::isfinite(H.scale[a]) || H.scale[a] == 0)
       fail(name, "invalid scale factor " + std::to_string(H.scale[a]) + " for axis " + "XYZ"[a]);
@@ -518,7 +513,7 @@ void LasReader::Impl::parse() {
                    std::to_string(size) + " bytes)");
   H.point_count = (H.version_minor >= 4 && H.point_count_64 != 0) ? H.point_count_64 : H.legacy_point_count;
   const uint64_t held = (size - H.offset_to_points) / H.record_length;
-  if (H.point_count > held)
+  if (!H.compressed && H.point_count > held)
     fail(name, "LAS header claims " + std::to_string(H.point_count) + " points but the file holds only " +
                    std::to_string(held) + " (" + std::to_string(H.record_length) + "-byte records from byte " +
                    std::to_string(H.offset_to_points) + " of " + std::to_string(size) + ")");
@@ -526,6 +521,18 @@ void LasReader::Impl::parse() {
   crs = parse_crs(name, header, vlrs);
   // Waveform packets stored in the file (global encoding bit 1) follow the points: not records.
   const uint64_t end = (H.version_minor >= 4 && H.evlr_count) ? H.evlr_start : size;
+  if (H.compressed) {
+    const LasVlr* record = nullptr;
+    for (const LasVlr& v : vlrs)
+      if (v.user_id == "laszip encoded" && v.record_id == 22204 && !v.extended) record = &v;
+    if (!record) fail(name, "is marked compressed (LAZ) but has no LASzip record (VLR 22204)");
+    const laz::Vlr lz = laz::parse_vlr(record->data, name);
+    H.compression = laz::describe(lz);
+    laz = std::make_unique<laz::Decoder>(lz, H.point_format, H.record_length, H.point_count, H.offset_to_points,
+                                         std::max<uint64_t>(end, H.offset_to_points), size,
+                                         [this](uint64_t o, size_t n, uint8_t* d) { read_at(o, n, d); }, name);
+    return;
+  }
   if (!(H.global_encoding & 2) && end > H.offset_to_points && (end - H.offset_to_points) / H.record_length > H.point_count)
     H.uncounted_records = (end - H.offset_to_points) / H.record_length - H.point_count;
 }
@@ -552,7 +559,6 @@ void LasReader::Impl::parse_vlrs() {
     if (v.data_offset + v.data_length > size) fail(name, what + " runs past the end of the file");
     if (v.data_offset + v.data_length > H.offset_to_points)
       fail(name, what + " runs into the point data at byte " + std::to_string(H.offset_to_points));
-    if (v.user_id == "laszip encoded" && v.record_id == 22204) fail_laz(name);
     v.data.resize(size_t(v.data_length));
     read_at(v.data_offset, v.data.size(), reinterpret_cast<uint8_t*>(v.data.data()));
     v.loaded = true;
@@ -590,7 +596,6 @@ void LasReader::Impl::parse_vlrs() {
 
 LasReader::LasReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
   impl_->name = path;
-  if (ends_with_laz(path)) fail_laz(path);
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) fail(path, "no such file");
   impl_->size = std::filesystem::file_size(path, ec);
@@ -628,7 +633,10 @@ size_t LasReader::read(std::vector<LasPoint>& out, size_t max_points) {
   for (size_t done = 0; done < n;) {
     const size_t k = std::min(kBlock, n - done);
     m.buffer.resize(k * H.record_length);
-    m.read_at(uint64_t(H.offset_to_points) + (m.next + done) * H.record_length, m.buffer.size(), m.buffer.data());
+    if (m.laz)
+      m.laz->read(m.next + done, k, m.buffer.data());
+    else
+      m.read_at(uint64_t(H.offset_to_points) + (m.next + done) * H.record_length, m.buffer.size(), m.buffer.data());
     for (size_t i = 0; i < k; ++i)
       decode_point(m.buffer.data() + i * H.record_length, H.point_format, H, out[done + i]);
     done += k;

@@ -19,6 +19,7 @@
 
 using namespace skyreg::dataset;
 using skyreg::test::error_of;
+using skyreg::test::error_under_memory_limit;
 using skyreg::test::temp_path;
 
 namespace {
@@ -130,49 +131,6 @@ std::string small_las(int minor = 2, int format = 1) {
   return las_bytes(pts, o);
 }
 
-size_t vm_size_bytes() {
-  std::ifstream in("/proc/self/status");
-  std::string line;
-  while (std::getline(in, line))
-    if (line.rfind("VmSize:", 0) == 0) return size_t(std::stoull(line.substr(7))) * 1024;
-  return 0;
-}
-
-// Runs f in a forked child whose address space may grow by only `headroom` bytes; returns the
-// skyreg::Error message f throws there, or what went wrong instead ("no error", "bad_alloc", a signal).
-std::string error_under_memory_limit(const std::function<void()>& f, size_t headroom = 200u << 20) {
-  int fds[2];
-  if (pipe(fds) != 0) return "pipe failed";
-  const pid_t pid = fork();
-  if (pid == 0) {
-    close(fds[0]);
-    rlimit rl{};
-    rl.rlim_cur = rl.rlim_max = vm_size_bytes() + headroom;
-    setrlimit(RLIMIT_AS, &rl);
-    std::string msg;
-    try {
-      f();
-      msg = "no error";
-    } catch (const skyreg::Error& e) {
-      msg = std::string("Error: ") + e.what();
-    } catch (const std::bad_alloc&) {
-      msg = "bad_alloc";
-    } catch (...) {
-      msg = "another exception";
-    }
-    (void)!write(fds[1], msg.data(), msg.size());
-    _exit(0);
-  }
-  close(fds[1]);
-  std::string msg;
-  char buf[512];
-  for (ssize_t k; (k = read(fds[0], buf, sizeof buf)) > 0;) msg.append(buf, size_t(k));
-  close(fds[0]);
-  int status = 0;
-  waitpid(pid, &status, 0);
-  if (WIFSIGNALED(status)) return "killed by signal " + std::to_string(WTERMSIG(status));
-  return msg;
-}
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -625,20 +583,18 @@ TEST(LasHostile, HugePointCountsAreRefusedBeforeAllocatingUnderAMemoryLimit) {
   EXPECT_EQ(error_under_memory_limit([] { std::vector<char> big(size_t(1) << 30, 1); (void)big; }), "bad_alloc");
 }
 
-TEST(LasHostile, LazIsRefusedWithAConversionHint) {
+TEST(LasHostile, CompressionIsToldByTheFormatBitsNotByTheName) {
   const std::string good = small_las();
   const std::string laz_name = temp_path("las", "tile.laz");
-  write_bytes(laz_name, good);  // even valid LAS bytes: the name says LAZ
-  std::string e = error_of([&] { (void)read_las(laz_name); });
-  EXPECT_TRUE(contains(e, "tile.laz: is LAZ (compressed LAS)")) << e;
-  EXPECT_TRUE(contains(e, "laszip") && contains(e, "pdal translate")) << e;
+  write_bytes(laz_name, good);  // LAS bytes named .laz: read as what they are
+  EXPECT_EQ(read_las(laz_name).points.size(), read_bytes(good).points.size());
   std::string bad = good;
-  bad[104] = char(1 | 0x80);  // LASzip's compressed-format bit
-  EXPECT_TRUE(contains(read_error(bad), "is LAZ")) << read_error(bad);
-  bad = good;  // the LASzip VLR
-  for (size_t i = 0; i < 16; ++i) bad[227 + 2 + i] = i < 14 ? "laszip encoded"[i] : '\0';
-  put_u16(bad, 227 + 18, 22204);
-  EXPECT_TRUE(contains(read_error(bad), "is LAZ"));
+  bad[104] = char(1 | 0x80);  // LASzip's compressed-format bit, without its record
+  EXPECT_TRUE(contains(read_error(bad), "mem.las: is marked compressed (LAZ) but has no LASzip record")) << read_error(bad);
+  std::string left = good;  // a LASzip record left in an uncompressed file: the records are read as stored
+  for (size_t i = 0; i < 16; ++i) left[227 + 2 + i] = i < 14 ? "laszip encoded"[i] : '\0';
+  put_u16(left, 227 + 18, 22204);
+  EXPECT_EQ(read_bytes(left).points.size(), read_bytes(good).points.size());
 }
 
 TEST(LasHostile, RandomCorruptionNeverCrashes) {

@@ -1,6 +1,7 @@
 #pragma once
 // ASPRS LAS 1.0-1.4 point clouds (point data formats 0-10), read and written by skyreg itself: Debian
-// ships no LAS library. Uncompressed only: LAZ is refused with a hint to convert it (laszip, pdal).
+// ships no LAS library. LAZ (LASzip-compressed) files are read too: formats 0-3 and 6-8 as LASzip 2-3
+// and COPC writers make them (src/dataset/laz.hpp says what is refused). Writing is uncompressed.
 //
 // Every length, count and offset in a file is checked against the file's size before anything is
 // allocated, so a hostile or truncated file gives one skyreg::Error ("path: problem"), never a crash
@@ -80,6 +81,8 @@ struct LasHeader {
   // Whole point records between the counted ones and the end of the point data (the EVLRs, or the
   // file's end): a header that undercounts its points. Only the counted ones are read.
   uint64_t uncounted_records = 0;
+  bool compressed = false;  // LAZ: point_format is the format without LASzip's compression bits
+  std::string compression;  // what the LASzip record says ("LASzip 3.4r3, layered, chunks of 50000 points (...)")
   static constexpr uint16_t kGpsAdjustedStandard = 1, kWkt = 16;  // global encoding bits
 };
 
@@ -117,8 +120,8 @@ LasCrs resolve_las_crs(const LasCrs& stated, const std::string& if_none, double 
 
 class LasReader {
  public:
-  // Opens and checks the header and (E)VLRs; points are then read in chunks. A ".laz" name is
-  // refused before opening.
+  // Opens and checks the header and (E)VLRs (and a LAZ file's chunk table); points are then read in
+  // chunks.
   explicit LasReader(const std::string& path);
   // Reads from memory without copying: `data` must outlive the reader. `name` labels errors.
   LasReader(const uint8_t* data, size_t size, const std::string& name = "<memory>");
