@@ -9,6 +9,7 @@
 #include <random>
 
 #include "skyreg/dataset/builder.hpp"
+#include "skyreg/dataset/las.hpp"
 #include "skyreg/geo/crs.hpp"
 #include "skyreg/synth/cameras.hpp"
 #include "skyreg/synth/render.hpp"
@@ -123,5 +124,21 @@ static void BM_QueryFiles1920x1080(benchmark::State& s) {
   std::filesystem::remove(npz);
 }
 BENCHMARK(BM_QueryFiles1920x1080)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Reading points: the real Haystack Rock survey (21932 points) and a layered LAS 1.4 file with RGB and
+// extra bytes (2500 points), stored (Arg 0) and LASzip-compressed (Arg 1), from tests/data.
+static void BM_ReadPoints(benchmark::State& s) {
+  const std::string stem = std::string(SKYREG_TEST_DATA) + (s.range(1) ? "/lidar/laz/f7_extra" : "/lidar/Haystack_Rock");
+  const std::string path = stem + (s.range(0) ? ".laz" : ".las");
+  size_t points = 0;
+  for (auto _ : s) {
+    dataset::LasReader r(path);
+    std::vector<dataset::LasPoint> chunk;
+    while (size_t n = r.read(chunk)) points += n;
+    benchmark::DoNotOptimize(chunk.data());
+  }
+  s.counters["points/s"] = benchmark::Counter(double(points), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_ReadPoints)->ArgsProduct({{0, 1}, {0, 1}})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();

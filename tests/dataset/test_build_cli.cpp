@@ -416,4 +416,55 @@ TEST(BuildCli, InfoNamesALasFilesCrsAndGivesDegreesInFull) {
   EXPECT_LT(std::count(r.out.begin(), r.out.end(), '\n'), 12) << r.out;
   r = run("info " + (d / "none.las").string());
   EXPECT_TRUE(contains(r.out, "CRS: none usable (the file has no projection records)")) << r.out;
+  r = run("info " + std::string(SKYREG_TEST_DATA) + "/lidar/Haystack_Rock.laz");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "Haystack_Rock.laz: LAZ (compressed LAS) 1.2, point format 0 (20-byte records), 21932 points\n"
+                              "compression: LASzip 3.5r0, pointwise, chunks of 5000 points (POINT10 v2)\n"
+                              "CRS: EPSG:3645 (from geotiff), vertical EPSG:5703")) << r.out;
+}
+
+TEST(BuildCli, ARealLazBuildsWhatItsLasBuildsAndATwinBesideItIsReadOnce) {
+  // The real Haystack Rock survey as stored (LAS) and as LASzip compresses it (LAZ), under an RGB
+  // orthophoto in the survey's own CRS (Oregon North, metres), made with GDAL through the writer.
+  const fs::path d = root() / "laz";
+  const std::string data = std::string(SKYREG_TEST_DATA) + "/lidar/Haystack_Rock";
+  for (const char* sub : {"las", "laz", "both"}) fs::create_directories(d / sub);
+  fs::copy_file(data + ".las", d / "las/Haystack_Rock.las", fs::copy_options::overwrite_existing);
+  fs::copy_file(data + ".laz", d / "laz/Haystack_Rock.laz", fs::copy_options::overwrite_existing);
+  fs::copy_file(data + ".las", d / "both/Haystack_Rock.las", fs::copy_options::overwrite_existing);
+  fs::copy_file(data + ".laz", d / "both/Haystack_Rock.laz", fs::copy_options::overwrite_existing);
+  io::GeoRaster ortho;
+  ortho.width = 740;
+  ortho.height = 690;
+  ortho.geotransform = {2230735, 0.5, 0, 252413, 0, -0.5};
+  ortho.has_geotransform = true;
+  ortho.crs_wkt = "EPSG:3645";
+  cv::RNG rng(1);
+  for (int b = 0; b < 3; ++b) {
+    cv::Mat m(ortho.height, ortho.width, CV_8U);
+    rng.fill(m, cv::RNG::UNIFORM, 0, 256);
+    ortho.bands.push_back(m);
+  }
+  io::write_geotiff((d / "ortho.tif").string(), ortho);
+  std::map<std::string, std::map<std::string, std::string>> outputs;
+  for (const char* sub : {"las", "laz", "both"}) {
+    const fs::path out = d / (std::string("out_") + sub);
+    fs::remove_all(out);
+    const test::CommandResult r = run("build -q --las " + (d / sub).string() + " --tiles " + (d / "ortho.tif").string() +
+                                      " --out " + out.string() + " --per-tile 2 --size 96x64 --seed 3");
+    ASSERT_EQ(r.code, 0) << sub << ": " << r.err;
+    const nlohmann::json manifest = io::read_json((out / "manifest.json").string());
+    EXPECT_EQ(manifest.dump().find(sub == std::string("laz") ? "Haystack_Rock.las" : "Haystack_Rock.laz\""),
+              std::string::npos) << sub;
+    if (sub == std::string("both")) {
+      EXPECT_TRUE(contains(r.err, "1 LAZ file(s) have an uncompressed copy with as many points beside them, which is "
+                                  "read instead (e.g. " + (d / "both/Haystack_Rock.laz").string() + ")")) << r.err;
+    }
+    for (auto& [name, bytes] : snapshot(out))
+      if (fs::path(name).extension() != ".json") outputs[sub][name] = bytes;  // the JSON names the inputs
+  }
+  ASSERT_GE(outputs["las"].size(), 6u);  // DSM, tile, tile GPS, two queries' depth/GPS and images
+  EXPECT_TRUE(outputs["las"].count("ortho/reference/dsm.tif"));
+  EXPECT_TRUE(outputs["laz"] == outputs["las"]);
+  EXPECT_TRUE(outputs["both"] == outputs["las"]);
 }

@@ -141,6 +141,21 @@ TEST(Laz, StreamingInPiecesAcrossChunksEqualsTheWholeRead) {
   }
 }
 
+TEST(Laz, AChunkTableOffsetAtTheFilesEndIsFollowed) {
+  // A writer that cannot seek back (to a pipe) stores -1 before the points and the table's offset in
+  // the file's last 8 bytes.
+  std::string b = file_bytes(fixture("f6.laz"));
+  const size_t points_at = get_u32(b, 96);
+  const uint64_t table = get_u64(b, points_at);
+  put_u64(b, points_at, ~uint64_t(0));
+  b += std::string(8, '\0');
+  put_u64(b, b.size() - 8, table);
+  const LasFile f = read_bytes(b);
+  const LasFile las = read_las(fixture("f6.las"));
+  ASSERT_EQ(f.points.size(), las.points.size());
+  for (size_t i = 0; i < f.points.size(); ++i) ASSERT_TRUE(same_point(f.points[i], las.points[i])) << i;
+}
+
 TEST(LazHostile, DamagedFilesGiveOneClearError) {
   const std::string good = file_bytes(fixture("f7_extra.laz"));
   const size_t points_at = get_u32(good, 96);
@@ -167,6 +182,9 @@ TEST(LazHostile, DamagedFilesGiveOneClearError) {
   b = good;  // LASzip 1.x's unchunked compressor, and an old item version
   put_u16(b, vlr, 1);
   EXPECT_TRUE(contains(read_error(b), "LASzip 1.x (unchunked")) << read_error(b);
+  b = good;
+  put_u16(b, vlr, 2);
+  EXPECT_TRUE(contains(read_error(b), "LAZ with pointwise chunks for point format 7")) << read_error(b);
   b = good;
   put_u16(b, vlr + 34 + 4, 1);
   EXPECT_TRUE(contains(read_error(b), "POINT14 version 1 is not one skyreg reads")) << read_error(b);
