@@ -357,6 +357,8 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   }
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
+  const FileIdentity photo = file_identity(c.query);  // which file this is, for a folder run's resume
+  r.summary["query_file"] = {{"bytes", photo.bytes}, {"fnv1a_ends", photo.fnv1a_ends}};
   std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
   if (unturn && !r.ok) failed += " (tried turned back either way, as its EXIF size says it was turned after it was taken, and as stored)";
   // Priors narrow the search to cameras they allow: a wrong one (a yaw that is not these pixels'
@@ -602,8 +604,22 @@ int run_register_folder(RegisterCli c) {
     } catch (const std::exception&) {  // unreadable, or not a summary: done again
       return std::nullopt;
     }
+    // The same file: by its size and bytes, for a photo replaced by another keeps or even moves back
+    // its modification time (`cp -p`, a card copied again), and one only touched has not changed.
+    // Summaries from before query_file: by modification time.
+    const std::string path = (fs::path(c.query) / photo).string();
+    if (summary.contains("query_file")) {
+      try {
+        const nlohmann::json& was = summary["query_file"];
+        if (!(file_identity(path) == FileIdentity{was.at("bytes").get<uint64_t>(), was.at("fnv1a_ends").get<std::string>()}))
+          return std::nullopt;
+      } catch (const std::exception&) {
+        return std::nullopt;
+      }
+      return summary;
+    }
     std::error_code taken, written;
-    const auto photo_time = fs::last_write_time(fs::path(c.query) / photo, taken);
+    const auto photo_time = fs::last_write_time(path, taken);
     const auto summary_time = fs::last_write_time(done, written);
     if (taken || written || photo_time > summary_time) return std::nullopt;
     return summary;

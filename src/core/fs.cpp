@@ -140,4 +140,22 @@ std::string temporary_name(const std::string& name) {
 bool path_is_directory(const std::string& path) { return fs::is_directory(path); }
 bool path_exists(const std::string& path) { return fs::exists(path); }
 
+FileIdentity file_identity(const std::string& path) {
+  std::error_code ec;
+  const uint64_t size = std::filesystem::file_size(path, ec);
+  if (ec) fail(path, "cannot read: " + ec.message());
+  std::ifstream in(path, std::ios::binary);
+  const size_t part = size_t(std::min<uint64_t>(size, 1 << 16));
+  std::string bytes(2 * part, '\0');
+  in.read(bytes.data(), std::streamsize(part));
+  in.seekg(std::streamoff(size - part));
+  in.read(bytes.data() + part, std::streamsize(part));
+  if (!in) fail(path, "cannot read");
+  uint64_t h = 1469598103934665603ull;
+  for (const char c : bytes) h = (h ^ uint8_t(c)) * 1099511628211ull;
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)h);
+  return {size, hex};
+}
+
 }  // namespace skyreg

@@ -485,25 +485,9 @@ struct TileInput {
 };
 
 // A file as it was when a tile was built from it: a re-run compares these to tell changed inputs.
-// By name, size and a hash of its first and last 64 KiB (a LAS header's counts, bounds and date; a
-// GeoTIFF's header and tile index): not by path or modification time, which moving or copying the
-// files (another mount on a cluster node, cp without -p) changes without changing them.
 nlohmann::json file_identity(const std::string& path) {
-  std::error_code ec;
-  const uint64_t size = fs::file_size(path, ec);
-  if (ec) fail(path, "cannot read: " + ec.message());
-  std::ifstream in(path, std::ios::binary);
-  const size_t part = size_t(std::min<uint64_t>(size, 1 << 16));
-  std::string bytes(2 * part, '\0');
-  in.read(bytes.data(), std::streamsize(part));
-  in.seekg(std::streamoff(size - part));
-  in.read(bytes.data() + part, std::streamsize(part));
-  if (!in) fail(path, "cannot read");
-  uint64_t h = 1469598103934665603ull;  // FNV-1a: a fingerprint, not a security hash
-  for (const char c : bytes) h = (h ^ uint8_t(c)) * 1099511628211ull;
-  char hex[17];
-  std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)h);
-  return {{"name", fs::path(path).filename().string()}, {"bytes", size}, {"fnv1a_ends", hex}};
+  const FileIdentity id = skyreg::file_identity(path);
+  return {{"name", fs::path(path).filename().string()}, {"bytes", id.bytes}, {"fnv1a_ends", id.fnv1a_ends}};
 }
 
 struct QueryOutcome {

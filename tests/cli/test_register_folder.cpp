@@ -125,9 +125,19 @@ TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
   EXPECT_NE(r.out.find("registered 4 of 4 photos (4 by an earlier run)"), std::string::npos) << r.out;
   EXPECT_EQ(fs::last_write_time(out / "DJI_0001/summary.json"), before);
   EXPECT_EQ(read_csv(out / "index.csv").size(), 5u);
-  // A photo changed since it was registered is registered again.
+  // A photo only touched has not changed: kept. One replaced by another photo is registered again, even
+  // with an older modification time than its summary (`cp -p` of another card's copy).
   fs::last_write_time(flight / "DJI_0002.png", fs::last_write_time(out / "DJI_0002/summary.json") + std::chrono::seconds(5));
   r = run(cmd);
+  EXPECT_NE(r.out.find("registered 4 of 4 photos (4 by an earlier run)"), std::string::npos) << r.out;
+  fs::copy_file(q / "query_002.png", flight / "DJI_0002.png", fs::copy_options::overwrite_existing);
+  fs::last_write_time(flight / "DJI_0002.png", fs::last_write_time(out / "DJI_0002/summary.json") - std::chrono::hours(24));
+  r = run(cmd);
+  EXPECT_NE(r.out.find("registered 4 of 4 photos (3 by an earlier run)"), std::string::npos) << r.out;
+  EXPECT_EQ(io::read_json((out / "DJI_0002/summary.json").string())["query_file"]["bytes"].get<uint64_t>(),
+            fs::file_size(q / "query_002.png"));
+  fs::copy_file(q / "query_001.png", flight / "DJI_0002.png", fs::copy_options::overwrite_existing);
+  r = run(cmd + " -q");
   EXPECT_NE(r.out.find("registered 4 of 4 photos (3 by an earlier run)"), std::string::npos) << r.out;
   // One replaced by a file that cannot be read: failed, and its earlier outputs (another file's) go.
   write_text_atomically((flight / "DJI_0002.png").string(), "not a PNG");

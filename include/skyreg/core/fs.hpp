@@ -1,5 +1,6 @@
 #pragma once
 // File-system helpers shared by every module: crash-safe writes and reference-style listing.
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <vector>
@@ -35,6 +36,17 @@ std::string numbered_name(const char* prefix, size_t i);
 // ASCII lower case (file extensions, band and option names), and a path's extension so (".jpg").
 std::string lower_case(std::string s);
 std::string lower_extension(const std::string& path);
+
+// A file's size and a hash of its first and last 64 KiB (a LAS header's counts, bounds and date; a
+// GeoTIFF's header and tile index; a photo's EXIF and first scans): what tells a changed input from
+// the same one, where its path and modification time do not (moved or copied files, `cp -p` of
+// another file). FNV-1a: a fingerprint, not a security hash. A skyreg::Error when unreadable.
+struct FileIdentity {
+  uint64_t bytes = 0;
+  std::string fnv1a_ends;  // 16 hex digits
+  bool operator==(const FileIdentity& o) const { return bytes == o.bytes && fnv1a_ends == o.fnv1a_ends; }
+};
+FileIdentity file_identity(const std::string& path);
 
 bool path_is_directory(const std::string& path);
 bool path_exists(const std::string& path);
