@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <functional>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <map>
 #include <memory>
@@ -297,9 +298,25 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   }
   const io::LatLonMap* gt = c.query_npz.empty() ? nullptr : &truth;
   const camera::PinholeCamera* gt_camera = truth_camera ? &*truth_camera : nullptr;
+  // A turned photo's tries share one --budget-s: each gets what the ones before it left.
+  const auto started = std::chrono::steady_clock::now();
+  const auto spent_s = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(); };
+  double tries_s = 0;  // the registrations' own total_s, summed over the tries
   const auto registration = [&](const cv::Mat& image) {
-    return shared ? pipeline::register_query(image, *shared, gt, c.o, gt_camera)
-                  : pipeline::register_query(image, ref, gt, c.o, gt_camera);
+    pipeline::RegisterOptions o = c.o;
+    if (o.match.budget_s > 0) {
+      const double left = c.o.match.budget_s - spent_s();
+      if (left <= 0) {
+        pipeline::RegisterResult none;
+        none.failure = "no time left of --budget-s " + std::to_string(int(std::lround(c.o.match.budget_s))) + " s";
+        return none;
+      }
+      o.match.budget_s = left;
+    }
+    pipeline::RegisterResult t = shared ? pipeline::register_query(image, *shared, gt, o, gt_camera)
+                                        : pipeline::register_query(image, ref, gt, o, gt_camera);
+    tries_s += t.summary.contains("timings") ? t.summary["timings"].value("total_s", 0.0) : 0.0;
+    return t;
   };
   pipeline::RegisterResult r;
   cv::Size as_taken = q.size();  // the image the camera found is of
@@ -353,6 +370,12 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
         r.failure += "; as stored: " + stored.failure;
         for (const char* k : {"registered_unturned", "registered_unturned_deg", "registered_unturned_from"}) r.summary.erase(k);
       }
+    }
+    // The photo's time is every try's (the index's seconds, bench's per-query times), the kept one's
+    // stays in timings.this_try_s.
+    if (r.summary.contains("timings") && r.summary["timings"].is_object()) {
+      r.summary["timings"]["this_try_s"] = r.summary["timings"].value("total_s", 0.0);
+      r.summary["timings"]["total_s"] = tries_s;
     }
   }
   if (!priors.empty()) r.summary["priors"] = priors;

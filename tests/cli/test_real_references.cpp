@@ -1269,6 +1269,25 @@ TEST(RealReferences, PhotosTurnedResizedOrCutShortGiveTheirTrueValuesOrSaySo) {
     std::nth_element(errors.begin(), errors.begin() + long(errors.size() / 2), errors.end());
     EXPECT_LT(errors[errors.size() / 2], 1.0) << (first ? "counter-clockwise" : "clockwise");
   }
+  // The tries of a turned photo share one --budget-s: with a yaw 90 deg off no try finds its camera,
+  // and those after the budget is spent are not run (each had taken the whole budget again).
+  {
+    cv::Mat stored;
+    cv::rotate(img, stored, cv::ROTATE_90_CLOCKWISE);
+    const std::string photo = (scratch() / "turned_budget.jpg").string();
+    io::write_image(photo, stored);
+    write_exif(photo, c, f35, std::fmod(c.heading_deg + 90, 360));
+    set_exif(photo, "Exif.Photo.PixelXDimension", uint32_t(img.cols));
+    set_exif(photo, "Exif.Photo.PixelYDimension", uint32_t(img.rows));
+    const fs::path out = scratch() / "turned_budget_out";
+    const Result t = run("register --query " + photo + " --reference " + tile + " --dem " + dsm +
+                         " --method pnp-dem --heading exif --focal exif --budget-s 1 --out " + out.string());
+    EXPECT_EQ(t.code, 1) << t.err;
+    EXPECT_NE(t.err.find("no time left of --budget-s 1 s"), std::string::npos) << t.err;
+    const nlohmann::json s = io::read_json((out / "summary.json").string());
+    EXPECT_GE(s["timings"]["total_s"].get<double>(), s["timings"]["this_try_s"].get<double>());
+    EXPECT_LT(s["timings"]["total_s"].get<double>(), s["timings"]["this_try_s"].get<double>() + 2.5) << s["timings"].dump();
+  }
   // Resized to this size without an EXIF size: FocalLength x FocalPlaneXResolution is the full
   // camera's (10x), the 35 mm equivalent is not, and it is the one used.
   const std::string resized = (scratch() / "resized.jpg").string();
