@@ -218,6 +218,9 @@ void note_reference(const RegisterCli& c, const recon::GeoReference& ref) {
   if (ref.surface.unit_from.rfind("assumed like", 0) == 0)  // feet taken for heights: worth a line
     std::fprintf(stderr, "reference: %s declares no height unit; its heights are taken in %s, like its axes "
                          "(--dem-unit says otherwise)\n", ref.surface.path.c_str(), ref.surface.unit.c_str());
+  if (ref.transparent_pixels > 0)
+    std::fprintf(stderr, "reference: %zu pixels of %s are transparent (alpha 0) where its depth has values: left "
+                         "invalid\n", ref.transparent_pixels, c.reference.c_str());
   if (ref.surface.uncovered_pixels > 0)
     std::fprintf(stderr, "reference: %zu tile pixels have no height in %s (left invalid)\n", ref.surface.uncovered_pixels,
                  ref.surface.path.c_str());
@@ -238,7 +241,8 @@ void prepare_options(RegisterCli& c) {
 // fails (or a photo that cannot be used) throws skyreg::Error saying why, its summary.json written
 // where there was one. `shared`: the reference a folder's photos share (null: read for this photo).
 nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const match::PreparedReference* shared) {
-  const cv::Mat q = io::read_image_bgr(c.query);
+  cv::Mat opaque;  // an alpha band's (undistorted photos' transparent borders): its pixels left out
+  const cv::Mat q = io::read_image_bgr(c.query, &opaque);
   // The photo's metadata, read once. Unreadable, it matters only to the exif options, which say why.
   std::optional<io::DroneMetadata> meta;
   std::exception_ptr meta_error;
@@ -378,6 +382,10 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
       r.summary["timings"]["total_s"] = tries_s;
     }
   }
+  pipeline::leave_out_transparent(r, opaque);
+  if (r.summary.contains("query_transparent_pixels"))
+    std::fprintf(stderr, "query: %zu pixels are transparent (alpha 0): left out of the lat/lon and the mosaic\n",
+                 r.summary["query_transparent_pixels"].get<size_t>());
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
   const FileIdentity photo = file_identity(c.query);  // which file this is, for a folder run's resume

@@ -40,7 +40,7 @@ GeoRaster image_raster(const std::string& path, const cv::Mat& image) {
 
 // Images go through GDAL too (its PNG/JPEG/TIFF drivers), so OpenCV's imgcodecs, which would pull
 // GDAL in at start-up anyway, is not linked at all.
-cv::Mat read_image_bgr(const std::string& path) {
+cv::Mat read_image_bgr(const std::string& path, cv::Mat* opaque) {
   if (!detail::is_in_memory(path) && !path_exists(path)) fail(path, "no such file");
   if (path_is_directory(path)) fail(path, "is a folder, not an image");
   if (!detail::is_in_memory(path)) {  // said as such, not as GDAL's "unknown error"
@@ -87,6 +87,11 @@ cv::Mat read_image_bgr(const std::string& path) {
     if (b.depth() == CV_8U) m = b;
     else b.convertTo(m, CV_8U, scale);
     bands.push_back(m);
+  }
+  if (opaque) {
+    opaque->release();
+    if (r.alpha_band > 0 && size_t(r.alpha_band) <= r.bands.size())
+      cv::compare(r.bands[size_t(r.alpha_band - 1)], cv::Scalar(0), *opaque, cv::CMP_GT);  // any alpha above 0
   }
   cv::Mat out;
   const auto& c = r.rgb_bands;  // band 1 thrice for grey (+alpha)

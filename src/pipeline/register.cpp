@@ -38,6 +38,17 @@ bool uses_backbone(const std::string& method) {
 }
 
 namespace {
+
+// valid_pixels and median_gps of a registration's lat/lon map; none valid is a failure.
+void summarise_pixels(RegisterResult& r) {
+  size_t valid = 0;
+  for (uint8_t v : r.latlon.valid.data) valid += v;
+  r.summary["valid_pixels"] = valid;
+  if (!valid) throw Error("no query pixel lands on the reference");
+  double lat = 0, lon = 0;
+  eval::median_point(r.latlon, lat, lon);
+  r.summary["median_gps"] = {{"lat_deg", lat}, {"lon_deg", lon}};
+}
 using Clock = std::chrono::steady_clock;
 
 // The query camera a registration implies, for summary.json (its focal and pose, as pnp-dem reports
@@ -362,13 +373,7 @@ RegisterResult register_query(const cv::Mat& query, const match::PreparedReferen
       add_query_camera(r.latlon, ref.earth, r.summary);
       timings["camera_fit_s"] = seconds_since(t2);
     }
-    size_t valid = 0;
-    for (uint8_t v : r.latlon.valid.data) valid += v;
-    r.summary["valid_pixels"] = valid;
-    if (!valid) throw Error("no query pixel lands on the reference");
-    double lat = 0, lon = 0;
-    eval::median_point(r.latlon, lat, lon);
-    r.summary["median_gps"] = {{"lat_deg", lat}, {"lon_deg", lon}};
+    summarise_pixels(r);
     r.ok = true;
   } catch (const Error& e) {
     r.failure = e.what();
@@ -390,6 +395,32 @@ std::string backbone_spec(const std::string& backbone, const std::string& weight
   }
   if (weights.empty()) fail("--backbone mast3r needs --weights W.safetensors (or W.pth)");
   return "mast3r:weights=" + weights + ",device=" + device;
+}
+
+void leave_out_transparent(RegisterResult& r, const cv::Mat& opaque) {
+  if (!r.ok || opaque.empty()) return;
+  if (opaque.cols != r.latlon.cols() || opaque.rows != r.latlon.rows())
+    throw Error("the query's alpha band is not the size of its lat/lon map");
+  size_t left_out = 0;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (int v = 0; v < opaque.rows; ++v)
+    for (int u = 0; u < opaque.cols; ++u)
+      if (!opaque.at<uint8_t>(v, u) && r.latlon.valid(v, u)) {
+        r.latlon.valid(v, u) = 0;
+        r.latlon.lat(v, u) = r.latlon.lon(v, u) = nan;
+        if (!r.latlon.alt.data.empty()) r.latlon.alt(v, u) = nan;
+        ++left_out;
+      }
+  if (!left_out) return;
+  r.summary["query_transparent_pixels"] = left_out;
+  try {
+    summarise_pixels(r);
+  } catch (const Error& e) {
+    r.ok = false;
+    r.failure = std::string(e.what()) + " where the query's alpha band shows pixels";
+    r.summary["ok"] = false;
+    r.summary["failure"] = r.failure;
+  }
 }
 
 }  // namespace skyreg::pipeline

@@ -137,7 +137,8 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
   const io::FrameNpz f = io::read_frame_npz(frame_npz);
   GeoReference r;
   r.earth = earth;
-  r.bgr = io::read_image_bgr(image);
+  cv::Mat opaque;
+  r.bgr = io::read_image_bgr(image, &opaque);
   if (r.bgr.cols != f.width() || r.bgr.rows != f.height())
     fail(image, "image is " + std::to_string(r.bgr.cols) + "x" + std::to_string(r.bgr.rows) + " but " + frame_npz +
                     " describes " + std::to_string(f.width()) + "x" + std::to_string(f.height()));
@@ -156,7 +157,11 @@ GeoReference load_frame_reference(const std::string& image, const std::string& f
   for (int v = 0; v < f.height(); ++v)
     for (int u = 0; u < f.width(); ++u) {
       const double z = f.depth(v, u);
-      const bool ok = std::isfinite(z) && z > 0;
+      bool ok = std::isfinite(z) && z > 0;
+      if (ok && !opaque.empty() && !opaque.at<uint8_t>(v, u)) {  // a depth where the image shows nothing
+        ok = false;
+        ++r.transparent_pixels;
+      }
       r.valid(v, u) = ok;
       if (ok) r.ecef(v, u) = cam.unproject(u, v, z);
       else r.ecef(v, u).setConstant(std::nan(""));

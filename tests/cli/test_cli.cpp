@@ -445,6 +445,64 @@ TEST(Cli, APerspectiveReferencesMosaicIsAGeoTiffOnALatLonGrid) {
   EXPECT_GT(right, checked * 9 / 10) << right << " of " << checked;
 }
 
+// Transparent pixels (an alpha band of 0: undistorted photos' borders, a render's empty sky) show
+// nothing: a query's are left out of its lat/lon and mosaic, a perspective reference's out of its
+// valid pixels, and both are said.
+TEST(Cli, TransparentPixelsOfAQueryOrAPerspectiveReferenceAreLeftOut) {
+  const fs::path d = scratch() / "alpha_data";
+  Result r = run("synth -q --preset suburban --views 1 --size 128x96 --tile-px 200 --seed 3 --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const fs::path s = d / "scene_000";
+  const std::string photo = (s / "GT_Images/drone_000.png").string(), sat = (s / "GT_Sat_Images/sat_000.png").string();
+  const auto with_alpha = [](const std::string& from, const std::string& to, const cv::Rect& shown) {
+    const cv::Mat bgr = io::read_image_bgr(from);
+    cv::Mat alpha = cv::Mat::zeros(bgr.size(), CV_8U), bgra;
+    alpha(shown).setTo(255);
+    cv::merge(std::vector<cv::Mat>{bgr, alpha}, bgra);
+    io::write_image(to, bgra);
+  };
+  const std::string bordered = (scratch() / "bordered.png").string(), half = (scratch() / "half_sat.png").string();
+  with_alpha(photo, bordered, cv::Rect(10, 10, 108, 76));  // a 10-px transparent border
+  with_alpha(sat, half, cv::Rect(0, 0, 64, 96));            // the reference's right half transparent
+  cv::Mat opaque;
+  (void)io::read_image_bgr(bordered, &opaque);
+  EXPECT_EQ(cv::countNonZero(opaque), 108 * 76);
+  (void)io::read_image_bgr(photo, &opaque);
+  EXPECT_TRUE(opaque.empty());  // no alpha band: nothing to leave out
+  const auto reg = [&](const std::string& query, const std::string& reference, const std::string& name) {
+    const fs::path out = scratch() / name;
+    const Result res = run("register --query " + query + " --reference " + reference + " --ref-npz " +
+                           (s / "GT_Sat_NPZ/sat_000.npz").string() + " --method pointmap-anchored --backbone oracle "
+                           "--query-npz " + (s / "GT_NPZ/drone_000.npz").string() + " --out " + out.string());
+    EXPECT_EQ(res.code, 0) << res.err;
+    return std::pair{res, out};
+  };
+  const auto [plain, plain_out] = reg(photo, sat, "alpha_plain");
+  const auto [border, border_out] = reg(bordered, sat, "alpha_border");
+  const auto [halved, halved_out] = reg(photo, half, "alpha_half");
+  const nlohmann::json a = io::read_json((plain_out / "summary.json").string());
+  const nlohmann::json b = io::read_json((border_out / "summary.json").string());
+  const nlohmann::json c = io::read_json((halved_out / "summary.json").string());
+  EXPECT_FALSE(a.contains("query_transparent_pixels"));
+  ASSERT_TRUE(b.contains("query_transparent_pixels")) << b.dump();
+  const size_t left_out = b["query_transparent_pixels"].get<size_t>();
+  EXPECT_GT(left_out, 0u);
+  EXPECT_EQ(b["valid_pixels"].get<size_t>() + left_out, a["valid_pixels"].get<size_t>());
+  EXPECT_NE(border.err.find("query: " + std::to_string(left_out) + " pixels are transparent"), std::string::npos) << border.err;
+  const io::LatLonMap m = io::read_prediction((border_out / "latlon.npz").string());
+  for (int v = 0; v < m.rows(); ++v)
+    for (int u = 0; u < m.cols(); ++u) {
+      if (u < 10 || v < 10 || u >= 118 || v >= 86) {
+        ASSERT_FALSE(m.valid(v, u)) << u << "," << v;
+      }
+    }
+  // The reference's right half has a depth everywhere: all of it is left out (its matches with it).
+  EXPECT_NE(halved.err.find("reference: " + std::to_string(64 * 96) + " pixels of " + half +
+                            " are transparent (alpha 0) where its depth has values"),
+            std::string::npos) << halved.err;
+  EXPECT_TRUE(c["ok"].get<bool>());
+}
+
 TEST(Cli, RegisterFromPointMapsComputedElsewhere) {
   const fs::path d = synth_data(), out = scratch() / "reg_file";
   const std::string q = (d / "scene_000/queries/query_000").string(), ref = (d / "scene_000/reference").string();

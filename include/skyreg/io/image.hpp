@@ -6,8 +6,10 @@
 
 namespace skyreg::io {
 
-// 8-bit BGR (OpenCV order) image; throws skyreg::Error for a missing or undecodable file.
-cv::Mat read_image_bgr(const std::string& path);
+// 8-bit BGR (OpenCV order) image; throws skyreg::Error for a missing or undecodable file. With
+// `opaque`: where the image has pixels (CV_8U, 255 = opaque) when it has an alpha band or a mask of
+// its own (PNG/TIFF exports with transparent borders, undistorted photos); left empty when it has none.
+cv::Mat read_image_bgr(const std::string& path, cv::Mat* opaque = nullptr);
 // A photo's file by its name: .png, .jpg, .jpeg, .tif, .tiff, in any case (folders of queries).
 bool is_image_path(const std::string& path);
 // Writes a PNG, JPEG or TIFF by the extension, atomically.

@@ -55,6 +55,10 @@ void check_options(const RegisterOptions& o);
 // which changes no result.
 RegisterResult register_query(const cv::Mat& query_bgr, const recon::GeoReference& ref, const io::LatLonMap* truth,
                               const RegisterOptions& o, const camera::PinholeCamera* truth_camera = nullptr);
+// Leaves out the query pixels its image does not show (`opaque` 0: an alpha band's transparent
+// border, as undistorted photos have): invalid, NaN, and valid_pixels and median_gps of the rest
+// (summary query_transparent_pixels says how many). A registration left with no pixel fails.
+void leave_out_transparent(RegisterResult& r, const cv::Mat& opaque);
 // The same against a reference whose features and surface are made once for all its queries (bench).
 RegisterResult register_query(const cv::Mat& query_bgr, const match::PreparedReference& ref,
                               const io::LatLonMap* truth, const RegisterOptions& o,

@@ -62,6 +62,8 @@ struct GeoReference {
   std::shared_ptr<const geo::SharedCrsTransform> grid_to_lonlat;
   SurfaceSource surface;
   std::optional<TileRead> tile_read;            // orthographic tiles
+  // Perspective references: pixels with a depth that the image's alpha marks transparent (left invalid).
+  size_t transparent_pixels = 0;
   int width() const { return ecef.cols; }
   int height() const { return ecef.rows; }
 
