@@ -171,6 +171,7 @@ int info_las(const std::string& path) {
               h.compressed ? "LAZ (compressed LAS)" : "LAS", h.version_major, h.version_minor, h.point_format,
               h.record_length, static_cast<unsigned long long>(h.point_count));
   if (h.compressed) std::printf("compression: %s\n", h.compression.c_str());
+  if (!h.compatibility.empty()) std::printf("stored in %s\n", h.compatibility.c_str());
   // A CRS without an EPSG code by its name, not its whole WKT (43 lines for a compound WKT2).
   std::string shown = r.crs().horizontal.empty() ? "none usable" : r.crs().horizontal;
   std::optional<geo::CrsDescription> d;

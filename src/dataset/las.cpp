@@ -10,6 +10,8 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <map>
+#include <optional>
 #include <sstream>
 
 #include "skyreg/core/error.hpp"
@@ -392,6 +394,35 @@ void decode_point(const uint8_t* r, int format, const LasHeader& h, LasPoint& p)
   }
 }
 
+// Where a LASzip compatibility-mode record keeps its LAS 1.4 fields (byte offsets in the record).
+struct Compatibility {
+  size_t scan_angle, returns, classification, flags_channel, nir;
+  bool has_nir;
+};
+
+// Bytes of an Extra Bytes attribute of `data_type` (LAS 1.4 R15 table 24; 0: `options` bytes).
+size_t extra_bytes_size(uint8_t data_type, uint8_t options) {
+  static constexpr size_t kBase[11] = {0, 1, 1, 2, 2, 4, 4, 8, 8, 4, 8};
+  if (data_type == 0) return options;
+  if (data_type <= 10) return kBase[data_type];
+  if (data_type <= 30) return kBase[(data_type - 1) % 10 + 1] * (data_type <= 20 ? 2 : 3);  // deprecated tuples
+  return 0;
+}
+
+// The 1.4 fields of a compatibility-mode record (`r`, as stored) put back into its point.
+void restore_compatible_point(const uint8_t* r, const Compatibility& c, LasPoint& p) {
+  const int16_t remainder = int16_t(get_u16(r + c.scan_angle));
+  const float rank = float(int8_t(r[16]));
+  const float angle = rank / 0.006f;  // as LASzip: I16_QUANTIZE(rank / 0.006f) + remainder
+  p.scan_angle = int16_t(int16_t(angle >= 0 ? angle + 0.5f : angle - 0.5f) + remainder);
+  p.return_number = uint8_t(p.return_number + ((r[c.returns] >> 4) & 15));
+  p.number_of_returns = uint8_t(p.number_of_returns + (r[c.returns] & 15));
+  p.classification = uint8_t(r[c.classification] + p.classification);
+  p.scanner_channel = (r[c.flags_channel] >> 1) & 3;
+  if (r[c.flags_channel] & 1) p.flags |= LasPoint::kOverlap;
+  if (c.has_nir) p.nir = get_u16(r + c.nir);
+}
+
 }  // namespace
 
 int las_record_min_length(int f) { return f >= 0 && f <= 10 ? kRecordLength[f] : -1; }
@@ -440,8 +471,14 @@ struct LasReader::Impl {
                      " (the file is shorter than it was?)");
   }
 
+  // The records as stored (a compatibility-mode file's differ from the header's 1.4 view).
+  int stored_format = 0;
+  uint16_t stored_length = 0;
+  std::optional<Compatibility> compat;
+
   void parse();
   void parse_vlrs();
+  void restore_compatibility_mode();
 };
 
 void LasReader::Impl::parse() {
@@ -531,11 +568,62 @@ void LasReader::Impl::parse() {
     laz = std::make_unique<laz::Decoder>(lz, H.point_format, H.record_length, H.point_count, H.offset_to_points,
                                          std::max<uint64_t>(end, H.offset_to_points), size,
                                          [this](uint64_t o, size_t n, uint8_t* d) { read_at(o, n, d); }, name);
-    return;
-  }
-  if (!(H.global_encoding & 2) && end > H.offset_to_points && (end - H.offset_to_points) / H.record_length > H.point_count)
+  } else if (!(H.global_encoding & 2) && end > H.offset_to_points &&
+             (end - H.offset_to_points) / H.record_length > H.point_count) {
     H.uncounted_records = (end - H.offset_to_points) / H.record_length - H.point_count;
+  }
+  stored_format = H.point_format;
+  stored_length = H.record_length;
+  restore_compatibility_mode();
 }
+
+// LASzip's "compatibility mode" (LAStools wrote LAS 1.4 points so before LASzip 3, for readers of
+// LAS 1.2 only): formats 6-10 stored as formats 1, 3, 4 or 5 and five or seven extra bytes named
+// "LAS 1.4 ...", with the 1.4 header's counts in a "lascompatible" record. Read back as the 1.4
+// points they are (LASzip's own reader does so on request); left as stored, classes over 31, returns
+// over 7, scanner channels and the overlap flag would be lost.
+void LasReader::Impl::restore_compatibility_mode() {
+  LasHeader& H = header;
+  const LasVlr* record = nullptr;
+  const LasVlr* extra = nullptr;
+  for (const LasVlr& v : vlrs) {
+    if (v.user_id == "lascompatible" && v.record_id == 22204 && v.loaded) record = &v;
+    if (v.user_id == "LASF_Spec" && v.record_id == 4 && v.loaded) extra = &v;
+  }
+  if (!record || H.version_minor >= 4 || !(H.point_format == 1 || H.point_format == 3 || H.point_format == 4 ||
+                                           H.point_format == 5))
+    return;
+  const std::string why = "is in LASzip's compatibility mode (LAS 1.4 points stored as LAS 1." +
+                          std::to_string(H.version_minor) + " format " + std::to_string(H.point_format) + ")";
+  if (!extra || record->data.size() < 156) fail(name, why + " but its extra bytes or its \"lascompatible\" record are incomplete");
+  std::map<std::string, size_t> at;  // attribute name -> its offset in the record
+  size_t offset = size_t(kRecordLength[H.point_format]);
+  for (size_t i = 0; i + 192 <= extra->data.size(); i += 192) {
+    const auto* d = reinterpret_cast<const uint8_t*>(extra->data.data()) + i;
+    at[fixed_text(d + 4, 32)] = offset;
+    offset += extra_bytes_size(d[2], d[3]);
+  }
+  if (offset > H.record_length)
+    fail(name, why + " but its extra bytes describe more than its " + std::to_string(H.record_length) + "-byte records");
+  const bool nir = at.count("LAS 1.4 NIR band") > 0;
+  for (const char* a : {"LAS 1.4 scan angle", "LAS 1.4 extended returns", "LAS 1.4 classification", "LAS 1.4 flags and channel"})
+    if (!at.count(a)) fail(name, why + " but its extra bytes have no \"" + std::string(a) + "\"");
+  compat = Compatibility{at["LAS 1.4 scan angle"], at["LAS 1.4 extended returns"], at["LAS 1.4 classification"],
+                         at["LAS 1.4 flags and channel"], nir ? at["LAS 1.4 NIR band"] : 0, nir};
+  const uint8_t restored = H.point_format == 1 ? 6 : H.point_format == 3 ? (nir ? 8 : 7) : uint8_t(H.point_format + 5);
+  H.compatibility = "LASzip compatibility mode: LAS 1.4 format " + std::to_string(restored) + " stored as LAS 1." +
+                    std::to_string(H.version_minor) + " format " + std::to_string(H.point_format) + ", read as 1.4";
+  const auto* c = reinterpret_cast<const uint8_t*>(record->data.data());
+  H.point_count_64 = get_u64(c + 28);  // after 8 bytes of control, the waveform and EVLR fields
+  for (int i = 0; i < 15; ++i) H.points_by_return[size_t(i)] = get_u64(c + 36 + 8 * i);
+  if (H.point_count_64 != H.point_count)
+    fail(name, why + " but its \"lascompatible\" record counts " + std::to_string(H.point_count_64) +
+                   " points, its header " + std::to_string(H.point_count));
+  H.version_minor = 4;
+  H.point_format = restored;
+  H.record_length = uint16_t(H.record_length - 5 + 2);  // the five bytes out, the 1.4 record's two more in (NIR stays)
+}
+
 
 void LasReader::Impl::parse_vlrs() {
   const LasHeader& H = header;
@@ -632,13 +720,16 @@ size_t LasReader::read(std::vector<LasPoint>& out, size_t max_points) {
   constexpr size_t kBlock = 4096;
   for (size_t done = 0; done < n;) {
     const size_t k = std::min(kBlock, n - done);
-    m.buffer.resize(k * H.record_length);
+    const size_t rl = m.stored_length;
+    m.buffer.resize(k * rl);
     if (m.laz)
       m.laz->read(m.next + done, k, m.buffer.data());
     else
-      m.read_at(uint64_t(H.offset_to_points) + (m.next + done) * H.record_length, m.buffer.size(), m.buffer.data());
-    for (size_t i = 0; i < k; ++i)
-      decode_point(m.buffer.data() + i * H.record_length, H.point_format, H, out[done + i]);
+      m.read_at(uint64_t(H.offset_to_points) + (m.next + done) * rl, m.buffer.size(), m.buffer.data());
+    for (size_t i = 0; i < k; ++i) {
+      decode_point(m.buffer.data() + i * rl, m.stored_format, H, out[done + i]);
+      if (m.compat) restore_compatible_point(m.buffer.data() + i * rl, *m.compat, out[done + i]);
+    }
     done += k;
   }
   m.next += n;

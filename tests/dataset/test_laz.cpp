@@ -44,10 +44,13 @@ bool same_point(const LasPoint& a, const LasPoint& b) {
          a.blue == b.blue && a.nir == b.nir;
 }
 
-// The LAS a fixture was made from: NAME.las, or for NAME_v4.laz (the same points as item version 4) NAME.las.
+// The LAS a fixture was made from: NAME.las, also for NAME_v4.laz (the same points as item version 4)
+// and NAME_compat.laz (LASzip's compatibility mode).
 std::string las_of(const std::filesystem::path& laz) {
   std::string stem = laz.stem().string();
-  if (stem.size() > 3 && stem.compare(stem.size() - 3, 3, "_v4") == 0) stem.resize(stem.size() - 3);
+  for (const std::string suffix : {"_v4", "_compat"})
+    if (stem.size() > suffix.size() && stem.compare(stem.size() - suffix.size(), suffix.size(), suffix) == 0)
+      stem.resize(stem.size() - suffix.size());
   return (laz.parent_path() / (stem + ".las")).string();
 }
 
@@ -116,13 +119,38 @@ TEST(Laz, EveryFixtureDecodesToItsLasBitForBit) {
       expect_same_as_las(e.path().string(), las_of(e.path()));
       ++n;
     }
-  EXPECT_GE(n, 15u);
+  EXPECT_GE(n, 19u);
   expect_same_as_las(std::string(SKYREG_TEST_DATA) + "/lidar/Haystack_Rock.laz",
                      std::string(SKYREG_TEST_DATA) + "/lidar/Haystack_Rock.las");
   const LasReader hay(std::string(SKYREG_TEST_DATA) + "/lidar/Haystack_Rock.laz");
   EXPECT_EQ(hay.header().compression, "LASzip 3.5r0, pointwise, chunks of 5000 points (POINT10 v2)");
   EXPECT_EQ(hay.crs().horizontal, "EPSG:3645");
   EXPECT_EQ(hay.crs().vertical_epsg, 5703);
+}
+
+TEST(Laz, CompatibilityModeIsReadAsTheLas14PointsItHolds) {
+  // LASzip's compatibility mode stores format 8 as LAS 1.2 format 3 with seven extra bytes.
+  const LasReader r(fixture("f8_compat.laz"));
+  EXPECT_EQ(r.header().compatibility, "LASzip compatibility mode: LAS 1.4 format 8 stored as LAS 1.2 format 3, read as 1.4");
+  EXPECT_EQ(r.header().version_minor, 4);
+  EXPECT_EQ(r.header().point_format, 8);
+  EXPECT_EQ(r.header().record_length, 38);
+  const LasFile f = read_las(fixture("f8_compat.laz"));
+  size_t high_class = 0, many_returns = 0, channels = 0;
+  for (const LasPoint& p : f.points) {
+    high_class += p.classification > 31;
+    many_returns += p.number_of_returns > 7;
+    channels += p.scanner_channel > 0;
+  }
+  EXPECT_GT(high_class + many_returns, 0u);  // what format 3 cannot hold, back (the LAS comparison checks each)
+  EXPECT_GT(channels, 0u);
+  // Its 1.4 fields missing from the extra bytes: said, not read as format 3.
+  std::string b = file_bytes(fixture("f6_compat.laz"));
+  const size_t at = b.find("LAS 1.4 classification");
+  ASSERT_NE(at, std::string::npos);
+  b[at + 9] = 'X';
+  EXPECT_TRUE(contains(read_error(b), "is in LASzip's compatibility mode (LAS 1.4 points stored as LAS 1.2 format 1) "
+                                      "but its extra bytes have no \"LAS 1.4 classification\"")) << read_error(b);
 }
 
 TEST(Laz, StreamingInPiecesAcrossChunksEqualsTheWholeRead) {

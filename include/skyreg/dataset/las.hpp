@@ -83,6 +83,9 @@ struct LasHeader {
   uint64_t uncounted_records = 0;
   bool compressed = false;  // LAZ: point_format is the format without LASzip's compression bits
   std::string compression;  // what the LASzip record says ("LASzip 3.4r3, layered, chunks of 50000 points (...)")
+  // LASzip's compatibility mode (LAS 1.4 points stored as LAS 1.2/1.3 with extra bytes): said here,
+  // and the header and points are given as the 1.4 ones they are.
+  std::string compatibility;
   static constexpr uint16_t kGpsAdjustedStandard = 1, kWkt = 16;  // global encoding bits
 };
 
