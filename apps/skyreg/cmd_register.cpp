@@ -306,7 +306,9 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   const auto started = std::chrono::steady_clock::now();
   const auto spent_s = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(); };
   double tries_s = 0;  // the registrations' own total_s, summed over the tries
-  const auto registration = [&](const cv::Mat& image) {
+  // `shown`: the image's alpha (empty: none), on its grid: transparent pixels are left out of the
+  // lat/lon before a camera is fitted to them.
+  const auto registration = [&](const cv::Mat& image, const cv::Mat& shown) {
     pipeline::RegisterOptions o = c.o;
     if (o.match.budget_s > 0) {
       const double left = c.o.match.budget_s - spent_s();
@@ -319,6 +321,7 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
     }
     pipeline::RegisterResult t = shared ? pipeline::register_query(image, *shared, gt, o, gt_camera)
                                         : pipeline::register_query(image, ref, gt, o, gt_camera);
+    pipeline::leave_out_transparent(t, shown, earth);
     tries_s += t.summary.contains("timings") ? t.summary["timings"].value("total_s", 0.0) : 0.0;
     return t;
   };
@@ -326,14 +329,15 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
   cv::Size as_taken = q.size();  // the image the camera found is of
   std::string direction_by;      // how a turned photo's direction was told
   if (!unturn) {
-    r = registration(q);
+    r = registration(q, opaque);
   } else {
     bool first = true;  // its result is kept even when it fails (the second's only when it works)
     for (const auto& [undo, redo, name] : {std::tuple{cv::ROTATE_90_COUNTERCLOCKWISE, cv::ROTATE_90_CLOCKWISE, "counter-clockwise"},
                                            std::tuple{cv::ROTATE_90_CLOCKWISE, cv::ROTATE_90_COUNTERCLOCKWISE, "clockwise"}}) {
-      cv::Mat taken;
+      cv::Mat taken, taken_shown;
       cv::rotate(q, taken, undo);
-      pipeline::RegisterResult t = registration(taken);
+      if (!opaque.empty()) cv::rotate(opaque, taken_shown, undo);
+      pipeline::RegisterResult t = registration(taken, taken_shown);
       if (t.ok || first) {
         r = std::move(t);
         as_taken = taken.size();
@@ -364,7 +368,7 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
       if (r.ok) break;
     }
     if (!r.ok) {  // not turned after all (a portrait crop that kept the EXIF size, say): as stored
-      pipeline::RegisterResult stored = registration(q);
+      pipeline::RegisterResult stored = registration(q, opaque);
       if (stored.ok) {
         r = std::move(stored);
         as_taken = q.size();
@@ -382,14 +386,16 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
       r.summary["timings"]["total_s"] = tries_s;
     }
   }
-  pipeline::leave_out_transparent(r, opaque);
   if (r.summary.contains("query_transparent_pixels"))
     std::fprintf(stderr, "query: %zu pixels are transparent (alpha 0): left out of the lat/lon and the mosaic\n",
                  r.summary["query_transparent_pixels"].get<size_t>());
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
-  const FileIdentity photo = file_identity(c.query);  // which file this is, for a folder run's resume
-  r.summary["query_file"] = {{"bytes", photo.bytes}, {"fnv1a_ends", photo.fnv1a_ends}};
+  // Which file this is, for a folder run's resume: its size and a hash of all of it.
+  std::error_code size_error;
+  const uint64_t photo_bytes = fs::file_size(c.query, size_error);
+  if (size_error) fail(c.query, "cannot read: " + size_error.message());
+  r.summary["query_file"] = {{"bytes", photo_bytes}, {"fnv1a", file_fnv1a(c.query)}};
   std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
   if (unturn && !r.ok) failed += " (tried turned back either way, as its EXIF size says it was turned after it was taken, and as stored)";
   // Priors narrow the search to cameras they allow: a wrong one (a yaw that is not these pixels'
@@ -642,7 +648,7 @@ int run_register_folder(RegisterCli c) {
     if (summary.contains("query_file")) {
       try {
         const nlohmann::json& was = summary["query_file"];
-        if (!(file_identity(path) == FileIdentity{was.at("bytes").get<uint64_t>(), was.at("fnv1a_ends").get<std::string>()}))
+        if (was.at("bytes").get<uint64_t>() != fs::file_size(path) || was.at("fnv1a").get<std::string>() != file_fnv1a(path))
           return std::nullopt;
       } catch (const std::exception&) {
         return std::nullopt;

@@ -140,6 +140,19 @@ std::string temporary_name(const std::string& name) {
 bool path_is_directory(const std::string& path) { return fs::is_directory(path); }
 bool path_exists(const std::string& path) { return fs::exists(path); }
 
+namespace {
+constexpr uint64_t kFnvOffset = 1469598103934665603ull;  // FNV-1a: a fingerprint, not a security hash
+uint64_t fnv1a(const char* p, size_t n, uint64_t h) {
+  for (size_t i = 0; i < n; ++i) h = (h ^ uint8_t(p[i])) * 1099511628211ull;
+  return h;
+}
+std::string hex16(uint64_t h) {
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)h);
+  return hex;
+}
+}  // namespace
+
 FileIdentity file_identity(const std::string& path) {
   std::error_code ec;
   const uint64_t size = std::filesystem::file_size(path, ec);
@@ -151,11 +164,20 @@ FileIdentity file_identity(const std::string& path) {
   in.seekg(std::streamoff(size - part));
   in.read(bytes.data() + part, std::streamsize(part));
   if (!in) fail(path, "cannot read");
-  uint64_t h = 1469598103934665603ull;
-  for (const char c : bytes) h = (h ^ uint8_t(c)) * 1099511628211ull;
-  char hex[17];
-  std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)h);
-  return {size, hex};
+  return {size, hex16(fnv1a(bytes.data(), bytes.size(), kFnvOffset))};
+}
+
+std::string file_fnv1a(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, "cannot read");
+  std::vector<char> block(size_t(1) << 20);
+  uint64_t h = kFnvOffset;
+  while (in) {
+    in.read(block.data(), std::streamsize(block.size()));
+    h = fnv1a(block.data(), size_t(in.gcount()), h);
+  }
+  if (in.bad()) fail(path, "cannot read");
+  return hex16(h);
 }
 
 }  // namespace skyreg

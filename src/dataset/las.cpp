@@ -17,6 +17,7 @@
 #include "skyreg/core/error.hpp"
 #include "skyreg/core/fs.hpp"
 #include "laz.hpp"
+#include "little_endian.hpp"
 
 namespace skyreg::dataset {
 
@@ -28,30 +29,12 @@ constexpr size_t kVlrHeader = 54, kEvlrHeader = 60;
 constexpr uint64_t kMaxLoadedEvlr = 1u << 20;
 constexpr double kUsSurveyFootM = 1200.0 / 3937.0;
 
-// --- little-endian fields, independent of the host's byte order and alignment ---
-uint16_t get_u16(const uint8_t* p) { return uint16_t(p[0] | p[1] << 8); }
-uint32_t get_u32(const uint8_t* p) {
-  return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24;
-}
-uint64_t get_u64(const uint8_t* p) { return uint64_t(get_u32(p)) | uint64_t(get_u32(p + 4)) << 32; }
-int32_t get_i32(const uint8_t* p) {
-  const uint32_t u = get_u32(p);
-  int32_t v;
-  std::memcpy(&v, &u, 4);
-  return v;
-}
-double get_f64(const uint8_t* p) {
-  const uint64_t u = get_u64(p);
-  double v;
-  std::memcpy(&v, &u, 8);
-  return v;
-}
-float get_f32(const uint8_t* p) {
-  const uint32_t u = get_u32(p);
-  float v;
-  std::memcpy(&v, &u, 4);
-  return v;
-}
+using le::get_f32;
+using le::get_f64;
+using le::get_i32;
+using le::get_u16;
+using le::get_u32;
+using le::get_u64;
 
 struct Out {
   std::string b;
@@ -415,8 +398,8 @@ void restore_compatible_point(const uint8_t* r, const Compatibility& c, LasPoint
   const float rank = float(int8_t(r[16]));
   const float angle = rank / 0.006f;  // as LASzip: I16_QUANTIZE(rank / 0.006f) + remainder
   p.scan_angle = int16_t(int16_t(angle >= 0 ? angle + 0.5f : angle - 0.5f) + remainder);
-  p.return_number = uint8_t(p.return_number + ((r[c.returns] >> 4) & 15));
-  p.number_of_returns = uint8_t(p.number_of_returns + (r[c.returns] & 15));
+  p.return_number = uint8_t((p.return_number + ((r[c.returns] >> 4) & 15)) & 15);  // 4-bit fields, as LASzip's
+  p.number_of_returns = uint8_t((p.number_of_returns + (r[c.returns] & 15)) & 15);
   p.classification = uint8_t(r[c.classification] + p.classification);
   p.scanner_channel = (r[c.flags_channel] >> 1) & 3;
   if (r[c.flags_channel] & 1) p.flags |= LasPoint::kOverlap;
@@ -595,21 +578,45 @@ void LasReader::Impl::restore_compatibility_mode() {
     return;
   const std::string why = "is in LASzip's compatibility mode (LAS 1.4 points stored as LAS 1." +
                           std::to_string(H.version_minor) + " format " + std::to_string(H.point_format) + ")";
-  if (!extra || record->data.size() < 156) fail(name, why + " but its extra bytes or its \"lascompatible\" record are incomplete");
-  std::map<std::string, size_t> at;  // attribute name -> its offset in the record
+  // As LASzip's reader: without its record's 156 (or LAS 1.5's 174) bytes or the four attributes it
+  // adds, a file is read as stored; that is said.
+  const std::string as_stored = "a LASzip compatibility-mode record (lascompatible) without ";
+  const std::string stored_as = ": read as stored, LAS 1." + std::to_string(H.version_minor) + " format " +
+                                std::to_string(H.point_format);
+  if (record->data.size() != 156 && record->data.size() != 174) {
+    H.compatibility = as_stored + "its 156 bytes (" + std::to_string(record->data.size()) + ")" + stored_as;
+    return;
+  }
+  // Each attribute's offset in the record (the first of a name, as LASzip), with its type.
+  std::map<std::string, std::pair<size_t, uint8_t>> at;
   size_t offset = size_t(kRecordLength[H.point_format]);
-  for (size_t i = 0; i + 192 <= extra->data.size(); i += 192) {
+  for (size_t i = 0; extra && i + 192 <= extra->data.size(); i += 192) {
     const auto* d = reinterpret_cast<const uint8_t*>(extra->data.data()) + i;
-    at[fixed_text(d + 4, 32)] = offset;
+    if (d[2] > 30) fail(name, why + " but its extra bytes have an attribute of reserved data type " + std::to_string(d[2]));
+    at.emplace(fixed_text(d + 4, 32), std::pair{offset, d[2]});
     offset += extra_bytes_size(d[2], d[3]);
   }
   if (offset > H.record_length)
     fail(name, why + " but its extra bytes describe more than its " + std::to_string(H.record_length) + "-byte records");
+  // The attributes LASzip adds, with the data types it gives them (I16, U8, U8, U8, U16).
+  const std::pair<const char*, uint8_t> wanted[] = {{"LAS 1.4 scan angle", 4}, {"LAS 1.4 extended returns", 1},
+                                                    {"LAS 1.4 classification", 1}, {"LAS 1.4 flags and channel", 1}};
+  for (const auto& [a, type] : wanted) {
+    if (!at.count(a)) {
+      H.compatibility = as_stored + "its \"" + std::string(a) + "\" extra bytes" + stored_as;
+      return;
+    }
+    if (at[a].second != type)
+      fail(name, why + " but its extra bytes give \"" + std::string(a) + "\" data type " + std::to_string(at[a].second) +
+                     ", not LASzip's " + std::to_string(type));
+  }
   const bool nir = at.count("LAS 1.4 NIR band") > 0;
-  for (const char* a : {"LAS 1.4 scan angle", "LAS 1.4 extended returns", "LAS 1.4 classification", "LAS 1.4 flags and channel"})
-    if (!at.count(a)) fail(name, why + " but its extra bytes have no \"" + std::string(a) + "\"");
-  compat = Compatibility{at["LAS 1.4 scan angle"], at["LAS 1.4 extended returns"], at["LAS 1.4 classification"],
-                         at["LAS 1.4 flags and channel"], nir ? at["LAS 1.4 NIR band"] : 0, nir};
+  if (nir && at["LAS 1.4 NIR band"].second != 3)
+    fail(name, why + " but its extra bytes give \"LAS 1.4 NIR band\" data type " +
+                   std::to_string(at["LAS 1.4 NIR band"].second) + ", not LASzip's 3");
+  compat = Compatibility{at["LAS 1.4 scan angle"].first, at["LAS 1.4 extended returns"].first,
+                         at["LAS 1.4 classification"].first, at["LAS 1.4 flags and channel"].first,
+                         nir ? at["LAS 1.4 NIR band"].first : 0, nir};
   const uint8_t restored = H.point_format == 1 ? 6 : H.point_format == 3 ? (nir ? 8 : 7) : uint8_t(H.point_format + 5);
   H.compatibility = "LASzip compatibility mode: LAS 1.4 format " + std::to_string(restored) + " stored as LAS 1." +
                     std::to_string(H.version_minor) + " format " + std::to_string(H.point_format) + ", read as 1.4";
@@ -619,11 +626,14 @@ void LasReader::Impl::restore_compatibility_mode() {
   if (H.point_count_64 != H.point_count)
     fail(name, why + " but its \"lascompatible\" record counts " + std::to_string(H.point_count_64) +
                    " points, its header " + std::to_string(H.point_count));
+  const int length = H.record_length - 5 + 2;  // the five bytes out, the 1.4 record's two more in (NIR stays)
+  if (length < kRecordLength[restored])
+    fail(name, why + " but its " + std::to_string(H.record_length) + "-byte records cannot hold format " +
+                   std::to_string(restored) + "'s " + std::to_string(kRecordLength[restored]) + " bytes");
   H.version_minor = 4;
   H.point_format = restored;
-  H.record_length = uint16_t(H.record_length - 5 + 2);  // the five bytes out, the 1.4 record's two more in (NIR stays)
+  H.record_length = uint16_t(length);
 }
-
 
 void LasReader::Impl::parse_vlrs() {
   const LasHeader& H = header;

@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <array>
 #include <cstring>
+#include <functional>
 #include <sstream>
 
 #include "laz_coder.hpp"
+#include "little_endian.hpp"
 #include "skyreg/core/error.hpp"
 
 // The format as LASzip (github.com/LASzip/LASzip, Apache-2.0) writes it: the entropy coder of
@@ -17,21 +19,12 @@ namespace skyreg::dataset::laz {
 
 namespace {
 
-uint16_t get_u16(const uint8_t* p) { return uint16_t(p[0] | p[1] << 8); }
-uint32_t get_u32(const uint8_t* p) {
-  return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24;
-}
-uint64_t get_u64(const uint8_t* p) { return uint64_t(get_u32(p)) | uint64_t(get_u32(p + 4)) << 32; }
-void put_u16(uint8_t* p, uint16_t v) {
-  p[0] = uint8_t(v);
-  p[1] = uint8_t(v >> 8);
-}
-void put_u32(uint8_t* p, uint32_t v) {
-  for (int i = 0; i < 4; ++i) p[i] = uint8_t(v >> (8 * i));
-}
-void put_u64(uint8_t* p, uint64_t v) {
-  for (int i = 0; i < 8; ++i) p[i] = uint8_t(v >> (8 * i));
-}
+using le::get_u16;
+using le::get_u32;
+using le::get_u64;
+using le::put_u16;
+using le::put_u32;
+using le::put_u64;
 
 // Item types of the VLR.
 enum : uint16_t { kByte = 0, kPoint10 = 6, kGpsTime11 = 7, kRgb12 = 8, kWave13 = 9, kPoint14 = 10, kRgb14 = 11,
@@ -726,6 +719,148 @@ struct Byte14 {
   }
 };
 
+// One chunk's records, decoded one at a time (the first as it is stored).
+class ChunkReader {
+ public:
+  virtual ~ChunkReader() = default;
+  virtual void next(uint8_t* record) = 0;
+  virtual bool damaged() const = 0;
+};
+
+// Pointwise chunks: the first record stored, then every item's fields from one coder, in item order.
+class PointwiseChunk : public ChunkReader {
+ public:
+  PointwiseChunk(const std::vector<Item>& items, const std::vector<uint8_t>& raw, uint64_t points)
+      : raw_(raw), points_(points), p10_(d_) {
+    size_t o = 0;
+    for (const Item& it : items) {
+      offset_.push_back(o);
+      type_.push_back(it.type);
+      if (it.type == kGpsTime11) gps_ = std::make_unique<GpsTime11>(d_);
+      if (it.type == kRgb12) rgb_ = std::make_unique<Rgb12>(d_);
+      if (it.type == kByte) extra_ = std::make_unique<Byte10>(d_, it.size);
+      o += it.size;
+    }
+    length_ = o;
+  }
+  void next(uint8_t* r) override {
+    if (index_++ == 0) {
+      std::memcpy(r, raw_.data(), length_);
+      p10_.init(r);
+      for (size_t k = 1; k < type_.size(); ++k) {
+        if (type_[k] == kGpsTime11) gps_->init(r + offset_[k]);
+        else if (type_[k] == kRgb12) rgb_->init(r + offset_[k]);
+        else extra_->init(r + offset_[k]);
+      }
+      in_ = Bytes{raw_.data() + length_, raw_.data() + raw_.size(), false};
+      if (points_ > 1) d_.init(in_);  // the coder starts after the first record
+      return;
+    }
+    p10_.read(r);
+    for (size_t k = 1; k < type_.size(); ++k) {
+      if (type_[k] == kGpsTime11) ok_ &= gps_->read(r + offset_[k]);
+      else if (type_[k] == kRgb12) rgb_->read(r + offset_[k]);
+      else extra_->read(r + offset_[k]);
+    }
+  }
+  bool damaged() const override { return !ok_ || d_.damaged(); }
+
+ private:
+  const std::vector<uint8_t>& raw_;
+  uint64_t points_, index_ = 0;
+  size_t length_ = 0;
+  std::vector<size_t> offset_;
+  std::vector<uint16_t> type_;
+  ArithDecoder d_;
+  Bytes in_;
+  Point10 p10_;
+  std::unique_ptr<GpsTime11> gps_;
+  std::unique_ptr<Rgb12> rgb_;
+  std::unique_ptr<Byte10> extra_;
+  bool ok_ = true;
+};
+
+// Layered chunks: the first record, its point count, each item's layer sizes, then the layers, each
+// its own coder, in item order.
+class LayeredChunk : public ChunkReader {
+ public:
+  LayeredChunk(const std::vector<Item>& items, bool v4, const std::vector<uint8_t>& raw, uint64_t points,
+               const std::function<void(const std::string&)>& damaged)
+      : raw_(raw), points_(points), p14_(v4) {
+    size_t o = 0;
+    for (const Item& it : items) {
+      offset_.push_back(o);
+      type_.push_back(it.type);
+      o += it.size;
+      if (it.type == kRgb14) rgb_ = std::make_unique<Rgb14>(false, v4);
+      if (it.type == kRgbNir14) rgb_ = std::make_unique<Rgb14>(true, v4);
+      if (it.type == kByte14) extra_ = std::make_unique<Byte14>(it.size, v4);
+    }
+    length_ = o;
+    if (points == 1) return;  // its layers code nothing
+    size_t pos = length_ + 4;
+    std::vector<std::vector<uint32_t>> sizes;
+    for (const Item& it : items) {
+      const size_t layers = it.type == kPoint14 ? size_t(kLayers) : it.type == kRgb14 ? 1 : it.type == kRgbNir14 ? 2 : it.size;
+      std::vector<uint32_t> v;
+      for (size_t k = 0; k < layers; ++k, pos += 4) {
+        if (pos + 4 > raw.size()) damaged("its layer sizes run past its end");
+        v.push_back(get_u32(raw.data() + pos));
+      }
+      sizes.push_back(std::move(v));
+    }
+    auto open = [&](Layer& layer, uint32_t n) {
+      if (n > raw.size() - pos) damaged("a layer runs past its end");
+      layer.open(raw.data() + pos, n);
+      pos += n;
+    };
+    for (size_t k = 0; k < items.size(); ++k) {
+      const std::vector<uint32_t>& v = sizes[k];
+      if (type_[k] == kPoint14)
+        for (int j = 0; j < kLayers; ++j) open(p14_.layer[j], v[size_t(j)]);
+      if (type_[k] == kRgb14) open(rgb_->rgb_layer, v[0]);
+      if (type_[k] == kRgbNir14) {
+        open(rgb_->rgb_layer, v[0]);
+        open(rgb_->nir_layer, v[1]);
+      }
+      if (type_[k] == kByte14)
+        for (size_t j = 0; j < v.size(); ++j) open(extra_->layers[j], v[j]);
+    }
+    if (!p14_.layer[kXY].changes) damaged("its coordinate layer is empty");
+  }
+  void next(uint8_t* r) override {
+    uint32_t context = 0;  // as LASzip's reader: version 3 items see channel 0 unless POINT14 switched
+    if (index_++ == 0) {
+      std::memcpy(r, raw_.data(), length_);
+      if (points_ == 1) return;
+      p14_.init(r, context);
+      for (size_t k = 1; k < type_.size(); ++k) {
+        if (type_[k] == kRgb14 || type_[k] == kRgbNir14) rgb_->init(r + offset_[k], context);
+        if (type_[k] == kByte14) extra_->init(r + offset_[k], context);
+      }
+      return;
+    }
+    p14_.read(r, context);
+    for (size_t k = 1; k < type_.size(); ++k) {
+      if (type_[k] == kRgb14 || type_[k] == kRgbNir14) rgb_->read(r + offset_[k], context);
+      else if (type_[k] == kByte14) extra_->read(r + offset_[k], context);
+    }
+  }
+  bool damaged() const override {
+    return p14_.damaged() || (rgb_ && rgb_->damaged()) || (extra_ && extra_->damaged());
+  }
+
+ private:
+  const std::vector<uint8_t>& raw_;
+  uint64_t points_, index_ = 0;
+  size_t length_ = 0;
+  std::vector<size_t> offset_;
+  std::vector<uint16_t> type_;
+  Point14 p14_;
+  std::unique_ptr<Rgb14> rgb_;
+  std::unique_ptr<Byte14> extra_;
+};
+
 }  // namespace
 
 // ============================== the VLR ==============================
@@ -779,15 +914,16 @@ struct Decoder::Impl {
   bool layered = false, v4 = false;
   // Per chunk: its first point's index and byte offset; one entry more than chunks (the ends).
   std::vector<uint64_t> first_point, start;
-  // The decoded chunk.
-  size_t cached = SIZE_MAX;
-  std::vector<uint8_t> records, raw;
+  // The chunk being read, its bytes and the index of the next record it gives: records are decoded
+  // as they are asked for, so memory stays one chunk's compressed bytes whatever its point count.
+  std::unique_ptr<ChunkReader> chunk;
+  size_t chunk_index = 0;
+  uint64_t next_point = 0;
+  std::vector<uint8_t> raw;
 
   void check_items();
   void read_chunk_table(uint64_t points_start, uint64_t data_end, uint64_t file_size);
-  void decode_chunk(size_t c);
-  void decode_pointwise(size_t c, size_t points);
-  void decode_layered(size_t c, size_t points);
+  void open_chunk(size_t c);
   [[noreturn]] void damaged(size_t c, const std::string& what) const {
     fail(name, "LAZ chunk " + std::to_string(c + 1) + " of " + std::to_string(first_point.size() - 1) +
                    " is damaged (" + what + "); the file is corrupt or truncated");
@@ -920,137 +1056,28 @@ void Decoder::Impl::read_chunk_table(uint64_t points_start, uint64_t data_end, u
                    std::to_string(point_count));
 }
 
-void Decoder::Impl::decode_chunk(size_t c) {
+void Decoder::Impl::open_chunk(size_t c) {
+  chunk.reset();
   const uint64_t bytes = start[c + 1] - start[c];
-  const size_t points = size_t(first_point[c + 1] - first_point[c]);
+  const uint64_t points = first_point[c + 1] - first_point[c];
   // Compressed points never take more than a little over their raw size: anything larger is damage,
   // not something to allocate for.
-  if (bytes > uint64_t(points) * (uint64_t(record_length) + 16) + 4096)
+  if (bytes > points * (uint64_t(record_length) + 16) + 4096)
     damaged(c, std::to_string(bytes) + " bytes for " + std::to_string(points) + " points");
+  const size_t rl = size_t(record_length);
+  if (bytes < rl + (layered ? 4 : 0)) damaged(c, "shorter than one point");
   raw.resize(size_t(bytes));
   read_at(start[c], raw.size(), raw.data());
-  records.assign(points * size_t(record_length), 0);
-  cached = SIZE_MAX;
-  if (layered) decode_layered(c, points);
-  else decode_pointwise(c, points);
-  cached = c;
-}
-
-void Decoder::Impl::decode_pointwise(size_t c, size_t points) {
-  const size_t rl = size_t(record_length);
-  if (raw.size() < rl) damaged(c, "shorter than one point");
-  ArithDecoder d;
-  Point10 p10(d);
-  std::unique_ptr<GpsTime11> gps;
-  std::unique_ptr<Rgb12> rgb;
-  std::unique_ptr<Byte10> extra;
-  std::vector<size_t> offset;
-  size_t o = 0;
-  for (const Item& it : vlr.items) {
-    offset.push_back(o);
-    if (it.type == kGpsTime11) gps = std::make_unique<GpsTime11>(d);
-    if (it.type == kRgb12) rgb = std::make_unique<Rgb12>(d);
-    if (it.type == kByte) extra = std::make_unique<Byte10>(d, it.size);
-    o += it.size;
+  if (layered) {
+    const uint32_t count = get_u32(raw.data() + rl);
+    if (count != points)
+      damaged(c, "it says " + std::to_string(count) + " points, the chunk table " + std::to_string(points));
+    chunk = std::make_unique<LayeredChunk>(vlr.items, v4, raw, points, [&](const std::string& w) { damaged(c, w); });
+  } else {
+    chunk = std::make_unique<PointwiseChunk>(vlr.items, raw, points);
   }
-  // The first point is stored as it is; the coder starts after it.
-  std::memcpy(records.data(), raw.data(), rl);
-  const uint8_t* first = raw.data();
-  p10.init(first);
-  for (size_t k = 1; k < vlr.items.size(); ++k) {
-    const uint16_t t = vlr.items[k].type;
-    if (t == kGpsTime11) gps->init(first + offset[k]);
-    else if (t == kRgb12) rgb->init(first + offset[k]);
-    else extra->init(first + offset[k]);
-  }
-  Bytes in{raw.data() + rl, raw.data() + raw.size(), false};
-  if (points > 1) d.init(in);
-  bool ok = true;
-  for (size_t i = 1; i < points; ++i) {
-    uint8_t* r = records.data() + i * rl;
-    p10.read(r);
-    for (size_t k = 1; k < vlr.items.size(); ++k) {
-      const uint16_t t = vlr.items[k].type;
-      if (t == kGpsTime11) ok &= gps->read(r + offset[k]);
-      else if (t == kRgb12) rgb->read(r + offset[k]);
-      else extra->read(r + offset[k]);
-    }
-  }
-  if (!ok || d.damaged()) damaged(c, "its coded points run past its end");
-}
-
-void Decoder::Impl::decode_layered(size_t c, size_t points) {
-  const size_t rl = size_t(record_length);
-  // first point | u32 count | each item's layer sizes | the layers, in item order
-  if (raw.size() < rl + 4) damaged(c, "shorter than one point");
-  std::memcpy(records.data(), raw.data(), rl);
-  const uint32_t count = get_u32(raw.data() + rl);
-  if (count != points) damaged(c, "it says " + std::to_string(count) + " points, the chunk table " + std::to_string(points));
-  if (points == 1) return;  // LASzip writes no layers for a chunk of one point
-  size_t pos = rl + 4;
-  auto next_u32 = [&]() {
-    if (pos + 4 > raw.size()) damaged(c, "its layer sizes run past its end");
-    const uint32_t v = get_u32(raw.data() + pos);
-    pos += 4;
-    return v;
-  };
-  Point14 p14(v4);
-  std::unique_ptr<Rgb14> rgb;
-  std::unique_ptr<Byte14> extra;
-  std::vector<size_t> offset;
-  size_t o = 0;
-  std::vector<std::vector<uint32_t>> sizes;
-  for (const Item& it : vlr.items) {
-    offset.push_back(o);
-    o += it.size;
-    size_t layers = 0;
-    if (it.type == kPoint14) layers = kLayers;
-    if (it.type == kRgb14) layers = 1, rgb = std::make_unique<Rgb14>(false, v4);
-    if (it.type == kRgbNir14) layers = 2, rgb = std::make_unique<Rgb14>(true, v4);
-    if (it.type == kByte14) layers = it.size, extra = std::make_unique<Byte14>(it.size, v4);
-    std::vector<uint32_t> s;
-    for (size_t k = 0; k < layers; ++k) s.push_back(next_u32());
-    sizes.push_back(std::move(s));
-  }
-  auto open = [&](Layer& layer, uint32_t n) {
-    if (n > raw.size() - pos) damaged(c, "a layer runs past its end");
-    layer.open(raw.data() + pos, n);
-    pos += n;
-  };
-  for (size_t k = 0; k < vlr.items.size(); ++k) {
-    const uint16_t t = vlr.items[k].type;
-    const std::vector<uint32_t>& s = sizes[k];
-    if (t == kPoint14)
-      for (int j = 0; j < kLayers; ++j) open(p14.layer[j], s[size_t(j)]);
-    if (t == kRgb14) open(rgb->rgb_layer, s[0]);
-    if (t == kRgbNir14) {
-      open(rgb->rgb_layer, s[0]);
-      open(rgb->nir_layer, s[1]);
-    }
-    if (t == kByte14)
-      for (size_t j = 0; j < s.size(); ++j) open(extra->layers[j], s[j]);
-  }
-  if (!p14.layer[kXY].changes) damaged(c, "its coordinate layer is empty");
-  const uint8_t* first = raw.data();
-  uint32_t context = 0;
-  p14.init(first, context);
-  for (size_t k = 1; k < vlr.items.size(); ++k) {
-    const uint16_t t = vlr.items[k].type;
-    if (t == kRgb14 || t == kRgbNir14) rgb->init(first + offset[k], context);
-    if (t == kByte14) extra->init(first + offset[k], context);
-  }
-  for (size_t i = 1; i < points; ++i) {
-    uint8_t* r = records.data() + i * rl;
-    context = 0;  // as LASzip's reader: version 3 items see channel 0 unless POINT14 switched
-    p14.read(r, context);
-    for (size_t k = 1; k < vlr.items.size(); ++k) {
-      const uint16_t t = vlr.items[k].type;
-      if (t == kRgb14 || t == kRgbNir14) rgb->read(r + offset[k], context);
-      else if (t == kByte14) extra->read(r + offset[k], context);
-    }
-  }
-  if (p14.damaged() || (rgb && rgb->damaged()) || (extra && extra->damaged()))
-    damaged(c, "a layer's coded points run past its end");
+  chunk_index = c;
+  next_point = first_point[c];
 }
 
 Decoder::Decoder(const Vlr& vlr, int point_format, int record_length, uint64_t point_count, uint64_t points_start,
@@ -1076,13 +1103,24 @@ size_t Decoder::chunks() const { return impl_->first_point.size() - 1; }
 void Decoder::read(uint64_t first, size_t n, uint8_t* out) {
   Impl& m = *impl_;
   const size_t rl = size_t(m.record_length);
+  std::vector<uint8_t> skipped;
   while (n > 0) {
-    const size_t c = size_t(std::upper_bound(m.first_point.begin(), m.first_point.end(), first) - m.first_point.begin()) - 1;
-    if (c >= m.first_point.size() - 1) fail(m.name, "LAZ point " + std::to_string(first) + " is past the last chunk");
-    if (m.cached != c) m.decode_chunk(c);
-    const uint64_t in_chunk = first - m.first_point[c];
-    const size_t k = size_t(std::min<uint64_t>(n, m.first_point[c + 1] - first));
-    std::memcpy(out, m.records.data() + in_chunk * rl, k * rl);
+    if (!m.chunk || first != m.next_point || m.next_point == m.first_point[m.chunk_index + 1]) {
+      const size_t c =
+          size_t(std::upper_bound(m.first_point.begin(), m.first_point.end(), first) - m.first_point.begin()) - 1;
+      if (c >= m.first_point.size() - 1) fail(m.name, "LAZ point " + std::to_string(first) + " is past the last chunk");
+      if (!(m.chunk && c == m.chunk_index && first >= m.next_point)) m.open_chunk(c);
+    }
+    skipped.resize(rl);
+    for (; m.next_point < first; ++m.next_point) m.chunk->next(skipped.data());  // a seek within the chunk
+    const size_t k = size_t(std::min<uint64_t>(n, m.first_point[m.chunk_index + 1] - first));
+    for (size_t i = 0; i < k; ++i) {
+      m.chunk->next(out + i * rl);
+      // A damaged chunk (or a count no bytes back) is told as its coder runs past its bytes.
+      if ((i & 1023) == 1023 && m.chunk->damaged()) m.damaged(m.chunk_index, "its coded points run past its end");
+    }
+    if (m.chunk->damaged()) m.damaged(m.chunk_index, "its coded points run past its end");
+    m.next_point += k;
     out += k * rl;
     first += k;
     n -= k;

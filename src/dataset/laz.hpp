@@ -9,8 +9,9 @@
 // formats 6-8 with extra bytes, what LAS 1.4 files and COPC hold), with fixed or variable chunks.
 // Refused with a clear error: LASzip 1.x's unchunked files (item version 1) and waveform formats.
 //
-// Every count, size and offset is checked against the file before anything is allocated, and a
-// damaged chunk gives a skyreg::Error naming the chunk, never a crash or a wrong point.
+// Every count, size and offset is checked against the file before anything is allocated, records
+// are decoded as they are read (memory is one chunk's compressed bytes, whatever its point count),
+// and a chunk whose coder runs past its bytes gives a skyreg::Error naming it, never a crash.
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -52,8 +53,8 @@ class Decoder {
   Decoder(Decoder&&) noexcept;
   Decoder& operator=(Decoder&&) noexcept;
 
-  // Records first..first+n-1, uncompressed, into `out` (n * record_length bytes). One chunk is kept
-  // decoded, so reading in order decodes each chunk once.
+  // Records first..first+n-1, uncompressed, into `out` (n * record_length bytes). Reading in order
+  // decodes each record once; reading back restarts its chunk.
   void read(uint64_t first, size_t n, uint8_t* out);
   size_t chunks() const;
 

@@ -332,12 +332,15 @@ cv::Mat imagery_mask(const GeoRaster& r) {
     any_colour = true;
   }
   cv::Mat m = any_colour ? cv::Mat(none == 0) : cv::Mat(r.height, r.width, CV_8U, cv::Scalar(255));
-  if (r.alpha_band > 0 && size_t(r.alpha_band) <= r.bands.size()) {
-    cv::Mat opaque;
-    cv::compare(r.bands[size_t(r.alpha_band - 1)], cv::Scalar(0), opaque, cv::CMP_GT);
-    m &= opaque;
-  }
+  if (const cv::Mat opaque = opaque_mask(r); !opaque.empty()) m &= opaque;
   return m;
+}
+
+cv::Mat opaque_mask(const GeoRaster& r) {
+  cv::Mat opaque;
+  if (r.alpha_band > 0 && size_t(r.alpha_band) <= r.bands.size())
+    cv::compare(r.bands[size_t(r.alpha_band - 1)], cv::Scalar(0), opaque, cv::CMP_GT);
+  return opaque;
 }
 
 bool is_tiff_file(const std::string& path) {

@@ -88,11 +88,7 @@ cv::Mat read_image_bgr(const std::string& path, cv::Mat* opaque) {
     else b.convertTo(m, CV_8U, scale);
     bands.push_back(m);
   }
-  if (opaque) {
-    opaque->release();
-    if (r.alpha_band > 0 && size_t(r.alpha_band) <= r.bands.size())
-      cv::compare(r.bands[size_t(r.alpha_band - 1)], cv::Scalar(0), *opaque, cv::CMP_GT);  // any alpha above 0
-  }
+  if (opaque) *opaque = opaque_mask(r);
   cv::Mat out;
   const auto& c = r.rgb_bands;  // band 1 thrice for grey (+alpha)
   cv::merge(std::vector<cv::Mat>{bands[size_t(c[2])], bands[size_t(c[1])], bands[size_t(c[0])]}, out);  // -> BGR

@@ -397,7 +397,7 @@ std::string backbone_spec(const std::string& backbone, const std::string& weight
   return "mast3r:weights=" + weights + ",device=" + device;
 }
 
-void leave_out_transparent(RegisterResult& r, const cv::Mat& opaque) {
+void leave_out_transparent(RegisterResult& r, const cv::Mat& opaque, const geo::EarthModel& earth) {
   if (!r.ok || opaque.empty()) return;
   if (opaque.cols != r.latlon.cols() || opaque.rows != r.latlon.rows())
     throw Error("the query's alpha band is not the size of its lat/lon map");
@@ -413,6 +413,10 @@ void leave_out_transparent(RegisterResult& r, const cv::Mat& opaque) {
       }
   if (!left_out) return;
   r.summary["query_transparent_pixels"] = left_out;
+  if (r.summary.contains("camera_fit")) {  // fitted to the lat/lon: again, to what is left
+    for (const char* k : {"focal_px", "cam2world_colmajor", "camera_fit"}) r.summary.erase(k);
+    add_query_camera(r.latlon, earth, r.summary);
+  }
   try {
     summarise_pixels(r);
   } catch (const Error& e) {

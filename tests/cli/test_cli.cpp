@@ -488,6 +488,10 @@ TEST(Cli, TransparentPixelsOfAQueryOrAPerspectiveReferenceAreLeftOut) {
   const size_t left_out = b["query_transparent_pixels"].get<size_t>();
   EXPECT_GT(left_out, 0u);
   EXPECT_EQ(b["valid_pixels"].get<size_t>() + left_out, a["valid_pixels"].get<size_t>());
+  // The camera explaining the lat/lon is fitted to the pixels left.
+  ASSERT_TRUE(a.contains("camera_fit") && b.contains("camera_fit")) << b.dump();
+  EXPECT_NE(b["camera_fit"], a["camera_fit"]);  // (the border's pixels had been in it)
+  EXPECT_NEAR(b["focal_px"].get<double>(), a["focal_px"].get<double>(), 0.01 * a["focal_px"].get<double>());
   EXPECT_NE(border.err.find("query: " + std::to_string(left_out) + " pixels are transparent"), std::string::npos) << border.err;
   const io::LatLonMap m = io::read_prediction((border_out / "latlon.npz").string());
   for (int v = 0; v < m.rows(); ++v)

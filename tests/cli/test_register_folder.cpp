@@ -139,9 +139,17 @@ TEST(RegisterFolder, RegistersEveryPhotoGoesOnAfterABadOneAndResumes) {
   fs::copy_file(q / "query_001.png", flight / "DJI_0002.png", fs::copy_options::overwrite_existing);
   r = run(cmd + " -q");
   EXPECT_NE(r.out.find("registered 4 of 4 photos (3 by an earlier run)"), std::string::npos) << r.out;
-  // One replaced by a file that cannot be read: failed, and its earlier outputs (another file's) go.
-  write_text_atomically((flight / "DJI_0002.png").string(), "not a PNG");
-  fs::last_write_time(flight / "DJI_0002.png", fs::last_write_time(out / "DJI_0002/summary.json") + std::chrono::seconds(5));
+  // One edited in place, its size and modification time kept (a byte in its middle, which leaves it
+  // no readable PNG): registered again, failed, and its earlier outputs (another file's) go.
+  {
+    const fs::path photo = flight / "DJI_0002.png";
+    const auto when = fs::last_write_time(photo);
+    std::string bytes = read_text_file(photo.string());
+    ASSERT_GT(bytes.size(), 3u << 16);  // the middle is outside the first and last 64 KiB
+    bytes[bytes.size() / 2] = char(~bytes[bytes.size() / 2]);
+    std::ofstream(photo, std::ios::binary | std::ios::trunc) << bytes;
+    fs::last_write_time(photo, when);
+  }
   r = run(cmd);
   EXPECT_EQ(r.code, 1) << r.err;
   const auto after = read_csv(out / "index.csv");

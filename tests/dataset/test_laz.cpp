@@ -80,6 +80,9 @@ void put_u16(std::string& b, size_t at, uint16_t v) {
   b[at] = char(v & 0xff);
   b[at + 1] = char(v >> 8);
 }
+void put_u32(std::string& b, size_t at, uint32_t v) {
+  for (int i = 0; i < 4; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
+}
 void put_u64(std::string& b, size_t at, uint64_t v) {
   for (int i = 0; i < 8; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
 }
@@ -144,13 +147,25 @@ TEST(Laz, CompatibilityModeIsReadAsTheLas14PointsItHolds) {
   }
   EXPECT_GT(high_class + many_returns, 0u);  // what format 3 cannot hold, back (the LAS comparison checks each)
   EXPECT_GT(channels, 0u);
-  // Its 1.4 fields missing from the extra bytes: said, not read as format 3.
+  // One of its 1.4 fields missing from the extra bytes: read as stored, as LASzip does, and said.
   std::string b = file_bytes(fixture("f6_compat.laz"));
   const size_t at = b.find("LAS 1.4 classification");
   ASSERT_NE(at, std::string::npos);
   b[at + 9] = 'X';
-  EXPECT_TRUE(contains(read_error(b), "is in LASzip's compatibility mode (LAS 1.4 points stored as LAS 1.2 format 1) "
-                                      "but its extra bytes have no \"LAS 1.4 classification\"")) << read_error(b);
+  const LasFile stored = read_bytes(b);
+  EXPECT_EQ(stored.header.compatibility, "a LASzip compatibility-mode record (lascompatible) without its \"LAS 1.4 "
+                                         "classification\" extra bytes: read as stored, LAS 1.2 format 1");
+  EXPECT_EQ(stored.header.point_format, 1);
+  // A field of another type than LASzip gives it would be read past (the scan angle as 1 byte): refused.
+  b = file_bytes(fixture("f6_compat.laz"));
+  const size_t angle = b.find("LAS 1.4 scan angle");
+  ASSERT_NE(angle, std::string::npos);
+  b[angle - 2] = 1;  // the descriptor's data type, two bytes before its name
+  EXPECT_TRUE(contains(read_error(b), "is in LASzip's compatibility mode (LAS 1.4 points stored as LAS 1.2 format 1) but "
+                                      "its extra bytes give \"LAS 1.4 scan angle\" data type 1, not LASzip's 4"))
+      << read_error(b);
+  b[angle - 2] = 31;
+  EXPECT_TRUE(contains(read_error(b), "an attribute of reserved data type 31")) << read_error(b);
 }
 
 TEST(Laz, StreamingInPiecesAcrossChunksEqualsTheWholeRead) {
@@ -237,6 +252,18 @@ TEST(LazHostile, HugeCountsAreRefusedBeforeAllocating) {
   for (int i = 0; i < 4; ++i) b[size_t(table) + 4 + size_t(i)] = char(0xF0 | (i ? 0xFF : 0));
   const std::string v = error_under_memory_limit([&] { LasReader(reinterpret_cast<const uint8_t*>(b.data()), b.size(), "mem.laz"); });
   EXPECT_TRUE(contains(v, "Error: mem.laz: the LAZ chunk table lists 4294967280 chunks for 1125899906842624 points")) << v;
+  // One chunk said to hold 4 billion points (a 38 kB file): records are decoded as they are read, and
+  // the coder running past the chunk's bytes says it is damaged, before 120 GB of records are made.
+  b = file_bytes(fixture("potree_lion_r.laz"));
+  put_u32(b, 107, 0xFFFFFFF0u);
+  put_u32(b, laszip_payload(b) + 12, 0xFFFFFFF0u);
+  const std::string one = error_under_memory_limit([&] {
+    LasReader r(reinterpret_cast<const uint8_t*>(b.data()), b.size(), "mem.laz");
+    std::vector<LasPoint> chunk;
+    while (r.read(chunk)) {
+    }
+  });
+  EXPECT_TRUE(contains(one, "mem.laz: LAZ chunk 1 of 1 is damaged (its coded points run past its end)")) << one;
 }
 
 TEST(LazHostile, RandomCorruptionNeverCrashes) {

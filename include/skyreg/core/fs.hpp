@@ -44,9 +44,11 @@ std::string lower_extension(const std::string& path);
 struct FileIdentity {
   uint64_t bytes = 0;
   std::string fnv1a_ends;  // 16 hex digits
-  bool operator==(const FileIdentity& o) const { return bytes == o.bytes && fnv1a_ends == o.fnv1a_ends; }
 };
 FileIdentity file_identity(const std::string& path);
+// The same hash over the whole file (16 hex digits): for files small enough to read again (photos),
+// where an edit inside a file of the same size must count.
+std::string file_fnv1a(const std::string& path);
 
 bool path_is_directory(const std::string& path);
 bool path_exists(const std::string& path);

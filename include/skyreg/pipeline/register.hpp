@@ -56,9 +56,10 @@ void check_options(const RegisterOptions& o);
 RegisterResult register_query(const cv::Mat& query_bgr, const recon::GeoReference& ref, const io::LatLonMap* truth,
                               const RegisterOptions& o, const camera::PinholeCamera* truth_camera = nullptr);
 // Leaves out the query pixels its image does not show (`opaque` 0: an alpha band's transparent
-// border, as undistorted photos have): invalid, NaN, and valid_pixels and median_gps of the rest
-// (summary query_transparent_pixels says how many). A registration left with no pixel fails.
-void leave_out_transparent(RegisterResult& r, const cv::Mat& opaque);
+// border, as undistorted photos have): invalid, NaN, and valid_pixels, median_gps and a camera
+// fitted to the lat/lon (camera_fit) of the rest; summary query_transparent_pixels says how many.
+// A registration left with no pixel fails.
+void leave_out_transparent(RegisterResult& r, const cv::Mat& opaque, const geo::EarthModel& earth);
 // The same against a reference whose features and surface are made once for all its queries (bench).
 RegisterResult register_query(const cv::Mat& query_bgr, const match::PreparedReference& ref,
                               const io::LatLonMap* truth, const RegisterOptions& o,
