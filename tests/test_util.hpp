@@ -69,6 +69,18 @@ inline std::string error_of(const std::function<void()>& f) {
   return "";
 }
 
+// Little-endian fields patched into a file's bytes (hostile-file tests).
+inline void put_u16(std::string& b, size_t at, uint16_t v) {
+  b[at] = char(v & 0xff);
+  b[at + 1] = char(v >> 8);
+}
+inline void put_u32(std::string& b, size_t at, uint32_t v) {
+  for (int i = 0; i < 4; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
+}
+inline void put_u64(std::string& b, size_t at, uint64_t v) {
+  for (int i = 0; i < 8; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
+}
+
 inline size_t vm_size_bytes() {
   std::ifstream in("/proc/self/status");
   std::string line;

@@ -719,29 +719,40 @@ struct Byte14 {
   }
 };
 
-// One chunk's records, decoded one at a time (the first as it is stored).
+// One chunk's records, decoded one at a time (the first as it is stored), from its bytes (`raw`,
+// which outlives it): where each item lies in a record, and how many records were given.
 class ChunkReader {
  public:
+  ChunkReader(const std::vector<Item>& items, const std::vector<uint8_t>& raw, uint64_t points)
+      : raw_(raw), points_(points) {
+    for (const Item& it : items) {
+      offset_.push_back(length_);
+      type_.push_back(it.type);
+      length_ += it.size;
+    }
+  }
   virtual ~ChunkReader() = default;
   virtual void next(uint8_t* record) = 0;
   virtual bool damaged() const = 0;
+
+ protected:
+  const std::vector<uint8_t>& raw_;
+  uint64_t points_, index_ = 0;
+  size_t length_ = 0;  // a record's bytes
+  std::vector<size_t> offset_;
+  std::vector<uint16_t> type_;
 };
 
 // Pointwise chunks: the first record stored, then every item's fields from one coder, in item order.
 class PointwiseChunk : public ChunkReader {
  public:
   PointwiseChunk(const std::vector<Item>& items, const std::vector<uint8_t>& raw, uint64_t points)
-      : raw_(raw), points_(points), p10_(d_) {
-    size_t o = 0;
+      : ChunkReader(items, raw, points), p10_(d_) {
     for (const Item& it : items) {
-      offset_.push_back(o);
-      type_.push_back(it.type);
       if (it.type == kGpsTime11) gps_ = std::make_unique<GpsTime11>(d_);
       if (it.type == kRgb12) rgb_ = std::make_unique<Rgb12>(d_);
       if (it.type == kByte) extra_ = std::make_unique<Byte10>(d_, it.size);
-      o += it.size;
     }
-    length_ = o;
   }
   void next(uint8_t* r) override {
     if (index_++ == 0) {
@@ -766,11 +777,6 @@ class PointwiseChunk : public ChunkReader {
   bool damaged() const override { return !ok_ || d_.damaged(); }
 
  private:
-  const std::vector<uint8_t>& raw_;
-  uint64_t points_, index_ = 0;
-  size_t length_ = 0;
-  std::vector<size_t> offset_;
-  std::vector<uint16_t> type_;
   ArithDecoder d_;
   Bytes in_;
   Point10 p10_;
@@ -786,17 +792,12 @@ class LayeredChunk : public ChunkReader {
  public:
   LayeredChunk(const std::vector<Item>& items, bool v4, const std::vector<uint8_t>& raw, uint64_t points,
                const std::function<void(const std::string&)>& damaged)
-      : raw_(raw), points_(points), p14_(v4) {
-    size_t o = 0;
+      : ChunkReader(items, raw, points), p14_(v4) {
     for (const Item& it : items) {
-      offset_.push_back(o);
-      type_.push_back(it.type);
-      o += it.size;
       if (it.type == kRgb14) rgb_ = std::make_unique<Rgb14>(false, v4);
       if (it.type == kRgbNir14) rgb_ = std::make_unique<Rgb14>(true, v4);
       if (it.type == kByte14) extra_ = std::make_unique<Byte14>(it.size, v4);
     }
-    length_ = o;
     if (points == 1) return;  // its layers code nothing
     size_t pos = length_ + 4;
     std::vector<std::vector<uint32_t>> sizes;
@@ -851,11 +852,6 @@ class LayeredChunk : public ChunkReader {
   }
 
  private:
-  const std::vector<uint8_t>& raw_;
-  uint64_t points_, index_ = 0;
-  size_t length_ = 0;
-  std::vector<size_t> offset_;
-  std::vector<uint16_t> type_;
   Point14 p14_;
   std::unique_ptr<Rgb14> rgb_;
   std::unique_ptr<Byte14> extra_;

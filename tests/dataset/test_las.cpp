@@ -19,6 +19,9 @@
 
 using namespace skyreg::dataset;
 using skyreg::test::error_of;
+using skyreg::test::put_u16;
+using skyreg::test::put_u32;
+using skyreg::test::put_u64;
 using skyreg::test::error_under_memory_limit;
 using skyreg::test::temp_path;
 
@@ -42,16 +45,6 @@ LasFile read_bytes(const std::string& b, const std::string& name = "mem.las") {
 std::string read_error(const std::string& b) { return error_of([&] { (void)read_bytes(b); }); }
 
 uint16_t get_u16_at(const std::string& b, size_t at) { return uint16_t(uint8_t(b[at]) | (uint8_t(b[at + 1]) << 8)); }
-void put_u16(std::string& b, size_t at, uint16_t v) {
-  b[at] = char(v & 0xff);
-  b[at + 1] = char(v >> 8);
-}
-void put_u32(std::string& b, size_t at, uint32_t v) {
-  for (int i = 0; i < 4; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
-}
-void put_u64(std::string& b, size_t at, uint64_t v) {
-  for (int i = 0; i < 8; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
-}
 
 // Every field present in `format`, random but within what the format can hold; the rest stay 0.
 // Coordinates lie on the quantisation grid, so they must come back bit for bit.

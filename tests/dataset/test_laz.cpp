@@ -14,6 +14,9 @@
 
 using namespace skyreg::dataset;
 using skyreg::test::error_of;
+using skyreg::test::put_u16;
+using skyreg::test::put_u32;
+using skyreg::test::put_u64;
 using skyreg::test::error_under_memory_limit;
 
 namespace {
@@ -76,16 +79,6 @@ void expect_same_as_las(const std::string& lz, const std::string& las) {
 
 std::string fixture(const std::string& name) { return laz_dir() + "/" + name; }
 
-void put_u16(std::string& b, size_t at, uint16_t v) {
-  b[at] = char(v & 0xff);
-  b[at + 1] = char(v >> 8);
-}
-void put_u32(std::string& b, size_t at, uint32_t v) {
-  for (int i = 0; i < 4; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
-}
-void put_u64(std::string& b, size_t at, uint64_t v) {
-  for (int i = 0; i < 8; ++i) b[at + size_t(i)] = char((v >> (8 * i)) & 0xff);
-}
 uint32_t get_u32(const std::string& b, size_t at) {
   uint32_t v = 0;
   for (int i = 3; i >= 0; --i) v = v << 8 | uint8_t(b[at + size_t(i)]);
