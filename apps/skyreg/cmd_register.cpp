@@ -237,6 +237,15 @@ void prepare_options(RegisterCli& c) {
                       "metres (homography and center need none)");
 }
 
+// Which file a photo is, for a folder run's resume (summary.json query_file): its size and a hash of
+// all of it.
+nlohmann::json photo_file(const std::string& path) {
+  std::error_code ec;
+  const uint64_t bytes = fs::file_size(path, ec);
+  if (ec) fail(path, "cannot read: " + ec.message());
+  return {{"bytes", bytes}, {"fnv1a", file_fnv1a(path)}};
+}
+
 // One photo into c.out: its outputs written, the registration's summary returned. A registration that
 // fails (or a photo that cannot be used) throws skyreg::Error saying why, its summary.json written
 // where there was one. `shared`: the reference a folder's photos share (null: read for this photo).
@@ -391,11 +400,7 @@ nlohmann::json register_photo(RegisterCli c, const geo::EarthModel& earth, const
                  r.summary["query_transparent_pixels"].get<size_t>());
   if (!priors.empty()) r.summary["priors"] = priors;
   if (orientation != 1) r.summary["query_exif_orientation"] = orientation;
-  // Which file this is, for a folder run's resume: its size and a hash of all of it.
-  std::error_code size_error;
-  const uint64_t photo_bytes = fs::file_size(c.query, size_error);
-  if (size_error) fail(c.query, "cannot read: " + size_error.message());
-  r.summary["query_file"] = {{"bytes", photo_bytes}, {"fnv1a", file_fnv1a(c.query)}};
+  r.summary["query_file"] = photo_file(c.query);
   std::string failed = "registration failed (" + c.o.method + "): " + r.failure;
   if (unturn && !r.ok) failed += " (tried turned back either way, as its EXIF size says it was turned after it was taken, and as stored)";
   // Priors narrow the search to cameras they allow: a wrong one (a yaw that is not these pixels'
@@ -647,9 +652,7 @@ int run_register_folder(RegisterCli c) {
     const std::string path = (fs::path(c.query) / photo).string();
     if (summary.contains("query_file")) {
       try {
-        const nlohmann::json& was = summary["query_file"];
-        if (was.at("bytes").get<uint64_t>() != fs::file_size(path) || was.at("fnv1a").get<std::string>() != file_fnv1a(path))
-          return std::nullopt;
+        if (summary["query_file"] != photo_file(path)) return std::nullopt;
       } catch (const std::exception&) {
         return std::nullopt;
       }

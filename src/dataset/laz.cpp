@@ -1094,12 +1094,9 @@ Decoder::~Decoder() = default;
 Decoder::Decoder(Decoder&&) noexcept = default;
 Decoder& Decoder::operator=(Decoder&&) noexcept = default;
 
-size_t Decoder::chunks() const { return impl_->first_point.size() - 1; }
-
 void Decoder::read(uint64_t first, size_t n, uint8_t* out) {
   Impl& m = *impl_;
   const size_t rl = size_t(m.record_length);
-  std::vector<uint8_t> skipped;
   while (n > 0) {
     if (!m.chunk || first != m.next_point || m.next_point == m.first_point[m.chunk_index + 1]) {
       const size_t c =
@@ -1107,8 +1104,10 @@ void Decoder::read(uint64_t first, size_t n, uint8_t* out) {
       if (c >= m.first_point.size() - 1) fail(m.name, "LAZ point " + std::to_string(first) + " is past the last chunk");
       if (!(m.chunk && c == m.chunk_index && first >= m.next_point)) m.open_chunk(c);
     }
-    skipped.resize(rl);
-    for (; m.next_point < first; ++m.next_point) m.chunk->next(skipped.data());  // a seek within the chunk
+    if (m.next_point < first) {  // a seek within the chunk
+      std::vector<uint8_t> skipped(rl);
+      for (; m.next_point < first; ++m.next_point) m.chunk->next(skipped.data());
+    }
     const size_t k = size_t(std::min<uint64_t>(n, m.first_point[m.chunk_index + 1] - first));
     for (size_t i = 0; i < k; ++i) {
       m.chunk->next(out + i * rl);

@@ -56,7 +56,6 @@ class Decoder {
   // Records first..first+n-1, uncompressed, into `out` (n * record_length bytes). Reading in order
   // decodes each record once; reading back restarts its chunk.
   void read(uint64_t first, size_t n, uint8_t* out);
-  size_t chunks() const;
 
  private:
   struct Impl;

@@ -49,6 +49,7 @@ void summarise_pixels(RegisterResult& r) {
   eval::median_point(r.latlon, lat, lon);
   r.summary["median_gps"] = {{"lat_deg", lat}, {"lon_deg", lon}};
 }
+
 using Clock = std::chrono::steady_clock;
 
 // The query camera a registration implies, for summary.json (its focal and pose, as pnp-dem reports

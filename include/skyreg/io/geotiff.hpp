@@ -56,9 +56,9 @@ struct GeoRaster {
 cv::Mat no_data(const cv::Mat& band, const std::optional<double>& nodata);
 // 255 where a pixel has imagery, 0 where not: no value in every band but the alpha band (no_data),
 // or transparent (0) in the alpha band or mask. Needs the pixels.
+cv::Mat imagery_mask(const GeoRaster& r);
 // Where an alpha band (or the file's own mask, read as one) is above 0 (CV_8U, 255); empty without one.
 cv::Mat opaque_mask(const GeoRaster& r);
-cv::Mat imagery_mask(const GeoRaster& r);
 
 // A TIFF by its first bytes (classic or BigTIFF); false for a file that cannot be read.
 bool is_tiff_file(const std::string& path);
